@@ -1,0 +1,14 @@
+# Sourced by the other scripts: creates .venv on first use and installs the
+# project into it (editable, with the dev extras). Idempotent and quick on reruns.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+PY=${PYTHON:-python3}
+if [ ! -x .venv/bin/python ]; then
+    "$PY" -m venv .venv
+fi
+stamp=.venv/.srb-track-installed
+if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+    .venv/bin/pip install --quiet -e ".[dev]"
+    touch "$stamp"
+fi
+export PATH="$PWD/.venv/bin:$PATH"
