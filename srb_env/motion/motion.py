@@ -1,0 +1,88 @@
+"""The ``Motion`` type: a full-body clip as pinocchio configurations at a fixed rate."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from srb_env.character.character import Character
+
+
+class MotionFormatError(ValueError):
+    """A motion file that cannot be read; the message names the file and the frame or line."""
+
+
+@dataclass(frozen=True, eq=False)
+class Motion:
+    """A full-body clip, in the project's z-up world frame.
+
+    Attributes:
+        name: short identifier (for example ``"walk"``).
+        source: file it was read from.
+        character: the character whose configurations ``q`` holds.
+        dt_s: time between frames in seconds.
+        q: (T, nq) pinocchio configurations.
+        loop: True when the clip is one cycle whose last frame repeats the first
+            (advanced by the cycle's root displacement), so it can play forever.
+        v: (T, nv) generalized velocities, derived from ``q`` by central differences
+            on the configuration manifold (one-sided at the ends; wrapped when
+            ``loop``). In pinocchio's convention (free flyer twist in the root's
+            local frame).
+    """
+
+    name: str
+    source: str
+    character: Character
+    dt_s: float
+    q: np.ndarray
+    loop: bool
+    v: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        model = self.character.model
+        if self.q.ndim != 2 or self.q.shape[1] != model.nq:
+            raise MotionFormatError(
+                f"{self.source}: configurations have shape {self.q.shape}, expected (T, {model.nq})"
+            )
+        if len(self.q) < 2:
+            raise MotionFormatError(
+                f"{self.source}: a motion needs at least 2 frames, got {len(self.q)}"
+            )
+        if not (np.isfinite(self.dt_s) and self.dt_s > 0):
+            raise MotionFormatError(f"{self.source}: frame time {self.dt_s} s must be > 0")
+        bad = np.flatnonzero(~np.isfinite(self.q).all(axis=1))
+        if bad.size:
+            raise MotionFormatError(f"{self.source}: frame {bad[0]} has a NaN or infinite value")
+        self.q.setflags(write=False)
+        object.__setattr__(self, "v", self._velocities())
+        self.v.setflags(write=False)
+
+    def _velocities(self) -> np.ndarray:
+        model, q, n = self.character.model, self.q, len(self.q)
+        v = np.empty((n, model.nv))
+        for i in range(n):
+            lo, hi = max(i - 1, 0), min(i + 1, n - 1)
+            v[i] = pin.difference(model, q[lo], q[hi]) / ((hi - lo) * self.dt_s)
+        if self.loop and n > 2:
+            # Frame n-1 repeats frame 0 one cycle on: both ends take the velocity across
+            # the seam, from frame n-2 to frame 1 (shifted by the cycle, same local twist).
+            seam = pin.difference(model, q[n - 2], q[n - 1]) + pin.difference(model, q[0], q[1])
+            v[0] = v[n - 1] = seam / (2 * self.dt_s)
+        return v
+
+    @property
+    def num_frames(self) -> int:
+        """Number of frames T."""
+        return len(self.q)
+
+    @property
+    def times_s(self) -> np.ndarray:
+        """(T,) time stamps in seconds, starting at 0."""
+        return np.arange(self.num_frames) * self.dt_s
+
+    @property
+    def duration_s(self) -> float:
+        """Time from the first to the last frame; for a loop, one cycle."""
+        return (self.num_frames - 1) * self.dt_s
