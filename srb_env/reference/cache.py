@@ -1,0 +1,53 @@
+"""On-disk cache of reference SRB motions, keyed by a hash of their inputs."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from srb_env.motion.motion import Motion
+from srb_env.reference.contacts import ContactParams
+from srb_env.reference.srb_reference import ReferenceSRB, build_reference, reference_key
+
+
+def cache_dir() -> Path:
+    """``$SRB_TRACK_CACHE`` or ``~/.cache/srb-track``, sub-folder ``reference``."""
+    root = os.environ.get("SRB_TRACK_CACHE") or Path.home() / ".cache" / "srb-track"
+    return Path(root) / "reference"
+
+
+def save_npz_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """Write an ``.npz`` so that readers never see a partial file (temp file + rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load_reference(
+    motion: Motion, params: ContactParams | None = None, use_cache: bool = True
+) -> ReferenceSRB:
+    """The reference SRB motion of ``motion``, from the cache when its inputs are unchanged.
+
+    A cache file that cannot be read (truncated, from another version) is rebuilt.
+    """
+    params = params or ContactParams()
+    path = cache_dir() / f"{motion.name}-{reference_key(motion, params)}.npz"
+    if use_cache and path.is_file():
+        try:
+            with np.load(path) as data:
+                return ReferenceSRB.from_arrays(dict(data))
+        except (OSError, ValueError, KeyError, TypeError):
+            pass  # unreadable or stale: rebuild below
+    ref = build_reference(motion, params)
+    if use_cache:
+        save_npz_atomic(path, ref.arrays())
+    return ref
