@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import os
-import tempfile
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
+from srb_env.atomic import atomic_path
 from srb_env.motion.motion import Motion
 from srb_env.reference.contacts import ContactParams
 from srb_env.reference.srb_reference import ReferenceSRB, build_reference, reference_key
@@ -17,19 +18,6 @@ def cache_dir() -> Path:
     """``$SRB_TRACK_CACHE`` or ``~/.cache/srb-track``, sub-folder ``reference``."""
     root = os.environ.get("SRB_TRACK_CACHE") or Path.home() / ".cache" / "srb-track"
     return Path(root) / "reference"
-
-
-def save_npz_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    """Write an ``.npz`` so that readers never see a partial file (temp file + rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def load_reference(
@@ -45,9 +33,10 @@ def load_reference(
         try:
             with np.load(path) as data:
                 return ReferenceSRB.from_arrays(dict(data))
-        except (OSError, ValueError, KeyError, TypeError):
+        except (OSError, EOFError, ValueError, KeyError, TypeError, zipfile.BadZipFile):
             pass  # unreadable or stale: rebuild below
     ref = build_reference(motion, params)
     if use_cache:
-        save_npz_atomic(path, ref.arrays())
+        with atomic_path(path) as tmp:
+            np.savez(tmp, **ref.arrays())
     return ref

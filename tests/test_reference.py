@@ -1,0 +1,141 @@
+"""Reference SRB motion: COM, contacts, loop continuity, orientation, cache."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from srb_env.motion.motion import Motion
+from srb_env.reference import ContactParams, build_reference, load_reference, sample_reference
+from srb_env.reference.loop_closure import cycle_displacement_m
+from srb_env.reference.summary import summarize
+
+
+def _pin_com(motion: Motion) -> np.ndarray:
+    model, data = motion.character.model, motion.character.model.createData()
+    return np.stack([pin.centerOfMass(model, data, q) for q in motion.q])
+
+
+def test_com_equals_pinocchio_on_an_open_clip(walk):
+    open_walk = Motion(
+        "walk_open", walk.source, walk.character, walk.dt_s, walk.q.copy(), loop=False
+    )
+    ref = build_reference(open_walk)
+    expected = _pin_com(walk)
+    expected[:, 2] -= ref.ground_height_m
+    np.testing.assert_allclose(ref.com_pos_m, expected, atol=1e-12)
+
+
+def test_loop_com_differs_from_pinocchio_by_at_most_the_seam_residual(clip):
+    ref = build_reference(clip)
+    com = _pin_com(clip)
+    com[:, 2] -= ref.ground_height_m
+    seam = np.linalg.norm(com[0] + cycle_displacement_m(clip) - com[-1])
+    assert seam < 0.05  # the shipped loops close within 5 cm
+    err = np.linalg.norm(ref.com_pos_m - com, axis=1)
+    assert err[0] == pytest.approx(0.0, abs=1e-12)
+    assert err.max() <= seam + 1e-12
+
+
+def test_com_velocity_is_the_derivative_of_com(clip):
+    ref = build_reference(clip)
+    fd = np.gradient(ref.com_pos_m, ref.dt_s, axis=0)[1:-1]
+    scale = np.abs(ref.com_vel_mps).max()
+    assert np.abs(fd - ref.com_vel_mps[1:-1]).max() < 0.15 * scale
+
+
+def test_walk_contacts_match_hand_checked_frames(walk):
+    # From the toe/heel heights of humanoid3d_walk.txt: the left foot swings over frames
+    # 3-17 (heights 4-30 cm) while the right foot is flat; the right foot swings over
+    # 22-35; frames 0 and 38 are double stance.
+    contact = build_reference(walk).contact
+    left, right = contact[:, 0], contact[:, 1]
+    assert not left[3:18].any() and right[3:18].all()
+    assert not right[22:36].any() and left[22:36].all()
+    assert contact[0].all() and contact[38].all()
+
+
+def test_gaits_have_their_phases(clip):
+    summary = summarize(build_reference(clip))
+    if clip.name == "walk":  # alternates single and double stance, never flies
+        assert summary.flight_time_s == 0 and 0 < summary.double_stance_fraction < 0.3
+        assert all(0.5 < f < 0.65 for f in summary.stance_fraction.values())
+        assert summary.mean_speed_mps == pytest.approx(0.98, abs=0.05)
+    elif clip.name == "run":  # flight phases between single stances
+        assert summary.double_stance_fraction == 0 and summary.flight_time_s > 0.3
+        assert all(0.1 < f < 0.35 for f in summary.stance_fraction.values())
+    else:  # jump: a long flight, landing on both feet
+        assert summary.flight_time_s > 0.4
+        assert summary.touchdowns == {"left": 2, "right": 2} or summary.double_stance_fraction > 0.6
+
+
+def test_loop_plays_on_without_a_jump_at_the_wrap(clip):
+    ref = build_reference(clip)
+    period, eps = ref.duration_s, 1e-7
+    times = np.array([k * period + s for k in (1, 2, 5) for s in (-eps, eps)])
+    s = sample_reference(ref, times)
+    for a, b in ((0, 1), (2, 3), (4, 5)):
+        assert np.linalg.norm(s.com_pos_m[a] - s.com_pos_m[b]) < 1e-5
+        assert np.linalg.norm(s.foot_pos_m[a] - s.foot_pos_m[b]) < 1e-5
+        assert np.abs(s.foot_yaw_rad[a] - s.foot_yaw_rad[b]).max() < 1e-5
+        assert np.linalg.norm(s.rot[a] - s.rot[b]) < 1e-5
+    # The root advances by one cycle displacement per cycle.
+    t = np.array([0.3, 0.3 + period, 0.3 + 4 * period])
+    com = sample_reference(ref, t).com_pos_m
+    np.testing.assert_allclose(com[1] - com[0], ref.cycle_offset_m, atol=1e-12)
+    np.testing.assert_allclose(com[2] - com[0], 4 * ref.cycle_offset_m, atol=1e-12)
+
+
+def test_phase_covers_the_cycle(walk):
+    ref = build_reference(walk)
+    t = np.linspace(0, 3 * ref.duration_s, 301)
+    phase = sample_reference(ref, t).phase_rad
+    assert phase.min() >= 0 and phase.max() < 2 * np.pi
+    np.testing.assert_allclose(phase, ref.phase(t), atol=1e-9)
+
+
+def test_srb_orientation_is_upright_and_carries_the_angular_momentum(clip):
+    ref = build_reference(clip)
+    up = ref.rot[:, :, 2]
+    assert np.degrees(np.arccos(up[:, 2].clip(-1, 1))).max() < 20  # within 20 deg of vertical
+    np.testing.assert_allclose(
+        np.einsum("tij,tkj->tik", ref.rot, ref.rot), np.eye(3)[None].repeat(len(up), 0), atol=1e-9
+    )
+    # Integrating the angular velocity reproduces the orientation (closure included).
+    step = np.einsum("tji,tjk->tik", ref.rot[:-1], ref.rot[1:])
+    omega_body = np.array([pin.log3(r) for r in step]) / ref.dt_s
+    omega_world = np.einsum("tij,tj->ti", ref.rot[:-1], omega_body)
+    mid = 0.5 * (ref.ang_vel_radps[1:] + ref.ang_vel_radps[:-1])
+    assert np.abs(omega_world - mid).max() < 0.2 * max(np.abs(mid).max(), 1.0)
+
+
+def test_contact_thresholds_are_overridable(walk):
+    strict = build_reference(walk, ContactParams(height_threshold_m=0.005, speed_threshold_mps=0.5))
+    loose = build_reference(walk)
+    assert strict.contact.sum() < loose.contact.sum()
+    assert strict.key != loose.key
+    with pytest.raises(ValueError, match="height_threshold_m = -1"):
+        ContactParams(height_threshold_m=-1)
+
+
+def test_cache_round_trip_is_exact_and_fast(walk):
+    built = load_reference(walk)
+    start = time.perf_counter()
+    cached = load_reference(walk)
+    elapsed = time.perf_counter() - start
+    assert elapsed < 0.5
+    for name, value in built.arrays().items():
+        np.testing.assert_array_equal(cached.arrays()[name], value, err_msg=name)
+    assert cached.contact_params == built.contact_params and cached.loop is True
+
+
+def test_corrupt_cache_file_is_rebuilt(walk, tmp_path, monkeypatch):
+    monkeypatch.setenv("SRB_TRACK_CACHE", str(tmp_path))
+    ref = load_reference(walk)
+    (path,) = (tmp_path / "reference").glob("walk-*.npz")
+    path.write_bytes(path.read_bytes()[:100])
+    again = load_reference(walk)
+    np.testing.assert_array_equal(again.com_pos_m, ref.com_pos_m)
