@@ -48,14 +48,14 @@ def test_com_velocity_is_the_derivative_of_com(clip):
 
 
 def test_walk_contacts_match_hand_checked_frames(walk):
-    # From the toe/heel heights of humanoid3d_walk.txt: the left foot swings over frames
-    # 3-17 (heights 4-30 cm) while the right foot is flat; the right foot swings over
-    # 22-35; frames 0 and 38 are double stance.
+    # From the toe/heel heights of humanoid3d_walk.txt: the left toe and heel are 3-30 cm
+    # up over frames 3-15 while the right foot is flat; mirrored over frames 22-34; the
+    # left heel is down (1.2 cm) at frame 18 and the right at frame 37: double stance.
     contact = build_reference(walk).contact
     left, right = contact[:, 0], contact[:, 1]
-    assert not left[3:18].any() and right[3:18].all()
-    assert not right[22:36].any() and left[22:36].all()
-    assert contact[0].all() and contact[38].all()
+    assert not left[3:16].any() and right[3:16].all()
+    assert not right[22:35].any() and left[22:35].all()
+    assert contact[[0, 18, 37, 38]].all()
 
 
 def test_gaits_have_their_phases(clip):

@@ -40,7 +40,7 @@ from srb_env.reference.loop_closure import cycle_displacement_m, spread_seam_res
 from srb_env.spatial import so3_exp, so3_log, yaw_matrix, yaw_of
 
 #: Bump when the arrays or the method change, so that disk caches are rebuilt.
-REFERENCE_VERSION = 1
+REFERENCE_VERSION = 2
 GROUND_PERCENTILE = 10.0
 
 
@@ -235,6 +235,23 @@ def _srb_orientation(
     return rot, omega, drift_deg
 
 
+def point_speeds(points: np.ndarray, dt_s: float, loop: bool) -> np.ndarray:
+    """(T, ...) speed of each point: the slower of its backward and forward differences.
+
+    A point that has just landed, or is about to lift off, counts as still on that
+    frame (a central difference would blend in the swing's speed). Across a loop's
+    seam, frame T-1 is frame 0 one cycle on; open clips repeat their end differences.
+    """
+    step = np.linalg.norm(np.diff(points, axis=0), axis=-1) / dt_s  # (T-1, ...)
+    if loop:
+        backward = np.concatenate([step[-1:], step])
+        forward = np.concatenate([step, step[:1]])
+    else:
+        backward = np.concatenate([step[:1], step])
+        forward = np.concatenate([step, step[-1:]])
+    return np.minimum(backward, forward)
+
+
 def build_reference(motion: Motion, params: ContactParams | None = None) -> ReferenceSRB:
     """Compute the reference SRB motion of a clip (no caching; see ``load_reference``).
 
@@ -259,12 +276,12 @@ def build_reference(motion: Motion, params: ContactParams | None = None) -> Refe
     rot, omega, drift_deg = _srb_orientation(omega, root_rot, motion.dt_s, motion.loop)
     inertia_body = np.einsum("tji,tjk,tkl->til", rot, inertia_world, rot)
 
-    point_vel = np.gradient(points, motion.dt_s, axis=0)
-    if motion.loop:  # across the seam: frame T-1 is frame 0 one cycle on
-        seam = (points[1] - points[0] + points[-1] - points[-2]) / (2 * motion.dt_s)
-        point_vel[0] = point_vel[-1] = seam
     contact = detect_foot_contacts(
-        points[..., 2], np.linalg.norm(point_vel, axis=-1), motion.dt_s, motion.loop, params
+        points[..., 2],
+        point_speeds(points, motion.dt_s, motion.loop),
+        motion.dt_s,
+        motion.loop,
+        params,
     )
 
     foot_pos = points.mean(axis=2)
