@@ -1,0 +1,429 @@
+"""Ground surfaces z = h(x, y) for the SRB simulation: flat, height field, slope, stairs.
+
+Every terrain is a frozen dataclass of its parameters with vectorised queries
+
+* ``height_m(xy)``: (..., 2) world x, y in m -> (...) ground height z in m;
+* ``normal(xy)``: (..., 2) -> (..., 3) unit normal pointing up (n_z > 0),
+  ``(-dh/dx, -dh/dy, 1) / norm``;
+
+and a ``config()`` dict such that ``make_terrain(**terrain.config())`` rebuilds an equal
+terrain (the stable identity stored with experiment configs).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Protocol
+
+import numpy as np
+
+
+class Terrain(Protocol):
+    """What the simulation needs from a ground surface."""
+
+    kind: ClassVar[str]
+
+    def height_m(self, xy: np.ndarray) -> np.ndarray: ...
+
+    def normal(self, xy: np.ndarray) -> np.ndarray: ...
+
+    def config(self) -> dict[str, Any]: ...
+
+
+def _as_xy(xy: np.ndarray) -> np.ndarray:
+    arr = np.asarray(xy, dtype=float)
+    if arr.ndim == 0 or arr.shape[-1] != 2:
+        raise ValueError(f"xy must have shape (..., 2), got {arr.shape}")
+    return arr
+
+
+def _normal_from_gradient(dh_dx: np.ndarray, dh_dy: np.ndarray) -> np.ndarray:
+    out = np.stack([-dh_dx, -dh_dy, np.ones_like(dh_dx)], axis=-1)
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+
+def _config_of(terrain: Any) -> dict[str, Any]:
+    params = {f.name: getattr(terrain, f.name) for f in dataclasses.fields(terrain) if f.init}
+    return {
+        "kind": terrain.kind,
+        **{k: list(v) if isinstance(v, tuple) else v for k, v in params.items()},
+    }
+
+
+def _require(condition: bool, kind: str, name: str, message: str, value: Any) -> None:
+    if not condition:
+        raise ValueError(f"{kind} terrain: {name} {message}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class FlatTerrain:
+    """The plane z = height_m (default 0)."""
+
+    kind: ClassVar[str] = "flat"
+    height_offset_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        _require(
+            math.isfinite(self.height_offset_m),
+            self.kind,
+            "height_offset_m",
+            "must be finite",
+            self.height_offset_m,
+        )
+
+    def height_m(self, xy: np.ndarray) -> np.ndarray:
+        """(...,) constant height (m)."""
+        return np.full(_as_xy(xy).shape[:-1], float(self.height_offset_m))
+
+    def normal(self, xy: np.ndarray) -> np.ndarray:
+        """(..., 3) normals, all (0, 0, 1)."""
+        out = np.zeros((*_as_xy(xy).shape[:-1], 3))
+        out[..., 2] = 1.0
+        return out
+
+    def config(self) -> dict[str, Any]:
+        """Parameters with ``kind``; ``make_terrain(**config())`` rebuilds this terrain."""
+        return _config_of(self)
+
+
+@dataclass(frozen=True)
+class SlopeTerrain:
+    """An inclined plane through the origin: h = tan(angle) * (xy . d).
+
+    Attributes:
+        angle_deg: inclination in degrees, in (-60, 60); positive rises along d.
+        uphill_yaw_deg: heading of d, degrees about +z from +x (0: uphill along +x).
+    """
+
+    kind: ClassVar[str] = "slope"
+    angle_deg: float = 10.0
+    uphill_yaw_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        _require(
+            math.isfinite(self.angle_deg) and -60.0 < self.angle_deg < 60.0,
+            self.kind,
+            "angle_deg",
+            "must lie in (-60, 60) degrees",
+            self.angle_deg,
+        )
+        _require(
+            math.isfinite(self.uphill_yaw_deg),
+            self.kind,
+            "uphill_yaw_deg",
+            "must be finite",
+            self.uphill_yaw_deg,
+        )
+
+    @property
+    def _gradient(self) -> np.ndarray:
+        yaw = math.radians(self.uphill_yaw_deg)
+        return math.tan(math.radians(self.angle_deg)) * np.array([math.cos(yaw), math.sin(yaw)])
+
+    def height_m(self, xy: np.ndarray) -> np.ndarray:
+        """(...,) heights (m)."""
+        return _as_xy(xy) @ self._gradient
+
+    def normal(self, xy: np.ndarray) -> np.ndarray:
+        """(..., 3) the plane's unit normal, broadcast."""
+        grad = self._gradient
+        shape = _as_xy(xy).shape[:-1]
+        return np.broadcast_to(_normal_from_gradient(grad[0], grad[1]), (*shape, 3)).copy()
+
+    def config(self) -> dict[str, Any]:
+        """Parameters with ``kind``; ``make_terrain(**config())`` rebuilds this terrain."""
+        return _config_of(self)
+
+
+@dataclass(frozen=True)
+class StairsTerrain:
+    """Straight stairs: flat before ``start_m``, then treads of depth ``run_m``.
+
+    Along the unit direction d (heading ``yaw_deg``), with s = xy . d, the height is
+    ``rise_m * k`` on tread k = floor((s - start_m) / run_m) + 1, clipped to
+    [0, n_steps]; the flight ends in a landing at the top. The risers are vertical, so the
+    height is piecewise constant and the normal is the tread's, (0, 0, 1), everywhere
+    (on a riser, a point belongs to the tread it starts).
+
+    Attributes:
+        rise_m: step height (m), non-zero, |rise_m| <= 0.5; negative goes downstairs.
+        run_m: tread depth (m), in [0.1, 5].
+        start_m: distance along d of the first riser (m).
+        yaw_deg: heading of d, degrees about +z from +x.
+        n_steps: number of steps, >= 1.
+    """
+
+    kind: ClassVar[str] = "stairs"
+    rise_m: float = 0.15
+    run_m: float = 0.3
+    start_m: float = 2.0
+    yaw_deg: float = 0.0
+    n_steps: int = 10
+
+    def __post_init__(self) -> None:
+        _require(
+            math.isfinite(self.rise_m) and self.rise_m != 0 and abs(self.rise_m) <= 0.5,
+            self.kind,
+            "rise_m",
+            "must be non-zero with |rise_m| <= 0.5 m",
+            self.rise_m,
+        )
+        _require(
+            math.isfinite(self.run_m) and 0.1 <= self.run_m <= 5.0,
+            self.kind,
+            "run_m",
+            "must lie in [0.1, 5] m",
+            self.run_m,
+        )
+        _require(math.isfinite(self.start_m), self.kind, "start_m", "must be finite", self.start_m)
+        _require(math.isfinite(self.yaw_deg), self.kind, "yaw_deg", "must be finite", self.yaw_deg)
+        _require(
+            isinstance(self.n_steps, int | np.integer) and self.n_steps >= 1,
+            self.kind,
+            "n_steps",
+            "must be an integer >= 1",
+            self.n_steps,
+        )
+
+    def height_m(self, xy: np.ndarray) -> np.ndarray:
+        """(...,) heights (m)."""
+        yaw = math.radians(self.yaw_deg)
+        along = _as_xy(xy) @ np.array([math.cos(yaw), math.sin(yaw)])
+        step = np.clip(np.floor((along - self.start_m) / self.run_m) + 1.0, 0.0, self.n_steps)
+        return self.rise_m * step
+
+    def normal(self, xy: np.ndarray) -> np.ndarray:
+        """(..., 3) normals, all (0, 0, 1) (treads and landings are horizontal)."""
+        out = np.zeros((*_as_xy(xy).shape[:-1], 3))
+        out[..., 2] = 1.0
+        return out
+
+    def config(self) -> dict[str, Any]:
+        """Parameters with ``kind``; ``make_terrain(**config())`` rebuilds this terrain."""
+        return _config_of(self)
+
+
+@dataclass(frozen=True)
+class HeightFieldTerrain:
+    """Seeded smooth random terrain sampled on a grid, interpolated by Catmull-Rom bicubics.
+
+    The grid holds a sum of ``n_modes`` random plane waves (seeded directions, phases,
+    and wavelengths uniform in [feature_size_m, 2 feature_size_m]), rescaled so that the
+    largest |height| on the grid is ``amplitude_m``, then blended to zero within
+    ``flat_radius_m`` of ``flat_center_xy`` (a smoothstep over the next
+    ``feature_size_m``; 0 disables it), so an episode can start on level ground (exactly
+    level within ``flat_radius_m`` less the interpolation's 2-cell stencil); the blend only
+    lowers |height|, so ``amplitude_m`` is an upper bound. Between samples the
+    surface is the Catmull-Rom bicubic interpolant, which is C1: heights and normals are
+    continuous and the normals come from the interpolant's exact gradient. Outside the
+    extent the edge values are held (zero slope across the border).
+
+    Attributes:
+        amplitude_m: largest |height| (m), in [0, 5].
+        feature_size_m: shortest wavelength of the noise (m), > 2 grid cells.
+        seed: random seed; equal seeds give bit-identical terrains.
+        extent_m: (x, y) side lengths of the grid (m), centred on ``center_xy``.
+        resolution: samples per side (DESIGN: 256 over 48 m).
+        center_xy: world (x, y) of the grid centre (m).
+        flat_radius_m: radius of the level disc (m), >= 0.
+        flat_center_xy: world (x, y) of the level disc's centre (m).
+        n_modes: number of plane waves, >= 1.
+    """
+
+    kind: ClassVar[str] = "heightfield"
+    amplitude_m: float = 0.3
+    feature_size_m: float = 4.0
+    seed: int = 0
+    extent_m: tuple[float, float] = (48.0, 48.0)
+    resolution: int = 256
+    center_xy: tuple[float, float] = (0.0, 0.0)
+    flat_radius_m: float = 1.0
+    flat_center_xy: tuple[float, float] = (0.0, 0.0)
+    n_modes: int = 32
+    _grid: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        k = self.kind
+        for name in ("extent_m", "center_xy", "flat_center_xy"):
+            value = tuple(float(v) for v in getattr(self, name))
+            _require(
+                len(value) == 2 and all(map(math.isfinite, value)),
+                k,
+                name,
+                "must be 2 finite numbers",
+                value,
+            )
+            object.__setattr__(self, name, value)
+        _require(
+            math.isfinite(self.amplitude_m) and 0.0 <= self.amplitude_m <= 5.0,
+            k,
+            "amplitude_m",
+            "must lie in [0, 5] m",
+            self.amplitude_m,
+        )
+        _require(
+            isinstance(self.resolution, int | np.integer) and self.resolution >= 4,
+            k,
+            "resolution",
+            "must be an integer >= 4",
+            self.resolution,
+        )
+        _require(
+            all(e > 0 for e in self.extent_m), k, "extent_m", "must be positive", self.extent_m
+        )
+        cell = max(self.extent_m) / (self.resolution - 1)
+        _require(
+            math.isfinite(self.feature_size_m) and self.feature_size_m > 2 * cell,
+            k,
+            "feature_size_m",
+            f"must exceed 2 grid cells ({2 * cell:.3g} m)",
+            self.feature_size_m,
+        )
+        _require(
+            math.isfinite(self.flat_radius_m) and self.flat_radius_m >= 0,
+            k,
+            "flat_radius_m",
+            "must be >= 0",
+            self.flat_radius_m,
+        )
+        _require(
+            isinstance(self.seed, int | np.integer), k, "seed", "must be an integer", self.seed
+        )
+        _require(
+            isinstance(self.n_modes, int | np.integer) and self.n_modes >= 1,
+            k,
+            "n_modes",
+            "must be an integer >= 1",
+            self.n_modes,
+        )
+        object.__setattr__(self, "_grid", self._sample_grid())
+
+    @property
+    def grid_m(self) -> np.ndarray:
+        """(resolution, resolution) heights (m), indexed [ix, iy]; read-only."""
+        return self._grid
+
+    def _axes(self) -> tuple[np.ndarray, np.ndarray]:
+        (ex, ey), (cx, cy), n = self.extent_m, self.center_xy, self.resolution
+        return np.linspace(cx - ex / 2, cx + ex / 2, n), np.linspace(cy - ey / 2, cy + ey / 2, n)
+
+    def _sample_grid(self) -> np.ndarray:
+        rng = np.random.default_rng(self.seed)
+        yaw = rng.uniform(0.0, 2 * np.pi, self.n_modes)
+        wavelength = rng.uniform(self.feature_size_m, 2 * self.feature_size_m, self.n_modes)
+        phase = rng.uniform(0.0, 2 * np.pi, self.n_modes)
+        wavevec = (2 * np.pi / wavelength)[:, None] * np.stack([np.cos(yaw), np.sin(yaw)], 1)
+        xs, ys = self._axes()
+        grid = np.zeros((xs.size, ys.size))
+        for (kx, ky), ph in zip(wavevec, phase, strict=True):
+            grid += np.cos(kx * xs[:, None] + ky * ys[None, :] + ph)
+        peak = np.abs(grid).max()
+        grid *= self.amplitude_m / peak if peak > 0 else 0.0
+        if self.flat_radius_m > 0:
+            dist = np.hypot(
+                xs[:, None] - self.flat_center_xy[0], ys[None, :] - self.flat_center_xy[1]
+            )
+            t = np.clip((dist - self.flat_radius_m) / self.feature_size_m, 0.0, 1.0)
+            grid *= t * t * (3 - 2 * t)  # smoothstep: C1 blend from level to rough
+        grid.setflags(write=False)
+        return grid
+
+    def _cell_coords(
+        self, xy: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float]:
+        """Integer cell index and fraction per axis, plus the cell sizes (m)."""
+        n = self.resolution
+        xy = _as_xy(xy)
+        (ex, ey), (cx, cy) = self.extent_m, self.center_xy
+        hx, hy = ex / (n - 1), ey / (n - 1)
+        # Clamping the continuous coordinate holds the edge value outside the grid.
+        u = np.clip((xy[..., 0] - (cx - ex / 2)) / hx, 0.0, n - 1.0)
+        v = np.clip((xy[..., 1] - (cy - ey / 2)) / hy, 0.0, n - 1.0)
+        iu = np.minimum(np.floor(u).astype(np.intp), n - 2)
+        iv = np.minimum(np.floor(v).astype(np.intp), n - 2)
+        return iu, iv, u - iu, v - iv, hx, hy
+
+    def _patch(self, iu: np.ndarray, iv: np.ndarray) -> np.ndarray:
+        """(..., 4, 4) samples around each cell; indices past the border repeat the edge."""
+        offs = np.arange(-1, 3)
+        n = self.resolution
+        rows = np.clip(iu[..., None] + offs, 0, n - 1)
+        cols = np.clip(iv[..., None] + offs, 0, n - 1)
+        return self._grid[rows[..., :, None], cols[..., None, :]]
+
+    def height_m(self, xy: np.ndarray) -> np.ndarray:
+        """(...,) interpolated heights (m)."""
+        iu, iv, fu, fv, _, _ = self._cell_coords(xy)
+        patch = self._patch(iu, iv)
+        wu, wv = _catmull_rom(fu), _catmull_rom(fv)
+        return np.einsum("...i,...ij,...j->...", wu, patch, wv)
+
+    def normal(self, xy: np.ndarray) -> np.ndarray:
+        """(..., 3) unit normals from the interpolant's exact gradient."""
+        xy = _as_xy(xy)
+        iu, iv, fu, fv, hx, hy = self._cell_coords(xy)
+        patch = self._patch(iu, iv)
+        wu, wv = _catmull_rom(fu), _catmull_rom(fv)
+        du, dv = _catmull_rom_derivative(fu), _catmull_rom_derivative(fv)
+        dh_dx = np.einsum("...i,...ij,...j->...", du, patch, wv) / hx
+        dh_dy = np.einsum("...i,...ij,...j->...", wu, patch, dv) / hy
+        # Outside the grid the clamped coordinate is constant: the surface is level there.
+        (ex, ey), (cx, cy) = self.extent_m, self.center_xy
+        dh_dx = np.where(np.abs(xy[..., 0] - cx) > ex / 2, 0.0, dh_dx)
+        dh_dy = np.where(np.abs(xy[..., 1] - cy) > ey / 2, 0.0, dh_dy)
+        return _normal_from_gradient(dh_dx, dh_dy)
+
+    def config(self) -> dict[str, Any]:
+        """Parameters with ``kind``; ``make_terrain(**config())`` rebuilds this terrain."""
+        return _config_of(self)
+
+
+def _catmull_rom(t: np.ndarray) -> np.ndarray:
+    """(..., 4) Catmull-Rom weights of samples -1, 0, 1, 2 at fraction t in [0, 1]."""
+    t2, t3 = t * t, t * t * t
+    return 0.5 * np.stack(
+        [-t3 + 2 * t2 - t, 3 * t3 - 5 * t2 + 2, -3 * t3 + 4 * t2 + t, t3 - t2], axis=-1
+    )
+
+
+def _catmull_rom_derivative(t: np.ndarray) -> np.ndarray:
+    """(..., 4) d/dt of the Catmull-Rom weights."""
+    t2 = t * t
+    return 0.5 * np.stack(
+        [-3 * t2 + 4 * t - 1, 9 * t2 - 10 * t, -9 * t2 + 8 * t + 1, 3 * t2 - 2 * t], axis=-1
+    )
+
+
+_TERRAINS: dict[str, type] = {
+    cls.kind: cls for cls in (FlatTerrain, HeightFieldTerrain, SlopeTerrain, StairsTerrain)
+}
+
+
+def terrain_parameters(kind: str) -> tuple[str, ...]:
+    """Names of the parameters ``make_terrain`` accepts for ``kind``."""
+    return tuple(f.name for f in dataclasses.fields(_TERRAINS[kind]) if f.init)
+
+
+def make_terrain(kind: str, **params: Any) -> Terrain:
+    """Build a terrain by kind name; ``make_terrain(**t.config())`` reproduces ``t``.
+
+    Args:
+        kind: one of "flat", "heightfield", "slope", "stairs".
+        **params: that kind's parameters (see its class); lists are accepted for pairs.
+
+    Raises:
+        ValueError: unknown kind or parameter (the message lists the valid ones), or a
+            bad value (the message names the parameter).
+    """
+    if kind not in _TERRAINS:
+        valid = "; ".join(f"{k}({', '.join(terrain_parameters(k))})" for k in sorted(_TERRAINS))
+        raise ValueError(f"unknown terrain kind {kind!r}; valid kinds and parameters: {valid}")
+    allowed = terrain_parameters(kind)
+    unknown = sorted(set(params) - set(allowed))
+    if unknown:
+        raise ValueError(
+            f"{kind} terrain: unknown parameter(s) {unknown}; valid parameters: {list(allowed)}"
+        )
+    return _TERRAINS[kind](**params)
