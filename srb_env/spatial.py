@@ -8,6 +8,8 @@ sources are y-up; they are converted once, at load, by the proper rotation
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 #: Rotation taking y-up coordinates to the project's z-up world (Rx(+90 deg)).
@@ -131,3 +133,70 @@ def so3_log(rot: np.ndarray) -> np.ndarray:
     angle = 2 * np.arctan2(sin_half, w)
     scale = np.where(sin_half < 1e-12, 2.0, angle / np.maximum(sin_half, 1e-300))
     return vec * scale[..., None]
+
+
+# --- Scalar fast paths for one rotation --------------------------------------------------
+# The vectorised helpers above cost tens of microseconds on a single (3,) vector because of
+# their broadcasting machinery; the simulation calls these once or twice per 120 Hz step,
+# where that overhead would dominate the step budget. Same maths, plain floats.
+
+
+def so3_exp_one(omega: np.ndarray) -> np.ndarray:
+    """Rodrigues' formula for one rotation vector: (3,) rad -> (3, 3) rotation matrix."""
+    x, y, z = float(omega[0]), float(omega[1]), float(omega[2])
+    theta_sq = x * x + y * y + z * z
+    if theta_sq < 1e-16:
+        # Second-order Taylor series; the exact terms lose all precision below this.
+        a, b = 1.0 - theta_sq / 6.0, 0.5 - theta_sq / 24.0
+    else:
+        theta = math.sqrt(theta_sq)
+        a, b = math.sin(theta) / theta, (1.0 - math.cos(theta)) / theta_sq
+    xx, yy, zz, xy, xz, yz = x * x, y * y, z * z, x * y, x * z, y * z
+    return np.array(
+        [
+            [1.0 - b * (yy + zz), b * xy - a * z, b * xz + a * y],
+            [b * xy + a * z, 1.0 - b * (xx + zz), b * yz - a * x],
+            [b * xz - a * y, b * yz + a * x, 1.0 - b * (xx + yy)],
+        ]
+    )
+
+
+def so3_log_one(rot: np.ndarray) -> np.ndarray:
+    """Rotation vector (3,) rad, angle in [0, pi], of one (3, 3) rotation matrix.
+
+    Goes through the unit quaternion (largest-component branch), so it stays accurate
+    near angle pi, where the trace formula is ill-conditioned.
+    """
+    m = rot.tolist()
+    m00, m11, m22 = m[0][0], m[1][1], m[2][2]
+    trace = m00 + m11 + m22
+    if trace > max(m00, m11, m22):
+        s = 2.0 * math.sqrt(max(1.0 + trace, 1e-300))
+        w, x = 0.25 * s, (m[2][1] - m[1][2]) / s
+        y, z = (m[0][2] - m[2][0]) / s, (m[1][0] - m[0][1]) / s
+    elif m00 >= m11 and m00 >= m22:
+        s = 2.0 * math.sqrt(max(1.0 + m00 - m11 - m22, 1e-300))
+        w, x = (m[2][1] - m[1][2]) / s, 0.25 * s
+        y, z = (m[0][1] + m[1][0]) / s, (m[0][2] + m[2][0]) / s
+    elif m11 >= m22:
+        s = 2.0 * math.sqrt(max(1.0 - m00 + m11 - m22, 1e-300))
+        w, x = (m[0][2] - m[2][0]) / s, (m[0][1] + m[1][0]) / s
+        y, z = 0.25 * s, (m[1][2] + m[2][1]) / s
+    else:
+        s = 2.0 * math.sqrt(max(1.0 - m00 - m11 + m22, 1e-300))
+        w, x = (m[1][0] - m[0][1]) / s, (m[0][2] + m[2][0]) / s
+        y, z = (m[1][2] + m[2][1]) / s, 0.25 * s
+    if w < 0.0:  # q and -q are the same rotation; w >= 0 keeps the angle in [0, pi]
+        w, x, y, z = -w, -x, -y, -z
+    sin_half = math.sqrt(x * x + y * y + z * z)
+    if sin_half < 1e-12:
+        return np.array([2.0 * x, 2.0 * y, 2.0 * z])
+    scale = 2.0 * math.atan2(sin_half, w) / sin_half
+    return np.array([scale * x, scale * y, scale * z])
+
+
+def cross_one(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product a x b of two (3,) vectors (np.cross costs ~30 us on one pair)."""
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
