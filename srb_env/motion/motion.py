@@ -14,8 +14,25 @@ class MotionFormatError(ValueError):
     """A motion file that cannot be read; the message names the file and the frame or line."""
 
 
+class UniformFrames:
+    """Time axis of a clip sampled every ``dt_s`` (mixin; the class defines ``num_frames``)."""
+
+    dt_s: float
+    num_frames: int
+
+    @property
+    def times_s(self) -> np.ndarray:
+        """(T,) time stamps in seconds, starting at 0."""
+        return np.arange(self.num_frames) * self.dt_s
+
+    @property
+    def duration_s(self) -> float:
+        """Time from the first to the last frame; for a loop, one cycle."""
+        return (self.num_frames - 1) * self.dt_s
+
+
 @dataclass(frozen=True, eq=False)
-class Motion:
+class Motion(UniformFrames):
     """A full-body clip, in the project's z-up world frame.
 
     Attributes:
@@ -76,13 +93,3 @@ class Motion:
     def num_frames(self) -> int:
         """Number of frames T."""
         return len(self.q)
-
-    @property
-    def times_s(self) -> np.ndarray:
-        """(T,) time stamps in seconds, starting at 0."""
-        return np.arange(self.num_frames) * self.dt_s
-
-    @property
-    def duration_s(self) -> float:
-        """Time from the first to the last frame; for a loop, one cycle."""
-        return (self.num_frames - 1) * self.dt_s

@@ -34,7 +34,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from srb_env.motion.motion import Motion
+from srb_env.motion.motion import Motion, UniformFrames
 from srb_env.reference.contacts import ContactParams, contact_intervals, detect_foot_contacts
 from srb_env.reference.loop_closure import cycle_displacement_m, spread_seam_residual
 from srb_env.spatial import so3_exp, so3_log, yaw_matrix, yaw_of
@@ -45,7 +45,7 @@ GROUND_PERCENTILE = 10.0
 
 
 @dataclass(frozen=True, eq=False)
-class ReferenceSRB:
+class ReferenceSRB(UniformFrames):
     """Reference SRB trajectory of one clip; arrays are per frame (T frames, F = 2 feet
     [left, right], K contact points per foot [toe ... heel]), world z-up, SI units.
 
@@ -96,17 +96,8 @@ class ReferenceSRB:
 
     @property
     def num_frames(self) -> int:
+        """Number of frames T."""
         return len(self.com_pos_m)
-
-    @property
-    def times_s(self) -> np.ndarray:
-        """(T,) frame times from 0."""
-        return np.arange(self.num_frames) * self.dt_s
-
-    @property
-    def duration_s(self) -> float:
-        """One cycle for a loop; the whole clip otherwise."""
-        return (self.num_frames - 1) * self.dt_s
 
     @property
     def mean_inertia_body_kgm2(self) -> np.ndarray:
