@@ -1,0 +1,161 @@
+"""One step of the SRB simulation: desired acceleration -> contact QP -> integration.
+
+The desired acceleration (DESIGN, "desired acceleration") is a PD law towards the
+reference SRB frame, shifted by the policy through ``v_target``; the contact QP
+(:mod:`srb_env.sim.contact_qp`) turns it into ground-reaction forces inside the friction
+pyramids, and :func:`srb_env.sim.rigid_body.integrate` advances the body with those forces
+plus gravity and any push.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from srb_env.sim.contact_qp import ContactQp, ContactQpSettings, ContactSolution, QpOutcome
+from srb_env.sim.rigid_body import RigidBodyParams, RigidBodyState, integrate
+from srb_env.spatial import cross_one, so3_log_one
+
+#: DESIGN: kp 120 (walk) to 340 (1/s^2), kd 35 (1/s), clamped at +-400.
+DEFAULT_KP = 120.0
+DEFAULT_KD = 35.0
+DEFAULT_ACC_LIMIT = 400.0
+
+
+def desired_acceleration(
+    state: RigidBodyState,
+    ref_position_m: np.ndarray,
+    ref_rotation: np.ndarray,
+    target_velocity: np.ndarray,
+    kp: float = DEFAULT_KP,
+    kd: float = DEFAULT_KD,
+    limit: float = DEFAULT_ACC_LIMIT,
+) -> np.ndarray:
+    """qdd_des = clamp(kp * e_pose + kd * (v_target - v), +-limit), (6,), world frame.
+
+    ``e_pose`` is the pose error of the reference frame T_ref relative to the SRB frame T,
+    taken as the rotation-decoupled log: ``(p_ref - p, log(R_ref R^T))``, the position
+    error and the rotation vector carrying R to R_ref, both in world axes (the SO(3) log
+    of the relative rotation ``R^T R_ref`` expressed in world axes). It differs from the
+    full SE(3) log only by the coupling of translation into rotation, which would make the
+    COM's linear PD depend on the orientation error. All terms are world frame, like the
+    QP's qdd.
+
+    Args:
+        state: current SRB state.
+        ref_position_m: (3,) reference COM position, world frame, m.
+        ref_rotation: (3, 3) reference SRB orientation (body to world).
+        target_velocity: (6,) target (linear m/s, angular rad/s), world frame: the
+            reference velocity plus the policy's offsets.
+        kp: stiffness (1/s^2).
+        kd: damping (1/s).
+        limit: per-component clamp (m/s^2 and rad/s^2).
+
+    Returns:
+        (6,) desired (dv/dt, dw/dt), world frame.
+    """
+    out = np.empty(6)
+    out[:3] = kp * (np.asarray(ref_position_m) - state.position_m)
+    out[3:] = kp * so3_log_one(ref_rotation @ state.rotation.T)
+    out[:3] += kd * (target_velocity[:3] - state.linear_velocity_mps)
+    out[3:] += kd * (target_velocity[3:] - state.angular_velocity_radps)
+    np.clip(out, -limit, limit, out=out)
+    return out
+
+
+@dataclass(frozen=True)
+class SimStepResult:
+    """What one simulation step produced (the env copies the scalars into ``info``).
+
+    Attributes:
+        forces_n: (N, 3) contact force per point, world frame, N.
+        acceleration: (6,) qdd applied over the step (world frame, m/s^2 and rad/s^2);
+            the push is included, so this is the full Newton-Euler acceleration.
+        outcome: how the QP's forces were obtained.
+        status: OSQP status string (or the outcome name when OSQP was not used).
+        iterations: OSQP iterations.
+    """
+
+    forces_n: np.ndarray
+    acceleration: np.ndarray
+    outcome: QpOutcome
+    status: str
+    iterations: int
+
+    @property
+    def fallback(self) -> bool:
+        """True when the contact forces are a fallback, not the QP's optimum."""
+        return self.outcome in (QpOutcome.PROJECTED, QpOutcome.BALLISTIC)
+
+
+class SrbSimulator:
+    """Owns the SRB state and its contact QP; ``step`` advances both by one QP step.
+
+    Args:
+        params: inertial parameters of the SRB.
+        state: initial state (copied).
+        qp_settings: contact QP settings (friction, weights, solver).
+    """
+
+    def __init__(
+        self,
+        params: RigidBodyParams,
+        state: RigidBodyState,
+        qp_settings: ContactQpSettings | None = None,
+    ):
+        self.params = params
+        self.state = state.copy()
+        self.qp = ContactQp(params, qp_settings)
+        self._wrench = np.zeros(6)
+
+    def reset(self, state: RigidBodyState) -> None:
+        """Replace the state (copied); the QP's next solve starts cold."""
+        self.state = state.copy()
+        self.qp.reset()
+
+    def step(
+        self,
+        qdd_des: np.ndarray,
+        points_m: np.ndarray,
+        active: np.ndarray,
+        normals: np.ndarray,
+        dt_s: float,
+        push_force_n: np.ndarray | None = None,
+        push_point_m: np.ndarray | None = None,
+    ) -> SimStepResult:
+        """Solve the contact QP and integrate one step of ``dt_s`` seconds.
+
+        Args:
+            qdd_des: (6,) desired acceleration, world frame (see desired_acceleration).
+            points_m: (N, 3) contact point positions, world frame, m.
+            active: (N,) bool, True for stance points.
+            normals: (N, 3) terrain unit normals at the points.
+            dt_s: step length (s), > 0 (DESIGN: 1/120).
+            push_force_n: (3,) external force (N), world frame, or None.
+            push_point_m: (3,) its point of application, world frame (m); None means the
+                COM (no torque).
+
+        Returns:
+            The step's contact forces, acceleration and QP report.
+        """
+        if not dt_s > 0:
+            raise ValueError(f"dt_s must be > 0, got {dt_s}")
+        state = self.state
+        wrench = None
+        if push_force_n is not None:
+            wrench = self._wrench
+            wrench[:3] = push_force_n
+            wrench[3:] = (
+                0.0
+                if push_point_m is None
+                else cross_one(np.asarray(push_point_m) - state.position_m, wrench[:3])
+            )
+        sol: ContactSolution = self.qp.solve(state, qdd_des, points_m, active, normals, wrench)
+        # The wrench held over the step: the contacts' plus the push (gravity is added
+        # by integrate), so the step's momentum change is exactly its impulse.
+        total = sol.contact_wrench if wrench is None else sol.contact_wrench + wrench
+        integrate(self.params, state, total, dt_s)
+        return SimStepResult(
+            sol.forces_n, sol.acceleration, sol.outcome, sol.status, sol.iterations
+        )

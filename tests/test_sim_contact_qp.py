@@ -1,0 +1,211 @@
+"""Contact QP: static balance, friction cones, slopes, fallbacks, reference optimum."""
+
+import numpy as np
+import pytest
+import scipy.optimize
+
+from srb_env.sim.contact_qp import (
+    ContactQp,
+    ContactQpSettings,
+    QpOutcome,
+    contact_wrench_map,
+    friction_pyramid,
+)
+from srb_env.sim.rigid_body import RigidBodyParams, RigidBodyState, bias_wrench, mass_matrix
+from srb_env.sim.terrain import SlopeTerrain
+from srb_env.spatial import so3_exp
+
+G = 9.80665
+BODY = RigidBodyParams(45.0, np.diag([3.1, 2.6, 0.7]))
+FEET = np.array([[0.12, 0.1, 0.0], [-0.12, 0.1, 0.0], [0.12, -0.1, 0.0], [-0.12, -0.1, 0.0]])
+UP = np.tile([0.0, 0.0, 1.0], (4, 1))
+ALL = np.ones(4, dtype=bool)
+
+
+def _standing(height=0.9):
+    return RigidBodyState(position_m=np.array([0.0, 0.0, height]))
+
+
+def _cone_slack(forces, normals, mu):
+    """mu f_n - |f_t| per point (>= 0 inside the cone) and f_n."""
+    f_n = np.sum(forces * normals, axis=1)
+    f_t = np.linalg.norm(forces - f_n[:, None] * normals, axis=1)
+    return mu * f_n - f_t, f_n
+
+
+def test_double_stance_at_rest_carries_the_weight_inside_the_cones():
+    qp = ContactQp(BODY)
+    sol = qp.solve(_standing(), np.zeros(6), FEET, ALL, UP)
+    assert sol.outcome is QpOutcome.SOLVED and not sol.fallback
+    total = sol.forces_n.sum(0)
+    assert total[2] == pytest.approx(BODY.mass_kg * G, rel=0.01)
+    assert np.abs(total[:2]).max() < 0.01 * BODY.mass_kg * G
+    slack, f_n = _cone_slack(sol.forces_n, UP, 1.0)
+    assert np.all(slack >= -1e-9) and np.all(f_n >= -1e-9)
+    np.testing.assert_allclose(sol.acceleration, 0.0, atol=0.05)
+    # The reported wrench is consistent with the reported acceleration: M qdd + b = G lambda.
+    state = _standing()
+    np.testing.assert_allclose(
+        mass_matrix(BODY, state.rotation) @ sol.acceleration + bias_wrench(BODY, state),
+        sol.contact_wrench,
+        atol=1e-9,
+    )
+
+
+def test_pyramid_edges_lie_on_the_cone_about_any_normal():
+    rng = np.random.default_rng(3)
+    normals = rng.normal(size=(50, 3))
+    normals[:, 2] = np.abs(normals[:, 2]) + 0.2
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    for mu in (0.5, 1.0):
+        edges = friction_pyramid(normals, mu)
+        np.testing.assert_allclose(np.linalg.norm(edges, axis=2), 1.0, atol=1e-12)
+        cos = np.einsum("nkj,nj->nk", edges, normals)
+        np.testing.assert_allclose(cos, 1.0 / np.sqrt(1.0 + mu * mu), atol=1e-12)
+
+
+# The inscribed pyramid holds a tangential load of mu / (|cos a| + |sin a|) times the
+# normal one at angle a to its edges: 0.8 / 1.37 = 0.59 > tan 25 deg here.
+@pytest.mark.parametrize(("angle_deg", "mu"), [(20.0, 1.0), (25.0, 0.8)])
+def test_standing_on_a_slope_keeps_forces_in_the_slope_normal_cones(angle_deg, mu):
+    slope = SlopeTerrain(angle_deg=angle_deg, uphill_yaw_deg=30.0)
+    feet = FEET.copy()
+    feet[:, 2] = slope.height_m(feet[:, :2])
+    normals = slope.normal(feet[:, :2])
+    qp = ContactQp(BODY, ContactQpSettings(friction_mu=mu))
+    sol = qp.solve(_standing(1.0), np.zeros(6), feet, ALL, normals)
+    assert sol.outcome is QpOutcome.SOLVED
+    slack, f_n = _cone_slack(sol.forces_n, normals, mu)
+    assert np.all(slack >= -1e-9) and np.all(f_n > 0)
+    # tan(angle) < mu: friction holds the body still, so the forces carry its weight.
+    np.testing.assert_allclose(
+        sol.forces_n.sum(0), [0.0, 0.0, BODY.mass_kg * G], atol=0.01 * BODY.mass_kg * G
+    )
+
+
+def test_too_steep_for_friction_the_body_slides_and_forces_stay_in_the_cone():
+    slope = SlopeTerrain(angle_deg=50.0)  # tan 50 deg = 1.19 > mu = 0.5
+    feet = FEET.copy()
+    feet[:, 2] = slope.height_m(feet[:, :2])
+    normals = slope.normal(feet[:, :2])
+    qp = ContactQp(BODY, ContactQpSettings(friction_mu=0.5))
+    sol = qp.solve(_standing(1.0), np.zeros(6), feet, ALL, normals)
+    slack, _ = _cone_slack(sol.forces_n, normals, 0.5)
+    assert np.all(slack >= -1e-9)
+    # The weight cannot be carried: the body accelerates, with a downhill (-x) component.
+    assert np.linalg.norm(sol.acceleration[:3]) > 1.0 and sol.acceleration[0] < 0
+
+
+def test_inactive_points_carry_no_force_and_the_active_set_can_change():
+    qp = ContactQp(BODY)
+    state = _standing()
+    # Each diagonal pair (left toe + right heel, ...) has the COM above its support line,
+    # so the weight can be carried with zero acceleration.
+    diagonal = np.array([True, False, False, True])
+    for mask in (ALL, diagonal, ALL, ~diagonal, ALL):
+        sol = qp.solve(state, np.zeros(6), FEET, mask, UP)
+        assert sol.outcome is QpOutcome.SOLVED
+        np.testing.assert_array_equal(sol.forces_n[~mask], 0.0)
+        assert sol.forces_n.sum(0)[2] == pytest.approx(BODY.mass_kg * G, rel=0.01)
+    # One foot alone, with the COM beside it, cannot stay at rest: the QP returns the
+    # closest achievable acceleration (a fall towards the unsupported side, +y -> -y).
+    one_foot = np.array([True, True, False, False])
+    sol = qp.solve(state, np.zeros(6), FEET, one_foot, UP)
+    assert sol.outcome is QpOutcome.SOLVED and np.abs(sol.acceleration).max() > 0.1
+
+
+def test_solution_matches_a_high_accuracy_bounded_least_squares_reference():
+    rng = np.random.default_rng(7)
+    qp = ContactQp(BODY)
+    s = ContactQpSettings()
+    for _ in range(20):
+        state = RigidBodyState(
+            position_m=np.array([0.0, 0.0, 0.9]) + 0.1 * rng.normal(size=3),
+            rotation=so3_exp(0.3 * rng.normal(size=3)),
+            linear_velocity_mps=rng.normal(size=3),
+            angular_velocity_radps=rng.normal(size=3),
+        )
+        qdd_des = rng.normal(size=6) * [3, 3, 3, 10, 10, 10]
+        sol = qp.solve(state, qdd_des, FEET, ALL, UP)
+        # Same problem in the original variables, solved by scipy's BVLS to 1e-12.
+        minv = np.linalg.inv(mass_matrix(BODY, state.rotation))
+        a = minv @ contact_wrench_map(state.position_m, FEET, friction_pyramid(UP, 1.0))
+        c = minv @ -bias_wrench(BODY, state)
+        ratio = np.sqrt(s.weight_lambda / s.weight_acc)
+        ref = scipy.optimize.lsq_linear(
+            np.vstack([a, ratio * np.eye(16)]),
+            np.concatenate([qdd_des - c, np.zeros(16)]),
+            bounds=(0.0, np.inf),
+            method="bvls",
+            tol=1e-12,
+        )
+        assert sol.outcome is QpOutcome.SOLVED
+        # The physically relevant output, the total wrench and hence the acceleration,
+        # is pinned down; single point forces may differ along the null space of G,
+        # where only the 1e-8-relative lambda regulariser decides.
+        ref_wrench = np.linalg.inv(minv) @ (a @ ref.x)
+        np.testing.assert_allclose(sol.contact_wrench, ref_wrench, atol=0.01 * BODY.mass_kg * G)
+        # eps 1e-5 in the scaled problem: ~1% of these (large, random) accelerations.
+        np.testing.assert_allclose(sol.acceleration, a @ ref.x + c, atol=0.1)
+
+
+def test_no_active_contact_is_ballistic_without_calling_the_solver():
+    sol = ContactQp(BODY).solve(_standing(), np.ones(6), FEET, np.zeros(4, bool), UP)
+    assert sol.outcome is QpOutcome.NO_CONTACT and sol.iterations == 0 and not sol.fallback
+    np.testing.assert_array_equal(sol.forces_n, 0.0)
+    np.testing.assert_allclose(sol.acceleration, [0, 0, -G, 0, 0, 0])
+
+
+# At 1e306 numpy warns of the overflow that triggers the fallback; that is expected.
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
+@pytest.mark.parametrize("scale", [1e6, 1e200, 1e306])
+def test_huge_desired_acceleration_never_yields_nan(scale):
+    qp = ContactQp(BODY)
+    sol = qp.solve(_standing(), scale * np.array([1.0, -1.0, 1.0, 1.0, 1.0, -1.0]), FEET, ALL, UP)
+    assert np.isfinite(sol.forces_n).all() and np.isfinite(sol.acceleration).all()
+    slack, _ = _cone_slack(sol.forces_n, UP, 1.0)
+    assert np.all(slack >= -1e-6 * max(1.0, np.abs(sol.forces_n).max()))
+    if scale > 1e300:  # the QP data overflow: the reported zero-force fallback
+        assert sol.outcome is QpOutcome.BALLISTIC and sol.fallback
+        np.testing.assert_array_equal(sol.forces_n, 0.0)
+    # The solver recovers on the next ordinary step.
+    after = qp.solve(_standing(), np.zeros(6), FEET, ALL, UP)
+    assert after.outcome is QpOutcome.SOLVED
+    assert after.forces_n.sum(0)[2] == pytest.approx(BODY.mass_kg * G, rel=0.01)
+
+
+def test_iteration_cap_gives_the_projected_fallback_inside_the_cones():
+    qp = ContactQp(BODY, ContactQpSettings(max_iter=1, check_termination=1))
+    sol = qp.solve(_standing(), np.array([5.0, 0, 30.0, 0, 20.0, 0]), FEET, ALL, UP)
+    assert sol.outcome is QpOutcome.PROJECTED and sol.fallback
+    assert np.isfinite(sol.forces_n).all()
+    slack, f_n = _cone_slack(sol.forces_n, UP, 1.0)
+    assert np.all(slack >= -1e-9) and np.all(f_n >= 0)
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
+def test_non_finite_or_misshapen_inputs_raise_naming_them():
+    qp = ContactQp(BODY)
+    bad = FEET.copy()
+    bad[2, 1] = np.nan
+    with pytest.raises(ValueError, match="points_m"):
+        qp.solve(_standing(), np.zeros(6), bad, ALL, UP)
+    with pytest.raises(ValueError, match="qdd_des"):
+        qp.solve(_standing(), np.full(6, np.inf), FEET, ALL, UP)
+    with pytest.raises(ValueError, match="shapes"):
+        qp.solve(_standing(), np.zeros(5), FEET, ALL, UP)
+    with pytest.raises(ValueError, match="friction_mu"):
+        ContactQpSettings(friction_mu=0.0)
+
+
+def test_repeated_runs_are_bit_identical():
+    def run():
+        qp, rng, out = ContactQp(BODY), np.random.default_rng(0), []
+        for k in range(50):
+            mask = ALL if k % 10 < 7 else np.array([True, True, False, False])
+            sol = qp.solve(_standing(), rng.normal(size=6), FEET, mask, UP)
+            out.append(np.concatenate([sol.forces_n.ravel(), sol.acceleration, [sol.iterations]]))
+        return np.array(out)
+
+    np.testing.assert_array_equal(run(), run())
