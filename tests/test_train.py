@@ -1,0 +1,104 @@
+"""``srb-train``: a short run end to end, resume after kill -9, config and flag errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from stable_baselines3 import PPO
+
+from trainers.checkpoints import latest_checkpoint
+from trainers.config import ConfigError, TrainConfig, load_config_file
+from trainers.train import main
+
+#: A fast continuous-control env for exercising the trainer's plumbing.
+ENV = "Pendulum-v1"
+SHORT = ["--env", ENV, "--n-envs", "1", "--samples-per-update", "512", "--batch-size", "128"]
+
+
+def _trained_steps(run_dir) -> int:
+    return PPO.load(run_dir / "model.zip", device="cpu").num_timesteps
+
+
+def test_short_run_writes_a_loadable_model_and_its_config(tmp_path):
+    out = tmp_path / "run"
+    assert (
+        main([*SHORT, "--total-steps", "1024", "--checkpoint-every", "512", "--out", str(out)]) == 0
+    )
+    assert _trained_steps(out) == 1024
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["env_id"] == ENV and saved["ppo"]["samples_per_update"] == 512
+    assert saved["ppo"]["gamma"] == 0.995  # the supplement's default
+    assert (out / "vecnormalize.pkl").is_file() and any((out / "tb").iterdir())
+    assert latest_checkpoint(out).steps == 1024
+
+
+def test_resume_continues_the_step_count(tmp_path):
+    out = tmp_path / "run"
+    main([*SHORT, "--total-steps", "512", "--out", str(out)])
+    assert main(["--out", str(out), "--resume", "--total-steps", "1536"]) == 0
+    assert _trained_steps(out) == 1536
+    assert json.loads((out / "config.json").read_text())["total_steps"] == 1536
+
+
+def test_resume_after_kill_9(tmp_path):
+    out = tmp_path / "run"
+    cmd = [
+        sys.executable,
+        "-m",
+        "trainers.train",
+        *SHORT,
+        "--total-steps",
+        "1000000",
+        "--checkpoint-every",
+        "512",
+        "--out",
+        str(out),
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    try:
+        while (ckpt := latest_checkpoint(out)) is None or ckpt.steps < 1024:
+            assert time.monotonic() < deadline, "no checkpoint within 120 s"
+            assert proc.poll() is None, "training exited early"
+            time.sleep(0.2)
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    killed_at = latest_checkpoint(out).steps
+    assert main(["--out", str(out), "--resume", "--total-steps", str(killed_at + 512)]) == 0
+    assert _trained_steps(out) == killed_at + 512
+
+
+def test_refuses_to_overwrite_or_resume_nothing(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main([*SHORT, "--out", str(out), "--resume"]) == 2
+    assert "no checkpoint to resume from" in capsys.readouterr().err
+    main([*SHORT, "--total-steps", "512", "--out", str(out)])
+    assert main([*SHORT, "--total-steps", "512", "--out", str(out)]) == 2
+    assert "holds a run already" in capsys.readouterr().err
+
+
+def test_bad_values_and_files_are_named(tmp_path, capsys):
+    assert main([*SHORT, "--gamma", "1.5", "--out", str(tmp_path / "a")]) == 2
+    assert "ppo.gamma = 1.5" in capsys.readouterr().err
+    assert main(["--env", "NoSuchEnv-v0", "--out", str(tmp_path / "b")]) == 2
+    assert "NoSuchEnv-v0" in capsys.readouterr().err
+    assert main(["--config", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "c")]) == 2
+    assert "missing.toml: config file not found" in capsys.readouterr().err
+    with pytest.raises(ConfigError, match="must be a multiple of n_envs = 3"):
+        TrainConfig(n_envs=3)
+
+
+def test_config_file_with_unknown_key_is_rejected(tmp_path):
+    path = tmp_path / "run.toml"
+    path.write_text('env_id = "Pendulum-v1"\nn_envs = 1\n[ppo]\ngama = 0.9\n')
+    with pytest.raises(ConfigError, match=r"run.toml: unknown key\(s\) \['ppo.gama'\]"):
+        load_config_file(path)
+    path.write_text('env_id = "Pendulum-v1"\nn_envs = 1\n[ppo]\ngamma = 0.9\n')
+    assert load_config_file(path).ppo.gamma == 0.9

@@ -1,0 +1,155 @@
+"""Training configuration: defaults from the supplement, overridable by a TOML file and flags.
+
+Supplement section 5: separate policy and value MLPs of two 64-unit tanh layers, an
+update every m = 1024 samples, minibatches of n = 256, gamma = 0.995. The authors'
+released code adds lambda = 0.95, clip 0.2, learning rate 1e-4, entropy 0.01 and
+running mean/std observation normalisation (DESIGN.md).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """A configuration value or file that cannot be used; the message names it."""
+
+
+@dataclass(frozen=True)
+class PpoConfig:
+    """PPO hyperparameters (Stable-Baselines3 names where they exist).
+
+    Attributes:
+        samples_per_update: samples collected per update over all envs (supplement m).
+        batch_size: minibatch size (supplement n).
+        n_epochs: passes over each batch.
+        gamma: discount factor.
+        gae_lambda: GAE lambda.
+        clip_range: PPO ratio clip.
+        learning_rate: Adam step size.
+        ent_coef: entropy bonus.
+        vf_coef: value loss weight.
+        max_grad_norm: gradient clip.
+        hidden_units: units per hidden layer, policy and value alike.
+        hidden_layers: hidden layers per network.
+        log_std_init: initial log standard deviation of the Gaussian policy.
+    """
+
+    samples_per_update: int = 1024
+    batch_size: int = 256
+    n_epochs: int = 10
+    gamma: float = 0.995
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    learning_rate: float = 1e-4
+    ent_coef: float = 0.01
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    hidden_units: int = 64
+    hidden_layers: int = 2
+    log_std_init: float = 0.0
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run.
+
+    Attributes:
+        env_id: registered Gymnasium id.
+        env_kwargs: keywords for ``gym.make``.
+        n_envs: parallel environments (one process each when > 1).
+        seed: seeds the policy, the envs (seed + i) and torch.
+        total_steps: samples to train for, over all envs.
+        checkpoint_every: samples between checkpoints.
+        normalize_obs: running mean/std observation normalisation, saved with the model.
+        ppo: PPO hyperparameters.
+    """
+
+    env_id: str = "SRBTrack-Walk-v0"
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    n_envs: int = 2
+    seed: int = 0
+    total_steps: int = 3_000_000
+    checkpoint_every: int = 100_000
+    normalize_obs: bool = True
+    ppo: PpoConfig = field(default_factory=PpoConfig)
+
+    def __post_init__(self) -> None:
+        positive = {
+            "n_envs": self.n_envs,
+            "total_steps": self.total_steps,
+            "checkpoint_every": self.checkpoint_every,
+            "ppo.samples_per_update": self.ppo.samples_per_update,
+            "ppo.batch_size": self.ppo.batch_size,
+            "ppo.n_epochs": self.ppo.n_epochs,
+            "ppo.learning_rate": self.ppo.learning_rate,
+            "ppo.hidden_units": self.ppo.hidden_units,
+            "ppo.hidden_layers": self.ppo.hidden_layers,
+        }
+        for name, value in positive.items():
+            if not value > 0:
+                raise ConfigError(f"{name} = {value} must be > 0")
+        for name in ("gamma", "gae_lambda"):
+            value = getattr(self.ppo, name)
+            if not 0 < value <= 1:
+                raise ConfigError(f"ppo.{name} = {value} must be in (0, 1]")
+        if self.ppo.samples_per_update % self.n_envs:
+            raise ConfigError(
+                f"ppo.samples_per_update = {self.ppo.samples_per_update} must be a multiple "
+                f"of n_envs = {self.n_envs}"
+            )
+        if self.ppo.samples_per_update % self.ppo.batch_size:
+            raise ConfigError(
+                f"ppo.samples_per_update = {self.ppo.samples_per_update} must be a multiple "
+                f"of ppo.batch_size = {self.ppo.batch_size}"
+            )
+
+    @property
+    def n_steps_per_env(self) -> int:
+        """Rollout length per env between updates."""
+        return self.ppo.samples_per_update // self.n_envs
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def replace(self, **changes: Any) -> TrainConfig:
+        """A copy with top-level fields and ``ppo.<name>`` keys changed."""
+        ppo_changes = {k.split(".", 1)[1]: v for k, v in changes.items() if k.startswith("ppo.")}
+        top = {k: v for k, v in changes.items() if not k.startswith("ppo.")}
+        return dataclasses.replace(self, **top, ppo=dataclasses.replace(self.ppo, **ppo_changes))
+
+
+def config_from_dict(data: dict[str, Any], source: str) -> TrainConfig:
+    """Build a config from a nested dict (a TOML or JSON document), naming unknown keys."""
+    data = dict(data)
+    ppo = data.pop("ppo", {})
+    known = {f.name for f in dataclasses.fields(TrainConfig)} - {"ppo"}
+    known_ppo = {f.name for f in dataclasses.fields(PpoConfig)}
+    unknown = [k for k in data if k not in known] + [f"ppo.{k}" for k in ppo if k not in known_ppo]
+    if unknown:
+        raise ConfigError(
+            f"{source}: unknown key(s) {unknown}; valid: {sorted(known)} and "
+            f"ppo.{{{', '.join(sorted(known_ppo))}}}"
+        )
+    try:
+        return TrainConfig(**data, ppo=PpoConfig(**ppo))
+    except TypeError as err:
+        raise ConfigError(f"{source}: {err}") from err
+
+
+def load_config_file(path: str | Path) -> TrainConfig:
+    """Read a ``.toml`` or ``.json`` training config."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: config file not found")
+    text = path.read_text()
+    try:
+        data = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as err:
+        raise ConfigError(f"{path}: cannot parse ({err})") from err
+    return config_from_dict(data, str(path))

@@ -1,0 +1,157 @@
+"""``srb-train``: PPO (Stable-Baselines3) on an SRBTrack environment, resumable.
+
+Examples::
+
+    srb-train --env SRBTrack-Walk-v0 --total-steps 3e6 --out runs/walk
+    srb-train --config configs/walk.toml --out runs/walk
+    srb-train --out runs/walk --resume          # after a crash or kill -9
+
+The run directory layout is described in ``trainers.checkpoints``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+
+from srb_env.atomic import atomic_path
+from trainers.callbacks import PeriodicCheckpoint, ProgressBar
+from trainers.checkpoints import latest_checkpoint, save_checkpoint, save_model
+from trainers.config import ConfigError, PpoConfig, TrainConfig, config_from_dict, load_config_file
+from trainers.envs import make_training_env
+
+
+def _new_model(config: TrainConfig, env: VecEnv, run_dir: Path) -> PPO:
+    ppo = config.ppo
+    layers = [ppo.hidden_units] * ppo.hidden_layers
+    return PPO(
+        "MlpPolicy",
+        env,
+        n_steps=config.n_steps_per_env,
+        batch_size=ppo.batch_size,
+        n_epochs=ppo.n_epochs,
+        gamma=ppo.gamma,
+        gae_lambda=ppo.gae_lambda,
+        clip_range=ppo.clip_range,
+        learning_rate=ppo.learning_rate,
+        ent_coef=ppo.ent_coef,
+        vf_coef=ppo.vf_coef,
+        max_grad_norm=ppo.max_grad_norm,
+        policy_kwargs={
+            "net_arch": {"pi": layers, "vf": layers},
+            "activation_fn": torch.nn.Tanh,
+            "log_std_init": ppo.log_std_init,
+        },
+        tensorboard_log=str(run_dir / "tb"),
+        seed=config.seed,
+        device="cpu",
+        verbose=0,
+    )
+
+
+def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> Path:
+    """Train (or resume) a run in ``run_dir``; returns the final model's path.
+
+    Raises:
+        ConfigError: starting a new run in a directory that holds one, or resuming a run
+            that has no checkpoint.
+    """
+    checkpoint = latest_checkpoint(run_dir)
+    if resume and checkpoint is None:
+        raise ConfigError(f"{run_dir}: no checkpoint to resume from")
+    if not resume and (checkpoint is not None or (run_dir / "model.zip").exists()):
+        raise ConfigError(f"{run_dir}: holds a run already; pass --resume or choose another --out")
+    with atomic_path(run_dir / "config.json") as tmp:
+        tmp.write_text(json.dumps(config.to_dict(), indent=2))
+
+    torch.set_num_threads(1)  # 2 x 64 MLPs: one thread is fastest, and the envs need the cores
+    env = make_training_env(config.env_id, config.env_kwargs, config.n_envs, config.seed)
+    if checkpoint is not None:
+        if checkpoint.vecnormalize_path is not None:
+            env = VecNormalize.load(str(checkpoint.vecnormalize_path), env)
+        model = PPO.load(checkpoint.model_path, env=env, device="cpu")
+        model.tensorboard_log = str(run_dir / "tb")
+    else:
+        if config.normalize_obs:
+            env = VecNormalize(env, norm_obs=True, norm_reward=False, gamma=config.ppo.gamma)
+        model = _new_model(config, env, run_dir)
+    try:
+        remaining = config.total_steps - model.num_timesteps
+        if remaining > 0:
+            model.learn(
+                remaining,
+                callback=[
+                    ProgressBar(config.total_steps),
+                    PeriodicCheckpoint(run_dir, config.checkpoint_every),
+                ],
+                reset_num_timesteps=False,
+                tb_log_name="ppo",
+            )
+        save_checkpoint(run_dir, model, env)
+        save_model(model, env, run_dir / "model.zip", run_dir / "vecnormalize.pkl")
+    finally:
+        env.close()
+    return run_dir / "model.zip"
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="srb-train", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--config", type=Path, help="TOML or JSON file of TrainConfig fields")
+    parser.add_argument("--out", type=Path, required=True, help="run directory")
+    parser.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    parser.add_argument("--env", dest="env_id", help="Gymnasium id (default SRBTrack-Walk-v0)")
+    parser.add_argument(
+        "--env-kwargs", type=json.loads, help='JSON object, e.g. \'{"terrain": "flat"}\''
+    )
+    for name in ("n_envs", "seed", "total_steps", "checkpoint_every"):
+        parser.add_argument(_flag(name), dest=name, type=lambda s: int(float(s)))
+    for f in dataclasses.fields(PpoConfig):
+        kind = type(f.default)
+        parser.add_argument(
+            _flag(f.name),
+            dest=f"ppo.{f.name}",
+            type=kind,
+            help=f"PPO {f.name} (default {f.default})",
+        )
+    return parser
+
+
+def config_from_args(args: argparse.Namespace) -> TrainConfig:
+    """The config file (or a resumed run's saved config, or the defaults) plus flags."""
+    saved = args.out / "config.json"
+    if args.config is not None:
+        config = load_config_file(args.config)
+    elif args.resume and saved.is_file():
+        config = config_from_dict(json.loads(saved.read_text()), str(saved))
+    else:
+        config = TrainConfig()
+    skip = {"config", "out", "resume"}
+    changes = {k: v for k, v in vars(args).items() if k not in skip and v is not None}
+    return config.replace(**changes) if changes else config
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        config = config_from_args(args)
+        path = train(config, args.out, resume=args.resume)
+    except (ConfigError, FileNotFoundError) as err:
+        print(f"srb-train: {err}", file=sys.stderr)
+        return 2
+    print(f"model: {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
