@@ -1,0 +1,9 @@
+"""srb_env: single-rigid-body tracking of reference motions (Kwon et al., SIGGRAPH Asia 2023).
+
+Importing the package registers the Gymnasium ids ``SRBTrack-Walk-v0``,
+``SRBTrack-Run-v0``, ``SRBTrack-Jump-v0`` and ``SRBTrack-v0`` (see :mod:`srb_env.envs`).
+"""
+
+from srb_env.envs.registration import register_envs
+
+register_envs()

@@ -1,0 +1,354 @@
+"""``SRBTrackEnv``: a single rigid body tracking a reference motion (Kwon et al. 2023).
+
+The env holds the state (SRB, feet, reference time) and reads like the task; the maths
+lives in :mod:`srb_env.task` (phase, feet, action, observation, reward, termination) and
+:mod:`srb_env.sim` (PD law, contact QP, integrator). See docs/environment.md.
+
+One policy step (``sim_hz / policy_hz`` simulation steps, 2 by default):
+
+1. the action is validated, clipped and scaled (:func:`srb_env.task.action.scale_action`);
+2. the phase rate is set once for the step (eq. 5 and the contact-timing rule);
+3. every simulation step: the reference is sampled at the reference time tau; its contact
+   schedule sets each foot's stance; swing feet filter towards their landing targets
+   (eq. 1-4); the stance feet's toe/heel points on the terrain go to the contact QP with
+   the PD acceleration towards the reference (target velocity = reference velocity plus
+   the action's offsets); the body is integrated; tau advances by ``rate * dt``;
+4. observation, reward and termination are computed at the new state.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from srb_env.motion import load_motion
+from srb_env.reference import ReferenceSample, load_reference, sample_reference
+from srb_env.sim.contact_qp import ContactQpSettings
+from srb_env.sim.lqr_filter import DEFAULT_ALPHA
+from srb_env.sim.rigid_body import STANDARD_GRAVITY, RigidBodyParams, RigidBodyState
+from srb_env.sim.srb_sim import DEFAULT_KD, DEFAULT_KP, SrbSimulator, desired_acceleration
+from srb_env.sim.terrain import Terrain, make_terrain
+from srb_env.spatial import yaw_matrix
+from srb_env.task.action import ACTION_DIM, scale_action
+from srb_env.task.feet import (
+    FootState,
+    contact_points,
+    foot_offset_vector,
+    foot_points_xy,
+    landing_targets,
+    landing_yaws,
+)
+from srb_env.task.observation import OBS_DIM, heading_of, observation
+from srb_env.task.phase import (
+    PhaseParams,
+    contact_timing_scale,
+    mean_speed_mps,
+    next_touchdown_s,
+    stride_scale,
+    touchdown_times_s,
+)
+from srb_env.task.reward import RewardWeights, tracking_reward
+from srb_env.task.termination import termination_reason
+
+#: Supplement: "episodes were set to terminate when they exceeded 3 seconds".
+DEFAULT_EPISODE_S = 3.0
+
+
+def _terrain_from(terrain: str | dict[str, Any]) -> Terrain:
+    """A terrain from a kind name or a ``{"kind": ..., **params}`` dict (``Terrain.config()``)."""
+    if isinstance(terrain, str):
+        return make_terrain(terrain)
+    if isinstance(terrain, dict):
+        params = dict(terrain)
+        if "kind" not in params:
+            raise ValueError(f"terrain dict needs a 'kind' entry, got keys {sorted(params)}")
+        return make_terrain(params.pop("kind"), **params)
+    raise TypeError(
+        f"terrain must be a kind name or a dict with 'kind', got {type(terrain).__name__}"
+    )
+
+
+class SRBTrackEnv(gym.Env):
+    """Gymnasium env: PPO-style tracking of a reference SRB motion.
+
+    Args:
+        motion: DeepMimic clip name ("walk", "run", "jump", ...) or a motion file
+            (DeepMimic ``.txt``/``.json`` or ``.bvh``).
+        terrain: terrain kind ("flat", "heightfield", "slope", "stairs") or a dict
+            ``{"kind": ..., **params}`` as ``Terrain.config()`` returns.
+        friction_mu: friction coefficient of the contact pyramids, > 0.
+        gravity_mps2: magnitude of gravity along -z (m/s^2), >= 0.
+        policy_hz: policy (env step) rate (Hz), > 0.
+        sim_hz: QP simulation rate (Hz), an integer multiple of ``policy_hz``.
+        kp: PD stiffness towards the reference pose (1/s^2).
+        kd: PD damping towards the target velocity (1/s).
+        episode_s: episode length (s); reaching it truncates the episode.
+        alpha: LQR filter strength of the swing feet (supplement: 8).
+        phase_params: phase adjustment parameters (eq. 5, contact timing).
+        reward_weights: reward term weights.
+        render_mode: only None for now.
+
+    Raises:
+        ValueError: a bad keyword; the message names it and lists the valid choices.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        motion: str | Path = "walk",
+        terrain: str | dict[str, Any] = "flat",
+        friction_mu: float = 1.0,
+        gravity_mps2: float = STANDARD_GRAVITY,
+        policy_hz: float = 60.0,
+        sim_hz: float = 120.0,
+        kp: float = DEFAULT_KP,
+        kd: float = DEFAULT_KD,
+        episode_s: float = DEFAULT_EPISODE_S,
+        alpha: float = DEFAULT_ALPHA,
+        phase_params: PhaseParams | None = None,
+        reward_weights: RewardWeights | None = None,
+        render_mode: str | None = None,
+    ):
+        if render_mode is not None:
+            raise ValueError(f"render_mode {render_mode!r} not supported; valid: [None]")
+        for name, value in (("policy_hz", policy_hz), ("sim_hz", sim_hz)):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be finite and > 0, got {value}")
+        substeps = sim_hz / policy_hz
+        if abs(substeps - round(substeps)) > 1e-9 or round(substeps) < 1:
+            raise ValueError(
+                f"sim_hz ({sim_hz}) must be an integer multiple of policy_hz ({policy_hz})"
+            )
+        for name, value in (("kp", kp), ("kd", kd)):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value}")
+        if not (math.isfinite(episode_s) and episode_s > 0):
+            raise ValueError(f"episode_s must be finite and > 0, got {episode_s}")
+
+        self.motion_name = str(motion)
+        self.ref = load_reference(load_motion(motion))
+        self.terrain = _terrain_from(terrain)
+        self.friction_mu = float(friction_mu)
+        self.policy_hz = float(policy_hz)
+        self.sim_hz = float(sim_hz)
+        self.substeps = round(substeps)
+        self.dt_sim_s = 1.0 / self.sim_hz
+        self.kp, self.kd = float(kp), float(kd)
+        self.episode_steps = max(1, round(episode_s * self.policy_hz))
+        self.phase_params = phase_params or PhaseParams()
+        self.reward_weights = reward_weights or RewardWeights()
+        self.render_mode = render_mode
+
+        inertia = self.ref.mean_inertia_body_kgm2
+        self.body = RigidBodyParams(self.ref.mass_kg, 0.5 * (inertia + inertia.T), gravity_mps2)
+        n_points = self.ref.contact_offsets_m.shape[0] * self.ref.contact_offsets_m.shape[1]
+        self.qp_settings = ContactQpSettings(friction_mu=self.friction_mu, max_contacts=n_points)
+        self.sim = SrbSimulator(self.body, RigidBodyState(), self.qp_settings)
+        self.feet = FootState(alpha)
+        self._touchdowns = touchdown_times_s(self.ref)
+        self._mean_speed = mean_speed_mps(self.ref)
+
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+
+        self._tau_s = 0.0
+        self._steps = 0
+        self._rate = 1.0
+        self._now: ReferenceSample | None = None
+
+    # ------------------------------------------------------------------ helpers
+
+    def _sample(self, tau_s: float) -> tuple[ReferenceSample, np.ndarray]:
+        """Reference at tau and each foot's next touch-down: rows [tau, td_left, td_right].
+
+        Returns the sample and the (F,) touch-down times (inf: none ahead).
+        """
+        period = self.ref.duration_s
+        td = np.array([next_touchdown_s(t, tau_s, period, self.ref.loop) for t in self._touchdowns])
+        times = np.concatenate([[tau_s], np.where(np.isfinite(td), td, tau_s)])
+        return sample_reference(self.ref, times), td
+
+    def _ground_m(self, xy: np.ndarray) -> np.ndarray:
+        return self.terrain.height_m(np.asarray(xy, dtype=float))
+
+    def _ref_com_on_terrain(self, sample: ReferenceSample) -> np.ndarray:
+        """Reference COM (3,) at row 0, lifted by the terrain height under it."""
+        pos = sample.com_pos_m[0].copy()
+        pos[2] += float(self._ground_m(pos[:2]))
+        return pos
+
+    def _phase_rate(self, sample: ReferenceSample, touchdowns: np.ndarray) -> float:
+        """dpsi/dt relative to the reference's for the coming policy step (section 2)."""
+        state = self.sim.state
+        speed_error = float(np.linalg.norm(state.linear_velocity_mps - sample.com_vel_mps[0]))
+        rate = stride_scale(speed_error, self._mean_speed, self.phase_params.beta)
+        window_end = self._tau_s + rate / self.policy_hz
+        swing = ~sample.contact[0]
+        height_error = (
+            state.position_m[2]
+            - float(self._ground_m(state.position_m[:2]))
+            - sample.com_pos_m[0, 2]
+        )
+        return rate * contact_timing_scale(
+            height_error,
+            touchdown_due=bool(np.any(touchdowns < window_end)),
+            awaiting_touchdown=bool(np.any(swing & np.isfinite(touchdowns))),
+            params=self.phase_params,
+        )
+
+    def _points(self) -> tuple[np.ndarray, np.ndarray]:
+        return contact_points(
+            self.feet.xy_m, self.feet.yaw_rad, self.ref.contact_offsets_m, self.terrain
+        )
+
+    def _observation(self, sample: ReferenceSample) -> np.ndarray:
+        obs = observation(
+            self.sim.state,
+            self.terrain,
+            self.feet.xy_m,
+            self.feet.vel_mps,
+            self.feet.yaw_rad,
+            float(sample.phase_rad[0]),
+            heading_of(sample.rot[0]),
+        )
+        if not np.all(np.isfinite(obs)):
+            raise FloatingPointError(
+                f"non-finite observation {obs} (SRB state {self.sim.state}); "
+                "the simulation diverged"
+            )
+        return obs
+
+    def _info(self, sample: ReferenceSample) -> dict[str, Any]:
+        return {
+            "phase_rad": float(sample.phase_rad[0]),
+            "reference_time_s": self._tau_s,
+            "phase_rate_scale": self._rate,
+            "reference_com_pos_m": self._ref_com_on_terrain(sample),
+            "foot_contact": self.feet.stance.copy(),
+        }
+
+    # ---------------------------------------------------------------- gym API
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start at a uniformly random phase on the reference state (seeded by ``seed``)."""
+        super().reset(seed=seed)
+        self._tau_s = float(self.np_random.uniform(0.0, self.ref.duration_s))
+        self._steps = 0
+        self._rate = 1.0
+        sample, _ = self._sample(self._tau_s)
+        # A new simulator rather than SrbSimulator.reset: OSQP keeps solver state (its
+        # adapted rho) across solves, and a reset with a seed must not depend on history.
+        self.sim = SrbSimulator(
+            self.body,
+            RigidBodyState(
+                self._ref_com_on_terrain(sample),
+                sample.rot[0],
+                sample.com_vel_mps[0],
+                sample.ang_vel_radps[0],
+            ),
+            self.qp_settings,
+        )
+        self.feet.reset(sample.foot_pos_m[0, :, :2], sample.foot_yaw_rad[0], sample.contact[0])
+        self._now = sample
+        return self._observation(sample), self._info(sample)
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Advance one policy step; see the module docstring.
+
+        Raises:
+            ValueError: NaN or infinite action entries (named), or a wrong shape.
+        """
+        if self._now is None:
+            raise RuntimeError("call reset() before step()")
+        act = scale_action(action)
+        sample, touchdowns = self._sample(self._tau_s)
+        self._rate = self._phase_rate(sample, touchdowns)
+        yaw_now = heading_of(self.sim.state.rotation)
+        to_world = yaw_matrix(yaw_now)
+        velocity_offset = np.concatenate(
+            [to_world @ act.linear_velocity_mps, to_world @ act.angular_velocity_radps]
+        )
+        n_points_per_foot = self.ref.contact_offsets_m.shape[1]
+        fallback = False
+        iterations = 0
+        for i in range(self.substeps):
+            if i > 0:
+                sample, touchdowns = self._sample(self._tau_s)
+            state = self.sim.state
+            yaw = heading_of(state.rotation)
+            ref_yaw = heading_of(sample.rot[0])
+            landing = np.arange(1, 3)
+            offsets = foot_offset_vector(
+                sample.com_pos_m[0], ref_yaw, sample.foot_pos_m[landing, [0, 1]]
+            )
+            stance = sample.contact[0]
+            self.feet.step(
+                stance,
+                landing_targets(state.position_m, yaw, act.landing_xy_m, offsets),
+                landing_yaws(yaw, ref_yaw, sample.foot_yaw_rad[landing, [0, 1]]),
+                self.dt_sim_s,
+            )
+            points, normals = self._points()
+            target_velocity = (
+                np.concatenate([sample.com_vel_mps[0], sample.ang_vel_radps[0]]) + velocity_offset
+            )
+            qdd_des = desired_acceleration(
+                state,
+                self._ref_com_on_terrain(sample),
+                sample.rot[0],
+                target_velocity,
+                self.kp,
+                self.kd,
+            )
+            result = self.sim.step(
+                qdd_des, points, np.repeat(stance, n_points_per_foot), normals, self.dt_sim_s
+            )
+            fallback |= result.fallback
+            iterations += result.iterations
+            self._tau_s += self._rate * self.dt_sim_s
+        self._steps += 1
+
+        sample, _ = self._sample(self._tau_s)
+        self._now = sample
+        obs = self._observation(sample)
+        state = self.sim.state
+        ref_com = self._ref_com_on_terrain(sample)
+        offsets = self.ref.contact_offsets_m
+        terms = tracking_reward(
+            state.position_m,
+            state.rotation,
+            state.linear_velocity_mps,
+            state.angular_velocity_radps,
+            foot_points_xy(self.feet.xy_m, self.feet.yaw_rad, offsets),
+            ref_com,
+            sample.rot[0],
+            sample.com_vel_mps[0],
+            sample.ang_vel_radps[0],
+            foot_points_xy(sample.foot_pos_m[0, :, :2], sample.foot_yaw_rad[0], offsets),
+            sample.contact[0],
+            self.reward_weights,
+        )
+        height = state.position_m[2] - float(self._ground_m(state.position_m[:2]))
+        reason = termination_reason(height, sample.com_pos_m[0, 2], state.rotation[2, 2])
+        terminated = reason is not None
+        truncated = not terminated and self._steps >= self.episode_steps
+        info = self._info(sample)
+        info.update(
+            contact_forces_n=result.forces_n.copy(),
+            contact_points_m=points,
+            contact_active=np.repeat(stance, n_points_per_foot),
+            qp_status=result.status,
+            qp_outcome=result.outcome.value,
+            qp_iterations=iterations,
+            qp_fallback=fallback,
+            reward_terms=terms.as_dict(),
+            termination_reason=reason,
+        )
+        return obs, terms.reward, terminated, truncated, info

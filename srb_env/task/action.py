@@ -1,0 +1,78 @@
+"""The policy's action: validation, clipping and scaling (DESIGN, "action").
+
+The action is a ``Box(-1, 1, (10,))`` vector; after clipping to [-1, 1] it is multiplied by
+``ACTION_SCALE = 0.2`` and read as, all in the simulated SRB's heading frame (x forward,
+y left, z up; rotation about world z by the SRB's heading):
+
+====== ================================================ ==========
+index  meaning                                          unit
+====== ================================================ ==========
+0, 1   left foot landing offset a_s (dx, dy), eq. 1     m
+2, 3   right foot landing offset a_s (dx, dy), eq. 1    m
+4-6    offset of the desired COM linear velocity        m/s
+7-9    offset of the desired SRB angular velocity       rad/s
+====== ================================================ ==========
+
+The authors squash with tanh before scaling; here the policy's Gaussian output is clipped
+(SB3 clips to the Box itself for PPO), which keeps zero action exactly the reference.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Size of the action vector.
+ACTION_DIM = 10
+#: DESIGN: "scaled by 0.2".
+ACTION_SCALE = 0.2
+#: Names of the action entries, in order.
+ACTION_NAMES = (
+    "left_landing_dx",
+    "left_landing_dy",
+    "right_landing_dx",
+    "right_landing_dy",
+    "linear_velocity_offset_x",
+    "linear_velocity_offset_y",
+    "linear_velocity_offset_z",
+    "angular_velocity_offset_x",
+    "angular_velocity_offset_y",
+    "angular_velocity_offset_z",
+)
+
+
+@dataclass(frozen=True)
+class ScaledAction:
+    """The action in physical units, heading frame.
+
+    Attributes:
+        landing_xy_m: (2, 2) per foot [left, right] landing offset (dx, dy), m.
+        linear_velocity_mps: (3,) desired COM velocity offset, m/s.
+        angular_velocity_radps: (3,) desired angular velocity offset, rad/s.
+    """
+
+    landing_xy_m: np.ndarray
+    linear_velocity_mps: np.ndarray
+    angular_velocity_radps: np.ndarray
+
+
+def scale_action(action: np.ndarray, scale: float = ACTION_SCALE) -> ScaledAction:
+    """Validate, clip to [-1, 1] and scale a raw action.
+
+    Args:
+        action: (10,) raw action, any float dtype.
+        scale: multiplier after clipping.
+
+    Raises:
+        ValueError: wrong shape, or a NaN or infinite entry (the message names them).
+    """
+    a = np.asarray(action, dtype=float)
+    if a.shape != (ACTION_DIM,):
+        raise ValueError(f"action must have shape ({ACTION_DIM},), got {a.shape}")
+    bad = ~np.isfinite(a)
+    if bad.any():
+        entries = ", ".join(f"{ACTION_NAMES[i]}[{i}]={a[i]}" for i in np.flatnonzero(bad))
+        raise ValueError(f"action has NaN or infinite entries: {entries}")
+    a = np.clip(a, -1.0, 1.0) * scale
+    return ScaledAction(a[:4].reshape(2, 2), a[4:7], a[7:10])

@@ -1,0 +1,183 @@
+"""Feet of the SRB character: landing targets, LQR-filtered foot state, contact points.
+
+Per foot j (order [left, right]):
+
+* Desired landing position, eq. 1: ``f_check = projZ(p + R_yaw (a_s + o))`` with p the
+  simulated COM, R_yaw its heading (rotation about world z only), a_s the policy's
+  landing offset (heading frame, m) and o the foot offset vector of eq. 4,
+  ``o = R_hat_yaw^T (f_hat - projZ(p_hat))``, from the reference at the current phase:
+  p_hat, R_hat_yaw its COM and heading, and f_hat the reference foot position *at the
+  foot's next touch-down* (so that with a_s = 0 a swing foot aims at the spot where the
+  reference lands it, carried along with the simulated COM). projZ drops the vertical
+  component (the paper's projY, y-up).
+* Desired landing heading: the reference foot's heading at that touch-down, taken
+  relative to the reference SRB heading and applied to the simulated SRB heading
+  (``yaw + wrap(yaw_hat_foot - yaw_hat)``). The supplement takes it "directly from the
+  reference"; the relative form is the same when the headings agree and keeps the feet
+  under a character that has been turned away from the reference's heading.
+* Eq. 2-3: the swing foot's x, y and heading follow their targets through the LQR
+  mass-particle filter (:class:`srb_env.sim.lqr_filter.LqrParticleFilter`, alpha = 8).
+  The heading particle is filtered in world yaw with a wrapped error, which equals the
+  supplement's SRB-relative angle (the offset cancels in the error) up to the SRB's own
+  yaw change within one step.
+* A stance foot stays where it landed (zero velocity) until the reference lifts it off;
+  a lifting foot starts filtering from rest at its stance position.
+* Contact points: ``c_jk = f_j + R_z(yaw_j) offset_jk`` horizontally, with the reference's
+  toe/heel offsets (``ReferenceSRB.contact_offsets_m``), placed on the terrain surface
+  (z = h(x, y)); their normals are the terrain's there.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from srb_env.sim.lqr_filter import DEFAULT_ALPHA, LqrParticleFilter
+from srb_env.sim.terrain import Terrain
+from srb_env.spatial import wrap_angle
+
+#: Feet per character ([left, right]).
+N_FEET = 2
+
+
+def _yaw_rotate_xy(yaw_rad: float, xy: np.ndarray) -> np.ndarray:
+    """(..., 2) horizontal vectors rotated by ``yaw_rad`` about z."""
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    out = np.empty_like(xy, dtype=float)
+    out[..., 0] = c * xy[..., 0] - s * xy[..., 1]
+    out[..., 1] = s * xy[..., 0] + c * xy[..., 1]
+    return out
+
+
+def foot_offset_vector(
+    ref_com_pos_m: np.ndarray, ref_yaw_rad: float, ref_landing_pos_m: np.ndarray
+) -> np.ndarray:
+    """Eq. 4: o = R_hat_yaw^T (f_hat - projZ(p_hat)), (F, 2), reference heading frame, m.
+
+    Args:
+        ref_com_pos_m: (3,) reference COM position p_hat, world frame.
+        ref_yaw_rad: reference SRB heading (rad about world z).
+        ref_landing_pos_m: (F, 3) or (F, 2) reference foot positions f_hat (world frame):
+            at the next touch-down for a swing foot.
+    """
+    delta = np.asarray(ref_landing_pos_m)[:, :2] - np.asarray(ref_com_pos_m)[:2]
+    return _yaw_rotate_xy(-ref_yaw_rad, delta)
+
+
+def landing_targets(
+    com_pos_m: np.ndarray, yaw_rad: float, action_xy_m: np.ndarray, offsets_m: np.ndarray
+) -> np.ndarray:
+    """Eq. 1: f_check = projZ(p + R_yaw (a_s + o)), (F, 2) world x, y, m.
+
+    Args:
+        com_pos_m: (3,) simulated COM position p, world frame.
+        yaw_rad: simulated SRB heading (rad).
+        action_xy_m: (F, 2) landing offsets a_s in the heading frame (m).
+        offsets_m: (F, 2) foot offset vectors o of eq. 4 (m).
+    """
+    return np.asarray(com_pos_m)[:2] + _yaw_rotate_xy(yaw_rad, action_xy_m + offsets_m)
+
+
+def landing_yaws(yaw_rad: float, ref_yaw_rad: float, ref_landing_yaw_rad: np.ndarray) -> np.ndarray:
+    """(F,) desired landing headings: ``yaw + wrap(yaw_hat_foot - yaw_hat)`` (rad)."""
+    return yaw_rad + wrap_angle(np.asarray(ref_landing_yaw_rad) - ref_yaw_rad)
+
+
+def foot_points_xy(
+    foot_xy_m: np.ndarray, foot_yaw_rad: np.ndarray, offsets_m: np.ndarray
+) -> np.ndarray:
+    """(F, K, 2) contact-point ground positions ``f_j + R_z(yaw_j) offset_jk`` (x, y), m.
+
+    Args:
+        foot_xy_m: (F, 2) foot positions, world frame (m).
+        foot_yaw_rad: (F,) foot headings (rad).
+        offsets_m: (F, K, 3) contact-point offsets in each foot's heading frame (m); only
+            x, y are used.
+    """
+    c, s = np.cos(foot_yaw_rad)[:, None], np.sin(foot_yaw_rad)[:, None]
+    ox, oy = offsets_m[..., 0], offsets_m[..., 1]
+    xy = np.empty((*offsets_m.shape[:2], 2))
+    xy[..., 0] = foot_xy_m[:, None, 0] + c * ox - s * oy
+    xy[..., 1] = foot_xy_m[:, None, 1] + s * ox + c * oy
+    return xy
+
+
+def contact_points(
+    foot_xy_m: np.ndarray, foot_yaw_rad: np.ndarray, offsets_m: np.ndarray, terrain: Terrain
+) -> tuple[np.ndarray, np.ndarray]:
+    """Contact points on the terrain and the terrain normals there.
+
+    Args:
+        foot_xy_m: (F, 2) foot positions, world frame (m).
+        foot_yaw_rad: (F,) foot headings (rad).
+        offsets_m: (F, K, 3) contact-point offsets (see :func:`foot_points_xy`).
+        terrain: the ground.
+
+    Returns:
+        points (F*K, 3) in m, z = h(x, y), and unit normals (F*K, 3), foot-major
+        ([left toe, left heel, right toe, right heel] for K = 2).
+    """
+    xy = foot_points_xy(foot_xy_m, foot_yaw_rad, offsets_m).reshape(-1, 2)
+    points = np.empty((len(xy), 3))
+    points[:, :2] = xy
+    points[:, 2] = terrain.height_m(xy)
+    return points, terrain.normal(xy)
+
+
+class FootState:
+    """Per-foot position, velocity, heading and stance flag, advanced by eq. 2-3.
+
+    Args:
+        alpha: LQR filter strength, Q_0 = 10^alpha (supplement: 8).
+
+    Attributes:
+        xy_m: (F, 2) foot ground positions, world frame.
+        vel_mps: (F, 2) their velocities.
+        yaw_rad: (F,) headings (wrapped to [-pi, pi)).
+        yaw_rate_radps: (F,) heading rates.
+        stance: (F,) bool, True while the foot is planted.
+    """
+
+    def __init__(self, alpha: float = DEFAULT_ALPHA):
+        self._filter = LqrParticleFilter(np.array([False, False, True] * N_FEET), alpha=alpha)
+        self.xy_m = np.zeros((N_FEET, 2))
+        self.vel_mps = np.zeros((N_FEET, 2))
+        self.yaw_rad = np.zeros(N_FEET)
+        self.yaw_rate_radps = np.zeros(N_FEET)
+        self.stance = np.zeros(N_FEET, dtype=bool)
+
+    def reset(self, xy_m: np.ndarray, yaw_rad: np.ndarray, stance: np.ndarray) -> None:
+        """Place the feet at rest at ``xy_m`` (F, 2) with headings ``yaw_rad`` (F,)."""
+        self.xy_m = np.array(xy_m, dtype=float).reshape(N_FEET, 2)
+        self.yaw_rad = wrap_angle(np.array(yaw_rad, dtype=float).reshape(N_FEET))
+        self.vel_mps = np.zeros((N_FEET, 2))
+        self.yaw_rate_radps = np.zeros(N_FEET)
+        self.stance = np.array(stance, dtype=bool).reshape(N_FEET)
+
+    def step(
+        self, stance: np.ndarray, target_xy_m: np.ndarray, target_yaw_rad: np.ndarray, dt_s: float
+    ) -> None:
+        """Advance by ``dt_s``: stance feet hold still, swing feet filter to their targets.
+
+        Args:
+            stance: (F,) bool, the scheduled contact state for this step.
+            target_xy_m: (F, 2) desired landing positions (eq. 1); ignored for stance feet.
+            target_yaw_rad: (F,) desired landing headings; ignored for stance feet.
+            dt_s: step (s), > 0.
+        """
+        stance = np.asarray(stance, dtype=bool)
+        particles = np.empty((N_FEET, 3, 2))
+        particles[:, :2, 0] = self.xy_m
+        particles[:, :2, 1] = self.vel_mps
+        particles[:, 2, 0] = self.yaw_rad
+        particles[:, 2, 1] = self.yaw_rate_radps
+        targets = np.concatenate([target_xy_m, np.asarray(target_yaw_rad)[:, None]], axis=1)
+        moved = self._filter.step(particles.reshape(-1, 2), targets.reshape(-1), dt_s)
+        moved = moved.reshape(N_FEET, 3, 2)
+        swing = ~stance
+        self.xy_m[swing] = moved[swing, :2, 0]
+        self.vel_mps[swing] = moved[swing, :2, 1]
+        self.yaw_rad[swing] = moved[swing, 2, 0]
+        self.yaw_rate_radps[swing] = moved[swing, 2, 1]
+        self.vel_mps[stance] = 0.0
+        self.yaw_rate_radps[stance] = 0.0
+        self.stance = stance.copy()

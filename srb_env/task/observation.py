@@ -1,0 +1,117 @@
+"""The observation vector, in the simulated SRB's heading frame (DESIGN, "observation").
+
+The heading frame H has its origin at the COM, x along the SRB's heading (its body x axis
+projected on the ground), z up: ``R_H = R_z(yaw)``, yaw = heading of the SRB body x axis
+about world z. Vectors below are world vectors rotated by ``R_H^T``. F = 2 feet [left,
+right].
+
+===== ======================================= ====== ===== ===================================
+index name                                    unit   frame from
+===== ======================================= ====== ===== ===================================
+0     COM height above the terrain under it   m      world z - h(x, y)
+1-4   SRB orientation relative to H (x,y,z,w) \\-     H     R_H^T R as a unit quaternion, w >= 0
+5-7   COM linear velocity                     m/s    H
+8-10  SRB angular velocity                    rad/s  H
+11-13 left foot position relative to the COM  m      H     eq. 2 (filtered f), z on the terrain
+14-15 left foot velocity (x, y)               m/s    H     eq. 2
+16    left foot heading relative to yaw       rad    H     eq. 3, wrapped to [-pi, pi)
+17-22 right foot, as 11-16
+23-24 cos psi, sin psi                        \\-           phase (supplement section 2)
+25-26 cos, sin of the target heading          \\-     H     reference SRB heading - yaw
+27-30 terrain height ahead                    m      H     h at x = 0.5, 1, 1.5, 2 m ahead,
+                                                           minus h under the COM
+===== ======================================= ====== ===== ===================================
+
+Entries 0-26 are the 27-D layout of the authors' code. They add the 4 height samples only
+for terrain variants; here they are always present (zero on flat ground) so that a policy
+trained on flat ground can be evaluated on terrain with the same input size.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from srb_env.sim.rigid_body import RigidBodyState
+from srb_env.sim.terrain import Terrain
+from srb_env.spatial import matrix_to_quat_xyzw, wrap_angle, yaw_matrix
+
+#: Distances ahead of the COM, along the heading, of the terrain height samples (m).
+AHEAD_DISTANCES_M = (0.5, 1.0, 1.5, 2.0)
+
+#: Names of the observation entries, in order.
+OBS_NAMES = (
+    "com_height",
+    "orientation_qx",
+    "orientation_qy",
+    "orientation_qz",
+    "orientation_qw",
+    "linear_velocity_x",
+    "linear_velocity_y",
+    "linear_velocity_z",
+    "angular_velocity_x",
+    "angular_velocity_y",
+    "angular_velocity_z",
+    *(
+        f"{foot}_{name}"
+        for foot in ("left_foot", "right_foot")
+        for name in ("x", "y", "z", "vx", "vy", "yaw")
+    ),
+    "phase_cos",
+    "phase_sin",
+    "target_heading_cos",
+    "target_heading_sin",
+    *(f"terrain_ahead_{d:g}m" for d in AHEAD_DISTANCES_M),
+)
+#: Size of the observation vector.
+OBS_DIM = len(OBS_NAMES)
+
+
+def heading_of(rotation: np.ndarray) -> float:
+    """Heading (rad about world z) of the body x axis of a (3, 3) rotation."""
+    return float(np.arctan2(rotation[1, 0], rotation[0, 0]))
+
+
+def observation(
+    state: RigidBodyState,
+    terrain: Terrain,
+    foot_xy_m: np.ndarray,
+    foot_vel_mps: np.ndarray,
+    foot_yaw_rad: np.ndarray,
+    phase_rad: float,
+    ref_yaw_rad: float,
+) -> np.ndarray:
+    """The (OBS_DIM,) float32 observation; see the module docstring for the layout.
+
+    Args:
+        state: simulated SRB state.
+        terrain: the ground.
+        foot_xy_m: (F, 2) filtered foot positions, world frame (m).
+        foot_vel_mps: (F, 2) their velocities, world frame (m/s).
+        foot_yaw_rad: (F,) foot headings (rad).
+        phase_rad: phase psi (rad).
+        ref_yaw_rad: heading of the reference SRB at psi (rad).
+    """
+    yaw = heading_of(state.rotation)
+    to_heading = yaw_matrix(-yaw)
+    com = state.position_m
+    out = np.empty(OBS_DIM)
+    c, s = np.cos(yaw), np.sin(yaw)
+    ahead = com[:2] + np.outer(AHEAD_DISTANCES_M, (c, s))
+    heights = terrain.height_m(np.vstack([com[:2], foot_xy_m, ahead]))
+    ground = heights[0]
+    out[0] = com[2] - ground
+    out[1:5] = matrix_to_quat_xyzw(to_heading @ state.rotation)
+    out[5:8] = to_heading @ state.linear_velocity_mps
+    out[8:11] = to_heading @ state.angular_velocity_radps
+    rel = np.column_stack([foot_xy_m - com[:2], heights[1:3] - com[2]])
+    rel = rel @ to_heading.T
+    vel = foot_vel_mps @ to_heading[:2, :2].T
+    for j in range(2):
+        base = 11 + 6 * j
+        out[base : base + 3] = rel[j]
+        out[base + 3 : base + 5] = vel[j]
+        out[base + 5] = wrap_angle(foot_yaw_rad[j] - yaw)
+    out[23], out[24] = np.cos(phase_rad), np.sin(phase_rad)
+    out[25], out[26] = np.cos(ref_yaw_rad - yaw), np.sin(ref_yaw_rad - yaw)
+    out[27:31] = heights[3:] - ground
+    return out.astype(np.float32)

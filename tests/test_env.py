@@ -1,0 +1,169 @@
+"""SRBTrack Gymnasium envs: API checks, registration, keywords, determinism, bad actions,
+zero-action survival on the flat walk, and contact forces inside the friction cones."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import srb_env  # noqa: F401  (registers the ids)
+from srb_env.envs import SRBTrackEnv
+from srb_env.task.observation import OBS_DIM
+
+#: Zero-action survival on the flat walk, seeds 0-4 (s). Measured 2026-12-13:
+#: 1.98, 1.53, 1.68, 3.52, 1.82 (mean 2.11); the floors sit slightly below.
+WALK_ZERO_ACTION_MIN_S = 1.45
+WALK_ZERO_ACTION_MEAN_S = 2.0
+
+
+@pytest.fixture(scope="module")
+def walk_env():
+    return SRBTrackEnv(motion="walk", episode_s=20.0)
+
+
+@pytest.mark.filterwarnings("ignore:.*Box observation space (minimum|maximum) value")
+def test_gymnasium_env_checker_passes(walk_env):
+    gym_check_env(walk_env, skip_render_check=True)
+
+
+def test_sb3_env_checker_passes(walk_env):
+    sb3_check_env(walk_env, warn=True)
+
+
+@pytest.mark.parametrize("env_id", ["SRBTrack-Walk-v0", "SRBTrack-Run-v0", "SRBTrack-Jump-v0"])
+def test_registered_ids_make_and_step(env_id):
+    env = gym.make(env_id)
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (OBS_DIM,) and env.observation_space.contains(obs)
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    assert 0.0 <= reward <= 1.0 and np.isfinite(reward)
+    assert {
+        "contact_forces_n",
+        "foot_contact",
+        "qp_status",
+        "qp_iterations",
+        "qp_fallback",
+        "phase_rad",
+        "reference_com_pos_m",
+    } <= set(info)
+
+
+def test_any_motion_id_needs_a_motion():
+    with pytest.raises(TypeError, match="needs a motion keyword"):
+        gym.make("SRBTrack-v0")
+    env = gym.make("SRBTrack-v0", motion="run")
+    assert env.unwrapped.ref.name == "run"
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"terrain": "lava"}, "valid kinds"),
+        ({"terrain": {"kind": "slope", "tilt": 3}}, "valid parameters"),
+        ({"terrain": {"angle_deg": 3}}, "'kind'"),
+        ({"motion": "moonwalk"}, "walk"),
+        ({"sim_hz": 100.0}, "integer multiple"),
+        ({"render_mode": "human"}, "valid"),
+        ({"episode_s": 0.0}, "episode_s"),
+        ({"friction_mu": -1.0}, "friction_mu"),
+    ],
+)
+def test_bad_keywords_raise_with_the_valid_choices(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        SRBTrackEnv(**{"motion": "walk", **kwargs})
+
+
+def _rollout(env, seed, steps):
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    for _ in range(steps):
+        obs, reward, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 10))
+        out.append(np.append(obs, reward))
+        if terminated or truncated:
+            break
+    return out
+
+
+def test_same_seed_same_trajectory():
+    a = _rollout(SRBTrackEnv(motion="walk"), 7, 60)
+    b = _rollout(SRBTrackEnv(motion="walk"), 7, 60)
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    env = SRBTrackEnv(motion="walk")
+    _rollout(env, 3, 30)  # history must not leak through a seeded reset
+    for x, y in zip(a, _rollout(env, 7, 60), strict=True):
+        np.testing.assert_array_equal(x, y)
+    c = _rollout(SRBTrackEnv(motion="walk"), 8, 60)
+    assert not np.array_equal(a[0], c[0])
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_action_raises_naming_it(walk_env, bad):
+    walk_env.reset(seed=0)
+    action = np.zeros(10)
+    action[3] = bad
+    with pytest.raises(ValueError, match=r"right_landing_dy\[3\]"):
+        walk_env.step(action)
+
+
+def test_out_of_range_action_is_clipped():
+    env_a, env_b = SRBTrackEnv(motion="walk"), SRBTrackEnv(motion="walk")
+    env_a.reset(seed=1)
+    env_b.reset(seed=1)
+    big = np.array([5.0, -5.0, 3.0, 0.2, 9.0, -9.0, 0.0, 2.0, -2.0, 0.5])
+    obs_a = env_a.step(big)[0]
+    obs_b = env_b.step(np.clip(big, -1, 1))[0]
+    np.testing.assert_array_equal(obs_a, obs_b)
+
+
+def test_time_limit_truncates():
+    env = SRBTrackEnv(motion="walk", episode_s=0.1)
+    env.reset(seed=3)
+    flags = [env.step(np.zeros(10))[2:4] for _ in range(6)]
+    assert flags[-1] == (False, True) and all(f == (False, False) for f in flags[:-1])
+
+
+def _zero_action_survival_s(env, seed, max_steps=1200):
+    """Seconds until termination (or ``max_steps``) under zero action."""
+    env.reset(seed=seed)
+    steps = 0
+    while steps < max_steps:
+        steps += 1
+        _, _, terminated, truncated, _ = env.step(np.zeros(10))
+        if terminated or truncated:
+            break
+    return steps / env.policy_hz
+
+
+def test_zero_action_walk_survives(walk_env):
+    survived = [_zero_action_survival_s(walk_env, seed) for seed in range(5)]
+    assert min(survived) >= WALK_ZERO_ACTION_MIN_S, survived
+    assert np.mean(survived) >= WALK_ZERO_ACTION_MEAN_S, survived
+
+
+@pytest.mark.parametrize("mu", [1.0, 0.4])
+def test_contact_forces_are_finite_and_inside_the_friction_cones(mu):
+    env = SRBTrackEnv(motion="walk", friction_mu=mu, terrain={"kind": "slope", "angle_deg": 5.0})
+    rng = np.random.default_rng(0)
+    normal = env.terrain.normal(np.zeros(2))
+    loaded = 0
+    for seed in range(2):
+        env.reset(seed=seed)
+        for _ in range(90):
+            _, _, terminated, truncated, info = env.step(rng.uniform(-0.3, 0.3, 10))
+            forces, active = info["contact_forces_n"], info["contact_active"]
+            assert forces.shape == (4, 3) and np.all(np.isfinite(forces))
+            assert np.all(forces[~active] == 0.0)
+            fn = forces @ normal
+            ft = np.linalg.norm(forces - fn[:, None] * normal, axis=1)
+            assert np.all(fn >= -1e-6)
+            # The pyramid inscribed in the cone: |f_t| <= mu f_n (its edges lie on the cone).
+            assert np.all(ft <= mu * fn + 1e-6 * (1 + fn))
+            assert np.isfinite(info["qp_iterations"]) and isinstance(info["qp_status"], str)
+            loaded += int(np.sum(fn > 1.0))
+            if terminated or truncated:
+                break
+    assert loaded > 0

@@ -1,0 +1,186 @@
+"""Pure task maths of the SRBTrack env: landing targets (eq. 1, 4), feet, phase (eq. 5),
+action scaling, termination, reward."""
+
+import math
+
+import numpy as np
+import pytest
+
+from srb_env.reference import load_reference, sample_reference
+from srb_env.sim.rigid_body import RigidBodyState
+from srb_env.sim.terrain import make_terrain
+from srb_env.spatial import so3_exp, yaw_matrix
+from srb_env.task.action import ACTION_DIM, ACTION_SCALE, scale_action
+from srb_env.task.feet import (
+    FootState,
+    contact_points,
+    foot_offset_vector,
+    landing_targets,
+    landing_yaws,
+)
+from srb_env.task.observation import AHEAD_DISTANCES_M, OBS_DIM, OBS_NAMES, observation
+from srb_env.task.phase import (
+    PhaseParams,
+    contact_timing_scale,
+    mean_speed_mps,
+    next_touchdown_s,
+    stride_scale,
+    touchdown_times_s,
+)
+from srb_env.task.reward import RewardWeights, tracking_reward
+from srb_env.task.termination import height_bounds_m, termination_reason
+
+
+def test_zero_action_lands_on_the_reference_landing_spot_when_on_the_reference():
+    # Eq. 1 with eq. 4: p = p_hat and R_yaw = R_hat_yaw give f_check = f_hat.
+    ref_com, ref_yaw = np.array([1.0, 2.0, 0.9]), 0.7
+    landing = np.array([[1.5, 2.3, 0.0], [0.8, 1.6, 0.0]])
+    o = foot_offset_vector(ref_com, ref_yaw, landing)
+    np.testing.assert_allclose(
+        landing_targets(ref_com, ref_yaw, np.zeros((2, 2)), o), landing[:, :2]
+    )
+
+
+def test_landing_target_moves_with_the_simulated_com_and_heading():
+    ref_com, ref_yaw = np.zeros(3), 0.0
+    landing = np.array([[0.5, 0.1, 0.0], [0.0, -0.1, 0.0]])
+    o = foot_offset_vector(ref_com, ref_yaw, landing)
+    com, yaw = np.array([3.0, 1.0, 0.8]), math.pi / 2
+    action = np.array([[0.1, 0.0], [0.0, 0.0]])
+    target = landing_targets(com, yaw, action, o)
+    # Heading frame x is world +y after a quarter turn: (0.6, 0.1) -> (-0.1, 0.6).
+    np.testing.assert_allclose(target[0], [3.0 - 0.1, 1.0 + 0.6], atol=1e-12)
+    np.testing.assert_allclose(landing_yaws(0.5, 0.2, np.array([0.3, 0.1])), [0.6, 0.4])
+
+
+def test_swing_foot_converges_to_its_target_and_stance_foot_stays():
+    feet = FootState()
+    feet.reset(np.zeros((2, 2)), np.zeros(2), stance=[True, False])
+    target = np.array([[1.0, 1.0], [0.6, -0.2]])
+    for _ in range(24):  # 0.2 s at 120 Hz, twenty time constants of the alpha = 8 filter
+        feet.step(np.array([True, False]), target, np.array([0.5, 3.0]), 1 / 120)
+    np.testing.assert_array_equal(feet.xy_m[0], [0.0, 0.0])
+    np.testing.assert_allclose(feet.xy_m[1], target[1], atol=1e-4)
+    assert abs(feet.yaw_rad[1] - 3.0) < 1e-3  # turned the short way, wrapped
+    assert np.all(feet.vel_mps[0] == 0)
+
+
+def test_contact_points_sit_on_the_terrain():
+    terrain = make_terrain("slope", angle_deg=10.0)
+    offsets = np.array([[[0.1, 0.0, 0.02], [-0.1, 0.0, 0.02]]] * 2)
+    points, normals = contact_points(
+        np.array([[1.0, 0.0], [2.0, 0.5]]), np.array([0.0, math.pi / 2]), offsets, terrain
+    )
+    np.testing.assert_allclose(points[:, 2], terrain.height_m(points[:, :2]))
+    np.testing.assert_allclose(points[2, :2], [2.0, 0.6], atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0)
+
+
+def test_next_touchdown_wraps_cycles():
+    td = np.array([0.2, 0.9])
+    assert next_touchdown_s(td, 0.1, 1.0, loop=True) == pytest.approx(0.2)
+    assert next_touchdown_s(td, 0.95, 1.0, loop=True) == pytest.approx(1.2)
+    assert next_touchdown_s(td, 3.5, 1.0, loop=True) == pytest.approx(3.9)
+    assert next_touchdown_s(td, 0.95, 1.0, loop=False) == math.inf
+    assert next_touchdown_s(np.array([]), 0.0, 1.0, loop=True) == math.inf
+
+
+def test_walk_touchdowns_are_the_reference_schedule(walk):
+    ref = load_reference(walk)
+    for foot, td in enumerate(touchdown_times_s(ref)):
+        assert td.size >= 1
+        for t in td:
+            sample = sample_reference(ref, [t - 1e-3, t + 1e-3])
+            assert not sample.contact[0, foot] and sample.contact[1, foot]
+    assert mean_speed_mps(ref) == pytest.approx(np.linalg.norm(ref.cycle_offset_m) / ref.duration_s)
+
+
+def test_phase_rate_rules():
+    assert stride_scale(0.0, 1.0) == 1.0
+    assert stride_scale(0.5, 2.0, beta=0.4) == pytest.approx(1.4)  # eq. 5
+    p = PhaseParams()
+    assert contact_timing_scale(0.06, True, True, p) == 0.5  # late: 0.05 m above
+    assert contact_timing_scale(0.04, True, True, p) == 1.0
+    assert contact_timing_scale(0.06, False, True, p) == 1.0  # no touch-down due
+    assert contact_timing_scale(-0.11, False, True, p) == 2.0  # early: 0.1 m below
+    assert contact_timing_scale(-0.11, False, False, p) == 1.0
+    with pytest.raises(ValueError, match="beta"):
+        PhaseParams(beta=-1.0)
+
+
+def test_action_is_clipped_scaled_and_nan_is_named():
+    a = scale_action(np.array([2.0, -0.5, 0, 0, 1, 0, 0, 0, 0, -3.0]))
+    np.testing.assert_allclose(a.landing_xy_m, [[ACTION_SCALE, -0.1], [0.0, 0.0]])
+    np.testing.assert_allclose(a.linear_velocity_mps, [ACTION_SCALE, 0, 0])
+    np.testing.assert_allclose(a.angular_velocity_radps, [0, 0, -ACTION_SCALE])
+    bad = np.zeros(ACTION_DIM)
+    bad[5] = np.nan
+    bad[7] = -np.inf
+    with pytest.raises(ValueError, match=r"linear_velocity_offset_y\[5\]=nan.*angular"):
+        scale_action(bad)
+    with pytest.raises(ValueError, match="shape"):
+        scale_action(np.zeros(9))
+
+
+def test_termination_follows_the_supplement():
+    assert height_bounds_m(0.9) == (0.2, 2.0)  # min(0.7 * 0.9, 0.2) = 0.2 as printed
+    assert height_bounds_m(0.2) == pytest.approx((0.14, 2.0))
+    assert termination_reason(0.5, 0.9, 1.0) is None
+    assert termination_reason(0.19, 0.9, 1.0) == "com_too_low"
+    assert termination_reason(2.1, 0.9, 1.0) == "com_too_high"
+    assert termination_reason(float("nan"), 0.9, 1.0) == "com_too_low"
+    assert termination_reason(0.9, 0.9, math.cos(math.radians(71))) == "tilted"
+    assert termination_reason(0.9, 0.9, math.cos(math.radians(69))) is None
+
+
+def test_reward_is_one_on_the_reference_and_decreases_with_error():
+    rot = yaw_matrix(0.3)
+    pts = np.zeros((2, 2, 2))
+    args = (np.array([0, 0, 0.9]), rot, np.ones(3), np.zeros(3), pts)
+    stance = np.array([True, False])
+    exact = tracking_reward(*args, *args[:4], pts, stance, RewardWeights())
+    assert exact.reward == pytest.approx(1.0)
+    off = tracking_reward(
+        np.array([0.1, 0, 0.9]),
+        so3_exp(np.array([0.0, 0.3, 0.0])) @ rot,
+        *args[2:],
+        *args[:4],
+        pts,
+        stance,
+        RewardWeights(),
+    )
+    assert 0 < off.reward < 1
+    assert off.e_com == pytest.approx(0.01)
+    assert off.e_rot == pytest.approx(0.09)
+    assert off.e_feet == pytest.approx(0.01)  # the points moved 0.1 m relative to the COM
+
+
+def test_observation_layout_in_the_heading_frame():
+    assert OBS_DIM == len(OBS_NAMES) == 27 + len(AHEAD_DISTANCES_M)
+    state = RigidBodyState(
+        np.array([1.0, 2.0, 0.9]), yaw_matrix(math.pi / 2), np.array([0.0, 1.0, 0.0]), np.zeros(3)
+    )
+    feet_xy = np.array([[1.0, 2.5], [0.9, 2.0]])
+    obs = observation(
+        state, make_terrain("flat"), feet_xy, np.zeros((2, 2)), np.array([1.6, 1.5]), 0.0, 1.6
+    )
+    assert obs.dtype == np.float32 and obs.shape == (OBS_DIM,)
+    assert obs[0] == pytest.approx(0.9)
+    np.testing.assert_allclose(obs[1:5], [0, 0, 0, 1], atol=1e-7)  # upright, no relative yaw
+    np.testing.assert_allclose(obs[5:8], [1, 0, 0], atol=1e-7)  # moving forward
+    np.testing.assert_allclose(obs[11:14], [0.5, 0.0, -0.9], atol=1e-6)  # left foot ahead
+    np.testing.assert_allclose(obs[17:20], [0.0, 0.1, -0.9], atol=1e-6)  # right foot left
+    assert obs[16] == pytest.approx(1.6 - math.pi / 2, abs=1e-6)
+    np.testing.assert_allclose(obs[27:], 0.0)
+    slope = observation(
+        state,
+        make_terrain("slope", angle_deg=10.0, uphill_yaw_deg=90.0),
+        feet_xy,
+        np.zeros((2, 2)),
+        np.zeros(2),
+        0.0,
+        0.0,
+    )
+    np.testing.assert_allclose(
+        slope[27:], np.tan(np.radians(10)) * np.array(AHEAD_DISTANCES_M), rtol=1e-5
+    )
