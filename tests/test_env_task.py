@@ -1,6 +1,7 @@
 """Pure task maths of the SRBTrack env: landing targets (eq. 1, 4), feet, phase (eq. 5),
 action scaling, termination, reward."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -9,7 +10,7 @@ import pytest
 from srb_env.reference import load_reference, sample_reference
 from srb_env.sim.rigid_body import RigidBodyState
 from srb_env.sim.terrain import make_terrain
-from srb_env.spatial import so3_exp, yaw_matrix
+from srb_env.spatial import matrix_to_quat_xyzw, so3_exp, yaw_matrix
 from srb_env.task.action import ACTION_DIM, ACTION_SCALE, scale_action
 from srb_env.task.feet import (
     FootState,
@@ -18,7 +19,13 @@ from srb_env.task.feet import (
     landing_targets,
     landing_yaws,
 )
-from srb_env.task.observation import AHEAD_DISTANCES_M, OBS_DIM, OBS_NAMES, observation
+from srb_env.task.observation import (
+    AHEAD_DISTANCES_M,
+    OBS_DIM,
+    OBS_NAMES,
+    observation,
+    quat_xyzw_one,
+)
 from srb_env.task.phase import (
     PhaseParams,
     contact_timing_scale,
@@ -27,6 +34,7 @@ from srb_env.task.phase import (
     stride_scale,
     touchdown_times_s,
 )
+from srb_env.task.reference_track import ReferenceTrack
 from srb_env.task.reward import RewardWeights, tracking_reward
 from srb_env.task.termination import height_bounds_m, termination_reason
 
@@ -184,3 +192,38 @@ def test_observation_layout_in_the_heading_frame():
     np.testing.assert_allclose(
         slope[27:], np.tan(np.radians(10)) * np.array(AHEAD_DISTANCES_M), rtol=1e-5
     )
+
+
+@pytest.mark.parametrize("loop", [True, False])
+def test_reference_track_equals_sample_reference(clip, loop):
+    ref = dataclasses.replace(load_reference(clip), loop=loop)
+    track = ReferenceTrack(ref)
+    times = np.concatenate(
+        [np.linspace(-0.5, 3 * ref.duration_s, 97), ref.times_s[:5], [ref.duration_s]]
+    )
+    batch = sample_reference(ref, times)
+    for n, t in enumerate(times):
+        now = track.at(float(t))
+        assert now.phase_rad == pytest.approx(batch.phase_rad[n], abs=1e-12)
+        for name in ("com_pos_m", "com_vel_mps", "rot", "ang_vel_radps", "foot_pos_m"):
+            np.testing.assert_allclose(getattr(now, name), getattr(batch, name)[n], atol=1e-12)
+        np.testing.assert_allclose(now.foot_yaw_rad, batch.foot_yaw_rad[n], atol=1e-12)
+        np.testing.assert_array_equal(now.contact, batch.contact[n])
+    # Landing: the feet's reference state at their next touch-down.
+    tau = 0.3 * ref.duration_s
+    td = track.next_touchdowns_s(tau)
+    pos, yaw = track.landing(td, tau)
+    for j in range(2):
+        at = sample_reference(ref, td[j] if np.isfinite(td[j]) else tau)
+        np.testing.assert_allclose(pos[j], at.foot_pos_m[0, j], atol=1e-12)
+        assert yaw[j] == pytest.approx(at.foot_yaw_rad[0, j], abs=1e-12)
+
+
+def test_quaternion_fast_path_matches_spatial():
+    rng = np.random.default_rng(0)
+    for omega in [*rng.normal(size=(20, 3)), np.zeros(3), np.array([np.pi - 1e-9, 0, 0])]:
+        rot = so3_exp(omega)
+        q = quat_xyzw_one(rot)
+        ref = matrix_to_quat_xyzw(rot)
+        assert q[3] >= 0
+        np.testing.assert_allclose(q, ref if ref[3] > 1e-6 else np.sign(ref @ q) * ref, atol=1e-9)

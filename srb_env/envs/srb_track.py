@@ -26,14 +26,20 @@ import gymnasium as gym
 import numpy as np
 
 from srb_env.motion import load_motion
-from srb_env.reference import ReferenceSample, load_reference, sample_reference
+from srb_env.reference import load_reference
 from srb_env.sim.contact_qp import ContactQpSettings
 from srb_env.sim.lqr_filter import DEFAULT_ALPHA
 from srb_env.sim.rigid_body import STANDARD_GRAVITY, RigidBodyParams, RigidBodyState
-from srb_env.sim.srb_sim import DEFAULT_KD, DEFAULT_KP, SrbSimulator, desired_acceleration
+from srb_env.sim.srb_sim import (
+    DEFAULT_KD,
+    DEFAULT_KP,
+    SimStepResult,
+    SrbSimulator,
+    desired_acceleration,
+)
 from srb_env.sim.terrain import Terrain, make_terrain
 from srb_env.spatial import yaw_matrix
-from srb_env.task.action import ACTION_DIM, scale_action
+from srb_env.task.action import ACTION_DIM, ScaledAction, scale_action
 from srb_env.task.feet import (
     FootState,
     contact_points,
@@ -43,14 +49,8 @@ from srb_env.task.feet import (
     landing_yaws,
 )
 from srb_env.task.observation import OBS_DIM, heading_of, observation
-from srb_env.task.phase import (
-    PhaseParams,
-    contact_timing_scale,
-    mean_speed_mps,
-    next_touchdown_s,
-    stride_scale,
-    touchdown_times_s,
-)
+from srb_env.task.phase import PhaseParams, contact_timing_scale, stride_scale
+from srb_env.task.reference_track import ReferenceState, ReferenceTrack
 from srb_env.task.reward import RewardWeights, tracking_reward
 from srb_env.task.termination import termination_reason
 
@@ -150,8 +150,8 @@ class SRBTrackEnv(gym.Env):
         self.qp_settings = ContactQpSettings(friction_mu=self.friction_mu, max_contacts=n_points)
         self.sim = SrbSimulator(self.body, RigidBodyState(), self.qp_settings)
         self.feet = FootState(alpha)
-        self._touchdowns = touchdown_times_s(self.ref)
-        self._mean_speed = mean_speed_mps(self.ref)
+        self.track = ReferenceTrack(self.ref)
+        self._points_per_foot = self.ref.contact_offsets_m.shape[1]
 
         self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
@@ -159,62 +159,72 @@ class SRBTrackEnv(gym.Env):
         self._tau_s = 0.0
         self._steps = 0
         self._rate = 1.0
-        self._now: ReferenceSample | None = None
+        self._now: ReferenceState | None = None
 
     # ------------------------------------------------------------------ helpers
 
-    def _sample(self, tau_s: float) -> tuple[ReferenceSample, np.ndarray]:
-        """Reference at tau and each foot's next touch-down: rows [tau, td_left, td_right].
+    def _ground_m(self, xy: np.ndarray) -> float:
+        """Terrain height (m) under one world (x, y)."""
+        return float(self.terrain.height_m(np.asarray(xy, dtype=float)))
 
-        Returns the sample and the (F,) touch-down times (inf: none ahead).
-        """
-        period = self.ref.duration_s
-        td = np.array([next_touchdown_s(t, tau_s, period, self.ref.loop) for t in self._touchdowns])
-        times = np.concatenate([[tau_s], np.where(np.isfinite(td), td, tau_s)])
-        return sample_reference(self.ref, times), td
-
-    def _ground_m(self, xy: np.ndarray) -> np.ndarray:
-        return self.terrain.height_m(np.asarray(xy, dtype=float))
-
-    def _ref_com_on_terrain(self, sample: ReferenceSample) -> np.ndarray:
-        """Reference COM (3,) at row 0, lifted by the terrain height under it."""
-        pos = sample.com_pos_m[0].copy()
-        pos[2] += float(self._ground_m(pos[:2]))
+    def _ref_com_on_terrain(self, now: ReferenceState) -> np.ndarray:
+        """(3,) reference COM lifted by the terrain height under it (world frame, m)."""
+        pos = now.com_pos_m.copy()
+        pos[2] += self._ground_m(pos[:2])
         return pos
 
-    def _phase_rate(self, sample: ReferenceSample, touchdowns: np.ndarray) -> float:
-        """dpsi/dt relative to the reference's for the coming policy step (section 2)."""
-        state = self.sim.state
-        speed_error = float(np.linalg.norm(state.linear_velocity_mps - sample.com_vel_mps[0]))
-        rate = stride_scale(speed_error, self._mean_speed, self.phase_params.beta)
+    def _height_m(self) -> float:
+        """y: the SRB's COM height above the terrain under it (m)."""
+        position = self.sim.state.position_m
+        return float(position[2]) - self._ground_m(position[:2])
+
+    def _phase_rate(self, now: ReferenceState, touchdowns_s: np.ndarray) -> float:
+        """dpsi/dt over the reference's for the coming policy step (section 2)."""
+        speed_error = float(np.linalg.norm(self.sim.state.linear_velocity_mps - now.com_vel_mps))
+        rate = stride_scale(speed_error, self.track.mean_speed_mps, self.phase_params.beta)
         window_end = self._tau_s + rate / self.policy_hz
-        swing = ~sample.contact[0]
-        height_error = (
-            state.position_m[2]
-            - float(self._ground_m(state.position_m[:2]))
-            - sample.com_pos_m[0, 2]
-        )
         return rate * contact_timing_scale(
-            height_error,
-            touchdown_due=bool(np.any(touchdowns < window_end)),
-            awaiting_touchdown=bool(np.any(swing & np.isfinite(touchdowns))),
+            self._height_m() - float(now.com_pos_m[2]),
+            touchdown_due=bool(np.any(touchdowns_s < window_end)),
+            awaiting_touchdown=bool(np.any(~now.contact & np.isfinite(touchdowns_s))),
             params=self.phase_params,
         )
 
-    def _points(self) -> tuple[np.ndarray, np.ndarray]:
-        return contact_points(
+    def _sim_step(
+        self, now: ReferenceState, act: ScaledAction, velocity_offset: np.ndarray
+    ) -> tuple[SimStepResult, np.ndarray, np.ndarray]:
+        """One QP step at reference state ``now``; returns the result, points and flags."""
+        state = self.sim.state
+        yaw = heading_of(state.rotation)
+        landing_pos, landing_yaw = self.track.landing(
+            self.track.next_touchdowns_s(now.time_s), now.time_s
+        )
+        offsets = foot_offset_vector(now.com_pos_m, now.yaw_rad, landing_pos)  # eq. 4
+        self.feet.step(
+            now.contact,
+            landing_targets(state.position_m, yaw, act.landing_xy_m, offsets),  # eq. 1
+            landing_yaws(yaw, now.yaw_rad, landing_yaw),
+            self.dt_sim_s,
+        )  # eq. 2-3
+        points, normals = contact_points(
             self.feet.xy_m, self.feet.yaw_rad, self.ref.contact_offsets_m, self.terrain
         )
+        active = np.repeat(now.contact, self._points_per_foot)
+        target_velocity = np.concatenate([now.com_vel_mps, now.ang_vel_radps]) + velocity_offset
+        qdd_des = desired_acceleration(
+            state, self._ref_com_on_terrain(now), now.rot, target_velocity, self.kp, self.kd
+        )
+        return self.sim.step(qdd_des, points, active, normals, self.dt_sim_s), points, active
 
-    def _observation(self, sample: ReferenceSample) -> np.ndarray:
+    def _observation(self, now: ReferenceState) -> np.ndarray:
         obs = observation(
             self.sim.state,
             self.terrain,
             self.feet.xy_m,
             self.feet.vel_mps,
             self.feet.yaw_rad,
-            float(sample.phase_rad[0]),
-            heading_of(sample.rot[0]),
+            now.phase_rad,
+            now.yaw_rad,
         )
         if not np.all(np.isfinite(obs)):
             raise FloatingPointError(
@@ -223,12 +233,12 @@ class SRBTrackEnv(gym.Env):
             )
         return obs
 
-    def _info(self, sample: ReferenceSample) -> dict[str, Any]:
+    def _info(self, now: ReferenceState) -> dict[str, Any]:
         return {
-            "phase_rad": float(sample.phase_rad[0]),
+            "phase_rad": now.phase_rad,
             "reference_time_s": self._tau_s,
             "phase_rate_scale": self._rate,
-            "reference_com_pos_m": self._ref_com_on_terrain(sample),
+            "reference_com_pos_m": self._ref_com_on_terrain(now),
             "foot_contact": self.feet.stance.copy(),
         }
 
@@ -242,22 +252,19 @@ class SRBTrackEnv(gym.Env):
         self._tau_s = float(self.np_random.uniform(0.0, self.ref.duration_s))
         self._steps = 0
         self._rate = 1.0
-        sample, _ = self._sample(self._tau_s)
+        now = self.track.at(self._tau_s)
         # A new simulator rather than SrbSimulator.reset: OSQP keeps solver state (its
         # adapted rho) across solves, and a reset with a seed must not depend on history.
         self.sim = SrbSimulator(
             self.body,
             RigidBodyState(
-                self._ref_com_on_terrain(sample),
-                sample.rot[0],
-                sample.com_vel_mps[0],
-                sample.ang_vel_radps[0],
+                self._ref_com_on_terrain(now), now.rot, now.com_vel_mps, now.ang_vel_radps
             ),
             self.qp_settings,
         )
-        self.feet.reset(sample.foot_pos_m[0, :, :2], sample.foot_yaw_rad[0], sample.contact[0])
-        self._now = sample
-        return self._observation(sample), self._info(sample)
+        self.feet.reset(now.foot_pos_m[:, :2], now.foot_yaw_rad, now.contact)
+        self._now = now
+        return self._observation(now), self._info(now)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Advance one policy step; see the module docstring.
@@ -268,58 +275,25 @@ class SRBTrackEnv(gym.Env):
         if self._now is None:
             raise RuntimeError("call reset() before step()")
         act = scale_action(action)
-        sample, touchdowns = self._sample(self._tau_s)
-        self._rate = self._phase_rate(sample, touchdowns)
-        yaw_now = heading_of(self.sim.state.rotation)
-        to_world = yaw_matrix(yaw_now)
+        now = self._now
+        self._rate = self._phase_rate(now, self.track.next_touchdowns_s(self._tau_s))
+        to_world = yaw_matrix(heading_of(self.sim.state.rotation))
         velocity_offset = np.concatenate(
             [to_world @ act.linear_velocity_mps, to_world @ act.angular_velocity_radps]
         )
-        n_points_per_foot = self.ref.contact_offsets_m.shape[1]
-        fallback = False
-        iterations = 0
+        fallback, iterations = False, 0
         for i in range(self.substeps):
             if i > 0:
-                sample, touchdowns = self._sample(self._tau_s)
-            state = self.sim.state
-            yaw = heading_of(state.rotation)
-            ref_yaw = heading_of(sample.rot[0])
-            landing = np.arange(1, 3)
-            offsets = foot_offset_vector(
-                sample.com_pos_m[0], ref_yaw, sample.foot_pos_m[landing, [0, 1]]
-            )
-            stance = sample.contact[0]
-            self.feet.step(
-                stance,
-                landing_targets(state.position_m, yaw, act.landing_xy_m, offsets),
-                landing_yaws(yaw, ref_yaw, sample.foot_yaw_rad[landing, [0, 1]]),
-                self.dt_sim_s,
-            )
-            points, normals = self._points()
-            target_velocity = (
-                np.concatenate([sample.com_vel_mps[0], sample.ang_vel_radps[0]]) + velocity_offset
-            )
-            qdd_des = desired_acceleration(
-                state,
-                self._ref_com_on_terrain(sample),
-                sample.rot[0],
-                target_velocity,
-                self.kp,
-                self.kd,
-            )
-            result = self.sim.step(
-                qdd_des, points, np.repeat(stance, n_points_per_foot), normals, self.dt_sim_s
-            )
+                now = self.track.at(self._tau_s)
+            result, points, active = self._sim_step(now, act, velocity_offset)
             fallback |= result.fallback
             iterations += result.iterations
             self._tau_s += self._rate * self.dt_sim_s
         self._steps += 1
 
-        sample, _ = self._sample(self._tau_s)
-        self._now = sample
-        obs = self._observation(sample)
+        now = self._now = self.track.at(self._tau_s)
+        obs = self._observation(now)
         state = self.sim.state
-        ref_com = self._ref_com_on_terrain(sample)
         offsets = self.ref.contact_offsets_m
         terms = tracking_reward(
             state.position_m,
@@ -327,23 +301,24 @@ class SRBTrackEnv(gym.Env):
             state.linear_velocity_mps,
             state.angular_velocity_radps,
             foot_points_xy(self.feet.xy_m, self.feet.yaw_rad, offsets),
-            ref_com,
-            sample.rot[0],
-            sample.com_vel_mps[0],
-            sample.ang_vel_radps[0],
-            foot_points_xy(sample.foot_pos_m[0, :, :2], sample.foot_yaw_rad[0], offsets),
-            sample.contact[0],
+            self._ref_com_on_terrain(now),
+            now.rot,
+            now.com_vel_mps,
+            now.ang_vel_radps,
+            foot_points_xy(now.foot_pos_m[:, :2], now.foot_yaw_rad, offsets),
+            now.contact,
             self.reward_weights,
         )
-        height = state.position_m[2] - float(self._ground_m(state.position_m[:2]))
-        reason = termination_reason(height, sample.com_pos_m[0, 2], state.rotation[2, 2])
+        reason = termination_reason(
+            self._height_m(), float(now.com_pos_m[2]), float(state.rotation[2, 2])
+        )
         terminated = reason is not None
         truncated = not terminated and self._steps >= self.episode_steps
-        info = self._info(sample)
+        info = self._info(now)
         info.update(
             contact_forces_n=result.forces_n.copy(),
             contact_points_m=points,
-            contact_active=np.repeat(stance, n_points_per_foot),
+            contact_active=active,
             qp_status=result.status,
             qp_outcome=result.outcome.value,
             qp_iterations=iterations,

@@ -2,6 +2,7 @@
 
 One concept per module, pure functions for the maths (the env class only holds state):
 
+* :mod:`~srb_env.task.reference_track`: the reference at one reference time, fast.
 * :mod:`~srb_env.task.phase`: the motion phase and its adjustment (supplement section 2,
   eq. 5 and the contact-timing rule).
 * :mod:`~srb_env.task.feet`: swing-foot landing targets (eq. 1, 4), the LQR-filtered

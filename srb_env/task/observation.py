@@ -29,11 +29,13 @@ trained on flat ground can be evaluated on terrain with the same input size.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from srb_env.sim.rigid_body import RigidBodyState
 from srb_env.sim.terrain import Terrain
-from srb_env.spatial import matrix_to_quat_xyzw, wrap_angle, yaw_matrix
+from srb_env.spatial import so3_log_one, wrap_angle, yaw_matrix
 
 #: Distances ahead of the COM, along the heading, of the terrain height samples (m).
 AHEAD_DISTANCES_M = (0.5, 1.0, 1.5, 2.0)
@@ -68,7 +70,17 @@ OBS_DIM = len(OBS_NAMES)
 
 def heading_of(rotation: np.ndarray) -> float:
     """Heading (rad about world z) of the body x axis of a (3, 3) rotation."""
-    return float(np.arctan2(rotation[1, 0], rotation[0, 0]))
+    return math.atan2(rotation[1, 0], rotation[0, 0])
+
+
+def quat_xyzw_one(rot: np.ndarray) -> np.ndarray:
+    """(4,) unit quaternion (x, y, z, w), w >= 0, of one (3, 3) rotation (via its log)."""
+    phi = so3_log_one(rot)
+    angle = float(np.linalg.norm(phi))
+    out = np.empty(4)
+    out[:3] = phi * (0.5 if angle < 1e-12 else math.sin(0.5 * angle) / angle)
+    out[3] = math.cos(0.5 * angle)
+    return out
 
 
 def observation(
@@ -100,7 +112,7 @@ def observation(
     heights = terrain.height_m(np.vstack([com[:2], foot_xy_m, ahead]))
     ground = heights[0]
     out[0] = com[2] - ground
-    out[1:5] = matrix_to_quat_xyzw(to_heading @ state.rotation)
+    out[1:5] = quat_xyzw_one(to_heading @ state.rotation)
     out[5:8] = to_heading @ state.linear_velocity_mps
     out[8:11] = to_heading @ state.angular_velocity_radps
     rel = np.column_stack([foot_xy_m - com[:2], heights[1:3] - com[2]])
