@@ -18,7 +18,18 @@ from trainers.train import main
 
 #: A fast continuous-control env for exercising the trainer's plumbing.
 ENV = "Pendulum-v1"
-SHORT = ["--env", ENV, "--n-envs", "1", "--samples-per-update", "512", "--batch-size", "128"]
+SHORT = [
+    "--env",
+    ENV,
+    "--n-envs",
+    "2",
+    "--vec-env",
+    "batched",
+    "--samples-per-update",
+    "512",
+    "--batch-size",
+    "128",
+]
 
 
 def _trained_steps(run_dir) -> int:
@@ -92,7 +103,7 @@ def test_bad_values_and_files_are_named(tmp_path, capsys):
     assert main(["--config", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "c")]) == 2
     assert "missing.toml: config file not found" in capsys.readouterr().err
     with pytest.raises(ConfigError, match="must be a multiple of n_envs = 3"):
-        TrainConfig(n_envs=3)
+        TrainConfig(n_envs=3, vec_env="dummy")
 
 
 def test_config_file_with_unknown_key_is_rejected(tmp_path):

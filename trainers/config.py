@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+VEC_ENV_KINDS = ("batched", "subproc", "dummy")
+
 
 class ConfigError(ValueError):
     """A configuration value or file that cannot be used; the message names it."""
@@ -62,7 +64,11 @@ class TrainConfig:
     Attributes:
         env_id: registered Gymnasium id.
         env_kwargs: keywords for ``gym.make``.
-        n_envs: parallel environments (one process each when > 1).
+        n_envs: environments stepped in parallel per policy call.
+        vec_env: how they run: "batched" (``n_workers`` processes, each stepping its
+            share in turn; see ``trainers.batched_vec_env``), "subproc" (one process per
+            env) or "dummy" (all in the main process).
+        n_workers: processes for "batched"; 0 means one per core.
         seed: seeds the policy, the envs (seed + i) and torch.
         total_steps: samples to train for, over all envs.
         checkpoint_every: samples between checkpoints.
@@ -72,7 +78,9 @@ class TrainConfig:
 
     env_id: str = "SRBTrack-Walk-v0"
     env_kwargs: dict[str, Any] = field(default_factory=dict)
-    n_envs: int = 2
+    n_envs: int = 16
+    vec_env: str = "batched"
+    n_workers: int = 0
     seed: int = 0
     total_steps: int = 3_000_000
     checkpoint_every: int = 100_000
@@ -80,6 +88,10 @@ class TrainConfig:
     ppo: PpoConfig = field(default_factory=PpoConfig)
 
     def __post_init__(self) -> None:
+        if self.vec_env not in VEC_ENV_KINDS:
+            raise ConfigError(f"vec_env = {self.vec_env!r}; choose one of {VEC_ENV_KINDS}")
+        if self.n_workers < 0:
+            raise ConfigError(f"n_workers = {self.n_workers} must be >= 0 (0: one per core)")
         positive = {
             "n_envs": self.n_envs,
             "total_steps": self.total_steps,

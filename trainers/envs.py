@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import functools
+import os
 from typing import Any
 
 import gymnasium as gym
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
-from trainers.config import ConfigError
+from trainers.batched_vec_env import BatchedSubprocVecEnv
+from trainers.config import ConfigError, TrainConfig
 
 
 def make_env(env_id: str, env_kwargs: dict[str, Any]) -> gym.Env:
@@ -26,12 +28,19 @@ def make_env(env_id: str, env_kwargs: dict[str, Any]) -> gym.Env:
         raise ConfigError(f"env {env_id!r}: {err} (SRBTrack ids: {ids})") from err
 
 
-def make_training_env(env_id: str, env_kwargs: dict[str, Any], n_envs: int, seed: int) -> VecEnv:
-    """``n_envs`` monitored copies of the env, seeded ``seed + i``; one process each if > 1."""
-    make_env(env_id, env_kwargs).close()  # fail here, clearly, rather than in a worker
+def make_training_env(config: TrainConfig) -> VecEnv:
+    """``config.n_envs`` monitored copies of the env, seeded ``seed + i``, run as
+    ``config.vec_env`` says."""
+    make_env(config.env_id, config.env_kwargs).close()  # fail here, clearly, not in a worker
+    n_workers = min(config.n_workers or os.cpu_count() or 1, config.n_envs)
+    vec_env_cls = {
+        "batched": functools.partial(BatchedSubprocVecEnv, n_workers=n_workers),
+        "subproc": SubprocVecEnv,
+        "dummy": DummyVecEnv,
+    }[config.vec_env]
     return make_vec_env(
-        functools.partial(make_env, env_id, env_kwargs),
-        n_envs=n_envs,
-        seed=seed,
-        vec_env_cls=SubprocVecEnv if n_envs > 1 else DummyVecEnv,
+        functools.partial(make_env, config.env_id, config.env_kwargs),
+        n_envs=config.n_envs,
+        seed=config.seed,
+        vec_env_cls=vec_env_cls,
     )

@@ -24,7 +24,14 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from srb_env.atomic import atomic_path
 from trainers.callbacks import PeriodicCheckpoint, ProgressBar
 from trainers.checkpoints import latest_checkpoint, save_checkpoint, save_model
-from trainers.config import ConfigError, PpoConfig, TrainConfig, config_from_dict, load_config_file
+from trainers.config import (
+    VEC_ENV_KINDS,
+    ConfigError,
+    PpoConfig,
+    TrainConfig,
+    config_from_dict,
+    load_config_file,
+)
 from trainers.envs import make_training_env
 
 
@@ -72,7 +79,7 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> Path:
         tmp.write_text(json.dumps(config.to_dict(), indent=2))
 
     torch.set_num_threads(1)  # 2 x 64 MLPs: one thread is fastest, and the envs need the cores
-    env = make_training_env(config.env_id, config.env_kwargs, config.n_envs, config.seed)
+    env = make_training_env(config)
     if checkpoint is not None:
         if checkpoint.vecnormalize_path is not None:
             env = VecNormalize.load(str(checkpoint.vecnormalize_path), env)
@@ -114,8 +121,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--env-kwargs", type=json.loads, help='JSON object, e.g. \'{"terrain": "flat"}\''
     )
-    for name in ("n_envs", "seed", "total_steps", "checkpoint_every"):
+    for name in ("n_envs", "n_workers", "seed", "total_steps", "checkpoint_every"):
         parser.add_argument(_flag(name), dest=name, type=lambda s: int(float(s)))
+    parser.add_argument("--vec-env", dest="vec_env", choices=VEC_ENV_KINDS)
     for f in dataclasses.fields(PpoConfig):
         kind = type(f.default)
         parser.add_argument(

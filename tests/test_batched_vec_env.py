@@ -1,0 +1,50 @@
+"""BatchedSubprocVecEnv behaves exactly like DummyVecEnv over the same envs."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from trainers.batched_vec_env import BatchedSubprocVecEnv
+from trainers.envs import make_env
+
+
+def _fns(n: int):
+    return [functools.partial(make_env, "Pendulum-v1", {"max_episode_steps": 7}) for _ in range(n)]
+
+
+def test_same_trajectories_as_dummy_vec_env():
+    batched, dummy = BatchedSubprocVecEnv(_fns(5), n_workers=2), DummyVecEnv(_fns(5))
+    try:
+        for venv in (batched, dummy):
+            venv.seed(123)
+        obs_b, obs_d = batched.reset(), dummy.reset()
+        np.testing.assert_array_equal(obs_b, obs_d)
+        rng = np.random.default_rng(0)
+        for _ in range(20):  # crosses the 7-step time limit: auto-reset on both
+            actions = rng.uniform(-2, 2, size=(5, 1)).astype(np.float32)
+            ob, rb, db, ib = batched.step(actions)
+            od, rd, dd, idd = dummy.step(actions)
+            np.testing.assert_array_equal(ob, od)
+            np.testing.assert_array_equal(rb, rd)
+            np.testing.assert_array_equal(db, dd)
+            for a, b in zip(ib, idd, strict=True):
+                assert a.get("TimeLimit.truncated") == b.get("TimeLimit.truncated")
+                if "terminal_observation" in b:
+                    np.testing.assert_array_equal(
+                        a["terminal_observation"], b["terminal_observation"]
+                    )
+        assert batched.get_attr("spec", indices=[4])[0].id == "Pendulum-v1"
+        assert batched.env_is_wrapped(Monitor) == [False] * 5
+    finally:
+        batched.close()
+        dummy.close()
+
+
+def test_worker_count_is_checked():
+    with pytest.raises(ValueError, match=r"n_workers = 3 must be in \[1, n_envs = 2\]"):
+        BatchedSubprocVecEnv(_fns(2), n_workers=3)
