@@ -85,18 +85,21 @@ def test_contact_points_sit_on_the_terrain():
 
 
 def test_next_touchdown_wraps_cycles():
-    td = np.array([0.2, 0.9])
+    td = [0.2, 0.9]
     assert next_touchdown_s(td, 0.1, 1.0, loop=True) == pytest.approx(0.2)
+    assert next_touchdown_s(td, 0.2, 1.0, loop=True) == pytest.approx(0.2)
     assert next_touchdown_s(td, 0.95, 1.0, loop=True) == pytest.approx(1.2)
     assert next_touchdown_s(td, 3.5, 1.0, loop=True) == pytest.approx(3.9)
+    assert next_touchdown_s(td, -0.5, 1.0, loop=True) == pytest.approx(-0.1)
+    assert next_touchdown_s(td, 0.5, 1.0, loop=False) == pytest.approx(0.9)
     assert next_touchdown_s(td, 0.95, 1.0, loop=False) == math.inf
-    assert next_touchdown_s(np.array([]), 0.0, 1.0, loop=True) == math.inf
+    assert next_touchdown_s([], 0.0, 1.0, loop=True) == math.inf
 
 
 def test_walk_touchdowns_are_the_reference_schedule(walk):
     ref = load_reference(walk)
     for foot, td in enumerate(touchdown_times_s(ref)):
-        assert td.size >= 1
+        assert len(td) >= 1
         for t in td:
             sample = sample_reference(ref, [t - 1e-3, t + 1e-3])
             assert not sample.contact[0, foot] and sample.contact[1, foot]

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from srb_env.sim.lqr_filter import DEFAULT_ALPHA, LqrParticleFilter
+from srb_env.sim.lqr_filter import DEFAULT_ALPHA, LqrParticleFilter, filter_step
 from srb_env.sim.terrain import Terrain
 from srb_env.spatial import wrap_angle
 
@@ -123,34 +123,54 @@ def contact_points(
     return points, terrain.normal(xy)
 
 
+def _read_only(view: np.ndarray) -> np.ndarray:
+    view.flags.writeable = False
+    return view
+
+
 class FootState:
     """Per-foot position, velocity, heading and stance flag, advanced by eq. 2-3.
+
+    The state is the filter's particles, per foot (x, y, heading) x (value, rate); the
+    array attributes below are read-only views of it.
 
     Args:
         alpha: LQR filter strength, Q_0 = 10^alpha (supplement: 8).
 
     Attributes:
-        xy_m: (F, 2) foot ground positions, world frame.
-        vel_mps: (F, 2) their velocities.
-        yaw_rad: (F,) headings (wrapped to [-pi, pi)).
-        yaw_rate_radps: (F,) heading rates.
         stance: (F,) bool, True while the foot is planted.
     """
 
     def __init__(self, alpha: float = DEFAULT_ALPHA):
         self._filter = LqrParticleFilter(np.array([False, False, True] * N_FEET), alpha=alpha)
-        self.xy_m = np.zeros((N_FEET, 2))
-        self.vel_mps = np.zeros((N_FEET, 2))
-        self.yaw_rad = np.zeros(N_FEET)
-        self.yaw_rate_radps = np.zeros(N_FEET)
+        self._particles = np.zeros((N_FEET, 3, 2))
         self.stance = np.zeros(N_FEET, dtype=bool)
+
+    @property
+    def xy_m(self) -> np.ndarray:
+        """(F, 2) foot ground positions, world frame (m)."""
+        return _read_only(self._particles[:, :2, 0])
+
+    @property
+    def vel_mps(self) -> np.ndarray:
+        """(F, 2) foot velocities, world frame (m/s)."""
+        return _read_only(self._particles[:, :2, 1])
+
+    @property
+    def yaw_rad(self) -> np.ndarray:
+        """(F,) foot headings, wrapped to [-pi, pi) (rad)."""
+        return _read_only(self._particles[:, 2, 0])
+
+    @property
+    def yaw_rate_radps(self) -> np.ndarray:
+        """(F,) foot heading rates (rad/s)."""
+        return _read_only(self._particles[:, 2, 1])
 
     def reset(self, xy_m: np.ndarray, yaw_rad: np.ndarray, stance: np.ndarray) -> None:
         """Place the feet at rest at ``xy_m`` (F, 2) with headings ``yaw_rad`` (F,)."""
-        self.xy_m = np.array(xy_m, dtype=float).reshape(N_FEET, 2)
-        self.yaw_rad = wrap_angle(np.array(yaw_rad, dtype=float).reshape(N_FEET))
-        self.vel_mps = np.zeros((N_FEET, 2))
-        self.yaw_rate_radps = np.zeros(N_FEET)
+        self._particles = np.zeros((N_FEET, 3, 2))
+        self._particles[:, :2, 0] = np.reshape(xy_m, (N_FEET, 2))
+        self._particles[:, 2, 0] = wrap_angle(np.reshape(yaw_rad, N_FEET))
         self.stance = np.array(stance, dtype=bool).reshape(N_FEET)
 
     def step(
@@ -165,19 +185,16 @@ class FootState:
             dt_s: step (s), > 0.
         """
         stance = np.asarray(stance, dtype=bool)
-        particles = np.empty((N_FEET, 3, 2))
-        particles[:, :2, 0] = self.xy_m
-        particles[:, :2, 1] = self.vel_mps
-        particles[:, 2, 0] = self.yaw_rad
-        particles[:, 2, 1] = self.yaw_rate_radps
-        targets = np.concatenate([target_xy_m, np.asarray(target_yaw_rad)[:, None]], axis=1)
-        moved = self._filter.step(particles.reshape(-1, 2), targets.reshape(-1), dt_s)
-        moved = moved.reshape(N_FEET, 3, 2)
+        targets = np.empty((N_FEET, 3))
+        targets[:, :2] = target_xy_m
+        targets[:, 2] = target_yaw_rad
+        moved = filter_step(
+            self._particles.reshape(-1, 2),
+            targets.reshape(-1),
+            self._filter.transition(dt_s),
+            self._filter.periodic,
+        ).reshape(N_FEET, 3, 2)
         swing = ~stance
-        self.xy_m[swing] = moved[swing, :2, 0]
-        self.vel_mps[swing] = moved[swing, :2, 1]
-        self.yaw_rad[swing] = moved[swing, 2, 0]
-        self.yaw_rate_radps[swing] = moved[swing, 2, 1]
-        self.vel_mps[stance] = 0.0
-        self.yaw_rate_radps[stance] = 0.0
+        self._particles[swing] = moved[swing]
+        self._particles[stance, :, 1] = 0.0
         self.stance = stance.copy()

@@ -20,6 +20,7 @@ the phase rate relative to the reference's, ``(dpsi/dt) / (dpsi_hat/dt)``:
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -90,21 +91,23 @@ def stride_scale(speed_error_mps: float, mean_speed: float, beta: float = DEFAUL
     return 1.0 + beta * speed_error_mps * mean_speed
 
 
-def touchdown_times_s(ref: ReferenceSRB) -> list[np.ndarray]:
+def touchdown_times_s(ref: ReferenceSRB) -> list[list[float]]:
     """Per foot, the sorted touch-down times (s) within one clip, in [0, T)."""
     period = ref.duration_s
     out = []
     for intervals in ref.intervals():
         starts = intervals[:, 0] % period if ref.loop else intervals[:, 0]
-        out.append(np.sort(starts))
+        out.append(sorted(float(t) for t in starts))
     return out
 
 
-def next_touchdown_s(touchdowns_s: np.ndarray, time_s: float, period_s: float, loop: bool) -> float:
+def next_touchdown_s(
+    touchdowns_s: list[float], time_s: float, period_s: float, loop: bool
+) -> float:
     """The first reference time >= ``time_s`` at which a foot touches down.
 
     Args:
-        touchdowns_s: (N,) the foot's touch-down times within one clip, in [0, T).
+        touchdowns_s: the foot's sorted touch-down times within one clip, in [0, T).
         time_s: reference time tau (s), any real for a loop.
         period_s: clip period T (s).
         loop: whether the clip repeats (touch-downs recur every T).
@@ -113,15 +116,14 @@ def next_touchdown_s(touchdowns_s: np.ndarray, time_s: float, period_s: float, l
         The time (s); ``inf`` when the foot never touches down again (open clip, or a foot
         without stance).
     """
-    if touchdowns_s.size == 0:
+    if not touchdowns_s:
         return math.inf
     if not loop:
-        later = touchdowns_s[touchdowns_s >= time_s]
-        return float(later[0]) if later.size else math.inf
+        i = bisect.bisect_left(touchdowns_s, time_s)
+        return touchdowns_s[i] if i < len(touchdowns_s) else math.inf
     base = math.floor(time_s / period_s) * period_s
-    candidates = base + touchdowns_s
-    candidates = np.where(candidates < time_s, candidates + period_s, candidates)
-    return float(candidates.min())
+    i = bisect.bisect_left(touchdowns_s, time_s - base)
+    return base + touchdowns_s[i] if i < len(touchdowns_s) else base + period_s + touchdowns_s[0]
 
 
 def contact_timing_scale(
