@@ -167,3 +167,65 @@ def test_contact_forces_are_finite_and_inside_the_friction_cones(mu):
             if terminated or truncated:
                 break
     assert loaded > 0
+
+
+def test_push_in_flight_changes_momentum_by_its_impulse():
+    # The DeepMimic run is in flight between reference times 0.167 s and 0.4 s.
+    pushed, free = SRBTrackEnv(motion="run"), SRBTrackEnv(motion="run")
+    for env in (pushed, free):
+        env.reset(seed=0, options={"reference_time_s": 0.2})
+    force = np.array([30.0, 300.0, -50.0])
+    pushed.push(force, duration_s=1 / 60, point_body_m=[0.0, 0.0, 0.3])
+    info_p = pushed.step(np.zeros(10))[4]
+    info_f = free.step(np.zeros(10))[4]
+    assert not info_p["contact_active"].any() and not info_f["contact_active"].any()
+    np.testing.assert_array_equal(info_p["push_force_n"], force)
+    np.testing.assert_array_equal(info_f["push_force_n"], np.zeros(3))
+    impulse = pushed.body.mass_kg * (
+        pushed.sim.state.linear_velocity_mps - free.sim.state.linear_velocity_mps
+    )
+    np.testing.assert_allclose(impulse, force * 2 / 120, rtol=1e-9, atol=1e-12)
+    assert not np.allclose(
+        pushed.sim.state.angular_velocity_radps, free.sim.state.angular_velocity_radps
+    )
+    # The push has ended: the next step applies none.
+    assert np.all(pushed.step(np.zeros(10))[4]["push_force_n"] == 0)
+
+
+def test_push_schedule_starts_on_time_and_random_directions_follow_the_seed():
+    config = {"force_n": 100.0, "duration_s": 0.1, "interval_s": 0.5}
+    forces = []
+    for _ in range(2):
+        env = SRBTrackEnv(motion="walk", pushes=config)
+        env.reset(seed=4)
+        forces.append([env.step(np.zeros(10))[4]["push_force_n"] for _ in range(40)])
+    a = np.array(forces[0])
+    np.testing.assert_array_equal(a, np.array(forces[1]))
+    on = np.flatnonzero(np.linalg.norm(a, axis=1) > 0)
+    np.testing.assert_array_equal(on, np.arange(30, 36))  # 0.5 s at 60 Hz, 0.1 s long
+    np.testing.assert_allclose(np.linalg.norm(a[on], axis=1), 100.0)
+    assert np.all(a[on, 2] == 0)  # random directions are horizontal
+
+
+@pytest.mark.parametrize(
+    ("pushes", "match"),
+    [
+        ({"force": 10.0}, "valid keys"),
+        ({"direction": "up"}, "random"),
+        ({"duration_s": 0.0}, "duration_s"),
+        ({"times_s": [-1.0]}, "times_s"),
+    ],
+)
+def test_bad_push_schedules_raise(pushes, match):
+    with pytest.raises(ValueError, match=match):
+        SRBTrackEnv(motion="walk", pushes=pushes)
+
+
+def test_bad_manual_push_and_reset_options_raise(walk_env):
+    walk_env.reset(seed=0)
+    with pytest.raises(ValueError, match="force_n"):
+        walk_env.push([np.nan, 0, 0], 0.1)
+    with pytest.raises(ValueError, match="duration_s"):
+        walk_env.push([1.0, 0, 0], -0.1)
+    with pytest.raises(ValueError, match="reference_time_s"):
+        walk_env.reset(seed=0, options={"phase": 1.0})

@@ -34,6 +34,7 @@ from srb_env.task.phase import (
     stride_scale,
     touchdown_times_s,
 )
+from srb_env.task.push import PushSchedule, push_steps
 from srb_env.task.reference_track import ReferenceTrack
 from srb_env.task.reward import RewardWeights, tracking_reward
 from srb_env.task.termination import height_bounds_m, termination_reason
@@ -230,3 +231,14 @@ def test_quaternion_fast_path_matches_spatial():
         ref = matrix_to_quat_xyzw(rot)
         assert q[3] >= 0
         np.testing.assert_allclose(q, ref if ref[3] > 1e-6 else np.sign(ref @ q) * ref, atol=1e-9)
+
+
+def test_push_schedule_start_steps():
+    every = PushSchedule(interval_s=0.5)
+    assert [s for s in range(100) if every.starts_at_step(s, 60.0)] == [30, 60, 90]
+    listed = PushSchedule(times_s=(1.0, 0.26))
+    assert listed.times_s == (0.26, 1.0)
+    assert [s for s in range(100) if listed.starts_at_step(s, 60.0)] == [16, 60]
+    given = PushSchedule(force_n=10.0, direction=(0.0, 3.0, 4.0))
+    np.testing.assert_allclose(given.force_vector_n(np.random.default_rng(0)), [0, 6, 8])
+    assert push_steps(0.2, 120.0) == 24 and push_steps(1e-4, 120.0) == 1

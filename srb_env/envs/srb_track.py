@@ -50,6 +50,7 @@ from srb_env.task.feet import (
 )
 from srb_env.task.observation import OBS_DIM, heading_of, observation
 from srb_env.task.phase import PhaseParams, contact_timing_scale, stride_scale
+from srb_env.task.push import PushSchedule, push_steps
 from srb_env.task.reference_track import ReferenceState, ReferenceTrack
 from srb_env.task.reward import RewardWeights, tracking_reward
 from srb_env.task.termination import termination_reason
@@ -90,6 +91,9 @@ class SRBTrackEnv(gym.Env):
         alpha: LQR filter strength of the swing feet (supplement: 8).
         phase_params: phase adjustment parameters (eq. 5, contact timing).
         reward_weights: reward term weights.
+        pushes: a push schedule (``PushSchedule`` or a dict of its fields, e.g.
+            ``{"force_n": 200, "duration_s": 0.2, "interval_s": 2, "direction": "random"}``),
+            or None for no scheduled pushes; ``push`` pushes by hand either way.
         render_mode: only None for now.
 
     Raises:
@@ -112,6 +116,7 @@ class SRBTrackEnv(gym.Env):
         alpha: float = DEFAULT_ALPHA,
         phase_params: PhaseParams | None = None,
         reward_weights: RewardWeights | None = None,
+        pushes: dict[str, Any] | PushSchedule | None = None,
         render_mode: str | None = None,
     ):
         if render_mode is not None:
@@ -142,6 +147,13 @@ class SRBTrackEnv(gym.Env):
         self.episode_steps = max(1, round(episode_s * self.policy_hz))
         self.phase_params = phase_params or PhaseParams()
         self.reward_weights = reward_weights or RewardWeights()
+        if isinstance(pushes, dict):
+            pushes = PushSchedule.from_config(pushes)
+        elif pushes is not None and not isinstance(pushes, PushSchedule):
+            raise TypeError(
+                f"pushes must be None, a dict or a PushSchedule, got {type(pushes).__name__}"
+            )
+        self.pushes = pushes
         self.render_mode = render_mode
 
         inertia = self.ref.mean_inertia_body_kgm2
@@ -160,6 +172,9 @@ class SRBTrackEnv(gym.Env):
         self._steps = 0
         self._rate = 1.0
         self._now: ReferenceState | None = None
+        self._push_force_n = np.zeros(3)
+        self._push_point_body_m = np.zeros(3)
+        self._push_steps_left = 0
 
     # ------------------------------------------------------------------ helpers
 
@@ -214,7 +229,16 @@ class SRBTrackEnv(gym.Env):
         qdd_des = desired_acceleration(
             state, self._ref_com_on_terrain(now), now.rot, target_velocity, self.kp, self.kd
         )
-        return self.sim.step(qdd_des, points, active, normals, self.dt_sim_s), points, active
+        if self._push_steps_left > 0:
+            self._push_steps_left -= 1
+            push_force = self._push_force_n
+            push_point = state.position_m + state.rotation @ self._push_point_body_m
+        else:
+            push_force = push_point = None
+        result = self.sim.step(
+            qdd_des, points, active, normals, self.dt_sim_s, push_force, push_point
+        )
+        return result, points, active
 
     def _observation(self, now: ReferenceState) -> np.ndarray:
         obs = observation(
@@ -242,16 +266,61 @@ class SRBTrackEnv(gym.Env):
             "foot_contact": self.feet.stance.copy(),
         }
 
+    # ---------------------------------------------------------------- pushes
+
+    def push(
+        self,
+        force_n: np.ndarray,
+        duration_s: float,
+        point_body_m: np.ndarray = (0.0, 0.0, 0.0),
+    ) -> None:
+        """Push the body from the next simulation step on (replaces a running push).
+
+        Args:
+            force_n: (3,) force, world frame (N), held constant.
+            duration_s: duration (s), > 0; rounded to whole simulation steps (at least 1).
+            point_body_m: (3,) point of application in the body frame, relative to the
+                COM (m); the origin applies no torque.
+
+        Raises:
+            ValueError: non-finite or mis-shaped inputs.
+        """
+        force = np.array(force_n, dtype=float)
+        point = np.array(point_body_m, dtype=float)
+        if force.shape != (3,) or not np.all(np.isfinite(force)):
+            raise ValueError(f"push force_n must be a finite 3-vector, got {force_n!r}")
+        if point.shape != (3,) or not np.all(np.isfinite(point)):
+            raise ValueError(f"push point_body_m must be a finite 3-vector, got {point_body_m!r}")
+        if not (math.isfinite(duration_s) and duration_s > 0):
+            raise ValueError(f"push duration_s must be finite and > 0, got {duration_s}")
+        self._push_force_n = force
+        self._push_point_body_m = point
+        self._push_steps_left = push_steps(duration_s, self.sim_hz)
+
     # ---------------------------------------------------------------- gym API
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Start at a uniformly random phase on the reference state (seeded by ``seed``)."""
+        """Start on the reference state at a uniformly random phase (seeded by ``seed``).
+
+        ``options={"reference_time_s": tau}`` starts at reference time tau instead (the
+        random draw is still made, so the generator's stream does not depend on it).
+        """
         super().reset(seed=seed)
         self._tau_s = float(self.np_random.uniform(0.0, self.ref.duration_s))
+        options = options or {}
+        unknown = sorted(set(options) - {"reference_time_s"})
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; valid: ['reference_time_s']")
+        if "reference_time_s" in options:
+            tau = float(options["reference_time_s"])
+            if not math.isfinite(tau):
+                raise ValueError(f"reference_time_s must be finite, got {tau}")
+            self._tau_s = tau
         self._steps = 0
         self._rate = 1.0
+        self._push_steps_left = 0
         now = self.track.at(self._tau_s)
         # A new simulator rather than SrbSimulator.reset: OSQP keeps solver state (its
         # adapted rho) across solves, and a reset with a seed must not depend on history.
@@ -275,6 +344,12 @@ class SRBTrackEnv(gym.Env):
         if self._now is None:
             raise RuntimeError("call reset() before step()")
         act = scale_action(action)
+        if self.pushes is not None and self.pushes.starts_at_step(self._steps, self.policy_hz):
+            self.push(
+                self.pushes.force_vector_n(self.np_random),
+                self.pushes.duration_s,
+                self.pushes.point_body_m,
+            )
         now = self._now
         self._rate = self._phase_rate(now, self.track.next_touchdowns_s(self._tau_s))
         to_world = yaw_matrix(heading_of(self.sim.state.rotation))
@@ -285,6 +360,7 @@ class SRBTrackEnv(gym.Env):
         for i in range(self.substeps):
             if i > 0:
                 now = self.track.at(self._tau_s)
+            pushed = self._push_steps_left > 0
             result, points, active = self._sim_step(now, act, velocity_offset)
             fallback |= result.fallback
             iterations += result.iterations
@@ -324,6 +400,7 @@ class SRBTrackEnv(gym.Env):
             qp_iterations=iterations,
             qp_fallback=fallback,
             reward_terms=terms.as_dict(),
+            push_force_n=self._push_force_n.copy() if pushed else np.zeros(3),
             termination_reason=reason,
         )
         return obs, terms.reward, terminated, truncated, info

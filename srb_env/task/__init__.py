@@ -11,6 +11,7 @@ One concept per module, pure functions for the maths (the env class only holds s
 * :mod:`~srb_env.task.observation`: the observation vector in the heading frame.
 * :mod:`~srb_env.task.reward`: the tracking reward.
 * :mod:`~srb_env.task.termination`: the supplement's termination rules.
+* :mod:`~srb_env.task.push`: push schedules (external forces on the body).
 
 See docs/environment.md for every entry, unit and default.
 """
