@@ -1,0 +1,64 @@
+"""``srb-eval`` and ``srb-rollout`` with the built-in zero policy; policy lookup errors."""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from srb_env.rollout_file import load_rollout
+from trainers.evaluate import main as eval_main
+from trainers.policy import Policy
+from trainers.rollout import main as rollout_main
+
+
+def test_eval_writes_consistent_reports(tmp_path, capsys):
+    assert eval_main(["zero", "--episodes", "2", "--episode-s", "1", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "| episodes | survival |" in out
+    rows = list(csv.DictReader((tmp_path / "episodes.csv").open()))
+    assert [r["seed"] for r in rows] == ["0", "1"]
+    for row in rows:
+        duration = float(row["duration_s"])
+        assert 0 < duration <= 1.0 + 1e-9
+        assert (row["survived"] == "True") == (duration == pytest.approx(1.0))
+        assert float(row["com_error_cm"]) >= 0
+    assert "## Episodes" in (tmp_path / "report.md").read_text()
+
+
+def test_eval_is_deterministic_under_a_seed(tmp_path):
+    for name in ("a", "b"):
+        eval_main(
+            [
+                "zero",
+                "--episodes",
+                "1",
+                "--episode-s",
+                "1",
+                "--seed",
+                "7",
+                "--out",
+                str(tmp_path / name),
+            ]
+        )
+    assert (tmp_path / "a" / "episodes.csv").read_text() == (
+        tmp_path / "b" / "episodes.csv"
+    ).read_text()
+
+
+def test_rollout_saves_a_loadable_file(tmp_path, capsys):
+    path = tmp_path / "r.npz"
+    assert rollout_main(["zero", "--seconds", "0.5", "-o", str(path)]) == 0
+    rollout = load_rollout(path)
+    assert rollout.num_steps == 30 and rollout.meta["policy"] == "zero"
+    assert "30 steps" in capsys.readouterr().out
+
+
+def test_unknown_policy_and_env_are_named(tmp_path, capsys):
+    with pytest.raises(FileNotFoundError, match="policy 'nope'.*shipped policies"):
+        Policy("nope")
+    assert eval_main(["nope", "--out", str(tmp_path)]) == 2
+    assert "nope" in capsys.readouterr().err
+    assert rollout_main(["zero", "--env", "NoSuch-v0", "-o", str(tmp_path / "r.npz")]) == 2
+    assert "NoSuch-v0" in capsys.readouterr().err
+    assert not (tmp_path / "r.npz").exists()

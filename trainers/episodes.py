@@ -1,0 +1,77 @@
+"""Run a policy for seeded episodes and measure how well the SRB tracks its reference."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import gymnasium as gym
+import numpy as np
+
+from trainers.policy import Policy
+
+
+@dataclass(frozen=True)
+class EpisodeStats:
+    """One episode.
+
+    Attributes:
+        seed: the reset seed.
+        survived: reached the time limit without terminating.
+        duration_s: simulated time (the time to fall when it did not survive).
+        com_error_cm: mean distance between the SRB's COM and the reference's.
+        foot_error_cm: mean touch-down error of the feet relative to the COM, in the
+            heading frame: |R_yaw^T (f - p) - R_hat_yaw^T (f_hat - p_hat)| horizontally,
+            f the simulated foot at touch-down and f_hat the reference foot then; None
+            when no foot touched down.
+        mean_reward: mean per-step reward.
+        termination: why it ended early, or None.
+    """
+
+    seed: int
+    survived: bool
+    duration_s: float
+    com_error_cm: float
+    foot_error_cm: float | None
+    mean_reward: float
+    termination: str | None
+
+    def as_row(self) -> dict:
+        return asdict(self)
+
+
+def _heading_offset(point_xy: np.ndarray, com: np.ndarray, yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    d = point_xy - com[:2]
+    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
+
+
+def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeStats:
+    """One episode of ``policy`` on ``env`` (an SRBTrack env), reset with ``seed``."""
+    obs, info = env.reset(seed=seed)
+    base = env.unwrapped
+    action_dim = env.action_space.shape[0]
+    stance = base.feet.stance.copy()
+    com_errors, foot_errors, rewards = [], [], []
+    terminated = truncated = False
+    while not (terminated or truncated):
+        obs, reward, terminated, truncated, info = env.step(policy(obs, action_dim))
+        rewards.append(reward)
+        state = base.sim.state
+        com_errors.append(np.linalg.norm(state.position_m - info["reference_com_pos_m"]))
+        landed = base.feet.stance & ~stance
+        stance = base.feet.stance.copy()
+        if landed.any():
+            now = base.track.at(info["reference_time_s"])
+            yaw = np.arctan2(state.rotation[1, 0], state.rotation[0, 0])
+            sim = _heading_offset(base.feet.xy_m[landed], state.position_m, yaw)
+            ref = _heading_offset(now.foot_pos_m[landed, :2], now.com_pos_m, now.yaw_rad)
+            foot_errors.extend(np.linalg.norm(sim - ref, axis=-1))
+    return EpisodeStats(
+        seed=seed,
+        survived=bool(truncated and not terminated),
+        duration_s=len(rewards) / base.policy_hz,
+        com_error_cm=100 * float(np.mean(com_errors)),
+        foot_error_cm=100 * float(np.mean(foot_errors)) if foot_errors else None,
+        mean_reward=float(np.mean(rewards)),
+        termination=info.get("termination_reason"),
+    )

@@ -1,0 +1,134 @@
+"""``srb-eval``: a policy on any SRBTrack env and keywords for K seeded episodes.
+
+Prints a summary table and writes per-episode CSV and a markdown report::
+
+    srb-eval walk --episodes 20 --episode-s 10
+    srb-eval runs/walk --env-kwargs '{"terrain": {"kind": "slope", "angle_deg": 5}}'
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from srb_env.atomic import atomic_path
+from trainers.config import ConfigError
+from trainers.envs import make_env
+from trainers.episodes import EpisodeStats, run_episode
+from trainers.policy import Policy
+
+
+@dataclass(frozen=True)
+class EvalSummary:
+    """Aggregate over episodes (means over the episodes that have the quantity)."""
+
+    episodes: int
+    survival: float
+    time_to_fall_s: float | None
+    com_error_cm: float
+    foot_error_cm: float | None
+    mean_reward: float
+
+    @classmethod
+    def of(cls, stats: list[EpisodeStats]) -> EvalSummary:
+        falls = [s.duration_s for s in stats if not s.survived]
+        feet = [s.foot_error_cm for s in stats if s.foot_error_cm is not None]
+        return cls(
+            episodes=len(stats),
+            survival=float(np.mean([s.survived for s in stats])),
+            time_to_fall_s=float(np.mean(falls)) if falls else None,
+            com_error_cm=float(np.mean([s.com_error_cm for s in stats])),
+            foot_error_cm=float(np.mean(feet)) if feet else None,
+            mean_reward=float(np.mean([s.mean_reward for s in stats])),
+        )
+
+
+def evaluate(
+    policy: Policy, env_id: str, env_kwargs: dict[str, Any], episodes: int, seed: int
+) -> list[EpisodeStats]:
+    """Run ``episodes`` episodes seeded ``seed, seed + 1, ...``."""
+    env = make_env(env_id, env_kwargs)
+    try:
+        return [
+            run_episode(env, policy, seed + i)
+            for i in tqdm(range(episodes), unit="episode", leave=False)
+        ]
+    finally:
+        env.close()
+
+
+def _fmt(value: Any) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.3g}"
+    return str(value)
+
+
+def markdown_table(rows: list[dict[str, Any]]) -> str:
+    """A GitHub markdown table of dict rows (same keys)."""
+    keys = list(rows[0])
+    lines = ["| " + " | ".join(keys) + " |", "|" + " --- |" * len(keys)]
+    lines += ["| " + " | ".join(_fmt(r[k]) for k in keys) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def write_reports(
+    out_dir: Path, title: str, stats: list[EpisodeStats], summary: EvalSummary
+) -> None:
+    """``episodes.csv`` and ``report.md`` in ``out_dir`` (atomically)."""
+    with atomic_path(out_dir / "episodes.csv") as tmp, tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=[fl.name for fl in fields(EpisodeStats)])
+        writer.writeheader()
+        writer.writerows(s.as_row() for s in stats)
+    text = f"# {title}\n\n{markdown_table([summary.__dict__])}\n\n## Episodes\n\n"
+    text += markdown_table([s.as_row() for s in stats]) + "\n"
+    with atomic_path(out_dir / "report.md") as tmp:
+        tmp.write_text(text)
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="srb-eval", description=__doc__.split("\n\n")[0])
+    parser.add_argument("policy", help="shipped policy name, run directory, model.zip, or 'zero'")
+    parser.add_argument("--env", default="SRBTrack-Walk-v0", help="Gymnasium id")
+    parser.add_argument(
+        "--env-kwargs", type=json.loads, default={}, help="JSON object of env keywords"
+    )
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--episode-s", type=float, default=10.0, help="episode length (s)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=Path("out/eval"), help="report directory")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.episodes < 1:
+        print(f"srb-eval: --episodes {args.episodes} must be >= 1", file=sys.stderr)
+        return 2
+    env_kwargs = {"episode_s": args.episode_s, **args.env_kwargs}
+    try:
+        policy = Policy(args.policy)
+        stats = evaluate(policy, args.env, env_kwargs, args.episodes, args.seed)
+    except (ConfigError, FileNotFoundError, ValueError, TypeError) as err:
+        print(f"srb-eval: {err}", file=sys.stderr)
+        return 2
+    summary = EvalSummary.of(stats)
+    title = f"{args.policy} on {args.env} {json.dumps(env_kwargs)}"
+    write_reports(args.out, title, stats, summary)
+    print(title)
+    print(markdown_table([summary.__dict__]))
+    print(f"reports: {args.out / 'report.md'}, {args.out / 'episodes.csv'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,69 @@
+"""``srb-rollout``: run a policy and save the rollout file that ``mmik`` reads.
+
+srb-rollout walk --seconds 10 -o out/walk_rollout.npz
+srb-rollout zero --env SRBTrack-Walk-v0 --env-kwargs '{"terrain": "heightfield"}' -o r.npz
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from srb_env.wrappers import RolloutRecorder
+from trainers.config import ConfigError
+from trainers.envs import make_env
+from trainers.policy import Policy
+
+
+def record_rollout(
+    policy: Policy, env_id: str, env_kwargs: dict[str, Any], seconds: float, seed: int
+) -> tuple[RolloutRecorder, str | None]:
+    """Run one episode of up to ``seconds``; returns the recorder and why it ended early."""
+    env = RolloutRecorder(
+        make_env(env_id, {**env_kwargs, "episode_s": seconds}), policy=policy.name
+    )
+    obs, _ = env.reset(seed=seed)
+    action_dim = env.action_space.shape[0]
+    steps = round(seconds * env.unwrapped.policy_hz)
+    for _ in tqdm(range(steps), unit="step", leave=False):
+        obs, _, terminated, truncated, info = env.step(policy(obs, action_dim))
+        if terminated:
+            return env, info.get("termination_reason")
+        if truncated:
+            break
+    return env, None
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="srb-rollout", description=__doc__.split("\n\n")[0])
+    parser.add_argument("policy", help="shipped policy name, run directory, model.zip, or 'zero'")
+    parser.add_argument("-o", "--out", type=Path, required=True, help="rollout file (.npz)")
+    parser.add_argument("--env", default="SRBTrack-Walk-v0", help="Gymnasium id")
+    parser.add_argument(
+        "--env-kwargs", type=json.loads, default={}, help="JSON object of env keywords"
+    )
+    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    try:
+        env, fell = record_rollout(
+            Policy(args.policy), args.env, args.env_kwargs, args.seconds, args.seed
+        )
+    except (ConfigError, FileNotFoundError, ValueError, TypeError) as err:
+        print(f"srb-rollout: {err}", file=sys.stderr)
+        return 2
+    path = env.save(args.out)
+    rollout = env.rollout()
+    note = f" (ended early: {fell})" if fell else ""
+    print(f"rollout: {path}, {rollout.num_steps} steps, {rollout.time_s[-1]:.2f} s{note}")
+    env.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
