@@ -180,6 +180,8 @@ def test_push_in_flight_changes_momentum_by_its_impulse():
     info_f = free.step(np.zeros(10))[4]
     assert not info_p["contact_active"].any() and not info_f["contact_active"].any()
     np.testing.assert_array_equal(info_p["push_force_n"], force)
+    lever = info_p["push_point_m"] - pushed.sim.state.position_m  # COM moved on 1/120 s since
+    assert 0.25 < np.linalg.norm(lever) < 0.35  # the body point 0.3 m above the COM
     np.testing.assert_array_equal(info_f["push_force_n"], np.zeros(3))
     impulse = pushed.body.mass_kg * (
         pushed.sim.state.linear_velocity_mps - free.sim.state.linear_velocity_mps

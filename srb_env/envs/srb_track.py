@@ -175,6 +175,7 @@ class SRBTrackEnv(gym.Env):
         self._push_force_n = np.zeros(3)
         self._push_point_body_m = np.zeros(3)
         self._push_steps_left = 0
+        self._last_push: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
 
     # ------------------------------------------------------------------ helpers
 
@@ -229,12 +230,12 @@ class SRBTrackEnv(gym.Env):
         qdd_des = desired_acceleration(
             state, self._ref_com_on_terrain(now), now.rot, target_velocity, self.kp, self.kd
         )
+        push_force = push_point = None
         if self._push_steps_left > 0:
             self._push_steps_left -= 1
             push_force = self._push_force_n
             push_point = state.position_m + state.rotation @ self._push_point_body_m
-        else:
-            push_force = push_point = None
+        self._last_push = (push_force, push_point)
         result = self.sim.step(
             qdd_des, points, active, normals, self.dt_sim_s, push_force, push_point
         )
@@ -360,7 +361,6 @@ class SRBTrackEnv(gym.Env):
         for i in range(self.substeps):
             if i > 0:
                 now = self.track.at(self._tau_s)
-            pushed = self._push_steps_left > 0
             result, points, active = self._sim_step(now, act, velocity_offset)
             fallback |= result.fallback
             iterations += result.iterations
@@ -391,6 +391,7 @@ class SRBTrackEnv(gym.Env):
         terminated = reason is not None
         truncated = not terminated and self._steps >= self.episode_steps
         info = self._info(now)
+        push_force, push_point = self._last_push
         info.update(
             contact_forces_n=result.forces_n.copy(),
             contact_points_m=points,
@@ -400,7 +401,8 @@ class SRBTrackEnv(gym.Env):
             qp_iterations=iterations,
             qp_fallback=fallback,
             reward_terms=terms.as_dict(),
-            push_force_n=self._push_force_n.copy() if pushed else np.zeros(3),
+            push_force_n=np.zeros(3) if push_force is None else push_force.copy(),
+            push_point_m=state.position_m.copy() if push_point is None else push_point,
             termination_reason=reason,
         )
         return obs, terms.reward, terminated, truncated, info
