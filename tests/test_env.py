@@ -1,5 +1,6 @@
 """SRBTrack Gymnasium envs: API checks, registration, keywords, determinism, bad actions,
-zero-action survival on the flat walk, and contact forces inside the friction cones."""
+zero-action survival on the flat walk, contact forces inside the friction cones, standing
+forces carrying the weight, pushes."""
 
 import gymnasium as gym
 import numpy as np
@@ -10,6 +11,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 import srb_env  # noqa: F401  (registers the ids)
 from srb_env.envs import SRBTrackEnv
 from srb_env.task.observation import OBS_DIM
+from tests.conftest import CMU_BVH
 
 #: Zero-action survival on the flat walk, seeds 0-4 (s). Measured 2026-12-13:
 #: 1.98, 1.53, 1.68, 3.52, 1.82 (mean 2.11); the floors sit slightly below.
@@ -231,3 +233,19 @@ def test_bad_manual_push_and_reset_options_raise(walk_env):
         walk_env.push([1.0, 0, 0], -0.1)
     with pytest.raises(ValueError, match="reference_time_s"):
         walk_env.reset(seed=0, options={"phase": 1.0})
+
+
+@pytest.mark.skipif(not CMU_BVH.is_file(), reason=f"CMU sample clip not at {CMU_BVH}")
+def test_standing_forces_carry_the_weight_inside_the_cones():
+    # Past its end the open CMU clip holds its last frame: standing in double stance.
+    env = gym.make("SRBTrack-v0", motion=str(CMU_BVH)).unwrapped
+    env.reset(seed=0, options={"reference_time_s": 1e3})
+    weight = env.body.mass_kg * env.body.gravity_mps2
+    for _ in range(30):  # 0.5 s
+        _, _, terminated, truncated, info = env.step(np.zeros(10))
+        assert not (terminated or truncated)
+    forces = info["contact_forces_n"]
+    assert info["foot_contact"].all() and info["qp_status"] == "solved"
+    assert abs(forces[:, 2].sum() / weight - 1.0) < 0.01
+    tangential = np.linalg.norm(forces[:, :2], axis=1)
+    assert np.all(tangential <= env.friction_mu * forces[:, 2] + 1e-6)
