@@ -1,12 +1,14 @@
 """Time the contact-QP simulation step and justify the OSQP settings by measurement.
 
 Records the QP problems met by a closed-loop SRB run (swaying over alternating double and
-single stance on a slope, 120 Hz), replays them through ContactQp for several OSQP
-settings and through a naive baseline (the original qdd + lambda formulation, rebuilt
-with scipy.sparse and set up in OSQP every step), and prints per-step time, the ratio,
-mean OSQP iterations, fallbacks, and the force error against a BVLS reference.
+single stance on a slope, 120 Hz, reset when it drifts off), replays them through
+ContactQp for several settings, through the previous revision's ContactQp (loaded from
+git, ``--previous``) and through a naive baseline (the textbook qdd + lambda formulation,
+rebuilt with scipy.sparse and set up in OSQP every step), and prints per-step time, mean
+OSQP iterations, fallbacks, and the total-wrench and point-force errors against a BVLS
+reference. Last, the closed loop itself is timed for this and the previous revision.
 
-    .venv/bin/python benchmarks/qp_step.py [--steps 600]
+    PYTHONPATH=. .venv/bin/python benchmarks/qp_step.py [--steps 600] [--repeats 5] [--previous REV]
 """
 
 from __future__ import annotations
@@ -14,8 +16,11 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import subprocess
 import sys
 import time
+import types
+from pathlib import Path
 
 import numpy as np
 import osqp
@@ -36,31 +41,59 @@ from srb_env.spatial import so3_exp
 DT = 1 / 120
 START = np.array([0.0, 0.0, 0.9])
 BODY = RigidBodyParams(45.0, np.diag([3.1, 2.6, 0.7]))
+#: The revision before the polished QP: its implementation is timed alongside by default.
+PREVIOUS_REV = "04f00f7"
 FOOT = np.array([[0.12, 0.1], [-0.12, 0.1], [0.12, -0.1], [-0.12, -0.1]])
 
 
-def record_problems(n_steps: int) -> list[tuple]:
-    """(state, qdd_des, points, active, normals) met by a closed-loop run."""
+def sway_reference(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stance mask, reference COM and orientation at QP step k of the swaying gait.
+
+    A 1.2 s cycle of double, left, double, right stance; the reference COM sways 0.1 m
+    towards the stance foot, bobs 2 cm and yaws/pitches slightly, like a slow walk on
+    the spot.
+    """
+    t = k * DT
+    phase = (t % 1.2) / 1.2
+    left, right = np.array([True, True, False, False]), np.array([False, False, True, True])
+    active = [np.ones(4, bool), left, np.ones(4, bool), right][int(phase * 4)]
+    ref = START + [
+        0.03 * np.sin(2 * np.pi * phase),
+        0.1 * np.sin(2 * np.pi * (phase - 0.125)),
+        0.02 * np.sin(4 * np.pi * phase),
+    ]
+    return active, ref, so3_exp(np.array([0.0, 0.05 * np.sin(3 * t), 0.2 * np.sin(t)]))
+
+
+def run_closed_loop(sim, n_steps: int, pd_law, record: list | None = None) -> int:
+    """Sway on the slope for n_steps QP steps; returns the number of resets.
+
+    The COM lags the reference, and a line contact (one foot) cannot stop a sideways
+    fall, so the body is reset to the start when it drifts 0.2 m away (as the env's
+    episodes end), keeping every problem a plausible one (cold starts included).
+    """
     terrain = SlopeTerrain(angle_deg=8.0, uphill_yaw_deg=20.0)
     points = np.column_stack([FOOT, terrain.height_m(FOOT)])
     normals = terrain.normal(FOOT)
-    start = RigidBodyState(position_m=np.array([0.0, 0.0, 0.9]))
-    sim = SrbSimulator(
-        BODY, start, ContactQpSettings(eps_abs=1e-7, eps_rel=1e-7, polishing=True, max_iter=4000)
-    )
-    left, right = np.array([True, True, False, False]), np.array([False, False, True, True])
-    problems = []
+    resets = 0
     for k in range(n_steps):
-        t = k * DT
-        phase = (t % 1.2) / 1.2  # double, left, double, right stance
-        active = [np.ones(4, bool), left, np.ones(4, bool), right][int(phase * 4)]
-        sway = np.array(
-            [0.03 * np.sin(2 * np.pi * t / 1.2), 0.06 * np.sin(2 * np.pi * t / 1.2 * 0.5), 0.9]
-        )
-        ref_rot = so3_exp(np.array([0.0, 0.05 * np.sin(3 * t), 0.2 * np.sin(t)]))
-        qdd = desired_acceleration(sim.state, sway, ref_rot, np.zeros(6))
-        problems.append((sim.state.copy(), qdd, points, active, normals))
+        active, ref, ref_rot = sway_reference(k)
+        qdd = pd_law(sim.state, ref, ref_rot, np.zeros(6))
+        if record is not None:
+            record.append((sim.state.copy(), qdd, points, active, normals))
         sim.step(qdd, points, active, normals, DT)
+        if np.abs(sim.state.position_m - START).max() > 0.2:
+            sim.reset(RigidBodyState(position_m=START.copy()))
+            resets += 1
+    return resets
+
+
+def record_problems(n_steps: int) -> list[tuple]:
+    """(state, qdd_des, points, active, normals) met by the closed loop, solved tightly."""
+    tight = ContactQpSettings(eps_abs=1e-7, eps_rel=1e-7, max_iter=4000, retry_eps=None)
+    sim = SrbSimulator(BODY, RigidBodyState(position_m=START.copy()), tight)
+    problems: list[tuple] = []
+    run_closed_loop(sim, n_steps, desired_acceleration, problems)
     return problems
 
 
@@ -111,13 +144,18 @@ def naive_solve(problem, mu: float, w_acc: float, w_lambda: float) -> np.ndarray
 
 
 def time_per_call(fn, problems, repeats: int = 3) -> float:
-    """Best-of-repeats mean seconds per call (the minimum filters scheduler noise)."""
+    """Best-of-repeats mean CPU seconds per call.
+
+    CPU time of this process (``time.process_time``), not wall time: on a shared machine
+    wall time also counts the time other processes hold the core; the minimum over
+    repeats filters the rest (cache and frequency noise).
+    """
     best = np.inf
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for prob in problems:
             fn(prob)
-        best = min(best, (time.perf_counter() - t0) / len(problems))
+        best = min(best, (time.process_time() - t0) / len(problems))
     return best
 
 
@@ -144,9 +182,70 @@ def quiet_stdout():
             os.close(saved)
 
 
+def load_previous(rev: str):
+    """ContactQp and the srb_sim module of git revision ``rev``, or None if unavailable.
+
+    The revision's rigid_body, contact_qp and srb_sim are executed as a private package
+    ``srb_prev`` (its imports rewritten to it), so both implementations run side by side
+    in this process on the same problems; srb_env.spatial is shared (append-only).
+    """
+    root = Path(__file__).resolve().parents[1]
+    names = ("rigid_body", "contact_qp", "srb_sim")  # dependency order
+    try:
+        sources = [
+            subprocess.run(
+                ["git", "show", f"{rev}:srb_env/sim/{name}.py"],
+                cwd=root,
+                capture_output=True,
+                text=True,
+                check=True,
+            ).stdout
+            for name in names
+        ]
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    package = types.ModuleType("srb_prev")
+    package.__path__ = []
+    sys.modules["srb_prev"] = package
+    for name, source in zip(names, sources, strict=True):
+        module = types.ModuleType(f"srb_prev.{name}")
+        sys.modules[module.__name__] = module  # dataclasses look their module up here
+        code = compile(source.replace("srb_env.sim.", "srb_prev."), f"{rev}:{name}.py", "exec")
+        exec(code, module.__dict__)
+    return sys.modules["srb_prev.contact_qp"].ContactQp, sys.modules["srb_prev.srb_sim"]
+
+
+def time_closed_loop(make_sim, pd_law, n_steps: int, repeats: int = 3) -> tuple[float, float]:
+    """Best-of-repeats seconds per QP step: (PD law + SrbSimulator.step, step alone)."""
+    best_loop = best_step = np.inf
+    for _ in range(repeats):
+        sim = make_sim()
+        step_time = [0.0]
+        plain_step = sim.step
+
+        def timed_step(*args, plain_step=plain_step, step_time=step_time):
+            t0 = time.process_time()
+            out = plain_step(*args)
+            step_time[0] += time.process_time() - t0
+            return out
+
+        sim.step = timed_step
+        t0 = time.process_time()
+        run_closed_loop(sim, n_steps, pd_law)
+        best_loop = min(best_loop, (time.process_time() - t0) / n_steps)
+        best_step = min(best_step, step_time[0] / n_steps)
+    return best_loop, best_step
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=600)
+    parser.add_argument("--repeats", type=int, default=5, help="timing runs, best kept")
+    parser.add_argument(
+        "--previous",
+        default=PREVIOUS_REV,
+        help="git revision whose srb_env/sim is timed alongside ('' to skip)",
+    )
     args = parser.parse_args()
     with quiet_stdout():
         problems = record_problems(args.steps)
@@ -154,34 +253,52 @@ def main() -> None:
     ratio = np.sqrt(base.weight_lambda / base.weight_acc)
     refs = [reference_forces(p, base.friction_mu, ratio) for p in problems]
     weight = BODY.mass_kg * 9.80665
+    previous = load_previous(args.previous) if args.previous else None
 
     print(f"{len(problems)} QP problems recorded from a 120 Hz closed loop (stance switches)")
-    print("wrench error: max |G lambda - reference| over the run, in units of m g")
-    header = f"{'settings':46s} {'us/step':>8s} {'iters':>6s} {'max it':>6s} {'fallbk':>6s}"
-    print(f"{header} {'wrench err':>10s}")
+    print("errors: max over the run against a BVLS reference, in units of m g: total")
+    print("contact wrench (force N, moment N m) and single point forces")
+    header = f"{'settings':50s} {'us/step':>8s} {'iters':>6s} {'max it':>6s} {'fallbk':>6s}"
+    print(f"{header} {'wrench err':>10s} {'point err':>10s}")
     candidates = {
-        "default: eps 1e-5, check every 5, max_iter 1000": base,
-        "eps 1e-3": ContactQpSettings(eps_abs=1e-3, eps_rel=1e-3),
-        "eps 1e-4": ContactQpSettings(eps_abs=1e-4, eps_rel=1e-4),
-        "eps 1e-4, polishing": ContactQpSettings(eps_abs=1e-4, eps_rel=1e-4, polishing=True),
-        "eps 1e-5, polishing": ContactQpSettings(polishing=True),
-        "eps 1e-5, check every 25 (OSQP default)": ContactQpSettings(check_termination=25),
-        "eps 1e-5, max_iter 200": ContactQpSettings(max_iter=200),
+        "default: eps 1e-2 + polish, retry at 1e-5": lambda: ContactQp(BODY, base),
+        "polish, no retry": lambda: ContactQp(BODY, ContactQpSettings(retry_eps=None)),
+        "eps 1e-3 + polish, retry at 1e-5": lambda: ContactQp(
+            BODY, ContactQpSettings(eps_abs=1e-3, eps_rel=1e-3)
+        ),
+        "check every 2": lambda: ContactQp(BODY, ContactQpSettings(check_termination=2)),
+        "OSQP Ruiz scaling (10 passes)": lambda: ContactQp(BODY, ContactQpSettings(scaling=10)),
+        "ADMM only (no polish), eps 1e-3": lambda: ContactQp(
+            BODY, ContactQpSettings(eps_abs=1e-3, eps_rel=1e-3, polishing=False)
+        ),
+        "ADMM only (no polish), eps 1e-5": lambda: ContactQp(
+            BODY, ContactQpSettings(eps_abs=1e-5, eps_rel=1e-5, polishing=False)
+        ),
     }
-    timings = {}
-    for name, settings in candidates.items():
+    if previous is not None:
+        candidates[f"previous ContactQp ({args.previous}), its default"] = lambda: previous[0](BODY)
+    # Timed round-robin, best of `repeats` each: other load on the machine then hits all
+    # candidates alike instead of whichever runs during a burst.
+    timings = dict.fromkeys(candidates, np.inf)
+    with quiet_stdout():
+        for _ in range(args.repeats):
+            for name, make in candidates.items():
+                qp = make()
+                t = time_per_call(lambda p, qp=qp: qp.solve(*p), problems, 1)
+                timings[name] = min(timings[name], t)
+    for name, make in candidates.items():
         with quiet_stdout():
-            qp = ContactQp(BODY, settings)
+            qp = make()
             sols = [qp.solve(*p) for p in problems]  # sequential: warm starts as in use
-            qp = ContactQp(BODY, settings)
-            t = time_per_call(lambda p, qp=qp: qp.solve(*p), problems)
+        t = timings[name]
         err = max(
             wrench_error(q.forces_n, r, p) for q, r, p in zip(sols, refs, problems, strict=True)
         )
+        point_err = max(np.abs(q.forces_n - r).max() for q, r in zip(sols, refs, strict=True))
         iters = [q.iterations for q in sols]
-        timings[name] = t
-        row = f"{name:46s} {t * 1e6:8.1f} {np.mean(iters):6.1f} {max(iters):6d}"
-        print(f"{row} {sum(q.fallback for q in sols):6d} {err / weight:10.1e}")
+        row = f"{name:50s} {t * 1e6:8.1f} {np.mean(iters):6.1f} {max(iters):6d}"
+        fallbacks = sum(q.fallback for q in sols)
+        print(f"{row} {fallbacks:6d} {err / weight:10.1e} {point_err / weight:10.1e}")
 
     subset = problems[:: max(1, len(problems) // 100)]
     with quiet_stdout():
@@ -194,22 +311,38 @@ def main() -> None:
             wrench_error(naive_solve(p, 1.0, 1e4, 1e-4), reference_forces(p, 1.0, ratio), p)
             for p in subset
         )
-    print(f"{'naive: (qdd, lambda) rebuilt + set up per step':46s} {t_naive * 1e6:8.1f}", end="")
+    print(f"{'naive: (qdd, lambda) rebuilt + set up per step':50s} {t_naive * 1e6:8.1f}", end="")
     print(f" {'':6s} {'':6s} {'':6s} {naive_err / weight:10.1e}")
-    t_ours = timings["default: eps 1e-5, check every 5, max_iter 1000"]
-    print(f"ContactQp (default) is {t_naive / t_ours:.1f}x faster than the naive baseline")
+    t_ours = timings["default: eps 1e-2 + polish, retry at 1e-5"]
+    print(f"ContactQp (default) is {t_naive / t_ours:.1f}x faster than the naive baseline", end="")
+    if previous is not None:
+        t_prev = timings[f"previous ContactQp ({args.previous}), its default"]
+        print(f" and {t_prev / t_ours:.1f}x faster than the previous one", end="")
+    print()
 
-    sim = SrbSimulator(BODY, problems[0][0])
-    points, normals = problems[0][2], problems[0][4]
-    schedule = [p[3] for p in problems]
-
-    def closed_loop(_):
-        for active in schedule:
-            qdd = desired_acceleration(sim.state, START, np.eye(3), np.zeros(6))
-            sim.step(qdd, points, active, normals, DT)
-
-    t_loop = time_per_call(closed_loop, [None]) / len(schedule)
-    print(f"closed loop, per 120 Hz step (PD law + SrbSimulator.step): {t_loop * 1e6:.1f} us")
+    print("closed loop, per 120 Hz step: PD law + SrbSimulator.step (step alone)")
+    loops = {"this revision": (SrbSimulator, desired_acceleration)}
+    if previous is not None:
+        loops[f"previous ({args.previous})"] = (
+            previous[1].SrbSimulator,
+            previous[1].desired_acceleration,
+        )
+    loop_times = dict.fromkeys(loops, (np.inf, np.inf))
+    with quiet_stdout():
+        for _ in range(args.repeats):
+            for name, (simulator, pd_law) in loops.items():
+                t_loop, t_step = time_closed_loop(
+                    lambda simulator=simulator: simulator(
+                        BODY, RigidBodyState(position_m=START.copy())
+                    ),
+                    pd_law,
+                    len(problems),
+                    1,
+                )
+                best_loop, best_step = loop_times[name]
+                loop_times[name] = (min(best_loop, t_loop), min(best_step, t_step))
+    for name, (t_loop, t_step) in loop_times.items():
+        print(f"  {name:28s} {t_loop * 1e6:7.1f} us ({t_step * 1e6:.1f} us)")
 
 
 if __name__ == "__main__":

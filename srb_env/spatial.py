@@ -200,3 +200,72 @@ def cross_one(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
     b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
     return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+# --- 3x3 products in plain floats -------------------------------------------------------
+# For the per-step simulation maths on one body: a numpy product of 3x3 by 3 costs about
+# a microsecond of call overhead, these a few hundred nanoseconds. Matrices are given as
+# rows (nested sequences, e.g. ``ndarray.tolist()``), vectors as 3-sequences.
+
+
+def mat3_vec(m, v) -> tuple[float, float, float]:
+    """M v for a 3x3 matrix given as rows and a 3-vector."""
+    r0, r1, r2 = m
+    return (
+        r0[0] * v[0] + r0[1] * v[1] + r0[2] * v[2],
+        r1[0] * v[0] + r1[1] * v[1] + r1[2] * v[2],
+        r2[0] * v[0] + r2[1] * v[1] + r2[2] * v[2],
+    )
+
+
+def mat3_tvec(m, v) -> tuple[float, float, float]:
+    """M^T v for a 3x3 matrix given as rows and a 3-vector."""
+    r0, r1, r2 = m
+    return (
+        r0[0] * v[0] + r1[0] * v[1] + r2[0] * v[2],
+        r0[1] * v[0] + r1[1] * v[1] + r2[1] * v[2],
+        r0[2] * v[0] + r1[2] * v[1] + r2[2] * v[2],
+    )
+
+
+def mat3_mul(a, b) -> tuple[tuple[float, float, float], ...]:
+    """A B for 3x3 matrices given as rows; returns rows."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
+    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = b
+    return (
+        (
+            a00 * b00 + a01 * b10 + a02 * b20,
+            a00 * b01 + a01 * b11 + a02 * b21,
+            a00 * b02 + a01 * b12 + a02 * b22,
+        ),
+        (
+            a10 * b00 + a11 * b10 + a12 * b20,
+            a10 * b01 + a11 * b11 + a12 * b21,
+            a10 * b02 + a11 * b12 + a12 * b22,
+        ),
+        (
+            a20 * b00 + a21 * b10 + a22 * b20,
+            a20 * b01 + a21 * b11 + a22 * b21,
+            a20 * b02 + a21 * b12 + a22 * b22,
+        ),
+    )
+
+
+def so3_exp_rows(x: float, y: float, z: float) -> tuple[tuple[float, float, float], ...]:
+    """Rodrigues' formula for the rotation vector (x, y, z) rad, as rows of the matrix.
+
+    The same maths as :func:`so3_exp_one` (series below theta^2 = 1e-16), without the
+    ndarray, for the plain-float products above.
+    """
+    theta_sq = x * x + y * y + z * z
+    if theta_sq < 1e-16:
+        a, b = 1.0 - theta_sq / 6.0, 0.5 - theta_sq / 24.0
+    else:
+        theta = math.sqrt(theta_sq)
+        a, b = math.sin(theta) / theta, (1.0 - math.cos(theta)) / theta_sq
+    xx, yy, zz, xy, xz, yz = x * x, y * y, z * z, x * y, x * z, y * z
+    return (
+        (1.0 - b * (yy + zz), b * xy - a * z, b * xz + a * y),
+        (b * xy + a * z, 1.0 - b * (xx + zz), b * yz - a * x),
+        (b * xz - a * y, b * yz + a * x, 1.0 - b * (xx + yy)),
+    )

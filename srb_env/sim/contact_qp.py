@@ -16,17 +16,32 @@ box constraints only:
 
     min_lambda ||A lambda + c - qdd_des||^2 + (w_l / w_a) ||lambda||^2,   0 <= lambda <= u
 
-Two more exact rewrites improve OSQP's conditioning without changing the minimiser: the
-cost is divided by w_a, and the variable is ``z = lambda / s`` with ``s = m g0`` (the body
-weight at standard gravity), so that a standing body has z of order 1 instead of 100 N. In
-OSQP form (``0.5 z^T P z + q^T z``, factor 2 dropped from both):
+Only the ratio ``w_l / w_a`` (1e-8 by default) decides the minimiser; the cost is divided
+by ``2 w_a``. The variable is ``z_j = lambda_j / d_j`` with the Jacobi scale
+``d_j = 1 / sqrt(|A_j|^2 + w_l / w_a)`` (``A_j`` the j-th column), which makes every diagonal
+entry of the Hessian exactly 1. A positive diagonal scaling maps the box onto a box, so the
+problem and its minimiser are unchanged; it replaces OSQP's own (Ruiz) equilibration,
+which OSQP re-runs on every matrix update (measured 4x the cost of the rest of the
+update). In OSQP form (``0.5 z^T P z + q^T z``):
 
-    P = s^2 (A^T A + (w_l / w_a) I),   q = s A^T (c - qdd_des)
+    P = D (A^T A + (w_l / w_a) I) D,   q = D A^T (c - qdd_des),   D = diag(d)
 
-The sparsity pattern (dense upper triangle of P, identity constraint matrix) is fixed:
-inactive points keep their columns (zeroed) and get the upper bound ``u = 0``, so OSQP is
-set up once and every step only calls ``update(Px=..., q=...)`` (and ``l``/``u`` when the
-active set changes), warm started from the previous solution.
+**Accuracy.** The Hessian's range has a condition number of about 1e4 (angular
+accelerations per newton are ~10x the linear ones) and its 4N - 6 null-space directions
+(internal forces) are held only by the 1e-8 regulariser, so ADMM alone converges slowly
+(tens to hundreds of iterations at eps 1e-5). Instead, a loose ADMM run (eps 1e-2) only
+identifies the active set and OSQP's *polishing* solves the equality-constrained QP on that
+set, which is the exact optimum when the guess is right (measured total-wrench error
+< 1e-5 m g). When polishing reports failure (a wrong guess, about 3% of closed-loop steps),
+ADMM continues from its iterate to the tight ``retry_eps`` (1e-5) and polishes again. One
+extra variable fixed to 0 by ``l = u = 0`` keeps an active row in every problem: OSQP skips
+polishing when no bound is active (double stance with all weights positive), which would
+leave those steps at the loose tolerance.
+
+The sparsity pattern (dense upper triangle of P plus the fixed variable, identity
+constraint matrix) is fixed: inactive points keep their columns (zeroed) and get the upper
+bound ``u = 0``, so OSQP is set up once and every step only calls ``update(Px=..., q=...)``
+(and ``l``/``u`` when the active set changes), warm started from the previous solution.
 
 Because the only constraints are bounds, clipping any finite iterate to ``[0, u]`` gives a
 feasible point: every returned force lies inside its pyramid, and the returned acceleration
@@ -43,13 +58,8 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from srb_env.sim.rigid_body import (
-    STANDARD_GRAVITY,
-    RigidBodyParams,
-    RigidBodyState,
-    bias_wrench,
-)
-from srb_env.spatial import skew
+from srb_env.sim.rigid_body import RigidBodyParams, RigidBodyState
+from srb_env.spatial import mat3_mul, mat3_tvec, mat3_vec
 
 #: Edges per friction pyramid.
 EDGES_PER_POINT = 4
@@ -76,9 +86,9 @@ class ContactQpSettings:
     """Problem weights and OSQP settings.
 
     The solver settings are the ones measured by ``benchmarks/qp_step.py`` (see
-    docs/simulation.md): at eps 1e-5 the contact-force error against a high-accuracy
-    bounded least-squares reference is far below 1% of body weight, with a few tens of
-    iterations; polishing was slower and is not needed at that accuracy.
+    docs/simulation.md): a loose ADMM run plus polishing, with one tight retry when
+    polishing fails, keeps the total contact-wrench error against a high-accuracy bounded
+    least-squares reference below 1e-3 of body weight with a mean of about 8 iterations.
 
     Attributes:
         friction_mu: friction coefficient mu (> 0); the pyramid edges make the angle
@@ -86,22 +96,29 @@ class ContactQpSettings:
         max_contacts: number of contact points the QP is built for (2 feet x toe/heel).
         weight_acc: w_a, weight of ||qdd - qdd_des||^2 (DESIGN: 1e4).
         weight_lambda: w_l, weight of ||lambda||^2 in N^-2 (DESIGN: 1e-4).
-        eps_abs, eps_rel: OSQP absolute/relative tolerances (scaled problem units).
-        max_iter: OSQP iteration cap; past it the PROJECTED fallback is used.
+        eps_abs, eps_rel: OSQP absolute/relative tolerances of the first ADMM run
+            (Jacobi-scaled problem, see the module docstring); with polishing this run
+            only has to identify the active set.
+        max_iter: OSQP iteration cap per run; past it the PROJECTED fallback is used.
         check_termination: OSQP checks convergence every this many iterations.
-        polishing: OSQP solution polishing.
+        polishing: OSQP solution polishing (the exact solve on the active set).
+        scaling: OSQP's Ruiz equilibration passes; 0 because the problem is scaled
+            explicitly and OSQP would redo them on every update.
+        retry_eps: tolerance (abs and rel) of the retry when polishing fails; None for no
+            retry (the loose ADMM iterate is then returned).
     """
 
     friction_mu: float = 1.0
     max_contacts: int = 4
     weight_acc: float = 1e4
     weight_lambda: float = 1e-4
-    eps_abs: float = 1e-5
-    eps_rel: float = 1e-5
+    eps_abs: float = 1e-2
+    eps_rel: float = 1e-2
     max_iter: int = 1000
     check_termination: int = 5
-    polishing: bool = False
-    scaling: int = 10
+    polishing: bool = True
+    scaling: int = 0
+    retry_eps: float | None = 1e-5
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.friction_mu) and self.friction_mu > 0):
@@ -112,9 +129,13 @@ class ContactQpSettings:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {value}")
+        if self.retry_eps is not None and not (np.isfinite(self.retry_eps) and self.retry_eps > 0):
+            raise ValueError(f"retry_eps must be None or finite and > 0, got {self.retry_eps}")
         for name in ("max_iter", "check_termination"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.scaling < 0:
+            raise ValueError(f"scaling must be >= 0, got {self.scaling}")
 
 
 @dataclass(frozen=True)
@@ -229,25 +250,40 @@ class ContactQp:
         self.settings = settings = settings or ContactQpSettings()
         n_pts = settings.max_contacts
         self._n_var = n_var = EDGES_PER_POINT * n_pts
-        self._scale = params.mass_kg * STANDARD_GRAVITY  # z = lambda / s
         self._reg = settings.weight_lambda / settings.weight_acc
-        # Upper-triangle entries in OSQP's CSC order (column by column, rows 0..j).
-        self._triu_cols, self._triu_rows = np.nonzero(np.tril(np.ones((n_var, n_var))))
-        self._lower = np.zeros(n_var)
-        self._upper = np.zeros(n_var)
+        # Upper-triangle entries of the (n_var, n_var) Hessian in OSQP's CSC order (column
+        # by column, rows 0..j), as flat indices; the diagonal ones are exactly 1 (Jacobi).
+        cols, rows = np.nonzero(np.tril(np.ones((n_var, n_var))))
+        self._triu_flat = rows * n_var + cols
+        self._triu_diag = np.flatnonzero(rows == cols)
+        # OSQP's data, updated in place. Index n_var is the variable fixed to 0 that keeps
+        # polishing on (module docstring): P entry 1, q entry 0, bounds [0, 0].
+        self._p_values = np.ones(len(self._triu_flat) + 1)
+        self._lin = np.zeros(n_var + 1)
+        self._lower = np.zeros(n_var + 1)
+        self._upper = np.zeros(n_var + 1)
         # Cache of the stance geometry (see the class docstring), keyed on its inputs.
-        self._geometry_key = b""
-        self._edge_dirs = np.zeros((3, n_var))  # G[:3], inactive columns zero
-        self._point_moments = np.zeros((3, n_var))  # c_i x e_ik, inactive columns zero
-        self._amap = np.zeros((6, n_var))  # A = M^-1 G; rows 0-2 (E / m) set with the cache
+        self._geometry_key: tuple = ()
         self._any_active = False
-        # The initial P only fixes the (dense) pattern: every entry must be non-zero.
-        p_init = sp.csc_matrix(np.triu(np.ones((n_var, n_var))) + n_var * np.eye(n_var))
+        self._active_cols = np.zeros(n_var)  # 1.0 for the columns of active points
+        # Every linear map of lambda the step needs, stacked so that one product gives all
+        # outputs (inactive columns zero):
+        #   rows 0-5    A = M^-1 G; rows 0-2 (E / m) per stance, rows 3-5 per step
+        #   rows 6-11   S = [E; c_i x e_ik]: total force and moment about the world origin
+        #               (per stance; the moment about the COM is Mo - p x F)
+        #   rows 12-    V = blockdiag(V_i): the point forces, stacked (per stance)
+        self._maps = np.zeros((12 + 3 * n_pts, n_var))
+        self._amap = self._maps[:6]
+        self._stance_map = self._maps[6:12]
+        self._force_map = self._maps[12:]
+        # The initial P only fixes the pattern: every entry must be non-zero.
+        p_init = np.eye(n_var + 1)
+        p_init[:n_var, :n_var] += np.triu(np.ones((n_var, n_var))) + n_var * np.eye(n_var)
         self._osqp = osqp.OSQP()
         self._osqp.setup(
-            P=p_init,
-            q=np.zeros(n_var),
-            A=sp.identity(n_var, format="csc"),
+            P=sp.csc_matrix(p_init),
+            q=self._lin,
+            A=sp.identity(n_var + 1, format="csc"),
             l=self._lower,
             u=self._upper,
             eps_abs=settings.eps_abs,
@@ -263,7 +299,26 @@ class ContactQp:
         # per call (measured 25 us of a 50 us solve here); the calls below are the same
         # update/solve API without that wrapper.
         self._ext = self._osqp._solver
+        # The loose and the retry settings, swapped in by update_settings (get_settings
+        # returns the solver's own object, hence the copies).
+        self._loose_settings = self._copy_settings()
+        self._retry_settings = None
+        if settings.polishing and settings.retry_eps is not None:
+            self._retry_settings = self._copy_settings()
+            self._retry_settings.eps_abs = self._retry_settings.eps_rel = settings.retry_eps
+            # ADMM at the tight tolerance is accurate by itself (benchmark: ~3e-4 m g),
+            # and a second polish costs as much as ~25 iterations.
+            self._retry_settings.polishing = 0
         self._cold_start_next = True
+
+    def _copy_settings(self):
+        """An independent copy of the solver's OSQP settings object."""
+        current = self._ext.get_settings()
+        out = self._osqp.ext.OSQPSettings()
+        for name in type(out).__dict__:
+            if not name.startswith("_"):
+                setattr(out, name, getattr(current, name))
+        return out
 
     def solve(
         self,
@@ -299,43 +354,46 @@ class ContactQp:
         wrench = _ZERO6 if external_wrench is None else np.asarray(external_wrench, float)
         self._check_shapes(qdd_des, points_m, active, normals, wrench)
 
-        params = self.params
-        rot = state.rotation
-        inv_inertia = rot @ params.inertia_body_inv @ rot.T  # I_w^-1
-        # c = M^-1 (w_ext - b): the acceleration with zero contact force.
-        free = wrench - bias_wrench(params, state)
-        free[:3] /= params.mass_kg
-        free[3:] = inv_inertia @ free[3:]
+        rot = state.rotation.tolist()
+        inv_inertia = mat3_mul(
+            mat3_mul(rot, self.params.inertia_body_inv_rows), zip(*rot, strict=True)
+        )
+        free = self._free_acceleration(state, rot, inv_inertia, wrench)
 
         self._update_geometry(points_m, active, normals)
         if not self._any_active:
             if not np.isfinite(free).all():
                 self._raise_non_finite(state, qdd_des, points_m, normals, wrench)
             self._cold_start_next = True
-            return self._result(
-                _zeros(self._n_var), free, _zeros(6), QpOutcome.NO_CONTACT, "no_contact", 0
-            )
+            return self._zero_force(free, QpOutcome.NO_CONTACT, "no_contact")
 
-        s = self._scale
+        n_var = self._n_var
         amap = self._amap
-        # Torque rows (c_i - p) x e_ik = c_i x e_ik - p x e_ik, then times I_w^-1.
-        torque_rows = self._point_moments - skew(state.position_m) @ self._edge_dirs
-        amap[3:] = inv_inertia @ torque_rows
-        hess = amap.T @ amap
-        hess.flat[:: self._n_var + 1] += self._reg
-        hess *= s * s
-        lin = (s * (free - qdd_des)) @ amap
-        # One test for NaN/inf anywhere in the data (any NaN or inf input reaches it).
-        if not math.isfinite(hess.sum() + lin.sum()):
+        # Angular rows I_w^-1 ((c_i - p) x e_ik) = [-I_w^-1 [p]x, I_w^-1] [E; c_i x e_ik]; row
+        # r of -I_w^-1 [p]x is -(r x p) = p x r.
+        pos = state.position_m.tolist()
+        np.matmul(_translated_inverse(inv_inertia, pos), self._stance_map, out=amap[3:])
+        # Jacobi scale d_j (module docstring); zero for inactive columns, whose z is fixed.
+        scale = np.einsum("ij,ij->j", amap, amap)
+        scale += self._reg
+        scale **= -0.5
+        scale *= self._active_cols
+        scaled = amap * scale
+        np.take(scaled.T @ scaled, self._triu_flat, out=self._p_values[:-1])
+        # d_j^2 (|A_j|^2 + reg) = 1 exactly; inactive columns get 1 too (any positive value
+        # would do: their variable is fixed by its bounds).
+        self._p_values[self._triu_diag] = 1.0
+        np.matmul(free - qdd_des, scaled, out=self._lin[:n_var])
+        # One test for NaN/inf anywhere in the data: any NaN or inf input reaches q (a
+        # non-finite column of A makes its scale 0 and its scaled column NaN), and P's
+        # entries are cosines of scaled columns, bounded by 1 when q is finite.
+        if not math.isfinite(_sum(self._lin)):
             self._raise_non_finite(state, qdd_des, points_m, normals, wrench)
             return self._ballistic(free, "non-finite QP data (overflow)")
 
         ext = self._ext
-        # q before P: OSQP recomputes its data scaling (which includes q) when P changes.
-        ext.update_data_vec(q=lin, l=None, u=None)
-        ext.update_data_mat(
-            P_x=hess[self._triu_rows, self._triu_cols], P_i=None, A_x=None, A_i=None
-        )
+        ext.update_data_vec(self._lin, None, None)  # positional: cheaper for pybind
+        ext.update_data_mat(self._p_values, None, None, None)
         cold = self._cold_start_next
         if cold:
             self._cold_start()
@@ -349,6 +407,18 @@ class ContactQp:
             ext.solve()
             info = ext.info
             iterations += info.iter
+        if (
+            info.status_val == _SOLVED
+            and info.status_polish != _POLISH_SUCCESS
+            and self._retry_settings is not None
+        ):
+            # Polishing guessed a wrong active set: the loose iterate is not accurate
+            # enough, so ADMM goes on from it to the tight tolerance.
+            ext.update_settings(self._retry_settings)
+            ext.solve()
+            ext.update_settings(self._loose_settings)
+            info = ext.info
+            iterations += info.iter
         status_val = info.status_val
         z = ext.solution.x
         if status_val == _SOLVED:
@@ -358,36 +428,85 @@ class ContactQp:
             self._cold_start_next = True  # a poor iterate is a poor warm start
         else:
             return self._ballistic(free, info.status)
-        weights = np.clip(z, self._lower, self._upper)
-        weights *= s
-        acc = amap @ weights
-        acc += free
-        if not math.isfinite(acc.sum()):
+        # Clip to [0, u]: the scale is zero for inactive columns, so those weights are 0.
+        weights = np.maximum(z[:n_var], 0.0)
+        weights *= scale
+        outputs = self._maps @ weights
+        acc = outputs[:6] + free
+        if not math.isfinite(_sum(acc)):
             return self._ballistic(free, info.status)
-        contact = np.empty(6)  # G lambda
-        contact[:3] = self._edge_dirs @ weights
-        contact[3:] = torque_rows @ weights
-        return self._result(weights, acc, contact, outcome, info.status, int(iterations))
+        f0, f1, f2, m0, m1, m2 = outputs[6:12].tolist()
+        contact = np.array(  # torque about the COM: Mo - p x F
+            (
+                f0,
+                f1,
+                f2,
+                m0 - (pos[1] * f2 - pos[2] * f1),
+                m1 - (pos[2] * f0 - pos[0] * f2),
+                m2 - (pos[0] * f1 - pos[1] * f0),
+            )
+        )
+        return ContactSolution(
+            outputs[12:].reshape(-1, 3), acc, contact, outcome, info.status, int(iterations)
+        )
+
+    def _free_acceleration(
+        self, state: RigidBodyState, rot: list, inv_inertia: tuple, wrench: np.ndarray
+    ) -> np.ndarray:
+        """c = M^-1 (w_ext - b), (6,): the acceleration with zero contact force.
+
+        Same terms as :func:`srb_env.sim.rigid_body.bias_wrench`, in plain floats (the
+        numpy version costs ~10 us per call on 3-vectors). ``rot`` and ``inv_inertia``
+        (I_w^-1) are given as rows.
+        """
+        params = self.params
+        w = state.angular_velocity_radps.tolist()
+        # Gyroscopic torque w x I_w w with I_w w = R I_b R^T w.
+        mom = mat3_vec(rot, mat3_vec(params.inertia_body_rows, mat3_tvec(rot, w)))
+        f = wrench.tolist()
+        tau = (
+            f[3] - (w[1] * mom[2] - w[2] * mom[1]),
+            f[4] - (w[2] * mom[0] - w[0] * mom[2]),
+            f[5] - (w[0] * mom[1] - w[1] * mom[0]),
+        )
+        inv_mass = 1.0 / params.mass_kg
+        ang = mat3_vec(inv_inertia, tau)
+        return np.array(
+            (f[0] * inv_mass, f[1] * inv_mass, f[2] * inv_mass - params.gravity_mps2, *ang)
+        )
 
     def _update_geometry(
         self, points_m: np.ndarray, active: np.ndarray, normals: np.ndarray
     ) -> None:
         """Recompute the cached edges and moments if the active points or normals changed."""
-        key = active.tobytes() + points_m[active].tobytes() + normals[active].tobytes()
+        # Plain lists: cheaper than boolean indexing; inactive (swing) points may move
+        # every step without invalidating the cache.
+        flags, pts, nrms = active.tolist(), points_m.tolist(), normals.tolist()
+        key = (
+            flags,
+            [p for p, a in zip(pts, flags, strict=True) if a],
+            [n for n, a in zip(nrms, flags, strict=True) if a],
+        )
         if key == self._geometry_key:
             return
         self._geometry_key = key
         self._any_active = bool(active.any())
-        self._upper[:] = np.where(np.repeat(active, EDGES_PER_POINT), _OSQP_INFTY, 0.0)
+        active_cols = np.repeat(active, EDGES_PER_POINT)
+        self._active_cols[:] = active_cols
+        self._upper[:-1] = np.where(active_cols, _OSQP_INFTY, 0.0)
         self._ext.update_data_vec(q=None, l=self._lower, u=self._upper)
         unit = normals / np.linalg.norm(normals, axis=1, keepdims=True)
         unit[~active] = (0.0, 0.0, 1.0)  # inactive normals may be anything, even zero
         edges = friction_pyramid(unit, self.settings.friction_mu)
         edges[~active] = 0.0  # inactive columns zero: their weights do not enter A
+        for i in range(len(edges)):
+            self._force_map[3 * i : 3 * i + 3, EDGES_PER_POINT * i : EDGES_PER_POINT * (i + 1)] = (
+                edges[i].T
+            )
         flat = edges.reshape(-1, 3)
-        self._edge_dirs[...] = flat.T
+        self._stance_map[:3] = flat.T
+        self._stance_map[3:] = _cross_rows(np.repeat(points_m, EDGES_PER_POINT, 0), flat).T
         self._amap[:3] = flat.T / self.params.mass_kg
-        self._point_moments[...] = _cross_rows(np.repeat(points_m, EDGES_PER_POINT, 0), flat).T
 
     def _cold_start(self) -> None:
         """Start the next ADMM run from zero, with OSQP's initial rho.
@@ -395,26 +514,18 @@ class ContactQp:
         Restoring rho matters: after an extreme problem the adapted rho can stall the next
         ordinary solve for hundreds of iterations (found by the fallback tests).
         """
-        self._ext.warm_start(_zeros(self._n_var), _zeros(self._n_var))
+        self._ext.warm_start(np.zeros(self._n_var + 1), np.zeros(self._n_var + 1))
         self._ext.update_rho(_OSQP_DEFAULT_RHO)
         self._cold_start_next = False
 
     def _ballistic(self, free: np.ndarray, status: str) -> ContactSolution:
         self._cold_start_next = True
-        return self._result(_zeros(self._n_var), free, _zeros(6), QpOutcome.BALLISTIC, status, 0)
+        return self._zero_force(free, QpOutcome.BALLISTIC, status)
 
-    def _result(
-        self,
-        weights: np.ndarray,
-        acc: np.ndarray,
-        contact: np.ndarray,
-        outcome: QpOutcome,
-        status: str,
-        iterations: int,
-    ) -> ContactSolution:
-        # f_i = V_i lambda_i (edges of inactive points are zero)
-        forces = (self._edge_dirs * weights).reshape(3, -1, EDGES_PER_POINT).sum(2).T
-        return ContactSolution(forces, acc, contact, outcome, status, iterations)
+    def _zero_force(self, free: np.ndarray, outcome: QpOutcome, status: str) -> ContactSolution:
+        """The solution without contact force: the acceleration is the free one."""
+        n_pts = self.settings.max_contacts
+        return ContactSolution(np.zeros((n_pts, 3)), free, np.zeros(6), outcome, status, 0)
 
     def reset(self) -> None:
         """Forget the warm start (e.g. at an episode reset): the next solve starts cold."""
@@ -452,6 +563,17 @@ class ContactQp:
                 raise ValueError(f"{name} must be finite, got {arr}")
 
 
+def _translated_inverse(inv_inertia: tuple, pos: list) -> np.ndarray:
+    """(3, 6) [-I_w^-1 [p]x, I_w^-1] from I_w^-1 (rows) and p: row r gives (p x r, r)."""
+    p0, p1, p2 = pos
+    return np.array(
+        [
+            (p1 * r2 - p2 * r1, p2 * r0 - p0 * r2, p0 * r1 - p1 * r0, r0, r1, r2)
+            for r0, r1, r2 in inv_inertia
+        ]
+    )
+
+
 #: OSQP's infinity; the extension API does not clamp np.inf as the wrapper does.
 _OSQP_INFTY = osqp.constant("OSQP_INFTY")
 #: OSQP's default initial rho (step size of its ADMM iteration).
@@ -461,10 +583,6 @@ _ZERO6 = np.zeros(6)
 _ZERO6.setflags(write=False)
 
 
-def _zeros(n: int) -> np.ndarray:
-    return np.zeros(n)
-
-
 #: OSQP statuses whose iterate is still a meaningful (if inaccurate) point to project.
 _SOLVED = osqp.SolverStatus.OSQP_SOLVED
 _USABLE_ITERATE = (
@@ -472,3 +590,8 @@ _USABLE_ITERATE = (
     osqp.SolverStatus.OSQP_MAX_ITER_REACHED,
     osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED,
 )
+#: Sum of an array without ndarray.sum's Python-level wrapper (~1 us per call here).
+_sum = np.add.reduce
+
+#: OSQP's polish status OSQP_POLISH_SUCCESS (the C enum is not exported to Python).
+_POLISH_SUCCESS = 1

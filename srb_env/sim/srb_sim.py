@@ -55,13 +55,19 @@ def desired_acceleration(
     Returns:
         (6,) desired (dv/dt, dw/dt), world frame.
     """
-    out = np.empty(6)
-    out[:3] = kp * (np.asarray(ref_position_m) - state.position_m)
-    out[3:] = kp * so3_log_one(ref_rotation @ state.rotation.T)
-    out[:3] += kd * (target_velocity[:3] - state.linear_velocity_mps)
-    out[3:] += kd * (target_velocity[3:] - state.angular_velocity_radps)
-    np.clip(out, -limit, limit, out=out)
-    return out
+    # Plain floats: on 3-vectors numpy's per-call overhead dominated this function.
+    ref = np.asarray(ref_position_m).tolist()
+    err = [r - p for r, p in zip(ref, state.position_m.tolist(), strict=True)]
+    err += so3_log_one(ref_rotation @ state.rotation.T).tolist()
+    vel = state.linear_velocity_mps.tolist() + state.angular_velocity_radps.tolist()
+    target = np.asarray(target_velocity).tolist()
+    # min/max keep a NaN (the QP then rejects it by name) as np.clip does.
+    return np.array(
+        [
+            min(max(kp * e + kd * (t - v), -limit), limit)
+            for e, t, v in zip(err, target, vel, strict=True)
+        ]
+    )
 
 
 @dataclass(frozen=True)
