@@ -256,10 +256,10 @@ def main() -> None:
     previous = load_previous(args.previous) if args.previous else None
 
     print(f"{len(problems)} QP problems recorded from a 120 Hz closed loop (stance switches)")
-    print("errors: max over the run against a BVLS reference, in units of m g: total")
-    print("contact wrench (force N, moment N m) and single point forces")
+    print("errors against a BVLS reference, in units of m g, max over the run: total contact")
+    print("wrench (force N, moment N m) and single point forces (also their median)")
     header = f"{'settings':50s} {'us/step':>8s} {'iters':>6s} {'max it':>6s} {'fallbk':>6s}"
-    print(f"{header} {'wrench err':>10s} {'point err':>10s}")
+    print(f"{header} {'wrench err':>10s} {'point err':>10s} {'median':>8s}")
     candidates = {
         "default: eps 1e-2 + polish, retry at 1e-5": lambda: ContactQp(BODY, base),
         "polish, no retry": lambda: ContactQp(BODY, ContactQpSettings(retry_eps=None)),
@@ -294,11 +294,12 @@ def main() -> None:
         err = max(
             wrench_error(q.forces_n, r, p) for q, r, p in zip(sols, refs, problems, strict=True)
         )
-        point_err = max(np.abs(q.forces_n - r).max() for q, r in zip(sols, refs, strict=True))
+        point_errs = [np.abs(q.forces_n - r).max() for q, r in zip(sols, refs, strict=True)]
         iters = [q.iterations for q in sols]
         row = f"{name:50s} {t * 1e6:8.1f} {np.mean(iters):6.1f} {max(iters):6d}"
         fallbacks = sum(q.fallback for q in sols)
-        print(f"{row} {fallbacks:6d} {err / weight:10.1e} {point_err / weight:10.1e}")
+        row = f"{row} {fallbacks:6d} {err / weight:10.1e} {max(point_errs) / weight:10.1e}"
+        print(f"{row} {np.median(point_errs) / weight:8.1e}")
 
     subset = problems[:: max(1, len(problems) // 100)]
     with quiet_stdout():

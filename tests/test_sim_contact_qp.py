@@ -209,3 +209,70 @@ def test_repeated_runs_are_bit_identical():
         return np.array(out)
 
     np.testing.assert_array_equal(run(), run())
+
+
+def _bvls_reference(state, qdd_des, feet, mask, normals):
+    """Exact optimum of the same QP (scipy BVLS): point forces (N, 3) and total wrench."""
+    s = ContactQpSettings()
+    minv = np.linalg.inv(mass_matrix(BODY, state.rotation))
+    edges = friction_pyramid(normals, 1.0) * mask[:, None, None]
+    a = minv @ contact_wrench_map(state.position_m, feet, edges)
+    c = minv @ -bias_wrench(BODY, state)
+    n = a.shape[1]
+    ref = scipy.optimize.lsq_linear(
+        np.vstack([a, np.sqrt(s.weight_lambda / s.weight_acc) * np.eye(n)]),
+        np.concatenate([qdd_des - c, np.zeros(n)]),
+        bounds=(0.0, np.inf),
+        method="bvls",
+        tol=1e-12,
+    )
+    forces = np.einsum("nk,nkj->nj", ref.x.reshape(-1, 4), edges)
+    return forces, np.linalg.inv(minv) @ (a @ ref.x)
+
+
+def test_default_settings_meet_the_stated_accuracy_in_wrench_and_point_forces():
+    # docs/simulation.md: total wrench within 1e-3 m g; polished steps also resolve the
+    # split between the points (the null space of G, decided by the 1e-8 regulariser).
+    rng = np.random.default_rng(11)
+    qp = ContactQp(BODY)
+    weight = BODY.mass_kg * G
+    point_errors = []
+    for k in range(30):
+        state = RigidBodyState(
+            position_m=np.array([0.0, 0.0, 0.9]) + 0.03 * rng.normal(size=3),
+            rotation=so3_exp(0.1 * rng.normal(size=3)),
+            linear_velocity_mps=0.2 * rng.normal(size=3),
+            angular_velocity_radps=0.5 * rng.normal(size=3),
+        )
+        mask = ALL if k % 3 else np.array([True, True, False, False])
+        qdd_des = rng.normal(size=6) * [1, 1, 1, 3, 3, 3]
+        sol = qp.solve(state, qdd_des, FEET, mask, UP)
+        assert sol.outcome is QpOutcome.SOLVED
+        ref_forces, ref_wrench = _bvls_reference(state, qdd_des, FEET, mask, UP)
+        np.testing.assert_allclose(sol.contact_wrench, ref_wrench, atol=1e-3 * weight)
+        point_errors.append(np.abs(sol.forces_n - ref_forces).max() / weight)
+    assert np.median(point_errors) < 1e-4
+
+
+def test_identical_problem_repeated_stays_solved_through_the_tight_retry():
+    # Warm started at its own optimum, polishing cannot reduce the residuals, so OSQP
+    # reports it failed; the tight ADMM retry must then return the same solution.
+    qp = ContactQp(BODY)
+    state = RigidBodyState(position_m=np.array([0.02, 0.01, 0.9]))
+    qdd_des = np.array([0.5, 0.0, 1.0, 0.3, 0.0, 0.2])
+    first = qp.solve(state, qdd_des, FEET, ALL, UP)
+    for _ in range(3):
+        again = qp.solve(state, qdd_des, FEET, ALL, UP)
+        assert again.outcome is QpOutcome.SOLVED
+        np.testing.assert_allclose(
+            again.contact_wrench, first.contact_wrench, atol=1e-4 * BODY.mass_kg * G
+        )
+
+
+def test_retry_eps_is_validated_and_can_be_disabled():
+    with pytest.raises(ValueError, match="retry_eps"):
+        ContactQpSettings(retry_eps=0.0)
+    qp = ContactQp(BODY, ContactQpSettings(retry_eps=None))
+    sol = qp.solve(_standing(), np.zeros(6), FEET, ALL, UP)
+    assert sol.outcome is QpOutcome.SOLVED
+    assert sol.forces_n.sum(0)[2] == pytest.approx(BODY.mass_kg * G, rel=0.01)

@@ -379,11 +379,14 @@ class ContactQp:
         scale **= -0.5
         scale *= self._active_cols
         scaled = amap * scale
-        np.take(scaled.T @ scaled, self._triu_flat, out=self._p_values[:-1])
-        # d_j^2 (|A_j|^2 + reg) = 1 exactly; inactive columns get 1 too (any positive value
+        p_triu = self._p_values[:-1]
+        np.take(scaled.T @ scaled, self._triu_flat, out=p_triu)
+        p_triu *= _COST_SCALE
+        # d_j^2 (|A_j|^2 + reg) = 1 exactly; inactive columns get it too (any positive value
         # would do: their variable is fixed by its bounds).
-        self._p_values[self._triu_diag] = 1.0
+        p_triu[self._triu_diag] = _COST_SCALE
         np.matmul(free - qdd_des, scaled, out=self._lin[:n_var])
+        self._lin *= _COST_SCALE
         # One test for NaN/inf anywhere in the data: any NaN or inf input reaches q (a
         # non-finite column of A makes its scale 0 and its scaled column NaN), and P's
         # entries are cosines of scaled columns, bounded by 1 when q is finite.
@@ -573,6 +576,14 @@ def _translated_inverse(inv_inertia: tuple, pos: list) -> np.ndarray:
         ]
     )
 
+
+#: Factor on the Jacobi-scaled cost (P's diagonal becomes this, the minimiser is unchanged).
+#: It lifts the Hessian's null-space eigenvalues (internal forces, held by the 1e-8
+#: regulariser: w_l / w_a / |A_j|^2 ~ 2.5e-7 at factor 1) above OSQP's 1e-6 regularisation
+#: of its linear systems, so that polishing resolves the split of the forces between the
+#: points too: the benchmark's median point-force error drops from 3e-2 m g to 1e-6 m g at
+#: 100. At 1000 the total-wrench error of the loose run grows (7e-3 m g).
+_COST_SCALE = 100.0
 
 #: OSQP's infinity; the extension API does not clamp np.inf as the wrapper does.
 _OSQP_INFTY = osqp.constant("OSQP_INFTY")
