@@ -25,6 +25,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from srb_env.envs.rendering import FrameData, SrbRenderer
 from srb_env.motion import load_motion
 from srb_env.reference import load_reference
 from srb_env.sim.contact_qp import ContactQpSettings
@@ -94,13 +95,14 @@ class SRBTrackEnv(gym.Env):
         pushes: a push schedule (``PushSchedule`` or a dict of its fields, e.g.
             ``{"force_n": 200, "duration_s": 0.2, "interval_s": 2, "direction": "random"}``),
             or None for no scheduled pushes; ``push`` pushes by hand either way.
-        render_mode: only None for now.
+        render_mode: None, or "rgb_array" for ``render()`` to return RGB frames
+            (see :mod:`srb_env.envs.rendering`).
 
     Raises:
         ValueError: a bad keyword; the message names it and lists the valid choices.
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 60}
 
     def __init__(
         self,
@@ -119,8 +121,9 @@ class SRBTrackEnv(gym.Env):
         pushes: dict[str, Any] | PushSchedule | None = None,
         render_mode: str | None = None,
     ):
-        if render_mode is not None:
-            raise ValueError(f"render_mode {render_mode!r} not supported; valid: [None]")
+        valid_modes = [None, *self.metadata["render_modes"]]
+        if render_mode not in valid_modes:
+            raise ValueError(f"render_mode {render_mode!r} not supported; valid: {valid_modes}")
         for name, value in (("policy_hz", policy_hz), ("sim_hz", sim_hz)):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {value}")
@@ -155,6 +158,8 @@ class SRBTrackEnv(gym.Env):
             )
         self.pushes = pushes
         self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": self.policy_hz}
+        self._renderer: SrbRenderer | None = None
 
         inertia = self.ref.mean_inertia_body_kgm2
         self.body = RigidBodyParams(self.ref.mass_kg, 0.5 * (inertia + inertia.T), gravity_mps2)
@@ -176,6 +181,7 @@ class SRBTrackEnv(gym.Env):
         self._push_point_body_m = np.zeros(3)
         self._push_steps_left = 0
         self._last_push: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
+        self._last_contacts = (np.zeros((n_points, 3)), np.zeros((n_points, 3)))
 
     # ------------------------------------------------------------------ helpers
 
@@ -334,6 +340,11 @@ class SRBTrackEnv(gym.Env):
         )
         self.feet.reset(now.foot_pos_m[:, :2], now.foot_yaw_rad, now.contact)
         self._now = now
+        self._last_push = (None, None)
+        points, _ = contact_points(
+            self.feet.xy_m, self.feet.yaw_rad, self.ref.contact_offsets_m, self.terrain
+        )
+        self._last_contacts = (points, np.zeros_like(points))
         return self._observation(now), self._info(now)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -392,6 +403,7 @@ class SRBTrackEnv(gym.Env):
         truncated = not terminated and self._steps >= self.episode_steps
         info = self._info(now)
         push_force, push_point = self._last_push
+        self._last_contacts = (points, result.forces_n)
         info.update(
             contact_forces_n=result.forces_n.copy(),
             contact_points_m=points,
@@ -406,3 +418,42 @@ class SRBTrackEnv(gym.Env):
             termination_reason=reason,
         )
         return obs, terms.reward, terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        """The current frame as a (H, W, 3) uint8 RGB array (``render_mode="rgb_array"``).
+
+        Returns None, with a warning, when the env was made without a render mode.
+        """
+        if self.render_mode is None:
+            gym.logger.warn('render() needs render_mode="rgb_array" at construction')
+            return None
+        if self._now is None:
+            raise RuntimeError("call reset() before render()")
+        if self._renderer is None:
+            self._renderer = SrbRenderer(
+                self.terrain, self.body.mass_kg, self.body.inertia_body_kgm2, self.body.gravity_mps2
+            )
+        state, now = self.sim.state, self._now
+        points, forces = self._last_contacts
+        push_force, push_point = self._last_push
+        return self._renderer.render(
+            FrameData(
+                com_pos_m=state.position_m,
+                rotation=state.rotation,
+                ref_com_pos_m=self._ref_com_on_terrain(now),
+                ref_rotation=now.rot,
+                foot_points_m=points.reshape(len(self.feet.stance), -1, 3),
+                foot_stance=self.feet.stance,
+                forces_n=forces,
+                push_force_n=np.zeros(3) if push_force is None else push_force,
+                push_point_m=state.position_m if push_point is None else push_point,
+                time_s=self._steps / self.policy_hz,
+                phase_rad=now.phase_rad,
+            )
+        )
+
+    def close(self) -> None:
+        """Release the renderer's figure."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
