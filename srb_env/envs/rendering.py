@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from srb_env.sim.terrain import Terrain
+
 #: Half side of the square terrain patch drawn around the COM (m).
 PATCH_HALF_M = 1.5
 #: Terrain samples per side of the patch.
@@ -96,7 +98,7 @@ class SrbRenderer:
 
     def __init__(
         self,
-        terrain,
+        terrain: Terrain,
         mass_kg: float,
         inertia_body_kgm2: np.ndarray,
         gravity_mps2: float,
