@@ -16,27 +16,28 @@ box constraints only:
 
     min_lambda ||A lambda + c - qdd_des||^2 + (w_l / w_a) ||lambda||^2,   0 <= lambda <= u
 
-Only the ratio ``w_l / w_a`` (1e-8 by default) decides the minimiser; the cost is divided
-by ``2 w_a``. The variable is ``z_j = lambda_j / d_j`` with the Jacobi scale
-``d_j = 1 / sqrt(|A_j|^2 + w_l / w_a)`` (``A_j`` the j-th column), which makes every diagonal
-entry of the Hessian exactly 1. A positive diagonal scaling maps the box onto a box, so the
-problem and its minimiser are unchanged; it replaces OSQP's own (Ruiz) equilibration,
-which OSQP re-runs on every matrix update (measured 4x the cost of the rest of the
-update). In OSQP form (``0.5 z^T P z + q^T z``):
+Only the ratio ``w_l / w_a`` (1e-8 by default) decides the minimiser. Two exact rewrites
+keep it and make the problem easy for OSQP. The variable is ``z_j = lambda_j / d_j`` with
+the Jacobi scale ``d_j = 1 / sqrt(|A_j|^2 + w_l / w_a)`` (``A_j`` the j-th column): a
+positive diagonal scaling maps the box onto a box, and it replaces OSQP's own (Ruiz)
+equilibration, which OSQP re-runs on every matrix update (measured ~9x the cost of the
+update without it). The cost is multiplied by ``k / (2 w_a)`` with ``k = _COST_SCALE``
+(100, see there). In OSQP form (``0.5 z^T P z + q^T z``):
 
-    P = D (A^T A + (w_l / w_a) I) D,   q = D A^T (c - qdd_des),   D = diag(d)
+    P = k D (A^T A + (w_l / w_a) I) D  (diagonal exactly k),   q = k D A^T (c - qdd_des)
 
 **Accuracy.** The Hessian's range has a condition number of about 1e4 (angular
 accelerations per newton are ~10x the linear ones) and its 4N - 6 null-space directions
 (internal forces) are held only by the 1e-8 regulariser, so ADMM alone converges slowly
-(tens to hundreds of iterations at eps 1e-5). Instead, a loose ADMM run (eps 1e-2) only
-identifies the active set and OSQP's *polishing* solves the equality-constrained QP on that
-set, which is the exact optimum when the guess is right (measured total-wrench error
-< 1e-5 m g). When polishing reports failure (a wrong guess, about 3% of closed-loop steps),
-ADMM continues from its iterate to the tight ``retry_eps`` (1e-5) and polishes again. One
-extra variable fixed to 0 by ``l = u = 0`` keeps an active row in every problem: OSQP skips
-polishing when no bound is active (double stance with all weights positive), which would
-leave those steps at the loose tolerance.
+(~40 iterations on average at eps 1e-5, hundreds in some steps). Instead, a loose ADMM run
+(eps 1e-2) only identifies the active set and OSQP's *polishing* solves the
+equality-constrained QP on that set, which is the exact optimum when the guess is right
+(benchmark: total-wrench error ~1e-5 m g, point forces ~1e-6 m g). When polishing reports
+failure (a wrong guess, or a warm start already at the optimum: ~3% of closed-loop steps),
+ADMM continues from its iterate to the tight ``retry_eps`` (1e-5), without polishing again.
+One extra variable fixed to 0 by ``l = u = 0`` keeps an active row in every problem: OSQP
+skips polishing when no bound is active (double stance with all weights positive), which
+would leave those steps at the loose tolerance.
 
 The sparsity pattern (dense upper triangle of P plus the fixed variable, identity
 constraint matrix) is fixed: inactive points keep their columns (zeroed) and get the upper
@@ -235,10 +236,12 @@ class ContactQp:
     """The contact QP for one SRB, set up once and re-solved every step.
 
     Per-step work is kept to a few small dense products (see docs/simulation.md for the
-    profile): the pyramid edges ``E`` and the moments ``c_i x e_ik`` depend only on the
-    active points and their normals, which are fixed for a whole stance, so they are
-    cached and the torque rows are ``c_i x e_ik - p x e_ik``; OSQP is driven through its
-    extension object to skip the Python wrapper's per-call bookkeeping.
+    profile): the pyramid edges ``E`` and the moments ``c_i x e_ik`` about the world origin
+    depend only on the active points and their normals, which are fixed for a whole
+    stance, so they are cached, and the angular rows of ``A`` are one product
+    ``[-I_w^-1 [p]x, I_w^-1] [E; c x e]``; the 3x3 maths runs on plain floats; OSQP is
+    driven through its extension object to skip the Python wrapper's per-call
+    bookkeeping.
 
     Args:
         params: the body's inertial parameters.
