@@ -1,0 +1,240 @@
+"""``mmik``: deltas from a baseline rollout, and full-body motion from an SRB rollout.
+
+    mmik reference walk -o walk_ref.npz --duration 10
+    mmik delta BASELINE.npz -o deltas.npz [--bins 32] [--fps 30]
+    mmik retarget ROLLOUT.npz -o out.npz [--deltas deltas.npz | --no-deltas]
+                  [--video out.mp4|out.gif] [--still out.png] [--fps 30]
+
+``retarget`` writes ``out.npz`` (configurations) and ``out.bvh`` beside it, and the
+video or still if asked. Without ``--deltas``, the deltas are computed from a
+reference rollout of the clip (4 cycles), the stand-in baseline until a policy exists;
+``--no-deltas`` then switches off the COM-frame and centroidal-velocity deltas
+(section 6.3; the contact-point deltas stay, they lift the swing feet). Every input is
+checked before any computation; outputs are written all at once or not at all.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from mmik.deltas import (
+    DEFAULT_FPS,
+    DEFAULT_NUM_BINS,
+    Deltas,
+    DeltasFormatError,
+    compute_deltas,
+    load_deltas,
+    save_deltas,
+)
+from mmik.identity import RolloutMismatchError, check_identity, load_rollout_motion, motion_meta
+from mmik.output import VIDEO_SUFFIXES, result_motion, save_npz, write_outputs
+from mmik.quality import ground_height_fn, quality_report
+from mmik.reference_rollout import reference_rollout
+from mmik.retarget import retarget
+from mmik.solver import MMIKWeights, SolverParams
+from srb_env.motion import Motion, MotionFormatError, load_motion, write_bvh
+from srb_env.reference import ReferenceSRB, load_reference
+from srb_env.rollout_file import RolloutFormatError, load_rollout, save_rollout
+
+#: Cycles of the reference rollout used as the baseline when no deltas are given.
+STAND_IN_CYCLES = 4
+#: The still's 5 frames are spread over the first this many seconds.
+STILL_SPAN_S = 1.2
+
+
+class UsageError(ValueError):
+    """Bad arguments (checked before any computation)."""
+
+
+def _check_fps(fps: float) -> float:
+    if not (np.isfinite(fps) and fps > 0):
+        raise UsageError(f"--fps must be > 0, got {fps}")
+    return fps
+
+
+def _writable_dir(path: Path) -> None:
+    parent = path.resolve().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise UsageError(f"{path}: cannot create a file there ({parent} is not a directory)")
+
+
+def stand_in_deltas(motion: Motion, ref: ReferenceSRB, num_bins: int, fps: float) -> Deltas:
+    """Deltas from a reference rollout of ``STAND_IN_CYCLES`` cycles at ``fps``."""
+    baseline = reference_rollout(motion, ref, STAND_IN_CYCLES * ref.duration_s, 1.0 / fps)
+    return compute_deltas(baseline, motion, ref, num_bins, fps, source="<reference rollout>")
+
+
+def cmd_reference(args: argparse.Namespace) -> int:
+    out = Path(args.output)
+    if out.suffix != ".npz":
+        raise UsageError(f"{out}: the rollout file must end in .npz")
+    _writable_dir(out)
+    motion = load_motion(args.motion)
+    ref = load_reference(motion)
+    roll = reference_rollout(
+        motion, ref, args.duration, 1.0 / _check_fps(args.rate), hold_stance=args.hold_stance
+    )
+    save_rollout(out, roll)
+    print(f"wrote {out}: {roll.num_steps} steps of {motion.name} ({roll.time_s[-1]:.2f} s)")
+    return 0
+
+
+def cmd_delta(args: argparse.Namespace) -> int:
+    out = Path(args.output)
+    if out.suffix != ".npz":
+        raise UsageError(f"{out}: the deltas file must end in .npz")
+    if args.bins < 2:
+        raise UsageError(f"--bins must be >= 2, got {args.bins}")
+    _writable_dir(out)
+    fps = _check_fps(args.fps)
+    baseline = load_rollout(args.baseline)
+    motion, ref = load_rollout_motion(baseline, args.baseline, args.motion)
+    deltas = compute_deltas(baseline, motion, ref, args.bins, fps, source=str(args.baseline))
+    save_deltas(out, deltas)
+    cycles = (baseline.reference_time_s[-1] - baseline.reference_time_s[0]) / ref.duration_s
+    print(
+        f"wrote {out}: {args.bins} phase bins from {cycles:.1f} cycles of {motion.name}; "
+        f"empty bins {int((deltas.samples == 0).sum())}"
+    )
+    return 0
+
+
+def cmd_retarget(args: argparse.Namespace) -> int:
+    fps = _check_fps(args.fps)
+    out = Path(args.output)
+    npz_path = out if out.suffix == ".npz" else out.with_name(out.name + ".npz")
+    bvh_path = npz_path.with_suffix(".bvh")
+    writers_paths = [npz_path, bvh_path]
+    video = Path(args.video) if args.video else None
+    still = Path(args.still) if args.still else None
+    if video is not None:
+        if video.suffix.lower() not in VIDEO_SUFFIXES:
+            raise UsageError(f"{video}: the video must end in {' or '.join(VIDEO_SUFFIXES)}")
+        writers_paths.append(video)
+    if still is not None:
+        if still.suffix.lower() != ".png":
+            raise UsageError(f"{still}: the still must end in .png")
+        writers_paths.append(still)
+    for path in writers_paths:
+        _writable_dir(path)
+    if args.deltas and args.no_deltas:
+        raise UsageError("--deltas and --no-deltas exclude each other")
+
+    rollout = load_rollout(args.rollout)
+    motion, ref = load_rollout_motion(rollout, args.rollout, args.motion)
+    if args.deltas:
+        deltas = load_deltas(args.deltas)
+        check_identity(deltas.meta.get("motion") or {}, motion, ref, args.deltas, "deltas file")
+        if abs(deltas.dt_s * fps - 1.0) > 1e-6:
+            raise UsageError(
+                f"{args.deltas}: deltas were computed at {1 / deltas.dt_s:g} fps; "
+                f"retarget with --fps {1 / deltas.dt_s:g} or recompute them at {fps:g}"
+            )
+        source = str(args.deltas)
+    else:
+        deltas = stand_in_deltas(motion, ref, DEFAULT_NUM_BINS, fps)
+        source = "reference rollout (stand-in baseline)"
+    if args.no_deltas:
+        deltas = deltas.without_com_and_velocity()
+    if rollout.time_s[-1] - rollout.time_s[0] < 1.0 / fps:
+        raise UsageError(f"{args.rollout}: the rollout is shorter than two output frames")
+
+    weights, params = MMIKWeights(), SolverParams()
+    result = retarget(rollout, motion, ref, deltas, weights, params, progress=True)
+    report = quality_report(result, motion.character)
+    meta = {
+        "motion": motion_meta(motion, ref),
+        "rollout": str(args.rollout),
+        "deltas": source,
+        "com_and_velocity_deltas": not args.no_deltas,
+        "weights": vars(weights),
+        "solver": vars(params),
+        "quality": report,
+    }
+    full = result_motion(result, motion.character, f"{motion.name}_mmik", str(npz_path))
+    writers = {
+        npz_path: lambda p: save_npz(p, result, motion.character, meta),
+        bvh_path: lambda p: write_bvh(p, full),
+    }
+    if video is not None or still is not None:
+        from mmik.render import StickFigureRenderer, box_half_extents, filmstrip, write_video
+
+        renderer = StickFigureRenderer(
+            motion.character,
+            result,
+            box_half_extents(ref.mass_kg, ref.mean_inertia_body_kgm2),
+            ground_height_fn(rollout.meta.get("env", {}).get("terrain")),
+        )
+        if video is not None:
+            writers[video] = lambda p: write_video(p, renderer, fps, progress=True)
+        if still is not None:
+            import imageio.v2 as imageio
+
+            span = min(len(result.q) - 1, round(STILL_SPAN_S * fps))
+            picks = np.linspace(0, span, 5).round().astype(int).tolist()
+            writers[still] = lambda p: imageio.imwrite(p, filmstrip(renderer, picks))
+    written = write_outputs(writers)
+    print(json.dumps(report, indent=1))
+    print("wrote " + ", ".join(map(str, written)))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="mmik", description=__doc__.split("\n")[0].strip(" `:"))
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("reference", help="write a rollout that follows the reference exactly")
+    p.add_argument("motion", help="DeepMimic clip name or motion file")
+    p.add_argument("-o", "--output", required=True, help="rollout .npz to write")
+    p.add_argument("--duration", type=float, default=10.0, help="seconds (default 10)")
+    p.add_argument("--rate", type=float, default=60.0, help="steps per second (default 60)")
+    p.add_argument("--hold-stance", action="store_true", help="hold stance feet where they land")
+    p.set_defaults(run=cmd_reference)
+
+    p = sub.add_parser("delta", help="eq. 6-8 deltas from a baseline rollout")
+    p.add_argument("baseline", help="baseline rollout .npz (several cycles, flat ground)")
+    p.add_argument("-o", "--output", required=True, help="deltas .npz to write")
+    p.add_argument("--bins", type=int, default=DEFAULT_NUM_BINS, help="phase bins (default 32)")
+    p.add_argument("--fps", type=float, default=DEFAULT_FPS, help="output frame rate (30)")
+    p.add_argument("--motion", help="read this clip instead of the one the rollout names")
+    p.set_defaults(run=cmd_delta)
+
+    p = sub.add_parser("retarget", help="full-body motion (eq. 9) from an SRB rollout")
+    p.add_argument("rollout", help="rollout .npz")
+    p.add_argument("-o", "--output", required=True, help="output .npz (the .bvh goes beside it)")
+    p.add_argument("--deltas", help="deltas .npz from 'mmik delta'")
+    p.add_argument("--no-deltas", action="store_true", help="COM-frame and velocity deltas off")
+    p.add_argument("--video", help="also write an .mp4 or .gif")
+    p.add_argument("--still", help="also write a .png of 5 frames over the first 1.2 s")
+    p.add_argument("--fps", type=float, default=DEFAULT_FPS, help="output frame rate (30)")
+    p.add_argument("--motion", help="read this clip instead of the one the rollout names")
+    p.set_defaults(run=cmd_retarget)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``mmik`` console script; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except (
+        UsageError,
+        RolloutFormatError,
+        RolloutMismatchError,
+        DeltasFormatError,
+        MotionFormatError,
+        FileNotFoundError,
+        ValueError,
+    ) as err:
+        print(f"mmik: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

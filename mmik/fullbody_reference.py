@@ -1,0 +1,103 @@
+"""The full-body reference clip played at any reference time, with its loop seam blended.
+
+The reference SRB (``srb_env.reference``) is periodic, but the clip's full-body frames
+are kept as recorded, and a looping clip's last frame differs from its first one
+(advanced by a cycle) by a pose residual r = difference(q_last, q_first + cycle):
+0.49 rad at the DeepMimic walk's right shoulder. Played across cycles, the pose would
+jump at the wrap. Here the residual is split at the seam: over the last ``w`` frames
+the pose moves by up to +r/2, over the first ``w`` by up to -r/2 (ramps on the
+configuration's Lie group, ``pin.integrate``), so both sides meet at the geodesic
+midpoint of the two seam poses. Velocities are taken by differences of these poses
+where needed (``mmik.deltas``, ``mmik.targets``), so they include the ramps. Heights
+are shifted by the reference's ground (``ReferenceSRB.ground_height_m``) so that the
+poses stand on z = 0 like the SRB, and cycle k is moved by k times
+``ReferenceSRB.cycle_offset_m``.
+
+Open clips are not blended and hold their first and last frames outside [0, T].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from srb_env.motion import Motion
+from srb_env.reference import ReferenceSRB
+
+#: Seam blending window, seconds on each side of the wrap.
+DEFAULT_SEAM_BLEND_S = 0.25
+
+
+def blend_seam(
+    model: pin.Model, q: np.ndarray, cycle_offset_m: np.ndarray, frames: int
+) -> np.ndarray:
+    """Loop frames ``q`` (T, nq) with the seam residual split (module docstring).
+
+    Args:
+        model: the character's model.
+        q: one cycle of configurations, frame T-1 meant to repeat frame 0 one cycle on.
+        cycle_offset_m: (3,) world displacement of one cycle.
+        frames: blend window w in frames on each side (1 <= w <= (T - 1) / 2).
+
+    Returns:
+        A blended copy q' with q'[T-1] = q'[0] advanced by the cycle.
+    """
+    n = len(q)
+    first_shifted = q[0].copy()
+    first_shifted[:3] += cycle_offset_m
+    residual = pin.difference(model, q[-1], first_shifted)  # (nv,), tangent at q[-1]
+    out = q.copy()
+    for i in range(frames + 1):
+        share = 0.5 * (frames - i) / frames  # 1/2 at the seam, 0 at the window's edge
+        out[i] = pin.integrate(model, q[i], -share * residual)
+        out[n - 1 - i] = pin.integrate(model, q[n - 1 - i], share * residual)
+    return out
+
+
+class FullBodyReference:
+    """Full-body reference poses at reference times (state: the blended frames).
+
+    Args:
+        motion: the clip; ``ref`` its reference SRB.
+        seam_blend_s: blend window at a loop's seam, seconds per side.
+    """
+
+    def __init__(
+        self, motion: Motion, ref: ReferenceSRB, seam_blend_s: float = DEFAULT_SEAM_BLEND_S
+    ) -> None:
+        self.model = motion.character.model
+        self.dt_s = motion.dt_s
+        self.loop = motion.loop
+        self.period_s = motion.duration_s
+        self.cycle_offset_m = np.asarray(ref.cycle_offset_m, dtype=float)
+        q = motion.q.copy()
+        q[:, 2] -= ref.ground_height_m
+        if motion.loop:
+            frames = int(np.clip(round(seam_blend_s / motion.dt_s), 1, (len(q) - 1) // 2))
+            q = blend_seam(self.model, q, self.cycle_offset_m, frames)
+        #: (T, nq) the clip's frames on z = 0, seam blended.
+        self.frames_q = q
+
+    def _locate(self, tau_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per time: frame index i0, weight in [0, 1] towards i0 + 1, cycle index."""
+        if self.loop:
+            cycle = np.floor(tau_s / self.period_s)
+            local = tau_s - cycle * self.period_s
+        else:
+            cycle = np.zeros_like(tau_s)
+            local = np.clip(tau_s, 0.0, self.period_s)
+        u = local / self.dt_s
+        i0 = np.minimum(np.floor(u).astype(int), len(self.frames_q) - 2)
+        return i0, np.clip(u - i0, 0.0, 1.0), cycle
+
+    def poses(self, tau_s: np.ndarray) -> np.ndarray:
+        """(N, nq) configurations at reference times ``tau_s`` (N,), interpolated on the group."""
+        tau = np.atleast_1d(np.asarray(tau_s, dtype=float))
+        i0, w, cycle = self._locate(tau)
+        out = np.empty((len(tau), self.model.nq))
+        for n in range(len(tau)):
+            out[n] = pin.interpolate(
+                self.model, self.frames_q[i0[n]], self.frames_q[i0[n] + 1], float(w[n])
+            )
+        out[:, :3] += cycle[:, None] * self.cycle_offset_m
+        return out

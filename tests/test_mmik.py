@@ -1,0 +1,171 @@
+"""MMIK: a rollout that follows the reference gives back the reference; contacts, centroidal
+velocity, BVH round trip, deltas file, push term and the command's outputs."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from mmik.cli import main
+from mmik.deltas import compute_deltas, load_deltas, save_deltas
+from mmik.fullbody_reference import FullBodyReference
+from mmik.output import load_npz
+from mmik.quality import contact_point_positions, quality_report
+from mmik.reference_rollout import reference_rollout
+from mmik.retarget import retarget
+from srb_env.motion import load_bvh_motion
+from srb_env.reference import load_reference
+from srb_env.rollout_file import save_rollout
+
+#: Tolerances, from the walk (measured: joints 0.13 rad max, 0.04 rad mean; contacts
+#: 0.9 cm; centroidal velocity 0.09 m/s mean, 0.35 m/s max at the loop seam).
+JOINT_MAX_RAD, JOINT_MEAN_RAD = 0.2, 0.06
+CONTACT_CM = 1.5
+CENTROIDAL_MEAN_MPS, CENTROIDAL_MAX_MPS = 0.12, 0.45
+
+
+@pytest.fixture(scope="module")
+def walk_setup(walk):
+    ref = load_reference(walk)
+    dt = ref.dt_s  # output frames on the clip's frames: phase bins hit frames exactly
+    baseline = reference_rollout(walk, ref, 3 * ref.duration_s, dt)
+    deltas = compute_deltas(baseline, walk, ref, num_bins=ref.frames_per_cycle, fps=1 / dt)
+    rollout = reference_rollout(walk, ref, 2.0 * ref.duration_s, dt)
+    return walk, ref, deltas, rollout, retarget(rollout, walk, ref, deltas)
+
+
+def test_reference_rollout_gives_back_the_reference(walk_setup):
+    walk, ref, deltas, rollout, result = walk_setup
+    model = walk.character.model
+    assert np.abs(deltas.com_frame).max() < 1e-9  # eq. 6 vanishes on the reference itself
+    expected = FullBodyReference(walk, ref).poses(rollout.reference_time_s)
+    err = np.array([pin.difference(model, a, b) for a, b in zip(expected, result.q, strict=True)])
+    joints = np.abs(err[:, 6:])
+    assert joints.max() < JOINT_MAX_RAD and joints.mean() < JOINT_MEAN_RAD
+    assert np.abs(err[:, :3]).max() < 0.02  # root position, m (local axes)
+    points = contact_point_positions(walk.character, result.q)
+    want = contact_point_positions(walk.character, expected)
+    # planted points go onto the SRB's ground (z = 0); the reference's toe frames stand
+    # 0.8-2 cm above it, so the contact points differ by up to that much
+    assert np.linalg.norm(points - want, axis=-1).max() < 0.025
+    assert result.iterations.max() <= 3 and np.median(result.iterations) <= 2
+
+
+def test_stance_points_on_srb_feet_and_velocity_matches(walk_setup):
+    walk, _, deltas, _, result = walk_setup
+    report = quality_report(result, walk.character)
+    assert report["contact_error_max_cm"] < CONTACT_CM
+    assert report["penetration_max_cm"] < 1.0
+    assert report["centroidal_vel_error_mean_mps"] < CENTROIDAL_MEAN_MPS
+    assert report["centroidal_vel_error_max_mps"] < CENTROIDAL_MAX_MPS
+    # the swing feet lift: the contact deltas raise points well off the ground
+    assert deltas.contact_points_m[..., 2].max() > 0.08
+
+
+def test_deltas_file_round_trip(walk_setup, tmp_path):
+    deltas = walk_setup[2]
+    back = load_deltas(save_deltas(tmp_path / "d.npz", deltas))
+    np.testing.assert_array_equal(back.contact_points_m, deltas.contact_points_m)
+    assert back.dt_s == deltas.dt_s and back.meta == deltas.meta
+    phases = np.linspace(0, 2 * np.pi, 7)
+    np.testing.assert_allclose(back.at(phases).centroidal_vel, deltas.at(phases).centroidal_vel)
+
+
+def test_push_moves_the_pushed_point_along_the_force(walk_setup):
+    walk, ref, deltas, rollout, calm = walk_setup
+    push = np.zeros_like(rollout.push_force_n)
+    window = slice(10, 16)
+    push[window] = [0.0, 400.0, 0.0]  # sideways, 0.2 s
+    points = rollout.com_pos_m.copy()
+    points[:, 2] += 0.35  # chest height
+    pushed = retarget(
+        dataclasses.replace(rollout, push_force_n=push, push_point_m=points), walk, ref, deltas
+    )
+    chest = walk.character.frame_id("chest")
+
+    def lateral_speed(q: np.ndarray) -> float:
+        data = walk.character.model.createData()
+        y = []
+        for x in q[window]:
+            pin.framesForwardKinematics(walk.character.model, data, x)
+            y.append(data.oMf[chest].translation[1])
+        return float(np.mean(np.diff(y)) / deltas.dt_s)
+
+    assert lateral_speed(pushed.q) > lateral_speed(calm.q) + 0.1
+
+
+def _cli_rollout(tmp_path, walk, **meta_changes):
+    ref = load_reference(walk)
+    roll = reference_rollout(walk, ref, 1.0, 1 / 60)
+    if meta_changes:
+        roll = dataclasses.replace(
+            roll, meta={**roll.meta, "motion": {**roll.meta["motion"], **meta_changes}}
+        )
+    return save_rollout(tmp_path / "in.npz", roll)
+
+
+def test_command_writes_npz_bvh_and_video_and_bvh_reads_back(walk, tmp_path):
+    rollout = _cli_rollout(tmp_path, walk)
+    out = tmp_path / "out" / "walk.npz"
+    assert main(["retarget", str(rollout), "-o", str(out), "--video", str(tmp_path / "v.gif")]) == 0
+    q, time_s, meta = load_npz(out)
+    assert q.shape == (31, walk.character.model.nq) and meta["motion"]["name"] == "walk"
+    assert (tmp_path / "v.gif").stat().st_size > 1000
+    back = load_bvh_motion(out.with_suffix(".bvh"))
+    assert back.num_frames == len(q) and back.dt_s == pytest.approx(1 / 30)
+    a_model, b_model = walk.character.model, back.character.model
+    a_data, b_data = a_model.createData(), b_model.createData()
+    for x, y in zip(q, back.q, strict=True):
+        pin.forwardKinematics(a_model, a_data, x)
+        pin.forwardKinematics(b_model, b_data, y)
+        for j in range(1, a_model.njoints):
+            k = b_model.getJointId(a_model.names[j])
+            np.testing.assert_allclose(
+                b_data.oMi[k].translation, a_data.oMi[j].translation, atol=1e-5
+            )
+            np.testing.assert_allclose(b_data.oMi[k].rotation, a_data.oMi[j].rotation, atol=1e-5)
+    assert not list(out.parent.glob(".*"))  # no temporary files left
+
+
+def _bad_inputs(tmp_path, walk):
+    good = _cli_rollout(tmp_path, walk)
+    cut = tmp_path / "cut.npz"
+    cut.write_bytes(good.read_bytes()[:300])
+    with np.load(good) as data:
+        contents = dict(data)
+    contents["meta"] = np.array(
+        str(contents["meta"]).replace('"format_version": 1', '"format_version": 7')
+    )
+    np.savez(tmp_path / "v7.npz", **contents)
+    other_char = _cli_rollout(tmp_path / "c", walk, character="someone_else")
+    other_clip = _cli_rollout(tmp_path / "k", walk, reference_key="0123456789abcdef")
+    return [
+        ([str(tmp_path / "v7.npz")], "format version 7"),
+        ([str(cut)], "not a readable rollout file"),
+        ([str(other_char)], "character 'someone_else'"),
+        ([str(other_clip)], "key '0123456789abcdef'"),
+        ([str(good), "--motion", "run"], "key"),
+        ([str(good), "--video", str(tmp_path / "o" / "v.avi")], "must end in .mp4 or .gif"),
+    ]
+
+
+def test_bad_inputs_raise_clear_errors_and_leave_no_output(walk, tmp_path, capsys):
+    for args, message in _bad_inputs(tmp_path, walk):
+        out = tmp_path / "o" / "walk.npz"
+        assert main(["retarget", *args, "-o", str(out)]) == 2, args
+        assert message in capsys.readouterr().err, args
+        assert not (tmp_path / "o").exists() or not list((tmp_path / "o").iterdir()), args
+    run_rollout = tmp_path / "run.npz"
+    assert main(["reference", "run", "-o", str(run_rollout), "--duration", "1"]) == 0
+    assert main(["delta", str(run_rollout), "-o", str(tmp_path / "run_deltas.npz")]) == 0
+    good = _cli_rollout(tmp_path, walk)
+    out = tmp_path / "o" / "walk.npz"
+    assert (
+        main(["retarget", str(good), "-o", str(out), "--deltas", str(tmp_path / "run_deltas.npz")])
+        == 2
+    )
+    assert "deltas file" in capsys.readouterr().err
+    assert not list((tmp_path / "o").glob("*")) if (tmp_path / "o").exists() else True
