@@ -261,9 +261,10 @@ def main() -> None:
     header = f"{'settings':50s} {'us/step':>8s} {'iters':>6s} {'max it':>6s} {'fallbk':>6s}"
     print(f"{header} {'wrench err':>10s} {'point err':>10s} {'median':>8s}")
     candidates = {
-        "default: eps 1e-2 + polish, retry at 1e-5": lambda: ContactQp(BODY, base),
+        "default: eps 1e-2 + polish, retry at 1e-6": lambda: ContactQp(BODY, base),
+        "polish, retry at 1e-5": lambda: ContactQp(BODY, ContactQpSettings(retry_eps=1e-5)),
         "polish, no retry": lambda: ContactQp(BODY, ContactQpSettings(retry_eps=None)),
-        "eps 1e-3 + polish, retry at 1e-5": lambda: ContactQp(
+        "eps 1e-3 + polish, retry at 1e-6": lambda: ContactQp(
             BODY, ContactQpSettings(eps_abs=1e-3, eps_rel=1e-3)
         ),
         "check every 2": lambda: ContactQp(BODY, ContactQpSettings(check_termination=2)),
@@ -314,7 +315,7 @@ def main() -> None:
         )
     print(f"{'naive: (qdd, lambda) rebuilt + set up per step':50s} {t_naive * 1e6:8.1f}", end="")
     print(f" {'':6s} {'':6s} {'':6s} {naive_err / weight:10.1e}")
-    t_ours = timings["default: eps 1e-2 + polish, retry at 1e-5"]
+    t_ours = timings["default: eps 1e-2 + polish, retry at 1e-6"]
     print(f"ContactQp (default) is {t_naive / t_ours:.1f}x faster than the naive baseline", end="")
     if previous is not None:
         t_prev = timings[f"previous ContactQp ({args.previous}), its default"]

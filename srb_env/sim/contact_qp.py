@@ -34,7 +34,7 @@ accelerations per newton are ~10x the linear ones) and its 4N - 6 null-space dir
 equality-constrained QP on that set, which is the exact optimum when the guess is right
 (benchmark: total-wrench error ~1e-5 m g, point forces ~1e-6 m g). When polishing reports
 failure (a wrong guess, or a warm start already at the optimum: ~3% of closed-loop steps),
-ADMM continues from its iterate to the tight ``retry_eps`` (1e-5), without polishing again.
+ADMM continues from its iterate to the tight ``retry_eps`` (1e-6), without polishing again.
 One extra variable fixed to 0 by ``l = u = 0`` keeps an active row in every problem: OSQP
 skips polishing when no bound is active (double stance with all weights positive), which
 would leave those steps at the loose tolerance.
@@ -119,7 +119,7 @@ class ContactQpSettings:
     check_termination: int = 5
     polishing: bool = True
     scaling: int = 0
-    retry_eps: float | None = 1e-5
+    retry_eps: float | None = 1e-6
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.friction_mu) and self.friction_mu > 0):
@@ -232,63 +232,39 @@ def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-class ContactQp:
-    """The contact QP for one SRB, set up once and re-solved every step.
+class _StanceSolver:
+    """An OSQP instance set up once for one set of active points.
 
-    Per-step work is kept to a few small dense products (see docs/simulation.md for the
-    profile): the pyramid edges ``E`` and the moments ``c_i x e_ik`` about the world origin
-    depend only on the active points and their normals, which are fixed for a whole
-    stance, so they are cached, and the angular rows of ``A`` are one product
-    ``[-I_w^-1 [p]x, I_w^-1] [E; c x e]``; the 3x3 maths runs on plain floats; OSQP is
-    driven through its extension object to skip the Python wrapper's per-call
-    bookkeeping.
+    Its variables are the z of the active points' edges (n) plus the variable fixed to 0
+    that keeps polishing on (module docstring); the bounds [0, inf) and [0, 0] never
+    change, so only q and P are updated.
 
     Args:
-        params: the body's inertial parameters.
-        settings: weights, friction and OSQP settings.
+        n_var: 4 x the number of active points.
+        settings: the QP's settings.
     """
 
-    def __init__(self, params: RigidBodyParams, settings: ContactQpSettings | None = None):
-        self.params = params
-        self.settings = settings = settings or ContactQpSettings()
-        n_pts = settings.max_contacts
-        self._n_var = n_var = EDGES_PER_POINT * n_pts
-        self._reg = settings.weight_lambda / settings.weight_acc
+    def __init__(self, n_var: int, settings: ContactQpSettings):
         # Upper-triangle entries of the (n_var, n_var) Hessian in OSQP's CSC order (column
-        # by column, rows 0..j), as flat indices; the diagonal ones are exactly 1 (Jacobi).
+        # by column, rows 0..j), as flat indices; the diagonal ones are known (Jacobi).
         cols, rows = np.nonzero(np.tril(np.ones((n_var, n_var))))
-        self._triu_flat = rows * n_var + cols
-        self._triu_diag = np.flatnonzero(rows == cols)
-        # OSQP's data, updated in place. Index n_var is the variable fixed to 0 that keeps
-        # polishing on (module docstring): P entry 1, q entry 0, bounds [0, 0].
-        self._p_values = np.ones(len(self._triu_flat) + 1)
-        self._lin = np.zeros(n_var + 1)
-        self._lower = np.zeros(n_var + 1)
-        self._upper = np.zeros(n_var + 1)
-        # Cache of the stance geometry (see the class docstring), keyed on its inputs.
-        self._geometry_key: tuple = ()
-        self._any_active = False
-        self._active_cols = np.zeros(n_var)  # 1.0 for the columns of active points
-        # Every linear map of lambda the step needs, stacked so that one product gives all
-        # outputs (inactive columns zero):
-        #   rows 0-5    A = M^-1 G; rows 0-2 (E / m) per stance, rows 3-5 per step
-        #   rows 6-11   S = [E; c_i x e_ik]: total force and moment about the world origin
-        #               (per stance; the moment about the COM is Mo - p x F)
-        #   rows 12-    V = blockdiag(V_i): the point forces, stacked (per stance)
-        self._maps = np.zeros((12 + 3 * n_pts, n_var))
-        self._amap = self._maps[:6]
-        self._stance_map = self._maps[6:12]
-        self._force_map = self._maps[12:]
+        self.triu_flat = rows * n_var + cols
+        self.triu_diag = np.flatnonzero(rows == cols)
+        # OSQP's data, updated in place; the fixed variable's P entry stays 1, q entry 0.
+        self.p_values = np.ones(len(self.triu_flat) + 1)
+        self.lin = np.zeros(n_var + 1)
+        upper = np.full(n_var + 1, _OSQP_INFTY)
+        upper[n_var] = 0.0
         # The initial P only fixes the pattern: every entry must be non-zero.
         p_init = np.eye(n_var + 1)
         p_init[:n_var, :n_var] += np.triu(np.ones((n_var, n_var))) + n_var * np.eye(n_var)
-        self._osqp = osqp.OSQP()
-        self._osqp.setup(
+        self.osqp = osqp.OSQP()
+        self.osqp.setup(
             P=sp.csc_matrix(p_init),
-            q=self._lin,
+            q=self.lin,
             A=sp.identity(n_var + 1, format="csc"),
-            l=self._lower,
-            u=self._upper,
+            l=np.zeros(n_var + 1),
+            u=upper,
             eps_abs=settings.eps_abs,
             eps_rel=settings.eps_rel,
             max_iter=settings.max_iter,
@@ -299,29 +275,76 @@ class ContactQp:
             verbose=False,
         )
         # The extension-level solver: OSQP.solve() rebuilds a namespace of ~30 info fields
-        # per call (measured 25 us of a 50 us solve here); the calls below are the same
-        # update/solve API without that wrapper.
-        self._ext = self._osqp._solver
+        # per call (measured 25 us of a 50 us solve here); the calls made on it are the
+        # same update/solve API without that wrapper.
+        self.ext = self.osqp._solver
         # The loose and the retry settings, swapped in by update_settings (get_settings
         # returns the solver's own object, hence the copies).
-        self._loose_settings = self._copy_settings()
-        self._retry_settings = None
+        self.loose_settings = self._copy_settings()
+        self.retry_settings = None
         if settings.polishing and settings.retry_eps is not None:
-            self._retry_settings = self._copy_settings()
-            self._retry_settings.eps_abs = self._retry_settings.eps_rel = settings.retry_eps
-            # ADMM at the tight tolerance is accurate by itself (benchmark: ~3e-4 m g),
-            # and a second polish costs as much as ~25 iterations.
-            self._retry_settings.polishing = 0
-        self._cold_start_next = True
+            self.retry_settings = self._copy_settings()
+            self.retry_settings.eps_abs = self.retry_settings.eps_rel = settings.retry_eps
+            # ADMM at the tight tolerance is accurate by itself (benchmark: ~1e-4 m g);
+            # polishing after it picked wrong active sets (4e-3 m g).
+            self.retry_settings.polishing = 0
+        self.cold_start_next = True
 
     def _copy_settings(self):
         """An independent copy of the solver's OSQP settings object."""
-        current = self._ext.get_settings()
-        out = self._osqp.ext.OSQPSettings()
+        current = self.ext.get_settings()
+        out = self.osqp.ext.OSQPSettings()
         for name in type(out).__dict__:
             if not name.startswith("_"):
                 setattr(out, name, getattr(current, name))
         return out
+
+    def cold_start(self) -> None:
+        """Start the next ADMM run from zero, with OSQP's initial rho.
+
+        Restoring rho matters: after an extreme problem the adapted rho can stall the next
+        ordinary solve for hundreds of iterations (found by the fallback tests).
+        """
+        size = len(self.lin)
+        self.ext.warm_start(np.zeros(size), np.zeros(size))
+        self.ext.update_rho(_OSQP_DEFAULT_RHO)
+        self.cold_start_next = False
+
+
+class ContactQp:
+    """The contact QP for one SRB, set up once per stance type and re-solved every step.
+
+    Only the active points' edges are variables: one OSQP instance per set of active
+    points (both feet, left, right, ...), each set up on first use and then only updated,
+    so single stance solves a problem half the size (measured: OSQP's solve 11 instead of
+    22 us). Each instance is warm started from its own previous solution.
+
+    Per-step work is kept to a few small dense products (see docs/simulation.md for the
+    profile): the pyramid edges ``E`` and the moments ``c_i x e_ik`` about the world origin
+    depend only on the active points and their normals, which are fixed for a whole
+    stance, so they are cached, and the angular rows of ``A`` are one product
+    ``[-I_w^-1 [p]x, I_w^-1] [E; c x e]``; the 3x3 maths runs on plain floats.
+
+    Args:
+        params: the body's inertial parameters.
+        settings: weights, friction and OSQP settings.
+    """
+
+    def __init__(self, params: RigidBodyParams, settings: ContactQpSettings | None = None):
+        self.params = params
+        self.settings = settings = settings or ContactQpSettings()
+        self._reg = settings.weight_lambda / settings.weight_acc
+        self._solvers: dict[tuple[bool, ...], _StanceSolver] = {}
+        # Cache of the stance geometry (see the class docstring), keyed on its inputs.
+        self._geometry_key: tuple = ()
+        self._solver: _StanceSolver | None = None  # None: no active point
+        # Every linear map of the active weights the step needs, stacked so that one
+        # product gives all outputs; (12 + 3N, 4 x active points), rebuilt per stance:
+        #   rows 0-5    A = M^-1 G; rows 0-2 (E / m) per stance, rows 3-5 per step
+        #   rows 6-11   S = [E; c_i x e_ik]: total force and moment about the world origin
+        #               (the moment about the COM is Mo - p x F)
+        #   rows 12-    V: the point forces, stacked (zero rows for inactive points)
+        self._maps = np.zeros((12 + 3 * settings.max_contacts, 0))
 
     def solve(
         self,
@@ -364,65 +387,63 @@ class ContactQp:
         free = self._free_acceleration(state, rot, inv_inertia, wrench)
 
         self._update_geometry(points_m, active, normals)
-        if not self._any_active:
+        solver = self._solver
+        if solver is None:
             if not np.isfinite(free).all():
                 self._raise_non_finite(state, qdd_des, points_m, normals, wrench)
-            self._cold_start_next = True
+            self.reset()  # after a flight the last solutions are stale warm starts
             return self._zero_force(free, QpOutcome.NO_CONTACT, "no_contact")
 
-        n_var = self._n_var
-        amap = self._amap
+        amap = self._maps[:6]
         # Angular rows I_w^-1 ((c_i - p) x e_ik) = [-I_w^-1 [p]x, I_w^-1] [E; c_i x e_ik]; row
         # r of -I_w^-1 [p]x is -(r x p) = p x r.
         pos = state.position_m.tolist()
-        np.matmul(_translated_inverse(inv_inertia, pos), self._stance_map, out=amap[3:])
-        # Jacobi scale d_j (module docstring); zero for inactive columns, whose z is fixed.
+        np.matmul(_translated_inverse(inv_inertia, pos), self._maps[6:12], out=amap[3:])
+        # Jacobi scale d_j (module docstring).
         scale = np.einsum("ij,ij->j", amap, amap)
         scale += self._reg
         scale **= -0.5
-        scale *= self._active_cols
         scaled = amap * scale
-        p_triu = self._p_values[:-1]
-        np.take(scaled.T @ scaled, self._triu_flat, out=p_triu)
+        p_triu = solver.p_values[:-1]
+        np.take(scaled.T @ scaled, solver.triu_flat, out=p_triu)
         p_triu *= _COST_SCALE
-        # d_j^2 (|A_j|^2 + reg) = 1 exactly; inactive columns get it too (any positive value
-        # would do: their variable is fixed by its bounds).
-        p_triu[self._triu_diag] = _COST_SCALE
-        np.matmul(free - qdd_des, scaled, out=self._lin[:n_var])
-        self._lin *= _COST_SCALE
+        p_triu[solver.triu_diag] = _COST_SCALE  # d_j^2 (|A_j|^2 + reg) = 1 exactly
+        lin = solver.lin
+        np.matmul(free - qdd_des, scaled, out=lin[:-1])
+        lin *= _COST_SCALE
         # One test for NaN/inf anywhere in the data: any NaN or inf input reaches q (a
         # non-finite column of A makes its scale 0 and its scaled column NaN), and P's
         # entries are cosines of scaled columns, bounded by 1 when q is finite.
-        if not math.isfinite(_sum(self._lin)):
+        if not math.isfinite(_sum(lin)):
             self._raise_non_finite(state, qdd_des, points_m, normals, wrench)
             return self._ballistic(free, "non-finite QP data (overflow)")
 
-        ext = self._ext
-        ext.update_data_vec(self._lin, None, None)  # positional: cheaper for pybind
-        ext.update_data_mat(self._p_values, None, None, None)
-        cold = self._cold_start_next
+        ext = solver.ext
+        ext.update_data_vec(lin, None, None)  # positional: cheaper for pybind
+        ext.update_data_mat(solver.p_values, None, None, None)
+        cold = solver.cold_start_next
         if cold:
-            self._cold_start()
+            solver.cold_start()
         ext.solve()
         info = ext.info
         iterations = info.iter
         if info.status_val != _SOLVED and not cold:
             # A warm start far from this problem's optimum (after a stance switch or an
             # extreme step) can stall ADMM; one cold retry recovers those cases.
-            self._cold_start()
+            solver.cold_start()
             ext.solve()
             info = ext.info
             iterations += info.iter
         if (
             info.status_val == _SOLVED
             and info.status_polish != _POLISH_SUCCESS
-            and self._retry_settings is not None
+            and solver.retry_settings is not None
         ):
             # Polishing guessed a wrong active set: the loose iterate is not accurate
             # enough, so ADMM goes on from it to the tight tolerance.
-            ext.update_settings(self._retry_settings)
+            ext.update_settings(solver.retry_settings)
             ext.solve()
-            ext.update_settings(self._loose_settings)
+            ext.update_settings(solver.loose_settings)
             info = ext.info
             iterations += info.iter
         status_val = info.status_val
@@ -431,11 +452,11 @@ class ContactQp:
             outcome = QpOutcome.SOLVED
         elif status_val in _USABLE_ITERATE and np.isfinite(z).all():
             outcome = QpOutcome.PROJECTED
-            self._cold_start_next = True  # a poor iterate is a poor warm start
+            solver.cold_start_next = True  # a poor iterate is a poor warm start
         else:
             return self._ballistic(free, info.status)
-        # Clip to [0, u]: the scale is zero for inactive columns, so those weights are 0.
-        weights = np.maximum(z[:n_var], 0.0)
+        # Clip to the bound z >= 0 (the last entry is the fixed variable).
+        weights = np.maximum(z[:-1], 0.0)
         weights *= scale
         outputs = self._maps @ weights
         acc = outputs[:6] + free
@@ -484,7 +505,7 @@ class ContactQp:
     def _update_geometry(
         self, points_m: np.ndarray, active: np.ndarray, normals: np.ndarray
     ) -> None:
-        """Recompute the cached edges and moments if the active points or normals changed."""
+        """Switch solver and rebuild the stacked maps if the active points or normals changed."""
         # Plain lists: cheaper than boolean indexing; inactive (swing) points may move
         # every step without invalidating the cache.
         flags, pts, nrms = active.tolist(), points_m.tolist(), normals.tolist()
@@ -496,36 +517,29 @@ class ContactQp:
         if key == self._geometry_key:
             return
         self._geometry_key = key
-        self._any_active = bool(active.any())
-        active_cols = np.repeat(active, EDGES_PER_POINT)
-        self._active_cols[:] = active_cols
-        self._upper[:-1] = np.where(active_cols, _OSQP_INFTY, 0.0)
-        self._ext.update_data_vec(q=None, l=self._lower, u=self._upper)
-        unit = normals / np.linalg.norm(normals, axis=1, keepdims=True)
-        unit[~active] = (0.0, 0.0, 1.0)  # inactive normals may be anything, even zero
-        edges = friction_pyramid(unit, self.settings.friction_mu)
-        edges[~active] = 0.0  # inactive columns zero: their weights do not enter A
-        for i in range(len(edges)):
-            self._force_map[3 * i : 3 * i + 3, EDGES_PER_POINT * i : EDGES_PER_POINT * (i + 1)] = (
-                edges[i].T
-            )
-        flat = edges.reshape(-1, 3)
-        self._stance_map[:3] = flat.T
-        self._stance_map[3:] = _cross_rows(np.repeat(points_m, EDGES_PER_POINT, 0), flat).T
-        self._amap[:3] = flat.T / self.params.mass_kg
-
-    def _cold_start(self) -> None:
-        """Start the next ADMM run from zero, with OSQP's initial rho.
-
-        Restoring rho matters: after an extreme problem the adapted rho can stall the next
-        ordinary solve for hundreds of iterations (found by the fallback tests).
-        """
-        self._ext.warm_start(np.zeros(self._n_var + 1), np.zeros(self._n_var + 1))
-        self._ext.update_rho(_OSQP_DEFAULT_RHO)
-        self._cold_start_next = False
+        mask = tuple(flags)
+        n_active = sum(mask)
+        if n_active == 0:
+            self._solver = None
+            return
+        solver = self._solvers.get(mask)
+        if solver is None:
+            solver = self._solvers[mask] = _StanceSolver(EDGES_PER_POINT * n_active, self.settings)
+        self._solver = solver
+        unit = normals[active] / np.linalg.norm(normals[active], axis=1, keepdims=True)
+        flat = friction_pyramid(unit, self.settings.friction_mu).reshape(-1, 3)
+        maps = np.zeros((12 + 3 * len(flags), len(flat)))
+        maps[:3] = flat.T / self.params.mass_kg
+        maps[6:9] = flat.T
+        maps[9:12] = _cross_rows(np.repeat(points_m[active], EDGES_PER_POINT, 0), flat).T
+        for col, point in enumerate(np.flatnonzero(active)):
+            edges = slice(EDGES_PER_POINT * col, EDGES_PER_POINT * (col + 1))
+            maps[12 + 3 * point : 15 + 3 * point, edges] = flat[edges].T
+        self._maps = maps
 
     def _ballistic(self, free: np.ndarray, status: str) -> ContactSolution:
-        self._cold_start_next = True
+        if self._solver is not None:
+            self._solver.cold_start_next = True
         return self._zero_force(free, QpOutcome.BALLISTIC, status)
 
     def _zero_force(self, free: np.ndarray, outcome: QpOutcome, status: str) -> ContactSolution:
@@ -534,8 +548,9 @@ class ContactQp:
         return ContactSolution(np.zeros((n_pts, 3)), free, np.zeros(6), outcome, status, 0)
 
     def reset(self) -> None:
-        """Forget the warm start (e.g. at an episode reset): the next solve starts cold."""
-        self._cold_start_next = True
+        """Forget the warm starts (e.g. at an episode reset): the next solves start cold."""
+        for solver in self._solvers.values():
+            solver.cold_start_next = True
 
     def _check_shapes(self, qdd_des, points_m, active, normals, wrench) -> None:
         n_pts = self.settings.max_contacts
