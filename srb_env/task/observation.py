@@ -35,7 +35,7 @@ import numpy as np
 
 from srb_env.sim.rigid_body import RigidBodyState
 from srb_env.sim.terrain import Terrain
-from srb_env.spatial import so3_log_one, wrap_angle, yaw_matrix
+from srb_env.spatial import so3_log_one, wrap_angle
 
 #: Distances ahead of the COM, along the heading, of the terrain height samples (m).
 AHEAD_DISTANCES_M = (0.5, 1.0, 1.5, 2.0)
@@ -104,26 +104,26 @@ def observation(
         ref_yaw_rad: heading of the reference SRB at psi (rad).
     """
     yaw = heading_of(state.rotation)
-    to_heading = yaw_matrix(-yaw)
+    c, s = math.cos(yaw), math.sin(yaw)
+    to_heading = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # R_H^T
     com = state.position_m
-    out = np.empty(OBS_DIM)
-    c, s = np.cos(yaw), np.sin(yaw)
-    ahead = com[:2] + np.outer(AHEAD_DISTANCES_M, (c, s))
-    heights = terrain.height_m(np.vstack([com[:2], foot_xy_m, ahead]))
+    query = np.empty((3 + len(AHEAD_DISTANCES_M), 2))
+    query[0] = com[:2]
+    query[1:3] = foot_xy_m
+    query[3:] = com[:2] + np.outer(AHEAD_DISTANCES_M, (c, s))
+    heights = terrain.height_m(query)
     ground = heights[0]
+    out = np.empty(OBS_DIM)
     out[0] = com[2] - ground
     out[1:5] = quat_xyzw_one(to_heading @ state.rotation)
     out[5:8] = to_heading @ state.linear_velocity_mps
     out[8:11] = to_heading @ state.angular_velocity_radps
-    rel = np.column_stack([foot_xy_m - com[:2], heights[1:3] - com[2]])
-    rel = rel @ to_heading.T
-    vel = foot_vel_mps @ to_heading[:2, :2].T
-    for j in range(2):
-        base = 11 + 6 * j
-        out[base : base + 3] = rel[j]
-        out[base + 3 : base + 5] = vel[j]
-        out[base + 5] = wrap_angle(foot_yaw_rad[j] - yaw)
-    out[23], out[24] = np.cos(phase_rad), np.sin(phase_rad)
-    out[25], out[26] = np.cos(ref_yaw_rad - yaw), np.sin(ref_yaw_rad - yaw)
-    out[27:31] = heights[3:] - ground
+    feet = out[11:23].reshape(2, 6)  # per foot: x, y, z, vx, vy, yaw
+    feet[:, :2] = (foot_xy_m - com[:2]) @ to_heading[:2, :2].T
+    feet[:, 2] = heights[1:3] - com[2]
+    feet[:, 3:5] = foot_vel_mps @ to_heading[:2, :2].T
+    feet[:, 5] = wrap_angle(foot_yaw_rad - yaw)
+    out[23], out[24] = math.cos(phase_rad), math.sin(phase_rad)
+    out[25], out[26] = math.cos(ref_yaw_rad - yaw), math.sin(ref_yaw_rad - yaw)
+    out[27:] = heights[3:] - ground
     return out.astype(np.float32)

@@ -69,6 +69,21 @@ class ReferenceTrack:
         self.mean_speed_mps = mean_speed_mps(ref)
         self.touchdowns_s = touchdown_times_s(ref)
         self._deltas = so3_log(np.einsum("nji,njk->nik", ref.rot[:-1], ref.rot[1:]))
+        # The linearly interpolated signals side by side, one lerp per query: COM position
+        # (0:3), COM velocity (3:6), angular velocity (6:9), foot positions (9:9+3F) and
+        # foot headings (last F).
+        n = ref.num_frames
+        self._n_feet = n_feet = ref.foot_pos_m.shape[1]
+        self._linear = np.concatenate(
+            [
+                ref.com_pos_m,
+                ref.com_vel_mps,
+                ref.ang_vel_radps,
+                ref.foot_pos_m.reshape(n, 3 * n_feet),
+                ref.foot_yaw_rad,
+            ],
+            axis=1,
+        )
 
     def _locate(self, tau_s: float) -> tuple[int, float, float, float]:
         """(i0, w, cycle, local time) as ``sample_reference`` computes them."""
@@ -86,18 +101,19 @@ class ReferenceTrack:
         """The reference at reference time ``tau_s`` (any real for a loop)."""
         ref = self.ref
         i0, w, cycle, local = self._locate(tau_s)
-        i1 = i0 + 1
+        row = (1 - w) * self._linear[i0] + w * self._linear[i0 + 1]
         shift = cycle * ref.cycle_offset_m
+        feet_end = 9 + 3 * self._n_feet
         return ReferenceState(
             time_s=tau_s,
             phase_rad=2 * math.pi * local / self.period_s % (2 * math.pi),
-            com_pos_m=(1 - w) * ref.com_pos_m[i0] + w * ref.com_pos_m[i1] + shift,
-            com_vel_mps=(1 - w) * ref.com_vel_mps[i0] + w * ref.com_vel_mps[i1],
+            com_pos_m=row[0:3] + shift,
+            com_vel_mps=row[3:6],
             rot=ref.rot[i0] @ so3_exp_one(w * self._deltas[i0]),
-            ang_vel_radps=(1 - w) * ref.ang_vel_radps[i0] + w * ref.ang_vel_radps[i1],
-            contact=ref.contact[i1 if w > 1 - 1e-9 else i0],
-            foot_pos_m=(1 - w) * ref.foot_pos_m[i0] + w * ref.foot_pos_m[i1] + shift,
-            foot_yaw_rad=(1 - w) * ref.foot_yaw_rad[i0] + w * ref.foot_yaw_rad[i1],
+            ang_vel_radps=row[6:9],
+            contact=ref.contact[i0 + 1 if w > 1 - 1e-9 else i0],
+            foot_pos_m=row[9:feet_end].reshape(self._n_feet, 3) + shift,
+            foot_yaw_rad=row[feet_end:],
         )
 
     def next_touchdowns_s(self, tau_s: float) -> np.ndarray:

@@ -96,19 +96,22 @@ def tracking_reward(
         ref_stance: (F,) bool, the reference's contact flags.
         weights: term weights.
     """
-    e_rot = float(np.sum(so3_log_one(ref_rotation.T @ rotation) ** 2))
-    e_com = float(np.sum((com_pos_m - ref_com_pos_m) ** 2))
-    if np.any(ref_stance):
-        rel = points_xy_m[ref_stance] - com_pos_m[:2]
-        ref_rel = ref_points_xy_m[ref_stance] - ref_com_pos_m[:2]
-        e_feet = float(np.mean(np.sum((rel - ref_rel) ** 2, axis=-1)))
+    rot_error = so3_log_one(ref_rotation.T @ rotation)
+    com_error = com_pos_m - ref_com_pos_m
+    e_rot = float(rot_error @ rot_error)
+    e_com = float(com_error @ com_error)
+    if ref_stance.any():
+        # (c - p) - (c_hat - p_hat) = (c - c_hat) - (p - p_hat), horizontally.
+        point_error = (points_xy_m[ref_stance] - ref_points_xy_m[ref_stance]).reshape(-1, 2)
+        point_error -= com_error[:2]
+        e_feet = float(np.einsum("ij,ij->", point_error, point_error)) / len(point_error)
     else:
         e_feet = 0.0
     e_pose = weights.rotation * e_rot + weights.com * e_com + weights.feet * e_feet
-    e_vel = weights.linear_velocity * float(
-        np.sum((linear_velocity_mps - ref_linear_velocity_mps) ** 2)
-    ) + weights.angular_velocity * float(
-        np.sum((angular_velocity_radps - ref_angular_velocity_radps) ** 2)
+    lin_error = linear_velocity_mps - ref_linear_velocity_mps
+    ang_error = angular_velocity_radps - ref_angular_velocity_radps
+    e_vel = weights.linear_velocity * float(lin_error @ lin_error) + (
+        weights.angular_velocity * float(ang_error @ ang_error)
     )
     dyaw = math.atan2(rotation[1, 0], rotation[0, 0]) - math.atan2(
         ref_rotation[1, 0], ref_rotation[0, 0]
