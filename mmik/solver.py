@@ -52,7 +52,7 @@ class MMIKWeights:
     centroidal_velocity: float = 1e-3
     push: float = 0.1
     velocity: float = 1e-5
-    pose: float = 1e-3
+    pose: float = 1e-2
 
 
 @dataclass(frozen=True)
