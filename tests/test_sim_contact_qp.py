@@ -276,3 +276,21 @@ def test_retry_eps_is_validated_and_can_be_disabled():
     sol = qp.solve(_standing(), np.zeros(6), FEET, ALL, UP)
     assert sol.outcome is QpOutcome.SOLVED
     assert sol.forces_n.sum(0)[2] == pytest.approx(BODY.mass_kg * G, rel=0.01)
+
+
+def test_stance_switches_and_flights_match_fresh_solves():
+    # One OSQP instance per set of active points, warm started from its own last solve
+    # (cold after a flight): the answers must not depend on the history.
+    qp = ContactQp(BODY)
+    left, right, none = np.array([1, 1, 0, 0], bool), np.array([0, 0, 1, 1], bool), ~ALL
+    rng = np.random.default_rng(4)
+    for mask in (ALL, left, ALL, right, none, right, ALL, left):
+        state = RigidBodyState(position_m=np.array([0.0, 0.0, 0.9]) + 0.02 * rng.normal(size=3))
+        qdd_des = rng.normal(size=6)
+        sol = qp.solve(state, qdd_des, FEET, mask, UP)
+        fresh = ContactQp(BODY).solve(state, qdd_des, FEET, mask, UP)
+        assert sol.outcome is fresh.outcome
+        np.testing.assert_allclose(
+            sol.contact_wrench, fresh.contact_wrench, atol=1e-3 * BODY.mass_kg * G
+        )
+        np.testing.assert_array_equal(sol.forces_n[~mask], 0.0)

@@ -39,10 +39,11 @@ One extra variable fixed to 0 by ``l = u = 0`` keeps an active row in every prob
 skips polishing when no bound is active (double stance with all weights positive), which
 would leave those steps at the loose tolerance.
 
-The sparsity pattern (dense upper triangle of P plus the fixed variable, identity
-constraint matrix) is fixed: inactive points keep their columns (zeroed) and get the upper
-bound ``u = 0``, so OSQP is set up once and every step only calls ``update(Px=..., q=...)``
-(and ``l``/``u`` when the active set changes), warm started from the previous solution.
+Only the active points' edges are variables, with one OSQP instance per set of active
+points, set up on its first use. Its sparsity pattern (dense upper triangle of P plus the
+fixed variable, identity constraint matrix) and its bounds never change, so every step
+only updates ``q`` and ``P`` in place and solves warm started from that instance's
+previous solution.
 
 Because the only constraints are bounds, clipping any finite iterate to ``[0, u]`` gives a
 feasible point: every returned force lies inside its pyramid, and the returned acceleration
@@ -89,7 +90,7 @@ class ContactQpSettings:
     The solver settings are the ones measured by ``benchmarks/qp_step.py`` (see
     docs/simulation.md): a loose ADMM run plus polishing, with one tight retry when
     polishing fails, keeps the total contact-wrench error against a high-accuracy bounded
-    least-squares reference below 1e-3 of body weight with a mean of about 8 iterations.
+    least-squares reference below 1e-4 of body weight with a mean of about 11 iterations.
 
     Attributes:
         friction_mu: friction coefficient mu (> 0); the pyramid edges make the angle
