@@ -53,7 +53,7 @@ from srb_env.task.observation import OBS_DIM, heading_of, observation
 from srb_env.task.phase import PhaseParams, contact_timing_scale, stride_scale
 from srb_env.task.push import PushSchedule, push_steps
 from srb_env.task.reference_track import ReferenceState, ReferenceTrack
-from srb_env.task.reward import RewardWeights, tracking_reward
+from srb_env.task.reward import RewardTerms, RewardWeights, tracking_reward
 from srb_env.task.termination import termination_reason
 
 #: Supplement: "episodes were set to terminate when they exceeded 3 seconds".
@@ -264,6 +264,25 @@ class SRBTrackEnv(gym.Env):
             )
         return obs
 
+    def _reward(self, now: ReferenceState) -> RewardTerms:
+        """The tracking reward against the reference state ``now``."""
+        state = self.sim.state
+        offsets = self.ref.contact_offsets_m
+        return tracking_reward(
+            state.position_m,
+            state.rotation,
+            state.linear_velocity_mps,
+            state.angular_velocity_radps,
+            foot_points_xy(self.feet.xy_m, self.feet.yaw_rad, offsets),
+            self._ref_com_on_terrain(now),
+            now.rot,
+            now.com_vel_mps,
+            now.ang_vel_radps,
+            foot_points_xy(now.foot_pos_m[:, :2], now.foot_yaw_rad, offsets),
+            now.contact,
+            self.reward_weights,
+        )
+
     def _info(self, now: ReferenceState) -> dict[str, Any]:
         return {
             "phase_rad": now.phase_rad,
@@ -380,24 +399,9 @@ class SRBTrackEnv(gym.Env):
 
         now = self._now = self.track.at(self._tau_s)
         obs = self._observation(now)
-        state = self.sim.state
-        offsets = self.ref.contact_offsets_m
-        terms = tracking_reward(
-            state.position_m,
-            state.rotation,
-            state.linear_velocity_mps,
-            state.angular_velocity_radps,
-            foot_points_xy(self.feet.xy_m, self.feet.yaw_rad, offsets),
-            self._ref_com_on_terrain(now),
-            now.rot,
-            now.com_vel_mps,
-            now.ang_vel_radps,
-            foot_points_xy(now.foot_pos_m[:, :2], now.foot_yaw_rad, offsets),
-            now.contact,
-            self.reward_weights,
-        )
+        terms = self._reward(now)
         reason = termination_reason(
-            self._height_m(), float(now.com_pos_m[2]), float(state.rotation[2, 2])
+            self._height_m(), float(now.com_pos_m[2]), float(self.sim.state.rotation[2, 2])
         )
         terminated = reason is not None
         truncated = not terminated and self._steps >= self.episode_steps
@@ -414,7 +418,7 @@ class SRBTrackEnv(gym.Env):
             qp_fallback=fallback,
             reward_terms=terms.as_dict(),
             push_force_n=np.zeros(3) if push_force is None else push_force.copy(),
-            push_point_m=state.position_m.copy() if push_point is None else push_point,
+            push_point_m=(self.sim.state.position_m.copy() if push_point is None else push_point),
             termination_reason=reason,
         )
         return obs, terms.reward, terminated, truncated, info
