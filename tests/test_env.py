@@ -249,3 +249,19 @@ def test_standing_forces_carry_the_weight_inside_the_cones():
     assert abs(forces[:, 2].sum() / weight - 1.0) < 0.01
     tangential = np.linalg.norm(forces[:, :2], axis=1)
     assert np.all(tangential <= env.friction_mu * forces[:, 2] + 1e-6)
+
+
+@pytest.mark.parametrize(
+    ("tau", "lift_m", "factor"),
+    [
+        (1.19, 0.1, 0.5),  # right touch-down at 1.2 s is due, COM 0.1 m high: late
+        (0.3, -0.15, 2.0),  # left foot swinging towards 0.567 s, COM 0.15 m low: early
+        (0.3, 0.0, 1.0),  # on the reference: eq. 5 only, dv = 0
+    ],
+)
+def test_contact_timing_scales_the_phase_rate(walk_env, tau, lift_m, factor):
+    walk_env.reset(seed=0, options={"reference_time_s": tau})
+    walk_env.sim.state.position_m[2] += lift_m
+    info = walk_env.step(np.zeros(10))[4]
+    assert info["phase_rate_scale"] == pytest.approx(factor)
+    assert info["reference_time_s"] == pytest.approx(tau + factor / walk_env.policy_hz)

@@ -242,3 +242,35 @@ def test_push_schedule_start_steps():
     given = PushSchedule(force_n=10.0, direction=(0.0, 3.0, 4.0))
     np.testing.assert_allclose(given.force_vector_n(np.random.default_rng(0)), [0, 6, 8])
     assert push_steps(0.2, 120.0) == 24 and push_steps(1e-4, 120.0) == 1
+
+
+def test_observation_is_invariant_to_world_yaw_and_horizontal_shift():
+    # Heading-frame entries must not change when the whole scene turns about z and slides.
+    rng = np.random.default_rng(1)
+    rot = so3_exp(rng.normal(scale=0.3, size=3))
+    state = RigidBodyState(np.array([0.3, -0.2, 0.9]), rot, rng.normal(size=3), rng.normal(size=3))
+    feet_xy, feet_vel, feet_yaw = (
+        rng.normal(size=(2, 2)),
+        rng.normal(size=(2, 2)),
+        rng.normal(size=2),
+    )
+    flat = make_terrain("flat")
+    base = observation(state, flat, feet_xy, feet_vel, feet_yaw, 1.0, 0.4)
+    turn, shift = 2.5, np.array([4.0, -7.0])
+    turn_z = yaw_matrix(turn)
+    moved = RigidBodyState(
+        np.append(turn_z[:2, :2] @ state.position_m[:2] + shift, state.position_m[2]),
+        turn_z @ rot,
+        turn_z @ state.linear_velocity_mps,
+        turn_z @ state.angular_velocity_radps,
+    )
+    obs = observation(
+        moved,
+        flat,
+        feet_xy @ turn_z[:2, :2].T + shift,
+        feet_vel @ turn_z[:2, :2].T,
+        feet_yaw + turn,
+        1.0,
+        0.4 + turn,
+    )
+    np.testing.assert_allclose(obs, base, atol=2e-6)
