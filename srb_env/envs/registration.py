@@ -15,12 +15,13 @@ from typing import Any
 
 import gymnasium as gym
 
-#: Registered ids with a fixed motion, and their keywords (kp per DESIGN: 120 for the
-#: walk, 340 for the faster motions).
+#: Registered ids with a fixed motion, and their keywords. kp per DESIGN's range (120 for
+#: the walk to 340): 340 for the run; 120 for the jump, which moves at walking speed and
+#: survived longer at 120 than at 340 under zero action (docs/environment.md).
 REGISTERED: dict[str, dict[str, Any]] = {
     "SRBTrack-Walk-v0": {"motion": "walk", "kp": 120.0},
     "SRBTrack-Run-v0": {"motion": "run", "kp": 340.0},
-    "SRBTrack-Jump-v0": {"motion": "jump", "kp": 340.0},
+    "SRBTrack-Jump-v0": {"motion": "jump", "kp": 120.0},
 }
 #: The id taking any motion.
 ANY_MOTION_ID = "SRBTrack-v0"
