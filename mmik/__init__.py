@@ -7,7 +7,7 @@ command (``mmik.cli``) wraps them. Does not import the simulator.
 """
 
 from mmik.deltas import Deltas, compute_deltas, load_deltas, save_deltas
-from mmik.identity import RolloutMismatchError, load_rollout_motion, motion_meta
+from mmik.identity import RolloutMismatchError, load_rollout_motion
 from mmik.quality import quality_report
 from mmik.reference_rollout import reference_rollout
 from mmik.retarget import RetargetResult, retarget
@@ -23,7 +23,6 @@ __all__ = [
     "compute_deltas",
     "load_deltas",
     "load_rollout_motion",
-    "motion_meta",
     "quality_report",
     "reference_rollout",
     "retarget",

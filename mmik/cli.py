@@ -31,7 +31,7 @@ from mmik.deltas import (
     load_deltas,
     save_deltas,
 )
-from mmik.identity import RolloutMismatchError, check_identity, load_rollout_motion, motion_meta
+from mmik.identity import RolloutMismatchError, check_identity, load_rollout_motion
 from mmik.output import VIDEO_SUFFIXES, result_motion, save_npz, write_outputs
 from mmik.quality import ground_height_fn, quality_report
 from mmik.reference_rollout import reference_rollout
@@ -39,7 +39,7 @@ from mmik.retarget import retarget
 from mmik.solver import MMIKWeights, SolverParams
 from srb_env.motion import Motion, MotionFormatError, load_motion, write_bvh
 from srb_env.reference import ReferenceSRB, load_reference
-from srb_env.rollout_file import RolloutFormatError, load_rollout, save_rollout
+from srb_env.rollout_file import RolloutFormatError, load_rollout, motion_meta, save_rollout
 
 #: Cycles of the reference rollout used as the baseline when no deltas are given.
 STAND_IN_CYCLES = 4

@@ -25,16 +25,6 @@ class RolloutMismatchError(ValueError):
     """A rollout (or deltas file) made with another character or reference motion."""
 
 
-def motion_meta(motion: Motion, ref: ReferenceSRB) -> dict[str, Any]:
-    """The ``meta["motion"]`` entry identifying ``motion`` and its reference ``ref``."""
-    return {
-        "name": motion.name,
-        "source": motion.source,
-        "reference_key": ref.key,
-        "character": motion.character.name,
-    }
-
-
 def rollout_motion_meta(rollout: Rollout, source: str) -> dict[str, Any]:
     """``rollout.meta["motion"]``, checked to hold ``MOTION_META_KEYS``.
 

@@ -13,10 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from mmik.identity import motion_meta
 from srb_env.motion import Motion
 from srb_env.reference import ReferenceSRB, sample_reference
-from srb_env.rollout_file import Rollout
+from srb_env.rollout_file import Rollout, motion_meta
 from srb_env.spatial import yaw_matrix
 
 GRAVITY_MPS2 = 9.81

@@ -18,8 +18,22 @@ from typing import Any
 import numpy as np
 
 from srb_env.atomic import atomic_path
+from srb_env.motion.motion import Motion
+from srb_env.reference.srb_reference import ReferenceSRB
 
 ROLLOUT_FORMAT_VERSION = 1
+
+
+def motion_meta(motion: Motion, ref: ReferenceSRB) -> dict[str, Any]:
+    """The ``meta["motion"]`` entry identifying the clip a rollout tracked: ``name``,
+    ``source`` (the file it was read from), ``reference_key`` (``ReferenceSRB.key``) and
+    ``character`` (``Character.name``); ``mmik`` refuses a rollout that does not match."""
+    return {
+        "name": motion.name,
+        "source": motion.source,
+        "reference_key": ref.key,
+        "character": motion.character.name,
+    }
 
 
 class RolloutFormatError(ValueError):

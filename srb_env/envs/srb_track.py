@@ -138,8 +138,8 @@ class SRBTrackEnv(gym.Env):
         if not (math.isfinite(episode_s) and episode_s > 0):
             raise ValueError(f"episode_s must be finite and > 0, got {episode_s}")
 
-        self.motion_name = str(motion)
-        self.ref = load_reference(load_motion(motion))
+        self.motion = load_motion(motion)
+        self.ref = load_reference(self.motion)
         self.terrain = _terrain_from(terrain)
         self.friction_mu = float(friction_mu)
         self.policy_hz = float(policy_hz)

@@ -13,7 +13,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from srb_env.rollout_file import Rollout, save_rollout
+from srb_env.rollout_file import Rollout, motion_meta, save_rollout
 
 
 class RolloutRecorder(gym.Wrapper):
@@ -73,11 +73,7 @@ class RolloutRecorder(gym.Wrapper):
                 "policy_hz": env.policy_hz,
                 "sim_hz": env.sim_hz,
             },
-            "motion": {
-                "name": env.ref.name,
-                "source": env.motion_name,
-                "reference_key": env.ref.key,
-            },
+            "motion": motion_meta(env.motion, env.ref),
             "policy": self.policy,
             "dt_s": 1.0 / env.policy_hz,
         }
