@@ -56,7 +56,7 @@ def test_rollout_saves_a_loadable_file(tmp_path, capsys):
 
 def test_unknown_policy_and_env_are_named(tmp_path, capsys):
     with pytest.raises(FileNotFoundError, match="policy 'nope'.*shipped policies"):
-        Policy("nope")
+        Policy.load("nope")
     assert eval_main(["nope", "--out", str(tmp_path)]) == 2
     assert "nope" in capsys.readouterr().err
     assert rollout_main(["zero", "--env", "NoSuch-v0", "-o", str(tmp_path / "r.npz")]) == 2

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import signal
@@ -16,20 +17,10 @@ from trainers.checkpoints import latest_checkpoint
 from trainers.config import ConfigError, TrainConfig, load_config_file
 from trainers.train import main
 
-#: A fast continuous-control env for exercising the trainer's plumbing.
-ENV = "Pendulum-v1"
-SHORT = [
-    "--env",
-    ENV,
-    "--n-envs",
-    "2",
-    "--vec-env",
-    "batched",
-    "--samples-per-update",
-    "512",
-    "--batch-size",
-    "128",
-]
+#: The walk with short evaluations: a real run, small enough for the default suite.
+ENV = "SRBTrack-Walk-v0"
+SHORT = ["--env", ENV, "--n-envs", "2", "--vec-env", "dummy", "--samples-per-update", "512"]
+SHORT += ["--batch-size", "128", "--eval-episodes", "2", "--eval-episode-s", "1"]
 
 
 def _trained_steps(run_dir) -> int:
@@ -38,15 +29,18 @@ def _trained_steps(run_dir) -> int:
 
 def test_short_run_writes_a_loadable_model_and_its_config(tmp_path):
     out = tmp_path / "run"
-    assert (
-        main([*SHORT, "--total-steps", "1024", "--checkpoint-every", "512", "--out", str(out)]) == 0
-    )
+    args = ["--total-steps", "1024", "--checkpoint-every", "512", "--eval-every", "512"]
+    assert main([*SHORT, *args, "--out", str(out)]) == 0
     assert _trained_steps(out) == 1024
     saved = json.loads((out / "config.json").read_text())
     assert saved["env_id"] == ENV and saved["ppo"]["samples_per_update"] == 512
     assert saved["ppo"]["gamma"] == 0.995  # the supplement's default
     assert (out / "vecnormalize.pkl").is_file() and any((out / "tb").iterdir())
     assert latest_checkpoint(out).steps == 1024
+    rows = list(csv.DictReader((out / "eval.csv").open()))
+    assert [int(r["samples"]) for r in rows] == [512, 1024]
+    assert 0 < float(rows[0]["wall_s"]) < float(rows[1]["wall_s"])
+    assert all(0 <= float(r["survival"]) <= 1 for r in rows)
 
 
 def test_resume_continues_the_step_count(tmp_path):

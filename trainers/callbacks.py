@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import csv
+import time
 from pathlib import Path
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from tqdm import tqdm
 
+from srb_env.atomic import atomic_path
 from trainers.checkpoints import save_checkpoint
 
 
@@ -65,3 +68,72 @@ class PeriodicCheckpoint(BaseCallback):
             save_checkpoint(self.run_dir, self.model, self.training_env)
             self.next_at += self.every_steps
         return True
+
+
+class PeriodicEvaluation(BaseCallback):
+    """Every ``every_steps`` samples, run seeded evaluation episodes and log them.
+
+    Appends a row to ``<run_dir>/eval.csv`` (samples, training wall time so far, not
+    counting the evaluations themselves, survival, COM and foot errors, mean reward) and
+    the same to TensorBoard under ``eval/``. The episodes use the deterministic policy
+    with the current observation normalisation, seeds 10_000 + i (disjoint from the
+    training seeds).
+    """
+
+    def __init__(
+        self,
+        run_dir: Path,
+        env_id: str,
+        env_kwargs: dict,
+        every_steps: int,
+        episodes: int,
+        episode_s: float,
+    ):
+        super().__init__()
+        self.path = run_dir / "eval.csv"
+        self.every_steps, self.episodes = every_steps, episodes
+        self.env_id, self.env_kwargs = env_id, {**env_kwargs, "episode_s": episode_s}
+        self.next_at = 0
+        self.rows: list[dict] = []
+        self._clock_origin = 0.0
+
+    def _on_training_start(self) -> None:
+        self.next_at = (self.model.num_timesteps // self.every_steps + 1) * self.every_steps
+        # A resumed run keeps its earlier rows (up to the checkpoint it resumed from) and
+        # its wall clock goes on from the last of them.
+        if self.path.is_file():
+            with self.path.open(newline="") as f:
+                self.rows = [
+                    r for r in csv.DictReader(f) if int(r["samples"]) <= self.model.num_timesteps
+                ]
+        last_wall = float(self.rows[-1]["wall_s"]) if self.rows else 0.0
+        self._clock_origin = time.monotonic() - last_wall
+
+    def _on_step(self) -> bool:
+        if self.model.num_timesteps >= self.next_at:
+            self.next_at += self.every_steps
+            self.evaluate_now()
+        return True
+
+    def evaluate_now(self) -> None:
+        from trainers.evaluate import EvalSummary, evaluate
+        from trainers.policy import Policy
+
+        started = time.monotonic()
+        policy = Policy.from_model(self.model, self.training_env)
+        stats = evaluate(policy, self.env_id, self.env_kwargs, self.episodes, seed=10_000)
+        summary = EvalSummary.of(stats)
+        row = {
+            "samples": self.model.num_timesteps,
+            "wall_s": time.monotonic() - self._clock_origin,
+            **summary.__dict__,
+        }
+        self.rows.append(row)
+        self._clock_origin += time.monotonic() - started  # evaluation is not training time
+        with atomic_path(self.path) as tmp, tmp.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(row))
+            writer.writeheader()
+            writer.writerows(self.rows)
+        for key in ("survival", "com_error_cm", "foot_error_cm", "mean_reward"):
+            if row[key] is not None:
+                self.logger.record(f"eval/{key}", row[key])

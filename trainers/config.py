@@ -73,6 +73,9 @@ class TrainConfig:
         total_steps: samples to train for, over all envs.
         checkpoint_every: samples between checkpoints.
         normalize_obs: running mean/std observation normalisation, saved with the model.
+        eval_every: samples between evaluations (``eval.csv``, TensorBoard ``eval/``).
+        eval_episodes: seeded episodes per evaluation.
+        eval_episode_s: length of an evaluation episode (s).
         ppo: PPO hyperparameters.
     """
 
@@ -85,6 +88,9 @@ class TrainConfig:
     total_steps: int = 3_000_000
     checkpoint_every: int = 100_000
     normalize_obs: bool = True
+    eval_every: int = 100_000
+    eval_episodes: int = 10
+    eval_episode_s: float = 10.0
     ppo: PpoConfig = field(default_factory=PpoConfig)
 
     def __post_init__(self) -> None:
@@ -96,6 +102,9 @@ class TrainConfig:
             "n_envs": self.n_envs,
             "total_steps": self.total_steps,
             "checkpoint_every": self.checkpoint_every,
+            "eval_every": self.eval_every,
+            "eval_episodes": self.eval_episodes,
+            "eval_episode_s": self.eval_episode_s,
             "ppo.samples_per_update": self.ppo.samples_per_update,
             "ppo.batch_size": self.ppo.batch_size,
             "ppo.n_epochs": self.ppo.n_epochs,

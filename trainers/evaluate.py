@@ -116,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     env_kwargs = {"episode_s": args.episode_s, **args.env_kwargs}
     try:
-        policy = Policy(args.policy)
+        policy = Policy.load(args.policy)
         stats = evaluate(policy, args.env, env_kwargs, args.episodes, args.seed)
     except (ConfigError, FileNotFoundError, ValueError, TypeError) as err:
         print(f"srb-eval: {err}", file=sys.stderr)

@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import pickle
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 #: Shipped policies: ``assets/policies/<name>/model.zip``.
 POLICY_DIR = Path(__file__).resolve().parents[1] / "assets" / "policies"
@@ -20,29 +22,42 @@ ZERO_POLICY = "zero"
 
 
 class Policy:
-    """Deterministic action of a trained PPO policy (or of the zero policy).
+    """Deterministic action of a PPO policy (or of the zero policy when ``model`` is None).
 
     Args:
-        name_or_path: ``"zero"``, a shipped policy's name, a run directory, or a
-            ``model.zip`` path (its ``vecnormalize.pkl`` sibling is used if present).
-
-    Raises:
-        FileNotFoundError: nothing of that name; the message lists the shipped policies.
+        name: what to call it (stored in rollout files and reports).
+        model: the SB3 model, or None for the zero policy.
+        normalizer: anything with ``normalize_obs`` (a ``VecNormalize``), or None.
     """
 
-    def __init__(self, name_or_path: str | Path):
-        self.name = str(name_or_path)
-        self.model: PPO | None = None
-        self._normalizer = None
-        if self.name == ZERO_POLICY:
-            return
+    def __init__(self, name: str, model: PPO | None = None, normalizer: Any = None):
+        self.name, self.model, self._normalizer = name, model, normalizer
+
+    @classmethod
+    def load(cls, name_or_path: str | Path) -> Policy:
+        """``"zero"``, a shipped policy's name, a run directory, or a ``model.zip`` path
+        (its ``vecnormalize.pkl`` sibling is used if present).
+
+        Raises:
+            FileNotFoundError: nothing of that name; the message lists the shipped policies.
+        """
+        name = str(name_or_path)
+        if name == ZERO_POLICY:
+            return cls(name)
         model_path = resolve_policy(name_or_path)
-        self.model = PPO.load(model_path, device="cpu")
+        normalizer = None
         stats = model_path.with_name("vecnormalize.pkl")
         if stats.is_file():
             with stats.open("rb") as f:
-                self._normalizer = pickle.load(f)  # a VecNormalize without its venv
-            self._normalizer.training = False
+                normalizer = pickle.load(f)  # a VecNormalize without its venv
+            normalizer.training = False
+        return cls(name, PPO.load(model_path, device="cpu"), normalizer)
+
+    @classmethod
+    def from_model(cls, model: PPO, env: VecEnv) -> Policy:
+        """The policy being trained, normalising as ``env`` does now (if it does)."""
+        normalizer = env if isinstance(env, VecNormalize) else None
+        return cls("training", model, normalizer)
 
     def __call__(self, obs: np.ndarray, action_dim: int) -> np.ndarray:
         """Action (float32) for one observation."""

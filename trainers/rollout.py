@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         env, fell = record_rollout(
-            Policy(args.policy), args.env, args.env_kwargs, args.seconds, args.seed
+            Policy.load(args.policy), args.env, args.env_kwargs, args.seconds, args.seed
         )
     except (ConfigError, FileNotFoundError, ValueError, TypeError) as err:
         print(f"srb-rollout: {err}", file=sys.stderr)

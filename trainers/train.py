@@ -22,7 +22,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from srb_env.atomic import atomic_path
-from trainers.callbacks import PeriodicCheckpoint, ProgressBar
+from trainers.callbacks import PeriodicCheckpoint, PeriodicEvaluation, ProgressBar
 from trainers.checkpoints import latest_checkpoint, save_checkpoint, save_model
 from trainers.config import (
     VEC_ENV_KINDS,
@@ -97,6 +97,14 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> Path:
                 callback=[
                     ProgressBar(config.total_steps),
                     PeriodicCheckpoint(run_dir, config.checkpoint_every),
+                    PeriodicEvaluation(
+                        run_dir,
+                        config.env_id,
+                        config.env_kwargs,
+                        config.eval_every,
+                        config.eval_episodes,
+                        config.eval_episode_s,
+                    ),
                 ],
                 reset_num_timesteps=False,
                 tb_log_name="ppo",
@@ -121,9 +129,18 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--env-kwargs", type=json.loads, help='JSON object, e.g. \'{"terrain": "flat"}\''
     )
-    for name in ("n_envs", "n_workers", "seed", "total_steps", "checkpoint_every"):
+    for name in (
+        "n_envs",
+        "n_workers",
+        "seed",
+        "total_steps",
+        "checkpoint_every",
+        "eval_every",
+        "eval_episodes",
+    ):
         parser.add_argument(_flag(name), dest=name, type=lambda s: int(float(s)))
     parser.add_argument("--vec-env", dest="vec_env", choices=VEC_ENV_KINDS)
+    parser.add_argument("--eval-episode-s", dest="eval_episode_s", type=float)
     for f in dataclasses.fields(PpoConfig):
         kind = type(f.default)
         parser.add_argument(
