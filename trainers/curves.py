@@ -1,0 +1,115 @@
+"""``srb-curves``: learning curves of training runs and the samples they took to converge.
+
+Convergence, defined once: a run has converged at the first evaluation from which every
+later evaluation (``eval.csv``: seeded 10 s episodes on flat ground) has a survival of
+at least ``SURVIVAL_TARGET`` and a COM tracking error no worse than ``PLATEAU_RATIO``
+times the best one of the run (the error has plateaued).
+
+    srb-curves runs/walk runs/run -o docs/img/learning_curves.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from matplotlib.figure import Figure
+
+from srb_env.atomic import atomic_path
+
+SURVIVAL_TARGET = 0.95
+PLATEAU_RATIO = 1.25
+
+
+@dataclass(frozen=True)
+class Curve:
+    """One run's evaluations (parallel lists, in sample order)."""
+
+    name: str
+    samples: list[int]
+    wall_s: list[float]
+    survival: list[float]
+    com_error_cm: list[float]
+
+    @classmethod
+    def read(cls, run_dir: Path) -> Curve:
+        path = run_dir / "eval.csv"
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: no evaluations (was the run trained with srb-train?)")
+        with path.open(newline="") as f:
+            rows = list(csv.DictReader(f))
+        if not rows:
+            raise ValueError(f"{path}: no rows")
+        return cls(
+            run_dir.name,
+            [int(r["samples"]) for r in rows],
+            [float(r["wall_s"]) for r in rows],
+            [float(r["survival"]) for r in rows],
+            [float(r["com_error_cm"]) for r in rows],
+        )
+
+    def converged_index(self) -> int | None:
+        """Index of the evaluation at which the run converged (see module docs), or None."""
+        best = min(self.com_error_cm)
+        ok = [
+            s >= SURVIVAL_TARGET and e <= PLATEAU_RATIO * best
+            for s, e in zip(self.survival, self.com_error_cm, strict=True)
+        ]
+        index = None
+        for i in range(len(ok) - 1, -1, -1):
+            if not ok[i]:
+                break
+            index = i
+        return index
+
+
+def plot_curves(curves: list[Curve], path: Path) -> Path:
+    """Survival and COM error against samples and against wall time (2 x 2 panels)."""
+    fig = Figure(figsize=(10, 6.5))
+    axes = fig.subplots(2, 2, sharey="row")
+    for curve in curves:
+        i = curve.converged_index()
+        for col, x in enumerate((curve.samples, [w / 60 for w in curve.wall_s])):
+            for row, y in enumerate((curve.survival, curve.com_error_cm)):
+                (line,) = axes[row, col].plot(x, y, label=curve.name)
+                if i is not None:
+                    axes[row, col].plot(x[i], y[i], "o", color=line.get_color())
+    for col, label in enumerate(("samples", "training wall time (min)")):
+        axes[1, col].set_xlabel(label)
+    axes[0, 0].set_ylabel("survival (10 s episodes)")
+    axes[1, 0].set_ylabel("COM tracking error (cm)")
+    axes[0, 0].axhline(SURVIVAL_TARGET, color="gray", ls="--", lw=0.8)
+    axes[0, 0].legend(loc="lower right")
+    fig.suptitle("Learning curves (dots: convergence)")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="srb-curves", description=__doc__.split("\n\n")[0])
+    parser.add_argument("runs", nargs="+", type=Path, help="run directories")
+    parser.add_argument("-o", "--out", type=Path, default=Path("out/learning_curves.png"))
+    args = parser.parse_args(argv)
+    try:
+        curves = [Curve.read(run) for run in args.runs]
+    except (FileNotFoundError, ValueError) as err:
+        print(f"srb-curves: {err}", file=sys.stderr)
+        return 2
+    print("| run | converged at (samples) | wall time (min) | survival | COM error (cm) |")
+    print("| --- | --- | --- | --- | --- |")
+    for c in curves:
+        i = c.converged_index()
+        at = f"{c.samples[i]} | {c.wall_s[i] / 60:.1f}" if i is not None else "not converged | -"
+        j = -1 if i is None else i
+        print(f"| {c.name} | {at} | {c.survival[j]:.2f} | {c.com_error_cm[j]:.1f} |")
+    print(f"plot: {plot_curves(curves, args.out)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
