@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 #: Rotation taking y-up coordinates to the project's z-up world (Rx(+90 deg)).
 Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
@@ -135,15 +136,24 @@ def so3_log(rot: np.ndarray) -> np.ndarray:
     return vec * scale[..., None]
 
 
-# --- Scalar fast paths for one rotation --------------------------------------------------
+# --- Compiled kernels for one rotation and 3x3 products ---------------------------------
 # The vectorised helpers above cost tens of microseconds on a single (3,) vector because of
-# their broadcasting machinery; the simulation calls these once or twice per 120 Hz step,
-# where that overhead would dominate the step budget. Same maths, plain floats.
+# their broadcasting machinery; the simulation needs these several times per 120 Hz step,
+# inside its compiled kernels (numba), where each is a few nanoseconds. Callable from
+# Python too (on float64 arrays). ``cache=True`` keeps the machine code on disk
+# (``__pycache__``), so only the first import after a change pays the compilation.
 
 
+@njit(cache=True)
+def wrap_angle_one(angle_rad: float) -> float:
+    """One angle wrapped to [-pi, pi) (the scalar form of :func:`wrap_angle`)."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@njit(cache=True)
 def so3_exp_one(omega: np.ndarray) -> np.ndarray:
     """Rodrigues' formula for one rotation vector: (3,) rad -> (3, 3) rotation matrix."""
-    x, y, z = float(omega[0]), float(omega[1]), float(omega[2])
+    x, y, z = omega[0], omega[1], omega[2]
     theta_sq = x * x + y * y + z * z
     if theta_sq < 1e-16:
         # Second-order Taylor series; the exact terms lose all precision below this.
@@ -152,120 +162,80 @@ def so3_exp_one(omega: np.ndarray) -> np.ndarray:
         theta = math.sqrt(theta_sq)
         a, b = math.sin(theta) / theta, (1.0 - math.cos(theta)) / theta_sq
     xx, yy, zz, xy, xz, yz = x * x, y * y, z * z, x * y, x * z, y * z
-    return np.array(
-        [
-            [1.0 - b * (yy + zz), b * xy - a * z, b * xz + a * y],
-            [b * xy + a * z, 1.0 - b * (xx + zz), b * yz - a * x],
-            [b * xz - a * y, b * yz + a * x, 1.0 - b * (xx + yy)],
-        ]
-    )
+    out = np.empty((3, 3))
+    out[0, 0], out[0, 1], out[0, 2] = 1.0 - b * (yy + zz), b * xy - a * z, b * xz + a * y
+    out[1, 0], out[1, 1], out[1, 2] = b * xy + a * z, 1.0 - b * (xx + zz), b * yz - a * x
+    out[2, 0], out[2, 1], out[2, 2] = b * xz - a * y, b * yz + a * x, 1.0 - b * (xx + yy)
+    return out
 
 
+@njit(cache=True)
 def so3_log_one(rot: np.ndarray) -> np.ndarray:
     """Rotation vector (3,) rad, angle in [0, pi], of one (3, 3) rotation matrix.
 
     Goes through the unit quaternion (largest-component branch), so it stays accurate
     near angle pi, where the trace formula is ill-conditioned.
     """
-    m = rot.tolist()
-    m00, m11, m22 = m[0][0], m[1][1], m[2][2]
+    m00, m11, m22 = rot[0, 0], rot[1, 1], rot[2, 2]
     trace = m00 + m11 + m22
     if trace > max(m00, m11, m22):
         s = 2.0 * math.sqrt(max(1.0 + trace, 1e-300))
-        w, x = 0.25 * s, (m[2][1] - m[1][2]) / s
-        y, z = (m[0][2] - m[2][0]) / s, (m[1][0] - m[0][1]) / s
+        w, x = 0.25 * s, (rot[2, 1] - rot[1, 2]) / s
+        y, z = (rot[0, 2] - rot[2, 0]) / s, (rot[1, 0] - rot[0, 1]) / s
     elif m00 >= m11 and m00 >= m22:
         s = 2.0 * math.sqrt(max(1.0 + m00 - m11 - m22, 1e-300))
-        w, x = (m[2][1] - m[1][2]) / s, 0.25 * s
-        y, z = (m[0][1] + m[1][0]) / s, (m[0][2] + m[2][0]) / s
+        w, x = (rot[2, 1] - rot[1, 2]) / s, 0.25 * s
+        y, z = (rot[0, 1] + rot[1, 0]) / s, (rot[0, 2] + rot[2, 0]) / s
     elif m11 >= m22:
         s = 2.0 * math.sqrt(max(1.0 - m00 + m11 - m22, 1e-300))
-        w, x = (m[0][2] - m[2][0]) / s, (m[0][1] + m[1][0]) / s
-        y, z = 0.25 * s, (m[1][2] + m[2][1]) / s
+        w, x = (rot[0, 2] - rot[2, 0]) / s, (rot[0, 1] + rot[1, 0]) / s
+        y, z = 0.25 * s, (rot[1, 2] + rot[2, 1]) / s
     else:
         s = 2.0 * math.sqrt(max(1.0 - m00 - m11 + m22, 1e-300))
-        w, x = (m[1][0] - m[0][1]) / s, (m[0][2] + m[2][0]) / s
-        y, z = (m[1][2] + m[2][1]) / s, 0.25 * s
+        w, x = (rot[1, 0] - rot[0, 1]) / s, (rot[0, 2] + rot[2, 0]) / s
+        y, z = (rot[1, 2] + rot[2, 1]) / s, 0.25 * s
     if w < 0.0:  # q and -q are the same rotation; w >= 0 keeps the angle in [0, pi]
         w, x, y, z = -w, -x, -y, -z
     sin_half = math.sqrt(x * x + y * y + z * z)
-    if sin_half < 1e-12:
-        return np.array([2.0 * x, 2.0 * y, 2.0 * z])
-    scale = 2.0 * math.atan2(sin_half, w) / sin_half
-    return np.array([scale * x, scale * y, scale * z])
+    scale = 2.0 if sin_half < 1e-12 else 2.0 * math.atan2(sin_half, w) / sin_half
+    out = np.empty(3)
+    out[0], out[1], out[2] = scale * x, scale * y, scale * z
+    return out
 
 
+@njit(cache=True)
 def cross_one(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product a x b of two (3,) vectors (np.cross costs ~30 us on one pair)."""
-    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
-    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+    out = np.empty(3)
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+    return out
 
 
-# --- 3x3 products in plain floats -------------------------------------------------------
-# For the per-step simulation maths on one body: a numpy product of 3x3 by 3 costs about
-# a microsecond of call overhead, these a few hundred nanoseconds. Matrices are given as
-# rows (nested sequences, e.g. ``ndarray.tolist()``), vectors as 3-sequences.
+@njit(cache=True)
+def mat3_vec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(3,) M v for a (3, 3) matrix and a (3,) vector."""
+    out = np.empty(3)
+    for i in range(3):
+        out[i] = m[i, 0] * v[0] + m[i, 1] * v[1] + m[i, 2] * v[2]
+    return out
 
 
-def mat3_vec(m, v) -> tuple[float, float, float]:
-    """M v for a 3x3 matrix given as rows and a 3-vector."""
-    r0, r1, r2 = m
-    return (
-        r0[0] * v[0] + r0[1] * v[1] + r0[2] * v[2],
-        r1[0] * v[0] + r1[1] * v[1] + r1[2] * v[2],
-        r2[0] * v[0] + r2[1] * v[1] + r2[2] * v[2],
-    )
+@njit(cache=True)
+def mat3_tvec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(3,) M^T v for a (3, 3) matrix and a (3,) vector."""
+    out = np.empty(3)
+    for i in range(3):
+        out[i] = m[0, i] * v[0] + m[1, i] * v[1] + m[2, i] * v[2]
+    return out
 
 
-def mat3_tvec(m, v) -> tuple[float, float, float]:
-    """M^T v for a 3x3 matrix given as rows and a 3-vector."""
-    r0, r1, r2 = m
-    return (
-        r0[0] * v[0] + r1[0] * v[1] + r2[0] * v[2],
-        r0[1] * v[0] + r1[1] * v[1] + r2[1] * v[2],
-        r0[2] * v[0] + r1[2] * v[1] + r2[2] * v[2],
-    )
-
-
-def mat3_mul(a, b) -> tuple[tuple[float, float, float], ...]:
-    """A B for 3x3 matrices given as rows; returns rows."""
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
-    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = b
-    return (
-        (
-            a00 * b00 + a01 * b10 + a02 * b20,
-            a00 * b01 + a01 * b11 + a02 * b21,
-            a00 * b02 + a01 * b12 + a02 * b22,
-        ),
-        (
-            a10 * b00 + a11 * b10 + a12 * b20,
-            a10 * b01 + a11 * b11 + a12 * b21,
-            a10 * b02 + a11 * b12 + a12 * b22,
-        ),
-        (
-            a20 * b00 + a21 * b10 + a22 * b20,
-            a20 * b01 + a21 * b11 + a22 * b21,
-            a20 * b02 + a21 * b12 + a22 * b22,
-        ),
-    )
-
-
-def so3_exp_rows(x: float, y: float, z: float) -> tuple[tuple[float, float, float], ...]:
-    """Rodrigues' formula for the rotation vector (x, y, z) rad, as rows of the matrix.
-
-    The same maths as :func:`so3_exp_one` (series below theta^2 = 1e-16), without the
-    ndarray, for the plain-float products above.
-    """
-    theta_sq = x * x + y * y + z * z
-    if theta_sq < 1e-16:
-        a, b = 1.0 - theta_sq / 6.0, 0.5 - theta_sq / 24.0
-    else:
-        theta = math.sqrt(theta_sq)
-        a, b = math.sin(theta) / theta, (1.0 - math.cos(theta)) / theta_sq
-    xx, yy, zz, xy, xz, yz = x * x, y * y, z * z, x * y, x * z, y * z
-    return (
-        (1.0 - b * (yy + zz), b * xy - a * z, b * xz + a * y),
-        (b * xy + a * z, 1.0 - b * (xx + zz), b * yz - a * x),
-        (b * xz - a * y, b * yz + a * x, 1.0 - b * (xx + yy)),
-    )
+@njit(cache=True)
+def mat3_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(3, 3) A B for (3, 3) matrices."""
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
+    return out

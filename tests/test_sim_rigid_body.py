@@ -13,7 +13,7 @@ from srb_env.sim.rigid_body import (
     mass_matrix,
     wrench_of_point_force,
 )
-from srb_env.spatial import mat3_mul, mat3_tvec, mat3_vec, so3_exp, so3_exp_one, so3_exp_rows
+from srb_env.spatial import mat3_mul, mat3_tvec, mat3_vec, so3_exp, so3_exp_one, so3_log_one
 
 G = 9.80665
 DT = 1 / 120
@@ -120,14 +120,13 @@ def test_invalid_parameters_and_states_raise():
         RigidBodyState(position_m=np.array([0.0, np.nan, 0.0]))
 
 
-def test_plain_float_helpers_match_numpy():
-    # The integrator's and the QP's 3x3 maths run on row tuples (see srb_env.spatial).
+def test_compiled_3x3_helpers_match_numpy():
+    # The integrator's and the QP's 3x3 maths are compiled kernels (see srb_env.spatial).
     rng = np.random.default_rng(2)
     a, b, v = rng.normal(size=(3, 3)), rng.normal(size=(3, 3)), rng.normal(size=3)
-    np.testing.assert_allclose(mat3_mul(a.tolist(), b.tolist()), a @ b, atol=1e-14)
-    np.testing.assert_allclose(mat3_vec(a.tolist(), v.tolist()), a @ v, atol=1e-14)
-    np.testing.assert_allclose(mat3_tvec(a.tolist(), v.tolist()), a.T @ v, atol=1e-14)
+    np.testing.assert_allclose(mat3_mul(a, b), a @ b, atol=1e-14)
+    np.testing.assert_allclose(mat3_vec(a, v), a @ v, atol=1e-14)
+    np.testing.assert_allclose(mat3_tvec(a, v), a.T @ v, atol=1e-14)
     for omega in (v, 1e-9 * v, np.zeros(3)):
-        np.testing.assert_allclose(so3_exp_rows(*omega.tolist()), so3_exp_one(omega), atol=1e-15)
-    np.testing.assert_array_equal(BODY.inertia_body_rows, BODY.inertia_body_kgm2)
-    np.testing.assert_array_equal(BODY.inertia_body_inv_rows, BODY.inertia_body_inv)
+        np.testing.assert_allclose(so3_exp_one(omega), so3_exp(omega), atol=1e-15)
+        np.testing.assert_allclose(so3_log_one(so3_exp(omega)), omega, atol=1e-12)

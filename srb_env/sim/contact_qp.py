@@ -59,9 +59,10 @@ from dataclasses import dataclass
 import numpy as np
 import osqp
 import scipy.sparse as sp
+from numba import njit
 
 from srb_env.sim.rigid_body import RigidBodyParams, RigidBodyState
-from srb_env.spatial import mat3_mul, mat3_tvec, mat3_vec
+from srb_env.spatial import cross_one, mat3_mul, mat3_tvec, mat3_vec
 
 #: Edges per friction pyramid.
 EDGES_PER_POINT = 4
@@ -246,13 +247,12 @@ class _StanceSolver:
     """
 
     def __init__(self, n_var: int, settings: ContactQpSettings):
-        # Upper-triangle entries of the (n_var, n_var) Hessian in OSQP's CSC order (column
-        # by column, rows 0..j), as flat indices; the diagonal ones are known (Jacobi).
+        # Upper-triangle entries (row, column) of the (n_var, n_var) Hessian in OSQP's CSC
+        # order (column by column, rows 0..j).
         cols, rows = np.nonzero(np.tril(np.ones((n_var, n_var))))
-        self.triu_flat = rows * n_var + cols
-        self.triu_diag = np.flatnonzero(rows == cols)
+        self.triu_rows, self.triu_cols = rows, cols
         # OSQP's data, updated in place; the fixed variable's P entry stays 1, q entry 0.
-        self.p_values = np.ones(len(self.triu_flat) + 1)
+        self.p_values = np.ones(len(rows) + 1)
         self.lin = np.zeros(n_var + 1)
         upper = np.full(n_var + 1, _OSQP_INFTY)
         upper[n_var] = 0.0
@@ -336,8 +336,14 @@ class ContactQp:
         self.settings = settings = settings or ContactQpSettings()
         self._reg = settings.weight_lambda / settings.weight_acc
         self._solvers: dict[tuple[bool, ...], _StanceSolver] = {}
-        # Cache of the stance geometry (see the class docstring), keyed on its inputs.
-        self._geometry_key: tuple = ()
+        # Cache of the stance geometry (see the class docstring), keyed on its inputs: the
+        # active flags and the active points and normals (inactive ones may move freely).
+        n_pts = settings.max_contacts
+        self._key_active = np.zeros(n_pts, dtype=bool)
+        self._key_points = np.full((n_pts, 3), np.nan)  # NaN: never equal, first call builds
+        self._key_normals = np.full((n_pts, 3), np.nan)
+        self._scale = np.zeros(0)
+        self._free = np.zeros(6)
         self._solver: _StanceSolver | None = None  # None: no active point
         # Every linear map of the active weights the step needs, stacked so that one
         # product gives all outputs; (12 + 3N, 4 x active points), rebuilt per stance:
@@ -381,46 +387,47 @@ class ContactQp:
         wrench = _ZERO6 if external_wrench is None else np.asarray(external_wrench, float)
         self._check_shapes(qdd_des, points_m, active, normals, wrench)
 
-        rot = state.rotation.tolist()
-        inv_inertia = mat3_mul(
-            mat3_mul(rot, self.params.inertia_body_inv_rows), zip(*rot, strict=True)
+        params = self.params
+        free = self._free
+        free_acceleration(
+            params.mass_kg,
+            params.gravity_mps2,
+            params.inertia_body_kgm2,
+            params.inertia_body_inv,
+            state.rotation,
+            state.angular_velocity_radps,
+            wrench,
+            free,
         )
-        free = self._free_acceleration(state, rot, inv_inertia, wrench)
-
         self._update_geometry(points_m, active, normals)
         solver = self._solver
         if solver is None:
             if not np.isfinite(free).all():
                 self._raise_non_finite(state, qdd_des, points_m, normals, wrench)
             self.reset()  # after a flight the last solutions are stale warm starts
-            return self._zero_force(free, QpOutcome.NO_CONTACT, "no_contact")
+            return self._zero_force(free.copy(), QpOutcome.NO_CONTACT, "no_contact")
 
-        amap = self._maps[:6]
-        # Angular rows I_w^-1 ((c_i - p) x e_ik) = [-I_w^-1 [p]x, I_w^-1] [E; c_i x e_ik]; row
-        # r of -I_w^-1 [p]x is -(r x p) = p x r.
-        pos = state.position_m.tolist()
-        np.matmul(_translated_inverse(inv_inertia, pos), self._maps[6:12], out=amap[3:])
-        # Jacobi scale d_j (module docstring).
-        scale = np.einsum("ij,ij->j", amap, amap)
-        scale += self._reg
-        scale **= -0.5
-        scaled = amap * scale
-        p_triu = solver.p_values[:-1]
-        np.take(scaled.T @ scaled, solver.triu_flat, out=p_triu)
-        p_triu *= _COST_SCALE
-        p_triu[solver.triu_diag] = _COST_SCALE  # d_j^2 (|A_j|^2 + reg) = 1 exactly
-        lin = solver.lin
-        np.matmul(free - qdd_des, scaled, out=lin[:-1])
-        lin *= _COST_SCALE
-        # One test for NaN/inf anywhere in the data: any NaN or inf input reaches q (a
-        # non-finite column of A makes its scale 0 and its scaled column NaN), and P's
-        # entries are cosines of scaled columns, bounded by 1 when q is finite.
-        if not math.isfinite(_sum(lin)):
+        scale = self._scale
+        if not qp_data(
+            params.inertia_body_inv,
+            state.position_m,
+            state.rotation,
+            free,
+            qdd_des,
+            self._maps,
+            solver.triu_rows,
+            solver.triu_cols,
+            self._reg,
+            _COST_SCALE,
+            scale,
+            solver.p_values,
+            solver.lin,
+        ):
             self._raise_non_finite(state, qdd_des, points_m, normals, wrench)
-            return self._ballistic(free, "non-finite QP data (overflow)")
+            return self._ballistic(free.copy(), "non-finite QP data (overflow)")
 
         ext = solver.ext
-        ext.update_data_vec(lin, None, None)  # positional: cheaper for pybind
+        ext.update_data_vec(solver.lin, None, None)  # positional: cheaper for pybind
         ext.update_data_mat(solver.p_values, None, None, None)
         cold = solver.cold_start_next
         if cold:
@@ -455,70 +462,31 @@ class ContactQp:
             outcome = QpOutcome.PROJECTED
             solver.cold_start_next = True  # a poor iterate is a poor warm start
         else:
-            return self._ballistic(free, info.status)
-        # Clip to the bound z >= 0 (the last entry is the fixed variable).
-        weights = np.maximum(z[:-1], 0.0)
-        weights *= scale
-        outputs = self._maps @ weights
-        acc = outputs[:6] + free
-        if not math.isfinite(_sum(acc)):
-            return self._ballistic(free, info.status)
-        f0, f1, f2, m0, m1, m2 = outputs[6:12].tolist()
-        contact = np.array(  # torque about the COM: Mo - p x F
-            (
-                f0,
-                f1,
-                f2,
-                m0 - (pos[1] * f2 - pos[2] * f1),
-                m1 - (pos[2] * f0 - pos[0] * f2),
-                m2 - (pos[0] * f1 - pos[1] * f0),
-            )
-        )
+            return self._ballistic(free.copy(), info.status)
+        outputs, finite = contact_outputs(z, scale, self._maps, free, state.position_m)
+        if not finite:
+            return self._ballistic(free.copy(), info.status)
         return ContactSolution(
-            outputs[12:].reshape(-1, 3), acc, contact, outcome, info.status, int(iterations)
-        )
-
-    def _free_acceleration(
-        self, state: RigidBodyState, rot: list, inv_inertia: tuple, wrench: np.ndarray
-    ) -> np.ndarray:
-        """c = M^-1 (w_ext - b), (6,): the acceleration with zero contact force.
-
-        Same terms as :func:`srb_env.sim.rigid_body.bias_wrench`, in plain floats (the
-        numpy version costs ~10 us per call on 3-vectors). ``rot`` and ``inv_inertia``
-        (I_w^-1) are given as rows.
-        """
-        params = self.params
-        w = state.angular_velocity_radps.tolist()
-        # Gyroscopic torque w x I_w w with I_w w = R I_b R^T w.
-        mom = mat3_vec(rot, mat3_vec(params.inertia_body_rows, mat3_tvec(rot, w)))
-        f = wrench.tolist()
-        tau = (
-            f[3] - (w[1] * mom[2] - w[2] * mom[1]),
-            f[4] - (w[2] * mom[0] - w[0] * mom[2]),
-            f[5] - (w[0] * mom[1] - w[1] * mom[0]),
-        )
-        inv_mass = 1.0 / params.mass_kg
-        ang = mat3_vec(inv_inertia, tau)
-        return np.array(
-            (f[0] * inv_mass, f[1] * inv_mass, f[2] * inv_mass - params.gravity_mps2, *ang)
+            outputs[12:].reshape(-1, 3),
+            outputs[:6],
+            outputs[6:12],
+            outcome,
+            info.status,
+            int(iterations),
         )
 
     def _update_geometry(
         self, points_m: np.ndarray, active: np.ndarray, normals: np.ndarray
     ) -> None:
         """Switch solver and rebuild the stacked maps if the active points or normals changed."""
-        # Plain lists: cheaper than boolean indexing; inactive (swing) points may move
-        # every step without invalidating the cache.
-        flags, pts, nrms = active.tolist(), points_m.tolist(), normals.tolist()
-        key = (
-            flags,
-            [p for p, a in zip(pts, flags, strict=True) if a],
-            [n for n, a in zip(nrms, flags, strict=True) if a],
-        )
-        if key == self._geometry_key:
+        if same_active_geometry(
+            active, points_m, normals, self._key_active, self._key_points, self._key_normals
+        ):
             return
-        self._geometry_key = key
-        mask = tuple(flags)
+        self._key_active[:] = active
+        self._key_points[:] = points_m
+        self._key_normals[:] = normals
+        mask = tuple(active.tolist())
         n_active = sum(mask)
         if n_active == 0:
             self._solver = None
@@ -529,7 +497,7 @@ class ContactQp:
         self._solver = solver
         unit = normals[active] / np.linalg.norm(normals[active], axis=1, keepdims=True)
         flat = friction_pyramid(unit, self.settings.friction_mu).reshape(-1, 3)
-        maps = np.zeros((12 + 3 * len(flags), len(flat)))
+        maps = np.zeros((12 + 3 * len(mask), len(flat)))
         maps[:3] = flat.T / self.params.mass_kg
         maps[6:9] = flat.T
         maps[9:12] = _cross_rows(np.repeat(points_m[active], EDGES_PER_POINT, 0), flat).T
@@ -537,6 +505,7 @@ class ContactQp:
             edges = slice(EDGES_PER_POINT * col, EDGES_PER_POINT * (col + 1))
             maps[12 + 3 * point : 15 + 3 * point, edges] = flat[edges].T
         self._maps = maps
+        self._scale = np.empty(len(flat))
 
     def _ballistic(self, free: np.ndarray, status: str) -> ContactSolution:
         if self._solver is not None:
@@ -585,15 +554,173 @@ class ContactQp:
                 raise ValueError(f"{name} must be finite, got {arr}")
 
 
-def _translated_inverse(inv_inertia: tuple, pos: list) -> np.ndarray:
-    """(3, 6) [-I_w^-1 [p]x, I_w^-1] from I_w^-1 (rows) and p: row r gives (p x r, r)."""
-    p0, p1, p2 = pos
-    return np.array(
-        [
-            (p1 * r2 - p2 * r1, p2 * r0 - p0 * r2, p0 * r1 - p1 * r0, r0, r1, r2)
-            for r0, r1, r2 in inv_inertia
-        ]
-    )
+@njit(cache=True)
+def free_acceleration(
+    mass_kg: float,
+    gravity_mps2: float,
+    inertia_body_kgm2: np.ndarray,
+    inertia_body_inv: np.ndarray,
+    rotation: np.ndarray,
+    angular_velocity_radps: np.ndarray,
+    wrench: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """c = M^-1 (w_ext - b) into ``out`` (6,): the acceleration with zero contact force.
+
+    The terms of :func:`srb_env.sim.rigid_body.bias_wrench`: gravity and the gyroscopic
+    torque w x I_w w, with I_w = R I_b R^T applied through body-frame products.
+
+    Args:
+        mass_kg, gravity_mps2: m (kg), g (m/s^2).
+        inertia_body_kgm2, inertia_body_inv: (3, 3) I_b and I_b^-1.
+        rotation: (3, 3) R; angular_velocity_radps: (3,) w, world frame.
+        wrench: (6,) external wrench (N, N m about the COM), world frame.
+        out: (6,) receives (dv/dt m/s^2, dw/dt rad/s^2), world frame.
+    """
+    w = angular_velocity_radps
+    mom = mat3_vec(rotation, mat3_vec(inertia_body_kgm2, mat3_tvec(rotation, w)))
+    tau = wrench[3:] - cross_one(w, mom)
+    for i in range(3):
+        out[i] = wrench[i] / mass_kg
+    out[2] -= gravity_mps2
+    out[3:] = mat3_vec(rotation, mat3_vec(inertia_body_inv, mat3_tvec(rotation, tau)))
+
+
+@njit(cache=True)
+def qp_data(
+    inertia_body_inv: np.ndarray,
+    position_m: np.ndarray,
+    rotation: np.ndarray,
+    free: np.ndarray,
+    qdd_des: np.ndarray,
+    maps: np.ndarray,
+    triu_rows: np.ndarray,
+    triu_cols: np.ndarray,
+    reg: float,
+    cost_scale: float,
+    scale: np.ndarray,
+    p_values: np.ndarray,
+    lin: np.ndarray,
+) -> bool:
+    """OSQP's P and q of the Jacobi-scaled problem (module docstring), written in place.
+
+    Fills the per-step rows 3-5 of ``A = maps[:6]`` (the angular acceleration per unit
+    edge weight, ``[-I_w^-1 [p]x, I_w^-1] [E; c x e]``: row r of -I_w^-1 [p]x is p x r),
+    the Jacobi scales ``d_j = (|A_j|^2 + reg)^-1/2``, the upper triangle of
+    ``P = k D (A^T A + reg I) D`` (diagonal exactly k) and ``q = k D A^T (c - qdd_des)``.
+
+    Args:
+        inertia_body_inv: (3, 3) I_b^-1.
+        position_m, rotation: (3,) COM position p and (3, 3) R.
+        free: (6,) free acceleration c.
+        qdd_des: (6,) desired acceleration.
+        maps: (12 + 3N, n) stacked maps (``ContactQp``); rows 3-5 are overwritten.
+        triu_rows, triu_cols: (n (n + 1) / 2,) P's upper-triangle entries in CSC order.
+        reg: w_l / w_a.
+        cost_scale: k.
+        scale: (n,) receives d.
+        p_values: (n (n + 1) / 2 + 1,) receives P's entries (the last, the fixed
+            variable's, is left alone).
+        lin: (n + 1,) receives q (the last entry, the fixed variable's, is left alone).
+
+    Returns:
+        False if q is not finite: any NaN or inf input reaches q (a non-finite column of A
+        makes its scale 0 and its scaled column NaN), and P's entries are cosines of
+        scaled columns, bounded by 1 when q is finite.
+    """
+    inv_inertia = mat3_mul(mat3_mul(rotation, inertia_body_inv), rotation.T)
+    n = maps.shape[1]
+    for r in range(3):
+        r0, r1, r2 = inv_inertia[r, 0], inv_inertia[r, 1], inv_inertia[r, 2]
+        p0, p1, p2 = position_m[0], position_m[1], position_m[2]
+        row = (p1 * r2 - p2 * r1, p2 * r0 - p0 * r2, p0 * r1 - p1 * r0, r0, r1, r2)
+        for j in range(n):
+            acc = 0.0
+            for k in range(6):
+                acc += row[k] * maps[6 + k, j]
+            maps[3 + r, j] = acc
+    scaled = np.empty((6, n))
+    total = 0.0
+    for j in range(n):
+        norm_sq = reg
+        for i in range(6):
+            norm_sq += maps[i, j] * maps[i, j]
+        scale[j] = norm_sq**-0.5
+        acc = 0.0
+        for i in range(6):
+            scaled[i, j] = maps[i, j] * scale[j]
+            acc += (free[i] - qdd_des[i]) * scaled[i, j]
+        lin[j] = cost_scale * acc
+        total += lin[j]
+    for e in range(len(triu_rows)):
+        i, j = triu_rows[e], triu_cols[e]
+        if i == j:
+            p_values[e] = cost_scale  # d_j^2 (|A_j|^2 + reg) = 1 exactly
+        else:
+            acc = 0.0
+            for k in range(6):
+                acc += scaled[k, i] * scaled[k, j]
+            p_values[e] = cost_scale * acc
+    return math.isfinite(total)
+
+
+@njit(cache=True)
+def contact_outputs(
+    z: np.ndarray, scale: np.ndarray, maps: np.ndarray, free: np.ndarray, position_m: np.ndarray
+) -> tuple[np.ndarray, bool]:
+    """Acceleration, contact wrench and point forces of OSQP's solution z.
+
+    The weights are ``lambda = d max(z, 0)`` (the last entry of z, the fixed variable,
+    dropped): clipping to the bound z >= 0 makes any finite iterate feasible.
+
+    Args:
+        z: (n + 1,) OSQP's solution (scaled weights).
+        scale: (n,) the Jacobi scales d.
+        maps: (12 + 3N, n) stacked maps of ``ContactQp``.
+        free: (6,) free acceleration.
+        position_m: (3,) COM position p.
+
+    Returns:
+        (12 + 3N,) packed: qdd (6, world frame), contact wrench (6: force N and torque
+        about the COM N m, ``Mo - p x F`` from the moment Mo about the world origin), the
+        point forces (3N, N); and whether qdd is finite.
+    """
+    n = maps.shape[1]
+    weights = np.empty(n)
+    for j in range(n):
+        weights[j] = max(z[j], 0.0) * scale[j]
+    outputs = np.zeros(maps.shape[0])
+    for i in range(maps.shape[0]):
+        for j in range(n):
+            outputs[i] += maps[i, j] * weights[j]
+    outputs[:6] += free
+    force = outputs[6:9].copy()
+    outputs[9:12] -= cross_one(position_m, force)
+    finite = True
+    for i in range(6):
+        finite &= math.isfinite(outputs[i])
+    return outputs, finite
+
+
+@njit(cache=True)
+def same_active_geometry(
+    active: np.ndarray,
+    points_m: np.ndarray,
+    normals: np.ndarray,
+    cached_active: np.ndarray,
+    cached_points_m: np.ndarray,
+    cached_normals: np.ndarray,
+) -> bool:
+    """Whether the active flags (N,) and the active points' positions and normals (N, 3)
+    equal the cached ones exactly (inactive points are not compared)."""
+    for i in range(len(active)):
+        if active[i] != cached_active[i]:
+            return False
+        if active[i]:
+            for k in range(3):
+                if points_m[i, k] != cached_points_m[i, k] or normals[i, k] != cached_normals[i, k]:
+                    return False
+    return True
 
 
 #: Factor on the Jacobi-scaled cost (P's diagonal becomes this, the minimiser is unchanged).
@@ -620,8 +747,5 @@ _USABLE_ITERATE = (
     osqp.SolverStatus.OSQP_MAX_ITER_REACHED,
     osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED,
 )
-#: Sum of an array without ndarray.sum's Python-level wrapper (~1 us per call here).
-_sum = np.add.reduce
-
 #: OSQP's polish status OSQP_POLISH_SUCCESS (the C enum is not exported to Python).
 _POLISH_SUCCESS = 1

@@ -22,8 +22,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
-from srb_env.spatial import cross_one, mat3_mul, mat3_tvec, mat3_vec, so3_exp_rows
+from srb_env.spatial import cross_one, mat3_mul, mat3_tvec, mat3_vec, so3_exp_one
 
 #: Standard gravity (m/s^2).
 STANDARD_GRAVITY = 9.80665
@@ -106,24 +107,11 @@ class RigidBodyParams:
         inv = np.linalg.inv(inertia)
         inv.setflags(write=False)
         object.__setattr__(self, "_inertia_body_inv", inv)
-        # Row tuples of I_b and I_b^-1 for the plain-float maths of the per-step code.
-        object.__setattr__(self, "_inertia_body_rows", tuple(map(tuple, inertia.tolist())))
-        object.__setattr__(self, "_inertia_body_inv_rows", tuple(map(tuple, inv.tolist())))
 
     @property
     def inertia_body_inv(self) -> np.ndarray:
         """(3, 3) inverse of I_b (kg^-1 m^-2), computed once."""
         return self._inertia_body_inv  # type: ignore[attr-defined]
-
-    @property
-    def inertia_body_rows(self) -> tuple[tuple[float, ...], ...]:
-        """I_b (kg m^2) as a tuple of 3 row tuples (for plain-float products)."""
-        return self._inertia_body_rows  # type: ignore[attr-defined]
-
-    @property
-    def inertia_body_inv_rows(self) -> tuple[tuple[float, ...], ...]:
-        """I_b^-1 (kg^-1 m^-2) as a tuple of 3 row tuples (for plain-float products)."""
-        return self._inertia_body_inv_rows  # type: ignore[attr-defined]
 
     @property
     def gravity_vector_mps2(self) -> np.ndarray:
@@ -208,52 +196,73 @@ def integrate(
         wrench: (6,) total non-gravity wrench, world frame.
         dt_s: step length (s), > 0.
     """
-    # Plain floats throughout: on 3-vectors numpy's per-call overhead was ~90% of the cost.
-    rot = state.rotation.tolist()
-    inertia_body_inv = params.inertia_body_inv_rows
-    f = wrench.tolist()
-    mass = params.mass_kg
+    integrate_arrays(
+        params.mass_kg,
+        params.gravity_mps2,
+        params.inertia_body_kgm2,
+        params.inertia_body_inv,
+        state.position_m,
+        state.rotation,
+        state.linear_velocity_mps,
+        state.angular_velocity_radps,
+        np.asarray(wrench, dtype=float),
+        float(dt_s),
+    )
+
+
+@njit(cache=True)
+def integrate_arrays(
+    mass_kg: float,
+    gravity_mps2: float,
+    inertia_body_kgm2: np.ndarray,
+    inertia_body_inv: np.ndarray,
+    position_m: np.ndarray,
+    rotation: np.ndarray,
+    linear_velocity_mps: np.ndarray,
+    angular_velocity_radps: np.ndarray,
+    wrench: np.ndarray,
+    dt_s: float,
+) -> None:
+    """The compiled step of :func:`integrate` on the state's arrays (updated in place).
+
+    Args:
+        mass_kg, gravity_mps2: m (kg) and g (m/s^2).
+        inertia_body_kgm2, inertia_body_inv: (3, 3) I_b (kg m^2) and its inverse.
+        position_m, rotation, linear_velocity_mps, angular_velocity_radps: the state
+            ((3,), (3, 3), (3,), (3,), world frame), advanced in place.
+        wrench: (6,) total non-gravity wrench (N, N m), world frame.
+        dt_s: step length (s).
+    """
     # Linear: the velocity gets the exact impulse of the step.
-    v0, v1, v2 = state.linear_velocity_mps.tolist()
-    v0 += dt_s * (f[0] / mass)
-    v1 += dt_s * (f[1] / mass)
-    v2 += dt_s * (f[2] / mass - params.gravity_mps2)
-    p0, p1, p2 = state.position_m.tolist()
-    state.position_m[:] = (p0 + dt_s * v0, p1 + dt_s * v1, p2 + dt_s * v2)
-    state.linear_velocity_mps[:] = (v0, v1, v2)
+    for i in range(3):
+        gravity = gravity_mps2 if i == 2 else 0.0
+        linear_velocity_mps[i] += dt_s * (wrench[i] / mass_kg - gravity)
+    for i in range(3):
+        position_m[i] += dt_s * linear_velocity_mps[i]
     # Angular, in momentum form (body-frame products avoid forming I_w explicitly).
-    mom = mat3_vec(
-        rot,
-        mat3_vec(params.inertia_body_rows, mat3_tvec(rot, state.angular_velocity_radps.tolist())),
-    )
-    ang_mom = (mom[0] + dt_s * f[3], mom[1] + dt_s * f[4], mom[2] + dt_s * f[5])
+    rot = rotation.copy()
+    ang_mom = mat3_vec(rot, mat3_vec(inertia_body_kgm2, mat3_tvec(rot, angular_velocity_radps)))
+    ang_mom += dt_s * wrench[3:]
     omega = _world_inv_inertia_times(rot, inertia_body_inv, ang_mom)
-    h = 0.5 * dt_s
-    half = mat3_mul(so3_exp_rows(omega[0] * h, omega[1] * h, omega[2] * h), rot)
+    half = mat3_mul(so3_exp_one((0.5 * dt_s) * omega), rot)
     omega = _world_inv_inertia_times(half, inertia_body_inv, ang_mom)
-    rot = mat3_mul(so3_exp_rows(omega[0] * dt_s, omega[1] * dt_s, omega[2] * dt_s), rot)
-    # Polar Newton step R (3 I - R^T R) / 2; the Gram matrix R^T R is symmetric.
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = rot
-    g00 = a00 * a00 + a10 * a10 + a20 * a20
-    g11 = a01 * a01 + a11 * a11 + a21 * a21
-    g22 = a02 * a02 + a12 * a12 + a22 * a22
-    g01 = a00 * a01 + a10 * a11 + a20 * a21
-    g02 = a00 * a02 + a10 * a12 + a20 * a22
-    g12 = a01 * a02 + a11 * a12 + a21 * a22
-    rot = mat3_mul(
-        rot,
-        (
-            (1.5 - 0.5 * g00, -0.5 * g01, -0.5 * g02),
-            (-0.5 * g01, 1.5 - 0.5 * g11, -0.5 * g12),
-            (-0.5 * g02, -0.5 * g12, 1.5 - 0.5 * g22),
-        ),
-    )
-    state.rotation[...] = rot
-    state.angular_velocity_radps[:] = _world_inv_inertia_times(rot, inertia_body_inv, ang_mom)
+    rot = mat3_mul(so3_exp_one(dt_s * omega), rot)
+    # Polar Newton step R (3 I - R^T R) / 2.
+    gram = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            gram[i, j] = (1.5 if i == j else 0.0) - 0.5 * (
+                rot[0, i] * rot[0, j] + rot[1, i] * rot[1, j] + rot[2, i] * rot[2, j]
+            )
+    rotation[:, :] = mat3_mul(rot, gram)
+    angular_velocity_radps[:] = _world_inv_inertia_times(rotation, inertia_body_inv, ang_mom)
 
 
-def _world_inv_inertia_times(rot, inertia_body_inv, vec) -> tuple[float, float, float]:
-    """I_w(R)^-1 v = R I_b^-1 R^T v in plain floats (R and I_b^-1 as rows)."""
+@njit(cache=True)
+def _world_inv_inertia_times(
+    rot: np.ndarray, inertia_body_inv: np.ndarray, vec: np.ndarray
+) -> np.ndarray:
+    """(3,) I_w(R)^-1 v = R I_b^-1 R^T v."""
     return mat3_vec(rot, mat3_vec(inertia_body_inv, mat3_tvec(rot, vec)))
 
 

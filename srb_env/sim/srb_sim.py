@@ -12,10 +12,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from srb_env.sim.contact_qp import ContactQp, ContactQpSettings, ContactSolution, QpOutcome
 from srb_env.sim.rigid_body import RigidBodyParams, RigidBodyState, integrate
-from srb_env.spatial import cross_one, so3_log_one
+from srb_env.spatial import cross_one, mat3_mul, so3_log_one
 
 #: DESIGN: kp 120 (walk) to 340 (1/s^2), kd 35 (1/s), clamped at +-400.
 DEFAULT_KP = 120.0
@@ -55,19 +56,55 @@ def desired_acceleration(
     Returns:
         (6,) desired (dv/dt, dw/dt), world frame.
     """
-    # Plain floats: on 3-vectors numpy's per-call overhead dominated this function.
-    ref = np.asarray(ref_position_m).tolist()
-    err = [r - p for r, p in zip(ref, state.position_m.tolist(), strict=True)]
-    err += so3_log_one(ref_rotation @ state.rotation.T).tolist()
-    vel = state.linear_velocity_mps.tolist() + state.angular_velocity_radps.tolist()
-    target = np.asarray(target_velocity).tolist()
-    # min/max keep a NaN (the QP then rejects it by name) as np.clip does.
-    return np.array(
-        [
-            min(max(kp * e + kd * (t - v), -limit), limit)
-            for e, t, v in zip(err, target, vel, strict=True)
-        ]
+    return pd_acceleration(
+        state.position_m,
+        state.rotation,
+        state.linear_velocity_mps,
+        state.angular_velocity_radps,
+        np.asarray(ref_position_m, dtype=float),
+        np.asarray(ref_rotation, dtype=float),
+        np.asarray(target_velocity, dtype=float),
+        float(kp),
+        float(kd),
+        float(limit),
     )
+
+
+@njit(cache=True)
+def pd_acceleration(
+    position_m: np.ndarray,
+    rotation: np.ndarray,
+    linear_velocity_mps: np.ndarray,
+    angular_velocity_radps: np.ndarray,
+    ref_position_m: np.ndarray,
+    ref_rotation: np.ndarray,
+    target_velocity: np.ndarray,
+    kp: float,
+    kd: float,
+    limit: float,
+) -> np.ndarray:
+    """The compiled law of :func:`desired_acceleration` on arrays; (6,), world frame.
+
+    Args:
+        position_m, rotation, linear_velocity_mps, angular_velocity_radps: SRB state
+            ((3,), (3, 3), (3,), (3,), world frame).
+        ref_position_m, ref_rotation: reference COM (3,) and orientation (3, 3).
+        target_velocity: (6,) target velocity (m/s, rad/s).
+        kp, kd, limit: gains (1/s^2, 1/s) and the per-component clamp.
+    """
+    out = np.empty(6)
+    out[:3] = ref_position_m - position_m
+    out[3:] = so3_log_one(mat3_mul(ref_rotation, rotation.T))
+    for i in range(6):
+        vel = linear_velocity_mps[i] if i < 3 else angular_velocity_radps[i - 3]
+        acc = kp * out[i] + kd * (target_velocity[i] - vel)
+        # Explicit comparisons keep a NaN (the QP then rejects it by name), as np.clip.
+        if acc > limit:
+            acc = limit
+        elif acc < -limit:
+            acc = -limit
+        out[i] = acc
+    return out
 
 
 @dataclass(frozen=True)
