@@ -62,3 +62,19 @@ def test_unknown_policy_and_env_are_named(tmp_path, capsys):
     assert rollout_main(["zero", "--env", "NoSuch-v0", "-o", str(tmp_path / "r.npz")]) == 2
     assert "NoSuch-v0" in capsys.readouterr().err
     assert not (tmp_path / "r.npz").exists()
+
+
+def test_rollout_video(tmp_path):
+    video = tmp_path / "r.gif"
+    assert (
+        rollout_main(
+            ["zero", "--seconds", "0.2", "-o", str(tmp_path / "r.npz"), "--video", str(video)]
+        )
+        == 0
+    )
+    assert video.read_bytes()[:6] in (b"GIF87a", b"GIF89a")
+    assert (
+        rollout_main(["zero", "-o", str(tmp_path / "s.npz"), "--video", str(tmp_path / "v.avi")])
+        == 2
+    )
+    assert not (tmp_path / "s.npz").exists()
