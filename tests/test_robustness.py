@@ -1,0 +1,22 @@
+"""``srb-robustness``: its sweep covers every condition the issue names, and it reports them."""
+
+from __future__ import annotations
+
+from trainers.robustness import default_cases, main
+
+
+def test_sweep_covers_terrains_and_pushes():
+    cases = default_cases()
+    by_category = {c.category: [x.value for x in cases if x.category == c.category] for c in cases}
+    assert set(by_category) == {"flat", "height field", "slope", "stairs", "pushes"}
+    assert all(len(v) >= 3 for k, v in by_category.items() if k != "flat")
+    pushes = [c for c in cases if c.category == "pushes"]
+    assert all(c.env_kwargs["pushes"]["duration_s"] == 0.2 for c in pushes)
+
+
+def test_report_and_plot(tmp_path, capsys):
+    assert main(["zero", "--episodes", "1", "--episode-s", "0.1", "--out", str(tmp_path)]) == 0
+    report = (tmp_path / "robustness.md").read_text()
+    assert report.count("\n| ") == len(default_cases()) + 1  # header + one row per case
+    assert (tmp_path / "robustness.png").stat().st_size > 1000
+    assert "| stairs | rise_m | 0.15 |" in capsys.readouterr().out

@@ -1,0 +1,127 @@
+"""``srb-robustness``: a policy, zero-shot, on terrains and pushes it was not trained on.
+
+For each case, K seeded episodes (10 s by default) through ``srb-eval``'s episode loop;
+prints a markdown table and writes it with a plot of survival per parameter::
+
+    srb-robustness walk --episodes 10 --out docs/robustness
+
+Pushes start every 2 s of episode time; since every episode starts at a random phase,
+they land at random points of the gait cycle.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from matplotlib.figure import Figure
+from tqdm import tqdm
+
+from srb_env.atomic import atomic_path
+from trainers.config import ConfigError
+from trainers.evaluate import EvalSummary, evaluate, markdown_table
+from trainers.policy import Policy
+
+
+@dataclass(frozen=True)
+class Case:
+    """One evaluation condition: a category, the swept parameter's value and the env keywords."""
+
+    category: str
+    parameter: str
+    value: float
+    env_kwargs: dict[str, Any]
+
+
+def default_cases() -> list[Case]:
+    """Height fields, slopes, stairs and pushes of increasing difficulty."""
+    cases = [Case("flat", "-", 0.0, {})]
+    cases += [
+        Case(
+            "height field", "amplitude_m", a, {"terrain": {"kind": "heightfield", "amplitude_m": a}}
+        )
+        for a in (0.05, 0.1, 0.2, 0.3)
+    ]
+    cases += [
+        Case("slope", "angle_deg", a, {"terrain": {"kind": "slope", "angle_deg": a}})
+        for a in (-10.0, -5.0, 5.0, 10.0, 15.0)
+    ]
+    cases += [
+        Case("stairs", "rise_m", r, {"terrain": {"kind": "stairs", "rise_m": r, "run_m": 0.3}})
+        for r in (0.05, 0.1, 0.15)
+    ]
+    cases += [
+        Case(
+            "pushes", "force_n", f, {"pushes": {"force_n": f, "duration_s": 0.2, "interval_s": 2.0}}
+        )
+        for f in (100.0, 200.0, 300.0, 400.0, 600.0)
+    ]
+    return cases
+
+
+def plot_robustness(rows: list[dict[str, Any]], title: str, path: Path) -> Path:
+    """Survival against the swept parameter, one panel per category (flat as a line)."""
+    categories = [c for c in dict.fromkeys(r["category"] for r in rows) if c != "flat"]
+    flat = [r["survival"] for r in rows if r["category"] == "flat"]
+    fig = Figure(figsize=(3.2 * len(categories), 3.2))
+    axes = fig.subplots(1, len(categories), sharey=True, squeeze=False)[0]
+    for ax, category in zip(axes, categories, strict=True):
+        sel = [r for r in rows if r["category"] == category]
+        ax.plot([r["value"] for r in sel], [r["survival"] for r in sel], "o-")
+        if flat:
+            ax.axhline(flat[0], color="gray", ls="--", lw=0.8, label="flat")
+        ax.set_xlabel(sel[0]["parameter"])
+        ax.set_title(category)
+        ax.set_ylim(-0.05, 1.05)
+    axes[0].set_ylabel("survival")
+    axes[0].legend(loc="lower left")
+    fig.suptitle(title)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="srb-robustness", description=__doc__.split("\n\n")[0])
+    parser.add_argument("policy", help="shipped policy name, run directory, model.zip, or 'zero'")
+    parser.add_argument("--env", default="SRBTrack-Walk-v0")
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--episode-s", type=float, default=10.0)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=Path("out/robustness"))
+    args = parser.parse_args(argv)
+    try:
+        policy = Policy.load(args.policy)
+        rows = []
+        for case in tqdm(default_cases(), unit="case"):
+            kwargs = {"episode_s": args.episode_s, **case.env_kwargs}
+            stats = evaluate(policy, args.env, kwargs, args.episodes, args.seed)
+            summary = EvalSummary.of(stats)
+            rows.append(
+                {
+                    "category": case.category,
+                    "parameter": case.parameter,
+                    "value": case.value,
+                    **summary.__dict__,
+                }
+            )
+    except (ConfigError, FileNotFoundError, ValueError, TypeError) as err:
+        print(f"srb-robustness: {err}", file=sys.stderr)
+        return 2
+    title = f"{args.policy} on {args.env}, {args.episodes} x {args.episode_s:g} s episodes per case"
+    table = markdown_table(rows)
+    with atomic_path(args.out / "robustness.md") as tmp:
+        tmp.write_text(f"# {title}\n\n{table}\n")
+    plot = plot_robustness(rows, title, args.out / "robustness.png")
+    print(title)
+    print(table)
+    print(f"report: {args.out / 'robustness.md'}, plot: {plot}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
