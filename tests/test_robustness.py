@@ -17,6 +17,6 @@ def test_sweep_covers_terrains_and_pushes():
 def test_report_and_plot(tmp_path, capsys):
     assert main(["zero", "--episodes", "1", "--episode-s", "0.1", "--out", str(tmp_path)]) == 0
     report = (tmp_path / "robustness.md").read_text()
-    assert report.count("\n| ") == len(default_cases()) + 1  # header + one row per case
+    assert report.count("\n| ") == len(default_cases()) + 2  # header, rule, a row per case
     assert (tmp_path / "robustness.png").stat().st_size > 1000
     assert "| stairs | rise_m | 0.15 |" in capsys.readouterr().out

@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 
 from trainers.policy import Policy
+from trainers.video import FrameGrabber
 
 
 @dataclass(frozen=True)
@@ -45,8 +46,11 @@ def _heading_offset(point_xy: np.ndarray, com: np.ndarray, yaw: float) -> np.nda
     return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
 
 
-def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeStats:
-    """One episode of ``policy`` on ``env`` (an SRBTrack env), reset with ``seed``."""
+def run_episode(
+    env: gym.Env, policy: Policy, seed: int, video: FrameGrabber | None = None
+) -> EpisodeStats:
+    """One episode of ``policy`` on ``env`` (an SRBTrack env), reset with ``seed``; with
+    ``video``, its frames are collected there (the env must render rgb_array)."""
     obs, info = env.reset(seed=seed)
     base = env.unwrapped
     action_dim = env.action_space.shape[0]
@@ -55,6 +59,8 @@ def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeStats:
     terminated = truncated = False
     while not (terminated or truncated):
         obs, reward, terminated, truncated, info = env.step(policy(obs, action_dim))
+        if video is not None:
+            video.after_step(env, len(rewards))
         rewards.append(reward)
         state = base.sim.state
         com_errors.append(np.linalg.norm(state.position_m - info["reference_com_pos_m"]))

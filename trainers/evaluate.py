@@ -24,6 +24,7 @@ from trainers.config import ConfigError
 from trainers.envs import make_env
 from trainers.episodes import EpisodeStats, run_episode
 from trainers.policy import Policy
+from trainers.video import FrameGrabber, check_video_path
 
 
 @dataclass(frozen=True)
@@ -52,13 +53,21 @@ class EvalSummary:
 
 
 def evaluate(
-    policy: Policy, env_id: str, env_kwargs: dict[str, Any], episodes: int, seed: int
+    policy: Policy,
+    env_id: str,
+    env_kwargs: dict[str, Any],
+    episodes: int,
+    seed: int,
+    video: FrameGrabber | None = None,
 ) -> list[EpisodeStats]:
-    """Run ``episodes`` episodes seeded ``seed, seed + 1, ...``."""
+    """Run ``episodes`` episodes seeded ``seed, seed + 1, ...``; with ``video``, the first
+    episode's frames are collected there."""
+    if video is not None:
+        env_kwargs = {**env_kwargs, "render_mode": "rgb_array"}
     env = make_env(env_id, env_kwargs)
     try:
         return [
-            run_episode(env, policy, seed + i)
+            run_episode(env, policy, seed + i, video if i == 0 else None)
             for i in tqdm(range(episodes), unit="episode", leave=False)
         ]
     finally:
@@ -106,6 +115,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--episode-s", type=float, default=10.0, help="episode length (s)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("out/eval"), help="report directory")
+    parser.add_argument("--video", type=Path, help="video of the first episode (.mp4 or .gif)")
     return parser
 
 
@@ -115,9 +125,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"srb-eval: --episodes {args.episodes} must be >= 1", file=sys.stderr)
         return 2
     env_kwargs = {"episode_s": args.episode_s, **args.env_kwargs}
+    video = FrameGrabber() if args.video is not None else None
     try:
+        if args.video is not None:
+            check_video_path(args.video)
         policy = Policy.load(args.policy)
-        stats = evaluate(policy, args.env, env_kwargs, args.episodes, args.seed)
+        stats = evaluate(policy, args.env, env_kwargs, args.episodes, args.seed, video)
     except (ConfigError, FileNotFoundError, ValueError, TypeError) as err:
         print(f"srb-eval: {err}", file=sys.stderr)
         return 2
@@ -127,6 +140,8 @@ def main(argv: list[str] | None = None) -> int:
     print(title)
     print(markdown_table([summary.__dict__]))
     print(f"reports: {args.out / 'report.md'}, {args.out / 'episodes.csv'}")
+    if video is not None:
+        print(f"video: {video.save(args.video)}")
     return 0
 
 

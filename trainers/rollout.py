@@ -12,18 +12,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from tqdm import tqdm
 
-from srb_env.atomic import atomic_path
-from srb_env.envs.rendering import write_video
 from srb_env.wrappers import RolloutRecorder
 from trainers.config import ConfigError
 from trainers.envs import make_env
 from trainers.policy import Policy
-
-#: Frame rate of ``--video`` (every other step of the 60 Hz policy).
-VIDEO_FPS = 30.0
+from trainers.video import VIDEO_FPS, FrameGrabber, check_video_path
 
 
 def record_rollout(
@@ -32,24 +27,23 @@ def record_rollout(
     env_kwargs: dict[str, Any],
     seconds: float,
     seed: int,
-    frames: list[np.ndarray] | None = None,
+    video: FrameGrabber | None = None,
 ) -> tuple[RolloutRecorder, str | None]:
     """Run one episode of up to ``seconds``; returns the recorder and why it ended early.
 
-    When ``frames`` is a list, rendered RGB frames at ``VIDEO_FPS`` are appended to it.
+    With ``video``, the env renders and its frames are collected there.
     """
     kwargs = {**env_kwargs, "episode_s": seconds}
-    if frames is not None:
+    if video is not None:
         kwargs["render_mode"] = "rgb_array"
     env = RolloutRecorder(make_env(env_id, kwargs), policy=policy.name)
     obs, _ = env.reset(seed=seed)
     action_dim = env.action_space.shape[0]
-    every = max(1, round(env.unwrapped.policy_hz / VIDEO_FPS))
     steps = round(seconds * env.unwrapped.policy_hz)
     for step in tqdm(range(steps), unit="step", leave=False):
         obs, _, terminated, truncated, info = env.step(policy(obs, action_dim))
-        if frames is not None and step % every == 0:
-            frames.append(env.render())
+        if video is not None:
+            video.after_step(env, step)
         if terminated:
             return env, info.get("termination_reason")
         if truncated:
@@ -67,14 +61,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--video", type=Path, help="also write a video of the SRB (.mp4 or .gif)")
     args = parser.parse_args(argv)
-    if args.video is not None and args.video.suffix.lower() not in (".mp4", ".gif"):
-        print(f"srb-rollout: --video {args.video} must end in .mp4 or .gif", file=sys.stderr)
-        return 2
-    frames: list[np.ndarray] | None = [] if args.video is not None else None
+    video = FrameGrabber() if args.video is not None else None
     try:
+        if args.video is not None:
+            check_video_path(args.video)
         policy = Policy.load(args.policy)
         env, fell = record_rollout(
-            policy, args.env, args.env_kwargs, args.seconds, args.seed, frames
+            policy, args.env, args.env_kwargs, args.seconds, args.seed, video
         )
     except (ConfigError, FileNotFoundError, ValueError, TypeError) as err:
         print(f"srb-rollout: {err}", file=sys.stderr)
@@ -84,10 +77,8 @@ def main(argv: list[str] | None = None) -> int:
     env.close()
     note = f" (ended early: {fell})" if fell else ""
     print(f"rollout: {path}, {rollout.num_steps} steps, {rollout.time_s[-1]:.2f} s{note}")
-    if frames:
-        with atomic_path(args.video) as tmp:
-            write_video(frames, tmp, VIDEO_FPS)
-        print(f"video: {args.video}, {len(frames)} frames at {VIDEO_FPS:.0f} fps")
+    if video is not None:
+        print(f"video: {video.save(args.video)}, {len(video.frames)} frames at {VIDEO_FPS:.0f} fps")
     return 0
 
 
