@@ -78,3 +78,26 @@ def test_rollout_video(tmp_path):
         == 2
     )
     assert not (tmp_path / "s.npz").exists()
+
+
+def test_numpy_actor_matches_sb3_predict():
+    import gymnasium as gym
+    import numpy as np
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    import srb_env  # noqa: F401
+
+    venv = VecNormalize(DummyVecEnv([lambda: gym.make("SRBTrack-Walk-v0")]), norm_reward=False)
+    model = PPO("MlpPolicy", venv, device="cpu", policy_kwargs={"activation_fn": torch.nn.Tanh})
+    rng = np.random.default_rng(0)
+    venv.obs_rms.mean = rng.normal(size=31)
+    venv.obs_rms.var = rng.uniform(0.5, 2, size=31)
+    with torch.no_grad():  # large weights so that some actions hit the clip
+        model.policy.action_net.weight.mul_(30)
+    policy = Policy.from_model(model, venv)
+    for _ in range(20):
+        obs = rng.normal(size=31).astype(np.float32) * 3
+        expected, _ = model.predict(venv.normalize_obs(obs), deterministic=True)
+        np.testing.assert_allclose(policy(obs, 10), expected, atol=1e-5)

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
@@ -31,7 +32,16 @@ class Policy:
     """
 
     def __init__(self, name: str, model: PPO | None = None, normalizer: Any = None):
-        self.name, self.model, self._normalizer = name, model, normalizer
+        self.name, self.model = name, model
+        self._actor = None if model is None else _NumpyActor(model)
+        self._obs_scale = None
+        if normalizer is not None:  # VecNormalize: (obs - mean) / sqrt(var + eps), clipped
+            rms = normalizer.obs_rms
+            self._obs_scale = (
+                rms.mean.copy(),
+                np.sqrt(rms.var + normalizer.epsilon),
+                normalizer.clip_obs,
+            )
 
     @classmethod
     def load(cls, name_or_path: str | Path) -> Policy:
@@ -61,12 +71,41 @@ class Policy:
 
     def __call__(self, obs: np.ndarray, action_dim: int) -> np.ndarray:
         """Action (float32) for one observation."""
-        if self.model is None:
+        if self._actor is None:
             return np.zeros(action_dim, dtype=np.float32)
-        if self._normalizer is not None:
-            obs = self._normalizer.normalize_obs(obs)
-        action, _ = self.model.predict(obs, deterministic=True)
-        return action.astype(np.float32)
+        if self._obs_scale is not None:
+            mean, std, clip = self._obs_scale
+            obs = np.clip((obs - mean) / std, -clip, clip)
+        return self._actor(obs).astype(np.float32)
+
+
+class _NumpyActor:
+    """The deterministic action of an SB3 ``MlpPolicy`` with tanh layers, in numpy.
+
+    The Gaussian's mean through the policy MLP and ``action_net``, clipped to the action
+    space as ``PPO.predict`` does; a snapshot of the weights when built. It computes what
+    ``model.predict(obs, deterministic=True)`` does (tested) in about a tenth of the time
+    here, which is what the runtime figures of the paper's Table 1 measure.
+    """
+
+    def __init__(self, model: PPO):
+        policy = model.policy
+        modules = list(policy.mlp_extractor.policy_net) + [policy.action_net]
+        linear = [m for m in modules if isinstance(m, torch.nn.Linear)]
+        others = [m for m in modules if not isinstance(m, torch.nn.Linear | torch.nn.Tanh)]
+        if others or len(modules) != 2 * len(linear) - 1:
+            raise ValueError(f"policy MLP must be Linear/Tanh layers, got {modules}")
+        self.layers = [
+            (m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy()) for m in linear
+        ]
+        self.low, self.high = model.action_space.low, model.action_space.high
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        x = np.asarray(obs, dtype=np.float32)
+        for weight, bias in self.layers[:-1]:
+            x = np.tanh(x @ weight + bias)
+        weight, bias = self.layers[-1]
+        return np.clip(x @ weight + bias, self.low, self.high)
 
 
 def shipped_policies() -> list[str]:
