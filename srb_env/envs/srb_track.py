@@ -39,16 +39,8 @@ from srb_env.sim.srb_sim import (
     desired_acceleration,
 )
 from srb_env.sim.terrain import Terrain, make_terrain
-from srb_env.spatial import yaw_matrix
-from srb_env.task.action import ACTION_DIM, ScaledAction, scale_action
-from srb_env.task.feet import (
-    FootState,
-    contact_points,
-    foot_offset_vector,
-    foot_points_xy,
-    landing_targets,
-    landing_yaws,
-)
+from srb_env.task.action import ACTION_DIM, ScaledAction, scale_action, velocity_offset_world
+from srb_env.task.feet import FootState, contact_points, foot_points_xy, swing_goals
 from srb_env.task.observation import OBS_DIM, heading_of, observation
 from srb_env.task.phase import PhaseParams, contact_timing_scale, stride_scale
 from srb_env.task.push import PushSchedule, push_steps
@@ -202,13 +194,20 @@ class SRBTrackEnv(gym.Env):
 
     def _phase_rate(self, now: ReferenceState, touchdowns_s: np.ndarray) -> float:
         """dpsi/dt over the reference's for the coming policy step (section 2)."""
-        speed_error = float(np.linalg.norm(self.sim.state.linear_velocity_mps - now.com_vel_mps))
+        # Plain floats: on 2- and 3-vectors numpy's per-call overhead is the whole cost.
+        speed_error = math.dist(
+            self.sim.state.linear_velocity_mps.tolist(), now.com_vel_mps.tolist()
+        )
         rate = stride_scale(speed_error, self.track.mean_speed_mps, self.phase_params.beta)
         window_end = self._tau_s + rate / self.policy_hz
+        touchdowns = touchdowns_s.tolist()
         return rate * contact_timing_scale(
             self._height_m() - float(now.com_pos_m[2]),
-            touchdown_due=bool(np.any(touchdowns_s < window_end)),
-            awaiting_touchdown=bool(np.any(~now.contact & np.isfinite(touchdowns_s))),
+            touchdown_due=any(t < window_end for t in touchdowns),
+            awaiting_touchdown=any(
+                not down and math.isfinite(t)
+                for down, t in zip(now.contact.tolist(), touchdowns, strict=True)
+            ),
             params=self.phase_params,
         )
 
@@ -221,13 +220,16 @@ class SRBTrackEnv(gym.Env):
         landing_pos, landing_yaw = self.track.landing(
             self.track.next_touchdowns_s(now.time_s), now.time_s
         )
-        offsets = foot_offset_vector(now.com_pos_m, now.yaw_rad, landing_pos)  # eq. 4
-        self.feet.step(
-            now.contact,
-            landing_targets(state.position_m, yaw, act.landing_xy_m, offsets),  # eq. 1
-            landing_yaws(yaw, now.yaw_rad, landing_yaw),
-            self.dt_sim_s,
-        )  # eq. 2-3
+        goals = swing_goals(  # eq. 4 and eq. 1, and the landing headings
+            state.position_m,
+            yaw,
+            act.landing_xy_m,
+            now.com_pos_m,
+            now.yaw_rad,
+            landing_pos,
+            landing_yaw,
+        )
+        self.feet.step(now.contact, goals[:, :2], goals[:, 2], self.dt_sim_s)  # eq. 2-3
         points, normals = contact_points(
             self.feet.xy_m, self.feet.yaw_rad, self.ref.contact_offsets_m, self.terrain
         )
@@ -348,14 +350,12 @@ class SRBTrackEnv(gym.Env):
         self._rate = 1.0
         self._push_steps_left = 0
         now = self.track.at(self._tau_s)
-        # A new simulator rather than SrbSimulator.reset: OSQP keeps solver state (its
-        # adapted rho) across solves, and a reset with a seed must not depend on history.
-        self.sim = SrbSimulator(
-            self.body,
+        # The QP's solvers restart cold (zero warm start, OSQP's initial rho), so a
+        # seeded reset does not depend on history (tested) and keeps its OSQP set-ups.
+        self.sim.reset(
             RigidBodyState(
                 self._ref_com_on_terrain(now), now.rot, now.com_vel_mps, now.ang_vel_radps
-            ),
-            self.qp_settings,
+            )
         )
         self.feet.reset(now.foot_pos_m[:, :2], now.foot_yaw_rad, now.contact)
         self._now = now
@@ -383,9 +383,8 @@ class SRBTrackEnv(gym.Env):
             )
         now = self._now
         self._rate = self._phase_rate(now, self.track.next_touchdowns_s(self._tau_s))
-        to_world = yaw_matrix(heading_of(self.sim.state.rotation))
-        velocity_offset = np.concatenate(
-            [to_world @ act.linear_velocity_mps, to_world @ act.angular_velocity_radps]
+        velocity_offset = velocity_offset_world(
+            heading_of(self.sim.state.rotation), act.linear_velocity_mps, act.angular_velocity_radps
         )
         fallback, iterations = False, 0
         for i in range(self.substeps):

@@ -36,8 +36,9 @@ import math
 
 import numpy as np
 import scipy.linalg
+from numba import njit
 
-from srb_env.spatial import wrap_angle
+from srb_env.spatial import wrap_angle_one
 
 #: Supplement section 1: "alpha ... is experimentally set to 8".
 DEFAULT_ALPHA = 8.0
@@ -82,6 +83,7 @@ def closed_loop_transition(gain: np.ndarray, dt_s: float) -> np.ndarray:
     return scipy.linalg.expm((_A - _B @ np.asarray(gain).reshape(1, 2)) * dt_s)
 
 
+@njit(cache=True)
 def filter_step(
     state: np.ndarray, target: np.ndarray, transition: np.ndarray, periodic: np.ndarray
 ) -> np.ndarray:
@@ -96,12 +98,14 @@ def filter_step(
     Returns:
         (n, 2) new states.
     """
-    error = np.array(state, dtype=float)
-    error[:, 0] -= target
-    error[:, 0] = np.where(periodic, wrap_angle(error[:, 0]), error[:, 0])
-    out = error @ transition.T
-    out[:, 0] += target
-    out[:, 0] = np.where(periodic, wrap_angle(out[:, 0]), out[:, 0])
+    out = np.empty((state.shape[0], 2))
+    for i in range(state.shape[0]):
+        error, rate = state[i, 0] - target[i], state[i, 1]
+        if periodic[i]:
+            error = wrap_angle_one(error)
+        position = transition[0, 0] * error + transition[0, 1] * rate + target[i]
+        out[i, 0] = wrap_angle_one(position) if periodic[i] else position
+        out[i, 1] = transition[1, 0] * error + transition[1, 1] * rate
     return out
 
 

@@ -19,9 +19,11 @@ The authors squash with tanh before scaling; here the policy's Gaussian output i
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 #: Size of the action vector.
 ACTION_DIM = 10
@@ -70,9 +72,37 @@ def scale_action(action: np.ndarray, scale: float = ACTION_SCALE) -> ScaledActio
     a = np.asarray(action, dtype=float)
     if a.shape != (ACTION_DIM,):
         raise ValueError(f"action must have shape ({ACTION_DIM},), got {a.shape}")
-    bad = ~np.isfinite(a)
-    if bad.any():
-        entries = ", ".join(f"{ACTION_NAMES[i]}[{i}]={a[i]}" for i in np.flatnonzero(bad))
+    scaled, finite = clip_and_scale(a, float(scale))
+    if not finite:
+        entries = ", ".join(
+            f"{ACTION_NAMES[i]}[{i}]={a[i]}" for i in np.flatnonzero(~np.isfinite(a))
+        )
         raise ValueError(f"action has NaN or infinite entries: {entries}")
-    a = np.clip(a, -1.0, 1.0) * scale
-    return ScaledAction(a[:4].reshape(2, 2), a[4:7], a[7:10])
+    return ScaledAction(scaled[:4].reshape(2, 2), scaled[4:7], scaled[7:10])
+
+
+@njit(cache=True)
+def clip_and_scale(action: np.ndarray, scale: float) -> tuple[np.ndarray, bool]:
+    """(n,) the action clipped to [-1, 1] and multiplied by ``scale``; and whether every
+    entry was finite (a NaN would pass the clip)."""
+    out = np.empty(len(action))
+    finite = True
+    for i in range(len(action)):
+        finite &= math.isfinite(action[i])
+        out[i] = min(max(action[i], -1.0), 1.0) * scale
+    return out, finite
+
+
+@njit(cache=True)
+def velocity_offset_world(
+    yaw_rad: float, linear_mps: np.ndarray, angular_radps: np.ndarray
+) -> np.ndarray:
+    """(6,) the action's velocity offsets (heading frame) in world axes: R_z(yaw) applied
+    to the linear (3,) and angular (3,) parts."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    out = np.empty(6)
+    out[0], out[1] = c * linear_mps[0] - s * linear_mps[1], s * linear_mps[0] + c * linear_mps[1]
+    out[3] = c * angular_radps[0] - s * angular_radps[1]
+    out[4] = s * angular_radps[0] + c * angular_radps[1]
+    out[2], out[5] = linear_mps[2], angular_radps[2]
+    return out

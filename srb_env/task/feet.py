@@ -29,25 +29,31 @@ Per foot j (order [left, right]):
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from srb_env.sim.lqr_filter import DEFAULT_ALPHA, LqrParticleFilter, filter_step
 from srb_env.sim.terrain import Terrain
-from srb_env.spatial import wrap_angle
+from srb_env.spatial import wrap_angle, wrap_angle_one
 
 #: Feet per character ([left, right]).
 N_FEET = 2
 
 
+@njit(cache=True)
 def _yaw_rotate_xy(yaw_rad: float, xy: np.ndarray) -> np.ndarray:
-    """(..., 2) horizontal vectors rotated by ``yaw_rad`` about z."""
-    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
-    out = np.empty_like(xy, dtype=float)
-    out[..., 0] = c * xy[..., 0] - s * xy[..., 1]
-    out[..., 1] = s * xy[..., 0] + c * xy[..., 1]
+    """(F, 2) horizontal vectors rotated by ``yaw_rad`` about z."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    out = np.empty((xy.shape[0], 2))
+    for j in range(xy.shape[0]):
+        out[j, 0] = c * xy[j, 0] - s * xy[j, 1]
+        out[j, 1] = s * xy[j, 0] + c * xy[j, 1]
     return out
 
 
+@njit(cache=True)
 def foot_offset_vector(
     ref_com_pos_m: np.ndarray, ref_yaw_rad: float, ref_landing_pos_m: np.ndarray
 ) -> np.ndarray:
@@ -59,10 +65,11 @@ def foot_offset_vector(
         ref_landing_pos_m: (F, 3) or (F, 2) reference foot positions f_hat (world frame):
             at the next touch-down for a swing foot.
     """
-    delta = np.asarray(ref_landing_pos_m)[:, :2] - np.asarray(ref_com_pos_m)[:2]
+    delta = ref_landing_pos_m[:, :2] - ref_com_pos_m[:2]
     return _yaw_rotate_xy(-ref_yaw_rad, delta)
 
 
+@njit(cache=True)
 def landing_targets(
     com_pos_m: np.ndarray, yaw_rad: float, action_xy_m: np.ndarray, offsets_m: np.ndarray
 ) -> np.ndarray:
@@ -74,14 +81,45 @@ def landing_targets(
         action_xy_m: (F, 2) landing offsets a_s in the heading frame (m).
         offsets_m: (F, 2) foot offset vectors o of eq. 4 (m).
     """
-    return np.asarray(com_pos_m)[:2] + _yaw_rotate_xy(yaw_rad, action_xy_m + offsets_m)
+    return com_pos_m[:2] + _yaw_rotate_xy(yaw_rad, action_xy_m + offsets_m)
 
 
+@njit(cache=True)
 def landing_yaws(yaw_rad: float, ref_yaw_rad: float, ref_landing_yaw_rad: np.ndarray) -> np.ndarray:
     """(F,) desired landing headings: ``yaw + wrap(yaw_hat_foot - yaw_hat)`` (rad)."""
-    return yaw_rad + wrap_angle(np.asarray(ref_landing_yaw_rad) - ref_yaw_rad)
+    out = np.empty(len(ref_landing_yaw_rad))
+    for j in range(len(out)):
+        out[j] = yaw_rad + wrap_angle_one(ref_landing_yaw_rad[j] - ref_yaw_rad)
+    return out
 
 
+@njit(cache=True)
+def swing_goals(
+    com_pos_m: np.ndarray,
+    yaw_rad: float,
+    action_xy_m: np.ndarray,
+    ref_com_pos_m: np.ndarray,
+    ref_yaw_rad: float,
+    ref_landing_pos_m: np.ndarray,
+    ref_landing_yaw_rad: np.ndarray,
+) -> np.ndarray:
+    """(F, 3) each foot's landing goal (x, y world m, heading rad): eq. 4, eq. 1, heading.
+
+    Args:
+        com_pos_m, yaw_rad: simulated COM position (3,) and heading (rad).
+        action_xy_m: (F, 2) the action's landing offsets a_s (heading frame, m).
+        ref_com_pos_m, ref_yaw_rad: reference COM (3,) and heading at the current phase.
+        ref_landing_pos_m, ref_landing_yaw_rad: (F, 3) and (F,) reference foot positions
+            and headings at each foot's next touch-down.
+    """
+    offsets = foot_offset_vector(ref_com_pos_m, ref_yaw_rad, ref_landing_pos_m)
+    out = np.empty((len(ref_landing_yaw_rad), 3))
+    out[:, :2] = landing_targets(com_pos_m, yaw_rad, action_xy_m, offsets)
+    out[:, 2] = landing_yaws(yaw_rad, ref_yaw_rad, ref_landing_yaw_rad)
+    return out
+
+
+@njit(cache=True)
 def foot_points_xy(
     foot_xy_m: np.ndarray, foot_yaw_rad: np.ndarray, offsets_m: np.ndarray
 ) -> np.ndarray:
@@ -93,11 +131,14 @@ def foot_points_xy(
         offsets_m: (F, K, 3) contact-point offsets in each foot's heading frame (m); only
             x, y are used.
     """
-    c, s = np.cos(foot_yaw_rad)[:, None], np.sin(foot_yaw_rad)[:, None]
-    ox, oy = offsets_m[..., 0], offsets_m[..., 1]
-    xy = np.empty((*offsets_m.shape[:2], 2))
-    xy[..., 0] = foot_xy_m[:, None, 0] + c * ox - s * oy
-    xy[..., 1] = foot_xy_m[:, None, 1] + s * ox + c * oy
+    n_feet, n_points = offsets_m.shape[0], offsets_m.shape[1]
+    xy = np.empty((n_feet, n_points, 2))
+    for j in range(n_feet):
+        c, s = math.cos(foot_yaw_rad[j]), math.sin(foot_yaw_rad[j])
+        for k in range(n_points):
+            ox, oy = offsets_m[j, k, 0], offsets_m[j, k, 1]
+            xy[j, k, 0] = foot_xy_m[j, 0] + c * ox - s * oy
+            xy[j, k, 1] = foot_xy_m[j, 1] + s * ox + c * oy
     return xy
 
 
@@ -188,13 +229,36 @@ class FootState:
         targets = np.empty((N_FEET, 3))
         targets[:, :2] = target_xy_m
         targets[:, 2] = target_yaw_rad
-        moved = filter_step(
-            self._particles.reshape(-1, 2),
-            targets.reshape(-1),
-            self._filter.transition(dt_s),
-            self._filter.periodic,
-        ).reshape(N_FEET, 3, 2)
-        swing = ~stance
-        self._particles[swing] = moved[swing]
-        self._particles[stance, :, 1] = 0.0
+        advance_feet(
+            self._particles, stance, targets, self._filter.transition(dt_s), self._filter.periodic
+        )
         self.stance = stance.copy()
+
+
+@njit(cache=True)
+def advance_feet(
+    particles: np.ndarray,
+    stance: np.ndarray,
+    targets: np.ndarray,
+    transition: np.ndarray,
+    periodic: np.ndarray,
+) -> None:
+    """One step of the feet, in place: swing feet filter (eq. 2-3), stance feet hold still.
+
+    Args:
+        particles: (F, 3, 2) per foot (x, y, heading) x (value, rate), updated in place.
+        stance: (F,) bool, the scheduled contact state.
+        targets: (F, 3) landing goals (x, y, heading); ignored for stance feet.
+        transition: (2, 2) the filter's step Phi.
+        periodic: (3F,) bool, the angle particles.
+    """
+    n_feet = particles.shape[0]
+    moved = filter_step(
+        particles.reshape(3 * n_feet, 2), targets.reshape(3 * n_feet), transition, periodic
+    )
+    for j in range(n_feet):
+        for d in range(3):
+            if stance[j]:
+                particles[j, d, 1] = 0.0
+            else:
+                particles[j, d, :] = moved[3 * j + d]

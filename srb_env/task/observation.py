@@ -32,10 +32,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from srb_env.sim.rigid_body import RigidBodyState
 from srb_env.sim.terrain import Terrain
-from srb_env.spatial import so3_log_one, wrap_angle
+from srb_env.spatial import mat3_mul, so3_log_one, wrap_angle_one
 
 #: Distances ahead of the COM, along the heading, of the terrain height samples (m).
 AHEAD_DISTANCES_M = (0.5, 1.0, 1.5, 2.0)
@@ -68,15 +69,20 @@ OBS_NAMES = (
 OBS_DIM = len(OBS_NAMES)
 
 
+_AHEAD_M = np.array(AHEAD_DISTANCES_M)
+
+
+@njit(cache=True)
 def heading_of(rotation: np.ndarray) -> float:
     """Heading (rad about world z) of the body x axis of a (3, 3) rotation."""
     return math.atan2(rotation[1, 0], rotation[0, 0])
 
 
+@njit(cache=True)
 def quat_xyzw_one(rot: np.ndarray) -> np.ndarray:
     """(4,) unit quaternion (x, y, z, w), w >= 0, of one (3, 3) rotation (via its log)."""
     phi = so3_log_one(rot)
-    angle = float(np.linalg.norm(phi))
+    angle = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
     out = np.empty(4)
     out[:3] = phi * (0.5 if angle < 1e-12 else math.sin(0.5 * angle) / angle)
     out[3] = math.cos(0.5 * angle)
@@ -103,27 +109,82 @@ def observation(
         phase_rad: phase psi (rad).
         ref_yaw_rad: heading of the reference SRB at psi (rad).
     """
-    yaw = heading_of(state.rotation)
+    query = height_queries(state.position_m, state.rotation, foot_xy_m, _AHEAD_M)
+    return observation_vector(
+        state.position_m,
+        state.rotation,
+        state.linear_velocity_mps,
+        state.angular_velocity_radps,
+        foot_xy_m,
+        foot_vel_mps,
+        np.asarray(foot_yaw_rad, dtype=float),
+        float(phase_rad),
+        float(ref_yaw_rad),
+        terrain.height_m(query),
+    )
+
+
+@njit(cache=True)
+def height_queries(
+    position_m: np.ndarray, rotation: np.ndarray, foot_xy_m: np.ndarray, ahead_m: np.ndarray
+) -> np.ndarray:
+    """(1 + F + A, 2) the world (x, y) where the observation reads the terrain height:
+    under the COM, under each foot, and at the distances ``ahead_m`` (A,) along the heading."""
+    yaw = heading_of(rotation)
+    c, s = math.cos(yaw), math.sin(yaw)
+    n_feet = foot_xy_m.shape[0]
+    out = np.empty((1 + n_feet + len(ahead_m), 2))
+    out[0] = position_m[:2]
+    out[1 : 1 + n_feet] = foot_xy_m
+    for k in range(len(ahead_m)):
+        out[1 + n_feet + k, 0] = position_m[0] + ahead_m[k] * c
+        out[1 + n_feet + k, 1] = position_m[1] + ahead_m[k] * s
+    return out
+
+
+@njit(cache=True)
+def observation_vector(
+    position_m: np.ndarray,
+    rotation: np.ndarray,
+    linear_velocity_mps: np.ndarray,
+    angular_velocity_radps: np.ndarray,
+    foot_xy_m: np.ndarray,
+    foot_vel_mps: np.ndarray,
+    foot_yaw_rad: np.ndarray,
+    phase_rad: float,
+    ref_yaw_rad: float,
+    heights_m: np.ndarray,
+) -> np.ndarray:
+    """The (OBS_DIM,) float32 observation from the state and the terrain heights.
+
+    Args:
+        position_m, rotation, linear_velocity_mps, angular_velocity_radps: SRB state
+            ((3,), (3, 3), (3,), (3,), world frame).
+        foot_xy_m, foot_vel_mps, foot_yaw_rad: (F, 2), (F, 2), (F,) filtered feet.
+        phase_rad: psi (rad); ref_yaw_rad: the reference SRB heading (rad).
+        heights_m: (1 + F + A,) terrain heights at :func:`height_queries` (m).
+    """
+    yaw = heading_of(rotation)
     c, s = math.cos(yaw), math.sin(yaw)
     to_heading = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # R_H^T
-    com = state.position_m
-    query = np.empty((3 + len(AHEAD_DISTANCES_M), 2))
-    query[0] = com[:2]
-    query[1:3] = foot_xy_m
-    query[3:] = com[:2] + np.outer(AHEAD_DISTANCES_M, (c, s))
-    heights = terrain.height_m(query)
-    ground = heights[0]
+    ground = heights_m[0]
     out = np.empty(OBS_DIM)
-    out[0] = com[2] - ground
-    out[1:5] = quat_xyzw_one(to_heading @ state.rotation)
-    out[5:8] = to_heading @ state.linear_velocity_mps
-    out[8:11] = to_heading @ state.angular_velocity_radps
-    feet = out[11:23].reshape(2, 6)  # per foot: x, y, z, vx, vy, yaw
-    feet[:, :2] = (foot_xy_m - com[:2]) @ to_heading[:2, :2].T
-    feet[:, 2] = heights[1:3] - com[2]
-    feet[:, 3:5] = foot_vel_mps @ to_heading[:2, :2].T
-    feet[:, 5] = wrap_angle(foot_yaw_rad - yaw)
-    out[23], out[24] = math.cos(phase_rad), math.sin(phase_rad)
-    out[25], out[26] = math.cos(ref_yaw_rad - yaw), math.sin(ref_yaw_rad - yaw)
-    out[27:] = heights[3:] - ground
+    out[0] = position_m[2] - ground
+    out[1:5] = quat_xyzw_one(mat3_mul(to_heading, rotation))
+    v, w = linear_velocity_mps, angular_velocity_radps
+    out[5], out[6], out[7] = c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]
+    out[8], out[9], out[10] = c * w[0] + s * w[1], -s * w[0] + c * w[1], w[2]
+    n_feet = foot_xy_m.shape[0]
+    for j in range(n_feet):  # per foot: x, y, z, vx, vy, yaw
+        dx, dy = foot_xy_m[j, 0] - position_m[0], foot_xy_m[j, 1] - position_m[1]
+        vx, vy = foot_vel_mps[j, 0], foot_vel_mps[j, 1]
+        k = 11 + 6 * j
+        out[k], out[k + 1] = c * dx + s * dy, -s * dx + c * dy
+        out[k + 2] = heights_m[1 + j] - position_m[2]
+        out[k + 3], out[k + 4] = c * vx + s * vy, -s * vx + c * vy
+        out[k + 5] = wrap_angle_one(foot_yaw_rad[j] - yaw)
+    k = 11 + 6 * n_feet
+    out[k], out[k + 1] = math.cos(phase_rad), math.sin(phase_rad)
+    out[k + 2], out[k + 3] = math.cos(ref_yaw_rad - yaw), math.sin(ref_yaw_rad - yaw)
+    out[k + 4 :] = heights_m[1 + n_feet :] - ground
     return out.astype(np.float32)

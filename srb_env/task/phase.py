@@ -121,9 +121,16 @@ def next_touchdown_s(
     if not loop:
         i = bisect.bisect_left(touchdowns_s, time_s)
         return touchdowns_s[i] if i < len(touchdowns_s) else math.inf
-    base = math.floor(time_s / period_s) * period_s
+    cycle = math.floor(time_s / period_s)
+    base = cycle * period_s
     i = bisect.bisect_left(touchdowns_s, time_s - base)
-    return base + touchdowns_s[i] if i < len(touchdowns_s) else base + period_s + touchdowns_s[0]
+    # The next cycle's first touch-down as (cycle + 1) T + t_0: the same float whichever
+    # cycle the question is asked from (ReferenceTrack reuses answers).
+    return (
+        base + touchdowns_s[i]
+        if i < len(touchdowns_s)
+        else (cycle + 1) * period_s + touchdowns_s[0]
+    )
 
 
 def contact_timing_scale(

@@ -13,9 +13,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from srb_env.reference import ReferenceSRB
-from srb_env.spatial import so3_exp_one, so3_log
+from srb_env.spatial import mat3_mul, so3_exp_one, so3_log
 from srb_env.task.phase import mean_speed_mps, next_touchdown_s, touchdown_times_s
 
 
@@ -68,6 +69,8 @@ class ReferenceTrack:
         self.period_s = ref.duration_s
         self.mean_speed_mps = mean_speed_mps(ref)
         self.touchdowns_s = touchdown_times_s(ref)
+        # The last next_touchdowns_s answer, valid for tau in [low, high) (none yet).
+        self._next_touchdowns = (math.inf, -math.inf, np.zeros(0))
         self._deltas = so3_log(np.einsum("nji,njk->nik", ref.rot[:-1], ref.rot[1:]))
         # The linearly interpolated signals side by side, one lerp per query: COM position
         # (0:3), COM velocity (3:6), angular velocity (6:9), foot positions (9:9+3F) and
@@ -85,42 +88,53 @@ class ReferenceTrack:
             axis=1,
         )
 
-    def _locate(self, tau_s: float) -> tuple[int, float, float, float]:
-        """(i0, w, cycle, local time) as ``sample_reference`` computes them."""
-        period = self.period_s
-        if self.ref.loop:
-            cycle = math.floor(tau_s / period)
-            local = tau_s - cycle * period
-        else:
-            cycle, local = 0, min(max(tau_s, 0.0), period)
-        u = local / self.ref.dt_s
-        i0 = min(math.floor(u), self.ref.num_frames - 2)
-        return i0, u - i0, float(cycle), local
-
     def at(self, tau_s: float) -> ReferenceState:
         """The reference at reference time ``tau_s`` (any real for a loop)."""
         ref = self.ref
-        i0, w, cycle, local = self._locate(tau_s)
-        row = (1 - w) * self._linear[i0] + w * self._linear[i0 + 1]
-        shift = cycle * ref.cycle_offset_m
+        row, rot, frame, phase = sample_track(
+            float(tau_s),
+            ref.dt_s,
+            self.period_s,
+            ref.loop,
+            self._linear,
+            ref.rot,
+            self._deltas,
+            ref.cycle_offset_m,
+            self._n_feet,
+        )
         feet_end = 9 + 3 * self._n_feet
         return ReferenceState(
             time_s=tau_s,
-            phase_rad=2 * math.pi * local / self.period_s % (2 * math.pi),
-            com_pos_m=row[0:3] + shift,
+            phase_rad=phase,
+            com_pos_m=row[0:3],
             com_vel_mps=row[3:6],
-            rot=ref.rot[i0] @ so3_exp_one(w * self._deltas[i0]),
+            rot=rot,
             ang_vel_radps=row[6:9],
-            contact=ref.contact[i0 + 1 if w > 1 - 1e-9 else i0],
-            foot_pos_m=row[9:feet_end].reshape(self._n_feet, 3) + shift,
+            contact=ref.contact[frame],
+            foot_pos_m=row[9:feet_end].reshape(self._n_feet, 3),
             foot_yaw_rad=row[feet_end:],
         )
 
     def next_touchdowns_s(self, tau_s: float) -> np.ndarray:
-        """(F,) each foot's first touch-down time >= ``tau_s`` (inf: none ahead)."""
-        return np.array(
-            [next_touchdown_s(td, tau_s, self.period_s, self.ref.loop) for td in self.touchdowns_s]
-        )
+        """(F,) each foot's first touch-down time >= ``tau_s`` (inf: none ahead); read-only.
+
+        The answer for tau_0 holds for every tau in [tau_0, min of the answer) (no foot
+        touches down in between), so the last one is reused there: the env asks at
+        every QP step and the times change only a few times per cycle. Each time is
+        computed from its cycle index and touch-down (:func:`next_touchdown_s`), so a
+        reused answer is the one a fresh call gives.
+        """
+        low, high, times = self._next_touchdowns
+        if not (low <= tau_s < high):
+            times = np.array(
+                [
+                    next_touchdown_s(td, tau_s, self.period_s, self.ref.loop)
+                    for td in self.touchdowns_s
+                ]
+            )
+            times.flags.writeable = False
+            self._next_touchdowns = (tau_s, float(times.min()), times)
+        return times
 
     def landing(self, touchdowns_s: np.ndarray, tau_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Each foot's reference position (F, 3) and heading (F,) at its next touch-down.
@@ -131,14 +145,110 @@ class ReferenceTrack:
             tau_s: the current reference time.
         """
         ref = self.ref
-        pos = np.empty((len(touchdowns_s), 3))
-        yaw = np.empty(len(touchdowns_s))
-        for j, t in enumerate(touchdowns_s):
-            i0, w, cycle, _ = self._locate(t if math.isfinite(t) else tau_s)
-            pos[j] = (
-                (1 - w) * ref.foot_pos_m[i0, j]
-                + w * ref.foot_pos_m[i0 + 1, j]
-                + cycle * ref.cycle_offset_m
+        return landing_states(
+            np.asarray(touchdowns_s, dtype=float),
+            float(tau_s),
+            ref.dt_s,
+            self.period_s,
+            ref.loop,
+            ref.foot_pos_m,
+            ref.foot_yaw_rad,
+            ref.cycle_offset_m,
+        )
+
+
+@njit(cache=True)
+def locate(
+    tau_s: float, dt_s: float, period_s: float, loop: bool, n_frames: int
+) -> tuple[int, float, float, float]:
+    """(i0, w, cycle, local time) of reference time tau, as ``sample_reference`` has them.
+
+    A loop repeats every period (cycle = floor(tau / T), local time in [0, T)); an open clip
+    holds its ends (local time clamped to [0, T], cycle 0). The time lies between frames
+    i0 and i0 + 1 at weight w in [0, 1].
+    """
+    if loop:
+        cycle = math.floor(tau_s / period_s)
+        local = tau_s - cycle * period_s
+    else:
+        cycle, local = 0.0, min(max(tau_s, 0.0), period_s)
+    u = local / dt_s
+    i0 = min(math.floor(u), n_frames - 2)
+    return i0, u - i0, float(cycle), local
+
+
+@njit(cache=True)
+def sample_track(
+    tau_s: float,
+    dt_s: float,
+    period_s: float,
+    loop: bool,
+    linear: np.ndarray,
+    rot: np.ndarray,
+    deltas: np.ndarray,
+    cycle_offset_m: np.ndarray,
+    n_feet: int,
+) -> tuple[np.ndarray, np.ndarray, int, float]:
+    """The reference at tau: the packed lerped row, the rotation, the contact frame, psi.
+
+    Args:
+        tau_s: reference time (s).
+        dt_s, period_s, loop: the clip's frame time, period and whether it loops.
+        linear: (T, 9 + 4F) the linearly interpolated signals side by side (COM position,
+            COM velocity, angular velocity, foot positions, foot headings).
+        rot: (T, 3, 3) orientations; deltas: (T - 1, 3) ``log(R_i^T R_{i+1})``.
+        cycle_offset_m: (3,) displacement of one cycle (added to the positions per cycle).
+        n_feet: F.
+
+    Returns:
+        row (9 + 4F,) with the cycle shift applied to the COM and foot positions; rotation
+        (3, 3) ``R_i0 exp(w delta_i0)``; the frame whose contact flags hold at tau (i0, or
+        i0 + 1 at its end); and the phase psi in [0, 2 pi).
+    """
+    i0, w, cycle, local = locate(tau_s, dt_s, period_s, loop, linear.shape[0])
+    row = (1.0 - w) * linear[i0] + w * linear[i0 + 1]
+    for i in range(3):
+        shift = cycle * cycle_offset_m[i]
+        row[i] += shift
+        for j in range(n_feet):
+            row[9 + 3 * j + i] += shift
+    rotation = mat3_mul(rot[i0], so3_exp_one(w * deltas[i0]))
+    frame = i0 + 1 if w > 1 - 1e-9 else i0
+    phase = 2 * math.pi * local / period_s % (2 * math.pi)
+    return row, rotation, frame, phase
+
+
+@njit(cache=True)
+def landing_states(
+    touchdowns_s: np.ndarray,
+    tau_s: float,
+    dt_s: float,
+    period_s: float,
+    loop: bool,
+    foot_pos_m: np.ndarray,
+    foot_yaw_rad: np.ndarray,
+    cycle_offset_m: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each foot's reference position (F, 3) and heading (F,) at its touch-down time.
+
+    Args:
+        touchdowns_s: (F,) touch-down times; an infinite entry is read at ``tau_s``.
+        tau_s: the current reference time (s).
+        dt_s, period_s, loop: the clip's frame time, period and whether it loops.
+        foot_pos_m, foot_yaw_rad: (T, F, 3) and (T, F) the reference feet.
+        cycle_offset_m: (3,) displacement of one cycle.
+    """
+    n_feet = len(touchdowns_s)
+    pos = np.empty((n_feet, 3))
+    yaw = np.empty(n_feet)
+    for j in range(n_feet):
+        t = touchdowns_s[j] if math.isfinite(touchdowns_s[j]) else tau_s
+        i0, w, cycle, _ = locate(t, dt_s, period_s, loop, foot_pos_m.shape[0])
+        for i in range(3):
+            pos[j, i] = (
+                (1 - w) * foot_pos_m[i0, j, i]
+                + w * foot_pos_m[i0 + 1, j, i]
+                + cycle * cycle_offset_m[i]
             )
-            yaw[j] = (1 - w) * ref.foot_yaw_rad[i0, j] + w * ref.foot_yaw_rad[i0 + 1, j]
-        return pos, yaw
+        yaw[j] = (1 - w) * foot_yaw_rad[i0, j] + w * foot_yaw_rad[i0 + 1, j]
+    return pos, yaw

@@ -20,12 +20,15 @@ exp(-0.2) = 0.82. r lies in (0, 1], 1 for exact tracking.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
-from srb_env.spatial import so3_log_one
+from srb_env.spatial import mat3_mul, so3_log_one
 
 
 @dataclass(frozen=True)
@@ -51,6 +54,11 @@ class RewardWeights:
     linear_velocity: float = 0.4
     angular_velocity: float = 0.1
     heading: float = 2.0
+
+    @functools.cached_property
+    def array(self) -> np.ndarray:
+        """(8,) the weights in field order, as :func:`reward_terms` takes them (computed once)."""
+        return np.array([getattr(self, f.name) for f in dataclasses.fields(self)])
 
 
 @dataclass(frozen=True)
@@ -96,30 +104,66 @@ def tracking_reward(
         ref_stance: (F,) bool, the reference's contact flags.
         weights: term weights.
     """
-    rot_error = so3_log_one(ref_rotation.T @ rotation)
+    terms = reward_terms(
+        np.asarray(com_pos_m, dtype=float),
+        np.asarray(rotation, dtype=float),
+        np.asarray(linear_velocity_mps, dtype=float),
+        np.asarray(angular_velocity_radps, dtype=float),
+        np.asarray(points_xy_m, dtype=float),
+        np.asarray(ref_com_pos_m, dtype=float),
+        np.asarray(ref_rotation, dtype=float),
+        np.asarray(ref_linear_velocity_mps, dtype=float),
+        np.asarray(ref_angular_velocity_radps, dtype=float),
+        np.asarray(ref_points_xy_m, dtype=float),
+        np.asarray(ref_stance, dtype=bool),
+        weights.array,
+    )
+    return RewardTerms(*terms)
+
+
+@njit(cache=True)
+def reward_terms(
+    com_pos_m: np.ndarray,
+    rotation: np.ndarray,
+    linear_velocity_mps: np.ndarray,
+    angular_velocity_radps: np.ndarray,
+    points_xy_m: np.ndarray,
+    ref_com_pos_m: np.ndarray,
+    ref_rotation: np.ndarray,
+    ref_linear_velocity_mps: np.ndarray,
+    ref_angular_velocity_radps: np.ndarray,
+    ref_points_xy_m: np.ndarray,
+    ref_stance: np.ndarray,
+    weights: np.ndarray,
+) -> tuple[float, float, float, float, float, float, float]:
+    """The compiled reward of :func:`tracking_reward`: the fields of :class:`RewardTerms`.
+
+    ``weights`` is ``RewardWeights.array``: pose_scale, velocity_scale, rotation,
+    com, feet, linear_velocity, angular_velocity, heading.
+    """
+    w_pose, w_vel, w_rot, w_com, w_feet, w_lin, w_ang, w_heading = weights
+    rot_error = so3_log_one(mat3_mul(ref_rotation.T, rotation))
     com_error = com_pos_m - ref_com_pos_m
-    e_rot = float(rot_error @ rot_error)
-    e_com = float(com_error @ com_error)
-    if ref_stance.any():
-        # (c - p) - (c_hat - p_hat) = (c - c_hat) - (p - p_hat), horizontally.
-        point_error = (points_xy_m[ref_stance] - ref_points_xy_m[ref_stance]).reshape(-1, 2)
-        point_error -= com_error[:2]
-        e_feet = float(np.einsum("ij,ij->", point_error, point_error)) / len(point_error)
-    else:
-        e_feet = 0.0
-    e_pose = weights.rotation * e_rot + weights.com * e_com + weights.feet * e_feet
+    e_rot = np.sum(rot_error * rot_error)
+    e_com = np.sum(com_error * com_error)
+    # (c - p) - (c_hat - p_hat) = (c - c_hat) - (p - p_hat), horizontally, over the
+    # points of the feet the reference has in stance.
+    total, count = 0.0, 0
+    for j in range(points_xy_m.shape[0]):
+        if ref_stance[j]:
+            for k in range(points_xy_m.shape[1]):
+                dx = points_xy_m[j, k, 0] - ref_points_xy_m[j, k, 0] - com_error[0]
+                dy = points_xy_m[j, k, 1] - ref_points_xy_m[j, k, 1] - com_error[1]
+                total += dx * dx + dy * dy
+                count += 1
+    e_feet = total / count if count else 0.0
+    e_pose = w_rot * e_rot + w_com * e_com + w_feet * e_feet
     lin_error = linear_velocity_mps - ref_linear_velocity_mps
     ang_error = angular_velocity_radps - ref_angular_velocity_radps
-    e_vel = weights.linear_velocity * float(lin_error @ lin_error) + (
-        weights.angular_velocity * float(ang_error @ ang_error)
-    )
+    e_vel = w_lin * np.sum(lin_error * lin_error) + w_ang * np.sum(ang_error * ang_error)
     dyaw = math.atan2(rotation[1, 0], rotation[0, 0]) - math.atan2(
         ref_rotation[1, 0], ref_rotation[0, 0]
     )
-    heading_term = math.exp(weights.heading * (math.cos(dyaw) - 1.0))
-    reward = (
-        math.exp(-weights.pose_scale * e_pose)
-        * math.exp(-weights.velocity_scale * e_vel)
-        * heading_term
-    )
-    return RewardTerms(reward, e_rot, e_com, e_feet, e_pose, e_vel, heading_term)
+    heading_term = math.exp(w_heading * (math.cos(dyaw) - 1.0))
+    reward = math.exp(-w_pose * e_pose) * math.exp(-w_vel * e_vel) * heading_term
+    return reward, e_rot, e_com, e_feet, e_pose, e_vel, heading_term
