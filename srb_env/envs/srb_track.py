@@ -169,6 +169,7 @@ class SRBTrackEnv(gym.Env):
         self._steps = 0
         self._rate = 1.0
         self._now: ReferenceState | None = None
+        self._ref_com_cache: tuple[ReferenceState | None, np.ndarray] = (None, np.zeros(3))
         self._push_force_n = np.zeros(3)
         self._push_point_body_m = np.zeros(3)
         self._push_steps_left = 0
@@ -182,9 +183,16 @@ class SRBTrackEnv(gym.Env):
         return float(self.terrain.height_m(np.asarray(xy, dtype=float)))
 
     def _ref_com_on_terrain(self, now: ReferenceState) -> np.ndarray:
-        """(3,) reference COM lifted by the terrain height under it (world frame, m)."""
-        pos = now.com_pos_m.copy()
-        pos[2] += self._ground_m(pos[:2])
+        """(3,) reference COM lifted by the terrain height under it (world frame, m).
+
+        Kept for the last ``now`` (a frozen state): the PD law, the reward and ``info``
+        ask for the same one. Callers must not modify it.
+        """
+        cached_now, pos = self._ref_com_cache
+        if cached_now is not now:
+            pos = now.com_pos_m.copy()
+            pos[2] += self._ground_m(pos[:2])
+            self._ref_com_cache = (now, pos)
         return pos
 
     def _height_m(self) -> float:
@@ -259,7 +267,7 @@ class SRBTrackEnv(gym.Env):
             now.phase_rad,
             now.yaw_rad,
         )
-        if not np.all(np.isfinite(obs)):
+        if not np.isfinite(obs).all():
             raise FloatingPointError(
                 f"non-finite observation {obs} (SRB state {self.sim.state}); "
                 "the simulation diverged"
@@ -290,7 +298,7 @@ class SRBTrackEnv(gym.Env):
             "phase_rad": now.phase_rad,
             "reference_time_s": self._tau_s,
             "phase_rate_scale": self._rate,
-            "reference_com_pos_m": self._ref_com_on_terrain(now),
+            "reference_com_pos_m": self._ref_com_on_terrain(now).copy(),
             "foot_contact": self.feet.stance.copy(),
         }
 

@@ -169,6 +169,7 @@ class ContactSolution:
         return self.outcome in (QpOutcome.PROJECTED, QpOutcome.BALLISTIC)
 
 
+@njit(cache=True)
 def tangent_basis(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit tangents (t1, t2), each (N, 3), with (t1, t2, n) right-handed orthonormal.
 
@@ -178,16 +179,19 @@ def tangent_basis(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Args:
         normals: (N, 3) unit normals.
     """
-    ref = np.zeros_like(normals)
-    near_x = np.abs(normals[:, 0]) > 0.9
-    ref[:, 0] = ~near_x
-    ref[:, 1] = near_x
-    t1 = ref - np.sum(ref * normals, axis=1, keepdims=True) * normals
-    t1 /= np.sqrt(np.sum(t1 * t1, axis=1, keepdims=True))
-    t2 = _cross_rows(normals, t1)
+    t1 = np.empty_like(normals)
+    t2 = np.empty_like(normals)
+    for i in range(normals.shape[0]):
+        n = normals[i]
+        ref = np.zeros(3)
+        ref[1 if abs(n[0]) > 0.9 else 0] = 1.0
+        t1[i] = ref - (ref @ n) * n
+        t1[i] /= math.sqrt(np.sum(t1[i] * t1[i]))
+        t2[i] = cross_one(n, t1[i])
     return t1, t2
 
 
+@njit(cache=True)
 def friction_pyramid(normals: np.ndarray, mu: float) -> np.ndarray:
     """Unit edge directions of the 4-edge friction pyramid at each point, (N, 4, 3).
 
@@ -200,10 +204,50 @@ def friction_pyramid(normals: np.ndarray, mu: float) -> np.ndarray:
         mu: friction coefficient.
     """
     t1, t2 = tangent_basis(normals)
-    n = normals[:, None, :]
-    signs = np.array([1.0, -1.0])[None, :, None]
-    edges = np.concatenate([n + mu * signs * t1[:, None, :], n + mu * signs * t2[:, None, :]], 1)
-    return edges / np.sqrt(1.0 + mu * mu)
+    norm = math.sqrt(1.0 + mu * mu)
+    edges = np.empty((normals.shape[0], EDGES_PER_POINT, 3))
+    for i in range(normals.shape[0]):
+        edges[i, 0] = (normals[i] + mu * t1[i]) / norm
+        edges[i, 1] = (normals[i] - mu * t1[i]) / norm
+        edges[i, 2] = (normals[i] + mu * t2[i]) / norm
+        edges[i, 3] = (normals[i] - mu * t2[i]) / norm
+    return edges
+
+
+@njit(cache=True)
+def stance_maps(
+    points_m: np.ndarray, normals: np.ndarray, active: np.ndarray, mu: float, mass_kg: float
+) -> np.ndarray:
+    """The stacked maps of the active points' edge weights (``ContactQp``), (12 + 3N, 4 A).
+
+    Rows 0-2: ``E / m`` (linear acceleration per unit weight); rows 3-5: zero (the angular
+    acceleration, filled per step by :func:`qp_data`); rows 6-8: E (force); rows 9-11:
+    ``c_i x e_ik`` (moment about the world origin); rows 12 + 3i..: the force of point i.
+
+    Args:
+        points_m: (N, 3) contact points, world frame (m).
+        normals: (N, 3) terrain normals at them (normalised here).
+        active: (N,) bool, the A active points.
+        mu: friction coefficient.
+        mass_kg: body mass m.
+    """
+    index = np.flatnonzero(active)
+    unit = np.empty((len(index), 3))
+    for col in range(len(index)):
+        n = normals[index[col]]
+        unit[col] = n / math.sqrt(np.sum(n * n))
+    edges = friction_pyramid(unit, mu)
+    maps = np.zeros((12 + 3 * len(active), EDGES_PER_POINT * len(index)))
+    for col in range(len(index)):
+        point = index[col]
+        for k in range(EDGES_PER_POINT):
+            j = EDGES_PER_POINT * col + k
+            edge = edges[col, k]
+            maps[0:3, j] = edge / mass_kg
+            maps[6:9, j] = edge
+            maps[9:12, j] = cross_one(points_m[point], edge)
+            maps[12 + 3 * point : 15 + 3 * point, j] = edge
+    return maps
 
 
 def contact_wrench_map(
@@ -495,17 +539,11 @@ class ContactQp:
         if solver is None:
             solver = self._solvers[mask] = _StanceSolver(EDGES_PER_POINT * n_active, self.settings)
         self._solver = solver
-        unit = normals[active] / np.linalg.norm(normals[active], axis=1, keepdims=True)
-        flat = friction_pyramid(unit, self.settings.friction_mu).reshape(-1, 3)
-        maps = np.zeros((12 + 3 * len(mask), len(flat)))
-        maps[:3] = flat.T / self.params.mass_kg
-        maps[6:9] = flat.T
-        maps[9:12] = _cross_rows(np.repeat(points_m[active], EDGES_PER_POINT, 0), flat).T
-        for col, point in enumerate(np.flatnonzero(active)):
-            edges = slice(EDGES_PER_POINT * col, EDGES_PER_POINT * (col + 1))
-            maps[12 + 3 * point : 15 + 3 * point, edges] = flat[edges].T
+        maps = stance_maps(
+            points_m, normals, active, self.settings.friction_mu, self.params.mass_kg
+        )
         self._maps = maps
-        self._scale = np.empty(len(flat))
+        self._scale = np.empty(maps.shape[1])
 
     def _ballistic(self, free: np.ndarray, status: str) -> ContactSolution:
         if self._solver is not None:
