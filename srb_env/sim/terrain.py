@@ -75,7 +75,9 @@ class FlatTerrain:
 
     def height_m(self, xy: np.ndarray) -> np.ndarray:
         """(...,) constant height (m)."""
-        return np.full(_as_xy(xy).shape[:-1], float(self.height_offset_m))
+        out = np.empty(_as_xy(xy).shape[:-1])
+        out.fill(self.height_offset_m)  # np.full's Python wrapper costs ~2 us per call
+        return out
 
     def normal(self, xy: np.ndarray) -> np.ndarray:
         """(..., 3) normals, all (0, 0, 1)."""

@@ -184,32 +184,36 @@ class FootState:
 
     def __init__(self, alpha: float = DEFAULT_ALPHA):
         self._filter = LqrParticleFilter(np.array([False, False, True] * N_FEET), alpha=alpha)
-        self._particles = np.zeros((N_FEET, 3, 2))
+        self._particles = np.zeros((N_FEET, 3, 2))  # updated in place, never replaced
         self.stance = np.zeros(N_FEET, dtype=bool)
+        self._xy_m = _read_only(self._particles[:, :2, 0])
+        self._vel_mps = _read_only(self._particles[:, :2, 1])
+        self._yaw_rad = _read_only(self._particles[:, 2, 0])
+        self._yaw_rate_radps = _read_only(self._particles[:, 2, 1])
 
     @property
     def xy_m(self) -> np.ndarray:
         """(F, 2) foot ground positions, world frame (m)."""
-        return _read_only(self._particles[:, :2, 0])
+        return self._xy_m
 
     @property
     def vel_mps(self) -> np.ndarray:
         """(F, 2) foot velocities, world frame (m/s)."""
-        return _read_only(self._particles[:, :2, 1])
+        return self._vel_mps
 
     @property
     def yaw_rad(self) -> np.ndarray:
         """(F,) foot headings, wrapped to [-pi, pi) (rad)."""
-        return _read_only(self._particles[:, 2, 0])
+        return self._yaw_rad
 
     @property
     def yaw_rate_radps(self) -> np.ndarray:
         """(F,) foot heading rates (rad/s)."""
-        return _read_only(self._particles[:, 2, 1])
+        return self._yaw_rate_radps
 
     def reset(self, xy_m: np.ndarray, yaw_rad: np.ndarray, stance: np.ndarray) -> None:
         """Place the feet at rest at ``xy_m`` (F, 2) with headings ``yaw_rad`` (F,)."""
-        self._particles = np.zeros((N_FEET, 3, 2))
+        self._particles[...] = 0.0
         self._particles[:, :2, 0] = np.reshape(xy_m, (N_FEET, 2))
         self._particles[:, 2, 0] = wrap_angle(np.reshape(yaw_rad, N_FEET))
         self.stance = np.array(stance, dtype=bool).reshape(N_FEET)
