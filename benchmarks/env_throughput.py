@@ -1,0 +1,245 @@
+"""Env throughput: policy steps per second of SRBTrack, on one core and over all cores.
+
+Measured in one run, each case best of ``--repeats`` rounds (the least disturbed one):
+
+  (a) one env on one core (``gym.make``, zero or uniform random actions, reset on
+      termination or truncation), wall time and process CPU time;
+  (b) vector envs over the cores: ``trainers.batched_vec_env.BatchedSubprocVecEnv``
+      (16 envs / one worker per core) and SB3's ``SubprocVecEnv`` (16 envs, one process
+      each), wall time and the CPU time of the main process plus its workers;
+
+printed as ratios against DeepMimic's pybullet environment measured in the same run on one
+core (its ``PyBulletDeepMimicEnv`` driven exactly as its gym wrapper's ``step`` drives it:
+reward, action, 8 physics steps of 1/240 s, state: a 30 Hz policy), with the paper's figure
+of about 2000 steps/s as a reference line. Simulated seconds per wall second is steps/s
+divided by the policy rate (60 Hz here, 30 Hz for DeepMimic).
+
+Wall-clock figures depend on what else runs on the machine (other training runs share its
+cores), CPU-time figures much less: both are printed. For a vector env, "per CPU s" counts
+the CPU seconds of all its processes; "x cores" multiplies it by the number of cores, the
+rate the cores would give if they were free.
+
+Usage: PYTHONPATH=. .venv/bin/python benchmarks/env_throughput.py
+       [--env SRBTrack-Walk-v0] [--steps 6000] [--repeats 3] [--actions zero|random]
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import importlib.util
+import os
+import sys
+import time
+import types
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Kwon et al. 2023: "about 2000 steps/s" of sample collection.
+PAPER_STEPS_PER_S = 2000.0
+#: Envs in the vector-env cases.
+N_VEC_ENVS = 16
+
+
+@dataclass(frozen=True)
+class Rate:
+    """Steps per wall second and per CPU second (CPU of every process involved)."""
+
+    wall: float
+    cpu: float
+
+
+def _cpu_s(pids: list[int]) -> float:
+    """CPU seconds (user + system) of this process plus the given child processes."""
+    total = time.process_time()
+    tick = os.sysconf("SC_CLK_TCK")
+    for pid in pids:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        total += (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+    return total
+
+
+def best_rate(run: Callable[[], int], repeats: int, pids: list[int] | None = None) -> Rate:
+    """Best wall and best CPU rate of ``run`` (returns the steps it took) over ``repeats``."""
+    pids = pids or []
+    walls, cpus = [], []
+    for _ in range(repeats):
+        w0, c0 = time.perf_counter(), _cpu_s(pids)
+        steps = run()
+        w1, c1 = time.perf_counter(), _cpu_s(pids)
+        walls.append(steps / (w1 - w0))
+        cpus.append(steps / (c1 - c0))
+    return Rate(max(walls), max(cpus))
+
+
+def _actions(kind: str, rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
+    return np.zeros(shape) if kind == "zero" else rng.uniform(-1.0, 1.0, shape)
+
+
+def single_env(env_id: str, steps: int, repeats: int, kind: str) -> tuple[Rate, float, float]:
+    """(rate, policy Hz, seconds of import + make + reset + first step) of one env."""
+    start = time.perf_counter()
+    import gymnasium as gym
+
+    import srb_env  # noqa: F401  (registers the ids)
+
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    env.step(np.zeros(10))
+    startup = time.perf_counter() - start
+    rng = np.random.default_rng(0)
+
+    def run() -> int:
+        for _ in range(steps):
+            _, _, terminated, truncated, _ = env.step(_actions(kind, rng, (10,)))
+            if terminated or truncated:
+                env.reset()
+        return steps
+
+    run()  # warm-up
+    return best_rate(run, repeats), env.unwrapped.policy_hz, startup
+
+
+def vector_env(make_vec, env_id: str, steps: int, repeats: int, kind: str) -> Rate:
+    """Rate (total policy steps over all envs) of a vector env of N_VEC_ENVS copies."""
+    from trainers.envs import make_env
+
+    vec = make_vec([functools.partial(make_env, env_id, {}) for _ in range(N_VEC_ENVS)])
+    vec.seed(0)
+    vec.reset()
+    rng = np.random.default_rng(0)
+    rounds = max(1, steps // N_VEC_ENVS)
+
+    def run() -> int:
+        for _ in range(rounds):
+            vec.step(_actions(kind, rng, (N_VEC_ENVS, 10)))  # auto-resets
+        return rounds * N_VEC_ENVS
+
+    run()  # warm-up
+    try:
+        return best_rate(run, repeats, [p.pid for p in vec.processes])
+    finally:
+        vec.close()
+
+
+def deepmimic(steps: int, repeats: int) -> Rate | str:
+    """DeepMimic's pybullet env on one core, or why it cannot run here."""
+    spec = importlib.util.find_spec("pybullet_envs")
+    if spec is None:
+        return "pybullet_envs not installed"
+    # pybullet_envs/__init__.py only registers gym ids and imports the old `gym` package
+    # (not installed; the project uses gymnasium). The DeepMimic env itself needs neither:
+    # load the package's modules without that __init__.
+    if "pybullet_envs" not in sys.modules:
+        package = types.ModuleType("pybullet_envs")
+        package.__path__ = list(spec.submodule_search_locations)
+        sys.modules["pybullet_envs"] = package
+    try:
+        import pybullet_data
+        from pybullet_envs.deep_mimic.env.pybullet_deep_mimic_env import (
+            InitializationStrategy,
+            PyBulletDeepMimicEnv,
+        )
+        from pybullet_utils.arg_parser import ArgParser
+    except ImportError as err:
+        return f"cannot import DeepMimic's env: {err}"
+    args = ArgParser()
+    if not args.load_file(pybullet_data.getDataPath() + "/args/run_humanoid3d_walk_args.txt"):
+        return "DeepMimic's walk arguments not found in pybullet_data"
+    env = PyBulletDeepMimicEnv(
+        args, False, time_step=1 / 240, init_strategy=InitializationStrategy.RANDOM
+    )
+    env.reset()
+    agent = -1
+    offset, scale = env.build_action_offset(agent), env.build_action_scale(agent)
+    rest = -offset  # the zero action of the wrapper's rescaling (action / scale - offset)
+    n = max(1, steps // 10)  # about 10x slower than SRBTrack: fewer steps, same duration
+
+    def run() -> int:
+        for _ in range(n):  # HumanoidDeepBulletEnv.step, 30 Hz policy
+            env.calc_reward(agent)
+            env.set_action(agent, rest + 0.0 / scale)
+            for _ in range(8):
+                env.update(1 / 240)
+            env.record_state(agent)
+            if env.is_episode_end():
+                env.reset()
+        return n
+
+    run()
+    return best_rate(run, repeats)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--env", default="SRBTrack-Walk-v0")
+    parser.add_argument("--steps", type=int, default=6000, help="policy steps per round")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--actions", choices=("zero", "random"), default="zero")
+    args = parser.parse_args()
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    cores = os.cpu_count() or 1
+    load = os.getloadavg()[0]
+    print(
+        f"{args.env}, {args.actions} actions, {args.steps} steps per round, best of "
+        f"{args.repeats}; {cores} cores, load average {load:.1f} at start"
+    )
+
+    single, policy_hz, startup = single_env(args.env, args.steps, args.repeats, args.actions)
+    print(f"startup (import srb_env + gym.make + reset + first step): {startup:.2f} s")
+
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    from trainers.batched_vec_env import BatchedSubprocVecEnv
+
+    rows: list[tuple[str, Rate | str, float]] = [
+        ("DeepMimic pybullet env, 1 core (baseline)", deepmimic(args.steps, args.repeats), 30.0),
+        (f"{args.env}, 1 env, 1 core", single, policy_hz),
+        (
+            f"BatchedSubprocVecEnv, {N_VEC_ENVS} envs / {cores} workers",
+            vector_env(
+                lambda fns: BatchedSubprocVecEnv(fns, n_workers=cores),
+                args.env,
+                args.steps,
+                args.repeats,
+                args.actions,
+            ),
+            policy_hz,
+        ),
+        (
+            f"SubprocVecEnv, {N_VEC_ENVS} envs / {N_VEC_ENVS} processes",
+            vector_env(SubprocVecEnv, args.env, args.steps, args.repeats, args.actions),
+            policy_hz,
+        ),
+    ]
+    base = rows[0][1]
+    reference = base.cpu if isinstance(base, Rate) else PAPER_STEPS_PER_S
+    ref_name = "DeepMimic (CPU)" if isinstance(base, Rate) else "the paper"
+    print(f"\nratios against {ref_name}; paper reference line: {PAPER_STEPS_PER_S:.0f} steps/s")
+    header = (
+        f"{'case':48s} {'steps/s wall':>12s} {'per CPU s':>10s} {'x cores':>8s} "
+        f"{'sim s/wall s':>12s} {'vs base':>8s} {'vs paper':>8s}"
+    )
+    print(header)
+    print(f"{'paper (Kwon et al. 2023), reference':48s} {PAPER_STEPS_PER_S:12.0f}")
+    for name, rate, hz in rows:
+        if isinstance(rate, str):
+            print(f"{name:48s} not run: {rate}")
+            continue
+        parallel = cores if "VecEnv" in name else 1
+        print(
+            f"{name:48s} {rate.wall:12.0f} {rate.cpu:10.0f} {rate.cpu * parallel:8.0f} "
+            f"{rate.wall / hz:12.1f} {rate.cpu * parallel / reference:7.1f}x "
+            f"{rate.cpu * parallel / PAPER_STEPS_PER_S:7.1f}x"
+        )
+    print(
+        "\nratios use the CPU-time rate (x cores for vector envs); wall-clock rates depend on "
+        f"the machine's other load (load average now {os.getloadavg()[0]:.1f})"
+    )
+
+
+if __name__ == "__main__":
+    main()
