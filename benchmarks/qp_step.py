@@ -35,8 +35,8 @@ from srb_env.sim.contact_qp import (
 )
 from srb_env.sim.rigid_body import RigidBodyParams, RigidBodyState, bias_wrench, mass_matrix
 from srb_env.sim.srb_sim import SrbSimulator, desired_acceleration
-from srb_env.sim.terrain import SlopeTerrain
 from srb_env.spatial import so3_exp
+from srb_env.terrain import SlopeTerrain
 
 DT = 1 / 120
 START = np.array([0.0, 0.0, 0.9])

@@ -17,7 +17,6 @@ backward differences over the output frame time.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from typing import Any
 
@@ -27,28 +26,21 @@ import pinocchio as pin
 from mmik.centroidal import centroidal_velocity
 from mmik.retarget import RetargetResult
 from srb_env.character import Character
+from srb_env.terrain import make_terrain
 
 #: Ground-height functions for terrain configs simple enough to evaluate here.
 GroundFn = Callable[[np.ndarray], np.ndarray]
 
 
-def ground_height_fn(terrain: dict[str, Any] | None) -> GroundFn | None:
-    """z = h(x, y) of a flat or slope terrain config (``srb_env.sim.terrain`` kinds), else None.
+def ground_height_fn(terrain: dict[str, Any] | None) -> GroundFn:
+    """z = h(x, y) of the rollout's terrain (its ``Terrain.config()``; None: flat at z = 0).
 
-    ``xy`` is (..., 2) in m; the result (...) in m. No config means flat ground at z = 0.
+    ``xy`` is (..., 2) in m; the result (...) in m.
     """
     if terrain is None:
         return lambda xy: np.zeros(np.shape(xy)[:-1])
-    kind = terrain.get("kind")
-    if kind == "flat":
-        height = float(terrain.get("height_offset_m", 0.0))
-        return lambda xy: np.full(np.shape(xy)[:-1], height)
-    if kind == "slope":
-        yaw = math.radians(float(terrain.get("uphill_yaw_deg", 0.0)))
-        slope = math.tan(math.radians(float(terrain.get("angle_deg", 0.0))))
-        grad = slope * np.array([math.cos(yaw), math.sin(yaw)])
-        return lambda xy: np.asarray(xy) @ grad
-    return None
+    params = dict(terrain)
+    return make_terrain(params.pop("kind"), **params).height_m
 
 
 def contact_point_positions(character: Character, q: np.ndarray) -> np.ndarray:
@@ -65,10 +57,7 @@ def contact_point_positions(character: Character, q: np.ndarray) -> np.ndarray:
 
 
 def quality_report(result: RetargetResult, character: Character) -> dict[str, float]:
-    """The figures listed in the module docstring, as a flat dict (units in the keys).
-
-    Penetration is NaN when the rollout's terrain is not flat or a slope.
-    """
+    """The figures listed in the module docstring, as a flat dict (units in the keys)."""
     model, data = character.model, character.model.createData()
     roll, dt, q = result.rollout, result.dt_s, result.q
     points = contact_point_positions(character, q)
@@ -79,10 +68,7 @@ def quality_report(result: RetargetResult, character: Character) -> dict[str, fl
     both = planted[1:] & planted[:-1]
     slide = np.linalg.norm(np.diff(points[..., :2], axis=0), axis=-1)[both] / dt
     ground = ground_height_fn(roll.meta.get("env", {}).get("terrain"))
-    if ground is None:
-        depth = np.array([np.nan])
-    else:
-        depth = np.maximum(ground(points[..., :2]) - points[..., 2], 0.0)
+    depth = np.maximum(ground(points[..., :2]) - points[..., 2], 0.0)
     vel = np.array([pin.difference(model, a, b) / dt for a, b in zip(q[:-1], q[1:], strict=True)])
     cv = np.array([centroidal_velocity(model, data, x, v) for x, v in zip(q[1:], vel, strict=True)])
     lin_err = np.linalg.norm(cv[:, :3] - roll.lin_vel_mps[1:], axis=1)

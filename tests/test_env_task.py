@@ -9,7 +9,6 @@ import pytest
 
 from srb_env.reference import load_reference, sample_reference
 from srb_env.sim.rigid_body import RigidBodyState
-from srb_env.sim.terrain import make_terrain
 from srb_env.spatial import matrix_to_quat_xyzw, so3_exp, yaw_matrix
 from srb_env.task.action import ACTION_DIM, ACTION_SCALE, scale_action
 from srb_env.task.feet import (
@@ -38,6 +37,7 @@ from srb_env.task.push import PushSchedule, push_steps
 from srb_env.task.reference_track import ReferenceTrack
 from srb_env.task.reward import RewardWeights, tracking_reward
 from srb_env.task.termination import height_bounds_m, termination_reason
+from srb_env.terrain import make_terrain
 
 
 def test_zero_action_lands_on_the_reference_landing_spot_when_on_the_reference():

@@ -12,8 +12,8 @@ from srb_env.sim.contact_qp import (
     friction_pyramid,
 )
 from srb_env.sim.rigid_body import RigidBodyParams, RigidBodyState, bias_wrench, mass_matrix
-from srb_env.sim.terrain import SlopeTerrain
 from srb_env.spatial import so3_exp
+from srb_env.terrain import SlopeTerrain
 
 G = 9.80665
 BODY = RigidBodyParams(45.0, np.diag([3.1, 2.6, 0.7]))

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from srb_env.sim.terrain import (
+from srb_env.terrain import (
     FlatTerrain,
     HeightFieldTerrain,
     SlopeTerrain,

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from srb_env.sim.terrain import Terrain
+from srb_env.terrain import Terrain
 
 #: Half side of the square terrain patch drawn around the COM (m).
 PATCH_HALF_M = 1.5

@@ -38,7 +38,6 @@ from srb_env.sim.srb_sim import (
     SrbSimulator,
     desired_acceleration,
 )
-from srb_env.sim.terrain import Terrain, make_terrain
 from srb_env.task.action import ACTION_DIM, ScaledAction, scale_action, velocity_offset_world
 from srb_env.task.feet import FootState, contact_points, foot_points_xy, swing_goals
 from srb_env.task.observation import OBS_DIM, heading_of, observation
@@ -47,6 +46,7 @@ from srb_env.task.push import PushSchedule, push_steps
 from srb_env.task.reference_track import ReferenceState, ReferenceTrack
 from srb_env.task.reward import RewardTerms, RewardWeights, tracking_reward
 from srb_env.task.termination import termination_reason
+from srb_env.terrain import Terrain, make_terrain
 
 #: Supplement: "episodes were set to terminate when they exceeded 3 seconds".
 DEFAULT_EPISODE_S = 3.0

@@ -18,13 +18,12 @@ The file is written to a temporary file beside ``path``, then renamed over it.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
+from srb_env.atomic import atomic_path
 from srb_env.motion.bvh_format import (
     POSITION_CHANNELS,
     ROTATION_CHANNELS,
@@ -152,12 +151,6 @@ def write_bvh(
     """
     path = Path(path)
     text = format_bvh(motion_to_bvh(motion, rotation_order=rotation_order, units_per_m=units_per_m))
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", newline="\n") as file:
-            file.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp, tmp.open("w", newline="\n") as file:
+        file.write(text)
     return path

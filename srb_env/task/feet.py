@@ -35,8 +35,8 @@ import numpy as np
 from numba import njit
 
 from srb_env.sim.lqr_filter import DEFAULT_ALPHA, LqrParticleFilter, filter_step
-from srb_env.sim.terrain import Terrain
 from srb_env.spatial import wrap_angle, wrap_angle_one
+from srb_env.terrain import Terrain
 
 #: Feet per character ([left, right]).
 N_FEET = 2

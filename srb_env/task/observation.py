@@ -35,8 +35,8 @@ import numpy as np
 from numba import njit
 
 from srb_env.sim.rigid_body import RigidBodyState
-from srb_env.sim.terrain import Terrain
 from srb_env.spatial import mat3_mul, so3_log_one, wrap_angle_one
+from srb_env.terrain import Terrain
 
 #: Distances ahead of the COM, along the heading, of the terrain height samples (m).
 AHEAD_DISTANCES_M = (0.5, 1.0, 1.5, 2.0)
