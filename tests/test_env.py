@@ -13,11 +13,10 @@ from srb_env.envs import SRBTrackEnv
 from srb_env.task.observation import OBS_DIM
 from tests.conftest import CMU_BVH
 
-#: Zero-action survival on the flat walk, seeds 0-4 (s). Measured 2026-12-13 with the
-#: one-sided stride rule (srb_env.task.phase): 1.98, 1.40, 1.60, 2.55, 1.80 (mean 1.87;
-#: with the rule as printed it was 2.11). The floors sit slightly below.
-WALK_ZERO_ACTION_MIN_S = 1.35
-WALK_ZERO_ACTION_MEAN_S = 1.8
+#: Zero-action survival on the flat walk, seeds 0-4 (s). Measured 2026-12-13:
+#: 1.98, 1.53, 1.68, 3.52, 1.82 (mean 2.11); the floors sit slightly below.
+WALK_ZERO_ACTION_MIN_S = 1.45
+WALK_ZERO_ACTION_MEAN_S = 2.0
 
 
 @pytest.fixture(scope="module")

@@ -203,10 +203,10 @@ class SRBTrackEnv(gym.Env):
     def _phase_rate(self, now: ReferenceState, touchdowns_s: np.ndarray) -> float:
         """dpsi/dt over the reference's for the coming policy step (section 2)."""
         # Plain floats: on 2- and 3-vectors numpy's per-call overhead is the whole cost.
-        vx, vy, _ = self.sim.state.linear_velocity_mps.tolist()
-        rx, ry, _ = now.com_vel_mps.tolist()
-        speed_excess = max(0.0, math.hypot(vx, vy) - math.hypot(rx, ry))
-        rate = stride_scale(speed_excess, self.track.mean_speed_mps, self.phase_params.beta)
+        speed_error = math.dist(
+            self.sim.state.linear_velocity_mps.tolist(), now.com_vel_mps.tolist()
+        )
+        rate = stride_scale(speed_error, self.track.mean_speed_mps, self.phase_params.beta)
         window_end = self._tau_s + rate / self.policy_hz
         touchdowns = touchdowns_s.tolist()
         return rate * contact_timing_scale(

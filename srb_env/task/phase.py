@@ -5,15 +5,10 @@ motion through :func:`srb_env.reference.sample_reference` (psi = 2 pi (tau mod T
 a loop of period T). Each policy step tau advances by ``scale * dt``, where ``scale`` is
 the phase rate relative to the reference's, ``(dpsi/dt) / (dpsi_hat/dt)``:
 
-* stride adjustment, eq. 5: ``scale = 1 + beta * dv * v_bar``, v_bar (m/s) the
-  reference's mean horizontal speed, beta = 0.4, and dv (m/s) how much faster the SRB's
-  COM moves horizontally than the reference's: ``max(0, |v_xy| - |v_hat_xy|)``. The
-  supplement prints dv as the norm of the velocity difference, which also speeds the
-  phase up when the SRB lags; with the reference tracked in world position that is a
-  positive feedback (measured on the run with zero action: the rate reached 13x within
-  1.7 s and the episode ended 16 m behind the reference). The rule exists "to prevent
-  excessively lengthy strides", which only a faster SRB makes, so we count only the
-  excess. The supplement gives beta without units; with m/s, beta is in s^2/m^2.
+* stride adjustment, eq. 5: ``scale = 1 + beta * dv * v_bar``, dv (m/s) the norm of the
+  difference between the simulated and reference COM velocities, v_bar (m/s) the
+  reference's mean horizontal speed, beta = 0.4. The supplement gives beta without units;
+  we use dv and v_bar in m/s, so beta is in s^2/m^2.
 * contact timing: at a scheduled touch-down (one falls inside the coming policy step's
   reference-time window) with the COM more than 0.05 m above the reference's, the contact
   is late and the rate is halved; with the COM more than 0.1 m below the reference's
@@ -89,8 +84,7 @@ def stride_scale(speed_error_mps: float, mean_speed: float, beta: float = DEFAUL
     """Eq. 5: the phase-rate factor ``1 + beta * dv * v_bar`` (dimensionless, >= 1).
 
     Args:
-        speed_error_mps: dv >= 0, the SRB's horizontal speed in excess of the reference's
-            (m/s); see the module docstring.
+        speed_error_mps: dv = ||v - v_hat||, simulated minus reference COM velocity (m/s).
         mean_speed: v_bar, the reference's mean speed (m/s), see :func:`mean_speed_mps`.
         beta: the weight (s^2/m^2).
     """
