@@ -32,6 +32,13 @@ class Terrain(Protocol):
     def config(self) -> dict[str, Any]: ...
 
 
+def _vertical_normals(xy: np.ndarray) -> np.ndarray:
+    """(..., 3) copies of (0, 0, 1), one per (..., 2) point."""
+    out = np.zeros((*_as_xy(xy).shape[:-1], 3))
+    out[..., 2] = 1.0
+    return out
+
+
 def _as_xy(xy: np.ndarray) -> np.ndarray:
     arr = np.asarray(xy, dtype=float)
     if arr.ndim == 0 or arr.shape[-1] != 2:
@@ -81,9 +88,7 @@ class FlatTerrain:
 
     def normal(self, xy: np.ndarray) -> np.ndarray:
         """(..., 3) normals, all (0, 0, 1)."""
-        out = np.zeros((*_as_xy(xy).shape[:-1], 3))
-        out[..., 2] = 1.0
-        return out
+        return _vertical_normals(xy)
 
     def config(self) -> dict[str, Any]:
         """Parameters with ``kind``; ``make_terrain(**config())`` rebuilds this terrain."""
@@ -198,9 +203,7 @@ class StairsTerrain:
 
     def normal(self, xy: np.ndarray) -> np.ndarray:
         """(..., 3) normals, all (0, 0, 1) (treads and landings are horizontal)."""
-        out = np.zeros((*_as_xy(xy).shape[:-1], 3))
-        out[..., 2] = 1.0
-        return out
+        return _vertical_normals(xy)
 
     def config(self) -> dict[str, Any]:
         """Parameters with ``kind``; ``make_terrain(**config())`` rebuilds this terrain."""
