@@ -265,3 +265,20 @@ def test_contact_timing_scales_the_phase_rate(walk_env, tau, lift_m, factor):
     info = walk_env.step(np.zeros(10))[4]
     assert info["phase_rate_scale"] == pytest.approx(factor)
     assert info["reference_time_s"] == pytest.approx(tau + factor / walk_env.policy_hz)
+
+
+def test_reference_anchor_keyword():
+    with pytest.raises(
+        ValueError, match=r"reference_anchor 'x': choose one of \('world', 'body'\)"
+    ):
+        SRBTrackEnv(motion="walk", reference_anchor="x")
+    env = SRBTrackEnv(motion="walk", reference_anchor="body")
+    env.reset(seed=0)
+    env.sim.state.position_m[:2] += 0.5  # a drift from the clip's path
+    now = env.track.at(0.2)
+    target = env._tracking_target(now)
+    np.testing.assert_allclose(target[:2], env.sim.state.position_m[:2])
+    assert target[2] == pytest.approx(now.com_pos_m[2])  # flat ground: the reference height
+    world = SRBTrackEnv(motion="walk")
+    world.reset(seed=0)
+    np.testing.assert_allclose(world._tracking_target(now), now.com_pos_m)

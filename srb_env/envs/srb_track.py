@@ -48,6 +48,8 @@ from srb_env.task.reward import RewardTerms, RewardWeights, tracking_reward
 from srb_env.task.termination import termination_reason
 from srb_env.terrain import Terrain, make_terrain
 
+#: Values of the ``reference_anchor`` keyword.
+REFERENCE_ANCHORS = ("world", "body")
 #: Supplement: "episodes were set to terminate when they exceeded 3 seconds".
 DEFAULT_EPISODE_S = 3.0
 
@@ -89,6 +91,11 @@ class SRBTrackEnv(gym.Env):
             or None for no scheduled pushes; ``push`` pushes by hand either way.
         render_mode: None, or "rgb_array" for ``render()`` to return RGB frames
             (see :mod:`srb_env.envs.rendering`).
+        reference_anchor: where the PD law and the reward's COM term put the reference
+            COM: "world" (default: where the clip puts it, the SRB is pulled back to the
+            clip's path) or "body" (horizontally at the SRB's own COM, so only height,
+            orientation and velocities are tracked and a drift from the path costs
+            nothing; an experiment, see docs/training.md).
 
     Raises:
         ValueError: a bad keyword; the message names it and lists the valid choices.
@@ -112,7 +119,12 @@ class SRBTrackEnv(gym.Env):
         reward_weights: RewardWeights | None = None,
         pushes: dict[str, Any] | PushSchedule | None = None,
         render_mode: str | None = None,
+        reference_anchor: str = "world",
     ):
+        if reference_anchor not in REFERENCE_ANCHORS:
+            raise ValueError(
+                f"reference_anchor {reference_anchor!r}: choose one of {REFERENCE_ANCHORS}"
+            )
         valid_modes = [None, *self.metadata["render_modes"]]
         if render_mode not in valid_modes:
             raise ValueError(f"render_mode {render_mode!r} not supported; valid: {valid_modes}")
@@ -130,6 +142,7 @@ class SRBTrackEnv(gym.Env):
         if not (math.isfinite(episode_s) and episode_s > 0):
             raise ValueError(f"episode_s must be finite and > 0, got {episode_s}")
 
+        self.reference_anchor = reference_anchor
         self.motion = load_motion(motion)
         self.ref = load_reference(self.motion)
         self.terrain = _terrain_from(terrain)
@@ -177,6 +190,14 @@ class SRBTrackEnv(gym.Env):
         self._last_contacts = (np.zeros((n_points, 3)), np.zeros((n_points, 3)))
 
     # ------------------------------------------------------------------ helpers
+
+    def _tracking_target(self, now: ReferenceState) -> np.ndarray:
+        """(3,) COM position the PD law and the reward track (see ``reference_anchor``)."""
+        ref = self._ref_com_on_terrain(now)
+        if self.reference_anchor == "world":
+            return ref
+        x, y = self.sim.state.position_m[:2]
+        return np.array([x, y, now.com_pos_m[2] + self._ground_m((x, y))])
 
     def _ground_m(self, xy: np.ndarray) -> float:
         """Terrain height (m) under one world (x, y)."""
@@ -244,7 +265,7 @@ class SRBTrackEnv(gym.Env):
         active = np.repeat(now.contact, self._points_per_foot)
         target_velocity = np.concatenate([now.com_vel_mps, now.ang_vel_radps]) + velocity_offset
         qdd_des = desired_acceleration(
-            state, self._ref_com_on_terrain(now), now.rot, target_velocity, self.kp, self.kd
+            state, self._tracking_target(now), now.rot, target_velocity, self.kp, self.kd
         )
         push_force = push_point = None
         if self._push_steps_left > 0:
@@ -284,7 +305,7 @@ class SRBTrackEnv(gym.Env):
             state.linear_velocity_mps,
             state.angular_velocity_radps,
             foot_points_xy(self.feet.xy_m, self.feet.yaw_rad, offsets),
-            self._ref_com_on_terrain(now),
+            self._tracking_target(now),
             now.rot,
             now.com_vel_mps,
             now.ang_vel_radps,
