@@ -237,8 +237,11 @@ def test_deepmimic_walk_write_read_round_trip(tmp_path: Path) -> None:
     path = write_bvh(tmp_path / "walk.bvh", walk, rotation_order="ZXY")
     text = path.read_text()
     assert text.startswith("HIERARCHY\nROOT root\n") and "\nMOTION\nFrames: 39\nFrame Time:" in text
-    assert "CHANNELS 1 Zrotation" in text  # knees and elbows: one channel
-    assert not list(tmp_path.glob(".*.tmp"))  # the temporary file was renamed
+    # Three rotation channels on every joint, hinges too: Blender rejects fewer.
+    assert (
+        "CHANNELS 1 " not in text and text.count("CHANNELS 3 ") == walk.character.model.njoints - 2
+    )
+    assert not list(tmp_path.glob(".*"))  # the temporary file was renamed
     back = load_motion(path)
     assert guess_scale(read_bvh(path)) == 1.0
     assert_same_poses(walk, back)

@@ -2,9 +2,9 @@
 
 The hierarchy comes from the pinocchio model: one BVH joint per pinocchio joint
 (names kept), its OFFSET the joint placement's translation. The free-flyer root
-gets 6 channels (positions, then rotations), spherical joints 3 rotation channels
-in ``rotation_order``, revolute joints whose placement is not rotated (DeepMimic's
-knees and elbows) one rotation channel about their axis, other revolute joints 3.
+gets 6 channels (positions, then rotations), every other joint 3 rotation channels
+in ``rotation_order``, hinges (DeepMimic's knees and elbows) included: Blender's
+BVH importer refuses joints with fewer (checked with Blender 3.4).
 Rotations are the joints' local rotations (placement rotation times joint
 rotation), so poses are kept even where a placement is rotated. Links merged
 into a joint (fixed joints) have no BVH joint of their own; a joint without
@@ -13,7 +13,7 @@ wrist) or, when there is none, at twice the link's COM offset.
 
 Axes go back from the z-up world to y-up (p -> C^T p, R -> C^T R C with C =
 ``Y_UP_TO_Z_UP``); lengths are written in ``units_per_m`` file units per metre.
-The file is written to a temporary file beside ``path``, then renamed over it.
+The file is written atomically (``srb_env.atomic``).
 """
 
 from __future__ import annotations
@@ -110,13 +110,8 @@ def motion_to_bvh(
         if kind == "JointModelFreeFlyer":
             channels = POSITION_CHANNELS + ord_channels
             columns += [root_pos, matrix_to_euler(local_rot[j], order)]
-        elif kind in _REVOLUTE_AXIS and np.allclose(placement.rotation, np.eye(3)):
-            axis = rot.T @ np.eye(3)[_REVOLUTE_AXIS[kind]]  # a signed y-up basis vector
-            k = int(np.argmax(np.abs(axis)))
-            channels = (ROTATION_CHANNELS[k],)
-            angle = np.degrees(motion.q[:, model.joints[j].idx_q]) * np.sign(axis[k])
-            columns.append(angle[:, None])
         elif kind in _REVOLUTE_AXIS or kind == "JointModelSpherical":
+            # Three channels for hinges too: Blender's importer rejects 1-channel joints.
             channels = ord_channels
             columns.append(matrix_to_euler(local_rot[j], order))
         else:
