@@ -101,3 +101,15 @@ def test_numpy_actor_matches_sb3_predict():
         obs = rng.normal(size=31).astype(np.float32) * 3
         expected, _ = model.predict(venv.normalize_obs(obs), deterministic=True)
         np.testing.assert_allclose(policy(obs, 10), expected, atol=1e-5)
+
+
+def test_policies_run_on_their_training_env_by_default(tmp_path):
+    policy = Policy("p", trained_on=("SRBTrack-Run-v0", {"reference_anchor": "body"}))
+    assert policy.env_for(None, {"episode_s": 2}) == (
+        "SRBTrack-Run-v0",
+        {"reference_anchor": "body", "episode_s": 2},
+    )
+    # Another env: the training keywords do not follow.
+    assert policy.env_for("SRBTrack-Walk-v0", {}) == ("SRBTrack-Walk-v0", {})
+    assert Policy.load("zero").env_for(None, {}) == ("SRBTrack-Walk-v0", {})
+    assert Policy.load("walk").trained_on == ("SRBTrack-Walk-v0", {})

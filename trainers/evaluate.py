@@ -107,7 +107,7 @@ def write_reports(
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="srb-eval", description=__doc__.split("\n\n")[0])
     parser.add_argument("policy", help="shipped policy name, run directory, model.zip, or 'zero'")
-    parser.add_argument("--env", default="SRBTrack-Walk-v0", help="Gymnasium id")
+    parser.add_argument("--env", help="Gymnasium id (default: the policy's training env)")
     parser.add_argument(
         "--env-kwargs", type=json.loads, default={}, help="JSON object of env keywords"
     )
@@ -124,18 +124,20 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 1:
         print(f"srb-eval: --episodes {args.episodes} must be >= 1", file=sys.stderr)
         return 2
-    env_kwargs = {"episode_s": args.episode_s, **args.env_kwargs}
     video = FrameGrabber() if args.video is not None else None
     try:
         if args.video is not None:
             check_video_path(args.video)
         policy = Policy.load(args.policy)
-        stats = evaluate(policy, args.env, env_kwargs, args.episodes, args.seed, video)
+        env_id, env_kwargs = policy.env_for(
+            args.env, {"episode_s": args.episode_s, **args.env_kwargs}
+        )
+        stats = evaluate(policy, env_id, env_kwargs, args.episodes, args.seed, video)
     except (ConfigError, FileNotFoundError, ValueError, TypeError) as err:
         print(f"srb-eval: {err}", file=sys.stderr)
         return 2
     summary = EvalSummary.of(stats)
-    title = f"{args.policy} on {args.env} {json.dumps(env_kwargs)}"
+    title = f"{args.policy} on {env_id} {json.dumps(env_kwargs)}"
     write_reports(args.out, title, stats, summary)
     print(title)
     print(markdown_table([summary.__dict__]))

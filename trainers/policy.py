@@ -8,6 +8,7 @@ reference tracked by the PD law and the foot offsets alone): a baseline.
 
 from __future__ import annotations
 
+import json
 import pickle
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,8 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 #: Shipped policies: ``assets/policies/<name>/model.zip``.
 POLICY_DIR = Path(__file__).resolve().parents[1] / "assets" / "policies"
 ZERO_POLICY = "zero"
+#: The env of policies that do not say where they were trained (the zero policy).
+DEFAULT_ENV_ID = "SRBTrack-Walk-v0"
 
 
 class Policy:
@@ -29,10 +32,17 @@ class Policy:
         name: what to call it (stored in rollout files and reports).
         model: the SB3 model, or None for the zero policy.
         normalizer: anything with ``normalize_obs`` (a ``VecNormalize``), or None.
+        trained_on: (env id, env keywords) of its training run, when known.
     """
 
-    def __init__(self, name: str, model: PPO | None = None, normalizer: Any = None):
-        self.name, self.model = name, model
+    def __init__(
+        self,
+        name: str,
+        model: PPO | None = None,
+        normalizer: Any = None,
+        trained_on: tuple[str, dict[str, Any]] | None = None,
+    ):
+        self.name, self.model, self.trained_on = name, model, trained_on
         self._actor = None if model is None else _NumpyActor(model)
         self._obs_scale = None
         if normalizer is not None:  # VecNormalize: (obs - mean) / sqrt(var + eps), clipped
@@ -61,7 +71,20 @@ class Policy:
             with stats.open("rb") as f:
                 normalizer = pickle.load(f)  # a VecNormalize without its venv
             normalizer.training = False
-        return cls(name, PPO.load(model_path, device="cpu"), normalizer)
+        trained_on = None
+        config = model_path.with_name("config.json")
+        if config.is_file():
+            saved = json.loads(config.read_text())
+            trained_on = (saved["env_id"], saved.get("env_kwargs", {}))
+        return cls(name, PPO.load(model_path, device="cpu"), normalizer, trained_on)
+
+    def env_for(self, env_id: str | None, env_kwargs: dict[str, Any]) -> tuple[str, dict[str, Any]]:
+        """The env to run it on: ``env_id`` or the one it was trained on (or the walk), with
+        its training keywords (when the env is its training env) updated by ``env_kwargs``."""
+        trained_id, trained_kwargs = self.trained_on or (DEFAULT_ENV_ID, {})
+        chosen = env_id or trained_id
+        base = trained_kwargs if chosen == trained_id else {}
+        return chosen, {**base, **env_kwargs}
 
     @classmethod
     def from_model(cls, model: PPO, env: VecEnv) -> Policy:

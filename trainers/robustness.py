@@ -88,7 +88,7 @@ def plot_robustness(rows: list[dict[str, Any]], title: str, path: Path) -> Path:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="srb-robustness", description=__doc__.split("\n\n")[0])
     parser.add_argument("policy", help="shipped policy name, run directory, model.zip, or 'zero'")
-    parser.add_argument("--env", default="SRBTrack-Walk-v0")
+    parser.add_argument("--env", help="Gymnasium id (default: the policy's training env)")
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--episode-s", type=float, default=10.0)
     parser.add_argument("--seed", type=int, default=0)
@@ -98,8 +98,10 @@ def main(argv: list[str] | None = None) -> int:
         policy = Policy.load(args.policy)
         rows = []
         for case in tqdm(default_cases(), unit="case"):
-            kwargs = {"episode_s": args.episode_s, **case.env_kwargs}
-            stats = evaluate(policy, args.env, kwargs, args.episodes, args.seed)
+            env_id, kwargs = policy.env_for(
+                args.env, {"episode_s": args.episode_s, **case.env_kwargs}
+            )
+            stats = evaluate(policy, env_id, kwargs, args.episodes, args.seed)
             summary = EvalSummary.of(stats)
             rows.append(
                 {
@@ -112,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, FileNotFoundError, ValueError, TypeError) as err:
         print(f"srb-robustness: {err}", file=sys.stderr)
         return 2
-    title = f"{args.policy} on {args.env}, {args.episodes} x {args.episode_s:g} s episodes per case"
+    title = f"{args.policy} on {env_id}, {args.episodes} x {args.episode_s:g} s episodes per case"
     table = markdown_table(rows)
     with atomic_path(args.out / "robustness.md") as tmp:
         tmp.write_text(f"# {title}\n\n{table}\n")

@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="srb-rollout", description=__doc__.split("\n\n")[0])
     parser.add_argument("policy", help="shipped policy name, run directory, model.zip, or 'zero'")
     parser.add_argument("-o", "--out", type=Path, required=True, help="rollout file (.npz)")
-    parser.add_argument("--env", default="SRBTrack-Walk-v0", help="Gymnasium id")
+    parser.add_argument("--env", help="Gymnasium id (default: the policy's training env)")
     parser.add_argument("--env-kwargs", type=json.loads, default={}, help="JSON env keywords")
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--seed", type=int, default=0)
@@ -66,9 +66,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.video is not None:
             check_video_path(args.video)
         policy = Policy.load(args.policy)
-        env, fell = record_rollout(
-            policy, args.env, args.env_kwargs, args.seconds, args.seed, video
-        )
+        env_id, env_kwargs = policy.env_for(args.env, args.env_kwargs)
+        env, fell = record_rollout(policy, env_id, env_kwargs, args.seconds, args.seed, video)
     except (ConfigError, FileNotFoundError, ValueError, TypeError) as err:
         print(f"srb-rollout: {err}", file=sys.stderr)
         return 2
