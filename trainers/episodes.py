@@ -19,7 +19,9 @@ class EpisodeStats:
         seed: the reset seed.
         survived: reached the time limit without terminating.
         duration_s: simulated time (the time to fall when it did not survive).
-        com_error_cm: mean distance between the SRB's COM and the reference's.
+        com_error_cm: mean distance between the SRB's COM and the reference's (in world
+            position: with ``reference_anchor="body"`` this is the drift from the path).
+        velocity_error_mps: mean norm of the SRB's COM velocity minus the reference's.
         foot_error_cm: mean touch-down error of the feet relative to the COM, in the
             heading frame: |R_yaw^T (f - p) - R_hat_yaw^T (f_hat - p_hat)| horizontally,
             f the simulated foot at touch-down and f_hat the reference foot then; None
@@ -32,6 +34,7 @@ class EpisodeStats:
     survived: bool
     duration_s: float
     com_error_cm: float
+    velocity_error_mps: float
     foot_error_cm: float | None
     mean_reward: float
     termination: str | None
@@ -55,7 +58,7 @@ def run_episode(
     base = env.unwrapped
     action_dim = env.action_space.shape[0]
     stance = base.feet.stance.copy()
-    com_errors, foot_errors, rewards = [], [], []
+    com_errors, velocity_errors, foot_errors, rewards = [], [], [], []
     terminated = truncated = False
     while not (terminated or truncated):
         obs, reward, terminated, truncated, info = env.step(policy(obs, action_dim))
@@ -64,10 +67,11 @@ def run_episode(
         rewards.append(reward)
         state = base.sim.state
         com_errors.append(np.linalg.norm(state.position_m - info["reference_com_pos_m"]))
+        now = base.track.at(info["reference_time_s"])
+        velocity_errors.append(np.linalg.norm(state.linear_velocity_mps - now.com_vel_mps))
         landed = base.feet.stance & ~stance
         stance = base.feet.stance.copy()
         if landed.any():
-            now = base.track.at(info["reference_time_s"])
             yaw = np.arctan2(state.rotation[1, 0], state.rotation[0, 0])
             sim = _heading_offset(base.feet.xy_m[landed], state.position_m, yaw)
             ref = _heading_offset(now.foot_pos_m[landed, :2], now.com_pos_m, now.yaw_rad)
@@ -77,6 +81,7 @@ def run_episode(
         survived=bool(truncated and not terminated),
         duration_s=len(rewards) / base.policy_hz,
         com_error_cm=100 * float(np.mean(com_errors)),
+        velocity_error_mps=float(np.mean(velocity_errors)),
         foot_error_cm=100 * float(np.mean(foot_errors)) if foot_errors else None,
         mean_reward=float(np.mean(rewards)),
         termination=info.get("termination_reason"),

@@ -35,6 +35,7 @@ class EvalSummary:
     survival: float
     time_to_fall_s: float | None
     com_error_cm: float
+    velocity_error_mps: float
     foot_error_cm: float | None
     mean_reward: float
 
@@ -47,6 +48,7 @@ class EvalSummary:
             survival=float(np.mean([s.survived for s in stats])),
             time_to_fall_s=float(np.mean(falls)) if falls else None,
             com_error_cm=float(np.mean([s.com_error_cm for s in stats])),
+            velocity_error_mps=float(np.mean([s.velocity_error_mps for s in stats])),
             foot_error_cm=float(np.mean(feet)) if feet else None,
             mean_reward=float(np.mean([s.mean_reward for s in stats])),
         )
