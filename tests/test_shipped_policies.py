@@ -7,8 +7,17 @@ from trainers.policy import Policy, shipped_policies
 
 
 def test_shipped_walk_survives_seeded_flat_episodes():
-    assert "walk" in shipped_policies()
+    assert {"walk", "run"} <= set(shipped_policies())
     stats = evaluate(Policy.load("walk"), "SRBTrack-Walk-v0", {"episode_s": 5.0}, 4, seed=30_000)
     summary = EvalSummary.of(stats)
     assert summary.survival == 1.0, stats
     assert summary.com_error_cm < 40
+
+
+def test_shipped_run_survives_seeded_flat_episodes_on_its_training_env():
+    policy = Policy.load("run")
+    env_id, env_kwargs = policy.env_for(None, {"episode_s": 5.0})
+    assert env_id == "SRBTrack-Run-v0" and env_kwargs["reference_anchor"] == "body"
+    summary = EvalSummary.of(evaluate(policy, env_id, env_kwargs, 4, seed=30_000))
+    assert summary.survival == 1.0
+    assert summary.velocity_error_mps < 1.0  # of the clip's 3.5 m/s
