@@ -5,6 +5,9 @@ Stages, as in the paper's Table 1 (walk: policy 0.007 s, QP simulation 0.061 s, 
 pass, the SRBTrack env step (QP simulation, feet, phase, observation, reward), and
 MMIK at 30 fps output. Target (issue 5): the whole pipeline at least 10x real time.
 
+Times are process CPU seconds (everything runs in this one process, single-threaded),
+so that other jobs on the machine do not inflate them; wall time would.
+
 The policy is the shipped walk policy if there is one, else an untrained PPO policy
 of the same architecture (same compute). Episodes that end early are reset; MMIK runs
 on each recorded episode. Deltas are computed once per policy (not timed, as in the
@@ -63,21 +66,21 @@ def main() -> None:
     spent = {"policy": 0.0, "simulation": 0.0, "mmik": 0.0}
     episodes, obs, seed = [], env.reset(seed=0)[0], 0
     for i in range(steps):
-        start = time.perf_counter()
+        start = time.process_time()
         action = policy(obs, 10)
-        spent["policy"] += time.perf_counter() - start
-        start = time.perf_counter()
+        spent["policy"] += time.process_time() - start
+        start = time.process_time()
         obs, _, terminated, truncated, _ = env.step(action)
-        spent["simulation"] += time.perf_counter() - start
+        spent["simulation"] += time.process_time() - start
         if terminated or truncated or i == steps - 1:
             episodes.append(env.rollout())
             seed += 1
             obs = env.reset(seed=seed)[0]
     for rollout in episodes:
         if rollout.num_steps >= 4:
-            start = time.perf_counter()
+            start = time.process_time()
             retarget(rollout, motion, ref, deltas)  # at the deltas' 30 fps
-            spent["mmik"] += time.perf_counter() - start
+            spent["mmik"] += time.process_time() - start
     spent["total"] = sum(spent.values())
     print(f"{policy.name}; {args.seconds:g} s of walk in {len(episodes)} episode(s); one core")
     print(f"{'stage':12s} {'s per 1 s':>10s} {'paper':>8s} {'ratio':>7s}")
