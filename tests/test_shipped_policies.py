@@ -7,7 +7,7 @@ from trainers.policy import Policy, shipped_policies
 
 
 def test_shipped_walk_survives_seeded_flat_episodes():
-    assert {"walk", "run"} <= set(shipped_policies())
+    assert {"walk", "run", "jump"} <= set(shipped_policies())
     stats = evaluate(Policy.load("walk"), "SRBTrack-Walk-v0", {"episode_s": 5.0}, 4, seed=30_000)
     summary = EvalSummary.of(stats)
     assert summary.survival == 1.0, stats
