@@ -134,6 +134,12 @@ class PeriodicEvaluation(BaseCallback):
             writer = csv.DictWriter(f, fieldnames=list(row))
             writer.writeheader()
             writer.writerows(self.rows)
-        for key in ("survival", "com_error_cm", "foot_error_cm", "mean_reward"):
+        for key in (
+            "survival",
+            "com_error_cm",
+            "velocity_error_mps",
+            "foot_error_cm",
+            "mean_reward",
+        ):
             if row[key] is not None:
                 self.logger.record(f"eval/{key}", row[key])

@@ -14,6 +14,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from srb_env.rollout_file import save_rollout
 from srb_env.wrappers import RolloutRecorder
 from trainers.config import ConfigError
 from trainers.envs import make_env
@@ -71,8 +72,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, FileNotFoundError, ValueError, TypeError) as err:
         print(f"srb-rollout: {err}", file=sys.stderr)
         return 2
-    path = env.save(args.out)
     rollout = env.rollout()
+    path = save_rollout(args.out, rollout)
     env.close()
     note = f" (ended early: {fell})" if fell else ""
     print(f"rollout: {path}, {rollout.num_steps} steps, {rollout.time_s[-1]:.2f} s{note}")
