@@ -24,6 +24,7 @@ from tqdm import tqdm  # noqa: E402
 
 from mmik.retarget import RetargetResult  # noqa: E402
 from srb_env.character import Character  # noqa: E402
+from srb_env.character.shapes import box_edges_of_inertia
 
 #: Half-width of the view cube around the COM, m.
 VIEW_HALF_M = 0.9
@@ -36,9 +37,7 @@ def box_half_extents(mass_kg: float, inertia_kgm2: np.ndarray) -> np.ndarray:
 
     For a box of sizes (a, b, c): I_x = m (b^2 + c^2) / 12 and so on.
     """
-    ix, iy, iz = np.diag(inertia_kgm2)
-    sq = 6.0 / mass_kg * np.array([iy + iz - ix, ix + iz - iy, ix + iy - iz])
-    return 0.5 * np.sqrt(np.maximum(sq, 1e-6))
+    return 0.5 * np.maximum(box_edges_of_inertia(mass_kg, inertia_kgm2), 1e-3)
 
 
 def skeleton_segments(model: pin.Model) -> list[tuple[str, int, str, int, np.ndarray]]:

@@ -7,15 +7,16 @@ import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
 
 import srb_env  # noqa: F401  (registers the ids)
+from srb_env.character.shapes import box_edges_of_inertia
 from srb_env.envs import SRBTrackEnv
-from srb_env.envs.rendering import equivalent_box_m, write_video
+from srb_env.envs.rendering import write_video
 
 
 def test_equivalent_box_has_the_inertia():
     mass, edges = 45.0, np.array([0.3, 0.4, 1.3])
     a, b, c = edges
     inertia = mass / 12 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
-    np.testing.assert_allclose(equivalent_box_m(mass, inertia), edges)
+    np.testing.assert_allclose(box_edges_of_inertia(mass, inertia), edges)
 
 
 @pytest.fixture(scope="module")

@@ -43,3 +43,15 @@ def cylinder_inertia(mass_kg: float, radius_m: float, length_m: float) -> np.nda
     """Solid cylinder of ``length_m`` along z."""
     i_trans = mass_kg * (3 * radius_m**2 + length_m**2) / 12.0
     return np.diag([i_trans, i_trans, 0.5 * mass_kg * radius_m**2])
+
+
+def box_edges_of_inertia(mass_kg: float, inertia_kgm2: np.ndarray) -> np.ndarray:
+    """(3,) edge lengths (m) of the uniform box with this mass and diagonal inertia.
+
+    The inverse of ``box_inertia``: ``a^2 = 6 (I_yy + I_zz - I_xx) / m`` and so on, from
+    the diagonal (the SRB frame is close to principal); negative squares (non-physical
+    inertia) clip to zero.
+    """
+    diag = np.diag(np.asarray(inertia_kgm2, dtype=float))
+    squares = 6.0 / mass_kg * (diag.sum() - 2.0 * diag)
+    return np.sqrt(np.maximum(squares, 0.0))

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from srb_env.character.shapes import box_edges_of_inertia
 from srb_env.terrain import Terrain
 
 #: Half side of the square terrain patch drawn around the COM (m).
@@ -35,19 +36,6 @@ VIEW_BELOW_M = 0.3
 #: Corner signs of a box, and its six faces as corner indices.
 _CORNERS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
 _FACES = ((0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5))
-
-
-def equivalent_box_m(mass_kg: float, inertia_body_kgm2: np.ndarray) -> np.ndarray:
-    """(3,) edge lengths (m) of the uniform box with this mass and principal inertia.
-
-    For a box of edges a, b, c: I_xx = m (b^2 + c^2) / 12, and so on; hence
-    ``a^2 = 6 (I_yy + I_zz - I_xx) / m``. Uses the diagonal of the body-frame inertia
-    (the SRB frame is close to principal); negative squares (non-physical inertia) clip
-    to zero.
-    """
-    diag = np.diag(np.asarray(inertia_body_kgm2, dtype=float))
-    squares = 6.0 / mass_kg * (diag.sum() - 2.0 * diag)
-    return np.sqrt(np.maximum(squares, 0.0))
 
 
 def box_faces(position_m: np.ndarray, rotation: np.ndarray, edges_m: np.ndarray) -> np.ndarray:
@@ -109,7 +97,7 @@ class SrbRenderer:
         from matplotlib.figure import Figure
 
         self.terrain = terrain
-        self.edges_m = equivalent_box_m(mass_kg, inertia_body_kgm2)
+        self.edges_m = box_edges_of_inertia(mass_kg, inertia_body_kgm2)
         self.force_scale_m_per_n = 1.0 / (mass_kg * (gravity_mps2 or 9.81))
         dpi = 100
         self._figure = Figure(figsize=(size_px[0] / dpi, size_px[1] / dpi), dpi=dpi)
