@@ -8,16 +8,38 @@ Every terrain is a frozen dataclass of its parameters with vectorised queries
 
 and a ``config()`` dict such that ``make_terrain(**terrain.config())`` rebuilds an equal
 terrain (the stable identity stored with experiment configs).
+
+Both queries are one compiled function, :func:`surface_point`, of the terrain's
+``surface`` (a :class:`Surface`: kind code, parameters, grid), so the simulation's compiled
+kernels read the same ground as the Python API, without a Python call per query.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
-from typing import Any, ClassVar, Protocol
+from dataclasses import dataclass
+from typing import Any, ClassVar, NamedTuple, Protocol
 
 import numpy as np
+from numba import njit
+
+#: Kind codes of :class:`Surface`.
+FLAT, SLOPE, STAIRS, HEIGHTFIELD = range(4)
+
+
+class Surface(NamedTuple):
+    """A terrain as compiled data: what :func:`surface_point` reads.
+
+    Attributes:
+        code: the kind (``FLAT``, ``SLOPE``, ``STAIRS`` or ``HEIGHTFIELD``).
+        params: (P,) float parameters, laid out per kind (see :func:`surface_point`).
+        grid_m: (n, n) height samples (m) of a height field; a (1, 1) dummy otherwise.
+    """
+
+    code: int
+    params: np.ndarray
+    grid_m: np.ndarray
 
 
 class Terrain(Protocol):
@@ -25,18 +47,14 @@ class Terrain(Protocol):
 
     kind: ClassVar[str]
 
+    @property
+    def surface(self) -> Surface: ...
+
     def height_m(self, xy: np.ndarray) -> np.ndarray: ...
 
     def normal(self, xy: np.ndarray) -> np.ndarray: ...
 
     def config(self) -> dict[str, Any]: ...
-
-
-def _vertical_normals(xy: np.ndarray) -> np.ndarray:
-    """(..., 3) copies of (0, 0, 1), one per (..., 2) point."""
-    out = np.zeros((*_as_xy(xy).shape[:-1], 3))
-    out[..., 2] = 1.0
-    return out
 
 
 def _as_xy(xy: np.ndarray) -> np.ndarray:
@@ -46,9 +64,36 @@ def _as_xy(xy: np.ndarray) -> np.ndarray:
     return arr
 
 
-def _normal_from_gradient(dh_dx: np.ndarray, dh_dy: np.ndarray) -> np.ndarray:
-    out = np.stack([-dh_dx, -dh_dy, np.ones_like(dh_dx)], axis=-1)
-    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+_NO_GRID = np.zeros((1, 1))
+_NO_GRID.setflags(write=False)
+
+
+class _SurfaceQueries:
+    """The vectorised queries and ``config`` every terrain has, read from its ``surface``."""
+
+    surface: Surface
+    kind: ClassVar[str]
+
+    def height_m(self, xy: np.ndarray) -> np.ndarray:
+        """(...,) ground heights (m) at (..., 2) world x, y (m)."""
+        xy = _as_xy(xy)
+        heights, _ = surface_query(*self.surface, xy.reshape(-1, 2))
+        return heights.reshape(xy.shape[:-1])
+
+    def normal(self, xy: np.ndarray) -> np.ndarray:
+        """(..., 3) unit normals, pointing up, at (..., 2) world x, y (m)."""
+        xy = _as_xy(xy)
+        _, normals = surface_query(*self.surface, xy.reshape(-1, 2))
+        return normals.reshape((*xy.shape[:-1], 3))
+
+    def config(self) -> dict[str, Any]:
+        """Parameters with ``kind``; ``make_terrain(**config())`` rebuilds this terrain."""
+        return _config_of(self)
+
+    def _set_surface(self, code: int, params: list[float], grid_m: np.ndarray = _NO_GRID):
+        params_array = np.array(params, dtype=float)
+        params_array.setflags(write=False)
+        object.__setattr__(self, "surface", Surface(code, params_array, grid_m))
 
 
 def _config_of(terrain: Any) -> dict[str, Any]:
@@ -65,8 +110,8 @@ def _require(condition: bool, kind: str, name: str, message: str, value: Any) ->
 
 
 @dataclass(frozen=True)
-class FlatTerrain:
-    """The plane z = height_m (default 0)."""
+class FlatTerrain(_SurfaceQueries):
+    """The plane z = height_offset_m (default 0)."""
 
     kind: ClassVar[str] = "flat"
     height_offset_m: float = 0.0
@@ -79,24 +124,11 @@ class FlatTerrain:
             "must be finite",
             self.height_offset_m,
         )
-
-    def height_m(self, xy: np.ndarray) -> np.ndarray:
-        """(...,) constant height (m)."""
-        out = np.empty(_as_xy(xy).shape[:-1])
-        out.fill(self.height_offset_m)  # np.full's Python wrapper costs ~2 us per call
-        return out
-
-    def normal(self, xy: np.ndarray) -> np.ndarray:
-        """(..., 3) normals, all (0, 0, 1)."""
-        return _vertical_normals(xy)
-
-    def config(self) -> dict[str, Any]:
-        """Parameters with ``kind``; ``make_terrain(**config())`` rebuilds this terrain."""
-        return _config_of(self)
+        self._set_surface(FLAT, [self.height_offset_m])
 
 
 @dataclass(frozen=True)
-class SlopeTerrain:
+class SlopeTerrain(_SurfaceQueries):
     """An inclined plane through the origin: h = tan(angle) * (xy . d).
 
     Attributes:
@@ -123,29 +155,13 @@ class SlopeTerrain:
             "must be finite",
             self.uphill_yaw_deg,
         )
-
-    @property
-    def _gradient(self) -> np.ndarray:
         yaw = math.radians(self.uphill_yaw_deg)
-        return math.tan(math.radians(self.angle_deg)) * np.array([math.cos(yaw), math.sin(yaw)])
-
-    def height_m(self, xy: np.ndarray) -> np.ndarray:
-        """(...,) heights (m)."""
-        return _as_xy(xy) @ self._gradient
-
-    def normal(self, xy: np.ndarray) -> np.ndarray:
-        """(..., 3) the plane's unit normal, broadcast."""
-        grad = self._gradient
-        shape = _as_xy(xy).shape[:-1]
-        return np.broadcast_to(_normal_from_gradient(grad[0], grad[1]), (*shape, 3)).copy()
-
-    def config(self) -> dict[str, Any]:
-        """Parameters with ``kind``; ``make_terrain(**config())`` rebuilds this terrain."""
-        return _config_of(self)
+        grad = math.tan(math.radians(self.angle_deg))
+        self._set_surface(SLOPE, [grad * math.cos(yaw), grad * math.sin(yaw)])
 
 
 @dataclass(frozen=True)
-class StairsTerrain:
+class StairsTerrain(_SurfaceQueries):
     """Straight stairs: flat before ``start_m``, then treads of depth ``run_m``.
 
     Along the unit direction d (heading ``yaw_deg``), with s = xy . d, the height is
@@ -193,25 +209,15 @@ class StairsTerrain:
             "must be an integer >= 1",
             self.n_steps,
         )
-
-    def height_m(self, xy: np.ndarray) -> np.ndarray:
-        """(...,) heights (m)."""
         yaw = math.radians(self.yaw_deg)
-        along = _as_xy(xy) @ np.array([math.cos(yaw), math.sin(yaw)])
-        step = np.clip(np.floor((along - self.start_m) / self.run_m) + 1.0, 0.0, self.n_steps)
-        return self.rise_m * step
-
-    def normal(self, xy: np.ndarray) -> np.ndarray:
-        """(..., 3) normals, all (0, 0, 1) (treads and landings are horizontal)."""
-        return _vertical_normals(xy)
-
-    def config(self) -> dict[str, Any]:
-        """Parameters with ``kind``; ``make_terrain(**config())`` rebuilds this terrain."""
-        return _config_of(self)
+        self._set_surface(
+            STAIRS,
+            [math.cos(yaw), math.sin(yaw), self.start_m, self.run_m, self.rise_m, self.n_steps],
+        )
 
 
 @dataclass(frozen=True)
-class HeightFieldTerrain:
+class HeightFieldTerrain(_SurfaceQueries):
     """Seeded smooth random terrain sampled on a grid, interpolated by Catmull-Rom bicubics.
 
     The grid holds a sum of ``n_modes`` random plane waves (seeded directions, phases,
@@ -247,7 +253,6 @@ class HeightFieldTerrain:
     flat_radius_m: float = 1.0
     flat_center_xy: tuple[float, float] = (0.0, 0.0)
     n_modes: int = 32
-    _grid: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         k = self.kind
@@ -303,12 +308,17 @@ class HeightFieldTerrain:
             "must be an integer >= 1",
             self.n_modes,
         )
-        object.__setattr__(self, "_grid", self._sample_grid())
+        (ex, ey), (cx, cy), n = self.extent_m, self.center_xy, self.resolution
+        self._set_surface(
+            HEIGHTFIELD,
+            [cx - ex / 2, cy - ey / 2, ex / (n - 1), ey / (n - 1), cx, cy, ex / 2, ey / 2],
+            self._sample_grid(),
+        )
 
     @property
     def grid_m(self) -> np.ndarray:
         """(resolution, resolution) heights (m), indexed [ix, iy]; read-only."""
-        return self._grid
+        return self.surface.grid_m
 
     def _axes(self) -> tuple[np.ndarray, np.ndarray]:
         (ex, ey), (cx, cy), n = self.extent_m, self.center_xy, self.resolution
@@ -335,70 +345,81 @@ class HeightFieldTerrain:
         grid.setflags(write=False)
         return grid
 
-    def _cell_coords(
-        self, xy: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float]:
-        """Integer cell index and fraction per axis, plus the cell sizes (m)."""
-        n = self.resolution
-        xy = _as_xy(xy)
-        (ex, ey), (cx, cy) = self.extent_m, self.center_xy
-        hx, hy = ex / (n - 1), ey / (n - 1)
-        # Clamping the continuous coordinate holds the edge value outside the grid.
-        u = np.clip((xy[..., 0] - (cx - ex / 2)) / hx, 0.0, n - 1.0)
-        v = np.clip((xy[..., 1] - (cy - ey / 2)) / hy, 0.0, n - 1.0)
-        iu = np.minimum(np.floor(u).astype(np.intp), n - 2)
-        iv = np.minimum(np.floor(v).astype(np.intp), n - 2)
-        return iu, iv, u - iu, v - iv, hx, hy
 
-    def _patch(self, iu: np.ndarray, iv: np.ndarray) -> np.ndarray:
-        """(..., 4, 4) samples around each cell; indices past the border repeat the edge."""
-        offs = np.arange(-1, 3)
-        n = self.resolution
-        rows = np.clip(iu[..., None] + offs, 0, n - 1)
-        cols = np.clip(iv[..., None] + offs, 0, n - 1)
-        return self._grid[rows[..., :, None], cols[..., None, :]]
+@njit(cache=True)
+def surface_point(
+    code: int, params: np.ndarray, grid_m: np.ndarray, x: float, y: float
+) -> tuple[float, float, float, float]:
+    """Height h (m) and unit normal (nx, ny, nz) of a :class:`Surface` at world (x, y) (m).
 
-    def height_m(self, xy: np.ndarray) -> np.ndarray:
-        """(...,) interpolated heights (m)."""
-        iu, iv, fu, fv, _, _ = self._cell_coords(xy)
-        patch = self._patch(iu, iv)
-        wu, wv = _catmull_rom(fu), _catmull_rom(fv)
-        return np.einsum("...i,...ij,...j->...", wu, patch, wv)
-
-    def normal(self, xy: np.ndarray) -> np.ndarray:
-        """(..., 3) unit normals from the interpolant's exact gradient."""
-        xy = _as_xy(xy)
-        iu, iv, fu, fv, hx, hy = self._cell_coords(xy)
-        patch = self._patch(iu, iv)
-        wu, wv = _catmull_rom(fu), _catmull_rom(fv)
-        du, dv = _catmull_rom_derivative(fu), _catmull_rom_derivative(fv)
-        dh_dx = np.einsum("...i,...ij,...j->...", du, patch, wv) / hx
-        dh_dy = np.einsum("...i,...ij,...j->...", wu, patch, dv) / hy
-        # Outside the grid the clamped coordinate is constant: the surface is level there.
-        (ex, ey), (cx, cy) = self.extent_m, self.center_xy
-        dh_dx = np.where(np.abs(xy[..., 0] - cx) > ex / 2, 0.0, dh_dx)
-        dh_dy = np.where(np.abs(xy[..., 1] - cy) > ey / 2, 0.0, dh_dy)
-        return _normal_from_gradient(dh_dx, dh_dy)
-
-    def config(self) -> dict[str, Any]:
-        """Parameters with ``kind``; ``make_terrain(**config())`` rebuilds this terrain."""
-        return _config_of(self)
+    ``params`` per kind: FLAT (h0); SLOPE (gx, gy), h = gx x + gy y; STAIRS (dx, dy,
+    start, run, rise, n), s = (x, y) . d, h = rise clip(floor((s - start) / run) + 1, 0,
+    n); HEIGHTFIELD (x0, y0, hx, hy, cx, cy, half_x, half_y): grid origin, cell sizes,
+    centre and half extents. The height field is the Catmull-Rom bicubic of its samples,
+    its normal from the interpolant's exact gradient; outside the grid the clamped
+    coordinate holds the edge value, and the surface is level there.
+    """
+    if code == FLAT:
+        return params[0], 0.0, 0.0, 1.0
+    if code == SLOPE:
+        gx, gy = params[0], params[1]
+        norm = math.sqrt(gx * gx + gy * gy + 1.0)
+        return gx * x + gy * y, -gx / norm, -gy / norm, 1.0 / norm
+    if code == STAIRS:
+        along = x * params[0] + y * params[1]
+        step = min(max(math.floor((along - params[2]) / params[3]) + 1.0, 0.0), params[5])
+        return params[4] * step, 0.0, 0.0, 1.0
+    n = grid_m.shape[0]
+    u = min(max((x - params[0]) / params[2], 0.0), n - 1.0)
+    v = min(max((y - params[1]) / params[3], 0.0), n - 1.0)
+    iu, iv = min(int(math.floor(u)), n - 2), min(int(math.floor(v)), n - 2)
+    wu, du = _catmull_rom(u - iu)
+    wv, dv = _catmull_rom(v - iv)
+    height = dh_du = dh_dv = 0.0
+    for a in range(4):
+        row = min(max(iu - 1 + a, 0), n - 1)
+        for b in range(4):
+            sample = grid_m[row, min(max(iv - 1 + b, 0), n - 1)]
+            height += wu[a] * wv[b] * sample
+            dh_du += du[a] * wv[b] * sample
+            dh_dv += wu[a] * dv[b] * sample
+    dh_dx = 0.0 if abs(x - params[4]) > params[6] else dh_du / params[2]
+    dh_dy = 0.0 if abs(y - params[5]) > params[7] else dh_dv / params[3]
+    norm = math.sqrt(dh_dx * dh_dx + dh_dy * dh_dy + 1.0)
+    return height, -dh_dx / norm, -dh_dy / norm, 1.0 / norm
 
 
-def _catmull_rom(t: np.ndarray) -> np.ndarray:
-    """(..., 4) Catmull-Rom weights of samples -1, 0, 1, 2 at fraction t in [0, 1]."""
+@njit(cache=True)
+def _catmull_rom(t: float) -> tuple[tuple[float, float, float, float], tuple[float, ...]]:
+    """Catmull-Rom weights of samples -1, 0, 1, 2 at fraction t in [0, 1], and d/dt."""
     t2, t3 = t * t, t * t * t
-    return 0.5 * np.stack(
-        [-t3 + 2 * t2 - t, 3 * t3 - 5 * t2 + 2, -3 * t3 + 4 * t2 + t, t3 - t2], axis=-1
+    weights = (
+        0.5 * (-t3 + 2 * t2 - t),
+        0.5 * (3 * t3 - 5 * t2 + 2),
+        0.5 * (-3 * t3 + 4 * t2 + t),
+        0.5 * (t3 - t2),
     )
+    slopes = (
+        0.5 * (-3 * t2 + 4 * t - 1),
+        0.5 * (9 * t2 - 10 * t),
+        0.5 * (-9 * t2 + 8 * t + 1),
+        0.5 * (3 * t2 - 2 * t),
+    )
+    return weights, slopes
 
 
-def _catmull_rom_derivative(t: np.ndarray) -> np.ndarray:
-    """(..., 4) d/dt of the Catmull-Rom weights."""
-    t2 = t * t
-    return 0.5 * np.stack(
-        [-3 * t2 + 4 * t - 1, 9 * t2 - 10 * t, -9 * t2 + 8 * t + 1, 3 * t2 - 2 * t], axis=-1
-    )
+@njit(cache=True)
+def surface_query(
+    code: int, params: np.ndarray, grid_m: np.ndarray, xy: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Heights (K,) in m and unit normals (K, 3) of a :class:`Surface` at (K, 2) points."""
+    heights = np.empty(xy.shape[0])
+    normals = np.empty((xy.shape[0], 3))
+    for k in range(xy.shape[0]):
+        h, nx, ny, nz = surface_point(code, params, grid_m, xy[k, 0], xy[k, 1])
+        heights[k] = h
+        normals[k, 0], normals[k, 1], normals[k, 2] = nx, ny, nz
+    return heights, normals
 
 
 _TERRAINS: dict[str, type] = {

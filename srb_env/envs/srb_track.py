@@ -28,25 +28,20 @@ import numpy as np
 from srb_env.envs.rendering import FrameData, SrbRenderer
 from srb_env.motion import load_motion
 from srb_env.reference import load_reference
-from srb_env.sim.contact_qp import ContactQpSettings
+from srb_env.sim.contact_qp import ContactQpSettings, ContactSolution
 from srb_env.sim.lqr_filter import DEFAULT_ALPHA
 from srb_env.sim.rigid_body import STANDARD_GRAVITY, RigidBodyParams, RigidBodyState
-from srb_env.sim.srb_sim import (
-    DEFAULT_KD,
-    DEFAULT_KP,
-    SimStepResult,
-    SrbSimulator,
-    desired_acceleration,
-)
+from srb_env.sim.srb_sim import DEFAULT_ACC_LIMIT, DEFAULT_KD, DEFAULT_KP, SrbSimulator
 from srb_env.task.action import ACTION_DIM, ScaledAction, scale_action, velocity_offset_world
-from srb_env.task.feet import FootState, contact_points, foot_points_xy, swing_goals
-from srb_env.task.observation import OBS_DIM, heading_of, observation
-from srb_env.task.phase import PhaseParams, contact_timing_scale, stride_scale
+from srb_env.task.feet import FootState, contact_points
+from srb_env.task.observation import OBS_DIM, heading_of
+from srb_env.task.phase import PhaseParams, phase_rate
 from srb_env.task.push import PushSchedule, push_steps
 from srb_env.task.reference_track import ReferenceState, ReferenceTrack
-from srb_env.task.reward import RewardTerms, RewardWeights, tracking_reward
+from srb_env.task.reward import RewardTerms, RewardWeights
+from srb_env.task.step_kernels import step_outputs, substep_inputs, tracking_target
 from srb_env.task.termination import termination_reason
-from srb_env.terrain import Terrain, make_terrain
+from srb_env.terrain import Terrain, make_terrain, surface_point
 
 #: Values of the ``reference_anchor`` keyword.
 REFERENCE_ANCHORS = ("world", "body")
@@ -173,7 +168,18 @@ class SRBTrackEnv(gym.Env):
         self.sim = SrbSimulator(self.body, RigidBodyState(), self.qp_settings)
         self.feet = FootState(alpha)
         self.track = ReferenceTrack(self.ref)
-        self._points_per_foot = self.ref.contact_offsets_m.shape[1]
+        self._n_points = n_points
+        # What substep_inputs reads besides the state, fixed for the env's lifetime.
+        self._substep_constants = (
+            *self.track.arrays,
+            self.ref.contact_offsets_m,
+            *self.terrain.surface,
+            self.reference_anchor == "body",
+            self.kp,
+            self.kd,
+            DEFAULT_ACC_LIMIT,
+            *self.feet.filter_arrays(self.dt_sim_s),
+        )
 
         self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
@@ -182,7 +188,6 @@ class SRBTrackEnv(gym.Env):
         self._steps = 0
         self._rate = 1.0
         self._now: ReferenceState | None = None
-        self._ref_com_cache: tuple[ReferenceState | None, np.ndarray] = (None, np.zeros(3))
         self._push_force_n = np.zeros(3)
         self._push_point_body_m = np.zeros(3)
         self._push_steps_left = 0
@@ -193,79 +198,62 @@ class SRBTrackEnv(gym.Env):
 
     def _tracking_target(self, now: ReferenceState) -> np.ndarray:
         """(3,) COM position the PD law and the reward track (see ``reference_anchor``)."""
-        ref = self._ref_com_on_terrain(now)
-        if self.reference_anchor == "world":
-            return ref
-        x, y = self.sim.state.position_m[:2]
-        return np.array([x, y, now.com_pos_m[2] + self._ground_m((x, y))])
+        return tracking_target(
+            now.com_pos_m,
+            self.sim.state.position_m,
+            self.reference_anchor == "body",
+            *self.terrain.surface,
+        )
 
     def _ground_m(self, xy: np.ndarray) -> float:
         """Terrain height (m) under one world (x, y)."""
-        return float(self.terrain.height_m(np.asarray(xy, dtype=float)))
+        return surface_point(*self.terrain.surface, float(xy[0]), float(xy[1]))[0]
 
     def _ref_com_on_terrain(self, now: ReferenceState) -> np.ndarray:
-        """(3,) reference COM lifted by the terrain height under it (world frame, m).
-
-        Kept for the last ``now`` (a frozen state): the PD law, the reward and ``info``
-        ask for the same one. Callers must not modify it.
-        """
-        cached_now, pos = self._ref_com_cache
-        if cached_now is not now:
-            pos = now.com_pos_m.copy()
-            pos[2] += self._ground_m(pos[:2])
-            self._ref_com_cache = (now, pos)
-        return pos
+        """(3,) reference COM lifted by the terrain height under it (world frame, m)."""
+        return tracking_target(now.com_pos_m, now.com_pos_m, False, *self.terrain.surface)
 
     def _height_m(self) -> float:
         """y: the SRB's COM height above the terrain under it (m)."""
         position = self.sim.state.position_m
         return float(position[2]) - self._ground_m(position[:2])
 
-    def _phase_rate(self, now: ReferenceState, touchdowns_s: np.ndarray) -> float:
+    def _phase_rate(self, now: ReferenceState) -> float:
         """dpsi/dt over the reference's for the coming policy step (section 2)."""
-        # Plain floats: on 2- and 3-vectors numpy's per-call overhead is the whole cost.
-        speed_error = math.dist(
-            self.sim.state.linear_velocity_mps.tolist(), now.com_vel_mps.tolist()
-        )
-        rate = stride_scale(speed_error, self.track.mean_speed_mps, self.phase_params.beta)
-        window_end = self._tau_s + rate / self.policy_hz
-        touchdowns = touchdowns_s.tolist()
-        return rate * contact_timing_scale(
+        return phase_rate(
+            self.sim.state.linear_velocity_mps,
+            now.com_vel_mps,
+            self.track.mean_speed_mps,
             self._height_m() - float(now.com_pos_m[2]),
-            touchdown_due=any(t < window_end for t in touchdowns),
-            awaiting_touchdown=any(
-                not down and math.isfinite(t)
-                for down, t in zip(now.contact.tolist(), touchdowns, strict=True)
-            ),
-            params=self.phase_params,
+            self._tau_s,
+            1.0 / self.policy_hz,
+            self.track.next_touchdowns_s(self._tau_s),
+            now.contact,
+            *self.phase_params.values,
         )
 
     def _sim_step(
-        self, now: ReferenceState, act: ScaledAction, velocity_offset: np.ndarray
-    ) -> tuple[SimStepResult, np.ndarray, np.ndarray]:
-        """One QP step at reference state ``now``; returns the result, points and flags."""
+        self, act: ScaledAction, velocity_offset: np.ndarray
+    ) -> tuple[ContactSolution, np.ndarray, np.ndarray]:
+        """One QP step at the reference time tau; returns the solution, points and flags."""
         state = self.sim.state
-        yaw = heading_of(state.rotation)
-        landing_pos, landing_yaw = self.track.landing(
-            self.track.next_touchdowns_s(now.time_s), now.time_s
-        )
-        goals = swing_goals(  # eq. 4 and eq. 1, and the landing headings
+        points, normals = np.empty((self._n_points, 3)), np.empty((self._n_points, 3))
+        active = np.empty(self._n_points, dtype=bool)
+        qdd_des = substep_inputs(  # reference, eq. 1-4, contact points, PD law
+            self._tau_s,
+            self.track.next_touchdowns_s(self._tau_s),
+            *self._substep_constants,
             state.position_m,
-            yaw,
+            state.rotation,
+            state.linear_velocity_mps,
+            state.angular_velocity_radps,
             act.landing_xy_m,
-            now.com_pos_m,
-            now.yaw_rad,
-            landing_pos,
-            landing_yaw,
-        )
-        self.feet.step(now.contact, goals[:, :2], goals[:, 2], self.dt_sim_s)  # eq. 2-3
-        points, normals = contact_points(
-            self.feet.xy_m, self.feet.yaw_rad, self.ref.contact_offsets_m, self.terrain
-        )
-        active = np.repeat(now.contact, self._points_per_foot)
-        target_velocity = np.concatenate([now.com_vel_mps, now.ang_vel_radps]) + velocity_offset
-        qdd_des = desired_acceleration(
-            state, self._tracking_target(now), now.rot, target_velocity, self.kp, self.kd
+            velocity_offset,
+            self.feet.particles,
+            self.feet.stance,
+            points,
+            normals,
+            active,
         )
         push_force = push_point = None
         if self._push_steps_left > 0:
@@ -278,41 +266,34 @@ class SRBTrackEnv(gym.Env):
         )
         return result, points, active
 
-    def _observation(self, now: ReferenceState) -> np.ndarray:
-        obs = observation(
-            self.sim.state,
-            self.terrain,
-            self.feet.xy_m,
-            self.feet.vel_mps,
-            self.feet.yaw_rad,
+    def _observe(self, now: ReferenceState) -> tuple[np.ndarray, RewardTerms]:
+        """The observation and the tracking reward against the reference state ``now``."""
+        state = self.sim.state
+        obs, terms = step_outputs(
+            state.position_m,
+            state.rotation,
+            state.linear_velocity_mps,
+            state.angular_velocity_radps,
+            self.feet.particles,
+            self.ref.contact_offsets_m,
+            now.com_pos_m,
+            now.rot,
+            now.com_vel_mps,
+            now.ang_vel_radps,
+            now.foot_pos_m,
+            now.foot_yaw_rad,
+            now.contact,
             now.phase_rad,
-            now.yaw_rad,
+            *self.terrain.surface,
+            self.reference_anchor == "body",
+            self.reward_weights.array,
         )
         if not np.isfinite(obs).all():
             raise FloatingPointError(
                 f"non-finite observation {obs} (SRB state {self.sim.state}); "
                 "the simulation diverged"
             )
-        return obs
-
-    def _reward(self, now: ReferenceState) -> RewardTerms:
-        """The tracking reward against the reference state ``now``."""
-        state = self.sim.state
-        offsets = self.ref.contact_offsets_m
-        return tracking_reward(
-            state.position_m,
-            state.rotation,
-            state.linear_velocity_mps,
-            state.angular_velocity_radps,
-            foot_points_xy(self.feet.xy_m, self.feet.yaw_rad, offsets),
-            self._tracking_target(now),
-            now.rot,
-            now.com_vel_mps,
-            now.ang_vel_radps,
-            foot_points_xy(now.foot_pos_m[:, :2], now.foot_yaw_rad, offsets),
-            now.contact,
-            self.reward_weights,
-        )
+        return obs, RewardTerms(*terms)
 
     def _info(self, now: ReferenceState) -> dict[str, Any]:
         return {
@@ -393,7 +374,7 @@ class SRBTrackEnv(gym.Env):
             self.feet.xy_m, self.feet.yaw_rad, self.ref.contact_offsets_m, self.terrain
         )
         self._last_contacts = (points, np.zeros_like(points))
-        return self._observation(now), self._info(now)
+        return self._observe(now)[0], self._info(now)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Advance one policy step; see the module docstring.
@@ -411,23 +392,20 @@ class SRBTrackEnv(gym.Env):
                 self.pushes.point_body_m,
             )
         now = self._now
-        self._rate = self._phase_rate(now, self.track.next_touchdowns_s(self._tau_s))
+        self._rate = self._phase_rate(now)
         velocity_offset = velocity_offset_world(
             heading_of(self.sim.state.rotation), act.linear_velocity_mps, act.angular_velocity_radps
         )
         fallback, iterations = False, 0
-        for i in range(self.substeps):
-            if i > 0:
-                now = self.track.at(self._tau_s)
-            result, points, active = self._sim_step(now, act, velocity_offset)
+        for _ in range(self.substeps):
+            result, points, active = self._sim_step(act, velocity_offset)
             fallback |= result.fallback
             iterations += result.iterations
             self._tau_s += self._rate * self.dt_sim_s
         self._steps += 1
 
         now = self._now = self.track.at(self._tau_s)
-        obs = self._observation(now)
-        terms = self._reward(now)
+        obs, terms = self._observe(now)
         reason = termination_reason(
             self._height_m(), float(now.com_pos_m[2]), float(self.sim.state.rotation[2, 2])
         )

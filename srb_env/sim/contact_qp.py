@@ -33,8 +33,10 @@ accelerations per newton are ~10x the linear ones) and its 4N - 6 null-space dir
 (eps 1e-2) only identifies the active set and OSQP's *polishing* solves the
 equality-constrained QP on that set, which is the exact optimum when the guess is right
 (benchmark: total-wrench error ~1e-5 m g, point forces ~1e-6 m g). When polishing reports
-failure (a wrong guess, or a warm start already at the optimum: ~3% of closed-loop steps),
-ADMM continues from its iterate to the tight ``retry_eps`` (1e-6), without polishing again.
+failure (a wrong active-set guess: ~3% of the benchmark's steps, ~11% of a walk's), ADMM
+first continues from its iterate to ``refine_eps`` (1e-3) and polishes again, which fixes
+most guesses at a few iterations' cost; only if that polish fails too does ADMM go on to
+the tight ``retry_eps`` (1e-6) without polishing (~160 iterations, ~5x a loose solve).
 One extra variable fixed to 0 by ``l = u = 0`` keeps an active row in every problem: OSQP
 skips polishing when no bound is active (double stance with all weights positive), which
 would leave those steps at the loose tolerance.
@@ -55,6 +57,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import osqp
@@ -107,6 +110,8 @@ class ContactQpSettings:
         polishing: OSQP solution polishing (the exact solve on the active set).
         scaling: OSQP's Ruiz equilibration passes; 0 because the problem is scaled
             explicitly and OSQP would redo them on every update.
+        refine_eps: tolerance (abs and rel) of the polished second run when the first
+            polish fails; None to go straight to the ``retry_eps`` run.
         retry_eps: tolerance (abs and rel) of the retry when polishing fails; None for no
             retry (the loose ADMM iterate is then returned).
     """
@@ -121,6 +126,7 @@ class ContactQpSettings:
     check_termination: int = 5
     polishing: bool = True
     scaling: int = 0
+    refine_eps: float | None = 1e-3
     retry_eps: float | None = 1e-6
 
     def __post_init__(self) -> None:
@@ -132,8 +138,10 @@ class ContactQpSettings:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {value}")
-        if self.retry_eps is not None and not (np.isfinite(self.retry_eps) and self.retry_eps > 0):
-            raise ValueError(f"retry_eps must be None or finite and > 0, got {self.retry_eps}")
+        for name in ("refine_eps", "retry_eps"):
+            value = getattr(self, name)
+            if value is not None and not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be None or finite and > 0, got {value}")
         for name in ("max_iter", "check_termination"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -141,9 +149,9 @@ class ContactQpSettings:
             raise ValueError(f"scaling must be >= 0, got {self.scaling}")
 
 
-@dataclass(frozen=True)
-class ContactSolution:
-    """Result of one contact QP.
+class ContactSolution(NamedTuple):
+    """Result of one contact QP (a named tuple: built twice per env step, and a frozen
+    dataclass costs several times as much to construct).
 
     Attributes:
         forces_n: (N, 3) contact force per point, world frame, N (zero for inactive points).
@@ -323,10 +331,13 @@ class _StanceSolver:
         # per call (measured 25 us of a 50 us solve here); the calls made on it are the
         # same update/solve API without that wrapper.
         self.ext = self.osqp._solver
-        # The loose and the retry settings, swapped in by update_settings (get_settings
-        # returns the solver's own object, hence the copies).
+        # The loose, refine and retry settings, swapped in by update_settings
+        # (get_settings returns the solver's own object, hence the copies).
         self.loose_settings = self._copy_settings()
-        self.retry_settings = None
+        self.refine_settings = self.retry_settings = None
+        if settings.polishing and settings.refine_eps is not None:
+            self.refine_settings = self._copy_settings()
+            self.refine_settings.eps_abs = self.refine_settings.eps_rel = settings.refine_eps
         if settings.polishing and settings.retry_eps is not None:
             self.retry_settings = self._copy_settings()
             self.retry_settings.eps_abs = self.retry_settings.eps_rel = settings.retry_eps
@@ -396,6 +407,26 @@ class ContactQp:
         #               (the moment about the COM is Mo - p x F)
         #   rows 12-    V: the point forces, stacked (zero rows for inactive points)
         self._maps = np.zeros((12 + 3 * settings.max_contacts, 0))
+        # prepare_qp's arguments: the body's constants, and the current stance's maps and
+        # OSQP data (empty ones without contact).
+        self._body = (
+            params.mass_kg,
+            params.gravity_mps2,
+            params.inertia_body_kgm2,
+            params.inertia_body_inv,
+        )
+        no_index = np.zeros(0, dtype=np.int64)
+        self._no_stance = (
+            self._maps,
+            no_index,
+            no_index,
+            self._reg,
+            _COST_SCALE,
+            self._scale,
+            np.zeros(1),
+            np.zeros(1),
+        )
+        self._stance = self._no_stance
 
     def solve(
         self,
@@ -431,45 +462,23 @@ class ContactQp:
         wrench = _ZERO6 if external_wrench is None else np.asarray(external_wrench, float)
         self._check_shapes(qdd_des, points_m, active, normals, wrench)
 
-        params = self.params
         free = self._free
-        free_acceleration(
-            params.mass_kg,
-            params.gravity_mps2,
-            params.inertia_body_kgm2,
-            params.inertia_body_inv,
-            state.rotation,
-            state.angular_velocity_radps,
-            wrench,
-            free,
-        )
-        self._update_geometry(points_m, active, normals)
-        solver = self._solver
-        if solver is None:
+        code = self._prepare(state, qdd_des, points_m, active, normals, wrench)
+        if code == _NEW_GEOMETRY:
+            self._update_geometry(points_m, active, normals)
+            code = self._prepare(state, qdd_des, points_m, active, normals, wrench)
+            if code == _NEW_GEOMETRY:  # only a NaN compares unequal to itself
+                code = _NON_FINITE
+        if code == _NO_CONTACT:
             if not np.isfinite(free).all():
                 self._raise_non_finite(state, qdd_des, points_m, normals, wrench)
             self.reset()  # after a flight the last solutions are stale warm starts
             return self._zero_force(free.copy(), QpOutcome.NO_CONTACT, "no_contact")
-
-        scale = self._scale
-        if not qp_data(
-            params.inertia_body_inv,
-            state.position_m,
-            state.rotation,
-            free,
-            qdd_des,
-            self._maps,
-            solver.triu_rows,
-            solver.triu_cols,
-            self._reg,
-            _COST_SCALE,
-            scale,
-            solver.p_values,
-            solver.lin,
-        ):
+        if code == _NON_FINITE:
             self._raise_non_finite(state, qdd_des, points_m, normals, wrench)
             return self._ballistic(free.copy(), "non-finite QP data (overflow)")
 
+        solver, scale = self._solver, self._scale
         ext = solver.ext
         ext.update_data_vec(solver.lin, None, None)  # positional: cheaper for pybind
         ext.update_data_mat(solver.p_values, None, None, None)
@@ -486,14 +495,13 @@ class ContactQp:
             ext.solve()
             info = ext.info
             iterations += info.iter
-        if (
-            info.status_val == _SOLVED
-            and info.status_polish != _POLISH_SUCCESS
-            and solver.retry_settings is not None
-        ):
-            # Polishing guessed a wrong active set: the loose iterate is not accurate
-            # enough, so ADMM goes on from it to the tight tolerance.
-            ext.update_settings(solver.retry_settings)
+        # Polishing guessed a wrong active set: the loose iterate is not accurate enough,
+        # so ADMM goes on from it, first to refine_eps with another polish, then (if that
+        # polish fails too) to the tight retry_eps.
+        for stage in (solver.refine_settings, solver.retry_settings):
+            if stage is None or info.status_val != _SOLVED or info.status_polish == _POLISH_SUCCESS:
+                continue
+            ext.update_settings(stage)
             ext.solve()
             ext.update_settings(solver.loose_settings)
             info = ext.info
@@ -519,14 +527,30 @@ class ContactQp:
             int(iterations),
         )
 
+    def _prepare(self, state, qdd_des, points_m, active, normals, wrench) -> int:
+        """The free acceleration and, if the stance geometry is the cached one, OSQP's data
+        (:func:`prepare_qp`); returns its code."""
+        return prepare_qp(
+            *self._body,
+            state.position_m,
+            state.rotation,
+            state.angular_velocity_radps,
+            wrench,
+            qdd_des,
+            points_m,
+            active,
+            normals,
+            self._key_active,
+            self._key_points,
+            self._key_normals,
+            *self._stance,
+            self._free,
+        )
+
     def _update_geometry(
         self, points_m: np.ndarray, active: np.ndarray, normals: np.ndarray
     ) -> None:
-        """Switch solver and rebuild the stacked maps if the active points or normals changed."""
-        if same_active_geometry(
-            active, points_m, normals, self._key_active, self._key_points, self._key_normals
-        ):
-            return
+        """Switch solver and rebuild the stacked maps for new active points or normals."""
         self._key_active[:] = active
         self._key_points[:] = points_m
         self._key_normals[:] = normals
@@ -534,6 +558,7 @@ class ContactQp:
         n_active = sum(mask)
         if n_active == 0:
             self._solver = None
+            self._stance = self._no_stance
             return
         solver = self._solvers.get(mask)
         if solver is None:
@@ -544,6 +569,16 @@ class ContactQp:
         )
         self._maps = maps
         self._scale = np.empty(maps.shape[1])
+        self._stance = (
+            maps,
+            solver.triu_rows,
+            solver.triu_cols,
+            self._reg,
+            _COST_SCALE,
+            self._scale,
+            solver.p_values,
+            solver.lin,
+        )
 
     def _ballistic(self, free: np.ndarray, status: str) -> ContactSolution:
         if self._solver is not None:
@@ -622,6 +657,79 @@ def free_acceleration(
         out[i] = wrench[i] / mass_kg
     out[2] -= gravity_mps2
     out[3:] = mat3_vec(rotation, mat3_vec(inertia_body_inv, mat3_tvec(rotation, tau)))
+
+
+#: prepare_qp's codes.
+_READY, _NEW_GEOMETRY, _NO_CONTACT, _NON_FINITE = range(4)
+
+
+@njit(cache=True)
+def prepare_qp(
+    mass_kg: float,
+    gravity_mps2: float,
+    inertia_body_kgm2: np.ndarray,
+    inertia_body_inv: np.ndarray,
+    position_m: np.ndarray,
+    rotation: np.ndarray,
+    angular_velocity_radps: np.ndarray,
+    wrench: np.ndarray,
+    qdd_des: np.ndarray,
+    points_m: np.ndarray,
+    active: np.ndarray,
+    normals: np.ndarray,
+    cached_active: np.ndarray,
+    cached_points_m: np.ndarray,
+    cached_normals: np.ndarray,
+    maps: np.ndarray,
+    triu_rows: np.ndarray,
+    triu_cols: np.ndarray,
+    reg: float,
+    cost_scale: float,
+    scale: np.ndarray,
+    p_values: np.ndarray,
+    lin: np.ndarray,
+    free: np.ndarray,
+) -> int:
+    """One QP step's data in one call: :func:`free_acceleration` into ``free``, then, if the
+    stance geometry is the cached one (:func:`same_active_geometry`), :func:`qp_data`.
+
+    Returns:
+        ``_NEW_GEOMETRY`` (the caller rebuilds the maps and calls again), ``_NO_CONTACT``,
+        ``_NON_FINITE`` (q is not finite) or ``_READY``.
+    """
+    free_acceleration(
+        mass_kg,
+        gravity_mps2,
+        inertia_body_kgm2,
+        inertia_body_inv,
+        rotation,
+        angular_velocity_radps,
+        wrench,
+        free,
+    )
+    if not same_active_geometry(
+        active, points_m, normals, cached_active, cached_points_m, cached_normals
+    ):
+        return _NEW_GEOMETRY
+    if maps.shape[1] == 0:
+        return _NO_CONTACT
+    if not qp_data(
+        inertia_body_inv,
+        position_m,
+        rotation,
+        free,
+        qdd_des,
+        maps,
+        triu_rows,
+        triu_cols,
+        reg,
+        cost_scale,
+        scale,
+        p_values,
+        lin,
+    ):
+        return _NON_FINITE
+    return _READY
 
 
 @njit(cache=True)

@@ -9,12 +9,10 @@ plus gravity and any push.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numba import njit
 
-from srb_env.sim.contact_qp import ContactQp, ContactQpSettings, ContactSolution, QpOutcome
+from srb_env.sim.contact_qp import ContactQp, ContactQpSettings, ContactSolution
 from srb_env.sim.rigid_body import RigidBodyParams, RigidBodyState, integrate
 from srb_env.spatial import cross_one, mat3_mul, so3_log_one
 
@@ -107,31 +105,6 @@ def pd_acceleration(
     return out
 
 
-@dataclass(frozen=True)
-class SimStepResult:
-    """What one simulation step produced (the env copies the scalars into ``info``).
-
-    Attributes:
-        forces_n: (N, 3) contact force per point, world frame, N.
-        acceleration: (6,) qdd applied over the step (world frame, m/s^2 and rad/s^2);
-            the push is included, so this is the full Newton-Euler acceleration.
-        outcome: how the QP's forces were obtained.
-        status: OSQP status string (or the outcome name when OSQP was not used).
-        iterations: OSQP iterations.
-    """
-
-    forces_n: np.ndarray
-    acceleration: np.ndarray
-    outcome: QpOutcome
-    status: str
-    iterations: int
-
-    @property
-    def fallback(self) -> bool:
-        """True when the contact forces are a fallback, not the QP's optimum."""
-        return self.outcome in (QpOutcome.PROJECTED, QpOutcome.BALLISTIC)
-
-
 class SrbSimulator:
     """Owns the SRB state and its contact QP; ``step`` advances both by one QP step.
 
@@ -166,7 +139,7 @@ class SrbSimulator:
         dt_s: float,
         push_force_n: np.ndarray | None = None,
         push_point_m: np.ndarray | None = None,
-    ) -> SimStepResult:
+    ) -> ContactSolution:
         """Solve the contact QP and integrate one step of ``dt_s`` seconds.
 
         Args:
@@ -180,7 +153,8 @@ class SrbSimulator:
                 COM (no torque).
 
         Returns:
-            The step's contact forces, acceleration and QP report.
+            The step's QP solution: contact forces, the acceleration applied over the
+            step (the push included: the full Newton-Euler acceleration) and the report.
         """
         if not dt_s > 0:
             raise ValueError(f"dt_s must be > 0, got {dt_s}")
@@ -194,11 +168,9 @@ class SrbSimulator:
                 if push_point_m is None
                 else cross_one(np.asarray(push_point_m) - state.position_m, wrench[:3])
             )
-        sol: ContactSolution = self.qp.solve(state, qdd_des, points_m, active, normals, wrench)
+        sol = self.qp.solve(state, qdd_des, points_m, active, normals, wrench)
         # The wrench held over the step: the contacts' plus the push (gravity is added
         # by integrate), so the step's momentum change is exactly its impulse.
         total = sol.contact_wrench if wrench is None else sol.contact_wrench + wrench
         integrate(self.params, state, total, dt_s)
-        return SimStepResult(
-            sol.forces_n, sol.acceleration, sol.outcome, sol.status, sol.iterations
-        )
+        return sol

@@ -36,7 +36,7 @@ from numba import njit
 
 from srb_env.sim.lqr_filter import DEFAULT_ALPHA, LqrParticleFilter, filter_step
 from srb_env.spatial import wrap_angle, wrap_angle_one
-from srb_env.terrain import Terrain
+from srb_env.terrain import Terrain, surface_point
 
 #: Feet per character ([left, right]).
 N_FEET = 2
@@ -157,11 +157,41 @@ def contact_points(
         points (F*K, 3) in m, z = h(x, y), and unit normals (F*K, 3), foot-major
         ([left toe, left heel, right toe, right heel] for K = 2).
     """
-    xy = foot_points_xy(foot_xy_m, foot_yaw_rad, offsets_m).reshape(-1, 2)
-    points = np.empty((len(xy), 3))
-    points[:, :2] = xy
-    points[:, 2] = terrain.height_m(xy)
-    return points, terrain.normal(xy)
+    n_points = offsets_m.shape[0] * offsets_m.shape[1]
+    points, normals = np.empty((n_points, 3)), np.empty((n_points, 3))
+    contact_points_into(
+        np.asarray(foot_xy_m, dtype=float),
+        np.asarray(foot_yaw_rad, dtype=float),
+        offsets_m,
+        *terrain.surface,
+        points,
+        normals,
+    )
+    return points, normals
+
+
+@njit(cache=True)
+def contact_points_into(
+    foot_xy_m: np.ndarray,
+    foot_yaw_rad: np.ndarray,
+    offsets_m: np.ndarray,
+    surface_code: int,
+    surface_params: np.ndarray,
+    surface_grid_m: np.ndarray,
+    points_m: np.ndarray,
+    normals: np.ndarray,
+) -> None:
+    """The compiled :func:`contact_points`, on a :class:`srb_env.terrain.Surface`'s fields,
+    written into ``points_m`` and ``normals`` (F*K, 3)."""
+    xy = foot_points_xy(foot_xy_m, foot_yaw_rad, offsets_m)
+    i = 0
+    for j in range(xy.shape[0]):
+        for k in range(xy.shape[1]):
+            x, y = xy[j, k, 0], xy[j, k, 1]
+            h, nx, ny, nz = surface_point(surface_code, surface_params, surface_grid_m, x, y)
+            points_m[i, 0], points_m[i, 1], points_m[i, 2] = x, y, h
+            normals[i, 0], normals[i, 1], normals[i, 2] = nx, ny, nz
+            i += 1
 
 
 def _read_only(view: np.ndarray) -> np.ndarray:
@@ -185,11 +215,22 @@ class FootState:
     def __init__(self, alpha: float = DEFAULT_ALPHA):
         self._filter = LqrParticleFilter(np.array([False, False, True] * N_FEET), alpha=alpha)
         self._particles = np.zeros((N_FEET, 3, 2))  # updated in place, never replaced
-        self.stance = np.zeros(N_FEET, dtype=bool)
+        self.stance = np.zeros(N_FEET, dtype=bool)  # likewise
         self._xy_m = _read_only(self._particles[:, :2, 0])
         self._vel_mps = _read_only(self._particles[:, :2, 1])
         self._yaw_rad = _read_only(self._particles[:, 2, 0])
         self._yaw_rate_radps = _read_only(self._particles[:, 2, 1])
+
+    @property
+    def particles(self) -> np.ndarray:
+        """(F, 3, 2) the filter's state, per foot (x, y, heading) x (value, rate); the
+        array compiled kernels advance in place (``advance_feet``)."""
+        return self._particles
+
+    def filter_arrays(self, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """The filter's step Phi (2, 2) for ``dt_s`` and its angle flags (3F,), as
+        ``advance_feet`` takes them."""
+        return self._filter.transition(dt_s), self._filter.periodic
 
     @property
     def xy_m(self) -> np.ndarray:
@@ -216,7 +257,7 @@ class FootState:
         self._particles[...] = 0.0
         self._particles[:, :2, 0] = np.reshape(xy_m, (N_FEET, 2))
         self._particles[:, 2, 0] = wrap_angle(np.reshape(yaw_rad, N_FEET))
-        self.stance = np.array(stance, dtype=bool).reshape(N_FEET)
+        self.stance[:] = np.reshape(stance, N_FEET)
 
     def step(
         self, stance: np.ndarray, target_xy_m: np.ndarray, target_yaw_rad: np.ndarray, dt_s: float
@@ -229,14 +270,11 @@ class FootState:
             target_yaw_rad: (F,) desired landing headings; ignored for stance feet.
             dt_s: step (s), > 0.
         """
-        stance = np.asarray(stance, dtype=bool)
+        self.stance[:] = stance
         targets = np.empty((N_FEET, 3))
         targets[:, :2] = target_xy_m
         targets[:, 2] = target_yaw_rad
-        advance_feet(
-            self._particles, stance, targets, self._filter.transition(dt_s), self._filter.periodic
-        )
-        self.stance = stance.copy()
+        advance_feet(self._particles, self.stance, targets, *self.filter_arrays(dt_s))
 
 
 @njit(cache=True)

@@ -36,7 +36,7 @@ from numba import njit
 
 from srb_env.sim.rigid_body import RigidBodyState
 from srb_env.spatial import mat3_mul, so3_log_one, wrap_angle_one
-from srb_env.terrain import Terrain
+from srb_env.terrain import Terrain, surface_query
 
 #: Distances ahead of the COM, along the heading, of the terrain height samples (m).
 AHEAD_DISTANCES_M = (0.5, 1.0, 1.5, 2.0)
@@ -109,7 +109,6 @@ def observation(
         phase_rad: phase psi (rad).
         ref_yaw_rad: heading of the reference SRB at psi (rad).
     """
-    query = height_queries(state.position_m, state.rotation, foot_xy_m, _AHEAD_M)
     return observation_vector(
         state.position_m,
         state.rotation,
@@ -120,7 +119,7 @@ def observation(
         np.asarray(foot_yaw_rad, dtype=float),
         float(phase_rad),
         float(ref_yaw_rad),
-        terrain.height_m(query),
+        *terrain.surface,
     )
 
 
@@ -153,17 +152,22 @@ def observation_vector(
     foot_yaw_rad: np.ndarray,
     phase_rad: float,
     ref_yaw_rad: float,
-    heights_m: np.ndarray,
+    surface_code: int,
+    surface_params: np.ndarray,
+    surface_grid_m: np.ndarray,
 ) -> np.ndarray:
-    """The (OBS_DIM,) float32 observation from the state and the terrain heights.
+    """The compiled :func:`observation`: (OBS_DIM,) float32, the terrain read at
+    :func:`height_queries` from its ``surface``.
 
     Args:
         position_m, rotation, linear_velocity_mps, angular_velocity_radps: SRB state
             ((3,), (3, 3), (3,), (3,), world frame).
         foot_xy_m, foot_vel_mps, foot_yaw_rad: (F, 2), (F, 2), (F,) filtered feet.
         phase_rad: psi (rad); ref_yaw_rad: the reference SRB heading (rad).
-        heights_m: (1 + F + A,) terrain heights at :func:`height_queries` (m).
+        surface_code, surface_params, surface_grid_m: the terrain's ``surface``.
     """
+    query = height_queries(position_m, rotation, foot_xy_m, _AHEAD_M)
+    heights_m, _ = surface_query(surface_code, surface_params, surface_grid_m, query)
     yaw = heading_of(rotation)
     c, s = math.cos(yaw), math.sin(yaw)
     to_heading = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # R_H^T

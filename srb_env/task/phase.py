@@ -25,6 +25,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from srb_env.reference import ReferenceSRB
 
@@ -56,6 +57,17 @@ class PhaseParams:
     late_scale: float = 0.5
     early_scale: float = 2.0
 
+    @property
+    def values(self) -> tuple[float, float, float, float, float]:
+        """The fields in order, as the compiled :func:`phase_rate` takes them."""
+        return (
+            self.beta,
+            self.late_threshold_m,
+            self.early_threshold_m,
+            self.late_scale,
+            self.early_scale,
+        )
+
     def __post_init__(self) -> None:
         for name in ("beta", "late_threshold_m", "early_threshold_m"):
             value = getattr(self, name)
@@ -80,6 +92,7 @@ def mean_speed_mps(ref: ReferenceSRB) -> float:
     return float(np.linalg.norm(shift)) / ref.duration_s
 
 
+@njit(cache=True)
 def stride_scale(speed_error_mps: float, mean_speed: float, beta: float = DEFAULT_BETA) -> float:
     """Eq. 5: the phase-rate factor ``1 + beta * dv * v_bar`` (dimensionless, >= 1).
 
@@ -148,8 +161,72 @@ def contact_timing_scale(
     Returns:
         ``late_scale`` for a late contact, ``early_scale`` for an early one, else 1.
     """
-    if touchdown_due and height_error_m > params.late_threshold_m:
-        return params.late_scale
-    if awaiting_touchdown and height_error_m < -params.early_threshold_m:
-        return params.early_scale
+    return timing_scale(height_error_m, touchdown_due, awaiting_touchdown, *params.values)
+
+
+@njit(cache=True)
+def timing_scale(
+    height_error_m: float,
+    touchdown_due: bool,
+    awaiting_touchdown: bool,
+    beta: float,
+    late_threshold_m: float,
+    early_threshold_m: float,
+    late_scale: float,
+    early_scale: float,
+) -> float:
+    """The compiled :func:`contact_timing_scale`, on ``PhaseParams.values`` (``beta``
+    unused)."""
+    if touchdown_due and height_error_m > late_threshold_m:
+        return late_scale
+    if awaiting_touchdown and height_error_m < -early_threshold_m:
+        return early_scale
     return 1.0
+
+
+@njit(cache=True)
+def phase_rate(
+    linear_velocity_mps: np.ndarray,
+    ref_linear_velocity_mps: np.ndarray,
+    mean_speed: float,
+    height_error_m: float,
+    tau_s: float,
+    window_s: float,
+    touchdowns_s: np.ndarray,
+    ref_contact: np.ndarray,
+    beta: float,
+    late_threshold_m: float,
+    early_threshold_m: float,
+    late_scale: float,
+    early_scale: float,
+) -> float:
+    """dpsi/dt over the reference's for the coming policy step: eq. 5 times section 2's
+    contact-timing factor.
+
+    Args:
+        linear_velocity_mps, ref_linear_velocity_mps: (3,) simulated and reference COM
+            velocities (m/s).
+        mean_speed: v_bar (m/s).
+        height_error_m: y - y_hat (m), see :func:`contact_timing_scale`.
+        tau_s: the reference time (s); window_s: the policy step (s) at reference rate.
+        touchdowns_s: (F,) each foot's next touch-down time (inf: none ahead).
+        ref_contact: (F,) bool, the reference's contact flags at tau.
+        beta ... early_scale: ``PhaseParams.values``.
+    """
+    dv = linear_velocity_mps - ref_linear_velocity_mps
+    rate = stride_scale(math.sqrt(np.sum(dv * dv)), mean_speed, beta)
+    window_end = tau_s + rate * window_s
+    due = awaiting = False
+    for j in range(touchdowns_s.shape[0]):
+        due |= touchdowns_s[j] < window_end
+        awaiting |= not ref_contact[j] and math.isfinite(touchdowns_s[j])
+    return rate * timing_scale(
+        height_error_m,
+        due,
+        awaiting,
+        beta,
+        late_threshold_m,
+        early_threshold_m,
+        late_scale,
+        early_scale,
+    )

@@ -10,7 +10,7 @@ against ``sample_reference``), with the per-frame rotation increments
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -20,9 +20,9 @@ from srb_env.spatial import mat3_mul, so3_exp_one, so3_log
 from srb_env.task.phase import mean_speed_mps, next_touchdown_s, touchdown_times_s
 
 
-@dataclass(frozen=True)
-class ReferenceState:
-    """The reference at one reference time tau (world frame, SI units; F = 2 feet).
+class ReferenceState(NamedTuple):
+    """The reference at one reference time tau (world frame, SI units; F = 2 feet); a
+    named tuple, cheap to build once per env step.
 
     Attributes:
         time_s: tau.
@@ -86,6 +86,26 @@ class ReferenceTrack:
                 ref.foot_yaw_rad,
             ],
             axis=1,
+        )
+
+    @property
+    def arrays(self) -> tuple:
+        """The playback's data as compiled kernels take it (``substep_inputs``): frame time,
+        period, loop flag, packed lerped signals (T, 9 + 4F), orientations (T, 3, 3),
+        rotation increments (T - 1, 3), cycle offset (3,), contact flags (T, F), feet
+        (T, F, 3) and foot headings (T, F)."""
+        ref = self.ref
+        return (
+            ref.dt_s,
+            self.period_s,
+            ref.loop,
+            self._linear,
+            ref.rot,
+            self._deltas,
+            ref.cycle_offset_m,
+            ref.contact,
+            ref.foot_pos_m,
+            ref.foot_yaw_rad,
         )
 
     def at(self, tau_s: float) -> ReferenceState:

@@ -24,6 +24,7 @@ import dataclasses
 import functools
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -61,8 +62,7 @@ class RewardWeights:
         return np.array([getattr(self, f.name) for f in dataclasses.fields(self)])
 
 
-@dataclass(frozen=True)
-class RewardTerms:
+class RewardTerms(NamedTuple):
     """The reward and its parts (the env puts them in ``info["reward_terms"]``)."""
 
     reward: float
@@ -75,7 +75,7 @@ class RewardTerms:
 
     def as_dict(self) -> dict[str, float]:
         """The fields as a plain dict."""
-        return dict(self.__dict__)
+        return self._asdict()
 
 
 def tracking_reward(
