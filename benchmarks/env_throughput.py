@@ -19,8 +19,14 @@ cores), CPU-time figures much less: both are printed. For a vector env, "per CPU
 the CPU seconds of all its processes; "x cores" multiplies it by the number of cores, the
 rate the cores would give if they were free.
 
+With ``--previous REV`` (default: the revision before the env step was composed into
+compiled kernels) the one-env case is also measured for that git revision, in
+subprocesses alternating with the current tree's, so the speed-up is a ratio measured
+under the same load.
+
 Usage: PYTHONPATH=. .venv/bin/python benchmarks/env_throughput.py
        [--env SRBTrack-Walk-v0] [--steps 6000] [--repeats 3] [--actions zero|random]
+       [--previous REV]
 """
 
 from __future__ import annotations
@@ -29,7 +35,9 @@ import argparse
 import functools
 import importlib.util
 import os
+import subprocess
 import sys
+import tempfile
 import time
 import types
 from collections.abc import Callable
@@ -41,6 +49,8 @@ import numpy as np
 PAPER_STEPS_PER_S = 2000.0
 #: Envs in the vector-env cases.
 N_VEC_ENVS = 16
+#: The revision before the env step was composed into compiled kernels (step_kernels).
+PREVIOUS_REV = "bf25de3"
 
 
 @dataclass(frozen=True)
@@ -101,6 +111,36 @@ def single_env(env_id: str, steps: int, repeats: int, kind: str) -> tuple[Rate, 
 
     run()  # warm-up
     return best_rate(run, repeats), env.unwrapped.policy_hz, startup
+
+
+def single_env_of(source_dir: str, args: argparse.Namespace) -> Rate:
+    """:func:`single_env`'s rate for the source tree in ``source_dir``, in a subprocess."""
+    command = [sys.executable, os.path.abspath(__file__), "--single-only", "--env", args.env]
+    command += ["--steps", str(args.steps), "--repeats", "1", "--actions", args.actions]
+    env = {**os.environ, "PYTHONPATH": source_dir}
+    out = subprocess.run(command, cwd=source_dir, env=env, capture_output=True, text=True)
+    if out.returncode != 0:
+        raise RuntimeError(f"single-env run in {source_dir} failed:\n{out.stderr[-2000:]}")
+    wall, cpu = map(float, out.stdout.split()[-2:])
+    return Rate(wall, cpu)
+
+
+def previous_and_current(rev: str, args: argparse.Namespace) -> tuple[Rate, Rate]:
+    """Best one-env rates of revision ``rev`` and of this tree, alternating subprocesses."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    with tempfile.TemporaryDirectory() as tmp:
+        archive = subprocess.run(
+            ["git", "-C", root, "archive", rev], capture_output=True, check=True
+        ).stdout
+        subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
+        single_env_of(tmp, args)  # the old tree's numba compile, not timed
+        best = {"previous": Rate(0.0, 0.0), "current": Rate(0.0, 0.0)}
+        for _ in range(args.repeats):
+            for name, path in (("previous", tmp), ("current", root)):
+                rate = single_env_of(path, args)
+                old = best[name]
+                best[name] = Rate(max(old.wall, rate.wall), max(old.cpu, rate.cpu))
+    return best["previous"], best["current"]
 
 
 def vector_env(make_vec, env_id: str, steps: int, repeats: int, kind: str) -> Rate:
@@ -179,8 +219,18 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=6000, help="policy steps per round")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--actions", choices=("zero", "random"), default="zero")
+    parser.add_argument(
+        "--previous",
+        default=PREVIOUS_REV,
+        help="git revision whose one-env rate is measured alongside ('' to skip)",
+    )
+    parser.add_argument("--single-only", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    if args.single_only:  # the subprocess of previous_and_current: print wall and CPU rate
+        rate = single_env(args.env, args.steps, args.repeats, args.actions)[0]
+        print(rate.wall, rate.cpu)
+        return
     cores = os.cpu_count() or 1
     load = os.getloadavg()[0]
     print(
@@ -215,6 +265,12 @@ def main() -> None:
             policy_hz,
         ),
     ]
+    if args.previous:
+        previous, current = previous_and_current(args.previous, args)
+        rows += [
+            (f"{args.env}, 1 env, previous revision {args.previous}", previous, policy_hz),
+            (f"{args.env}, 1 env, this tree (same rounds)", current, policy_hz),
+        ]
     base = rows[0][1]
     reference = base.cpu if isinstance(base, Rate) else PAPER_STEPS_PER_S
     ref_name = "DeepMimic (CPU)" if isinstance(base, Rate) else "the paper"
@@ -234,6 +290,11 @@ def main() -> None:
             f"{name:48s} {rate.wall:12.0f} {rate.cpu:10.0f} {rate.cpu * parallel:8.0f} "
             f"{rate.wall / hz:12.1f} {rate.cpu * parallel / reference:7.1f}x "
             f"{rate.cpu * parallel / PAPER_STEPS_PER_S:7.1f}x"
+        )
+    if args.previous:
+        print(
+            f"this tree / {args.previous}, one env, alternating subprocesses: "
+            f"{current.cpu / previous.cpu:.2f}x (CPU), {current.wall / previous.wall:.2f}x (wall)"
         )
     print(
         "\nratios use the CPU-time rate (x cores for vector envs); wall-clock rates depend on "

@@ -258,12 +258,19 @@ def main() -> None:
     print(f"{len(problems)} QP problems recorded from a 120 Hz closed loop (stance switches)")
     print("errors against a BVLS reference, in units of m g, max over the run: total contact")
     print("wrench (force N, moment N m) and single point forces (also their median)")
-    header = f"{'settings':50s} {'us/step':>8s} {'iters':>6s} {'max it':>6s} {'fallbk':>6s}"
+    header = f"{'settings':64s} {'us/step':>8s} {'iters':>6s} {'max it':>6s} {'fallbk':>6s}"
     print(f"{header} {'wrench err':>10s} {'point err':>10s} {'median':>8s}")
     candidates = {
-        "default: eps 1e-2 + polish, retry at 1e-6": lambda: ContactQp(BODY, base),
+        "default: eps 1e-2 + polish, refine 1e-3 + polish, retry at 1e-6": lambda: ContactQp(
+            BODY, base
+        ),
+        "no refine: eps 1e-2 + polish, retry at 1e-6": lambda: ContactQp(
+            BODY, ContactQpSettings(refine_eps=None)
+        ),
         "polish, retry at 1e-5": lambda: ContactQp(BODY, ContactQpSettings(retry_eps=1e-5)),
-        "polish, no retry": lambda: ContactQp(BODY, ContactQpSettings(retry_eps=None)),
+        "polish, no refine, no retry": lambda: ContactQp(
+            BODY, ContactQpSettings(refine_eps=None, retry_eps=None)
+        ),
         "eps 1e-3 + polish, retry at 1e-6": lambda: ContactQp(
             BODY, ContactQpSettings(eps_abs=1e-3, eps_rel=1e-3)
         ),
@@ -297,7 +304,7 @@ def main() -> None:
         )
         point_errs = [np.abs(q.forces_n - r).max() for q, r in zip(sols, refs, strict=True)]
         iters = [q.iterations for q in sols]
-        row = f"{name:50s} {t * 1e6:8.1f} {np.mean(iters):6.1f} {max(iters):6d}"
+        row = f"{name:64s} {t * 1e6:8.1f} {np.mean(iters):6.1f} {max(iters):6d}"
         fallbacks = sum(q.fallback for q in sols)
         row = f"{row} {fallbacks:6d} {err / weight:10.1e} {max(point_errs) / weight:10.1e}"
         print(f"{row} {np.median(point_errs) / weight:8.1e}")
@@ -313,7 +320,7 @@ def main() -> None:
             wrench_error(naive_solve(p, 1.0, 1e4, 1e-4), reference_forces(p, 1.0, ratio), p)
             for p in subset
         )
-    print(f"{'naive: (qdd, lambda) rebuilt + set up per step':50s} {t_naive * 1e6:8.1f}", end="")
+    print(f"{'naive: (qdd, lambda) rebuilt + set up per step':64s} {t_naive * 1e6:8.1f}", end="")
     print(f" {'':6s} {'':6s} {'':6s} {naive_err / weight:10.1e}")
     t_ours = timings["default: eps 1e-2 + polish, retry at 1e-6"]
     print(f"ContactQp (default) is {t_naive / t_ours:.1f}x faster than the naive baseline", end="")

@@ -344,6 +344,10 @@ class _StanceSolver:
             # ADMM at the tight tolerance is accurate by itself (benchmark: ~1e-4 m g);
             # polishing after it picked wrong active sets (4e-3 m g).
             self.retry_settings.polishing = 0
+        #: What follows a failed polish, in order (see ContactQp.solve).
+        self.fallback_stages = tuple(
+            s for s in (self.refine_settings, self.retry_settings) if s is not None
+        )
         self.cold_start_next = True
 
     def _copy_settings(self):
@@ -487,26 +491,28 @@ class ContactQp:
             solver.cold_start()
         ext.solve()
         info = ext.info
-        iterations = info.iter
-        if info.status_val != _SOLVED and not cold:
+        status_val, polished, iterations = info.status_val, info.status_polish, info.iter
+        if status_val != _SOLVED and not cold:
             # A warm start far from this problem's optimum (after a stance switch or an
             # extreme step) can stall ADMM; one cold retry recovers those cases.
             solver.cold_start()
             ext.solve()
             info = ext.info
+            status_val, polished = info.status_val, info.status_polish
             iterations += info.iter
-        # Polishing guessed a wrong active set: the loose iterate is not accurate enough,
-        # so ADMM goes on from it, first to refine_eps with another polish, then (if that
-        # polish fails too) to the tight retry_eps.
-        for stage in (solver.refine_settings, solver.retry_settings):
-            if stage is None or info.status_val != _SOLVED or info.status_polish == _POLISH_SUCCESS:
-                continue
-            ext.update_settings(stage)
-            ext.solve()
+        if status_val == _SOLVED and polished != _POLISH_SUCCESS and solver.fallback_stages:
+            # Polishing guessed a wrong active set: the loose iterate is not accurate
+            # enough, so ADMM goes on from it, first to refine_eps with another polish,
+            # then (if that polish fails too) to the tight retry_eps.
+            for stage in solver.fallback_stages:
+                ext.update_settings(stage)
+                ext.solve()
+                info = ext.info
+                status_val, polished = info.status_val, info.status_polish
+                iterations += info.iter
+                if status_val != _SOLVED or polished == _POLISH_SUCCESS:
+                    break
             ext.update_settings(solver.loose_settings)
-            info = ext.info
-            iterations += info.iter
-        status_val = info.status_val
         z = ext.solution.x
         if status_val == _SOLVED:
             outcome = QpOutcome.SOLVED

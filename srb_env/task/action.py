@@ -20,7 +20,7 @@ The authors squash with tanh before scaling; here the policy's Gaussian output i
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -44,9 +44,8 @@ ACTION_NAMES = (
 )
 
 
-@dataclass(frozen=True)
-class ScaledAction:
-    """The action in physical units, heading frame.
+class ScaledAction(NamedTuple):
+    """The action in physical units, heading frame (a named tuple: one per env step).
 
     Attributes:
         landing_xy_m: (2, 2) per foot [left, right] landing offset (dx, dy), m.
