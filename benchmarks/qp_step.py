@@ -43,6 +43,8 @@ START = np.array([0.0, 0.0, 0.9])
 BODY = RigidBodyParams(45.0, np.diag([3.1, 2.6, 0.7]))
 #: The revision before the polished QP: its implementation is timed alongside by default.
 PREVIOUS_REV = "04f00f7"
+#: The row of ContactQpSettings() in the table.
+DEFAULT_NAME = "default: eps 1e-2 + polish, refine 1e-3 + polish, retry at 1e-6"
 FOOT = np.array([[0.12, 0.1], [-0.12, 0.1], [0.12, -0.1], [-0.12, -0.1]])
 
 
@@ -261,9 +263,7 @@ def main() -> None:
     header = f"{'settings':64s} {'us/step':>8s} {'iters':>6s} {'max it':>6s} {'fallbk':>6s}"
     print(f"{header} {'wrench err':>10s} {'point err':>10s} {'median':>8s}")
     candidates = {
-        "default: eps 1e-2 + polish, refine 1e-3 + polish, retry at 1e-6": lambda: ContactQp(
-            BODY, base
-        ),
+        DEFAULT_NAME: lambda: ContactQp(BODY, base),
         "no refine: eps 1e-2 + polish, retry at 1e-6": lambda: ContactQp(
             BODY, ContactQpSettings(refine_eps=None)
         ),
@@ -322,7 +322,7 @@ def main() -> None:
         )
     print(f"{'naive: (qdd, lambda) rebuilt + set up per step':64s} {t_naive * 1e6:8.1f}", end="")
     print(f" {'':6s} {'':6s} {'':6s} {naive_err / weight:10.1e}")
-    t_ours = timings["default: eps 1e-2 + polish, retry at 1e-6"]
+    t_ours = timings[DEFAULT_NAME]
     print(f"ContactQp (default) is {t_naive / t_ours:.1f}x faster than the naive baseline", end="")
     if previous is not None:
         t_prev = timings[f"previous ContactQp ({args.previous}), its default"]

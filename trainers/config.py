@@ -3,7 +3,9 @@
 Supplement section 5: separate policy and value MLPs of two 64-unit tanh layers, an
 update every m = 1024 samples, minibatches of n = 256, gamma = 0.995. The authors'
 released code adds lambda = 0.95, clip 0.2, learning rate 1e-4, entropy 0.01 and
-running mean/std observation normalisation (DESIGN.md).
+running mean/std observation normalisation (DESIGN.md). One default departs from the
+supplement: an update every 16 x 1024 samples, as in the authors' code (measured better,
+docs/training.md).
 """
 
 from __future__ import annotations
@@ -27,7 +29,9 @@ class PpoConfig:
     """PPO hyperparameters (Stable-Baselines3 names where they exist).
 
     Attributes:
-        samples_per_update: samples collected per update over all envs (supplement m).
+        samples_per_update: samples collected per update over all envs. The supplement's
+            m is 1024; the default is the authors' code's 16 envs x 1024 steps, measured
+            to learn the walk stably where 1024 did not (docs/training.md).
         batch_size: minibatch size (supplement n).
         n_epochs: passes over each batch.
         gamma: discount factor.
@@ -42,7 +46,7 @@ class PpoConfig:
         log_std_init: initial log standard deviation of the Gaussian policy.
     """
 
-    samples_per_update: int = 1024
+    samples_per_update: int = 16384
     batch_size: int = 256
     n_epochs: int = 10
     gamma: float = 0.995
