@@ -67,7 +67,7 @@ def run_episode(
         rewards.append(reward)
         state = base.sim.state
         com_errors.append(np.linalg.norm(state.position_m - info["reference_com_pos_m"]))
-        now = base.track.at(info["reference_time_s"])
+        now = base.reference_state
         velocity_errors.append(np.linalg.norm(state.linear_velocity_mps - now.com_vel_mps))
         landed = base.feet.stance & ~stance
         stance = base.feet.stance.copy()

@@ -304,6 +304,14 @@ class SRBTrackEnv(gym.Env):
             "foot_contact": self.feet.stance.copy(),
         }
 
+    @property
+    def reference_state(self) -> ReferenceState:
+        """The reference at the current reference time (what the last observation and
+        reward were computed against)."""
+        if self._now is None:
+            raise RuntimeError("call reset() first")
+        return self._now
+
     # ---------------------------------------------------------------- pushes
 
     def push(
