@@ -302,7 +302,7 @@ class _StanceSolver:
         # Upper-triangle entries (row, column) of the (n_var, n_var) Hessian in OSQP's CSC
         # order (column by column, rows 0..j).
         cols, rows = np.nonzero(np.tril(np.ones((n_var, n_var))))
-        self.triu_rows, self.triu_cols = rows, cols
+        self.triu_rows, self.triu_cols = np.ascontiguousarray(rows), np.ascontiguousarray(cols)
         # OSQP's data, updated in place; the fixed variable's P entry stays 1, q entry 0.
         self.p_values = np.ones(len(rows) + 1)
         self.lin = np.zeros(n_var + 1)
