@@ -2,19 +2,28 @@
 
 Time t maps to a cycle index k = floor(t / T) and a phase psi = 2 pi (t - k T) / T
 (T the cycle duration). Within a cycle, signals are interpolated linearly
-between frames (orientations by slerp); each cycle is shifted by k times the
-cycle displacement, so positions advance continuously across the wrap. Open
-clips hold their first/last frame outside [0, T].
+between frames (orientations by slerp, ``R_i exp(w log(R_i^T R_{i+1}))``); each cycle is
+shifted by k times the cycle displacement, so positions advance continuously across the
+wrap. Open clips hold their first/last frame outside [0, T].
+
+One compiled kernel, :func:`sample_track`, evaluates one time; :func:`sample_reference`
+runs it over many times (mmik, plots), the env's
+:class:`srb_env.task.reference_track.ReferenceTrack` once per simulation step, both on the
+clip's :class:`PlaybackTable`, built once per reference.
 """
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from srb_env.reference.srb_reference import ReferenceSRB
-from srb_env.spatial import so3_exp, so3_log
+from srb_env.spatial import mat3_mul, so3_exp_one, so3_log
 
 
 @dataclass(frozen=True)
@@ -43,36 +52,156 @@ class ReferenceSample:
     foot_yaw_rad: np.ndarray
 
 
+class PlaybackTable(NamedTuple):
+    """A reference laid out for :func:`sample_track` (the kernel's leading arguments).
+
+    Attributes:
+        dt_s, period_s, loop: frame time, period T (the clip's duration), loop flag.
+        linear: (T, 9 + 4F) the linearly interpolated signals side by side: COM position
+            (0:3), COM velocity (3:6), angular velocity (6:9), foot positions
+            (9:9 + 3F), foot headings (last F).
+        rot: (T, 3, 3) orientations; deltas: (T - 1, 3) ``log(R_i^T R_{i+1})``.
+        cycle_offset_m: (3,) displacement of one cycle.
+        n_feet: F.
+    """
+
+    dt_s: float
+    period_s: float
+    loop: bool
+    linear: np.ndarray
+    rot: np.ndarray
+    deltas: np.ndarray
+    cycle_offset_m: np.ndarray
+    n_feet: int
+
+
+@functools.lru_cache(maxsize=16)
+def playback_table(ref: ReferenceSRB) -> PlaybackTable:
+    """The reference's :class:`PlaybackTable` (computed once per reference object)."""
+    n, n_feet = ref.num_frames, ref.foot_pos_m.shape[1]
+    linear = np.concatenate(
+        [
+            ref.com_pos_m,
+            ref.com_vel_mps,
+            ref.ang_vel_radps,
+            ref.foot_pos_m.reshape(n, 3 * n_feet),
+            ref.foot_yaw_rad,
+        ],
+        axis=1,
+    )
+    deltas = so3_log(np.einsum("nji,njk->nik", ref.rot[:-1], ref.rot[1:]))
+    for arr in (linear, deltas):
+        arr.setflags(write=False)
+    return PlaybackTable(
+        ref.dt_s,
+        ref.duration_s,
+        ref.loop,
+        linear,
+        np.ascontiguousarray(ref.rot),
+        deltas,
+        np.ascontiguousarray(ref.cycle_offset_m, dtype=float),
+        n_feet,
+    )
+
+
 def sample_reference(ref: ReferenceSRB, time_s: np.ndarray | float) -> ReferenceSample:
     """Reference state at ``time_s`` (scalar or (N,)); see the module docstring."""
     t = np.atleast_1d(np.asarray(time_s, dtype=float))
-    period = ref.duration_s
-    if ref.loop:
-        cycle = np.floor(t / period)
-        local = t - cycle * period
-    else:
-        cycle = np.zeros_like(t)
-        local = np.clip(t, 0.0, period)
-    u = local / ref.dt_s
-    i0 = np.minimum(np.floor(u).astype(int), ref.num_frames - 2)
-    w = (u - i0)[:, None]
-    i1 = i0 + 1
-
-    def lerp(a: np.ndarray) -> np.ndarray:
-        wb = w.reshape(-1, *([1] * (a.ndim - 1)))
-        return (1 - wb) * a[i0] + wb * a[i1]
-
-    shift = cycle[:, None] * ref.cycle_offset_m
-    rot0 = ref.rot[i0]
-    delta = so3_log(np.einsum("nji,njk->nik", rot0, ref.rot[i1]))
+    table = playback_table(ref)
+    rows, rot, frames, phase, cycle = sample_many(t, *table)
+    n, n_feet = len(t), table.n_feet
+    feet_end = 9 + 3 * n_feet
     return ReferenceSample(
-        phase_rad=2 * np.pi * local / period % (2 * np.pi),
-        cycle=cycle.astype(int),
-        com_pos_m=lerp(ref.com_pos_m) + shift,
-        com_vel_mps=lerp(ref.com_vel_mps),
-        rot=rot0 @ so3_exp(w * delta),
-        ang_vel_radps=lerp(ref.ang_vel_radps),
-        contact=ref.contact[np.where(w[:, 0] > 1 - 1e-9, i1, i0)],
-        foot_pos_m=lerp(ref.foot_pos_m) + shift[:, None, :],
-        foot_yaw_rad=lerp(ref.foot_yaw_rad),
+        phase_rad=phase,
+        cycle=cycle,
+        com_pos_m=rows[:, 0:3],
+        com_vel_mps=rows[:, 3:6],
+        rot=rot,
+        ang_vel_radps=rows[:, 6:9],
+        contact=ref.contact[frames],
+        foot_pos_m=rows[:, 9:feet_end].reshape(n, n_feet, 3),
+        foot_yaw_rad=rows[:, feet_end:],
     )
+
+
+@njit(cache=True)
+def locate(
+    tau_s: float, dt_s: float, period_s: float, loop: bool, n_frames: int
+) -> tuple[int, float, float, float]:
+    """(i0, w, cycle, local time) of reference time tau.
+
+    A loop repeats every period (cycle = floor(tau / T), local time in [0, T)); an open clip
+    holds its ends (local time clamped to [0, T], cycle 0). The time lies between frames
+    i0 and i0 + 1 at weight w in [0, 1].
+    """
+    if loop:
+        cycle = math.floor(tau_s / period_s)
+        local = tau_s - cycle * period_s
+    else:
+        cycle, local = 0.0, min(max(tau_s, 0.0), period_s)
+    u = local / dt_s
+    i0 = min(math.floor(u), n_frames - 2)
+    return i0, u - i0, float(cycle), local
+
+
+@njit(cache=True)
+def sample_track(
+    tau_s: float,
+    dt_s: float,
+    period_s: float,
+    loop: bool,
+    linear: np.ndarray,
+    rot: np.ndarray,
+    deltas: np.ndarray,
+    cycle_offset_m: np.ndarray,
+    n_feet: int,
+) -> tuple[np.ndarray, np.ndarray, int, float]:
+    """The reference at tau from a :class:`PlaybackTable`'s fields (after ``tau_s``).
+
+    Returns:
+        row (9 + 4F,) of the table's ``linear`` signals with the cycle shift applied to
+        the COM and foot positions; rotation (3, 3) ``R_i0 exp(w delta_i0)``; the frame
+        whose contact flags hold at tau (i0, or i0 + 1 at its end); and psi in [0, 2 pi).
+    """
+    i0, w, cycle, local = locate(tau_s, dt_s, period_s, loop, linear.shape[0])
+    row = (1.0 - w) * linear[i0] + w * linear[i0 + 1]
+    for i in range(3):
+        shift = cycle * cycle_offset_m[i]
+        row[i] += shift
+        for j in range(n_feet):
+            row[9 + 3 * j + i] += shift
+    rotation = mat3_mul(rot[i0], so3_exp_one(w * deltas[i0]))
+    frame = i0 + 1 if w > 1 - 1e-9 else i0
+    phase = 2 * math.pi * local / period_s % (2 * math.pi)
+    return row, rotation, frame, phase
+
+
+@njit(cache=True)
+def sample_many(
+    times_s: np.ndarray,
+    dt_s: float,
+    period_s: float,
+    loop: bool,
+    linear: np.ndarray,
+    rot: np.ndarray,
+    deltas: np.ndarray,
+    cycle_offset_m: np.ndarray,
+    n_feet: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`sample_track` at (N,) times: rows (N, 9 + 4F), rotations (N, 3, 3), contact
+    frames (N,), phases (N,) and cycle indices (N,)."""
+    n = times_s.shape[0]
+    rows = np.empty((n, linear.shape[1]))
+    rotations = np.empty((n, 3, 3))
+    frames = np.empty(n, dtype=np.int64)
+    phases = np.empty(n)
+    cycles = np.empty(n, dtype=np.int64)
+    for k in range(n):
+        row, rotation, frame, phase = sample_track(
+            times_s[k], dt_s, period_s, loop, linear, rot, deltas, cycle_offset_m, n_feet
+        )
+        rows[k] = row
+        rotations[k] = rotation
+        frames[k], phases[k] = frame, phase
+        cycles[k] = locate(times_s[k], dt_s, period_s, loop, linear.shape[0])[2]
+    return rows, rotations, frames, phases, cycles

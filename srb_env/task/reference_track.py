@@ -1,10 +1,8 @@
 """The reference SRB motion at one reference time, fast: what the env reads every QP step.
 
-:func:`srb_env.reference.sample_reference` is vectorised over many times; the env needs
-one time per 120 Hz step, where its broadcasting costs more than the simulation step.
-:class:`ReferenceTrack` is the same playback for a scalar time (identical values, tested
-against ``sample_reference``), with the per-frame rotation increments
-``log(R_i^T R_{i+1})`` computed once, plus the touch-down schedule of the feet.
+:class:`ReferenceTrack` plays the reference for one scalar time with the same compiled
+kernel as :func:`srb_env.reference.sample_reference` (``playback.sample_track``), plus the
+touch-down schedule of the feet and their landing states.
 """
 
 from __future__ import annotations
@@ -16,7 +14,7 @@ import numpy as np
 from numba import njit
 
 from srb_env.reference import ReferenceSRB
-from srb_env.spatial import mat3_mul, so3_exp_one, so3_log
+from srb_env.reference.playback import locate, playback_table, sample_track
 from srb_env.task.phase import mean_speed_mps, next_touchdown_s, touchdown_times_s
 
 
@@ -71,22 +69,7 @@ class ReferenceTrack:
         self.touchdowns_s = touchdown_times_s(ref)
         # The last next_touchdowns_s answer, valid for tau in [low, high) (none yet).
         self._next_touchdowns = (math.inf, -math.inf, np.zeros(0))
-        self._deltas = so3_log(np.einsum("nji,njk->nik", ref.rot[:-1], ref.rot[1:]))
-        # The linearly interpolated signals side by side, one lerp per query: COM position
-        # (0:3), COM velocity (3:6), angular velocity (6:9), foot positions (9:9+3F) and
-        # foot headings (last F).
-        n = ref.num_frames
-        self._n_feet = n_feet = ref.foot_pos_m.shape[1]
-        self._linear = np.concatenate(
-            [
-                ref.com_pos_m,
-                ref.com_vel_mps,
-                ref.ang_vel_radps,
-                ref.foot_pos_m.reshape(n, 3 * n_feet),
-                ref.foot_yaw_rad,
-            ],
-            axis=1,
-        )
+        self._table = playback_table(ref)
 
     @property
     def arrays(self) -> tuple:
@@ -95,14 +78,9 @@ class ReferenceTrack:
         rotation increments (T - 1, 3), cycle offset (3,), contact flags (T, F), feet
         (T, F, 3) and foot headings (T, F)."""
         ref = self.ref
+        table = self._table
         return (
-            ref.dt_s,
-            self.period_s,
-            ref.loop,
-            self._linear,
-            ref.rot,
-            self._deltas,
-            ref.cycle_offset_m,
+            *table[:-1],  # all but n_feet, which the kernels read off the feet's arrays
             ref.contact,
             ref.foot_pos_m,
             ref.foot_yaw_rad,
@@ -110,19 +88,9 @@ class ReferenceTrack:
 
     def at(self, tau_s: float) -> ReferenceState:
         """The reference at reference time ``tau_s`` (any real for a loop)."""
-        ref = self.ref
-        row, rot, frame, phase = sample_track(
-            float(tau_s),
-            ref.dt_s,
-            self.period_s,
-            ref.loop,
-            self._linear,
-            ref.rot,
-            self._deltas,
-            ref.cycle_offset_m,
-            self._n_feet,
-        )
-        feet_end = 9 + 3 * self._n_feet
+        row, rot, frame, phase = sample_track(float(tau_s), *self._table)
+        n_feet = self._table.n_feet
+        feet_end = 9 + 3 * n_feet
         return ReferenceState(
             time_s=tau_s,
             phase_rad=phase,
@@ -130,8 +98,8 @@ class ReferenceTrack:
             com_vel_mps=row[3:6],
             rot=rot,
             ang_vel_radps=row[6:9],
-            contact=ref.contact[frame],
-            foot_pos_m=row[9:feet_end].reshape(self._n_feet, 3),
+            contact=self.ref.contact[frame],
+            foot_pos_m=row[9:feet_end].reshape(n_feet, 3),
             foot_yaw_rad=row[feet_end:],
         )
 
@@ -175,67 +143,6 @@ class ReferenceTrack:
             ref.foot_yaw_rad,
             ref.cycle_offset_m,
         )
-
-
-@njit(cache=True)
-def locate(
-    tau_s: float, dt_s: float, period_s: float, loop: bool, n_frames: int
-) -> tuple[int, float, float, float]:
-    """(i0, w, cycle, local time) of reference time tau, as ``sample_reference`` has them.
-
-    A loop repeats every period (cycle = floor(tau / T), local time in [0, T)); an open clip
-    holds its ends (local time clamped to [0, T], cycle 0). The time lies between frames
-    i0 and i0 + 1 at weight w in [0, 1].
-    """
-    if loop:
-        cycle = math.floor(tau_s / period_s)
-        local = tau_s - cycle * period_s
-    else:
-        cycle, local = 0.0, min(max(tau_s, 0.0), period_s)
-    u = local / dt_s
-    i0 = min(math.floor(u), n_frames - 2)
-    return i0, u - i0, float(cycle), local
-
-
-@njit(cache=True)
-def sample_track(
-    tau_s: float,
-    dt_s: float,
-    period_s: float,
-    loop: bool,
-    linear: np.ndarray,
-    rot: np.ndarray,
-    deltas: np.ndarray,
-    cycle_offset_m: np.ndarray,
-    n_feet: int,
-) -> tuple[np.ndarray, np.ndarray, int, float]:
-    """The reference at tau: the packed lerped row, the rotation, the contact frame, psi.
-
-    Args:
-        tau_s: reference time (s).
-        dt_s, period_s, loop: the clip's frame time, period and whether it loops.
-        linear: (T, 9 + 4F) the linearly interpolated signals side by side (COM position,
-            COM velocity, angular velocity, foot positions, foot headings).
-        rot: (T, 3, 3) orientations; deltas: (T - 1, 3) ``log(R_i^T R_{i+1})``.
-        cycle_offset_m: (3,) displacement of one cycle (added to the positions per cycle).
-        n_feet: F.
-
-    Returns:
-        row (9 + 4F,) with the cycle shift applied to the COM and foot positions; rotation
-        (3, 3) ``R_i0 exp(w delta_i0)``; the frame whose contact flags hold at tau (i0, or
-        i0 + 1 at its end); and the phase psi in [0, 2 pi).
-    """
-    i0, w, cycle, local = locate(tau_s, dt_s, period_s, loop, linear.shape[0])
-    row = (1.0 - w) * linear[i0] + w * linear[i0 + 1]
-    for i in range(3):
-        shift = cycle * cycle_offset_m[i]
-        row[i] += shift
-        for j in range(n_feet):
-            row[9 + 3 * j + i] += shift
-    rotation = mat3_mul(rot[i0], so3_exp_one(w * deltas[i0]))
-    frame = i0 + 1 if w > 1 - 1e-9 else i0
-    phase = 2 * math.pi * local / period_s % (2 * math.pi)
-    return row, rotation, frame, phase
 
 
 @njit(cache=True)

@@ -29,10 +29,11 @@ import math
 import numpy as np
 from numba import njit
 
+from srb_env.reference.playback import sample_track
 from srb_env.sim.srb_sim import pd_acceleration
 from srb_env.task.feet import advance_feet, contact_points_into, foot_points_xy, swing_goals
 from srb_env.task.observation import observation_vector
-from srb_env.task.reference_track import landing_states, sample_track
+from srb_env.task.reference_track import landing_states
 from srb_env.task.reward import reward_terms
 from srb_env.terrain import surface_point
 
