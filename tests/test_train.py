@@ -98,6 +98,21 @@ def test_bad_values_and_files_are_named(tmp_path, capsys):
     assert "missing.toml: config file not found" in capsys.readouterr().err
     with pytest.raises(ConfigError, match="must be a multiple of n_envs = 3"):
         TrainConfig(n_envs=3, vec_env="dummy")
+    assert main([*SHORT, "--lr-schedule", "cosine", "--out", str(tmp_path / "d")]) == 2
+    assert "ppo.lr_schedule = 'cosine'; choose one of ('constant', 'linear')" in (
+        capsys.readouterr().err
+    )
+
+
+def test_linear_learning_rate_reaches_zero_at_total_steps(tmp_path):
+    out = tmp_path / "run"
+    args = ["--total-steps", "1024", "--lr-schedule", "linear", "--learning-rate", "3e-4"]
+    assert main([*SHORT, *args, "--eval-every", "1024", "--out", str(out)]) == 0
+    model = PPO.load(out / "model.zip", device="cpu")
+    assert model.lr_schedule(1.0) == pytest.approx(3e-4)  # progress remaining 1: start
+    assert model.lr_schedule(0.5) == pytest.approx(1.5e-4)
+    # SB3 sets the rate when an update starts: the last one, at 1024 of 1024 samples.
+    assert model.policy.optimizer.param_groups[0]["lr"] == 0.0
 
 
 def test_config_file_with_unknown_key_is_rejected(tmp_path):

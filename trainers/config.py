@@ -18,6 +18,8 @@ from pathlib import Path
 from typing import Any
 
 VEC_ENV_KINDS = ("batched", "subproc", "dummy")
+#: Values of ``PpoConfig.lr_schedule``.
+LR_SCHEDULES = ("constant", "linear")
 
 
 class ConfigError(ValueError):
@@ -37,7 +39,9 @@ class PpoConfig:
         gamma: discount factor.
         gae_lambda: GAE lambda.
         clip_range: PPO ratio clip.
-        learning_rate: Adam step size.
+        learning_rate: Adam step size (at the start, for a schedule).
+        lr_schedule: "constant" (the authors' setting), or "linear": from learning_rate at
+            the first sample to 0 at ``total_steps``.
         ent_coef: entropy bonus.
         vf_coef: value loss weight.
         max_grad_norm: gradient clip.
@@ -53,6 +57,7 @@ class PpoConfig:
     gae_lambda: float = 0.95
     clip_range: float = 0.2
     learning_rate: float = 1e-4
+    lr_schedule: str = "constant"
     ent_coef: float = 0.01
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
@@ -98,6 +103,10 @@ class TrainConfig:
     ppo: PpoConfig = field(default_factory=PpoConfig)
 
     def __post_init__(self) -> None:
+        if self.ppo.lr_schedule not in LR_SCHEDULES:
+            raise ConfigError(
+                f"ppo.lr_schedule = {self.ppo.lr_schedule!r}; choose one of {LR_SCHEDULES}"
+            )
         if self.vec_env not in VEC_ENV_KINDS:
             raise ConfigError(f"vec_env = {self.vec_env!r}; choose one of {VEC_ENV_KINDS}")
         if self.n_workers < 0:

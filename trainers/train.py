@@ -19,6 +19,7 @@ from pathlib import Path
 
 import torch
 from stable_baselines3 import PPO
+from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from srb_env.atomic import atomic_path
@@ -47,7 +48,13 @@ def _new_model(config: TrainConfig, env: VecEnv, run_dir: Path) -> PPO:
         gamma=ppo.gamma,
         gae_lambda=ppo.gae_lambda,
         clip_range=ppo.clip_range,
-        learning_rate=ppo.learning_rate,
+        # SB3 evaluates a schedule at progress_remaining = 1 - samples / total_steps (learn
+        # is called with the remaining samples and reset_num_timesteps=False).
+        learning_rate=(
+            ppo.learning_rate
+            if ppo.lr_schedule == "constant"
+            else LinearSchedule(ppo.learning_rate, 0.0, 1.0)
+        ),
         ent_coef=ppo.ent_coef,
         vf_coef=ppo.vf_coef,
         max_grad_norm=ppo.max_grad_norm,
