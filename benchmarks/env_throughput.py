@@ -5,7 +5,8 @@ Measured in one run, each case best of ``--repeats`` rounds (the least disturbed
   (a) one env on one core (``gym.make``, zero or uniform random actions, reset on
       termination or truncation), wall time and process CPU time;
   (b) vector envs over the cores: ``trainers.batched_vec_env.BatchedSubprocVecEnv``
-      (16 envs / one worker per core) and SB3's ``SubprocVecEnv`` (16 envs, one process
+      (16 envs / one worker per core; as training runs it, with only the info keys SB3
+      reads, and with every info key) and SB3's ``SubprocVecEnv`` (16 envs, one process
       each), wall time and the CPU time of the main process plus its workers;
 
 printed as ratios against DeepMimic's pybullet environment measured in the same run on one
@@ -243,13 +244,24 @@ def main() -> None:
 
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
-    from trainers.batched_vec_env import BatchedSubprocVecEnv
+    from trainers.batched_vec_env import SB3_INFO_KEYS, BatchedSubprocVecEnv
 
     rows: list[tuple[str, Rate | str, float]] = [
         ("DeepMimic pybullet env, 1 core (baseline)", deepmimic(args.steps, args.repeats), 30.0),
         (f"{args.env}, 1 env, 1 core", single, policy_hz),
         (
-            f"BatchedSubprocVecEnv, {N_VEC_ENVS} envs / {cores} workers",
+            f"BatchedSubprocVecEnv, {N_VEC_ENVS} envs / {cores} workers (training)",
+            vector_env(
+                lambda fns: BatchedSubprocVecEnv(fns, n_workers=cores, info_keys=SB3_INFO_KEYS),
+                args.env,
+                args.steps,
+                args.repeats,
+                args.actions,
+            ),
+            policy_hz,
+        ),
+        (
+            f"BatchedSubprocVecEnv, {N_VEC_ENVS} envs / {cores} workers, all infos",
             vector_env(
                 lambda fns: BatchedSubprocVecEnv(fns, n_workers=cores),
                 args.env,
@@ -276,18 +288,18 @@ def main() -> None:
     ref_name = "DeepMimic (CPU)" if isinstance(base, Rate) else "the paper"
     print(f"\nratios against {ref_name}; paper reference line: {PAPER_STEPS_PER_S:.0f} steps/s")
     header = (
-        f"{'case':48s} {'steps/s wall':>12s} {'per CPU s':>10s} {'x cores':>8s} "
+        f"{'case':62s} {'steps/s wall':>12s} {'per CPU s':>10s} {'x cores':>8s} "
         f"{'sim s/wall s':>12s} {'vs base':>8s} {'vs paper':>8s}"
     )
     print(header)
-    print(f"{'paper (Kwon et al. 2023), reference':48s} {PAPER_STEPS_PER_S:12.0f}")
+    print(f"{'paper (Kwon et al. 2023), reference':62s} {PAPER_STEPS_PER_S:12.0f}")
     for name, rate, hz in rows:
         if isinstance(rate, str):
-            print(f"{name:48s} not run: {rate}")
+            print(f"{name:62s} not run: {rate}")
             continue
         parallel = cores if "VecEnv" in name else 1
         print(
-            f"{name:48s} {rate.wall:12.0f} {rate.cpu:10.0f} {rate.cpu * parallel:8.0f} "
+            f"{name:62s} {rate.wall:12.0f} {rate.cpu:10.0f} {rate.cpu * parallel:8.0f} "
             f"{rate.wall / hz:12.1f} {rate.cpu * parallel / reference:7.1f}x "
             f"{rate.cpu * parallel / PAPER_STEPS_PER_S:7.1f}x"
         )

@@ -48,3 +48,16 @@ def test_same_trajectories_as_dummy_vec_env():
 def test_worker_count_is_checked():
     with pytest.raises(ValueError, match=r"n_workers = 3 must be in \[1, n_envs = 2\]"):
         BatchedSubprocVecEnv(_fns(2), n_workers=3)
+
+
+def test_info_keys_are_filtered_in_the_worker():
+    venv = BatchedSubprocVecEnv(_fns(2), n_workers=2, info_keys=("TimeLimit.truncated",))
+    try:
+        venv.seed(0)
+        venv.reset()
+        for _ in range(7):  # the 7th step hits the time limit: terminal_observation
+            _, _, dones, infos = venv.step(np.zeros((2, 1), dtype=np.float32))
+            assert [sorted(info) for info in infos] == [["TimeLimit.truncated"]] * 2
+        assert dones.all() and all(info["TimeLimit.truncated"] for info in infos)
+    finally:
+        venv.close()

@@ -6,6 +6,12 @@ processes owns a ``DummyVecEnv`` of its share of the envs, so one round trip per
 worker carries a batch. The env-facing behaviour (auto-reset, ``terminal_observation``,
 ``TimeLimit.truncated``, seeding) is ``DummyVecEnv``'s. ``benchmarks/vec_env_throughput.py``
 measures the difference.
+
+Two costs of a rich ``info`` dict are avoided. ``DummyVecEnv.step_wait`` deep-copies every
+env's info each step, which the worker does not need (each ``env.step`` returns a new
+dict, and it is pickled to the main process anyway); and with ``info_keys`` only the keys
+the consumer reads cross the pipe (for PPO: :data:`SB3_INFO_KEYS`). An SRBTrack info
+holds ~10 small arrays: deep-copying and pickling them cost more than the env's step.
 """
 
 from __future__ import annotations
@@ -19,10 +25,43 @@ import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper
 
+#: The info keys Stable-Baselines3's on-policy algorithms read (Monitor's episode record,
+#: success flag, and the auto-reset's terminal observation and truncation flag).
+SB3_INFO_KEYS = ("episode", "is_success", "terminal_observation", "TimeLimit.truncated")
 
-def _worker(remote: Any, parent_remote: Any, env_fns: CloudpickleWrapper) -> None:
+
+class _WorkerVecEnv(DummyVecEnv):
+    """A worker's envs: ``DummyVecEnv`` whose step returns its infos without a deep copy,
+    optionally reduced to ``info_keys``."""
+
+    def __init__(self, env_fns: list[Callable[[], gym.Env]], info_keys: tuple[str, ...] | None):
+        super().__init__(env_fns)
+        self.info_keys = info_keys
+
+    def step_wait(self) -> Any:
+        # DummyVecEnv.step_wait, less the deepcopy of the infos.
+        for i, env in enumerate(self.envs):
+            obs, self.buf_rews[i], terminated, truncated, info = env.step(self.actions[i])
+            self.buf_dones[i] = terminated or truncated
+            info["TimeLimit.truncated"] = truncated and not terminated
+            if self.buf_dones[i]:
+                info["terminal_observation"] = obs
+                obs, self.reset_infos[i] = env.reset()
+            self._save_obs(i, obs)
+            if self.info_keys is not None:
+                info = {k: info[k] for k in self.info_keys if k in info}
+            self.buf_infos[i] = info
+        return self._obs_from_buf(), self.buf_rews.copy(), self.buf_dones.copy(), self.buf_infos
+
+
+def _worker(
+    remote: Any,
+    parent_remote: Any,
+    env_fns: CloudpickleWrapper,
+    info_keys: tuple[str, ...] | None,
+) -> None:
     parent_remote.close()
-    envs = DummyVecEnv(env_fns.var)
+    envs = _WorkerVecEnv(env_fns.var, info_keys)
     handlers: dict[str, Callable[[Any], Any]] = {
         "step": lambda actions: envs.step(actions),
         "reset": lambda data: _reset(envs, *data),
@@ -60,6 +99,8 @@ class BatchedSubprocVecEnv(VecEnv):
         env_fns: one picklable factory per env.
         n_workers: processes; at most one per env.
         start_method: multiprocessing start method (default: forkserver where available).
+        info_keys: the step info keys to return (others are dropped in the worker), e.g.
+            :data:`SB3_INFO_KEYS`; None for all.
     """
 
     def __init__(
@@ -67,6 +108,7 @@ class BatchedSubprocVecEnv(VecEnv):
         env_fns: Sequence[Callable[[], gym.Env]],
         n_workers: int,
         start_method: str | None = None,
+        info_keys: Sequence[str] | None = None,
     ):
         n_envs = len(env_fns)
         if not 1 <= n_workers <= n_envs:
@@ -81,7 +123,8 @@ class BatchedSubprocVecEnv(VecEnv):
         for block in self.blocks:
             remote, work_remote = ctx.Pipe()
             fns = CloudpickleWrapper([env_fns[i] for i in block])
-            proc = ctx.Process(target=_worker, args=(work_remote, remote, fns), daemon=True)
+            keys = None if info_keys is None else tuple(info_keys)
+            proc = ctx.Process(target=_worker, args=(work_remote, remote, fns, keys), daemon=True)
             proc.start()
             work_remote.close()
             self.remotes.append(remote)

@@ -10,7 +10,7 @@ import gymnasium as gym
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
-from trainers.batched_vec_env import BatchedSubprocVecEnv
+from trainers.batched_vec_env import SB3_INFO_KEYS, BatchedSubprocVecEnv
 from trainers.config import ConfigError, TrainConfig
 
 
@@ -34,7 +34,9 @@ def make_training_env(config: TrainConfig) -> VecEnv:
     make_env(config.env_id, config.env_kwargs).close()  # fail here, clearly, not in a worker
     n_workers = min(config.n_workers or os.cpu_count() or 1, config.n_envs)
     vec_env_cls = {
-        "batched": functools.partial(BatchedSubprocVecEnv, n_workers=n_workers),
+        "batched": functools.partial(
+            BatchedSubprocVecEnv, n_workers=n_workers, info_keys=SB3_INFO_KEYS
+        ),
         "subproc": SubprocVecEnv,
         "dummy": DummyVecEnv,
     }[config.vec_env]
