@@ -103,6 +103,22 @@ def test_numpy_actor_matches_sb3_predict():
         np.testing.assert_allclose(policy(obs, 10), expected, atol=1e-5)
 
 
+def test_inputs_constant_in_training_do_not_move_the_action():
+    import numpy as np
+
+    from srb_env.task.observation import OBS_NAMES
+
+    policy = Policy.load("walk")  # trained on flat ground: the terrain samples were 0
+    ahead = [i for i, name in enumerate(OBS_NAMES) if name.startswith("terrain_ahead")]
+    obs = policy._obs_scale[0].astype(np.float32)  # the training mean
+    bumpy = obs.copy()
+    bumpy[ahead] = [0.05, -0.3, 0.2, 1.0]
+    np.testing.assert_array_equal(policy(bumpy, 10), policy(obs, 10))
+    tilted = obs.copy()
+    tilted[OBS_NAMES.index("com_height")] += 0.05  # an input that varied: it acts
+    assert not np.array_equal(policy(tilted, 10), policy(obs, 10))
+
+
 def test_policies_run_on_their_training_env_by_default(tmp_path):
     policy = Policy("p", trained_on=("SRBTrack-Run-v0", {"reference_anchor": "body"}))
     assert policy.env_for(None, {"episode_s": 2}) == (

@@ -23,6 +23,9 @@ POLICY_DIR = Path(__file__).resolve().parents[1] / "assets" / "policies"
 ZERO_POLICY = "zero"
 #: The env of policies that do not say where they were trained (the zero policy).
 DEFAULT_ENV_ID = "SRBTrack-Walk-v0"
+#: Training variance below which an observation entry counts as constant (never varied):
+#: (1 mm)^2 for a height; VecNormalize starts its variance at 1 and averages it down.
+CONSTANT_INPUT_VAR = 1e-6
 
 
 class Policy:
@@ -47,11 +50,13 @@ class Policy:
         self._obs_scale = None
         if normalizer is not None:  # VecNormalize: (obs - mean) / sqrt(var + eps), clipped
             rms = normalizer.obs_rms
-            self._obs_scale = (
-                rms.mean.copy(),
-                np.sqrt(rms.var + normalizer.epsilon),
-                normalizer.clip_obs,
-            )
+            inv_std = 1.0 / np.sqrt(rms.var + normalizer.epsilon)
+            # An input that never varied in training (the terrain samples of a policy
+            # trained on flat ground) is held at its training mean: the division by
+            # sqrt(eps) = 1e-4 would turn a 5 cm bump into the clip value, read by
+            # weights that never trained (their input was always 0).
+            inv_std[rms.var < CONSTANT_INPUT_VAR] = 0.0
+            self._obs_scale = (rms.mean.copy(), inv_std, normalizer.clip_obs)
 
     @classmethod
     def load(cls, name_or_path: str | Path) -> Policy:
@@ -97,8 +102,8 @@ class Policy:
         if self._actor is None:
             return np.zeros(action_dim, dtype=np.float32)
         if self._obs_scale is not None:
-            mean, std, clip = self._obs_scale
-            obs = np.clip((obs - mean) / std, -clip, clip)
+            mean, inv_std, clip = self._obs_scale
+            obs = np.clip((obs - mean) * inv_std, -clip, clip)
         return self._actor(obs).astype(np.float32)
 
 
