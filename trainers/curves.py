@@ -80,11 +80,12 @@ def plot_curves(curves: list[Curve], path: Path) -> Path:
     for col, label in enumerate(("samples", "training wall time (min)")):
         axes[1, col].set_xlabel(label)
     axes[0, 0].set_ylabel("survival (10 s episodes)")
-    axes[1, 0].set_ylabel("COM tracking error (cm)")
+    axes[1, 0].set_ylabel("COM tracking error (cm, log)")
+    axes[1, 0].set_yscale("log")  # body-anchored runs drift metres from the clip's path
     axes[0, 0].axhline(SURVIVAL_TARGET, color="gray", ls="--", lw=0.8)
-    axes[0, 0].legend(loc="lower right")
+    fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="lower center", ncols=3)
     fig.suptitle("Learning curves (dots: convergence)")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.045 * (1 + len(curves) // 3), 1, 1))
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=100)
     return path
