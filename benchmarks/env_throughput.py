@@ -20,10 +20,10 @@ cores), CPU-time figures much less: both are printed. For a vector env, "per CPU
 the CPU seconds of all its processes; "x cores" multiplies it by the number of cores, the
 rate the cores would give if they were free.
 
-With ``--previous REV`` (default: the revision before the env step was composed into
-compiled kernels) the one-env case is also measured for that git revision, in
-subprocesses alternating with the current tree's, so the speed-up is a ratio measured
-under the same load.
+With ``--previous REV`` (default: the revision before the batched vector env moved its
+step arrays to shared memory) the one-env case and the batched vector env (training) are
+also measured for that git revision, in subprocesses alternating with the current tree's,
+so each speed-up is a ratio measured under the same load.
 
 Usage: PYTHONPATH=. .venv/bin/python benchmarks/env_throughput.py
        [--env SRBTrack-Walk-v0] [--steps 6000] [--repeats 3] [--actions zero|random]
@@ -43,6 +43,7 @@ import time
 import types
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -50,8 +51,9 @@ import numpy as np
 PAPER_STEPS_PER_S = 2000.0
 #: Envs in the vector-env cases.
 N_VEC_ENVS = 16
-#: The revision before the env step was composed into compiled kernels (step_kernels).
-PREVIOUS_REV = "bf25de3"
+#: The revision before BatchedSubprocVecEnv's step arrays moved to shared memory.
+#: (``--previous bf25de3``: before the env step was composed into compiled kernels.)
+PREVIOUS_REV = "5c45782"
 
 
 @dataclass(frozen=True)
@@ -114,34 +116,55 @@ def single_env(env_id: str, steps: int, repeats: int, kind: str) -> tuple[Rate, 
     return best_rate(run, repeats), env.unwrapped.policy_hz, startup
 
 
-def single_env_of(source_dir: str, args: argparse.Namespace) -> Rate:
-    """:func:`single_env`'s rate for the source tree in ``source_dir``, in a subprocess."""
-    command = [sys.executable, os.path.abspath(__file__), "--single-only", "--env", args.env]
+def _batched_training(fns: list) -> Any:
+    """The vector env as training runs it: one worker per core, SB3's info keys only."""
+    from trainers.batched_vec_env import SB3_INFO_KEYS, BatchedSubprocVecEnv
+
+    return BatchedSubprocVecEnv(fns, n_workers=os.cpu_count() or 1, info_keys=SB3_INFO_KEYS)
+
+
+#: The cases measured for both revisions with ``--previous``.
+COMPARED_CASES = ("one env", "batched vector env")
+
+
+def run_case(case: str, args: argparse.Namespace) -> Rate:
+    """The rate of one of :data:`COMPARED_CASES` for the source tree on ``sys.path``."""
+    if case == "one env":
+        return single_env(args.env, args.steps, args.repeats, args.actions)[0]
+    return vector_env(_batched_training, args.env, args.steps, args.repeats, args.actions)
+
+
+def case_rate_of(source_dir: str, case: str, args: argparse.Namespace) -> Rate:
+    """:func:`run_case` for the source tree in ``source_dir``, in a subprocess."""
+    command = [sys.executable, os.path.abspath(__file__), "--case-only", case, "--env", args.env]
     command += ["--steps", str(args.steps), "--repeats", "1", "--actions", args.actions]
     env = {**os.environ, "PYTHONPATH": source_dir}
     out = subprocess.run(command, cwd=source_dir, env=env, capture_output=True, text=True)
     if out.returncode != 0:
-        raise RuntimeError(f"single-env run in {source_dir} failed:\n{out.stderr[-2000:]}")
+        raise RuntimeError(f"{case} run in {source_dir} failed:\n{out.stderr[-2000:]}")
     wall, cpu = map(float, out.stdout.split()[-2:])
     return Rate(wall, cpu)
 
 
-def previous_and_current(rev: str, args: argparse.Namespace) -> tuple[Rate, Rate]:
-    """Best one-env rates of revision ``rev`` and of this tree, alternating subprocesses."""
+def previous_and_current(rev: str, args: argparse.Namespace) -> dict[str, dict[str, Rate]]:
+    """Best rates of revision ``rev`` and of this tree per compared case (alternating
+    subprocesses): ``{case: {"previous": rate, "current": rate}}``."""
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    best = {
+        case: {"previous": Rate(0.0, 0.0), "current": Rate(0.0, 0.0)} for case in COMPARED_CASES
+    }
     with tempfile.TemporaryDirectory() as tmp:
         archive = subprocess.run(
             ["git", "-C", root, "archive", rev], capture_output=True, check=True
         ).stdout
         subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
-        single_env_of(tmp, args)  # the old tree's numba compile, not timed
-        best = {"previous": Rate(0.0, 0.0), "current": Rate(0.0, 0.0)}
+        case_rate_of(tmp, "one env", args)  # the old tree's numba compile, not timed
         for _ in range(args.repeats):
-            for name, path in (("previous", tmp), ("current", root)):
-                rate = single_env_of(path, args)
-                old = best[name]
-                best[name] = Rate(max(old.wall, rate.wall), max(old.cpu, rate.cpu))
-    return best["previous"], best["current"]
+            for case in COMPARED_CASES:
+                for name, path in (("previous", tmp), ("current", root)):
+                    rate, old = case_rate_of(path, case, args), best[case][name]
+                    best[case][name] = Rate(max(old.wall, rate.wall), max(old.cpu, rate.cpu))
+    return best
 
 
 def vector_env(make_vec, env_id: str, steps: int, repeats: int, kind: str) -> Rate:
@@ -223,13 +246,13 @@ def main() -> None:
     parser.add_argument(
         "--previous",
         default=PREVIOUS_REV,
-        help="git revision whose one-env rate is measured alongside ('' to skip)",
+        help="git revision measured alongside in the compared cases ('' to skip)",
     )
-    parser.add_argument("--single-only", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--case-only", choices=COMPARED_CASES, help=argparse.SUPPRESS)
     args = parser.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    if args.single_only:  # the subprocess of previous_and_current: print wall and CPU rate
-        rate = single_env(args.env, args.steps, args.repeats, args.actions)[0]
+    if args.case_only:  # the subprocess of previous_and_current: print wall and CPU rate
+        rate = run_case(args.case_only, args)
         print(rate.wall, rate.cpu)
         return
     cores = os.cpu_count() or 1
@@ -244,20 +267,14 @@ def main() -> None:
 
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
-    from trainers.batched_vec_env import SB3_INFO_KEYS, BatchedSubprocVecEnv
+    from trainers.batched_vec_env import BatchedSubprocVecEnv
 
     rows: list[tuple[str, Rate | str, float]] = [
         ("DeepMimic pybullet env, 1 core (baseline)", deepmimic(args.steps, args.repeats), 30.0),
         (f"{args.env}, 1 env, 1 core", single, policy_hz),
         (
             f"BatchedSubprocVecEnv, {N_VEC_ENVS} envs / {cores} workers (training)",
-            vector_env(
-                lambda fns: BatchedSubprocVecEnv(fns, n_workers=cores, info_keys=SB3_INFO_KEYS),
-                args.env,
-                args.steps,
-                args.repeats,
-                args.actions,
-            ),
+            vector_env(_batched_training, args.env, args.steps, args.repeats, args.actions),
             policy_hz,
         ),
         (
@@ -278,11 +295,18 @@ def main() -> None:
         ),
     ]
     if args.previous:
-        previous, current = previous_and_current(args.previous, args)
-        rows += [
-            (f"{args.env}, 1 env, previous revision {args.previous}", previous, policy_hz),
-            (f"{args.env}, 1 env, this tree (same rounds)", current, policy_hz),
-        ]
+        compared = previous_and_current(args.previous, args)
+        names = {
+            "one env": f"{args.env}, 1 env",
+            "batched vector env": "BatchedSubprocVecEnv (training)",
+        }
+        for case, rates in compared.items():
+            rows += [
+                (f"{names[case]}, previous revision {args.previous}", rates["previous"], policy_hz),
+                (f"{names[case]}, this tree (same rounds)", rates["current"], policy_hz),
+            ]
+    else:
+        compared = {}
     base = rows[0][1]
     reference = base.cpu if isinstance(base, Rate) else PAPER_STEPS_PER_S
     ref_name = "DeepMimic (CPU)" if isinstance(base, Rate) else "the paper"
@@ -303,9 +327,10 @@ def main() -> None:
             f"{rate.wall / hz:12.1f} {rate.cpu * parallel / reference:7.1f}x "
             f"{rate.cpu * parallel / PAPER_STEPS_PER_S:7.1f}x"
         )
-    if args.previous:
+    for case, rates in compared.items():
+        previous, current = rates["previous"], rates["current"]
         print(
-            f"this tree / {args.previous}, one env, alternating subprocesses: "
+            f"this tree / {args.previous}, {case}, alternating subprocesses: "
             f"{current.cpu / previous.cpu:.2f}x (CPU), {current.wall / previous.wall:.2f}x (wall)"
         )
     print(

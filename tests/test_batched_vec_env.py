@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import functools
+from multiprocessing.shared_memory import SharedMemory
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from stable_baselines3.common.monitor import Monitor
@@ -61,3 +63,26 @@ def test_info_keys_are_filtered_in_the_worker():
         assert dones.all() and all(info["TimeLimit.truncated"] for info in infos)
     finally:
         venv.close()
+
+
+def test_shared_block_is_unlinked_on_close():
+    venv = BatchedSubprocVecEnv(_fns(3), n_workers=2)
+    name = venv.shared.shm.name
+    venv.close()
+    with pytest.raises(FileNotFoundError):
+        SharedMemory(name)
+
+
+def test_dict_observation_spaces_are_refused():
+    fns = [functools.partial(_DictObservation, make_env("Pendulum-v1", {})) for _ in range(2)]
+    with pytest.raises(ValueError, match="needs array observation spaces.*got Dict"):
+        BatchedSubprocVecEnv(fns, n_workers=2)
+
+
+class _DictObservation(gym.ObservationWrapper):
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.observation_space = gym.spaces.Dict({"state": env.observation_space})
+
+    def observation(self, observation):
+        return {"state": observation}

@@ -5,19 +5,26 @@ and context switches cost more than a fast env's step. Here each of ``n_workers`
 processes owns a ``DummyVecEnv`` of its share of the envs, so one round trip per
 worker carries a batch. The env-facing behaviour (auto-reset, ``terminal_observation``,
 ``TimeLimit.truncated``, seeding) is ``DummyVecEnv``'s. ``benchmarks/vec_env_throughput.py``
-measures the difference.
+and ``benchmarks/env_throughput.py`` measure the difference.
 
-Two costs of a rich ``info`` dict are avoided. ``DummyVecEnv.step_wait`` deep-copies every
-env's info each step, which the worker does not need (each ``env.step`` returns a new
-dict, and it is pickled to the main process anyway); and with ``info_keys`` only the keys
-the consumer reads cross the pipe (for PPO: :data:`SB3_INFO_KEYS`). An SRBTrack info
-holds ~10 small arrays: deep-copying and pickling them cost more than the env's step.
+What crosses the process boundary each step is kept small:
+
+- actions, observations, rewards and done flags live in one shared-memory block
+  (:class:`SharedStepBuffers`): the main process writes the actions and the workers
+  write their results in place, so a step message carries no arrays, and only the infos
+  are pickled;
+- ``DummyVecEnv.step_wait`` deep-copies every env's info each step, which the worker does
+  not need (each ``env.step`` returns a new dict, pickled to the main process anyway);
+- with ``info_keys`` only the keys the consumer reads cross the pipe (for PPO:
+  :data:`SB3_INFO_KEYS`). An SRBTrack info holds ~10 small arrays: deep-copying and
+  pickling them cost more than the env's step.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
 from collections.abc import Callable, Sequence
+from multiprocessing.shared_memory import SharedMemory
 from typing import Any
 
 import gymnasium as gym
@@ -29,19 +36,84 @@ from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper
 #: success flag, and the auto-reset's terminal observation and truncation flag).
 SB3_INFO_KEYS = ("episode", "is_success", "terminal_observation", "TimeLimit.truncated")
 
+#: Byte alignment of each array in the shared block.
+_ALIGN = 64
+
+
+class SharedStepBuffers:
+    """The per-step arrays of ``n_envs`` envs in one shared-memory block.
+
+    ``actions`` (n_envs, *action shape), ``observations`` (n_envs, *observation shape),
+    ``rewards`` (n_envs,) float32 and ``dones`` (n_envs,) bool, with the spaces' dtypes
+    (rewards and dones as ``DummyVecEnv`` keeps them). The main process creates the block
+    (``name=None``) and unlinks it in :meth:`close`; a worker attaches by name.
+    """
+
+    def __init__(
+        self,
+        n_envs: int,
+        observation_space: gym.Space,
+        action_space: gym.Space,
+        name: str | None = None,
+    ):
+        specs = {
+            "actions": ((n_envs, *action_space.shape), action_space.dtype),
+            "observations": ((n_envs, *observation_space.shape), observation_space.dtype),
+            "rewards": ((n_envs,), np.dtype(np.float32)),
+            "dones": ((n_envs,), np.dtype(bool)),
+        }
+        offsets, size = {}, 0
+        for key, (shape, dtype) in specs.items():
+            offsets[key] = size
+            size += -(-int(np.prod(shape)) * np.dtype(dtype).itemsize // _ALIGN) * _ALIGN
+        self.owner = name is None
+        self.shm = SharedMemory(create=True, size=size) if self.owner else SharedMemory(name)
+        self.arrays = {
+            key: np.ndarray(shape, dtype, buffer=self.shm.buf, offset=offsets[key])
+            for key, (shape, dtype) in specs.items()
+        }
+
+    def close(self) -> None:
+        """Release the views and the mapping; the creator also unlinks the block."""
+        self.arrays = {}
+        self.shm.close()
+        if self.owner:
+            self.shm.unlink()
+
+
+def _check_space(space: gym.Space, what: str) -> None:
+    if space.shape is None or isinstance(space, gym.spaces.Dict | gym.spaces.Tuple):
+        raise ValueError(
+            f"BatchedSubprocVecEnv needs array {what} spaces (Box, Discrete, MultiDiscrete, "
+            f"MultiBinary), got {space}"
+        )
+
 
 class _WorkerVecEnv(DummyVecEnv):
-    """A worker's envs: ``DummyVecEnv`` whose step returns its infos without a deep copy,
-    optionally reduced to ``info_keys``."""
+    """A worker's envs: ``DummyVecEnv`` stepping from and into shared arrays, returning
+    only its infos, without a deep copy, optionally reduced to ``info_keys``."""
 
     def __init__(self, env_fns: list[Callable[[], gym.Env]], info_keys: tuple[str, ...] | None):
         super().__init__(env_fns)
         self.info_keys = info_keys
+        self.shared: SharedStepBuffers | None = None
+        self.rows = slice(0, self.num_envs)
 
-    def step_wait(self) -> Any:
-        # DummyVecEnv.step_wait, less the deepcopy of the infos.
+    def attach(self, name: str, n_envs: int, rows: slice) -> None:
+        """Step from and into rows ``rows`` of the shared block ``name``."""
+        self.shared = SharedStepBuffers(n_envs, self.observation_space, self.action_space, name)
+        self.rows = rows
+        arrays = self.shared.arrays
+        # DummyVecEnv's own buffers become the shared rows: _save_obs writes in place.
+        self.buf_obs[None] = arrays["observations"][rows]
+        self.buf_rews = arrays["rewards"][rows]
+        self.buf_dones = arrays["dones"][rows]
+
+    def step_shared(self) -> list[dict]:
+        """Step every env on its shared action row; results go to the shared rows."""
+        actions = self.shared.arrays["actions"][self.rows].copy()
         for i, env in enumerate(self.envs):
-            obs, self.buf_rews[i], terminated, truncated, info = env.step(self.actions[i])
+            obs, self.buf_rews[i], terminated, truncated, info = env.step(actions[i])
             self.buf_dones[i] = terminated or truncated
             info["TimeLimit.truncated"] = truncated and not terminated
             if self.buf_dones[i]:
@@ -51,7 +123,13 @@ class _WorkerVecEnv(DummyVecEnv):
             if self.info_keys is not None:
                 info = {k: info[k] for k in self.info_keys if k in info}
             self.buf_infos[i] = info
-        return self._obs_from_buf(), self.buf_rews.copy(), self.buf_dones.copy(), self.buf_infos
+        return self.buf_infos
+
+    def close(self) -> None:
+        super().close()
+        if self.shared is not None:
+            self.buf_obs[None] = self.buf_rews = self.buf_dones = None
+            self.shared.close()
 
 
 def _worker(
@@ -63,7 +141,8 @@ def _worker(
     parent_remote.close()
     envs = _WorkerVecEnv(env_fns.var, info_keys)
     handlers: dict[str, Callable[[Any], Any]] = {
-        "step": lambda actions: envs.step(actions),
+        "step": lambda _: envs.step_shared(),
+        "attach": lambda data: envs.attach(*data),
         "reset": lambda data: _reset(envs, *data),
         "get_spaces": lambda _: (envs.observation_space, envs.action_space),
         "get_attr": lambda data: envs.get_attr(data[0], data[1]),
@@ -84,23 +163,29 @@ def _worker(
         return
 
 
-def _reset(envs: DummyVecEnv, first_seed: int | None, options: list[dict]) -> tuple[Any, list]:
-    """Reset the worker's envs; seeded envs get ``first_seed + local index``."""
+def _reset(envs: DummyVecEnv, first_seed: int | None, options: list[dict]) -> list:
+    """Reset the worker's envs (observations to the shared rows); seeded envs get
+    ``first_seed + local index``."""
     if first_seed is not None:
         envs.seed(first_seed)
     envs.set_options(options)
-    return envs.reset(), envs.reset_infos
+    envs.reset()
+    return envs.reset_infos
 
 
 class BatchedSubprocVecEnv(VecEnv):
     """``len(env_fns)`` envs spread over ``n_workers`` processes (contiguous blocks).
 
     Args:
-        env_fns: one picklable factory per env.
+        env_fns: one picklable factory per env; their observation and action spaces must
+            be array spaces (not ``Dict`` or ``Tuple``).
         n_workers: processes; at most one per env.
         start_method: multiprocessing start method (default: forkserver where available).
         info_keys: the step info keys to return (others are dropped in the worker), e.g.
             :data:`SB3_INFO_KEYS`; None for all.
+
+    Raises:
+        ValueError: on a worker count outside [1, n_envs] or a non-array space.
     """
 
     def __init__(
@@ -129,9 +214,20 @@ class BatchedSubprocVecEnv(VecEnv):
             work_remote.close()
             self.remotes.append(remote)
             self.processes.append(proc)
+        self.closed = False
         self.remotes[0].send(("get_spaces", None))
         observation_space, action_space = self.remotes[0].recv()
-        self.closed = False
+        try:
+            _check_space(observation_space, "observation")
+            _check_space(action_space, "action")
+        except ValueError:
+            self._stop_workers()
+            raise
+        self.shared = SharedStepBuffers(n_envs, observation_space, action_space)
+        for remote, block in zip(self.remotes, self.blocks, strict=True):
+            remote.send(("attach", (self.shared.shm.name, n_envs, slice(block.start, block.stop))))
+        for remote in self.remotes:
+            remote.recv()
         super().__init__(n_envs, observation_space, action_space)
 
     def _by_worker(self, indices: Any) -> list[tuple[Any, list[int]]]:
@@ -145,17 +241,18 @@ class BatchedSubprocVecEnv(VecEnv):
         return out
 
     def step_async(self, actions: np.ndarray) -> None:
-        for remote, block in zip(self.remotes, self.blocks, strict=True):
-            remote.send(("step", actions[block.start : block.stop]))
+        self.shared.arrays["actions"][:] = actions
+        for remote in self.remotes:
+            remote.send(("step", None))
 
     def step_wait(self) -> Any:
-        results = [remote.recv() for remote in self.remotes]
-        obs, rewards, dones, infos = zip(*results, strict=True)
+        infos = [info for remote in self.remotes for info in remote.recv()]
+        arrays = self.shared.arrays
         return (
-            np.concatenate(obs),
-            np.concatenate(rewards),
-            np.concatenate(dones),
-            [info for worker in infos for info in worker],
+            arrays["observations"].copy(),
+            arrays["rewards"].copy(),
+            arrays["dones"].copy(),
+            infos,
         )
 
     def reset(self) -> np.ndarray:
@@ -163,20 +260,23 @@ class BatchedSubprocVecEnv(VecEnv):
             # VecEnv.seed(s) gives env i the seed s + i: contiguous within a block.
             first_seed = self._seeds[block.start]
             remote.send(("reset", (first_seed, self._options[block.start : block.stop])))
-        results = [remote.recv() for remote in self.remotes]
-        self.reset_infos = [info for _, infos in results for info in infos]
+        self.reset_infos = [info for remote in self.remotes for info in remote.recv()]
         self._reset_seeds()
         self._reset_options()
-        return np.concatenate([obs for obs, _ in results])
+        return self.shared.arrays["observations"].copy()
 
-    def close(self) -> None:
-        if self.closed:
-            return
+    def _stop_workers(self) -> None:
         for remote in self.remotes:
             remote.send(("close", None))
         for proc in self.processes:
             proc.join()
         self.closed = True
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self._stop_workers()
+        self.shared.close()
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         for remote in self.remotes:
