@@ -3,7 +3,8 @@
 Compares, on the same env and PPO settings, in the same run:
   - SubprocVecEnv with one process per env (the SB3 default for parallel envs),
   - DummyVecEnv (all envs in the main process),
-  - BatchedSubprocVecEnv (n_envs spread over one process per core).
+  - BatchedSubprocVecEnv (n_envs spread over one process per core, SB3's info keys only,
+    as srb-train runs it).
 
 Usage: python benchmarks/vec_env_throughput.py [--env SRBTrack-Walk-v0] [--samples 32768]
 """
@@ -19,7 +20,7 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor, VecNormalize
 
-from trainers.batched_vec_env import BatchedSubprocVecEnv
+from trainers.batched_vec_env import SB3_INFO_KEYS, BatchedSubprocVecEnv
 from trainers.envs import make_env
 
 
@@ -59,7 +60,9 @@ def main() -> None:
         "DummyVecEnv, 16 envs": (DummyVecEnv, 16),
         "SubprocVecEnv, 16 envs": (SubprocVecEnv, 16),
         f"BatchedSubprocVecEnv, 16 envs / {cores} workers": (
-            lambda fns: BatchedSubprocVecEnv(fns, n_workers=min(cores, len(fns))),
+            lambda fns: BatchedSubprocVecEnv(
+                fns, n_workers=min(cores, len(fns)), info_keys=SB3_INFO_KEYS
+            ),
             16,
         ),
     }
