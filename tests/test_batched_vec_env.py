@@ -65,10 +65,14 @@ def test_info_keys_are_filtered_in_the_worker():
         venv.close()
 
 
-def test_shared_block_is_unlinked_on_close():
+def test_workers_release_the_shared_block_and_it_is_unlinked_on_close():
     venv = BatchedSubprocVecEnv(_fns(3), n_workers=2)
     name = venv.shared.shm.name
+    venv.seed(0)
+    venv.reset()
+    venv.step(np.zeros((3, 1), dtype=np.float32))
     venv.close()
+    assert [proc.exitcode for proc in venv.processes] == [0, 0]  # no error in a worker's close
     with pytest.raises(FileNotFoundError):
         SharedMemory(name)
 
