@@ -5,17 +5,23 @@ from __future__ import annotations
 import csv
 import json
 import os
+import pickle
 import signal
 import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
+import torch
 from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import VecNormalize
 
 from trainers.checkpoints import latest_checkpoint
-from trainers.config import ConfigError, TrainConfig, load_config_file
-from trainers.train import main
+from trainers.config import ConfigError, PpoConfig, TrainConfig, load_config_file
+from trainers.envs import make_training_env
+from trainers.policy import POLICY_DIR, resolve_policy
+from trainers.train import main, new_model, start_from_policy
 
 #: The walk with short evaluations: a real run, small enough for the default suite.
 ENV = "SRBTrack-Walk-v0"
@@ -122,3 +128,36 @@ def test_config_file_with_unknown_key_is_rejected(tmp_path):
         load_config_file(path)
     path.write_text('env_id = "Pendulum-v1"\nn_envs = 1\n[ppo]\ngamma = 0.9\n')
     assert load_config_file(path).ppo.gamma == 0.9
+
+
+def test_init_from_loads_the_policy_weights_and_observation_statistics(tmp_path):
+    config = TrainConfig(
+        n_envs=2, vec_env="dummy", ppo=PpoConfig(samples_per_update=512, batch_size=128)
+    )
+    env = VecNormalize(make_training_env(config), norm_obs=True, norm_reward=False)
+    try:
+        model = new_model(config, env, tmp_path)
+        start_from_policy(model, env, "walk")
+        shipped = PPO.load(resolve_policy("walk"), device="cpu").policy.state_dict()
+        assert model.policy.state_dict().keys() == shipped.keys()
+        for name, tensor in model.policy.state_dict().items():
+            torch.testing.assert_close(tensor, shipped[name], rtol=0, atol=0)
+        with (POLICY_DIR / "walk" / "vecnormalize.pkl").open("rb") as f:
+            stats = pickle.load(f).obs_rms
+        np.testing.assert_array_equal(env.obs_rms.mean, stats.mean)
+        np.testing.assert_array_equal(env.obs_rms.var, stats.var)
+    finally:
+        env.close()
+
+
+def test_init_from_runs_and_names_what_does_not_fit(tmp_path, capsys):
+    out = tmp_path / "run"
+    args = ["--total-steps", "512", "--eval-every", "512", "--init-from", "walk"]
+    assert main([*SHORT, *args, "--out", str(out)]) == 0
+    assert json.loads((out / "config.json").read_text())["init_from"] == "walk"
+    assert _trained_steps(out) == 512  # the run's own count starts at 0
+    assert main([*SHORT, "--init-from", "nosuch", "--out", str(tmp_path / "a")]) == 2
+    assert "init_from: policy 'nosuch'" in capsys.readouterr().err
+    wider = [*SHORT, "--hidden-units", "32", "--init-from", "walk", "--out", str(tmp_path / "b")]
+    assert main(wider) == 2
+    assert "its network does not fit" in capsys.readouterr().err

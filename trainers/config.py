@@ -85,6 +85,10 @@ class TrainConfig:
         eval_every: samples between evaluations (``eval.csv``, TensorBoard ``eval/``).
         eval_episodes: seeded episodes per evaluation.
         eval_episode_s: length of an evaluation episode (s).
+        init_from: a policy (shipped name, run directory or ``model.zip``) whose network
+            weights and observation statistics start a new run: fine-tuning, e.g. the
+            flat-ground walk under pushes. None: from scratch. A resumed run ignores it
+            (its checkpoint holds both).
         ppo: PPO hyperparameters.
     """
 
@@ -100,6 +104,7 @@ class TrainConfig:
     eval_every: int = 100_000
     eval_episodes: int = 10
     eval_episode_s: float = 10.0
+    init_from: str | None = None
     ppo: PpoConfig = field(default_factory=PpoConfig)
 
     def __post_init__(self) -> None:

@@ -5,6 +5,7 @@ Examples::
     srb-train --env SRBTrack-Walk-v0 --total-steps 3e6 --out runs/walk
     srb-train --config configs/walk.toml --out runs/walk
     srb-train --out runs/walk --resume          # after a crash or kill -9
+    srb-train --init-from walk --env-kwargs '{"pushes": {}}' --out runs/walk_push
 
 The run directory layout is described in ``trainers.checkpoints``.
 """
@@ -14,6 +15,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import pickle
 import sys
 from pathlib import Path
 
@@ -34,9 +36,11 @@ from trainers.config import (
     load_config_file,
 )
 from trainers.envs import make_training_env
+from trainers.policy import resolve_policy
 
 
-def _new_model(config: TrainConfig, env: VecEnv, run_dir: Path) -> PPO:
+def new_model(config: TrainConfig, env: VecEnv, run_dir: Path) -> PPO:
+    """An untrained PPO for ``config`` on ``env``, logging to ``run_dir / "tb"``."""
     ppo = config.ppo
     layers = [ppo.hidden_units] * ppo.hidden_layers
     return PPO(
@@ -70,6 +74,45 @@ def _new_model(config: TrainConfig, env: VecEnv, run_dir: Path) -> PPO:
     )
 
 
+def start_from_policy(model: PPO, env: VecEnv, name_or_path: str) -> None:
+    """Load a trained policy's network weights into ``model`` and its observation
+    statistics into ``env`` (a ``VecNormalize`` when the run normalises).
+
+    Raises:
+        ConfigError: no such policy, networks of other shapes, or one of the two
+            normalising observations and the other not.
+    """
+    try:
+        model_path = resolve_policy(name_or_path)
+    except FileNotFoundError as err:
+        raise ConfigError(f"init_from: {err}") from err
+    stats_path = model_path.with_name("vecnormalize.pkl")
+    normalises = isinstance(env, VecNormalize)
+    if normalises and not stats_path.is_file():
+        raise ConfigError(
+            f"init_from {model_path}: no vecnormalize.pkl beside it, and this run "
+            "normalises observations (normalize_obs)"
+        )
+    if not normalises and stats_path.is_file():
+        raise ConfigError(
+            f"init_from {model_path}: trained on normalised observations, and this run "
+            "has normalize_obs off"
+        )
+    try:
+        model.set_parameters(str(model_path), exact_match=True, device="cpu")
+    except (RuntimeError, ValueError) as err:  # torch's size mismatch, SB3's missing keys
+        raise ConfigError(f"init_from {model_path}: its network does not fit: {err}") from err
+    if normalises:
+        with stats_path.open("rb") as f:
+            obs_rms = pickle.load(f).obs_rms  # a VecNormalize pickled without its venv
+        if obs_rms.mean.shape != env.obs_rms.mean.shape:
+            raise ConfigError(
+                f"init_from {stats_path}: observation statistics of shape "
+                f"{obs_rms.mean.shape}, this env's observations {env.obs_rms.mean.shape}"
+            )
+        env.obs_rms = obs_rms
+
+
 def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> Path:
     """Train (or resume) a run in ``run_dir``; returns the final model's path.
 
@@ -95,7 +138,9 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> Path:
     else:
         if config.normalize_obs:
             env = VecNormalize(env, norm_obs=True, norm_reward=False, gamma=config.ppo.gamma)
-        model = _new_model(config, env, run_dir)
+        model = new_model(config, env, run_dir)
+        if config.init_from is not None:
+            start_from_policy(model, env, config.init_from)
     try:
         remaining = config.total_steps - model.num_timesteps
         if remaining > 0:
@@ -148,6 +193,11 @@ def _parser() -> argparse.ArgumentParser:
         parser.add_argument(_flag(name), dest=name, type=lambda s: int(float(s)))
     parser.add_argument("--vec-env", dest="vec_env", choices=VEC_ENV_KINDS)
     parser.add_argument("--eval-episode-s", dest="eval_episode_s", type=float)
+    parser.add_argument(
+        "--init-from",
+        dest="init_from",
+        help="start from this policy's weights and statistics (shipped name or run dir)",
+    )
     for f in dataclasses.fields(PpoConfig):
         kind = type(f.default)
         parser.add_argument(
