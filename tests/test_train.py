@@ -137,7 +137,7 @@ def test_init_from_loads_the_policy_weights_and_observation_statistics(tmp_path)
     env = VecNormalize(make_training_env(config), norm_obs=True, norm_reward=False)
     try:
         model = new_model(config, env, tmp_path)
-        start_from_policy(model, env, "walk")
+        start_from_policy(model, env, "walk", statistics_weight=512)
         shipped = PPO.load(resolve_policy("walk"), device="cpu").policy.state_dict()
         assert model.policy.state_dict().keys() == shipped.keys()
         for name, tensor in model.policy.state_dict().items():
@@ -146,6 +146,7 @@ def test_init_from_loads_the_policy_weights_and_observation_statistics(tmp_path)
             stats = pickle.load(f).obs_rms
         np.testing.assert_array_equal(env.obs_rms.mean, stats.mean)
         np.testing.assert_array_equal(env.obs_rms.var, stats.var)
+        assert stats.count > 1e6 and env.obs_rms.count == 512  # re-estimated quickly
     finally:
         env.close()
 

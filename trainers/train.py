@@ -74,9 +74,14 @@ def new_model(config: TrainConfig, env: VecEnv, run_dir: Path) -> PPO:
     )
 
 
-def start_from_policy(model: PPO, env: VecEnv, name_or_path: str) -> None:
+def start_from_policy(model: PPO, env: VecEnv, name_or_path: str, statistics_weight: float) -> None:
     """Load a trained policy's network weights into ``model`` and its observation
     statistics into ``env`` (a ``VecNormalize`` when the run normalises).
+
+    The statistics count as ``statistics_weight`` samples, not the millions they were
+    averaged over: inputs that the source's training barely varied (on flat ground the
+    body's roll and pitch, std ~2e-3, and the target heading) are then re-estimated
+    within a few updates of the new conditions, instead of sitting at the clip value.
 
     Raises:
         ConfigError: no such policy, networks of other shapes, or one of the two
@@ -110,6 +115,7 @@ def start_from_policy(model: PPO, env: VecEnv, name_or_path: str) -> None:
                 f"init_from {stats_path}: observation statistics of shape "
                 f"{obs_rms.mean.shape}, this env's observations {env.obs_rms.mean.shape}"
             )
+        obs_rms.count = min(obs_rms.count, statistics_weight)
         env.obs_rms = obs_rms
 
 
@@ -140,7 +146,7 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> Path:
             env = VecNormalize(env, norm_obs=True, norm_reward=False, gamma=config.ppo.gamma)
         model = new_model(config, env, run_dir)
         if config.init_from is not None:
-            start_from_policy(model, env, config.init_from)
+            start_from_policy(model, env, config.init_from, config.ppo.samples_per_update)
     try:
         remaining = config.total_steps - model.num_timesteps
         if remaining > 0:
