@@ -12,6 +12,10 @@ def test_sweep_covers_terrains_and_pushes():
     assert all(len(v) >= 3 for k, v in by_category.items() if k != "flat")
     pushes = [c for c in cases if c.category == "pushes"]
     assert all(c.env_kwargs["pushes"]["duration_s"] == 0.2 for c in pushes)
+    # Every case sets the whole condition: a policy trained under pushes is evaluated
+    # without them on the terrains, and on flat ground under the pushes.
+    assert all(c.env_kwargs["pushes"] is None for c in cases if c.category != "pushes")
+    assert all(c.env_kwargs["terrain"] == "flat" for c in pushes + cases[:1])
 
 
 def test_report_and_plot(tmp_path, capsys):

@@ -28,7 +28,9 @@ from trainers.policy import Policy
 
 @dataclass(frozen=True)
 class Case:
-    """One evaluation condition: a category, the swept parameter's value and the env keywords."""
+    """One evaluation condition: a category, the swept parameter's value and the env
+    keywords that set it (always both ``terrain`` and ``pushes``, so that a policy trained
+    under pushes or on a terrain is not also pushed, or on that terrain, in other rows)."""
 
     category: str
     parameter: str
@@ -36,26 +38,36 @@ class Case:
     env_kwargs: dict[str, Any]
 
 
+def _condition(terrain: str | dict[str, Any] = "flat", pushes: dict | None = None) -> dict:
+    return {"terrain": terrain, "pushes": pushes}
+
+
 def default_cases() -> list[Case]:
     """Height fields, slopes, stairs and pushes of increasing difficulty."""
-    cases = [Case("flat", "-", 0.0, {})]
+    cases = [Case("flat", "-", 0.0, _condition())]
     cases += [
         Case(
-            "height field", "amplitude_m", a, {"terrain": {"kind": "heightfield", "amplitude_m": a}}
+            "height field",
+            "amplitude_m",
+            a,
+            _condition({"kind": "heightfield", "amplitude_m": a}),
         )
         for a in (0.05, 0.1, 0.2, 0.3)
     ]
     cases += [
-        Case("slope", "angle_deg", a, {"terrain": {"kind": "slope", "angle_deg": a}})
+        Case("slope", "angle_deg", a, _condition({"kind": "slope", "angle_deg": a}))
         for a in (-10.0, -5.0, 5.0, 10.0, 15.0)
     ]
     cases += [
-        Case("stairs", "rise_m", r, {"terrain": {"kind": "stairs", "rise_m": r, "run_m": 0.3}})
+        Case("stairs", "rise_m", r, _condition({"kind": "stairs", "rise_m": r, "run_m": 0.3}))
         for r in (0.05, 0.1, 0.15)
     ]
     cases += [
         Case(
-            "pushes", "force_n", f, {"pushes": {"force_n": f, "duration_s": 0.2, "interval_s": 2.0}}
+            "pushes",
+            "force_n",
+            f,
+            _condition(pushes={"force_n": f, "duration_s": 0.2, "interval_s": 2.0}),
         )
         for f in (100.0, 200.0, 300.0, 400.0, 600.0)
     ]
