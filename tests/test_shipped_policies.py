@@ -21,3 +21,15 @@ def test_shipped_run_survives_seeded_flat_episodes_on_its_training_env():
     summary = EvalSummary.of(evaluate(policy, env_id, env_kwargs, 4, seed=30_000))
     assert summary.survival == 1.0
     assert summary.velocity_error_mps < 1.0  # of the clip's 3.5 m/s
+
+
+def test_shipped_walk_push_survives_pushes_that_fell_the_walk():
+    survival = {}
+    for name in ("walk", "walk_push"):
+        policy = Policy.load(name)
+        pushes = {"force_n": 200.0, "interval_s": 2.0}  # 4 pushes of 0.2 s an episode
+        env_id, env_kwargs = policy.env_for(None, {"episode_s": 10.0, "pushes": pushes})
+        stats = evaluate(policy, env_id, env_kwargs, 10, seed=20_000)
+        survival[name] = EvalSummary.of(stats).survival
+    assert survival["walk_push"] >= 0.8, survival  # measured 0.9 (walk: 0.5)
+    assert survival["walk_push"] >= survival["walk"] + 0.3, survival
