@@ -4,7 +4,10 @@ Per phase bin (B bins over [0, 2 pi), bin b centred at 2 pi b / B):
 
 * eq. 6, COM frame: the mean over the baseline's cycles of log(T_bar_t^-1 T_check(tau_t)),
   a twist [linear, angular] in the SRB frame, T_bar the baseline's SRB frame and
-  T_check the reference's COM frame (its SRB frame) at the step's reference time.
+  T_check the reference's COM frame (its SRB frame) at the step's reference time, where
+  the baseline's env tracked it: for ``reference_anchor="body"`` horizontally at the
+  SRB's own COM (:func:`tracked_reference_com_m`), so the SRB's drift from the clip's
+  path, free in that mode, does not enter the average.
 * eq. 7, contact points: the mean of F(F_bar_t^j, f_bar_t^j)^-1 c_check^jk, the
   reference's contact points in the baseline's foot frames (heading at the foot
   position). The reference's points are taken on the pose x_bar that MMIK will track
@@ -145,6 +148,17 @@ def bin_mean(values: np.ndarray, bins: np.ndarray, num_bins: int) -> tuple[np.nd
     return filled.reshape(num_bins, *values.shape[1:]), counts
 
 
+def tracked_reference_com_m(roll: Rollout, ref_com_m: np.ndarray) -> np.ndarray:
+    """(N, 3) the reference COM the rollout's env tracked, world, m: the clip's
+    ``ref_com_m`` or, for an env with ``reference_anchor="body"``, the clip's height at
+    the SRB's own horizontal position (the env's PD target)."""
+    if roll.meta.get("env", {}).get("kwargs", {}).get("reference_anchor") != "body":
+        return ref_com_m
+    out = np.array(ref_com_m, dtype=float)
+    out[:, :2] = roll.com_pos_m[:, :2]
+    return out
+
+
 def compute_deltas(
     baseline: Rollout,
     motion: Motion,
@@ -177,10 +191,13 @@ def compute_deltas(
     bins = phase_bin(roll.phase_rad, num_bins)
     n = roll.num_steps
 
-    # Eq. 6: log of the relative transform, SRB frame.
+    # Eq. 6: log of the relative transform, SRB frame, against the reference the env
+    # tracked (with the body anchor, at the SRB's own horizontal position).
     srb = [srb_frame(roll.com_pos_m[t], roll.rot[t]) for t in range(n)]
     ref_com = [srb_frame(ref_now.com_pos_m[t], ref_now.rot[t]) for t in range(n)]
-    logs = np.array([pin.log6(srb[t].actInv(ref_com[t])).vector for t in range(n)])
+    tracked_m = tracked_reference_com_m(roll, ref_now.com_pos_m)
+    tracked = [srb_frame(tracked_m[t], ref_now.rot[t]) for t in range(n)]
+    logs = np.array([pin.log6(srb[t].actInv(tracked[t])).vector for t in range(n)])
     com_delta, counts = bin_mean(logs, bins, num_bins)
 
     # Eq. 7 and 8 on the pose x_bar MMIK tracks.

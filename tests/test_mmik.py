@@ -169,3 +169,32 @@ def test_bad_inputs_raise_clear_errors_and_leave_no_output(walk, tmp_path, capsy
     )
     assert "deltas file" in capsys.readouterr().err
     assert not list((tmp_path / "o").glob("*")) if (tmp_path / "o").exists() else True
+
+
+def test_body_anchored_deltas_ignore_the_drift_from_the_clip_path(walk_setup):
+    """With reference_anchor="body" the env tracks the reference at the SRB's own
+    horizontal position, so eq. 6 is taken against that: a baseline drifting from the
+    clip's path gives the deltas of one on it. With the world anchor the drift enters."""
+    walk, ref, on_path, _, _ = walk_setup
+    baseline = reference_rollout(walk, ref, 3 * ref.duration_s, ref.dt_s)
+    drift = np.zeros((baseline.num_steps, 3))
+    drift[:, :2] = np.outer(baseline.time_s, [-0.4, 0.15])  # m, growing: lagging, sideways
+
+    def drifted(anchor: str):
+        env = {**baseline.meta["env"], "kwargs": {"reference_anchor": anchor}}
+        return dataclasses.replace(
+            baseline,
+            meta={**baseline.meta, "env": env},
+            com_pos_m=baseline.com_pos_m + drift,
+            foot_pos_m=baseline.foot_pos_m + drift[:, None],
+            contact_points_m=baseline.contact_points_m + drift[:, None, None],
+            push_point_m=baseline.push_point_m + drift,
+        )
+
+    kwargs = {"num_bins": ref.frames_per_cycle, "fps": 1 / ref.dt_s}
+    body = compute_deltas(drifted("body"), walk, ref, **kwargs)
+    np.testing.assert_allclose(body.com_frame, on_path.com_frame, atol=1e-9)
+    np.testing.assert_allclose(body.contact_points_m, on_path.contact_points_m, atol=1e-9)
+    np.testing.assert_allclose(body.centroidal_vel, on_path.centroidal_vel, atol=1e-9)
+    world = compute_deltas(drifted("world"), walk, ref, **kwargs)
+    assert np.abs(world.com_frame[:, :2]).max() > 0.3  # the mean drift, m
