@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import pytest
+
+from mmik.cli import main as mmik_main
+from mmik.output import load_npz
 from trainers.evaluate import EvalSummary, evaluate
-from trainers.policy import Policy, shipped_policies
+from trainers.policy import POLICY_DIR, Policy, shipped_policies
+from trainers.rollout import main as rollout_main
 
 
 def test_shipped_walk_survives_seeded_flat_episodes():
@@ -33,3 +38,19 @@ def test_shipped_walk_push_survives_pushes_that_fell_the_walk():
         survival[name] = EvalSummary.of(stats).survival
     assert survival["walk_push"] >= 0.8, survival  # measured 0.9 (walk: 0.5)
     assert survival["walk_push"] >= survival["walk"] + 0.3, survival
+
+
+@pytest.mark.parametrize("name", ["walk", "run", "jump", "walk_push"])
+def test_shipped_policy_rollouts_retarget_with_their_deltas(name, tmp_path):
+    """Each policy's rollout, retargeted with its shipped deltas, keeps the full body's
+    contact points on the SRB's (measured on 10 s held-out rollouts: 1.4-3.3 cm mean)."""
+    rollout, out = tmp_path / "r.npz", tmp_path / "full.npz"
+    no_pushes = ["--env-kwargs", '{"pushes": null}']
+    assert (
+        rollout_main([name, "--seconds", "3", "--seed", "2", *no_pushes, "-o", str(rollout)]) == 0
+    )
+    deltas = POLICY_DIR / name / "deltas.npz"
+    assert mmik_main(["retarget", str(rollout), "-o", str(out), "--deltas", str(deltas)]) == 0
+    quality = load_npz(out)[2]["quality"]
+    assert quality["contact_error_mean_cm"] < 5.0, quality
+    assert quality["contact_error_max_cm"] < 20.0, quality
