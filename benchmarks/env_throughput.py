@@ -120,7 +120,8 @@ def _batched_training(fns: list) -> Any:
     """The vector env as training runs it: one worker per core, SB3's info keys only."""
     from trainers.batched_vec_env import SB3_INFO_KEYS, BatchedSubprocVecEnv
 
-    return BatchedSubprocVecEnv(fns, n_workers=os.cpu_count() or 1, info_keys=SB3_INFO_KEYS)
+    workers = min(os.cpu_count() or 1, len(fns))
+    return BatchedSubprocVecEnv(fns, n_workers=workers, info_keys=SB3_INFO_KEYS)
 
 
 #: The cases measured for both revisions with ``--previous``.
@@ -146,11 +147,12 @@ def case_rate_of(source_dir: str, case: str, args: argparse.Namespace) -> Rate:
     return Rate(wall, cpu)
 
 
-def previous_and_current(rev: str, args: argparse.Namespace) -> dict[str, dict[str, Rate]]:
+def previous_and_current(rev: str, args: argparse.Namespace) -> dict[str, dict[str, Rate | str]]:
     """Best rates of revision ``rev`` and of this tree per compared case (alternating
-    subprocesses): ``{case: {"previous": rate, "current": rate}}``."""
+    subprocesses): ``{case: {"previous": rate, "current": rate}}``; a case the old tree
+    cannot run (an API it did not have yet) holds the reason instead of a rate."""
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    best = {
+    best: dict[str, dict[str, Rate | str]] = {
         case: {"previous": Rate(0.0, 0.0), "current": Rate(0.0, 0.0)} for case in COMPARED_CASES
     }
     with tempfile.TemporaryDirectory() as tmp:
@@ -162,7 +164,14 @@ def previous_and_current(rev: str, args: argparse.Namespace) -> dict[str, dict[s
         for _ in range(args.repeats):
             for case in COMPARED_CASES:
                 for name, path in (("previous", tmp), ("current", root)):
-                    rate, old = case_rate_of(path, case, args), best[case][name]
+                    old = best[case][name]
+                    if isinstance(old, str):
+                        continue
+                    try:
+                        rate = case_rate_of(path, case, args)
+                    except RuntimeError as err:
+                        best[case][name] = str(err).splitlines()[-1]
+                        continue
                     best[case][name] = Rate(max(old.wall, rate.wall), max(old.cpu, rate.cpu))
     return best
 
@@ -269,18 +278,19 @@ def main() -> None:
 
     from trainers.batched_vec_env import BatchedSubprocVecEnv
 
+    workers = min(cores, N_VEC_ENVS)
     rows: list[tuple[str, Rate | str, float]] = [
         ("DeepMimic pybullet env, 1 core (baseline)", deepmimic(args.steps, args.repeats), 30.0),
         (f"{args.env}, 1 env, 1 core", single, policy_hz),
         (
-            f"BatchedSubprocVecEnv, {N_VEC_ENVS} envs / {cores} workers (training)",
+            f"BatchedSubprocVecEnv, {N_VEC_ENVS} envs / {workers} workers (training)",
             vector_env(_batched_training, args.env, args.steps, args.repeats, args.actions),
             policy_hz,
         ),
         (
-            f"BatchedSubprocVecEnv, {N_VEC_ENVS} envs / {cores} workers, all infos",
+            f"BatchedSubprocVecEnv, {N_VEC_ENVS} envs / {workers} workers, all infos",
             vector_env(
-                lambda fns: BatchedSubprocVecEnv(fns, n_workers=cores),
+                lambda fns: BatchedSubprocVecEnv(fns, n_workers=workers),
                 args.env,
                 args.steps,
                 args.repeats,
@@ -329,6 +339,8 @@ def main() -> None:
         )
     for case, rates in compared.items():
         previous, current = rates["previous"], rates["current"]
+        if isinstance(previous, str) or isinstance(current, str):
+            continue
         print(
             f"this tree / {args.previous}, {case}, alternating subprocesses: "
             f"{current.cpu / previous.cpu:.2f}x (CPU), {current.wall / previous.wall:.2f}x (wall)"

@@ -90,3 +90,21 @@ class _DictObservation(gym.ObservationWrapper):
 
     def observation(self, observation):
         return {"state": observation}
+
+
+def test_a_worker_whose_env_raises_is_named_and_close_releases_the_block():
+    fns = [functools.partial(_FailingStep, make_env("Pendulum-v1", {})) for _ in range(3)]
+    venv = BatchedSubprocVecEnv(fns, n_workers=2)
+    name = venv.shared.shm.name
+    venv.reset()
+    with pytest.raises(RuntimeError, match=r"worker 0 \(envs 0-1\) exited with code 1"):
+        venv.step(np.zeros((3, 1), dtype=np.float32))
+    venv.close()  # the dead worker's pipe is broken: close still stops the other one
+    assert not any(proc.is_alive() for proc in venv.processes)
+    with pytest.raises(FileNotFoundError):
+        SharedMemory(name)
+
+
+class _FailingStep(gym.Wrapper):
+    def step(self, action):
+        raise RuntimeError("env step failed")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import multiprocessing
 import os
 import pickle
 import signal
@@ -162,3 +163,15 @@ def test_init_from_runs_and_names_what_does_not_fit(tmp_path, capsys):
     wider = [*SHORT, "--hidden-units", "32", "--init-from", "walk", "--out", str(tmp_path / "b")]
     assert main(wider) == 2
     assert "its network does not fit" in capsys.readouterr().err
+
+
+def test_batched_training_and_a_failed_start_leaves_no_worker(tmp_path, capsys):
+    batched = [*SHORT[:5], "batched", *SHORT[6:], "--n-workers", "2"]  # the default vec env
+    assert SHORT[4:6] == ["--vec-env", "dummy"]
+    out = tmp_path / "run"
+    assert main([*batched, "--total-steps", "512", "--eval-every", "512", "--out", str(out)]) == 0
+    assert _trained_steps(out) == 512
+    assert main([*batched, "--init-from", "nosuch", "--out", str(tmp_path / "a")]) == 2
+    assert multiprocessing.active_children() == []  # the env's workers were closed
+    assert main(["--out", str(out), "--resume", "--init-from", "walk"]) == 2
+    assert "--init-from starts a new run" in capsys.readouterr().err

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 from collections.abc import Callable, Sequence
+from multiprocessing import resource_tracker
 from multiprocessing.shared_memory import SharedMemory
 from typing import Any
 
@@ -38,6 +39,8 @@ SB3_INFO_KEYS = ("episode", "is_success", "terminal_observation", "TimeLimit.tru
 
 #: Byte alignment of each array in the shared block.
 _ALIGN = 64
+#: Seconds a worker gets to close its envs before it is terminated.
+_JOIN_TIMEOUT_S = 10.0
 
 
 class SharedStepBuffers:
@@ -204,6 +207,9 @@ class BatchedSubprocVecEnv(VecEnv):
             "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
         )
         ctx = mp.get_context(method)
+        # One resource tracker for the shared block, started here so that forked workers
+        # inherit it rather than start their own (which would unlink the block at exit).
+        resource_tracker.ensure_running()
         self.remotes, self.processes = [], []
         for block in self.blocks:
             remote, work_remote = ctx.Pipe()
@@ -246,7 +252,7 @@ class BatchedSubprocVecEnv(VecEnv):
             remote.send(("step", None))
 
     def step_wait(self) -> Any:
-        infos = [info for remote in self.remotes for info in remote.recv()]
+        infos = [info for i in range(len(self.remotes)) for info in self._receive(i)]
         arrays = self.shared.arrays
         return (
             arrays["observations"].copy(),
@@ -254,6 +260,18 @@ class BatchedSubprocVecEnv(VecEnv):
             arrays["dones"].copy(),
             infos,
         )
+
+    def _receive(self, worker: int) -> Any:
+        """The reply of one worker; if it died, an error naming it and its envs."""
+        try:
+            return self.remotes[worker].recv()
+        except EOFError as err:
+            proc, block = self.processes[worker], self.blocks[worker]
+            proc.join(_JOIN_TIMEOUT_S)
+            raise RuntimeError(
+                f"BatchedSubprocVecEnv worker {worker} (envs {block.start}-{block.stop - 1}) "
+                f"exited with code {proc.exitcode}; its traceback is on stderr above"
+            ) from err
 
     def reset(self) -> np.ndarray:
         for remote, block in zip(self.remotes, self.blocks, strict=True):
@@ -266,17 +284,27 @@ class BatchedSubprocVecEnv(VecEnv):
         return self.shared.arrays["observations"].copy()
 
     def _stop_workers(self) -> None:
+        """Ask each worker to close, then join it; a worker that died (its env raised, or
+        it was killed) or does not stop in ``_JOIN_TIMEOUT_S`` is terminated."""
         for remote in self.remotes:
-            remote.send(("close", None))
+            try:
+                remote.send(("close", None))
+            except OSError:  # BrokenPipeError: the worker is gone
+                pass
         for proc in self.processes:
-            proc.join()
+            proc.join(_JOIN_TIMEOUT_S)
+            if proc.is_alive():
+                proc.terminate()
+                proc.join()
         self.closed = True
 
     def close(self) -> None:
         if self.closed:
             return
-        self._stop_workers()
-        self.shared.close()
+        try:
+            self._stop_workers()
+        finally:
+            self.shared.close()
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         for remote in self.remotes:

@@ -26,7 +26,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from srb_env.atomic import atomic_path
 from trainers.callbacks import PeriodicCheckpoint, PeriodicEvaluation, ProgressBar
-from trainers.checkpoints import latest_checkpoint, save_checkpoint, save_model
+from trainers.checkpoints import Checkpoint, latest_checkpoint, save_checkpoint, save_model
 from trainers.config import (
     VEC_ENV_KINDS,
     ConfigError,
@@ -75,8 +75,10 @@ def new_model(config: TrainConfig, env: VecEnv, run_dir: Path) -> PPO:
 
 
 def start_from_policy(model: PPO, env: VecEnv, name_or_path: str, statistics_weight: float) -> None:
-    """Load a trained policy's network weights into ``model`` and its observation
-    statistics into ``env`` (a ``VecNormalize`` when the run normalises).
+    """Load a trained policy into ``model`` and its observation statistics into ``env``
+    (a ``VecNormalize`` when the run normalises). The whole SB3 policy is loaded: the
+    networks, the Gaussian's log std (so ``log_std_init`` does not apply) and Adam's
+    state; the learning rate is the run's (PPO sets it before every update).
 
     The statistics count as ``statistics_weight`` samples, not the millions they were
     averaged over: inputs that the source's training barely varied (on flat ground the
@@ -119,6 +121,25 @@ def start_from_policy(model: PPO, env: VecEnv, name_or_path: str, statistics_wei
         env.obs_rms = obs_rms
 
 
+def _model_and_env(
+    config: TrainConfig, env: VecEnv, checkpoint: Checkpoint | None, run_dir: Path
+) -> tuple[PPO, VecEnv]:
+    """The model to train on ``env`` (wrapped in its normaliser): the checkpoint's, or a
+    new one, started from ``config.init_from`` if given."""
+    if checkpoint is not None:
+        if checkpoint.vecnormalize_path is not None:
+            env = VecNormalize.load(str(checkpoint.vecnormalize_path), env)
+        model = PPO.load(checkpoint.model_path, env=env, device="cpu")
+        model.tensorboard_log = str(run_dir / "tb")
+        return model, env
+    if config.normalize_obs:
+        env = VecNormalize(env, norm_obs=True, norm_reward=False, gamma=config.ppo.gamma)
+    model = new_model(config, env, run_dir)
+    if config.init_from is not None:
+        start_from_policy(model, env, config.init_from, config.ppo.samples_per_update)
+    return model, env
+
+
 def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> Path:
     """Train (or resume) a run in ``run_dir``; returns the final model's path.
 
@@ -136,18 +157,8 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> Path:
 
     torch.set_num_threads(1)  # 2 x 64 MLPs: one thread is fastest, and the envs need the cores
     env = make_training_env(config)
-    if checkpoint is not None:
-        if checkpoint.vecnormalize_path is not None:
-            env = VecNormalize.load(str(checkpoint.vecnormalize_path), env)
-        model = PPO.load(checkpoint.model_path, env=env, device="cpu")
-        model.tensorboard_log = str(run_dir / "tb")
-    else:
-        if config.normalize_obs:
-            env = VecNormalize(env, norm_obs=True, norm_reward=False, gamma=config.ppo.gamma)
-        model = new_model(config, env, run_dir)
-        if config.init_from is not None:
-            start_from_policy(model, env, config.init_from, config.ppo.samples_per_update)
-    try:
+    try:  # closes the workers whatever fails, a bad --init-from included
+        model, env = _model_and_env(config, env, checkpoint, run_dir)
         remaining = config.total_steps - model.num_timesteps
         if remaining > 0:
             model.learn(
@@ -224,6 +235,10 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         config = config_from_dict(json.loads(saved.read_text()), str(saved))
     else:
         config = TrainConfig()
+    if args.resume and args.init_from is not None:
+        raise ConfigError(
+            "--init-from starts a new run; --resume continues one from its checkpoint"
+        )
     skip = {"config", "out", "resume"}
     changes = {k: v for k, v in vars(args).items() if k not in skip and v is not None}
     return config.replace(**changes) if changes else config
