@@ -21,7 +21,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from trainers.checkpoints import latest_checkpoint
 from trainers.config import ConfigError, PpoConfig, TrainConfig, load_config_file
 from trainers.envs import make_training_env
-from trainers.policy import POLICY_DIR, resolve_policy
+from trainers.policy import POLICY_DIR, Policy, resolve_policy
 from trainers.train import main, new_model, start_from_policy
 
 #: The walk with short evaluations: a real run, small enough for the default suite.
@@ -175,3 +175,17 @@ def test_batched_training_and_a_failed_start_leaves_no_worker(tmp_path, capsys):
     assert multiprocessing.active_children() == []  # the env's workers were closed
     assert main(["--out", str(out), "--resume", "--init-from", "walk"]) == 2
     assert "--init-from starts a new run" in capsys.readouterr().err
+
+
+def test_a_checkpoint_loads_with_its_own_normaliser(tmp_path):
+    out = tmp_path / "run"
+    main([*SHORT, "--total-steps", "1024", "--checkpoint-every", "512", "--out", str(out)])
+    first = out / "checkpoints" / "model_0000000512.zip"
+    policy = Policy.load(first)
+    assert policy._obs_scale is not None  # vecnormalize_0000000512.pkl, not none at all
+    with (out / "checkpoints" / "vecnormalize_0000000512.pkl").open("rb") as f:
+        np.testing.assert_array_equal(policy._obs_scale[0], pickle.load(f).obs_rms.mean)
+    again = tmp_path / "again"
+    assert (
+        main([*SHORT, "--total-steps", "512", "--init-from", str(first), "--out", str(again)]) == 0
+    )

@@ -42,6 +42,14 @@ class Checkpoint:
     vecnormalize_path: Path | None
 
 
+def vecnormalize_path_for(model_path: Path) -> Path:
+    """The normaliser file saved with ``model_path``: ``vecnormalize.pkl`` beside a final
+    ``model.zip``, ``vecnormalize_<steps>.pkl`` beside a checkpoint's ``model_<steps>.zip``
+    (it may not exist: a run without normalisation)."""
+    suffix = model_path.stem.removeprefix("model")
+    return model_path.with_name(f"vecnormalize{suffix}.pkl")
+
+
 def save_model(model: PPO, env: VecEnv, model_path: Path, vecnormalize_path: Path) -> None:
     """Save the model and, when ``env`` normalises observations, its statistics (atomically)."""
     with atomic_path(model_path) as tmp:

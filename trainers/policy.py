@@ -18,6 +18,8 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
+from trainers.checkpoints import vecnormalize_path_for
+
 #: Shipped policies: ``assets/policies/<name>/model.zip``.
 POLICY_DIR = Path(__file__).resolve().parents[1] / "assets" / "policies"
 ZERO_POLICY = "zero"
@@ -61,7 +63,8 @@ class Policy:
     @classmethod
     def load(cls, name_or_path: str | Path) -> Policy:
         """``"zero"``, a shipped policy's name, a run directory, or a ``model.zip`` path
-        (its ``vecnormalize.pkl`` sibling is used if present).
+        (its normaliser beside it is used if present: ``vecnormalize.pkl``, or a
+        checkpoint's ``vecnormalize_<steps>.pkl``).
 
         Raises:
             FileNotFoundError: nothing of that name; the message lists the shipped policies.
@@ -71,7 +74,7 @@ class Policy:
             return cls(name)
         model_path = resolve_policy(name_or_path)
         normalizer = None
-        stats = model_path.with_name("vecnormalize.pkl")
+        stats = vecnormalize_path_for(model_path)
         if stats.is_file():
             with stats.open("rb") as f:
                 normalizer = pickle.load(f)  # a VecNormalize without its venv

@@ -26,7 +26,13 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from srb_env.atomic import atomic_path
 from trainers.callbacks import PeriodicCheckpoint, PeriodicEvaluation, ProgressBar
-from trainers.checkpoints import Checkpoint, latest_checkpoint, save_checkpoint, save_model
+from trainers.checkpoints import (
+    Checkpoint,
+    latest_checkpoint,
+    save_checkpoint,
+    save_model,
+    vecnormalize_path_for,
+)
 from trainers.config import (
     VEC_ENV_KINDS,
     ConfigError,
@@ -93,11 +99,11 @@ def start_from_policy(model: PPO, env: VecEnv, name_or_path: str, statistics_wei
         model_path = resolve_policy(name_or_path)
     except FileNotFoundError as err:
         raise ConfigError(f"init_from: {err}") from err
-    stats_path = model_path.with_name("vecnormalize.pkl")
+    stats_path = vecnormalize_path_for(model_path)
     normalises = isinstance(env, VecNormalize)
     if normalises and not stats_path.is_file():
         raise ConfigError(
-            f"init_from {model_path}: no vecnormalize.pkl beside it, and this run "
+            f"init_from {model_path}: no {stats_path.name} beside it, and this run "
             "normalises observations (normalize_obs)"
         )
     if not normalises and stats_path.is_file():
