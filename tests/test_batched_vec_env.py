@@ -108,3 +108,32 @@ def test_a_worker_whose_env_raises_is_named_and_close_releases_the_block():
 class _FailingStep(gym.Wrapper):
     def step(self, action):
         raise RuntimeError("env step failed")
+
+
+def test_reset_infos_follow_auto_resets_as_in_dummy_vec_env():
+    fns = [
+        functools.partial(_CountingResets, make_env("Pendulum-v1", {"max_episode_steps": 3 + i}))
+        for i in range(3)
+    ]
+    batched, dummy = BatchedSubprocVecEnv(fns, n_workers=2), DummyVecEnv(fns)
+    try:
+        batched.reset(), dummy.reset()
+        for _ in range(7):  # the three time limits (3, 4, 5 steps) end at different steps
+            actions = np.zeros((3, 1), dtype=np.float32)
+            batched.step(actions), dummy.step(actions)
+            assert batched.reset_infos == dummy.reset_infos
+        assert [info["resets"] for info in batched.reset_infos] == [3, 2, 2]
+    finally:
+        batched.close()
+        dummy.close()
+
+
+class _CountingResets(gym.Wrapper):
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.resets = 0
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self.resets += 1
+        return obs, {**info, "resets": self.resets}

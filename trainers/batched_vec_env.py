@@ -112,21 +112,28 @@ class _WorkerVecEnv(DummyVecEnv):
         self.buf_rews = arrays["rewards"][rows]
         self.buf_dones = arrays["dones"][rows]
 
-    def step_shared(self) -> list[dict]:
-        """Step every env on its shared action row; results go to the shared rows."""
+    def step_shared(self) -> tuple[list[dict], dict[int, dict]]:
+        """Step every env on its shared action row; results go to the shared rows.
+
+        Returns:
+            The step infos, and the reset infos of the envs that auto-reset (by local
+            index; the others' are unchanged, so they do not cross the pipe).
+        """
         actions = self.shared.arrays["actions"][self.rows].copy()
+        reset_infos = {}
         for i, env in enumerate(self.envs):
             obs, self.buf_rews[i], terminated, truncated, info = env.step(actions[i])
             self.buf_dones[i] = terminated or truncated
             info["TimeLimit.truncated"] = truncated and not terminated
             if self.buf_dones[i]:
                 info["terminal_observation"] = obs
-                obs, self.reset_infos[i] = env.reset()
+                obs, reset_infos[i] = env.reset()
+                self.reset_infos[i] = reset_infos[i]
             self._save_obs(i, obs)
             if self.info_keys is not None:
                 info = {k: info[k] for k in self.info_keys if k in info}
             self.buf_infos[i] = info
-        return self.buf_infos
+        return self.buf_infos, reset_infos
 
     def close(self) -> None:
         super().close()
@@ -252,7 +259,12 @@ class BatchedSubprocVecEnv(VecEnv):
             remote.send(("step", None))
 
     def step_wait(self) -> Any:
-        infos = [info for i in range(len(self.remotes)) for info in self._receive(i)]
+        infos = []
+        for worker, block in enumerate(self.blocks):
+            step_infos, reset_infos = self._receive(worker)
+            infos += step_infos
+            for i, reset_info in reset_infos.items():  # as SubprocVecEnv keeps them
+                self.reset_infos[block.start + i] = reset_info
         arrays = self.shared.arrays
         return (
             arrays["observations"].copy(),
