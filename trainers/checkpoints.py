@@ -16,6 +16,7 @@ killed at any instant (kill -9 included) resumes from a whole checkpoint.
 from __future__ import annotations
 
 import json
+import pickle
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -42,6 +43,12 @@ class Checkpoint:
     vecnormalize_path: Path | None
 
 
+def load_normalizer(path: Path) -> VecNormalize:
+    """A saved observation normaliser, without its venv (statistics and settings only)."""
+    with path.open("rb") as f:
+        return pickle.load(f)  # VecNormalize pickles without its venv
+
+
 def vecnormalize_path_for(model_path: Path) -> Path:
     """The normaliser file saved with ``model_path``: ``vecnormalize.pkl`` beside a final
     ``model.zip``, ``vecnormalize_<steps>.pkl`` beside a checkpoint's ``model_<steps>.zip``
@@ -63,12 +70,10 @@ def save_checkpoint(run_dir: Path, model: PPO, env: VecEnv) -> Checkpoint:
     """Write a checkpoint of ``model`` at its current step count; keep the newest few."""
     folder = run_dir / "checkpoints"
     steps = model.num_timesteps
-    ckpt = Checkpoint(
-        steps,
-        folder / f"model_{steps:010d}.zip",
-        folder / f"vecnormalize_{steps:010d}.pkl" if isinstance(env, VecNormalize) else None,
-    )
-    save_model(model, env, ckpt.model_path, folder / f"vecnormalize_{steps:010d}.pkl")
+    model_path = folder / f"model_{steps:010d}.zip"
+    stats_path = vecnormalize_path_for(model_path)
+    ckpt = Checkpoint(steps, model_path, stats_path if isinstance(env, VecNormalize) else None)
+    save_model(model, env, model_path, stats_path)
     pointer = {
         "steps": steps,
         "model": ckpt.model_path.name,
@@ -78,9 +83,7 @@ def save_checkpoint(run_dir: Path, model: PPO, env: VecEnv) -> Checkpoint:
         tmp.write_text(json.dumps(pointer))
     for old in sorted(folder.glob("model_*.zip"))[:-KEEP_CHECKPOINTS]:
         old.unlink()
-        (folder / old.name.replace("model_", "vecnormalize_").replace(".zip", ".pkl")).unlink(
-            missing_ok=True
-        )
+        vecnormalize_path_for(old).unlink(missing_ok=True)
     return ckpt
 
 

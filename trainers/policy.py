@@ -9,7 +9,6 @@ reference tracked by the PD law and the foot offsets alone): a baseline.
 from __future__ import annotations
 
 import json
-import pickle
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +17,7 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from trainers.checkpoints import vecnormalize_path_for
+from trainers.checkpoints import load_normalizer, vecnormalize_path_for
 
 #: Shipped policies: ``assets/policies/<name>/model.zip``.
 POLICY_DIR = Path(__file__).resolve().parents[1] / "assets" / "policies"
@@ -76,8 +75,7 @@ class Policy:
         normalizer = None
         stats = vecnormalize_path_for(model_path)
         if stats.is_file():
-            with stats.open("rb") as f:
-                normalizer = pickle.load(f)  # a VecNormalize without its venv
+            normalizer = load_normalizer(stats)
             normalizer.training = False
         trained_on = None
         config = model_path.with_name("config.json")

@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import pickle
 import sys
 from pathlib import Path
 
@@ -29,6 +28,7 @@ from trainers.callbacks import PeriodicCheckpoint, PeriodicEvaluation, ProgressB
 from trainers.checkpoints import (
     Checkpoint,
     latest_checkpoint,
+    load_normalizer,
     save_checkpoint,
     save_model,
     vecnormalize_path_for,
@@ -116,8 +116,7 @@ def start_from_policy(model: PPO, env: VecEnv, name_or_path: str, statistics_wei
     except (RuntimeError, ValueError) as err:  # torch's size mismatch, SB3's missing keys
         raise ConfigError(f"init_from {model_path}: its network does not fit: {err}") from err
     if normalises:
-        with stats_path.open("rb") as f:
-            obs_rms = pickle.load(f).obs_rms  # a VecNormalize pickled without its venv
+        obs_rms = load_normalizer(stats_path).obs_rms
         if obs_rms.mean.shape != env.obs_rms.mean.shape:
             raise ConfigError(
                 f"init_from {stats_path}: observation statistics of shape "
