@@ -170,7 +170,7 @@ def cmd_retarget(args: argparse.Namespace) -> int:
             motion.character,
             result,
             box_half_extents(ref.mass_kg, ref.mean_inertia_body_kgm2),
-            ground_height_fn(rollout.meta.get("env", {}).get("terrain")),
+            ground_height_fn(rollout.terrain_config),
         )
         if video is not None:
             writers[video] = lambda p: write_video(p, renderer, fps, progress=True)

@@ -5,9 +5,10 @@ Per phase bin (B bins over [0, 2 pi), bin b centred at 2 pi b / B):
 * eq. 6, COM frame: the mean over the baseline's cycles of log(T_bar_t^-1 T_check(tau_t)),
   a twist [linear, angular] in the SRB frame, T_bar the baseline's SRB frame and
   T_check the reference's COM frame (its SRB frame) at the step's reference time, where
-  the baseline's env tracked it: for ``reference_anchor="body"`` horizontally at the
-  SRB's own COM (:func:`tracked_reference_com_m`), so the SRB's drift from the clip's
-  path, free in that mode, does not enter the average.
+  the baseline's env tracked it (the rollout's ``tracking_com_pos_m``): for
+  ``reference_anchor="body"`` horizontally at the SRB's own COM, so the SRB's drift from
+  the clip's path, free in that mode, does not enter the average. The baseline must be
+  on flat ground at height 0 without pushes (the deltas describe the clip's own motion).
 * eq. 7, contact points: the mean of F(F_bar_t^j, f_bar_t^j)^-1 c_check^jk, the
   reference's contact points in the baseline's foot frames (heading at the foot
   position). The reference's points are taken on the pose x_bar that MMIK will track
@@ -148,15 +149,21 @@ def bin_mean(values: np.ndarray, bins: np.ndarray, num_bins: int) -> tuple[np.nd
     return filled.reshape(num_bins, *values.shape[1:]), counts
 
 
-def tracked_reference_com_m(roll: Rollout, ref_com_m: np.ndarray) -> np.ndarray:
-    """(N, 3) the reference COM the rollout's env tracked, world, m: the clip's
-    ``ref_com_m`` or, for an env with ``reference_anchor="body"``, the clip's height at
-    the SRB's own horizontal position (the env's PD target)."""
-    if roll.meta.get("env", {}).get("kwargs", {}).get("reference_anchor") != "body":
-        return ref_com_m
-    out = np.array(ref_com_m, dtype=float)
-    out[:, :2] = roll.com_pos_m[:, :2]
-    return out
+def check_baseline(baseline: Rollout, source: str) -> None:
+    """Refuse a baseline that eq. 6-8 cannot average: one off flat ground at height 0 or
+    under pushes (its deltas would carry the terrain or the pushes into every frame).
+
+    Raises:
+        ValueError: the terrain or the pushes, named.
+    """
+    terrain = baseline.terrain_config
+    if terrain.get("kind") != "flat" or terrain.get("height_offset_m", 0.0) != 0.0:
+        raise ValueError(
+            f"{source}: a deltas baseline must be recorded on flat ground at height 0, "
+            f"this one was on {terrain}"
+        )
+    if baseline.env_config.get("pushes") is not None or np.any(baseline.push_force_n):
+        raise ValueError(f"{source}: a deltas baseline must be recorded without pushes")
 
 
 def compute_deltas(
@@ -174,10 +181,12 @@ def compute_deltas(
     baseline matches the motion (``mmik.identity``).
 
     Raises:
-        ValueError: fewer than 2 bins or steps.
+        ValueError: fewer than 2 bins or steps, or a baseline off flat ground or under
+            pushes (:func:`check_baseline`).
     """
     if num_bins < 2:
         raise ValueError(f"need at least 2 phase bins, got {num_bins}")
+    check_baseline(baseline, source)
     dt = 1.0 / fps
     roll = resample_rollout(baseline, dt)
     if roll.num_steps < 2:
@@ -195,8 +204,7 @@ def compute_deltas(
     # tracked (with the body anchor, at the SRB's own horizontal position).
     srb = [srb_frame(roll.com_pos_m[t], roll.rot[t]) for t in range(n)]
     ref_com = [srb_frame(ref_now.com_pos_m[t], ref_now.rot[t]) for t in range(n)]
-    tracked_m = tracked_reference_com_m(roll, ref_now.com_pos_m)
-    tracked = [srb_frame(tracked_m[t], ref_now.rot[t]) for t in range(n)]
+    tracked = [srb_frame(roll.tracking_com_pos_m[t], ref_now.rot[t]) for t in range(n)]
     logs = np.array([pin.log6(srb[t].actInv(tracked[t])).vector for t in range(n)])
     com_delta, counts = bin_mean(logs, bins, num_bins)
 

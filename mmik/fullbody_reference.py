@@ -23,6 +23,7 @@ import pinocchio as pin
 
 from srb_env.motion import Motion
 from srb_env.reference import ReferenceSRB
+from srb_env.reference.playback import locate_many
 
 #: Seam blending window, seconds on each side of the wrap.
 DEFAULT_SEAM_BLEND_S = 0.25
@@ -78,22 +79,10 @@ class FullBodyReference:
         #: (T, nq) the clip's frames on z = 0, seam blended.
         self.frames_q = q
 
-    def _locate(self, tau_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per time: frame index i0, weight in [0, 1] towards i0 + 1, cycle index."""
-        if self.loop:
-            cycle = np.floor(tau_s / self.period_s)
-            local = tau_s - cycle * self.period_s
-        else:
-            cycle = np.zeros_like(tau_s)
-            local = np.clip(tau_s, 0.0, self.period_s)
-        u = local / self.dt_s
-        i0 = np.minimum(np.floor(u).astype(int), len(self.frames_q) - 2)
-        return i0, np.clip(u - i0, 0.0, 1.0), cycle
-
     def poses(self, tau_s: np.ndarray) -> np.ndarray:
         """(N, nq) configurations at reference times ``tau_s`` (N,), interpolated on the group."""
         tau = np.atleast_1d(np.asarray(tau_s, dtype=float))
-        i0, w, cycle = self._locate(tau)
+        i0, w, cycle = locate_many(tau, self.dt_s, self.period_s, self.loop, len(self.frames_q))
         out = np.empty((len(tau), self.model.nq))
         for n in range(len(tau)):
             out[n] = pin.interpolate(

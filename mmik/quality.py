@@ -67,7 +67,7 @@ def quality_report(result: RetargetResult, character: Character) -> dict[str, fl
     error = np.linalg.norm(points - roll.contact_points_m, axis=-1)[planted]
     both = planted[1:] & planted[:-1]
     slide = np.linalg.norm(np.diff(points[..., :2], axis=0), axis=-1)[both] / dt
-    ground = ground_height_fn(roll.meta.get("env", {}).get("terrain"))
+    ground = ground_height_fn(roll.terrain_config)
     depth = np.maximum(ground(points[..., :2]) - points[..., 2], 0.0)
     vel = np.array([pin.difference(model, a, b) / dt for a, b in zip(q[:-1], q[1:], strict=True)])
     cv = np.array([centroidal_velocity(model, data, x, v) for x, v in zip(q[1:], vel, strict=True)])

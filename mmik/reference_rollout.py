@@ -16,28 +16,11 @@ import numpy as np
 from srb_env.motion import Motion
 from srb_env.reference import ReferenceSRB, sample_reference
 from srb_env.rollout_file import Rollout, motion_meta
-from srb_env.spatial import yaw_matrix
-
-GRAVITY_MPS2 = 9.81
-
-
-def srb_contact_points(
-    foot_pos_m: np.ndarray, foot_yaw_rad: np.ndarray, offsets_m: np.ndarray
-) -> np.ndarray:
-    """SRB contact points on flat ground: ``f_j + R_z(yaw_j) offset_jk`` with z = f_j's z.
-
-    Args:
-        foot_pos_m: (N, F, 3) foot positions.
-        foot_yaw_rad: (N, F) foot headings.
-        offsets_m: (F, K, 3) contact-point offsets in each foot's heading frame (only x, y
-            are used, as the simulation does).
-
-    Returns:
-        (N, F, K, 3) world positions.
-    """
-    flat = offsets_m.copy()
-    flat[..., 2] = 0.0
-    return foot_pos_m[:, :, None, :] + np.einsum("nfij,fkj->nfki", yaw_matrix(foot_yaw_rad), flat)
+from srb_env.sim.config import SimConfig
+from srb_env.sim.feet import contact_points
+from srb_env.sim.rigid_body import STANDARD_GRAVITY
+from srb_env.task.config import TaskConfig
+from srb_env.terrain import FlatTerrain
 
 
 def hold_stance_feet(
@@ -80,14 +63,16 @@ def reference_rollout(
     n, (feet, points) = len(time), ref.contact_offsets_m.shape[:2]
     forces = np.zeros((n, feet, points, 3))
     stance_points = points * s.contact.sum(axis=1)
-    share = ref.mass_kg * GRAVITY_MPS2 / np.maximum(stance_points, 1)
+    share = ref.mass_kg * STANDARD_GRAVITY / np.maximum(stance_points, 1)
     forces[..., 2] = (s.contact * share[:, None])[:, :, None]
     foot_pos, foot_yaw = s.foot_pos_m, s.foot_yaw_rad
     if hold_stance:
         foot_pos, foot_yaw = hold_stance_feet(s.contact, foot_pos, foot_yaw)
+    points_m, _ = contact_points(foot_pos[..., :2], foot_yaw, ref.contact_offsets_m, FlatTerrain())
+    config = {**SimConfig(motion=motion.name).to_dict(), **TaskConfig().to_dict()}
     return Rollout(
         meta={
-            "env": {"name": "reference", "terrain": {"kind": "flat", "height_offset_m": 0.0}},
+            "env": {"id": "reference", "config": config},
             "motion": motion_meta(motion, ref),
             "policy": None,
             "dt_s": dt_s,
@@ -102,8 +87,9 @@ def reference_rollout(
         foot_pos_m=foot_pos,
         foot_yaw_rad=foot_yaw,
         contact=s.contact,
-        contact_points_m=srb_contact_points(foot_pos, foot_yaw, ref.contact_offsets_m),
+        contact_points_m=points_m.reshape(n, feet, points, 3),
         contact_force_n=forces,
         push_force_n=np.zeros((n, 3)),
         push_point_m=s.com_pos_m.copy(),
+        tracking_com_pos_m=s.com_pos_m.copy(),
     )

@@ -56,6 +56,7 @@ def resample_rollout(rollout: Rollout, dt_s: float) -> Rollout:
         "foot_pos_m",
         "contact_points_m",
         "contact_force_n",
+        "tracking_com_pos_m",
     ):
         fields[name] = lerp(getattr(rollout, name))
     return dataclasses.replace(rollout, meta={**rollout.meta, "dt_s": dt_s}, **fields)

@@ -1,27 +1,30 @@
 """The rollout file: what an SRB simulation did, step by step; the input of ``mmik``.
 
-A versioned ``.npz`` holding one array per field of ``Rollout`` plus a JSON ``meta``
-entry (format version, the env's configuration including its terrain, the reference
-motion's identity and the policy). Written atomically; ``load_rollout`` checks the
-version, the presence, shapes and finiteness of every array, and names the file and
-the field in its errors.
+The whole contract between the env and ``mmik``: a versioned ``.npz``
+(:mod:`srb_env.npz_file`) holding one array per field of ``Rollout``, the per-step
+tracking target among them, plus a JSON ``meta`` entry with the env's full configuration
+(every keyword, through the configs' own ``to_dict``), the reference motion's identity
+and the policy. Written atomically; ``load_rollout`` checks the version, the presence,
+shapes and finiteness of every array and that rotations are rotations, and names the
+file and the field in its errors.
 """
 
 from __future__ import annotations
 
-import json
-import zipfile
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from srb_env.atomic import atomic_path
 from srb_env.motion.motion import Motion
+from srb_env.npz_file import NpzFormatError, load_npz, save_npz
 from srb_env.reference.srb_reference import ReferenceSRB
 
-ROLLOUT_FORMAT_VERSION = 1
+ROLLOUT_KIND = "rollout"
+ROLLOUT_FORMAT_VERSION = 2
+#: Largest deviation of a recorded rotation from orthonormality, max |R^T R - I|.
+ROTATION_TOLERANCE = 1e-6
 
 
 def motion_meta(motion: Motion, ref: ReferenceSRB) -> dict[str, Any]:
@@ -36,7 +39,7 @@ def motion_meta(motion: Motion, ref: ReferenceSRB) -> dict[str, Any]:
     }
 
 
-class RolloutFormatError(ValueError):
+class RolloutFormatError(NpzFormatError):
     """A rollout file that cannot be used; the message names the file and the field."""
 
 
@@ -47,10 +50,10 @@ class Rollout:
     F = 2 feet [left, right], K contact points per foot [toe ... heel].
 
     Attributes:
-        meta: JSON-compatible description: ``env`` (the env's keywords, ``terrain``
-            as its config dict), ``motion`` (``name``, ``source``, ``reference_key``,
-            ``character``), ``policy`` (name or path, or None), ``dt_s`` (time between
-            recorded steps).
+        meta: JSON-compatible description: ``env`` (``id`` and ``config``, every keyword
+            of the env as ``SRBTrackEnv.config()`` gives it), ``motion`` (``name``,
+            ``source``, ``reference_key``, ``character``), ``policy`` (name or path, or
+            None), ``dt_s`` (time between recorded steps).
         time_s: (N,) simulation time.
         reference_time_s: (N,) reference time tau (grows across cycles; phase-adjusted).
         phase_rad: (N,) phase psi in [0, 2 pi).
@@ -65,6 +68,9 @@ class Rollout:
         contact_force_n: (N, F, K, 3) contact forces (zero for swing feet).
         push_force_n: (N, 3) external force acting over the step (zero when none).
         push_point_m: (N, 3) its point of application (the COM when none).
+        tracking_com_pos_m: (N, 3) the COM the env's PD law and reward tracked (the
+            reference COM on the terrain; with ``reference_anchor="body"`` at the SRB's
+            own horizontal position).
     """
 
     meta: dict[str, Any]
@@ -82,6 +88,7 @@ class Rollout:
     contact_force_n: np.ndarray
     push_force_n: np.ndarray
     push_point_m: np.ndarray
+    tracking_com_pos_m: np.ndarray
 
     def __post_init__(self) -> None:
         _check(self, "<in memory>")
@@ -89,6 +96,21 @@ class Rollout:
     @property
     def num_steps(self) -> int:
         return len(self.time_s)
+
+    @property
+    def env_config(self) -> dict[str, Any]:
+        """Every keyword of the env that recorded this rollout (``SRBTrackEnv.config()``)."""
+        return self.meta["env"]["config"]
+
+    @property
+    def terrain_config(self) -> dict[str, Any]:
+        """The terrain's config dict (``Terrain.config()``)."""
+        return self.env_config["terrain"]
+
+    @property
+    def reference_anchor(self) -> str:
+        """The env's ``reference_anchor`` ("world" or "body")."""
+        return self.env_config["reference_anchor"]
 
 
 #: Per-step shape of each array field after the leading N ("F": feet, "K": points per foot).
@@ -107,6 +129,7 @@ _SHAPES: dict[str, tuple[str | int, ...]] = {
     "contact_force_n": ("F", "K", 3),
     "push_force_n": (3,),
     "push_point_m": (3,),
+    "tracking_com_pos_m": (3,),
 }
 _ARRAYS = [f.name for f in fields(Rollout) if f.name != "meta"]
 assert set(_SHAPES) == set(_ARRAYS)
@@ -133,16 +156,25 @@ def _check(rollout: Rollout, source: str) -> None:
     for key in ("env", "motion", "dt_s"):
         if key not in rollout.meta:
             raise RolloutFormatError(f"{source}: meta has no {key!r} entry")
+    config = rollout.meta["env"].get("config") if isinstance(rollout.meta["env"], dict) else None
+    if not isinstance(config, dict) or not {"terrain", "reference_anchor"} <= set(config):
+        raise RolloutFormatError(
+            f"{source}: meta 'env' has no 'config' with 'terrain' and 'reference_anchor'"
+        )
+    rot = rollout.rot
+    error = np.abs(np.einsum("nji,njk->nik", rot, rot) - np.eye(3)).max(axis=(1, 2))
+    bad = np.flatnonzero((error > ROTATION_TOLERANCE) | (np.linalg.det(rot) < 0))
+    if len(bad):
+        raise RolloutFormatError(
+            f"{source}: field 'rot' is not a rotation at step {int(bad[0])} "
+            f"(max |R^T R - I| = {error[bad[0]]:.3g}, det = {np.linalg.det(rot[bad[0]]):.3g})"
+        )
 
 
 def save_rollout(path: str | Path, rollout: Rollout) -> Path:
     """Write ``rollout`` atomically; returns the path."""
-    path = Path(path)
-    meta = {"format_version": ROLLOUT_FORMAT_VERSION, **rollout.meta}
     arrays = {name: getattr(rollout, name) for name in _ARRAYS}
-    with atomic_path(path) as tmp:
-        np.savez_compressed(tmp, meta=np.array(json.dumps(meta)), **arrays)
-    return path
+    return save_npz(path, ROLLOUT_KIND, ROLLOUT_FORMAT_VERSION, rollout.meta, arrays)
 
 
 def load_rollout(path: str | Path) -> Rollout:
@@ -150,30 +182,11 @@ def load_rollout(path: str | Path) -> Rollout:
 
     Raises:
         RolloutFormatError: not a rollout file, truncated or corrupt, another format
-            version, a missing field, a wrong shape, a NaN; the message names the file
-            and the field.
+            version, a missing field, a wrong shape, a NaN, a rotation that is not one;
+            the message names the file and the field.
         FileNotFoundError: no such file.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such rollout file")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            contents = {name: data[name] for name in data.files}
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as err:
-        raise RolloutFormatError(f"{path}: not a readable rollout file ({err})") from err
-    if "meta" not in contents:
-        raise RolloutFormatError(f"{path}: no 'meta' entry: not a rollout file")
-    try:
-        meta = json.loads(str(contents.pop("meta")))
-    except json.JSONDecodeError as err:
-        raise RolloutFormatError(f"{path}: field 'meta' is not JSON ({err})") from err
-    version = meta.pop("format_version", None)
-    if version != ROLLOUT_FORMAT_VERSION:
-        raise RolloutFormatError(
-            f"{path}: rollout format version {version!r}; this srb-track reads version "
-            f"{ROLLOUT_FORMAT_VERSION}"
-        )
+    meta, contents = load_npz(path, ROLLOUT_KIND, ROLLOUT_FORMAT_VERSION, RolloutFormatError)
     missing = [name for name in _ARRAYS if name not in contents]
     if missing:
         raise RolloutFormatError(f"{path}: missing field(s) {missing}")

@@ -151,6 +151,13 @@ def wrap_angle_one(angle_rad: float) -> float:
 
 
 @njit(cache=True)
+def heading_rad(rot: np.ndarray) -> float:
+    """Heading (rad about world z) of the body x axis of one (3, 3) rotation: the yaw of
+    the heading frame (docs/conventions.md); the scalar form of :func:`yaw_of`."""
+    return math.atan2(rot[1, 0], rot[0, 0])
+
+
+@njit(cache=True)
 def so3_exp_one(omega: np.ndarray) -> np.ndarray:
     """Rodrigues' formula for one rotation vector: (3,) rad -> (3, 3) rotation matrix."""
     x, y, z = omega[0], omega[1], omega[2]

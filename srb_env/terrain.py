@@ -77,13 +77,13 @@ class _SurfaceQueries:
     def height_m(self, xy: np.ndarray) -> np.ndarray:
         """(...,) ground heights (m) at (..., 2) world x, y (m)."""
         xy = _as_xy(xy)
-        heights, _ = surface_query(*self.surface, xy.reshape(-1, 2))
+        heights, _ = surface_query(self.surface, xy.reshape(-1, 2))
         return heights.reshape(xy.shape[:-1])
 
     def normal(self, xy: np.ndarray) -> np.ndarray:
         """(..., 3) unit normals, pointing up, at (..., 2) world x, y (m)."""
         xy = _as_xy(xy)
-        _, normals = surface_query(*self.surface, xy.reshape(-1, 2))
+        _, normals = surface_query(self.surface, xy.reshape(-1, 2))
         return normals.reshape((*xy.shape[:-1], 3))
 
     def config(self) -> dict[str, Any]:
@@ -347,9 +347,7 @@ class HeightFieldTerrain(_SurfaceQueries):
 
 
 @njit(cache=True)
-def surface_point(
-    code: int, params: np.ndarray, grid_m: np.ndarray, x: float, y: float
-) -> tuple[float, float, float, float]:
+def surface_point(surface: Surface, x: float, y: float) -> tuple[float, float, float, float]:
     """Height h (m) and unit normal (nx, ny, nz) of a :class:`Surface` at world (x, y) (m).
 
     ``params`` per kind: FLAT (h0); SLOPE (gx, gy), h = gx x + gy y; STAIRS (dx, dy,
@@ -359,6 +357,7 @@ def surface_point(
     its normal from the interpolant's exact gradient; outside the grid the clamped
     coordinate holds the edge value, and the surface is level there.
     """
+    code, params, grid_m = surface.code, surface.params, surface.grid_m
     if code == FLAT:
         return params[0], 0.0, 0.0, 1.0
     if code == SLOPE:
@@ -409,14 +408,12 @@ def _catmull_rom(t: float) -> tuple[tuple[float, float, float, float], tuple[flo
 
 
 @njit(cache=True)
-def surface_query(
-    code: int, params: np.ndarray, grid_m: np.ndarray, xy: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def surface_query(surface: Surface, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Heights (K,) in m and unit normals (K, 3) of a :class:`Surface` at (K, 2) points."""
     heights = np.empty(xy.shape[0])
     normals = np.empty((xy.shape[0], 3))
     for k in range(xy.shape[0]):
-        h, nx, ny, nz = surface_point(code, params, grid_m, xy[k, 0], xy[k, 1])
+        h, nx, ny, nz = surface_point(surface, xy[k, 0], xy[k, 1])
         heights[k] = h
         normals[k, 0], normals[k, 1], normals[k, 2] = nx, ny, nz
     return heights, normals

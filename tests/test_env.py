@@ -182,16 +182,13 @@ def test_push_in_flight_changes_momentum_by_its_impulse():
     info_f = free.step(np.zeros(10))[4]
     assert not info_p["contact_active"].any() and not info_f["contact_active"].any()
     np.testing.assert_array_equal(info_p["push_force_n"], force)
-    lever = info_p["push_point_m"] - pushed.sim.state.position_m  # COM moved on 1/120 s since
+    after_p, after_f = pushed.snapshot(), free.snapshot()
+    lever = info_p["push_point_m"] - after_p.com_pos_m  # COM moved on 1/120 s since
     assert 0.25 < np.linalg.norm(lever) < 0.35  # the body point 0.3 m above the COM
     np.testing.assert_array_equal(info_f["push_force_n"], np.zeros(3))
-    impulse = pushed.body.mass_kg * (
-        pushed.sim.state.linear_velocity_mps - free.sim.state.linear_velocity_mps
-    )
+    impulse = pushed.simulation.body_params.mass_kg * (after_p.lin_vel_mps - after_f.lin_vel_mps)
     np.testing.assert_allclose(impulse, force * 2 / 120, rtol=1e-9, atol=1e-12)
-    assert not np.allclose(
-        pushed.sim.state.angular_velocity_radps, free.sim.state.angular_velocity_radps
-    )
+    assert not np.allclose(after_p.ang_vel_radps, after_f.ang_vel_radps)
     # The push has ended: the next step applies none.
     assert np.all(pushed.step(np.zeros(10))[4]["push_force_n"] == 0)
 
@@ -240,7 +237,8 @@ def test_standing_forces_carry_the_weight_inside_the_cones():
     # Past its end the open CMU clip holds its last frame: standing in double stance.
     env = gym.make("SRBTrack-v0", motion=str(CMU_BVH)).unwrapped
     env.reset(seed=0, options={"reference_time_s": 1e3})
-    weight = env.body.mass_kg * env.body.gravity_mps2
+    body = env.simulation.body_params
+    weight = body.mass_kg * body.gravity_mps2
     for _ in range(30):  # 0.5 s
         _, _, terminated, truncated, info = env.step(np.zeros(10))
         assert not (terminated or truncated)
@@ -261,7 +259,7 @@ def test_standing_forces_carry_the_weight_inside_the_cones():
 )
 def test_contact_timing_scales_the_phase_rate(walk_env, tau, lift_m, factor):
     walk_env.reset(seed=0, options={"reference_time_s": tau})
-    walk_env.sim.state.position_m[2] += lift_m
+    walk_env.simulation.body.position_m[2] += lift_m  # the live state, moved by hand
     info = walk_env.step(np.zeros(10))[4]
     assert info["phase_rate_scale"] == pytest.approx(factor)
     assert info["reference_time_s"] == pytest.approx(tau + factor / walk_env.policy_hz)
@@ -272,13 +270,15 @@ def test_reference_anchor_keyword():
         ValueError, match=r"reference_anchor 'x': choose one of \('world', 'body'\)"
     ):
         SRBTrackEnv(motion="walk", reference_anchor="x")
-    env = SRBTrackEnv(motion="walk", reference_anchor="body")
-    env.reset(seed=0)
-    env.sim.state.position_m[:2] += 0.5  # a drift from the clip's path
-    now = env.track.at(0.2)
-    target = env._tracking_target(now)
-    np.testing.assert_allclose(target[:2], env.sim.state.position_m[:2])
-    assert target[2] == pytest.approx(now.com_pos_m[2])  # flat ground: the reference height
-    world = SRBTrackEnv(motion="walk")
-    world.reset(seed=0)
-    np.testing.assert_allclose(world._tracking_target(now), now.com_pos_m)
+    for anchor in ("body", "world"):
+        env = SRBTrackEnv(motion="walk", reference_anchor=anchor)
+        env.reset(seed=0)
+        env.simulation.body.position_m[:2] += 0.5  # a drift from the clip's path, by hand
+        env.step(np.zeros(10))
+        snap = env.snapshot()
+        if anchor == "body":
+            np.testing.assert_allclose(snap.tracking_com_pos_m[:2], snap.com_pos_m[:2])
+        else:
+            np.testing.assert_allclose(snap.tracking_com_pos_m, snap.reference.com_pos_m)
+        # Flat ground: the reference height either way.
+        assert snap.tracking_com_pos_m[2] == pytest.approx(snap.reference.com_pos_m[2])

@@ -1,5 +1,5 @@
-"""Pure task maths of the SRBTrack env: landing targets (eq. 1, 4), feet, phase (eq. 5),
-action scaling, termination, reward."""
+"""Pure maths of the SRBTrack env: landing targets (eq. 1, 4), feet, reference clock,
+phase (eq. 5), action scaling, termination, reward, observation."""
 
 import dataclasses
 import math
@@ -8,36 +8,48 @@ import numpy as np
 import pytest
 
 from srb_env.reference import load_reference, sample_reference
-from srb_env.sim.rigid_body import RigidBodyState
-from srb_env.spatial import matrix_to_quat_xyzw, so3_exp, yaw_matrix
-from srb_env.task.action import ACTION_DIM, ACTION_SCALE, scale_action
-from srb_env.task.feet import (
+from srb_env.reference.schedule import mean_speed_mps, next_touchdown_s, touchdown_times_s
+from srb_env.sim.feet import (
+    FeetState,
     FootState,
+    advance_feet,
     contact_points,
     foot_offset_vector,
     landing_targets,
     landing_yaws,
 )
+from srb_env.sim.reference_clock import ReferenceClock, ReferenceState
+from srb_env.sim.rigid_body import BodyRecord
+from srb_env.spatial import matrix_to_quat_xyzw, so3_exp, yaw_matrix
+from srb_env.task.action import ACTION_DIM, ACTION_SCALE, scale_action
+from srb_env.task.config import TaskConfig
 from srb_env.task.observation import (
     AHEAD_DISTANCES_M,
     OBS_DIM,
     OBS_NAMES,
-    observation,
+    observation_vector,
     quat_xyzw_one,
 )
-from srb_env.task.phase import (
-    PhaseParams,
-    contact_timing_scale,
-    mean_speed_mps,
-    next_touchdown_s,
-    stride_scale,
-    touchdown_times_s,
-)
-from srb_env.task.push import PushSchedule, push_steps
-from srb_env.task.reference_track import ReferenceTrack
-from srb_env.task.reward import RewardWeights, tracking_reward
+from srb_env.task.phase import PhaseParams, contact_timing_scale, stride_scale
+from srb_env.task.push import PushSchedule
+from srb_env.task.reward import RewardWeights, reward_terms
 from srb_env.task.termination import height_bounds_m, termination_reason
 from srb_env.terrain import make_terrain
+
+
+def _body(position, rotation, linear, angular) -> BodyRecord:
+    return BodyRecord(*(np.asarray(a, dtype=float) for a in (position, rotation, linear, angular)))
+
+
+def _feet(xy, vel, yaw, stance=(False, False)) -> FeetState:
+    particles = np.zeros((2, 3, 2))
+    particles[:, :2, 0], particles[:, :2, 1], particles[:, 2, 0] = xy, vel, yaw
+    return FeetState(particles, np.array(stance))
+
+
+def _observation(body, terrain, feet_xy, feet_vel, feet_yaw, phase, target_heading):
+    feet = _feet(feet_xy, feet_vel, feet_yaw)
+    return observation_vector(body, feet, float(phase), float(target_heading), terrain.surface)
 
 
 def test_zero_action_lands_on_the_reference_landing_spot_when_on_the_reference():
@@ -65,11 +77,11 @@ def test_landing_target_moves_with_the_simulated_com_and_heading():
 def test_swing_foot_converges_to_its_target_and_stance_foot_stays():
     feet = FootState()
     feet.reset(np.zeros((2, 2)), np.zeros(2), stance=[True, False])
-    target = np.array([[1.0, 1.0], [0.6, -0.2]])
+    target = np.array([[1.0, 1.0, 0.5], [0.6, -0.2, 3.0]])
     for _ in range(24):  # 0.2 s at 120 Hz, twenty time constants of the alpha = 8 filter
-        feet.step(np.array([True, False]), target, np.array([0.5, 3.0]), 1 / 120)
+        advance_feet(feet.record, target, feet.filter_record(1 / 120))
     np.testing.assert_array_equal(feet.xy_m[0], [0.0, 0.0])
-    np.testing.assert_allclose(feet.xy_m[1], target[1], atol=1e-4)
+    np.testing.assert_allclose(feet.xy_m[1], target[1, :2], atol=1e-4)
     assert abs(feet.yaw_rad[1] - 3.0) < 1e-3  # turned the short way, wrapped
     assert np.all(feet.vel_mps[0] == 0)
 
@@ -117,7 +129,9 @@ def test_phase_rate_rules():
     assert contact_timing_scale(-0.11, False, True, p) == 2.0  # early: 0.1 m below
     assert contact_timing_scale(-0.11, False, False, p) == 1.0
     with pytest.raises(ValueError, match="beta"):
-        PhaseParams(beta=-1.0)
+        PhaseParams(beta=-1.0).checked()
+    with pytest.raises(ValueError, match="phase_params.*unknown"):
+        TaskConfig(phase_params={"betta": 0.3})
 
 
 def test_action_is_clipped_scaled_and_nan_is_named():
@@ -145,22 +159,24 @@ def test_termination_follows_the_supplement():
     assert termination_reason(0.9, 0.9, math.cos(math.radians(69))) is None
 
 
+def _reference_state(position, rotation, linear, angular, stance) -> ReferenceState:
+    return ReferenceState(
+        0.0, 0.0, np.asarray(position, float), np.asarray(linear, float),
+        np.asarray(rotation, float), np.asarray(angular, float), np.asarray(stance),
+        np.zeros((2, 3)), np.zeros(2),
+    )  # fmt: skip
+
+
 def test_reward_is_one_on_the_reference_and_decreases_with_error():
     rot = yaw_matrix(0.3)
     pts = np.zeros((2, 2, 2))
-    args = (np.array([0, 0, 0.9]), rot, np.ones(3), np.zeros(3), pts)
-    stance = np.array([True, False])
-    exact = tracking_reward(*args, *args[:4], pts, stance, RewardWeights())
+    state = (np.array([0, 0, 0.9]), rot, np.ones(3), np.zeros(3))
+    now = _reference_state(*state, [True, False])
+    weights = RewardWeights()
+    exact = reward_terms(_body(*state), pts, now, state[0], pts, weights)
     assert exact.reward == pytest.approx(1.0)
-    off = tracking_reward(
-        np.array([0.1, 0, 0.9]),
-        so3_exp(np.array([0.0, 0.3, 0.0])) @ rot,
-        *args[2:],
-        *args[:4],
-        pts,
-        stance,
-        RewardWeights(),
-    )
+    moved = _body(np.array([0.1, 0, 0.9]), so3_exp(np.array([0.0, 0.3, 0.0])) @ rot, *state[2:])
+    off = reward_terms(moved, pts, now, state[0], pts, weights)
     assert 0 < off.reward < 1
     assert off.e_com == pytest.approx(0.01)
     assert off.e_rot == pytest.approx(0.09)
@@ -169,11 +185,9 @@ def test_reward_is_one_on_the_reference_and_decreases_with_error():
 
 def test_observation_layout_in_the_heading_frame():
     assert OBS_DIM == len(OBS_NAMES) == 27 + len(AHEAD_DISTANCES_M)
-    state = RigidBodyState(
-        np.array([1.0, 2.0, 0.9]), yaw_matrix(math.pi / 2), np.array([0.0, 1.0, 0.0]), np.zeros(3)
-    )
+    state = _body([1.0, 2.0, 0.9], yaw_matrix(math.pi / 2), [0.0, 1.0, 0.0], np.zeros(3))
     feet_xy = np.array([[1.0, 2.5], [0.9, 2.0]])
-    obs = observation(
+    obs = _observation(
         state, make_terrain("flat"), feet_xy, np.zeros((2, 2)), np.array([1.6, 1.5]), 0.0, 1.6
     )
     assert obs.dtype == np.float32 and obs.shape == (OBS_DIM,)
@@ -184,7 +198,7 @@ def test_observation_layout_in_the_heading_frame():
     np.testing.assert_allclose(obs[17:20], [0.0, 0.1, -0.9], atol=1e-6)  # right foot left
     assert obs[16] == pytest.approx(1.6 - math.pi / 2, abs=1e-6)
     np.testing.assert_allclose(obs[27:], 0.0)
-    slope = observation(
+    slope = _observation(
         state,
         make_terrain("slope", angle_deg=10.0, uphill_yaw_deg=90.0),
         feet_xy,
@@ -199,9 +213,9 @@ def test_observation_layout_in_the_heading_frame():
 
 
 @pytest.mark.parametrize("loop", [True, False])
-def test_reference_track_equals_sample_reference(clip, loop):
+def test_reference_clock_equals_sample_reference(clip, loop):
     ref = dataclasses.replace(load_reference(clip), loop=loop)
-    track = ReferenceTrack(ref)
+    track = ReferenceClock(ref)
     times = np.concatenate(
         [np.linspace(-0.5, 3 * ref.duration_s, 97), ref.times_s[:5], [ref.duration_s]]
     )
@@ -241,30 +255,30 @@ def test_push_schedule_start_steps():
     assert [s for s in range(100) if listed.starts_at_step(s, 60.0)] == [16, 60]
     given = PushSchedule(force_n=10.0, direction=(0.0, 3.0, 4.0))
     np.testing.assert_allclose(given.force_vector_n(np.random.default_rng(0)), [0, 6, 8])
-    assert push_steps(0.2, 120.0) == 24 and push_steps(1e-4, 120.0) == 1
+    assert PushSchedule.from_config(listed.to_dict()) == listed
 
 
 def test_observation_is_invariant_to_world_yaw_and_horizontal_shift():
     # Heading-frame entries must not change when the whole scene turns about z and slides.
     rng = np.random.default_rng(1)
     rot = so3_exp(rng.normal(scale=0.3, size=3))
-    state = RigidBodyState(np.array([0.3, -0.2, 0.9]), rot, rng.normal(size=3), rng.normal(size=3))
+    state = _body([0.3, -0.2, 0.9], rot, rng.normal(size=3), rng.normal(size=3))
     feet_xy, feet_vel, feet_yaw = (
         rng.normal(size=(2, 2)),
         rng.normal(size=(2, 2)),
         rng.normal(size=2),
     )
     flat = make_terrain("flat")
-    base = observation(state, flat, feet_xy, feet_vel, feet_yaw, 1.0, 0.4)
+    base = _observation(state, flat, feet_xy, feet_vel, feet_yaw, 1.0, 0.4)
     turn, shift = 2.5, np.array([4.0, -7.0])
     turn_z = yaw_matrix(turn)
-    moved = RigidBodyState(
+    moved = _body(
         np.append(turn_z[:2, :2] @ state.position_m[:2] + shift, state.position_m[2]),
         turn_z @ rot,
         turn_z @ state.linear_velocity_mps,
         turn_z @ state.angular_velocity_radps,
     )
-    obs = observation(
+    obs = _observation(
         moved,
         flat,
         feet_xy @ turn_z[:2, :2].T + shift,

@@ -4,6 +4,7 @@ velocity, BVH round trip, deltas file, push term and the command's outputs."""
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import numpy as np
 import pinocchio as pin
@@ -137,7 +138,7 @@ def _bad_inputs(tmp_path, walk):
     with np.load(good) as data:
         contents = dict(data)
     contents["meta"] = np.array(
-        str(contents["meta"]).replace('"format_version": 1', '"format_version": 7')
+        re.sub(r'"format_version": \d+', '"format_version": 7', str(contents["meta"]))
     )
     np.savez(tmp_path / "v7.npz", **contents)
     other_char = _cli_rollout(tmp_path / "c", walk, character="someone_else")
@@ -181,10 +182,13 @@ def test_body_anchored_deltas_ignore_the_drift_from_the_clip_path(walk_setup):
     drift[:, :2] = np.outer(baseline.time_s, [-0.4, 0.15])  # m, growing: lagging, sideways
 
     def drifted(anchor: str):
-        env = {**baseline.meta["env"], "kwargs": {"reference_anchor": anchor}}
+        config = {**baseline.env_config, "reference_anchor": anchor}
+        # What the env records as its target: with the body anchor, at the SRB's own x, y.
+        tracking = baseline.tracking_com_pos_m + (drift if anchor == "body" else 0.0)
         return dataclasses.replace(
             baseline,
-            meta={**baseline.meta, "env": env},
+            meta={**baseline.meta, "env": {**baseline.meta["env"], "config": config}},
+            tracking_com_pos_m=tracking,
             com_pos_m=baseline.com_pos_m + drift,
             foot_pos_m=baseline.foot_pos_m + drift[:, None],
             contact_points_m=baseline.contact_points_m + drift[:, None, None],
@@ -198,3 +202,18 @@ def test_body_anchored_deltas_ignore_the_drift_from_the_clip_path(walk_setup):
     np.testing.assert_allclose(body.centroidal_vel, on_path.centroidal_vel, atol=1e-9)
     world = compute_deltas(drifted("world"), walk, ref, **kwargs)
     assert np.abs(world.com_frame[:, :2]).max() > 0.3  # the mean drift, m
+
+
+def test_deltas_refuse_a_baseline_on_terrain_or_under_pushes(walk_setup):
+    walk, ref, _, _, _ = walk_setup
+    baseline = reference_rollout(walk, ref, 2 * ref.duration_s, ref.dt_s)
+    for change, match in [
+        ({"terrain": {"kind": "heightfield", "amplitude_m": 0.1}}, "flat ground"),
+        ({"pushes": {"force_n": 100.0}}, "without pushes"),
+    ]:
+        config = {**baseline.env_config, **change}
+        other = dataclasses.replace(
+            baseline, meta={**baseline.meta, "env": {**baseline.meta["env"], "config": config}}
+        )
+        with pytest.raises(ValueError, match=match):
+            compute_deltas(other, walk, ref)

@@ -8,17 +8,26 @@ import numpy as np
 import pytest
 
 from srb_env.rollout_file import Rollout, RolloutFormatError, load_rollout, save_rollout
+from srb_env.sim.config import SimConfig
+from srb_env.spatial import so3_exp
+from srb_env.task.config import TaskConfig
+
+ENV_CONFIG = {**SimConfig().to_dict(), **TaskConfig(pushes={"force_n": 50.0}).to_dict()}
 
 
 def _rollout(n: int = 5, k: int = 2) -> Rollout:
     rng = np.random.default_rng(0)
     return Rollout(
-        meta={"env": {"terrain": {"kind": "flat"}}, "motion": {"name": "walk"}, "dt_s": 1 / 60},
+        meta={
+            "env": {"id": "SRBTrack-Walk-v0", "config": ENV_CONFIG},
+            "motion": {"name": "walk"},
+            "dt_s": 1 / 60,
+        },
         time_s=np.arange(n) / 60,
         reference_time_s=np.arange(n) / 60,
         phase_rad=np.linspace(0, 1, n),
         com_pos_m=rng.normal(size=(n, 3)),
-        rot=np.tile(np.eye(3), (n, 1, 1)),
+        rot=so3_exp(rng.normal(size=(n, 3))),
         lin_vel_mps=rng.normal(size=(n, 3)),
         ang_vel_radps=rng.normal(size=(n, 3)),
         foot_pos_m=rng.normal(size=(n, 2, 3)),
@@ -28,6 +37,7 @@ def _rollout(n: int = 5, k: int = 2) -> Rollout:
         contact_force_n=rng.normal(size=(n, 2, k, 3)),
         push_force_n=np.zeros((n, 3)),
         push_point_m=np.zeros((n, 3)),
+        tracking_com_pos_m=rng.normal(size=(n, 3)),
     )
 
 
@@ -38,6 +48,9 @@ def test_round_trip_is_exact(tmp_path):
     for name in ("com_pos_m", "contact", "contact_force_n", "rot"):
         np.testing.assert_array_equal(getattr(loaded, name), getattr(original, name))
     assert loaded.contact.dtype == bool and loaded.num_steps == 5
+    # The env's whole configuration comes back, the push schedule included.
+    assert loaded.env_config == ENV_CONFIG and loaded.env_config["pushes"]["force_n"] == 50.0
+    assert loaded.reference_anchor == "world" and loaded.terrain_config["kind"] == "flat"
 
 
 def test_bad_shapes_and_values_are_named():
@@ -48,6 +61,16 @@ def test_bad_shapes_and_values_are_named():
     nan[3, 1] = np.nan
     with pytest.raises(RolloutFormatError, match="field 'com_pos_m' has a NaN or inf at step 3"):
         Rollout(**{**good.__dict__, "com_pos_m": nan})
+    scaled = good.rot.copy()
+    scaled[2] *= 1000.0
+    with pytest.raises(RolloutFormatError, match="field 'rot' is not a rotation at step 2"):
+        Rollout(**{**good.__dict__, "rot": scaled})
+    mirrored = good.rot.copy()
+    mirrored[4, :, 0] *= -1.0  # orthonormal, det -1
+    with pytest.raises(RolloutFormatError, match="not a rotation at step 4.*det = -1"):
+        Rollout(**{**good.__dict__, "rot": mirrored})
+    with pytest.raises(RolloutFormatError, match="'config' with 'terrain'"):
+        Rollout(**{**good.__dict__, "meta": {**good.meta, "env": {"kwargs": {}}}})
 
 
 def test_other_version_truncated_and_foreign_files(tmp_path):
@@ -61,13 +84,17 @@ def test_other_version_truncated_and_foreign_files(tmp_path):
     with pytest.raises(RolloutFormatError, match="v99.npz: rollout format version 99"):
         load_rollout(tmp_path / "v99.npz")
     del contents["contact"]
-    contents["meta"] = np.array(json.dumps({**meta, "format_version": 1}))
+    contents["meta"] = np.array(json.dumps({**meta, "format_version": 2}))
     np.savez(tmp_path / "missing.npz", **contents)
     with pytest.raises(RolloutFormatError, match=r"missing field\(s\) \['contact'\]"):
         load_rollout(tmp_path / "missing.npz")
     (tmp_path / "cut.npz").write_bytes(path.read_bytes()[:200])
     with pytest.raises(RolloutFormatError, match="cut.npz: not a readable rollout file"):
         load_rollout(tmp_path / "cut.npz")
+    contents["meta"] = np.array(json.dumps({**meta, "kind": "deltas"}))
+    np.savez(tmp_path / "deltas.npz", **contents)
+    with pytest.raises(RolloutFormatError, match="a 'deltas' file, expected a 'rollout' file"):
+        load_rollout(tmp_path / "deltas.npz")
     np.savez(tmp_path / "other.npz", x=np.zeros(3))
     with pytest.raises(RolloutFormatError, match="no 'meta' entry"):
         load_rollout(tmp_path / "other.npz")

@@ -17,7 +17,7 @@ def test_records_the_episode_and_round_trips(tmp_path):
     coms, forces = [], []
     for _ in range(20):
         _, _, terminated, truncated, info = env.step(np.zeros(10, dtype=np.float32))
-        coms.append(env.unwrapped.sim.state.position_m.copy())
+        coms.append(env.unwrapped.snapshot().com_pos_m)
         forces.append(info["contact_forces_n"].copy())
         assert not (terminated or truncated)
     rollout = load_rollout(env.save(tmp_path / "walk.npz"))
@@ -26,7 +26,12 @@ def test_records_the_episode_and_round_trips(tmp_path):
     np.testing.assert_array_equal(rollout.contact_force_n.reshape(20, -1, 3), np.array(forces))
     np.testing.assert_allclose(np.diff(rollout.time_s), 1 / 60)
     assert rollout.meta["motion"]["reference_key"] == env.unwrapped.ref.key
-    assert rollout.meta["env"]["terrain"]["kind"] == "flat" and rollout.meta["policy"] == "zero"
+    assert rollout.terrain_config["kind"] == "flat" and rollout.meta["policy"] == "zero"
+    # The recorded config rebuilds the env, and the tracking target is the env's own.
+    assert rollout.env_config == env.unwrapped.config()
+    np.testing.assert_array_equal(
+        rollout.tracking_com_pos_m[-1], env.unwrapped.snapshot().tracking_com_pos_m
+    )
     # Stance feet carry the load: the recorded forces hold the body up on average.
     mean_vertical = rollout.contact_force_n[..., 2].sum(axis=(1, 2)).mean()
     assert mean_vertical == pytest.approx(env.unwrapped.ref.mass_kg * 9.80665, rel=0.3)

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass
 import gymnasium as gym
 import numpy as np
 
+from srb_env.spatial import heading_rad
 from trainers.policy import Policy
 from trainers.video import FrameGrabber
 
@@ -57,7 +58,7 @@ def run_episode(
     obs, info = env.reset(seed=seed)
     base = env.unwrapped
     action_dim = env.action_space.shape[0]
-    stance = base.feet.stance.copy()
+    stance = base.snapshot().contact
     com_errors, velocity_errors, foot_errors, rewards = [], [], [], []
     terminated = truncated = False
     while not (terminated or truncated):
@@ -65,21 +66,21 @@ def run_episode(
         if video is not None:
             video.after_step(env, len(rewards))
         rewards.append(reward)
-        state = base.sim.state
-        com_errors.append(np.linalg.norm(state.position_m - info["reference_com_pos_m"]))
-        now = base.reference_state
-        velocity_errors.append(np.linalg.norm(state.linear_velocity_mps - now.com_vel_mps))
-        landed = base.feet.stance & ~stance
-        stance = base.feet.stance.copy()
+        snap = base.snapshot()
+        now = snap.reference
+        com_errors.append(np.linalg.norm(snap.com_pos_m - snap.reference_com_pos_m))
+        velocity_errors.append(np.linalg.norm(snap.lin_vel_mps - now.com_vel_mps))
+        landed = snap.contact & ~stance
+        stance = snap.contact
         if landed.any():
-            yaw = np.arctan2(state.rotation[1, 0], state.rotation[0, 0])
-            sim = _heading_offset(base.feet.xy_m[landed], state.position_m, yaw)
+            yaw = heading_rad(snap.rot)
+            sim = _heading_offset(snap.foot_pos_m[landed, :2], snap.com_pos_m, yaw)
             ref = _heading_offset(now.foot_pos_m[landed, :2], now.com_pos_m, now.yaw_rad)
             foot_errors.extend(np.linalg.norm(sim - ref, axis=-1))
     return EpisodeStats(
         seed=seed,
         survived=bool(truncated and not terminated),
-        duration_s=len(rewards) / base.policy_hz,
+        duration_s=snap.time_s,
         com_error_cm=100 * float(np.mean(com_errors)),
         velocity_error_mps=float(np.mean(velocity_errors)),
         foot_error_cm=100 * float(np.mean(foot_errors)) if foot_errors else None,

@@ -7,9 +7,10 @@ shifted by k times the cycle displacement, so positions advance continuously acr
 wrap. Open clips hold their first/last frame outside [0, T].
 
 One compiled kernel, :func:`sample_track`, evaluates one time; :func:`sample_reference`
-runs it over many times (mmik, plots), the env's
-:class:`srb_env.task.reference_track.ReferenceTrack` once per simulation step, both on the
-clip's :class:`PlaybackTable`, built once per reference.
+runs it over many times (mmik, plots), the simulation's
+:class:`srb_env.sim.reference_clock.ReferenceClock` once per QP step, both on the
+clip's :class:`PlaybackTable`, built once per reference. :func:`locate_many` places
+times between the frames of any clip (the full-body clip of ``mmik`` too).
 """
 
 from __future__ import annotations
@@ -53,7 +54,8 @@ class ReferenceSample:
 
 
 class PlaybackTable(NamedTuple):
-    """A reference laid out for :func:`sample_track` (the kernel's leading arguments).
+    """A reference laid out for the compiled playback (:func:`sample_track`): the record
+    every kernel that reads the reference takes.
 
     Attributes:
         dt_s, period_s, loop: frame time, period T (the clip's duration), loop flag.
@@ -62,7 +64,9 @@ class PlaybackTable(NamedTuple):
             (9:9 + 3F), foot headings (last F).
         rot: (T, 3, 3) orientations; deltas: (T - 1, 3) ``log(R_i^T R_{i+1})``.
         cycle_offset_m: (3,) displacement of one cycle.
-        n_feet: F.
+        contact: (T, F) contact flags per frame.
+        foot_pos_m: (T, F, 3) foot ground positions per frame (read at touch-downs).
+        foot_yaw_rad: (T, F) foot headings per frame.
     """
 
     dt_s: float
@@ -72,7 +76,9 @@ class PlaybackTable(NamedTuple):
     rot: np.ndarray
     deltas: np.ndarray
     cycle_offset_m: np.ndarray
-    n_feet: int
+    contact: np.ndarray
+    foot_pos_m: np.ndarray
+    foot_yaw_rad: np.ndarray
 
 
 @functools.lru_cache(maxsize=16)
@@ -90,26 +96,29 @@ def playback_table(ref: ReferenceSRB) -> PlaybackTable:
         axis=1,
     )
     deltas = so3_log(np.einsum("nji,njk->nik", ref.rot[:-1], ref.rot[1:]))
-    for arr in (linear, deltas):
-        arr.setflags(write=False)
-    return PlaybackTable(
-        ref.dt_s,
-        ref.duration_s,
-        ref.loop,
+    table = PlaybackTable(
+        float(ref.dt_s),
+        float(ref.duration_s),
+        bool(ref.loop),
         linear,
-        np.ascontiguousarray(ref.rot),
+        np.ascontiguousarray(ref.rot, dtype=float),
         deltas,
         np.ascontiguousarray(ref.cycle_offset_m, dtype=float),
-        n_feet,
+        np.ascontiguousarray(ref.contact, dtype=bool),
+        np.ascontiguousarray(ref.foot_pos_m, dtype=float),
+        np.ascontiguousarray(ref.foot_yaw_rad, dtype=float),
     )
+    for arr in table[3:]:
+        arr.setflags(write=False)
+    return table
 
 
 def sample_reference(ref: ReferenceSRB, time_s: np.ndarray | float) -> ReferenceSample:
     """Reference state at ``time_s`` (scalar or (N,)); see the module docstring."""
     t = np.atleast_1d(np.asarray(time_s, dtype=float))
     table = playback_table(ref)
-    rows, rot, frames, phase, cycle = sample_many(t, *table)
-    n, n_feet = len(t), table.n_feet
+    rows, rot, frames, phase, cycle = sample_many(t, table)
+    n, n_feet = len(t), table.foot_yaw_rad.shape[1]
     feet_end = 9 + 3 * n_feet
     return ReferenceSample(
         phase_rad=phase,
@@ -118,7 +127,7 @@ def sample_reference(ref: ReferenceSRB, time_s: np.ndarray | float) -> Reference
         com_vel_mps=rows[:, 3:6],
         rot=rot,
         ang_vel_radps=rows[:, 6:9],
-        contact=ref.contact[frames],
+        contact=table.contact[frames],
         foot_pos_m=rows[:, 9:feet_end].reshape(n, n_feet, 3),
         foot_yaw_rad=rows[:, feet_end:],
     )
@@ -145,63 +154,63 @@ def locate(
 
 
 @njit(cache=True)
-def sample_track(
-    tau_s: float,
-    dt_s: float,
-    period_s: float,
-    loop: bool,
-    linear: np.ndarray,
-    rot: np.ndarray,
-    deltas: np.ndarray,
-    cycle_offset_m: np.ndarray,
-    n_feet: int,
-) -> tuple[np.ndarray, np.ndarray, int, float]:
-    """The reference at tau from a :class:`PlaybackTable`'s fields (after ``tau_s``).
+def sample_track(tau_s: float, table: PlaybackTable) -> tuple[np.ndarray, np.ndarray, int, float]:
+    """The reference at tau from its :class:`PlaybackTable`.
 
     Returns:
         row (9 + 4F,) of the table's ``linear`` signals with the cycle shift applied to
         the COM and foot positions; rotation (3, 3) ``R_i0 exp(w delta_i0)``; the frame
         whose contact flags hold at tau (i0, or i0 + 1 at its end); and psi in [0, 2 pi).
     """
-    i0, w, cycle, local = locate(tau_s, dt_s, period_s, loop, linear.shape[0])
+    linear = table.linear
+    i0, w, cycle, local = locate(tau_s, table.dt_s, table.period_s, table.loop, linear.shape[0])
     row = (1.0 - w) * linear[i0] + w * linear[i0 + 1]
+    n_feet = table.foot_yaw_rad.shape[1]
     for i in range(3):
-        shift = cycle * cycle_offset_m[i]
+        shift = cycle * table.cycle_offset_m[i]
         row[i] += shift
         for j in range(n_feet):
             row[9 + 3 * j + i] += shift
-    rotation = mat3_mul(rot[i0], so3_exp_one(w * deltas[i0]))
+    rotation = mat3_mul(table.rot[i0], so3_exp_one(w * table.deltas[i0]))
     frame = i0 + 1 if w > 1 - 1e-9 else i0
-    phase = 2 * math.pi * local / period_s % (2 * math.pi)
+    phase = 2 * math.pi * local / table.period_s % (2 * math.pi)
     return row, rotation, frame, phase
 
 
 @njit(cache=True)
 def sample_many(
-    times_s: np.ndarray,
-    dt_s: float,
-    period_s: float,
-    loop: bool,
-    linear: np.ndarray,
-    rot: np.ndarray,
-    deltas: np.ndarray,
-    cycle_offset_m: np.ndarray,
-    n_feet: int,
+    times_s: np.ndarray, table: PlaybackTable
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`sample_track` at (N,) times: rows (N, 9 + 4F), rotations (N, 3, 3), contact
     frames (N,), phases (N,) and cycle indices (N,)."""
     n = times_s.shape[0]
-    rows = np.empty((n, linear.shape[1]))
+    rows = np.empty((n, table.linear.shape[1]))
     rotations = np.empty((n, 3, 3))
     frames = np.empty(n, dtype=np.int64)
     phases = np.empty(n)
     cycles = np.empty(n, dtype=np.int64)
     for k in range(n):
-        row, rotation, frame, phase = sample_track(
-            times_s[k], dt_s, period_s, loop, linear, rot, deltas, cycle_offset_m, n_feet
-        )
+        row, rotation, frame, phase = sample_track(times_s[k], table)
         rows[k] = row
         rotations[k] = rotation
         frames[k], phases[k] = frame, phase
-        cycles[k] = locate(times_s[k], dt_s, period_s, loop, linear.shape[0])[2]
+        cycles[k] = locate(
+            times_s[k], table.dt_s, table.period_s, table.loop, table.linear.shape[0]
+        )[2]
     return rows, rotations, frames, phases, cycles
+
+
+@njit(cache=True)
+def locate_many(
+    times_s: np.ndarray, dt_s: float, period_s: float, loop: bool, n_frames: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`locate` at (N,) times: frame indices i0 (N,), weights w (N,) and cycle
+    indices (N,), for any clip of ``n_frames`` frames (the full-body clip too)."""
+    n = times_s.shape[0]
+    frames = np.empty(n, dtype=np.int64)
+    weights = np.empty(n)
+    cycles = np.empty(n)
+    for k in range(n):
+        i0, w, cycle, _ = locate(times_s[k], dt_s, period_s, loop, n_frames)
+        frames[k], weights[k], cycles[k] = i0, w, cycle
+    return frames, weights, cycles

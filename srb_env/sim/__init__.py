@@ -1,6 +1,15 @@
-"""Physics core of the SRB simulation: swing-foot filter, rigid body, contact QP.
+"""The simulation: the SRB character in its world, independent of any task.
 
-Modules: :mod:`~srb_env.sim.lqr_filter`,
-:mod:`~srb_env.sim.rigid_body`, :mod:`~srb_env.sim.contact_qp`,
-:mod:`~srb_env.sim.srb_sim`. See docs/simulation.md.
+* :mod:`~srb_env.sim.simulation`: :class:`Simulation` (``step(control)``, ``reset``,
+  ``push``, ``snapshot``), built from a :class:`~srb_env.sim.config.SimConfig`.
+* :mod:`~srb_env.sim.substep`: the compiled inputs of one QP step (reference, feet,
+  contacts, PD law).
+* :mod:`~srb_env.sim.reference_clock`: the reference at the reference time tau.
+* :mod:`~srb_env.sim.feet`: landing targets (eq. 1, 4), the filtered feet (eq. 2-3) and
+  their contact points on the terrain.
+* :mod:`~srb_env.sim.lqr_filter`: the LQR mass-particle filter.
+* :mod:`~srb_env.sim.srb_sim`, :mod:`~srb_env.sim.rigid_body` and the contact QP: the
+  rigid body's physics.
+
+See docs/architecture.md and docs/simulation.md.
 """

@@ -20,6 +20,7 @@ Conventions (world frame z-up, SI units):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -66,6 +67,22 @@ class RigidBodyState:
             self.linear_velocity_mps.copy(),
             self.angular_velocity_radps.copy(),
         )
+
+    def record(self) -> BodyRecord:
+        """The state's arrays (shared, not copied) as compiled kernels read them."""
+        return BodyRecord(
+            self.position_m, self.rotation, self.linear_velocity_mps, self.angular_velocity_radps
+        )
+
+
+class BodyRecord(NamedTuple):
+    """A :class:`RigidBodyState`'s arrays as one record for the compiled kernels (the
+    same fields; views of the state, which ``integrate`` updates in place)."""
+
+    position_m: np.ndarray
+    rotation: np.ndarray
+    linear_velocity_mps: np.ndarray
+    angular_velocity_radps: np.ndarray
 
 
 def _checked(value: np.ndarray, shape: tuple[int, ...], name: str) -> np.ndarray:

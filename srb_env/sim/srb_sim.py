@@ -1,6 +1,6 @@
 """One step of the SRB simulation: desired acceleration -> contact QP -> integration.
 
-The desired acceleration (DESIGN, "desired acceleration") is a PD law towards the
+The desired acceleration (docs/simulation.md) is a PD law towards the
 reference SRB frame, shifted by the policy through ``v_target``; the contact QP
 (:mod:`srb_env.sim.contact_qp`) turns it into ground-reaction forces inside the friction
 pyramids, and :func:`srb_env.sim.rigid_body.integrate` advances the body with those forces
@@ -9,17 +9,33 @@ plus gravity and any push.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
 from srb_env.sim.contact_qp import ContactQp, ContactQpSettings, ContactSolution
-from srb_env.sim.rigid_body import RigidBodyParams, RigidBodyState, integrate
+from srb_env.sim.rigid_body import BodyRecord, RigidBodyParams, RigidBodyState, integrate
 from srb_env.spatial import cross_one, mat3_mul, so3_log_one
 
-#: DESIGN: kp 120 (walk) to 340 (1/s^2), kd 35 (1/s), clamped at +-400.
+#: The authors' code: kp 120 (walk) to 340 (1/s^2), kd 35 (1/s), clamped at +-400.
 DEFAULT_KP = 120.0
 DEFAULT_KD = 35.0
 DEFAULT_ACC_LIMIT = 400.0
+
+
+class PdGains(NamedTuple):
+    """Gains of the PD law towards the reference (a record for the compiled kernels).
+
+    Attributes:
+        kp: stiffness (1/s^2), >= 0.
+        kd: damping (1/s), >= 0.
+        acc_limit: per-component clamp of the desired acceleration (m/s^2, rad/s^2).
+    """
+
+    kp: float = DEFAULT_KP
+    kd: float = DEFAULT_KD
+    acc_limit: float = DEFAULT_ACC_LIMIT
 
 
 def desired_acceleration(
@@ -55,47 +71,37 @@ def desired_acceleration(
         (6,) desired (dv/dt, dw/dt), world frame.
     """
     return pd_acceleration(
-        state.position_m,
-        state.rotation,
-        state.linear_velocity_mps,
-        state.angular_velocity_radps,
+        state.record(),
         np.asarray(ref_position_m, dtype=float),
         np.asarray(ref_rotation, dtype=float),
         np.asarray(target_velocity, dtype=float),
-        float(kp),
-        float(kd),
-        float(limit),
+        PdGains(float(kp), float(kd), float(limit)),
     )
 
 
 @njit(cache=True)
 def pd_acceleration(
-    position_m: np.ndarray,
-    rotation: np.ndarray,
-    linear_velocity_mps: np.ndarray,
-    angular_velocity_radps: np.ndarray,
+    body: BodyRecord,
     ref_position_m: np.ndarray,
     ref_rotation: np.ndarray,
     target_velocity: np.ndarray,
-    kp: float,
-    kd: float,
-    limit: float,
+    gains: PdGains,
 ) -> np.ndarray:
-    """The compiled law of :func:`desired_acceleration` on arrays; (6,), world frame.
+    """The compiled law of :func:`desired_acceleration`; (6,), world frame.
 
     Args:
-        position_m, rotation, linear_velocity_mps, angular_velocity_radps: SRB state
-            ((3,), (3, 3), (3,), (3,), world frame).
+        body: the SRB state.
         ref_position_m, ref_rotation: reference COM (3,) and orientation (3, 3).
         target_velocity: (6,) target velocity (m/s, rad/s).
-        kp, kd, limit: gains (1/s^2, 1/s) and the per-component clamp.
+        gains: kp, kd and the clamp.
     """
     out = np.empty(6)
-    out[:3] = ref_position_m - position_m
-    out[3:] = so3_log_one(mat3_mul(ref_rotation, rotation.T))
+    out[:3] = ref_position_m - body.position_m
+    out[3:] = so3_log_one(mat3_mul(ref_rotation, body.rotation.T))
+    limit = gains.acc_limit
     for i in range(6):
-        vel = linear_velocity_mps[i] if i < 3 else angular_velocity_radps[i - 3]
-        acc = kp * out[i] + kd * (target_velocity[i] - vel)
+        vel = body.linear_velocity_mps[i] if i < 3 else body.angular_velocity_radps[i - 3]
+        acc = gains.kp * out[i] + gains.kd * (target_velocity[i] - vel)
         # Explicit comparisons keep a NaN (the QP then rejects it by name), as np.clip.
         if acc > limit:
             acc = limit

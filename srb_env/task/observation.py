@@ -1,4 +1,4 @@
-"""The observation vector, in the simulated SRB's heading frame (DESIGN, "observation").
+"""The observation vector, in the simulated SRB's heading frame.
 
 The heading frame H has its origin at the COM, x along the SRB's heading (its body x axis
 projected on the ground), z up: ``R_H = R_z(yaw)``, yaw = heading of the SRB body x axis
@@ -17,7 +17,7 @@ index name                                    unit   frame from
 16    left foot heading relative to yaw       rad    H     eq. 3, wrapped to [-pi, pi)
 17-22 right foot, as 11-16
 23-24 cos psi, sin psi                        \\-           phase (supplement section 2)
-25-26 cos, sin of the target heading          \\-     H     reference SRB heading - yaw
+25-26 cos, sin of the target heading          \\-     H     target heading - yaw
 27-30 terrain height ahead                    m      H     h at x = 0.5, 1, 1.5, 2 m ahead,
                                                            minus h under the COM
 ===== ======================================= ====== ===== ===================================
@@ -34,9 +34,10 @@ import math
 import numpy as np
 from numba import njit
 
-from srb_env.sim.rigid_body import RigidBodyState
-from srb_env.spatial import mat3_mul, so3_log_one, wrap_angle_one
-from srb_env.terrain import Terrain, surface_query
+from srb_env.sim.feet import FeetState
+from srb_env.sim.rigid_body import BodyRecord
+from srb_env.spatial import heading_rad, mat3_mul, so3_log_one, wrap_angle_one
+from srb_env.terrain import Surface, surface_query
 
 #: Distances ahead of the COM, along the heading, of the terrain height samples (m).
 AHEAD_DISTANCES_M = (0.5, 1.0, 1.5, 2.0)
@@ -73,12 +74,6 @@ _AHEAD_M = np.array(AHEAD_DISTANCES_M)
 
 
 @njit(cache=True)
-def heading_of(rotation: np.ndarray) -> float:
-    """Heading (rad about world z) of the body x axis of a (3, 3) rotation."""
-    return math.atan2(rotation[1, 0], rotation[0, 0])
-
-
-@njit(cache=True)
 def quat_xyzw_one(rot: np.ndarray) -> np.ndarray:
     """(4,) unit quaternion (x, y, z, w), w >= 0, of one (3, 3) rotation (via its log)."""
     phi = so3_log_one(rot)
@@ -89,47 +84,13 @@ def quat_xyzw_one(rot: np.ndarray) -> np.ndarray:
     return out
 
 
-def observation(
-    state: RigidBodyState,
-    terrain: Terrain,
-    foot_xy_m: np.ndarray,
-    foot_vel_mps: np.ndarray,
-    foot_yaw_rad: np.ndarray,
-    phase_rad: float,
-    ref_yaw_rad: float,
-) -> np.ndarray:
-    """The (OBS_DIM,) float32 observation; see the module docstring for the layout.
-
-    Args:
-        state: simulated SRB state.
-        terrain: the ground.
-        foot_xy_m: (F, 2) filtered foot positions, world frame (m).
-        foot_vel_mps: (F, 2) their velocities, world frame (m/s).
-        foot_yaw_rad: (F,) foot headings (rad).
-        phase_rad: phase psi (rad).
-        ref_yaw_rad: heading of the reference SRB at psi (rad).
-    """
-    return observation_vector(
-        state.position_m,
-        state.rotation,
-        state.linear_velocity_mps,
-        state.angular_velocity_radps,
-        foot_xy_m,
-        foot_vel_mps,
-        np.asarray(foot_yaw_rad, dtype=float),
-        float(phase_rad),
-        float(ref_yaw_rad),
-        *terrain.surface,
-    )
-
-
 @njit(cache=True)
 def height_queries(
     position_m: np.ndarray, rotation: np.ndarray, foot_xy_m: np.ndarray, ahead_m: np.ndarray
 ) -> np.ndarray:
     """(1 + F + A, 2) the world (x, y) where the observation reads the terrain height:
     under the COM, under each foot, and at the distances ``ahead_m`` (A,) along the heading."""
-    yaw = heading_of(rotation)
+    yaw = heading_rad(rotation)
     c, s = math.cos(yaw), math.sin(yaw)
     n_feet = foot_xy_m.shape[0]
     out = np.empty((1 + n_feet + len(ahead_m), 2))
@@ -143,39 +104,35 @@ def height_queries(
 
 @njit(cache=True)
 def observation_vector(
-    position_m: np.ndarray,
-    rotation: np.ndarray,
-    linear_velocity_mps: np.ndarray,
-    angular_velocity_radps: np.ndarray,
-    foot_xy_m: np.ndarray,
-    foot_vel_mps: np.ndarray,
-    foot_yaw_rad: np.ndarray,
+    body: BodyRecord,
+    feet: FeetState,
     phase_rad: float,
-    ref_yaw_rad: float,
-    surface_code: int,
-    surface_params: np.ndarray,
-    surface_grid_m: np.ndarray,
+    target_heading_rad: float,
+    surface: Surface,
 ) -> np.ndarray:
-    """The compiled :func:`observation`: (OBS_DIM,) float32, the terrain read at
-    :func:`height_queries` from its ``surface``.
+    """The (OBS_DIM,) float32 observation of the module docstring; the terrain is read at
+    :func:`height_queries`.
 
     Args:
-        position_m, rotation, linear_velocity_mps, angular_velocity_radps: SRB state
-            ((3,), (3, 3), (3,), (3,), world frame).
-        foot_xy_m, foot_vel_mps, foot_yaw_rad: (F, 2), (F, 2), (F,) filtered feet.
-        phase_rad: psi (rad); ref_yaw_rad: the reference SRB heading (rad).
-        surface_code, surface_params, surface_grid_m: the terrain's ``surface``.
+        body: the SRB state.
+        feet: the filtered feet (positions, velocities, headings).
+        phase_rad: psi (rad).
+        target_heading_rad: the heading the character should face (rad about world z).
+        surface: the terrain.
     """
+    position_m, rotation = body.position_m, body.rotation
+    foot_xy_m = feet.particles[:, :2, 0]
+    foot_vel_mps = feet.particles[:, :2, 1]
     query = height_queries(position_m, rotation, foot_xy_m, _AHEAD_M)
-    heights_m, _ = surface_query(surface_code, surface_params, surface_grid_m, query)
-    yaw = heading_of(rotation)
+    heights_m, _ = surface_query(surface, query)
+    yaw = heading_rad(rotation)
     c, s = math.cos(yaw), math.sin(yaw)
     to_heading = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # R_H^T
     ground = heights_m[0]
     out = np.empty(OBS_DIM)
     out[0] = position_m[2] - ground
     out[1:5] = quat_xyzw_one(mat3_mul(to_heading, rotation))
-    v, w = linear_velocity_mps, angular_velocity_radps
+    v, w = body.linear_velocity_mps, body.angular_velocity_radps
     out[5], out[6], out[7] = c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]
     out[8], out[9], out[10] = c * w[0] + s * w[1], -s * w[0] + c * w[1], w[2]
     n_feet = foot_xy_m.shape[0]
@@ -186,9 +143,10 @@ def observation_vector(
         out[k], out[k + 1] = c * dx + s * dy, -s * dx + c * dy
         out[k + 2] = heights_m[1 + j] - position_m[2]
         out[k + 3], out[k + 4] = c * vx + s * vy, -s * vx + c * vy
-        out[k + 5] = wrap_angle_one(foot_yaw_rad[j] - yaw)
+        out[k + 5] = wrap_angle_one(feet.particles[j, 2, 0] - yaw)
     k = 11 + 6 * n_feet
     out[k], out[k + 1] = math.cos(phase_rad), math.sin(phase_rad)
-    out[k + 2], out[k + 3] = math.cos(ref_yaw_rad - yaw), math.sin(ref_yaw_rad - yaw)
+    out[k + 2] = math.cos(target_heading_rad - yaw)
+    out[k + 3] = math.sin(target_heading_rad - yaw)
     out[k + 4 :] = heights_m[1 + n_feet :] - ground
     return out.astype(np.float32)

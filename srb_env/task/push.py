@@ -2,14 +2,13 @@
 
 A push is a world-frame force F (N) applied at a point fixed in the body (``point_body_m``,
 body frame, m, relative to the COM; the origin means no torque) for a whole number of
-simulation steps, ``n = max(1, round(duration_s * sim_hz))``, so that its linear impulse
-is exactly ``F n dt`` (the integrator is impulse-exact, docs/simulation.md).
+simulation steps (:meth:`srb_env.sim.simulation.Simulation.push`).
 
 A schedule (the env's ``pushes`` keyword) starts pushes at episode times ``k interval_s``
 (k = 1, 2, ...) or at the listed ``times_s``, each rounded to the nearest policy step.
 The direction is "random" (horizontal, uniform heading drawn from the env's seeded
-generator at each push) or a given world vector. DESIGN: the authors' demos push with
-200 N for 0.2 s by default.
+generator at each push) or a given world vector. The authors' demos push with 200 N
+for 0.2 s by default.
 """
 
 from __future__ import annotations
@@ -81,6 +80,14 @@ class PushSchedule:
             raise ValueError(f"pushes: unknown key(s) {unknown}; valid keys: {valid}")
         return cls(**config)
 
+    def to_dict(self) -> dict[str, Any]:
+        """The fields as JSON-compatible values; ``from_config(to_dict())`` is equal."""
+        out = dataclasses.asdict(self)
+        for name in ("times_s", "direction", "point_body_m"):
+            if isinstance(out[name], tuple):
+                out[name] = list(out[name])
+        return out
+
     def starts_at_step(self, step: int, policy_hz: float) -> bool:
         """Whether a push starts with policy step ``step`` (0-based, episode time
         ``step / policy_hz``); start times are rounded to the nearest policy step."""
@@ -95,8 +102,3 @@ class PushSchedule:
             angle = rng.uniform(0.0, 2 * math.pi)
             return self.force_n * np.array([math.cos(angle), math.sin(angle), 0.0])
         return self.force_n * np.asarray(self.direction)
-
-
-def push_steps(duration_s: float, sim_hz: float) -> int:
-    """Simulation steps a push of ``duration_s`` lasts: max(1, round(duration * sim_hz))."""
-    return max(1, round(duration_s * sim_hz))

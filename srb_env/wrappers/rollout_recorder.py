@@ -1,8 +1,9 @@
 """``RolloutRecorder``: records each step of an SRBTrack episode into a ``Rollout``.
 
 Wrap an env, run an episode, then ``save(path)`` (or take ``rollout()``). Every
-``step`` appends the SRB state, feet, phase, contacts and push after the step; ``reset``
-starts a new recording. The file is the input of ``mmik``.
+``step`` appends the env's snapshot after the step (SRB state, feet, phase, contacts,
+push, tracking target); ``reset`` starts a new recording. The file is the input of
+``mmik``.
 """
 
 from __future__ import annotations
@@ -14,6 +15,9 @@ import gymnasium as gym
 import numpy as np
 
 from srb_env.rollout_file import Rollout, motion_meta, save_rollout
+
+#: The rollout's arrays, read off the env's snapshot after each step (same names).
+_RECORDED = tuple(name for name in Rollout.__dataclass_fields__ if name != "meta")
 
 
 class RolloutRecorder(gym.Wrapper):
@@ -35,47 +39,22 @@ class RolloutRecorder(gym.Wrapper):
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         out = self.env.step(action)
-        self._steps.append(self._record(out[4]))
+        self._steps.append(self._record())
         return out
 
-    def _record(self, info: dict[str, Any]) -> dict[str, np.ndarray]:
-        env = self.env.unwrapped
-        state, feet = env.sim.state, env.feet
-        n_feet = len(feet.xy_m)
-        foot_z = env.terrain.height_m(feet.xy_m)
-        push_force = info.get("push_force_n")
-        return {
-            "time_s": np.float64(len(self._steps) + 1) / env.policy_hz,
-            "reference_time_s": np.float64(info["reference_time_s"]),
-            "phase_rad": np.float64(info["phase_rad"]),
-            "com_pos_m": state.position_m.copy(),
-            "rot": state.rotation.copy(),
-            "lin_vel_mps": state.linear_velocity_mps.copy(),
-            "ang_vel_radps": state.angular_velocity_radps.copy(),
-            "foot_pos_m": np.column_stack([feet.xy_m, foot_z]),
-            "foot_yaw_rad": feet.yaw_rad.copy(),
-            "contact": feet.stance.copy(),
-            "contact_points_m": np.asarray(info["contact_points_m"]).reshape(n_feet, -1, 3),
-            "contact_force_n": np.asarray(info["contact_forces_n"]).reshape(n_feet, -1, 3),
-            "push_force_n": np.zeros(3) if push_force is None else np.asarray(push_force, float),
-            "push_point_m": np.asarray(info.get("push_point_m", state.position_m), float).copy(),
-        }
+    def _record(self) -> dict[str, np.ndarray]:
+        snap = self.env.unwrapped.snapshot()
+        return {name: np.asarray(getattr(snap, name)) for name in _RECORDED}
 
     def meta(self) -> dict[str, Any]:
         """The file's description of the env, the reference motion and the policy."""
         env = self.env.unwrapped
         spec = env.spec
         return {
-            "env": {
-                "id": spec.id if spec else type(env).__name__,
-                "kwargs": dict(spec.kwargs) if spec else {},
-                "terrain": env.terrain.config(),
-                "policy_hz": env.policy_hz,
-                "sim_hz": env.sim_hz,
-            },
+            "env": {"id": spec.id if spec else type(env).__name__, "config": env.config()},
             "motion": motion_meta(env.motion, env.ref),
             "policy": self.policy,
-            "dt_s": 1.0 / env.policy_hz,
+            "dt_s": env.simulation.policy_dt_s,
         }
 
     def rollout(self) -> Rollout:

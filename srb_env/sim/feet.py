@@ -30,16 +30,60 @@ Per foot j (order [left, right]):
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 from srb_env.sim.lqr_filter import DEFAULT_ALPHA, LqrParticleFilter, filter_step
 from srb_env.spatial import wrap_angle, wrap_angle_one
-from srb_env.terrain import Terrain, surface_point
+from srb_env.terrain import Surface, Terrain, surface_point
 
 #: Feet per character ([left, right]).
 N_FEET = 2
+
+
+class FeetFilter(NamedTuple):
+    """The swing-foot filter of eq. 2-3 as compiled data, fixed for a step length.
+
+    Attributes:
+        transition: (2, 2) the closed-loop step Phi of every particle.
+        periodic: (3F,) bool, the angle (heading) particles.
+    """
+
+    transition: np.ndarray
+    periodic: np.ndarray
+
+
+class FeetState(NamedTuple):
+    """The feet as compiled data: live views that kernels update in place.
+
+    Attributes:
+        particles: (F, 3, 2) per foot (x, y, heading) x (value, rate), world frame.
+        stance: (F,) bool, True while the foot is planted.
+    """
+
+    particles: np.ndarray
+    stance: np.ndarray
+
+
+class ContactGeometry(NamedTuple):
+    """Where the stance feet touch the ground this step, written by the kernels.
+
+    Attributes:
+        points_m: (F*K, 3) contact points on the terrain, world frame (m), foot-major.
+        normals: (F*K, 3) terrain unit normals there.
+        active: (F*K,) bool, True for the points of stance feet.
+    """
+
+    points_m: np.ndarray
+    normals: np.ndarray
+    active: np.ndarray
+
+    @classmethod
+    def empty(cls, n_points: int) -> ContactGeometry:
+        """Buffers for ``n_points`` points (all inactive)."""
+        return cls(np.zeros((n_points, 3)), np.zeros((n_points, 3)), np.zeros(n_points, bool))
 
 
 @njit(cache=True)
@@ -145,50 +189,46 @@ def foot_points_xy(
 def contact_points(
     foot_xy_m: np.ndarray, foot_yaw_rad: np.ndarray, offsets_m: np.ndarray, terrain: Terrain
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Contact points on the terrain and the terrain normals there.
+    """Contact points on the terrain and the terrain normals there, for one or many frames.
 
     Args:
-        foot_xy_m: (F, 2) foot positions, world frame (m).
-        foot_yaw_rad: (F,) foot headings (rad).
+        foot_xy_m: (..., F, 2) foot positions, world frame (m).
+        foot_yaw_rad: (..., F) foot headings (rad).
         offsets_m: (F, K, 3) contact-point offsets (see :func:`foot_points_xy`).
         terrain: the ground.
 
     Returns:
-        points (F*K, 3) in m, z = h(x, y), and unit normals (F*K, 3), foot-major
-        ([left toe, left heel, right toe, right heel] for K = 2).
+        points (..., F*K, 3) in m, z = h(x, y), and unit normals (..., F*K, 3),
+        foot-major ([left toe, left heel, right toe, right heel] for K = 2).
     """
+    xy = np.asarray(foot_xy_m, dtype=float)
+    yaw = np.asarray(foot_yaw_rad, dtype=float)
+    lead = xy.shape[:-2]
     n_points = offsets_m.shape[0] * offsets_m.shape[1]
-    points, normals = np.empty((n_points, 3)), np.empty((n_points, 3))
-    contact_points_into(
-        np.asarray(foot_xy_m, dtype=float),
-        np.asarray(foot_yaw_rad, dtype=float),
-        offsets_m,
-        *terrain.surface,
-        points,
-        normals,
-    )
-    return points, normals
+    xy, yaw = xy.reshape(-1, *xy.shape[-2:]), yaw.reshape(-1, yaw.shape[-1])
+    points, normals = np.empty((len(xy), n_points, 3)), np.empty((len(xy), n_points, 3))
+    for i in range(len(xy)):
+        place_contact_points(xy[i], yaw[i], offsets_m, terrain.surface, points[i], normals[i])
+    return points.reshape(*lead, n_points, 3), normals.reshape(*lead, n_points, 3)
 
 
 @njit(cache=True)
-def contact_points_into(
+def place_contact_points(
     foot_xy_m: np.ndarray,
     foot_yaw_rad: np.ndarray,
     offsets_m: np.ndarray,
-    surface_code: int,
-    surface_params: np.ndarray,
-    surface_grid_m: np.ndarray,
+    surface: Surface,
     points_m: np.ndarray,
     normals: np.ndarray,
 ) -> None:
-    """The compiled :func:`contact_points`, on a :class:`srb_env.terrain.Surface`'s fields,
-    written into ``points_m`` and ``normals`` (F*K, 3)."""
+    """The compiled :func:`contact_points` for one frame, written into ``points_m`` and
+    ``normals`` (F*K, 3)."""
     xy = foot_points_xy(foot_xy_m, foot_yaw_rad, offsets_m)
     i = 0
     for j in range(xy.shape[0]):
         for k in range(xy.shape[1]):
             x, y = xy[j, k, 0], xy[j, k, 1]
-            h, nx, ny, nz = surface_point(surface_code, surface_params, surface_grid_m, x, y)
+            h, nx, ny, nz = surface_point(surface, x, y)
             points_m[i, 0], points_m[i, 1], points_m[i, 2] = x, y, h
             normals[i, 0], normals[i, 1], normals[i, 2] = nx, ny, nz
             i += 1
@@ -203,34 +243,26 @@ class FootState:
     """Per-foot position, velocity, heading and stance flag, advanced by eq. 2-3.
 
     The state is the filter's particles, per foot (x, y, heading) x (value, rate); the
-    array attributes below are read-only views of it.
+    array attributes below are read-only views of it, and :attr:`record` is what the
+    compiled kernels advance in place.
 
     Args:
         alpha: LQR filter strength, Q_0 = 10^alpha (supplement: 8).
-
-    Attributes:
-        stance: (F,) bool, True while the foot is planted.
     """
 
     def __init__(self, alpha: float = DEFAULT_ALPHA):
         self._filter = LqrParticleFilter(np.array([False, False, True] * N_FEET), alpha=alpha)
-        self._particles = np.zeros((N_FEET, 3, 2))  # updated in place, never replaced
-        self.stance = np.zeros(N_FEET, dtype=bool)  # likewise
-        self._xy_m = _read_only(self._particles[:, :2, 0])
-        self._vel_mps = _read_only(self._particles[:, :2, 1])
-        self._yaw_rad = _read_only(self._particles[:, 2, 0])
-        self._yaw_rate_radps = _read_only(self._particles[:, 2, 1])
+        # Updated in place, never replaced: the record's views stay valid.
+        self.record = FeetState(np.zeros((N_FEET, 3, 2)), np.zeros(N_FEET, dtype=bool))
+        particles = self.record.particles
+        self._xy_m = _read_only(particles[:, :2, 0])
+        self._vel_mps = _read_only(particles[:, :2, 1])
+        self._yaw_rad = _read_only(particles[:, 2, 0])
+        self._stance = _read_only(self.record.stance.view())
 
-    @property
-    def particles(self) -> np.ndarray:
-        """(F, 3, 2) the filter's state, per foot (x, y, heading) x (value, rate); the
-        array compiled kernels advance in place (``advance_feet``)."""
-        return self._particles
-
-    def filter_arrays(self, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """The filter's step Phi (2, 2) for ``dt_s`` and its angle flags (3F,), as
-        ``advance_feet`` takes them."""
-        return self._filter.transition(dt_s), self._filter.periodic
+    def filter_record(self, dt_s: float) -> FeetFilter:
+        """The filter for steps of ``dt_s`` (s), as ``advance_feet`` takes it."""
+        return FeetFilter(self._filter.transition(dt_s), self._filter.periodic)
 
     @property
     def xy_m(self) -> np.ndarray:
@@ -248,59 +280,39 @@ class FootState:
         return self._yaw_rad
 
     @property
-    def yaw_rate_radps(self) -> np.ndarray:
-        """(F,) foot heading rates (rad/s)."""
-        return self._yaw_rate_radps
+    def stance(self) -> np.ndarray:
+        """(F,) bool, True while the foot is planted."""
+        return self._stance
 
     def reset(self, xy_m: np.ndarray, yaw_rad: np.ndarray, stance: np.ndarray) -> None:
         """Place the feet at rest at ``xy_m`` (F, 2) with headings ``yaw_rad`` (F,)."""
-        self._particles[...] = 0.0
-        self._particles[:, :2, 0] = np.reshape(xy_m, (N_FEET, 2))
-        self._particles[:, 2, 0] = wrap_angle(np.reshape(yaw_rad, N_FEET))
-        self.stance[:] = np.reshape(stance, N_FEET)
-
-    def step(
-        self, stance: np.ndarray, target_xy_m: np.ndarray, target_yaw_rad: np.ndarray, dt_s: float
-    ) -> None:
-        """Advance by ``dt_s``: stance feet hold still, swing feet filter to their targets.
-
-        Args:
-            stance: (F,) bool, the scheduled contact state for this step.
-            target_xy_m: (F, 2) desired landing positions (eq. 1); ignored for stance feet.
-            target_yaw_rad: (F,) desired landing headings; ignored for stance feet.
-            dt_s: step (s), > 0.
-        """
-        self.stance[:] = stance
-        targets = np.empty((N_FEET, 3))
-        targets[:, :2] = target_xy_m
-        targets[:, 2] = target_yaw_rad
-        advance_feet(self._particles, self.stance, targets, *self.filter_arrays(dt_s))
+        particles = self.record.particles
+        particles[...] = 0.0
+        particles[:, :2, 0] = np.reshape(xy_m, (N_FEET, 2))
+        particles[:, 2, 0] = wrap_angle(np.reshape(yaw_rad, N_FEET))
+        self.record.stance[:] = np.reshape(stance, N_FEET)
 
 
 @njit(cache=True)
-def advance_feet(
-    particles: np.ndarray,
-    stance: np.ndarray,
-    targets: np.ndarray,
-    transition: np.ndarray,
-    periodic: np.ndarray,
-) -> None:
+def advance_feet(feet: FeetState, targets: np.ndarray, feet_filter: FeetFilter) -> None:
     """One step of the feet, in place: swing feet filter (eq. 2-3), stance feet hold still.
 
     Args:
-        particles: (F, 3, 2) per foot (x, y, heading) x (value, rate), updated in place.
-        stance: (F,) bool, the scheduled contact state.
+        feet: the particles (advanced in place) and the scheduled stance flags.
         targets: (F, 3) landing goals (x, y, heading); ignored for stance feet.
-        transition: (2, 2) the filter's step Phi.
-        periodic: (3F,) bool, the angle particles.
+        feet_filter: the filter's step and angle flags.
     """
+    particles = feet.particles
     n_feet = particles.shape[0]
     moved = filter_step(
-        particles.reshape(3 * n_feet, 2), targets.reshape(3 * n_feet), transition, periodic
+        particles.reshape(3 * n_feet, 2),
+        targets.reshape(3 * n_feet),
+        feet_filter.transition,
+        feet_filter.periodic,
     )
     for j in range(n_feet):
         for d in range(3):
-            if stance[j]:
+            if feet.stance[j]:
                 particles[j, d, 1] = 0.0
             else:
                 particles[j, d, :] = moved[3 * j + d]

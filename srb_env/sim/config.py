@@ -1,0 +1,132 @@
+"""The simulation's configuration: a frozen record of everything that builds a
+:class:`srb_env.sim.simulation.Simulation`, with its own JSON form."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from srb_env.sim.lqr_filter import DEFAULT_ALPHA
+from srb_env.sim.rigid_body import STANDARD_GRAVITY
+from srb_env.sim.srb_sim import DEFAULT_KD, DEFAULT_KP
+from srb_env.terrain import make_terrain
+
+#: Values of ``reference_anchor``.
+REFERENCE_ANCHORS = ("world", "body")
+
+
+def terrain_config(terrain: str | dict[str, Any]) -> dict[str, Any]:
+    """The canonical config dict (``Terrain.config()``) of a terrain given by kind name or
+    by a ``{"kind": ..., **params}`` dict; the terrain is built once to validate it.
+
+    Raises:
+        ValueError: an unknown kind or parameter, a bad value, a dict without ``kind``.
+        TypeError: neither a string nor a dict.
+    """
+    if isinstance(terrain, str):
+        return make_terrain(terrain).config()
+    if isinstance(terrain, dict):
+        params = dict(terrain)
+        if "kind" not in params:
+            raise ValueError(f"terrain dict needs a 'kind' entry, got keys {sorted(params)}")
+        return make_terrain(params.pop("kind"), **params).config()
+    raise TypeError(
+        f"terrain must be a kind name or a dict with 'kind', got {type(terrain).__name__}"
+    )
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Everything the simulation is built from (SI units; see docs/environment.md).
+
+    Attributes:
+        motion: the clip: a DeepMimic clip name ("walk", "run", "jump", ...) or a motion
+            file (DeepMimic ``.txt``/``.json`` or ``.bvh``).
+        terrain: the terrain's config dict (``{"kind": ..., **params}``); a kind name is
+            accepted and expanded.
+        friction_mu: friction coefficient of the contact pyramids, > 0.
+        gravity_mps2: magnitude of gravity along -z (m/s^2), >= 0.
+        policy_hz: control (policy step) rate (Hz), > 0.
+        sim_hz: QP simulation rate (Hz), an integer multiple of ``policy_hz``.
+        kp: PD stiffness towards the reference pose (1/s^2), >= 0.
+        kd: PD damping towards the target velocity (1/s), >= 0.
+        alpha: LQR filter strength of the swing feet (supplement: 8).
+        reference_anchor: where the PD law and the reward's COM term put the reference
+            COM: "world" (where the clip puts it: the SRB is pulled back to the clip's
+            path) or "body" (horizontally at the SRB's own COM: only height,
+            orientation and velocities are tracked; docs/training.md).
+
+    Raises:
+        ValueError: a bad value; the message names the field and the valid choices.
+    """
+
+    motion: str = "walk"
+    terrain: dict[str, Any] = field(default_factory=lambda: {"kind": "flat"})
+    friction_mu: float = 1.0
+    gravity_mps2: float = STANDARD_GRAVITY
+    policy_hz: float = 60.0
+    sim_hz: float = 120.0
+    kp: float = DEFAULT_KP
+    kd: float = DEFAULT_KD
+    alpha: float = DEFAULT_ALPHA
+    reference_anchor: str = "world"
+
+    def __post_init__(self) -> None:
+        if isinstance(self.motion, Path):
+            object.__setattr__(self, "motion", str(self.motion))
+        if not isinstance(self.motion, str):
+            raise TypeError(f"motion must be a clip name or a path, got {self.motion!r}")
+        object.__setattr__(self, "terrain", terrain_config(self.terrain))
+        for name in ("friction_mu", "gravity_mps2", "policy_hz", "sim_hz", "kp", "kd", "alpha"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise TypeError(f"{name} must be a number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        for name in ("friction_mu", "policy_hz", "sim_hz"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be finite and > 0, got {value}")
+        for name in ("gravity_mps2", "kp", "kd"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value}")
+        if not math.isfinite(self.alpha):
+            raise ValueError(f"alpha must be finite, got {self.alpha}")
+        substeps = self.sim_hz / self.policy_hz
+        if abs(substeps - round(substeps)) > 1e-9 or round(substeps) < 1:
+            raise ValueError(
+                f"sim_hz ({self.sim_hz}) must be an integer multiple of policy_hz "
+                f"({self.policy_hz})"
+            )
+        if self.reference_anchor not in REFERENCE_ANCHORS:
+            raise ValueError(
+                f"reference_anchor {self.reference_anchor!r}: choose one of {REFERENCE_ANCHORS}"
+            )
+
+    @property
+    def substeps(self) -> int:
+        """QP steps per policy step."""
+        return round(self.sim_hz / self.policy_hz)
+
+    @property
+    def dt_s(self) -> float:
+        """One QP step (s)."""
+        return 1.0 / self.sim_hz
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields as JSON-compatible values; ``SimConfig(**to_dict())`` is equal."""
+        return dataclasses.asdict(self)
+
+    def replace(self, **changes: Any) -> SimConfig:
+        """A copy with ``changes`` applied and validated.
+
+        Raises:
+            ValueError: an unknown field (the valid ones are listed) or a bad value.
+        """
+        unknown = sorted(set(changes) - {f.name for f in dataclasses.fields(self)})
+        if unknown:
+            raise ValueError(f"unknown simulation setting(s) {unknown}")
+        return dataclasses.replace(self, **changes)

@@ -1,0 +1,401 @@
+"""``Simulation``: the SRB character in its world, one policy step at a time.
+
+It owns everything that moves: the body and its contact QP
+(:class:`srb_env.sim.srb_sim.SrbSimulator`), the feet (eq. 2-3), the reference clock tau
+and the push in progress. It is built from a frozen :class:`SimConfig` and knows nothing
+of observations, rewards or episodes (those are the task's, :mod:`srb_env.task`).
+
+One :meth:`Simulation.step` takes a :class:`Control` (landing offsets, velocity offsets,
+phase rate) and runs ``sim_hz / policy_hz`` QP steps; each QP step
+
+1. samples the reference at tau; its contact schedule sets each foot's stance; swing feet
+   filter towards their landing targets (eq. 1-4);
+2. sends the stance feet's toe/heel points on the terrain to the contact QP with the PD
+   acceleration towards the tracking target (target velocity = reference velocity plus
+   the control's offsets);
+3. integrates the body under the contact forces, gravity and any push, and advances tau
+   by ``phase_rate * dt``.
+
+:meth:`Simulation.snapshot` is the one public view of the state, read by the task's
+callers, the rollout recorder, the evaluation loop and the renderer.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from srb_env.compiled import specialise
+from srb_env.motion import load_motion
+from srb_env.reference import load_reference
+from srb_env.sim.config import SimConfig
+from srb_env.sim.contact_qp import ContactQpSettings, ContactSolution
+from srb_env.sim.feet import ContactGeometry, FootState, place_contact_points
+from srb_env.sim.reference_clock import ReferenceClock, ReferenceState, reference_at
+from srb_env.sim.rigid_body import BodyRecord, RigidBodyParams, RigidBodyState
+from srb_env.sim.srb_sim import DEFAULT_ACC_LIMIT, PdGains, SrbSimulator
+from srb_env.sim.substep import Control, SubstepConstants, substep_inputs, tracking_target
+from srb_env.terrain import Terrain, make_terrain, surface_point
+
+
+class StepResult(NamedTuple):
+    """What one policy step of the simulation did (its last QP step's solution).
+
+    Attributes:
+        contact: the last QP step's solution (forces, acceleration, report).
+        fallback: any QP step of the policy step fell back (projected or ballistic).
+        qp_iterations: OSQP iterations over the policy step's QP steps.
+    """
+
+    contact: ContactSolution
+    fallback: bool
+    qp_iterations: int
+
+
+class Snapshot(NamedTuple):
+    """The simulation's state after the last step (or the reset), as copies; world frame,
+    z up, SI units, F = 2 feet [left, right], K contact points per foot.
+
+    Attributes:
+        time_s: simulated time since the reset.
+        steps: policy steps since the reset.
+        reference_time_s: tau, the reference time (phase-adjusted, grows across cycles).
+        phase_rad: psi in [0, 2 pi).
+        phase_rate: dpsi/dt over the reference's in the last step (1 after a reset).
+        com_pos_m, rot, lin_vel_mps, ang_vel_radps: the SRB: COM (3,), orientation
+            (3, 3), velocities (3,), (3,).
+        foot_pos_m: (F, 3) feet on the terrain; foot_vel_mps: (F, 2) their horizontal
+            velocities; foot_yaw_rad: (F,) headings; contact: (F,) stance flags.
+        contact_points_m, contact_force_n: (F, K, 3) the contact points and the forces
+            there in the last QP step (zero for swing feet; zero after a reset).
+        push_force_n, push_point_m: (3,) the push acting in the last QP step and its
+            point (zero and the COM when none).
+        reference: the reference at tau, as the clip has it (on z = 0 ground).
+        reference_com_pos_m: (3,) the reference COM lifted by the terrain under it.
+        tracking_com_pos_m: (3,) the COM the PD law and the reward track (with
+            ``reference_anchor="body"``, at the SRB's own horizontal position).
+    """
+
+    time_s: float
+    steps: int
+    reference_time_s: float
+    phase_rad: float
+    phase_rate: float
+    com_pos_m: np.ndarray
+    rot: np.ndarray
+    lin_vel_mps: np.ndarray
+    ang_vel_radps: np.ndarray
+    foot_pos_m: np.ndarray
+    foot_vel_mps: np.ndarray
+    foot_yaw_rad: np.ndarray
+    contact: np.ndarray
+    contact_points_m: np.ndarray
+    contact_force_n: np.ndarray
+    push_force_n: np.ndarray
+    push_point_m: np.ndarray
+    reference: ReferenceState
+    reference_com_pos_m: np.ndarray
+    tracking_com_pos_m: np.ndarray
+
+
+class Simulation:
+    """The SRB, its feet, the reference clock and pushes (see the module docstring).
+
+    Args:
+        config: what to simulate; :meth:`configure` changes it between episodes.
+
+    Raises:
+        ValueError: a clip or terrain that cannot be loaded (named).
+    """
+
+    def __init__(self, config: SimConfig):
+        self.motion = load_motion(config.motion)
+        self.ref = load_reference(self.motion)
+        self.clock = ReferenceClock(self.ref)
+        offsets = self.ref.contact_offsets_m
+        self.contacts = ContactGeometry.empty(offsets.shape[0] * offsets.shape[1])
+        self._forces_n = np.zeros_like(self.contacts.points_m)
+        self._config: SimConfig | None = None
+        self._now: ReferenceState | None = None
+        self.configure(config)
+
+    # ------------------------------------------------------------ configuration
+
+    @property
+    def config(self) -> SimConfig:
+        """The configuration in force (frozen; change it with :meth:`configure`)."""
+        return self._config
+
+    def configure(self, config: SimConfig) -> None:
+        """Rebuild everything derived from the configuration (terrain, body, QP, feet,
+        gains); the next :meth:`step` needs a :meth:`reset` first.
+
+        Raises:
+            ValueError: ``config.motion`` differs from the clip this simulation plays
+                (a simulation's reference is fixed; build another for another clip).
+        """
+        if self._config is not None and config.motion != self._config.motion:
+            raise ValueError(
+                f"motion {config.motion!r}: this simulation plays {self._config.motion!r}; "
+                "build a new env for another clip"
+            )
+        self._config = config
+        self.terrain: Terrain = make_terrain(**config.terrain)
+        inertia = self.ref.mean_inertia_body_kgm2
+        self.body_params = RigidBodyParams(
+            self.ref.mass_kg, 0.5 * (inertia + inertia.T), config.gravity_mps2
+        )
+        self.srb = SrbSimulator(
+            self.body_params,
+            RigidBodyState(),
+            ContactQpSettings(friction_mu=config.friction_mu, max_contacts=len(self._forces_n)),
+        )
+        self.feet = FootState(config.alpha)
+        self._constants = SubstepConstants(
+            reference=self.clock.table,
+            surface=self.terrain.surface,
+            contact_offsets_m=np.ascontiguousarray(self.ref.contact_offsets_m, dtype=float),
+            gains=PdGains(config.kp, config.kd, DEFAULT_ACC_LIMIT),
+            feet_filter=self.feet.filter_record(config.dt_s),
+            anchor_body=config.reference_anchor == "body",
+        )
+        self._body = self.srb.state.record()
+        self._now = None
+        self._bind_kernels()
+
+    def _bind_kernels(self) -> None:
+        """Bind the per-step kernels to this configuration's record types."""
+        body = self._body
+        control = Control(np.zeros((2, 2)), np.zeros(6), 1.0)
+        self._substep = specialise(
+            substep_inputs,
+            0.0,
+            np.zeros(2),
+            self._constants,
+            body,
+            control,
+            self.feet.record,
+            self.contacts,
+        )
+        self._reference_at = specialise(reference_at, 0.0, self.clock.table)
+        self._tracking_target = specialise(
+            tracking_target, np.zeros(3), np.zeros(3), True, self.terrain.surface
+        )
+
+    # ------------------------------------------------------------ state
+
+    @property
+    def body(self) -> BodyRecord:
+        """The SRB state's arrays (live; read-only by convention)."""
+        return self._body
+
+    @property
+    def reference(self) -> ReferenceState:
+        """The reference at the current reference time (as the clip has it, z = 0)."""
+        if self._now is None:
+            raise RuntimeError("call reset() first")
+        return self._now
+
+    @property
+    def tracking_com_pos_m(self) -> np.ndarray:
+        """(3,) the COM the PD law and the reward track now (see ``reference_anchor``)."""
+        return self._tracking_com_m
+
+    @property
+    def reference_time_s(self) -> float:
+        """tau (s)."""
+        return self._tau_s
+
+    @property
+    def phase_rate(self) -> float:
+        """dpsi/dt over the reference's in the last step (1 after a reset)."""
+        return self._rate
+
+    def reference_com_pos_m(self) -> np.ndarray:
+        """(3,) the reference COM now, lifted by the terrain under it (a new array)."""
+        now = self.reference
+        return self._tracking_target(now.com_pos_m, now.com_pos_m, False, self.terrain.surface)
+
+    def push_in_last_step(self) -> tuple[np.ndarray, np.ndarray]:
+        """The push force (3,) acting in the last QP step and its point (3,), world frame
+        (zero and the COM when none); new arrays."""
+        if self._push_now is None:
+            return np.zeros(3), self._body.position_m.copy()
+        force, point = self._push_now
+        return force.copy(), point.copy()
+
+    @property
+    def steps(self) -> int:
+        """Policy steps since the reset."""
+        return self._steps
+
+    @property
+    def policy_dt_s(self) -> float:
+        """One policy step (s)."""
+        return 1.0 / self._config.policy_hz
+
+    def ground_height_m(self, x_m: float, y_m: float) -> float:
+        """Terrain height (m) at world (x, y)."""
+        return surface_point(self.terrain.surface, float(x_m), float(y_m))[0]
+
+    def com_height_m(self) -> float:
+        """y: the SRB's COM height above the terrain under it (m)."""
+        position = self._body.position_m
+        return float(position[2]) - self.ground_height_m(position[0], position[1])
+
+    def next_touchdowns_s(self) -> np.ndarray:
+        """(F,) each foot's next touch-down in reference time (inf: none ahead)."""
+        return self.clock.next_touchdowns_s(self._tau_s)
+
+    # ------------------------------------------------------------ dynamics
+
+    def reset(self, reference_time_s: float) -> None:
+        """Put the SRB on the reference state at tau = ``reference_time_s``, its feet where
+        the reference has them, at rest (no push, zero contact forces).
+
+        Raises:
+            ValueError: a non-finite time.
+        """
+        tau = float(reference_time_s)
+        if not math.isfinite(tau):
+            raise ValueError(f"reference_time_s must be finite, got {tau}")
+        now = self._reference_at(tau, self.clock.table)
+        com = self._tracking_target(now.com_pos_m, now.com_pos_m, False, self.terrain.surface)
+        # The QP's solvers restart cold (zero warm start), so a seeded reset does not
+        # depend on history (tested).
+        self.srb.reset(RigidBodyState(com, now.rot, now.com_vel_mps, now.ang_vel_radps))
+        self._body = self.srb.state.record()
+        self.feet.reset(now.foot_pos_m[:, :2], now.foot_yaw_rad, now.contact)
+        offsets = self._constants.contact_offsets_m
+        per_foot = offsets.shape[1]
+        points, normals = self.contacts.points_m, self.contacts.normals
+        place_contact_points(
+            self.feet.xy_m, self.feet.yaw_rad, offsets, self.terrain.surface, points, normals
+        )
+        self.contacts.active[:] = np.repeat(self.feet.stance, per_foot)
+        self._forces_n[:] = 0.0
+        self._tau_s, self._steps, self._rate = tau, 0, 1.0
+        self._push_force_n = np.zeros(3)
+        self._push_point_body_m = np.zeros(3)
+        self._push_steps_left = 0
+        self._push_now: tuple[np.ndarray, np.ndarray] | None = None
+        self._set_reference(now)
+
+    def push(
+        self, force_n: np.ndarray, duration_s: float, point_body_m: np.ndarray = (0.0, 0.0, 0.0)
+    ) -> None:
+        """Push the body from the next QP step on (replaces a running push).
+
+        Args:
+            force_n: (3,) force, world frame (N), held constant.
+            duration_s: duration (s), > 0; rounded to whole QP steps (at least 1), so the
+                impulse is exactly ``force * steps * dt``.
+            point_body_m: (3,) point of application in the body frame, relative to the
+                COM (m); the origin applies no torque.
+
+        Raises:
+            ValueError: non-finite or mis-shaped inputs (named).
+        """
+        force = np.array(force_n, dtype=float)
+        point = np.array(point_body_m, dtype=float)
+        if force.shape != (3,) or not np.all(np.isfinite(force)):
+            raise ValueError(f"push force_n must be a finite 3-vector, got {force_n!r}")
+        if point.shape != (3,) or not np.all(np.isfinite(point)):
+            raise ValueError(f"push point_body_m must be a finite 3-vector, got {point_body_m!r}")
+        if not (math.isfinite(duration_s) and duration_s > 0):
+            raise ValueError(f"push duration_s must be finite and > 0, got {duration_s}")
+        self._push_force_n = force
+        self._push_point_body_m = point
+        self._push_steps_left = max(1, round(duration_s * self._config.sim_hz))
+
+    def step(self, control: Control) -> StepResult:
+        """Advance one policy step under ``control`` (see the module docstring).
+
+        Raises:
+            RuntimeError: no reset since the last configuration.
+            ValueError: a phase rate that is not finite and > 0.
+        """
+        if self._now is None:
+            raise RuntimeError("call reset() before step()")
+        rate = control.phase_rate
+        if not (math.isfinite(rate) and rate > 0):
+            raise ValueError(f"phase_rate must be finite and > 0, got {rate}")
+        config, contacts, body = self._config, self.contacts, self._body
+        dt_s = config.dt_s
+        fallback, iterations = False, 0
+        for _ in range(config.substeps):
+            qdd_des = self._substep(
+                self._tau_s,
+                self.clock.next_touchdowns_s(self._tau_s),
+                self._constants,
+                body,
+                control,
+                self.feet.record,
+                contacts,
+            )
+            push_force = push_point = None
+            if self._push_steps_left > 0:
+                self._push_steps_left -= 1
+                push_force = self._push_force_n
+                push_point = body.position_m + body.rotation @ self._push_point_body_m
+            self._push_now = None if push_force is None else (push_force, push_point)
+            solution = self.srb.step(
+                qdd_des,
+                contacts.points_m,
+                contacts.active,
+                contacts.normals,
+                dt_s,
+                push_force,
+                push_point,
+            )
+            fallback |= solution.fallback
+            iterations += solution.iterations
+            self._tau_s += rate * dt_s
+        self._forces_n[:] = solution.forces_n
+        self._steps += 1
+        self._rate = rate
+        self._set_reference(self._reference_at(self._tau_s, self.clock.table))
+        return StepResult(solution, fallback, iterations)
+
+    def _set_reference(self, now: ReferenceState) -> None:
+        self._now = now
+        self._tracking_com_m = self._tracking_target(
+            now.com_pos_m,
+            self._body.position_m,
+            self._constants.anchor_body,
+            self.terrain.surface,
+        )
+
+    # ------------------------------------------------------------ views
+
+    def snapshot(self) -> Snapshot:
+        """The state after the last step or reset, as copies (see :class:`Snapshot`)."""
+        now = self.reference
+        body, feet = self._body, self.feet
+        n_feet = len(feet.stance)
+        foot_z = self.terrain.height_m(feet.xy_m)
+        push_force, push_point = self.push_in_last_step()
+        return Snapshot(
+            time_s=self._steps * self.policy_dt_s,
+            steps=self._steps,
+            reference_time_s=self._tau_s,
+            phase_rad=now.phase_rad,
+            phase_rate=self._rate,
+            com_pos_m=body.position_m.copy(),
+            rot=body.rotation.copy(),
+            lin_vel_mps=body.linear_velocity_mps.copy(),
+            ang_vel_radps=body.angular_velocity_radps.copy(),
+            foot_pos_m=np.column_stack([feet.xy_m, foot_z]),
+            foot_vel_mps=feet.vel_mps.copy(),
+            foot_yaw_rad=feet.yaw_rad.copy(),
+            contact=feet.stance.copy(),
+            contact_points_m=self.contacts.points_m.reshape(n_feet, -1, 3).copy(),
+            contact_force_n=self._forces_n.reshape(n_feet, -1, 3).copy(),
+            push_force_n=push_force,
+            push_point_m=push_point,
+            reference=now,
+            reference_com_pos_m=self.reference_com_pos_m(),
+            tracking_com_pos_m=self._tracking_com_m.copy(),
+        )

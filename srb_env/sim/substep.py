@@ -1,0 +1,149 @@
+"""The inputs of one contact-QP step, composed into one compiled call.
+
+Every simulation step (120 Hz), :func:`substep_inputs` turns the reference time, the
+control and the state into the contact QP's inputs:
+
+1. the reference at tau (:func:`srb_env.reference.playback.sample_track`) and each
+   foot's reference landing state at its next touch-down (``landing_states``);
+2. the landing goals, eq. 4 and eq. 1 (:func:`srb_env.sim.feet.swing_goals`), and the
+   feet's step, eq. 2-3 (``advance_feet``): the reference's contact flags set the stance;
+3. the toe/heel points on the terrain and its normals there (``place_contact_points``),
+   and the active (stance) flags per point;
+4. the PD law's desired acceleration towards the tracking target
+   (:func:`srb_env.sim.srb_sim.pd_acceleration`), with target velocity = the
+   reference's plus the control's offsets.
+
+Called one function at a time from Python these were ~20 calls per simulation step;
+composed here they are one (docs/benchmarks.md).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from srb_env.reference.playback import PlaybackTable, sample_track
+from srb_env.sim.feet import (
+    ContactGeometry,
+    FeetFilter,
+    FeetState,
+    advance_feet,
+    place_contact_points,
+    swing_goals,
+)
+from srb_env.sim.reference_clock import landing_states
+from srb_env.sim.rigid_body import BodyRecord
+from srb_env.sim.srb_sim import PdGains, pd_acceleration
+from srb_env.spatial import heading_rad
+from srb_env.terrain import Surface, surface_point
+
+
+class Control(NamedTuple):
+    """What the simulation takes each policy step, in physical units.
+
+    Attributes:
+        landing_xy_m: (F, 2) per foot landing offset a_s of eq. 1 (heading frame, m).
+        velocity_offset: (6,) offsets of the desired COM linear (m/s) and SRB angular
+            (rad/s) velocity, world frame.
+        phase_rate: dpsi/dt over the reference's for this step (section 2, eq. 5).
+    """
+
+    landing_xy_m: np.ndarray
+    velocity_offset: np.ndarray
+    phase_rate: float
+
+
+class SubstepConstants(NamedTuple):
+    """What :func:`substep_inputs` reads besides the state, fixed between configurations.
+
+    Attributes:
+        reference: the reference's playback table.
+        surface: the terrain.
+        contact_offsets_m: (F, K, 3) toe/heel offsets in each foot's heading frame (m).
+        gains: the PD law's gains.
+        feet_filter: the swing-foot filter for one simulation step.
+        anchor_body: the reference anchor is "body" (see :func:`tracking_target`).
+    """
+
+    reference: PlaybackTable
+    surface: Surface
+    contact_offsets_m: np.ndarray
+    gains: PdGains
+    feet_filter: FeetFilter
+    anchor_body: bool
+
+
+@njit(cache=True)
+def tracking_target(
+    ref_com_pos_m: np.ndarray, position_m: np.ndarray, anchor_body: bool, surface: Surface
+) -> np.ndarray:
+    """(3,) the COM position the PD law and the reward track (world frame, m).
+
+    ``anchor_body`` False ("world"): the reference COM lifted by the terrain under it.
+    True ("body"): the reference COM's height over the terrain at the SRB's own (x, y)
+    (the clip's absolute path is not tracked; see :class:`srb_env.sim.SimConfig`).
+    """
+    out = ref_com_pos_m.copy()
+    if anchor_body:
+        out[0], out[1] = position_m[0], position_m[1]
+    out[2] += surface_point(surface, out[0], out[1])[0]
+    return out
+
+
+@njit(cache=True)
+def substep_inputs(
+    tau_s: float,
+    touchdowns_s: np.ndarray,
+    constants: SubstepConstants,
+    body: BodyRecord,
+    control: Control,
+    feet: FeetState,
+    contacts: ContactGeometry,
+) -> np.ndarray:
+    """Advance the feet by one step, place the contacts, and return the QP's desired
+    acceleration (6,) (dv/dt, dw/dt), world frame.
+
+    Args:
+        tau_s: reference time tau (s).
+        touchdowns_s: (F,) each foot's next touch-down time (inf: none ahead).
+        constants: reference, terrain, contact offsets, gains, feet filter, anchor.
+        body: the SRB state.
+        control: the policy step's control (landing offsets, velocity offsets).
+        feet: the feet, advanced in place; their stance flags set from the reference.
+        contacts: receives the contact points, normals and active flags.
+    """
+    table = constants.reference
+    row, ref_rotation, frame, _ = sample_track(tau_s, table)
+    ref_com = row[0:3]
+    landing_pos, landing_yaw = landing_states(touchdowns_s, tau_s, table)
+    goals = swing_goals(
+        body.position_m,
+        heading_rad(body.rotation),
+        control.landing_xy_m,
+        ref_com,
+        heading_rad(ref_rotation),
+        landing_pos,
+        landing_yaw,
+    )
+    feet.stance[:] = table.contact[frame]
+    advance_feet(feet, goals, constants.feet_filter)
+    offsets = constants.contact_offsets_m
+    place_contact_points(
+        feet.particles[:, :2, 0],
+        feet.particles[:, 2, 0],
+        offsets,
+        constants.surface,
+        contacts.points_m,
+        contacts.normals,
+    )
+    per_foot = offsets.shape[1]
+    for i in range(contacts.active.shape[0]):
+        contacts.active[i] = feet.stance[i // per_foot]
+    target_velocity = np.empty(6)
+    target_velocity[0:3] = row[3:6]
+    target_velocity[3:6] = row[6:9]
+    target_velocity += control.velocity_offset
+    target = tracking_target(ref_com, body.position_m, constants.anchor_body, constants.surface)
+    return pd_acceleration(body, target, ref_rotation, target_velocity, constants.gains)

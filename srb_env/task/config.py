@@ -1,0 +1,91 @@
+"""The task's configuration: a frozen record of what the tracking task rewards, when an
+episode ends and how the world disturbs it, with its own JSON form."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from srb_env.task.phase import PhaseParams
+from srb_env.task.push import PushSchedule
+from srb_env.task.reward import RewardWeights
+
+#: Supplement: "episodes were set to terminate when they exceeded 3 seconds".
+DEFAULT_EPISODE_S = 3.0
+
+
+def _record(value: Any, record: type, name: str) -> Any:
+    """A NamedTuple record from itself, a dict of its fields or None (its defaults)."""
+    if value is None:
+        return record()
+    if isinstance(value, record):
+        return value
+    if isinstance(value, dict):
+        unknown = sorted(set(value) - set(record._fields))
+        if unknown:
+            raise ValueError(f"{name}: unknown key(s) {unknown}; valid keys: {record._fields}")
+        return record(**value)
+    raise TypeError(f"{name} must be None, a dict or a {record.__name__}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """What the tracking task is (see docs/environment.md).
+
+    Attributes:
+        episode_s: episode length (s), > 0; reaching it truncates the episode.
+        phase_params: the phase adjustment (eq. 5, contact timing); a dict of its fields
+            is accepted.
+        reward_weights: the reward's weights; a dict of its fields is accepted.
+        pushes: a push schedule, a dict of its fields (e.g. ``{"force_n": 200,
+            "duration_s": 0.2, "interval_s": 2, "direction": "random"}``), or None for no
+            scheduled pushes.
+
+    Raises:
+        ValueError, TypeError: a bad value or key (named).
+    """
+
+    episode_s: float = DEFAULT_EPISODE_S
+    phase_params: PhaseParams = field(default_factory=PhaseParams)
+    reward_weights: RewardWeights = field(default_factory=RewardWeights)
+    pushes: PushSchedule | None = None
+
+    def __post_init__(self) -> None:
+        if isinstance(self.episode_s, bool) or not isinstance(self.episode_s, int | float):
+            raise TypeError(f"episode_s must be a number, got {self.episode_s!r}")
+        if not (math.isfinite(self.episode_s) and self.episode_s > 0):
+            raise ValueError(f"episode_s must be finite and > 0, got {self.episode_s}")
+        object.__setattr__(self, "episode_s", float(self.episode_s))
+        phase = _record(self.phase_params, PhaseParams, "phase_params").checked()
+        weights = _record(self.reward_weights, RewardWeights, "reward_weights").checked()
+        object.__setattr__(self, "phase_params", phase)
+        object.__setattr__(self, "reward_weights", weights)
+        pushes = self.pushes
+        if isinstance(pushes, dict):
+            object.__setattr__(self, "pushes", PushSchedule.from_config(pushes))
+        elif pushes is not None and not isinstance(pushes, PushSchedule):
+            raise TypeError(
+                f"pushes must be None, a dict or a PushSchedule, got {type(pushes).__name__}"
+            )
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields as JSON-compatible values; ``TaskConfig(**to_dict())`` is equal."""
+        return {
+            "episode_s": self.episode_s,
+            "phase_params": self.phase_params._asdict(),
+            "reward_weights": self.reward_weights._asdict(),
+            "pushes": None if self.pushes is None else self.pushes.to_dict(),
+        }
+
+    def replace(self, **changes: Any) -> TaskConfig:
+        """A copy with ``changes`` applied and validated.
+
+        Raises:
+            ValueError: an unknown field or a bad value.
+        """
+        unknown = sorted(set(changes) - {f.name for f in dataclasses.fields(self)})
+        if unknown:
+            raise ValueError(f"unknown task setting(s) {unknown}")
+        return dataclasses.replace(self, **changes)

@@ -1,0 +1,150 @@
+"""``TrackingTask``: the paper's task on top of the simulation, as hooks the env calls.
+
+Per policy step (dm_control's split: the simulation moves, the task interprets):
+
+* :meth:`TrackingTask.before_step` turns the policy's action into the simulation's
+  :class:`~srb_env.sim.substep.Control`: the action validated, clipped and scaled
+  (:mod:`srb_env.task.action`), the velocity offsets rotated into the world, the phase
+  rate of eq. 5 and the contact-timing rule (:mod:`srb_env.task.phase`); it also starts
+  the pushes the schedule has due (:mod:`srb_env.task.push`).
+* :meth:`TrackingTask.after_step` reads the new state: the observation
+  (:mod:`srb_env.task.observation`), the reward (:mod:`srb_env.task.reward`) and the
+  termination rules (:mod:`srb_env.task.termination`).
+
+A task variant (another reward, commands such as a target heading) is another task
+class with the same hooks; the simulation and the env shell stay as they are.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from srb_env.compiled import specialise
+from srb_env.sim.simulation import Simulation
+from srb_env.sim.substep import Control
+from srb_env.spatial import heading_rad
+from srb_env.task.action import ACTION_DIM, scale_action, velocity_offset_world
+from srb_env.task.config import TaskConfig
+from srb_env.task.observation import OBS_DIM
+from srb_env.task.outputs import step_outputs
+from srb_env.task.phase import PhaseInputs, phase_rate
+from srb_env.task.reward import RewardTerms
+from srb_env.task.termination import termination_reason
+
+
+class TaskOutputs(NamedTuple):
+    """What the task reads off the simulation after a step.
+
+    Attributes:
+        observation: (OBS_DIM,) float32.
+        terms: the reward and its parts.
+        termination: why the episode ends now ("com_too_low", "com_too_high",
+            "tilted"), or None.
+    """
+
+    observation: np.ndarray
+    terms: RewardTerms
+    termination: str | None
+
+
+class TrackingTask:
+    """Tracking of the reference SRB motion (supplement sections 1-2 and 5).
+
+    Args:
+        config: what the task rewards and when episodes end.
+        sim: the simulation it reads (its records are bound once here).
+    """
+
+    observation_size = OBS_DIM
+    action_size = ACTION_DIM
+
+    def __init__(self, config: TaskConfig, sim: Simulation):
+        self.config = config
+        self.bind(sim)
+
+    def bind(self, sim: Simulation) -> None:
+        """Bind the task's kernels to ``sim``'s records (after it was configured)."""
+        sim_config = sim.config
+        self._episode_steps = max(1, round(self.config.episode_s * sim_config.policy_hz))
+        self._offsets_m = np.ascontiguousarray(sim.ref.contact_offsets_m, dtype=float)
+        self._outputs = specialise(
+            step_outputs,
+            sim.body,
+            sim.feet.record,
+            sim.clock.at(0.0),
+            np.zeros(3),
+            0.0,
+            self._offsets_m,
+            sim.terrain.surface,
+            self.config.reward_weights,
+        )
+        self._phase_rate = specialise(
+            phase_rate,
+            PhaseInputs(np.zeros(3), 0.0, np.zeros(2), 0.0, 0.0),
+            sim.clock.at(0.0),
+            self.config.phase_params,
+        )
+
+    @property
+    def episode_steps(self) -> int:
+        """Policy steps after which an episode is truncated."""
+        return self._episode_steps
+
+    def initial_reference_time_s(self, sim: Simulation, rng: np.random.Generator) -> float:
+        """Where an episode starts: a uniformly random reference time in one clip."""
+        return float(rng.uniform(0.0, sim.ref.duration_s))
+
+    def before_step(self, action: np.ndarray, sim: Simulation, rng: np.random.Generator) -> Control:
+        """The simulation's control for ``action``; starts a scheduled push if one is due.
+
+        Raises:
+            ValueError: a mis-shaped action or a NaN/inf entry (named).
+        """
+        act = scale_action(action)
+        pushes = self.config.pushes
+        if pushes is not None and pushes.starts_at_step(sim.steps, sim.config.policy_hz):
+            sim.push(pushes.force_vector_n(rng), pushes.duration_s, pushes.point_body_m)
+        now, body = sim.reference, sim.body
+        rate = self._phase_rate(
+            PhaseInputs(
+                body.linear_velocity_mps,
+                sim.com_height_m() - float(now.com_pos_m[2]),
+                sim.next_touchdowns_s(),
+                sim.policy_dt_s,
+                sim.clock.mean_speed_mps,
+            ),
+            now,
+            self.config.phase_params,
+        )
+        offset = velocity_offset_world(
+            heading_rad(body.rotation), act.linear_velocity_mps, act.angular_velocity_radps
+        )
+        return Control(act.landing_xy_m, offset, rate)
+
+    def after_step(self, sim: Simulation) -> TaskOutputs:
+        """Observation, reward and termination at the simulation's current state.
+
+        Raises:
+            FloatingPointError: a non-finite observation (the simulation diverged).
+        """
+        now = sim.reference
+        obs, terms = self._outputs(
+            sim.body,
+            sim.feet.record,
+            now,
+            sim.tracking_com_pos_m,
+            now.yaw_rad,
+            self._offsets_m,
+            sim.terrain.surface,
+            self.config.reward_weights,
+        )
+        if not np.isfinite(obs).all():
+            raise FloatingPointError(
+                f"non-finite observation {obs} (SRB state {sim.body}); the simulation diverged"
+            )
+        reason = termination_reason(
+            sim.com_height_m(), float(now.com_pos_m[2]), float(sim.body.rotation[2, 2])
+        )
+        return TaskOutputs(obs, terms, reason)
