@@ -6,7 +6,12 @@
   clip name or a DeepMimic JSON / BVH file; it has no default motion.
 
 The episode's time limit is applied inside the env (``episode_s``, as a truncation), so
-the registrations set no ``max_episode_steps``. See docs/environment.md.
+the registrations set no ``max_episode_steps``. ``gym.make`` returns the env itself, not
+wrapped in Gymnasium's order-enforcing and env-checker wrappers: the env refuses a step
+before reset itself (and passes the env checker, tested), and a vector env's ``set_attr``
+(SB3 sets attributes on the outermost object) then reaches the env, which refuses to
+change a setting outside ``reset(options=...)`` instead of the wrapper silently keeping
+the value. See docs/environment.md.
 """
 
 from __future__ import annotations
@@ -15,7 +20,7 @@ from typing import Any
 
 import gymnasium as gym
 
-#: Registered ids with a fixed motion, and their keywords. kp per DESIGN's range (120 for
+#: Registered ids with a fixed motion, and their keywords. kp in the authors' range (120 for
 #: the walk to 340): 340 for the run; 120 for the jump, which moves at walking speed and
 #: survived longer at 120 than at 340 under zero action (docs/environment.md).
 REGISTERED: dict[str, dict[str, Any]] = {
@@ -25,6 +30,8 @@ REGISTERED: dict[str, dict[str, Any]] = {
 }
 #: The id taking any motion.
 ANY_MOTION_ID = "SRBTrack-v0"
+#: Registration options that make ``gym.make`` return the env unwrapped (module docstring).
+_UNWRAPPED = {"order_enforce": False, "disable_env_checker": True}
 
 
 def make_srb_track(**kwargs: Any) -> gym.Env:
@@ -43,6 +50,13 @@ def register_envs() -> None:
     """Register every SRBTrack id (idempotent)."""
     for env_id, kwargs in REGISTERED.items():
         if env_id not in gym.registry:
-            gym.register(env_id, entry_point="srb_env.envs.srb_track:SRBTrackEnv", kwargs=kwargs)
+            gym.register(
+                env_id,
+                entry_point="srb_env.envs.srb_track:SRBTrackEnv",
+                kwargs=kwargs,
+                **_UNWRAPPED,
+            )
     if ANY_MOTION_ID not in gym.registry:
-        gym.register(ANY_MOTION_ID, entry_point="srb_env.envs.registration:make_srb_track")
+        gym.register(
+            ANY_MOTION_ID, entry_point="srb_env.envs.registration:make_srb_track", **_UNWRAPPED
+        )
