@@ -28,8 +28,6 @@ takes the periodic interpolation of its neighbours. Deltas are saved as ``.npz``
 from __future__ import annotations
 
 import dataclasses
-import json
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -41,17 +39,18 @@ from mmik.centroidal import centroidal_velocity
 from mmik.frames import align_pose, foot_frame, heading_rotation, srb_frame
 from mmik.fullbody_reference import FullBodyReference
 from mmik.resample import resample_rollout
-from srb_env.atomic import atomic_path
 from srb_env.motion import Motion
+from srb_env.npz_file import NpzFormatError, load_npz, save_npz
 from srb_env.reference import ReferenceSRB, sample_reference
 from srb_env.rollout_file import Rollout
 
+DELTAS_KIND = "deltas"
 DELTAS_FORMAT_VERSION = 1
 DEFAULT_NUM_BINS = 32
 DEFAULT_FPS = 30.0
 
 
-class DeltasFormatError(ValueError):
+class DeltasFormatError(NpzFormatError):
     """A deltas file that cannot be used; the message names the file and the field."""
 
 
@@ -247,41 +246,25 @@ def compute_deltas(
 
 def save_deltas(path: str | Path, deltas: Deltas) -> Path:
     """Write ``deltas`` atomically as ``.npz``; returns the path."""
-    path = Path(path)
-    meta = {"format_version": DELTAS_FORMAT_VERSION, "dt_s": deltas.dt_s, **deltas.meta}
-    with atomic_path(path) as tmp:
-        np.savez_compressed(
-            tmp,
-            meta=np.array(json.dumps(meta)),
-            com_frame=deltas.com_frame,
-            contact_points_m=deltas.contact_points_m,
-            centroidal_vel=deltas.centroidal_vel,
-            samples=deltas.samples,
-        )
-    return path
+    arrays = {
+        "com_frame": deltas.com_frame,
+        "contact_points_m": deltas.contact_points_m,
+        "centroidal_vel": deltas.centroidal_vel,
+        "samples": deltas.samples,
+    }
+    meta = {"dt_s": deltas.dt_s, **deltas.meta}
+    return save_npz(path, DELTAS_KIND, DELTAS_FORMAT_VERSION, meta, arrays)
 
 
 def load_deltas(path: str | Path) -> Deltas:
     """Read and validate a deltas file.
 
     Raises:
-        DeltasFormatError: unreadable, another version, a missing or malformed field.
+        DeltasFormatError: unreadable, another kind or version, a missing or malformed
+            field; the message names the file and the field.
         FileNotFoundError: no such file.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such deltas file")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            contents = {name: data[name] for name in data.files}
-        meta = json.loads(str(contents.pop("meta")))
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as err:
-        raise DeltasFormatError(f"{path}: not a readable deltas file ({err})") from err
-    version = meta.pop("format_version", None)
-    if version != DELTAS_FORMAT_VERSION:
-        raise DeltasFormatError(
-            f"{path}: deltas format version {version!r}; this mmik reads {DELTAS_FORMAT_VERSION}"
-        )
+    meta, contents = load_npz(path, DELTAS_KIND, DELTAS_FORMAT_VERSION, DeltasFormatError)
     shapes = {"com_frame": (6,), "contact_points_m": None, "centroidal_vel": (6,), "samples": ()}
     for name, tail in shapes.items():
         if name not in contents:

@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import os
-import zipfile
 from pathlib import Path
 
-import numpy as np
-
-from srb_env.atomic import atomic_path
 from srb_env.motion.motion import Motion
+from srb_env.npz_file import NpzFormatError, load_npz, save_npz
 from srb_env.reference.contacts import ContactParams
 from srb_env.reference.srb_reference import ReferenceSRB, build_reference, reference_key
+
+CACHE_KIND = "reference"
+CACHE_FORMAT_VERSION = 1
 
 
 def cache_dir() -> Path:
@@ -31,12 +31,11 @@ def load_reference(
     path = cache_dir() / f"{motion.name}-{reference_key(motion, params)}.npz"
     if use_cache and path.is_file():
         try:
-            with np.load(path) as data:
-                return ReferenceSRB.from_arrays(dict(data))
-        except (OSError, EOFError, ValueError, KeyError, TypeError, zipfile.BadZipFile):
+            _, arrays = load_npz(path, CACHE_KIND, CACHE_FORMAT_VERSION)
+            return ReferenceSRB.from_arrays(arrays)
+        except (NpzFormatError, KeyError, TypeError, ValueError):
             pass  # unreadable or stale: rebuild below
     ref = build_reference(motion, params)
     if use_cache:
-        with atomic_path(path) as tmp:
-            np.savez(tmp, **ref.arrays())
+        save_npz(path, CACHE_KIND, CACHE_FORMAT_VERSION, {}, ref.arrays(), compress=False)
     return ref
