@@ -9,8 +9,8 @@ import pytest
 from srb_env.character import load_deepmimic_humanoid
 from srb_env.motion import load_deepmimic_motion
 
-#: The CMU clip that shared/ holds beside the checkout (tests skip when it is absent).
-CMU_BVH = Path(__file__).resolve().parents[2] / "shared" / "data" / "cmu_131_02_start_walk_stop.bvh"
+#: A real CMU clip shipped as test data (tests/data/README.md).
+CMU_BVH = Path(__file__).resolve().parent / "data" / "cmu_131_02_start_walk_stop.bvh"
 
 
 @pytest.fixture(autouse=True)

@@ -10,6 +10,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from srb_env.bvh.format import (
+    POSITION_CHANNELS,
+    ROTATION_CHANNELS,
+    euler_to_matrix,
+    format_bvh,
+    matrix_to_euler,
+)
+from srb_env.bvh.geometry import UNIT_CONVENTIONS
 from srb_env.motion import (
     BvhFile,
     BvhFormatError,
@@ -24,17 +32,7 @@ from srb_env.motion import (
     read_bvh,
     write_bvh,
 )
-from srb_env.motion.bvh import UNIT_CONVENTIONS
-from srb_env.motion.bvh_format import (
-    POSITION_CHANNELS,
-    ROTATION_CHANNELS,
-    euler_to_matrix,
-    format_bvh,
-    matrix_to_euler,
-)
-
-CMU_BVH = Path(__file__).resolve().parents[2] / "shared/data/cmu_131_02_start_walk_stop.bvh"
-needs_cmu = pytest.mark.skipif(not CMU_BVH.is_file(), reason=f"CMU sample clip not at {CMU_BVH}")
+from tests.conftest import CMU_BVH
 
 SMALL_BVH = """HIERARCHY
 ROOT Hips
@@ -124,15 +122,12 @@ def write(tmp_path: Path, text: str, name: str = "clip.bvh") -> Path:
 
 @pytest.fixture(scope="module")
 def cmu() -> Motion:
-    if not CMU_BVH.is_file():
-        pytest.skip(f"CMU sample clip not at {CMU_BVH}")
     return load_bvh_motion(CMU_BVH)
 
 
 # --- the CMU clip ---------------------------------------------------------------------------
 
 
-@needs_cmu
 def test_cmu_clip_loads_with_its_units_rate_and_joints(cmu: Motion) -> None:
     bvh = read_bvh(CMU_BVH)
     assert len(bvh.joints) == 31 and bvh.num_frames == 1247
@@ -144,7 +139,6 @@ def test_cmu_clip_loads_with_its_units_rate_and_joints(cmu: Motion) -> None:
     assert model.nq == 7 + 4 * 30
 
 
-@needs_cmu
 def test_cmu_body_is_human_sized_with_exact_mass(cmu: Motion) -> None:
     model = cmu.character.model
     data = model.createData()
@@ -168,7 +162,6 @@ def test_cmu_body_is_human_sized_with_exact_mass(cmu: Motion) -> None:
     assert np.all(np.linalg.eigvalsh(data.Ig.inertia) > 0)
 
 
-@needs_cmu
 def test_cmu_feet_found_and_on_the_ground(cmu: Motion) -> None:
     character = cmu.character
     assert [f.body_frame for f in character.feet] == ["LeftAnkle", "RightAnkle"]
@@ -182,7 +175,6 @@ def test_cmu_feet_found_and_on_the_ground(cmu: Motion) -> None:
             assert 0.12 < np.linalg.norm((toe - heel)[:2]) < 0.35  # a foot's length
 
 
-@needs_cmu
 def test_cmu_z_up_and_resampling(cmu: Motion) -> None:
     # The root is ~0.96 m above the floor along world z (the file's y).
     assert cmu.q[0, 2] == pytest.approx(17.0973 * UNIT_CONVENTIONS["cmu"], rel=1e-9)
@@ -196,7 +188,6 @@ def test_cmu_z_up_and_resampling(cmu: Motion) -> None:
         assert np.linalg.norm(gap) < 0.05
 
 
-@needs_cmu
 def test_cmu_write_read_round_trip(cmu: Motion, tmp_path: Path) -> None:
     short = Motion("cmu_short", cmu.source, cmu.character, cmu.dt_s, cmu.q[::25].copy(), False)
     for order in ("ZYX", "ZXY"):

@@ -232,7 +232,6 @@ def test_bad_manual_push_and_reset_options_raise(walk_env):
         walk_env.reset(seed=0, options={"phase": 1.0})
 
 
-@pytest.mark.skipif(not CMU_BVH.is_file(), reason=f"CMU sample clip not at {CMU_BVH}")
 def test_standing_forces_carry_the_weight_inside_the_cones():
     # Past its end the open CMU clip holds its last frame: standing in double stance.
     env = gym.make("SRBTrack-v0", motion=str(CMU_BVH)).unwrapped

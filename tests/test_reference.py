@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -121,12 +119,14 @@ def test_contact_thresholds_are_overridable(walk):
         ContactParams(height_threshold_m=-1)
 
 
-def test_cache_round_trip_is_exact_and_fast(walk):
+def test_cache_round_trip_is_exact_and_read_not_rebuilt(walk, monkeypatch):
     built = load_reference(walk)
-    start = time.perf_counter()
+
+    def no_rebuild(*args, **kwargs):
+        raise AssertionError("the cached reference was rebuilt")
+
+    monkeypatch.setattr("srb_env.reference.cache.build_reference", no_rebuild)
     cached = load_reference(walk)
-    elapsed = time.perf_counter() - start
-    assert elapsed < 0.5
     for name, value in built.arrays().items():
         np.testing.assert_array_equal(cached.arrays()[name], value, err_msg=name)
     assert cached.contact_params == built.contact_params and cached.loop is True

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import pytest
-
 from srb_env.commands.srb_ref import main
 from tests.conftest import CMU_BVH
 
@@ -22,7 +20,6 @@ def test_contact_flags_change_the_detection(tmp_path, capsys):
     assert strict != capsys.readouterr().out
 
 
-@pytest.mark.skipif(not CMU_BVH.is_file(), reason=f"{CMU_BVH} not present")
 def test_reads_bvh(tmp_path, capsys):
     assert main([str(CMU_BVH), "--out-dir", str(tmp_path)]) == 0
     assert "1247 frames at 120 fps, open" in capsys.readouterr().out

@@ -24,20 +24,15 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from srb_env.bvh.format import BvhFile
+from srb_env.bvh.geometry import bvh_to_world_rotation, rest_height, rest_positions
 from srb_env.character.anthropometry import ANKLE_HEIGHT_FRACTION, DE_LEVA_MALE, rod_inertia
 from srb_env.character.builder import LinkSpec, build_model
 from srb_env.character.character import FOOT_SIDES, Character, FootSpec
-from srb_env.spatial import Y_UP_TO_Z_UP
 
-if TYPE_CHECKING:
-    from srb_env.motion.bvh_format import BvhFile
-
-#: Up axes a BVH file may use; "y" is the BVH convention.
-UP_AXES = ("y", "z")
 #: The heel contact point lies this fraction of the ankle-to-toe-tip ground
 #: distance behind the ankle (the calcaneus reaches about 5 cm behind the ankle
 #: of a 20 cm ankle-to-toe foot).
@@ -65,13 +60,6 @@ _LIMB_WORDS = re.compile(
     r"^(hip|upleg|leg|knee|foot|ankle|toe|collar|shoulder|arm|fore|elbow|"
     r"wrist|hand|finger|thumb|thigh|shin)"
 )
-
-
-def bvh_to_world_rotation(up_axis: str) -> np.ndarray:
-    """(3, 3) rotation from a BVH file's axes to the project's z-up world."""
-    if up_axis not in UP_AXES:
-        raise ValueError(f"up_axis {up_axis!r} not in {UP_AXES}")
-    return Y_UP_TO_Z_UP if up_axis == "y" else np.eye(3)
 
 
 def _bare_name(name: str) -> str:
@@ -185,28 +173,6 @@ def _distal_points(
         if not distal[index].any() and joint.end_site is not None:
             distal[index] = to_world @ joint.end_site
     return distal
-
-
-def rest_positions(bvh: BvhFile, scale: float, up_axis: str = "y") -> np.ndarray:
-    """(J, 3) joint positions of the rest pose (all rotations zero), world metres.
-
-    The root sits at its OFFSET.
-    """
-    rot = bvh_to_world_rotation(up_axis)
-    pos = np.zeros((len(bvh.joints), 3))
-    for index, joint in enumerate(bvh.joints):
-        base = np.zeros(3) if joint.parent is None else pos[joint.parent]
-        pos[index] = base + scale * (rot @ joint.offset)
-    return pos
-
-
-def rest_height(bvh: BvhFile, up_axis: str = "y") -> float:
-    """Extent of the rest pose along the up axis (joints and End Sites), file units."""
-    pos = rest_positions(bvh, 1.0, up_axis)
-    rot = bvh_to_world_rotation(up_axis)
-    ends = [pos[i] + rot @ j.end_site for i, j in enumerate(bvh.joints) if j.end_site is not None]
-    heights = np.concatenate([pos[:, 2], [e[2] for e in ends]])
-    return float(heights.max() - heights.min())
 
 
 def _masses(classes: list[BoneClass], lengths: np.ndarray, total_mass_kg: float) -> np.ndarray:

@@ -22,9 +22,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from srb_env.character.bvh_skeleton import bvh_character, bvh_to_world_rotation, rest_height
-from srb_env.character.character import Character
-from srb_env.motion.bvh_format import (
+from srb_env.bvh.format import (
     POSITION_CHANNELS,
     ROTATION_CHANNELS,
     BvhFile,
@@ -32,53 +30,15 @@ from srb_env.motion.bvh_format import (
     euler_to_matrix,
     read_bvh,
 )
+from srb_env.bvh.geometry import bvh_to_world_rotation, guess_scale, rest_height
+from srb_env.character.bvh_skeleton import bvh_character
+from srb_env.character.character import Character
 from srb_env.motion.motion import Motion
 from srb_env.spatial import matrix_to_quat_xyzw
 
-#: Length units BVH files are written in, metres per unit. "cmu" is the unit of
-#: the CMU mocap database's ASF skeletons (length 0.45 per inch: 1/0.45 inch).
-UNIT_CONVENTIONS = {
-    "m": 1.0,
-    "cm": 0.01,
-    "mm": 0.001,
-    "inch": 0.0254,
-    "cmu": 0.0254 / 0.45,
-}
-#: Rest-pose height (lowest to highest joint or End Site) of a typical adult
-#: skeleton, metres. Skeleton heights stop at the head's end site, below the vertex.
-TYPICAL_REST_HEIGHT_M = 1.7
-#: Rest heights a known unit may give, metres; outside it the scale is continuous.
-PLAUSIBLE_REST_HEIGHT_M = (0.5, 3.0)
 #: Non-root position channels may differ from the OFFSET by this fraction of the
 #: rest height.
 JOINT_TRANSLATION_TOL = 1e-3
-
-
-def guess_scale(bvh: BvhFile, up_axis: str = "y") -> float:
-    """Metres per file unit, guessed from the rest-pose height.
-
-    Rule: take the unit of ``UNIT_CONVENTIONS`` that brings the rest height
-    (``rest_height``) closest, in ratio, to ``TYPICAL_REST_HEIGHT_M``. If that
-    height still lies outside ``PLAUSIBLE_REST_HEIGHT_M`` (a toy, a giant, an
-    unusual unit), the scale is ``TYPICAL_REST_HEIGHT_M / rest height`` instead.
-    The CMU clip (rest height about 24 units) gets the CMU unit, 0.0564 m.
-
-    Raises:
-        BvhFormatError: when the rest pose has no height (all joints at one level).
-    """
-    height = rest_height(bvh, up_axis)
-    if not height > 0:
-        raise BvhFormatError(
-            f"{bvh.source}:{bvh.joints[0].line}: the rest pose is flat along the "
-            f"{up_axis} axis, so the unit cannot be guessed; pass scale="
-        )
-    best = min(
-        UNIT_CONVENTIONS.values(), key=lambda u: abs(np.log(height * u / TYPICAL_REST_HEIGHT_M))
-    )
-    low, high = PLAUSIBLE_REST_HEIGHT_M
-    if low <= height * best <= high:
-        return best
-    return TYPICAL_REST_HEIGHT_M / height
 
 
 def _check_joint_translations(bvh: BvhFile) -> None:

@@ -24,7 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 from srb_env.atomic import atomic_path
-from srb_env.motion.bvh_format import (
+from srb_env.bvh.format import (
     POSITION_CHANNELS,
     ROTATION_CHANNELS,
     BvhFile,

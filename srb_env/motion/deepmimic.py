@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from srb_env.character.deepmimic_humanoid import DEEPMIMIC_REVOLUTE_SIGN, load_deepmimic_humanoid
-from srb_env.motion.motion import Motion, MotionFormatError
+from srb_env.errors import MotionFormatError
+from srb_env.motion.motion import Motion
 from srb_env.spatial import Y_UP_TO_Z_UP, matrix_to_quat_xyzw, quat_wxyz_to_matrix
 
 #: Sizes of the fields after the leading dt: root position, then each joint.

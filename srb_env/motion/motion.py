@@ -8,10 +8,7 @@ import numpy as np
 import pinocchio as pin
 
 from srb_env.character.character import Character
-
-
-class MotionFormatError(ValueError):
-    """A motion file that cannot be read; the message names the file and the frame or line."""
+from srb_env.errors import MotionFormatError
 
 
 class UniformFrames:

@@ -4,8 +4,8 @@ A BVH file is a ``HIERARCHY`` section (one ``ROOT`` with nested ``JOINT`` and
 ``End Site`` blocks, each with an ``OFFSET`` and, for joints, ``CHANNELS``)
 followed by a ``MOTION`` section (``Frames:``, ``Frame Time:``, then one line
 of channel values per frame). This module knows the syntax and the channel
-names only; units, axes and the character model are the loader's business
-(``srb_env.motion.bvh``).
+names only; units and axes are :mod:`srb_env.bvh.geometry`'s, the character model
+:mod:`srb_env.character.bvh_skeleton`'s and the clip :mod:`srb_env.motion.bvh`'s.
 
 The parser is hand-written rather than taken from PyPI: ``bvhio`` 1.5.4 (the
 maintained candidate) stores values in PyGLM float32 vectors (too coarse for a
@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from srb_env.motion.motion import MotionFormatError
+from srb_env.errors import MotionFormatError
 
 POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
 ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
