@@ -236,7 +236,7 @@ class HeightFieldTerrain(_SurfaceQueries):
         feature_size_m: shortest wavelength of the noise (m), > 2 grid cells.
         seed: random seed; equal seeds give bit-identical terrains.
         extent_m: (x, y) side lengths of the grid (m), centred on ``center_xy``.
-        resolution: samples per side (DESIGN: 256 over 48 m).
+        resolution: samples per side (the authors: 256 over 48 m).
         center_xy: world (x, y) of the grid centre (m).
         flat_radius_m: radius of the level disc (m), >= 0.
         flat_center_xy: world (x, y) of the level disc's centre (m).

@@ -57,7 +57,7 @@ def test_push_in_flight_changes_momenta_by_its_impulse(offset):
     state = RigidBodyState(position_m=START, linear_velocity_mps=np.array([1.0, 0.0, 2.0]))
     sim = SrbSimulator(BODY, state)
     p0, l0 = linear_momentum(BODY, sim.state), angular_momentum(BODY, sim.state)
-    force, steps = np.array([200.0, 50.0, 0.0]), 24  # DESIGN's default push: 200 N, 0.2 s
+    force, steps = np.array([200.0, 50.0, 0.0]), 24  # the authors' default push: 200 N, 0.2 s
     for _ in range(steps):
         point = sim.state.position_m + offset
         result = sim.step(np.zeros(6), FEET, np.zeros(4, bool), UP, DT, force, point)

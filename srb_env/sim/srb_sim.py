@@ -153,7 +153,7 @@ class SrbSimulator:
             points_m: (N, 3) contact point positions, world frame, m.
             active: (N,) bool, True for stance points.
             normals: (N, 3) terrain unit normals at the points.
-            dt_s: step length (s), > 0 (DESIGN: 1/120).
+            dt_s: step length (s), > 0 (1/120 in the authors' code).
             push_force_n: (3,) external force (N), world frame, or None.
             push_point_m: (3,) its point of application, world frame (m); None means the
                 COM (no torque).

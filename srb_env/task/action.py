@@ -1,4 +1,4 @@
-"""The policy's action: validation, clipping and scaling (DESIGN, "action").
+"""The policy's action: validation, clipping and scaling (docs/environment.md).
 
 The action is a ``Box(-1, 1, (10,))`` vector; after clipping to [-1, 1] it is multiplied by
 ``ACTION_SCALE = 0.2`` and read as, all in the simulated SRB's heading frame (x forward,
@@ -27,7 +27,7 @@ from numba import njit
 
 #: Size of the action vector.
 ACTION_DIM = 10
-#: DESIGN: "scaled by 0.2".
+#: The authors' code scales the action by 0.2.
 ACTION_SCALE = 0.2
 #: Names of the action entries, in order.
 ACTION_NAMES = (
