@@ -110,7 +110,7 @@ def test_inputs_constant_in_training_do_not_move_the_action():
 
     policy = Policy.load("walk")  # trained on flat ground: the terrain samples were 0
     ahead = [i for i, name in enumerate(OBS_NAMES) if name.startswith("terrain_ahead")]
-    obs = policy._obs_scale[0].astype(np.float32)  # the training mean
+    obs = policy.normalizer.mean.astype(np.float32)  # the training mean
     bumpy = obs.copy()
     bumpy[ahead] = [0.05, -0.3, 0.2, 1.0]
     np.testing.assert_array_equal(policy(bumpy, 10), policy(obs, 10))

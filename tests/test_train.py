@@ -21,7 +21,8 @@ from stable_baselines3.common.vec_env import VecNormalize
 from trainers.checkpoints import latest_checkpoint
 from trainers.config import ConfigError, PpoConfig, TrainConfig, load_config_file
 from trainers.envs import make_training_env
-from trainers.policy import POLICY_DIR, Policy, resolve_policy
+from trainers.policy import POLICY_DIR, Policy
+from trainers.policy_file import read_policy_file
 from trainers.train import main, new_model, start_from_policy
 
 #: The walk with short evaluations: a real run, small enough for the default suite.
@@ -139,14 +140,13 @@ def test_init_from_loads_the_policy_weights_and_observation_statistics(tmp_path)
     try:
         model = new_model(config, env, tmp_path)
         start_from_policy(model, env, "walk", statistics_weight=512)
-        shipped = PPO.load(resolve_policy("walk"), device="cpu").policy.state_dict()
+        shipped = PPO.load(POLICY_DIR / "walk" / "model.zip", device="cpu").policy.state_dict()
         assert model.policy.state_dict().keys() == shipped.keys()
         for name, tensor in model.policy.state_dict().items():
             torch.testing.assert_close(tensor, shipped[name], rtol=0, atol=0)
-        with (POLICY_DIR / "walk" / "vecnormalize.pkl").open("rb") as f:
-            stats = pickle.load(f).obs_rms
+        stats = read_policy_file(POLICY_DIR / "walk" / "policy.json").normalizer
         np.testing.assert_array_equal(env.obs_rms.mean, stats.mean)
-        np.testing.assert_array_equal(env.obs_rms.var, stats.var)
+        np.testing.assert_array_equal(env.obs_rms.var, stats.training_var)  # not inf
         assert stats.count > 1e6 and env.obs_rms.count == 512  # re-estimated quickly
     finally:
         env.close()
@@ -181,10 +181,10 @@ def test_a_checkpoint_loads_with_its_own_normaliser(tmp_path):
     out = tmp_path / "run"
     main([*SHORT, "--total-steps", "1024", "--checkpoint-every", "512", "--out", str(out)])
     first = out / "checkpoints" / "model_0000000512.zip"
-    policy = Policy.load(first)
-    assert policy._obs_scale is not None  # vecnormalize_0000000512.pkl, not none at all
+    policy = Policy.load(first)  # reads policy_0000000512.json beside it
+    assert policy.normalizer is not None  # vecnormalize_0000000512.pkl, not none at all
     with (out / "checkpoints" / "vecnormalize_0000000512.pkl").open("rb") as f:
-        np.testing.assert_array_equal(policy._obs_scale[0], pickle.load(f).obs_rms.mean)
+        np.testing.assert_array_equal(policy.normalizer.mean, pickle.load(f).obs_rms.mean)
     again = tmp_path / "again"
     assert (
         main([*SHORT, "--total-steps", "512", "--init-from", str(first), "--out", str(again)]) == 0

@@ -1,10 +1,12 @@
-"""Training callbacks: a progress bar with rate and ETA, and periodic checkpoints."""
+"""Training callbacks: a progress bar with rate and ETA, periodic checkpoints and evaluations."""
 
 from __future__ import annotations
 
 import csv
+import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
@@ -54,9 +56,9 @@ class ProgressBar(BaseCallback):
 class PeriodicCheckpoint(BaseCallback):
     """Save a checkpoint every ``every_steps`` samples (see ``trainers.checkpoints``)."""
 
-    def __init__(self, run_dir: Path, every_steps: int):
+    def __init__(self, run_dir: Path, every_steps: int, trained_on: tuple[str, dict[str, Any]]):
         super().__init__()
-        self.run_dir = run_dir
+        self.run_dir, self.trained_on = run_dir, trained_on
         self.every_steps = every_steps
         self.next_at = 0
 
@@ -65,19 +67,45 @@ class PeriodicCheckpoint(BaseCallback):
 
     def _on_step(self) -> bool:
         if self.model.num_timesteps >= self.next_at:
-            save_checkpoint(self.run_dir, self.model, self.training_env)
+            save_checkpoint(self.run_dir, self.model, self.training_env, self.trained_on)
             self.next_at += self.every_steps
         return True
+
+
+def read_eval_rows(path: Path) -> list[dict[str, str]]:
+    """The rows of an ``eval.csv``, up to the first that is incomplete (a file damaged
+    outside srb-train, which writes it atomically): that one and those after it are
+    dropped with a message naming the line."""
+    rows = []
+    with path.open(newline="") as f:
+        for line, row in enumerate(csv.DictReader(f), start=2):
+            try:
+                int(row["samples"]), float(row["wall_s"])
+                complete = None not in row.values() and None not in row
+            except (KeyError, TypeError, ValueError):
+                complete = False
+            if not complete:
+                print(
+                    f"srb-train: {path}: line {line} is incomplete; it and any later rows are "
+                    "dropped",
+                    file=sys.stderr,
+                )
+                break
+            rows.append(row)
+    return rows
 
 
 class PeriodicEvaluation(BaseCallback):
     """Every ``every_steps`` samples, run seeded evaluation episodes and log them.
 
     Appends a row to ``<run_dir>/eval.csv`` (samples, training wall time so far, not
-    counting the evaluations themselves, survival, COM and foot errors, mean reward) and
-    the same to TensorBoard under ``eval/``. The episodes use the deterministic policy
-    with the current observation normalisation, seeds 10_000 + i (disjoint from the
-    training seeds).
+    counting the evaluations themselves, survival, COM and foot errors, mean reward, the
+    contact QP's fallbacks in the evaluation episodes and in training so far) and the
+    same to TensorBoard under ``eval/`` (training's fallbacks as ``train/qp_fallbacks``,
+    every step). The episodes use the deterministic policy with the current observation
+    normalisation, seeds 10_000 + i (disjoint from the training seeds). A run resumed from
+    a checkpoint on the evaluation grid whose row is missing (killed while evaluating)
+    evaluates it first.
     """
 
     def __init__(
@@ -96,20 +124,26 @@ class PeriodicEvaluation(BaseCallback):
         self.next_at = 0
         self.rows: list[dict] = []
         self._clock_origin = 0.0
+        self.train_qp_fallbacks = 0
 
     def _on_training_start(self) -> None:
-        self.next_at = (self.model.num_timesteps // self.every_steps + 1) * self.every_steps
+        steps = self.model.num_timesteps
+        self.next_at = (steps // self.every_steps + 1) * self.every_steps
         # A resumed run keeps its earlier rows (up to the checkpoint it resumed from) and
-        # its wall clock goes on from the last of them.
+        # its wall clock and fallback count go on from the last of them.
         if self.path.is_file():
-            with self.path.open(newline="") as f:
-                self.rows = [
-                    r for r in csv.DictReader(f) if int(r["samples"]) <= self.model.num_timesteps
-                ]
-        last_wall = float(self.rows[-1]["wall_s"]) if self.rows else 0.0
-        self._clock_origin = time.monotonic() - last_wall
+            self.rows = [r for r in read_eval_rows(self.path) if int(r["samples"]) <= steps]
+        last = self.rows[-1] if self.rows else {}
+        self._clock_origin = time.monotonic() - float(last.get("wall_s", 0.0))
+        self.train_qp_fallbacks = int(last.get("train_qp_fallbacks") or 0)
+        on_grid = steps > 0 and steps % self.every_steps == 0
+        if on_grid and int(last.get("samples", -1)) != steps:
+            self.evaluate_now()
 
     def _on_step(self) -> bool:
+        infos = self.locals["infos"]
+        self.train_qp_fallbacks += sum(bool(info.get("qp_fallback")) for info in infos)
+        self.logger.record("train/qp_fallbacks", self.train_qp_fallbacks)
         if self.model.num_timesteps >= self.next_at:
             self.next_at += self.every_steps
             self.evaluate_now()
@@ -127,11 +161,12 @@ class PeriodicEvaluation(BaseCallback):
             "samples": self.model.num_timesteps,
             "wall_s": time.monotonic() - self._clock_origin,
             **summary.__dict__,
+            "train_qp_fallbacks": self.train_qp_fallbacks,
         }
         self.rows.append(row)
         self._clock_origin += time.monotonic() - started  # evaluation is not training time
         with atomic_path(self.path) as tmp, tmp.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(row))
+            writer = csv.DictWriter(f, fieldnames=list(row), restval="")
             writer.writeheader()
             writer.writerows(self.rows)
         for key in (
@@ -140,6 +175,7 @@ class PeriodicEvaluation(BaseCallback):
             "velocity_error_mps",
             "foot_error_cm",
             "mean_reward",
+            "qp_fallbacks",
         ):
             if row[key] is not None:
                 self.logger.record(f"eval/{key}", row[key])

@@ -10,6 +10,7 @@ docs/training.md).
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import tomllib
@@ -24,6 +25,37 @@ LR_SCHEDULES = ("constant", "linear")
 
 class ConfigError(ValueError):
     """A configuration value or file that cannot be used; the message names it."""
+
+
+#: What a field of each annotated type accepts (bools are no numbers: TOML and JSON
+#: tell them apart, and ``normalize_obs = "no"`` must not read as true).
+_TYPE_CHECKS = {
+    "bool": (lambda v: isinstance(v, bool), "true or false"),
+    "int": (lambda v: isinstance(v, int) and not isinstance(v, bool), "an integer"),
+    "float": (lambda v: isinstance(v, int | float) and not isinstance(v, bool), "a number"),
+    "str": (lambda v: isinstance(v, str), "a string"),
+    "str | None": (lambda v: v is None or isinstance(v, str), "a string or null"),
+    "dict[str, Any]": (lambda v: isinstance(v, dict), "a table (JSON object)"),
+}
+
+
+def _check_types(obj: Any, prefix: str = "") -> None:
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        accepts, what = _TYPE_CHECKS.get(f.type, (None, None))
+        if accepts is not None and not accepts(value):
+            raise ConfigError(f"{prefix}{f.name} = {value!r} must be {what}")
+
+
+def json_object(text: str) -> dict[str, Any]:
+    """An argparse type: a JSON object (``--env-kwargs``)."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise argparse.ArgumentTypeError(f"not JSON ({err}): {text!r}") from err
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"expected a JSON object {{...}}, got {text!r}")
+    return value
 
 
 @dataclass(frozen=True)
@@ -108,6 +140,10 @@ class TrainConfig:
     ppo: PpoConfig = field(default_factory=PpoConfig)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.ppo, PpoConfig):
+            raise ConfigError(f"ppo = {self.ppo!r} must be a table of PPO settings")
+        _check_types(self)
+        _check_types(self.ppo, "ppo.")
         if self.ppo.lr_schedule not in LR_SCHEDULES:
             raise ConfigError(
                 f"ppo.lr_schedule = {self.ppo.lr_schedule!r}; choose one of {LR_SCHEDULES}"

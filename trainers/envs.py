@@ -13,6 +13,10 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from trainers.batched_vec_env import SB3_INFO_KEYS, BatchedSubprocVecEnv
 from trainers.config import ConfigError, TrainConfig
 
+#: The step info keys training reads: SB3's, and the contact QP's fallback flag, which
+#: the evaluation callback counts.
+TRAINING_INFO_KEYS = (*SB3_INFO_KEYS, "qp_fallback")
+
 
 def make_env(env_id: str, env_kwargs: dict[str, Any]) -> gym.Env:
     """``gym.make`` after importing ``srb_env`` (which registers the SRBTrack ids).
@@ -26,6 +30,8 @@ def make_env(env_id: str, env_kwargs: dict[str, Any]) -> gym.Env:
     except gym.error.Error as err:
         ids = sorted(k for k in gym.registry if k.startswith("SRBTrack"))
         raise ConfigError(f"env {env_id!r}: {err} (SRBTrack ids: {ids})") from err
+    except (TypeError, ValueError) as err:  # an unknown keyword, a bad value or file
+        raise ConfigError(f"env {env_id!r} with keywords {env_kwargs}: {err}") from err
 
 
 def make_training_env(config: TrainConfig) -> VecEnv:
@@ -35,7 +41,7 @@ def make_training_env(config: TrainConfig) -> VecEnv:
     n_workers = min(config.n_workers or os.cpu_count() or 1, config.n_envs)
     vec_env_cls = {
         "batched": functools.partial(
-            BatchedSubprocVecEnv, n_workers=n_workers, info_keys=SB3_INFO_KEYS
+            BatchedSubprocVecEnv, n_workers=n_workers, info_keys=TRAINING_INFO_KEYS
         ),
         "subproc": SubprocVecEnv,
         "dummy": DummyVecEnv,

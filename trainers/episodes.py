@@ -28,6 +28,7 @@ class EpisodeStats:
             when no foot touched down.
         mean_reward: mean per-step reward.
         termination: why it ended early, or None.
+        qp_fallbacks: steps whose contact forces were a QP fallback (info ``qp_fallback``).
     """
 
     seed: int
@@ -38,6 +39,7 @@ class EpisodeStats:
     foot_error_cm: float | None
     mean_reward: float
     termination: str | None
+    qp_fallbacks: int
 
     def as_row(self) -> dict:
         return asdict(self)
@@ -60,8 +62,10 @@ def run_episode(
     stance = base.feet.stance.copy()
     com_errors, velocity_errors, foot_errors, rewards = [], [], [], []
     terminated = truncated = False
+    fallbacks = 0
     while not (terminated or truncated):
         obs, reward, terminated, truncated, info = env.step(policy(obs, action_dim))
+        fallbacks += bool(info["qp_fallback"])
         if video is not None:
             video.after_step(env, len(rewards))
         rewards.append(reward)
@@ -85,4 +89,5 @@ def run_episode(
         foot_error_cm=100 * float(np.mean(foot_errors)) if foot_errors else None,
         mean_reward=float(np.mean(rewards)),
         termination=info.get("termination_reason"),
+        qp_fallbacks=fallbacks,
     )

@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from srb_env.atomic import atomic_path
-from trainers.config import ConfigError
+from srb_env.atomic import NotWritableError, atomic_path, check_writable
+from trainers.config import ConfigError, json_object
 from trainers.envs import make_env
 from trainers.episodes import EpisodeStats, run_episode
 from trainers.policy import Policy
@@ -38,9 +38,13 @@ class EvalSummary:
     velocity_error_mps: float
     foot_error_cm: float | None
     mean_reward: float
+    qp_fallbacks: int
 
     @classmethod
     def of(cls, stats: list[EpisodeStats]) -> EvalSummary:
+        """The summary of one or more episodes (ValueError for none)."""
+        if not stats:
+            raise ValueError("no episodes to summarise")
         falls = [s.duration_s for s in stats if not s.survived]
         feet = [s.foot_error_cm for s in stats if s.foot_error_cm is not None]
         return cls(
@@ -51,6 +55,7 @@ class EvalSummary:
             velocity_error_mps=float(np.mean([s.velocity_error_mps for s in stats])),
             foot_error_cm=float(np.mean(feet)) if feet else None,
             mean_reward=float(np.mean([s.mean_reward for s in stats])),
+            qp_fallbacks=sum(s.qp_fallbacks for s in stats),
         )
 
 
@@ -63,7 +68,13 @@ def evaluate(
     video: FrameGrabber | None = None,
 ) -> list[EpisodeStats]:
     """Run ``episodes`` episodes seeded ``seed, seed + 1, ...``; with ``video``, the first
-    episode's frames are collected there."""
+    episode's frames are collected there.
+
+    Raises:
+        ValueError: ``episodes`` < 1.
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes = {episodes} must be >= 1")
     if video is not None:
         env_kwargs = {**env_kwargs, "render_mode": "rgb_array"}
     env = make_env(env_id, env_kwargs)
@@ -106,12 +117,27 @@ def write_reports(
         tmp.write_text(text)
 
 
+def add_policy_arguments(parser: argparse.ArgumentParser) -> None:
+    """The policy argument and ``--trust-pickle``, as every command that runs one takes them."""
+    parser.add_argument(
+        "policy",
+        help="shipped policy name, run directory, policy.json, model.zip (with its policy "
+        "file), or 'zero'",
+    )
+    parser.add_argument(
+        "--trust-pickle",
+        action="store_true",
+        help="also read an SB3 model.zip that has no policy file (unpickling it runs any "
+        "code it carries: only for files you trust)",
+    )
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="srb-eval", description=__doc__.split("\n\n")[0])
-    parser.add_argument("policy", help="shipped policy name, run directory, model.zip, or 'zero'")
+    add_policy_arguments(parser)
     parser.add_argument("--env", help="Gymnasium id (default: the policy's training env)")
     parser.add_argument(
-        "--env-kwargs", type=json.loads, default={}, help="JSON object of env keywords"
+        "--env-kwargs", type=json_object, default={}, help="JSON object of env keywords"
     )
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--episode-s", type=float, default=10.0, help="episode length (s)")
@@ -128,14 +154,16 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     video = FrameGrabber() if args.video is not None else None
     try:
+        check_writable(args.out, "--out")
         if args.video is not None:
             check_video_path(args.video)
-        policy = Policy.load(args.policy)
+            check_writable(args.video.parent, "--video")
+        policy = Policy.load(args.policy, args.trust_pickle)
         env_id, env_kwargs = policy.env_for(
             args.env, {"episode_s": args.episode_s, **args.env_kwargs}
         )
         stats = evaluate(policy, env_id, env_kwargs, args.episodes, args.seed, video)
-    except (ConfigError, FileNotFoundError, ValueError, TypeError) as err:
+    except (ConfigError, FileNotFoundError, NotWritableError, ValueError, TypeError) as err:
         print(f"srb-eval: {err}", file=sys.stderr)
         return 2
     summary = EvalSummary.of(stats)

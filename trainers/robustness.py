@@ -20,9 +20,9 @@ from typing import Any
 from matplotlib.figure import Figure
 from tqdm import tqdm
 
-from srb_env.atomic import atomic_path
+from srb_env.atomic import NotWritableError, atomic_path, check_writable
 from trainers.config import ConfigError
-from trainers.evaluate import EvalSummary, evaluate, markdown_table
+from trainers.evaluate import EvalSummary, add_policy_arguments, evaluate, markdown_table
 from trainers.policy import Policy
 
 
@@ -99,15 +99,19 @@ def plot_robustness(rows: list[dict[str, Any]], title: str, path: Path) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="srb-robustness", description=__doc__.split("\n\n")[0])
-    parser.add_argument("policy", help="shipped policy name, run directory, model.zip, or 'zero'")
+    add_policy_arguments(parser)
     parser.add_argument("--env", help="Gymnasium id (default: the policy's training env)")
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--episode-s", type=float, default=10.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("out/robustness"))
     args = parser.parse_args(argv)
+    if args.episodes < 1:
+        print(f"srb-robustness: --episodes {args.episodes} must be >= 1", file=sys.stderr)
+        return 2
     try:
-        policy = Policy.load(args.policy)
+        check_writable(args.out, "--out")
+        policy = Policy.load(args.policy, args.trust_pickle)
         rows = []
         for case in tqdm(default_cases(), unit="case"):
             env_id, kwargs = policy.env_for(
@@ -123,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
                     **summary.__dict__,
                 }
             )
-    except (ConfigError, FileNotFoundError, ValueError, TypeError) as err:
+    except (ConfigError, FileNotFoundError, NotWritableError, ValueError, TypeError) as err:
         print(f"srb-robustness: {err}", file=sys.stderr)
         return 2
     title = f"{args.policy} on {env_id}, {args.episodes} x {args.episode_s:g} s episodes per case"

@@ -23,26 +23,27 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from srb_env.atomic import atomic_path
+from srb_env.atomic import NotWritableError, atomic_path, check_writable, remove_partial_files
 from trainers.callbacks import PeriodicCheckpoint, PeriodicEvaluation, ProgressBar
 from trainers.checkpoints import (
-    Checkpoint,
-    latest_checkpoint,
-    load_normalizer,
+    CHECKPOINT_DIR,
+    checkpoints_newest_first,
+    policy_path_for,
     save_checkpoint,
     save_model,
-    vecnormalize_path_for,
 )
 from trainers.config import (
     VEC_ENV_KINDS,
     ConfigError,
     PpoConfig,
     TrainConfig,
-    config_from_dict,
+    json_object,
     load_config_file,
 )
 from trainers.envs import make_training_env
-from trainers.policy import resolve_policy
+from trainers.policy import read_policy
+from trainers.policy_file import PolicyFormatError
+from trainers.run_lock import RunLockedError, run_lock
 
 
 def new_model(config: TrainConfig, env: VecEnv, run_dir: Path) -> PPO:
@@ -80,97 +81,150 @@ def new_model(config: TrainConfig, env: VecEnv, run_dir: Path) -> PPO:
     )
 
 
-def start_from_policy(model: PPO, env: VecEnv, name_or_path: str, statistics_weight: float) -> None:
+def start_from_policy(
+    model: PPO,
+    env: VecEnv,
+    name_or_path: str,
+    statistics_weight: float,
+    trust_pickle: bool = False,
+) -> None:
     """Load a trained policy into ``model`` and its observation statistics into ``env``
-    (a ``VecNormalize`` when the run normalises). The whole SB3 policy is loaded: the
-    networks, the Gaussian's log std (so ``log_std_init`` does not apply) and Adam's
-    state; the learning rate is the run's (PPO sets it before every update).
+    (a ``VecNormalize`` when the run normalises). The policy file's whole SB3 policy is
+    loaded: the networks, the Gaussian's log std (so ``log_std_init`` does not apply) and
+    Adam's state; the learning rate is the run's (PPO sets it before every update).
 
-    The statistics count as ``statistics_weight`` samples, not the millions they were
-    averaged over: inputs that the source's training barely varied (on flat ground the
-    body's roll and pitch, std ~2e-3, and the target heading) are then re-estimated
-    within a few updates of the new conditions, instead of sitting at the clip value.
+    The statistics are the source's running ones (not the never-varied rule's ``inf``),
+    counted as ``statistics_weight`` samples, not the millions they were averaged over:
+    inputs that the source's training barely varied (on flat ground the body's roll and
+    pitch, std ~2e-3, and the target heading) are then re-estimated within a few updates
+    of the new conditions, instead of sitting at the clip value.
+
+    Args:
+        trust_pickle: also accept an SB3 ``model.zip`` without a policy file (unpickles).
 
     Raises:
-        ConfigError: no such policy, networks of other shapes, or one of the two
-            normalising observations and the other not.
+        ConfigError: no such policy, an untrusted pickle, networks of other shapes, or
+            one of the two normalising observations and the other not.
     """
     try:
-        model_path = resolve_policy(name_or_path)
-    except FileNotFoundError as err:
+        contents = read_policy(name_or_path, trust_pickle)
+    except (FileNotFoundError, ValueError) as err:  # PolicyFormatError, UntrustedPickleError
         raise ConfigError(f"init_from: {err}") from err
-    stats_path = vecnormalize_path_for(model_path)
     normalises = isinstance(env, VecNormalize)
-    if normalises and not stats_path.is_file():
+    source = contents.normalizer
+    if normalises and source is None:
         raise ConfigError(
-            f"init_from {model_path}: no {stats_path.name} beside it, and this run "
-            "normalises observations (normalize_obs)"
+            f"init_from {name_or_path}: trained without observation normalisation, and this "
+            "run normalises observations (normalize_obs)"
         )
-    if not normalises and stats_path.is_file():
+    if not normalises and source is not None:
         raise ConfigError(
-            f"init_from {model_path}: trained on normalised observations, and this run "
+            f"init_from {name_or_path}: trained on normalised observations, and this run "
             "has normalize_obs off"
         )
     try:
-        model.set_parameters(str(model_path), exact_match=True, device="cpu")
-    except (RuntimeError, ValueError) as err:  # torch's size mismatch, SB3's missing keys
-        raise ConfigError(f"init_from {model_path}: its network does not fit: {err}") from err
+        contents.load_into(model)
+    except PolicyFormatError as err:
+        raise ConfigError(f"init_from {name_or_path}: {err}") from err
     if normalises:
-        obs_rms = load_normalizer(stats_path).obs_rms
-        if obs_rms.mean.shape != env.obs_rms.mean.shape:
+        if source.mean.shape != env.obs_rms.mean.shape:
             raise ConfigError(
-                f"init_from {stats_path}: observation statistics of shape "
-                f"{obs_rms.mean.shape}, this env's observations {env.obs_rms.mean.shape}"
+                f"init_from {name_or_path}: observation statistics of shape "
+                f"{source.mean.shape}, this env's observations {env.obs_rms.mean.shape}"
             )
-        obs_rms.count = min(obs_rms.count, statistics_weight)
-        env.obs_rms = obs_rms
+        env.obs_rms.mean = source.mean.copy()
+        env.obs_rms.var = source.training_var.copy()
+        env.obs_rms.count = min(source.count, statistics_weight)
 
 
-def _model_and_env(
-    config: TrainConfig, env: VecEnv, checkpoint: Checkpoint | None, run_dir: Path
-) -> tuple[PPO, VecEnv]:
-    """The model to train on ``env`` (wrapped in its normaliser): the checkpoint's, or a
-    new one, started from ``config.init_from`` if given."""
-    if checkpoint is not None:
-        if checkpoint.vecnormalize_path is not None:
-            env = VecNormalize.load(str(checkpoint.vecnormalize_path), env)
-        model = PPO.load(checkpoint.model_path, env=env, device="cpu")
+def _resume(config: TrainConfig, env: VecEnv, run_dir: Path) -> tuple[PPO, VecEnv]:
+    """The newest checkpoint that loads, on ``env`` (wrapped in its normaliser). A
+    checkpoint that does not load is moved aside (``.corrupt``), with a message, and the
+    next older one is tried."""
+    for ckpt in checkpoints_newest_first(run_dir, config.normalize_obs):
+        try:
+            venv = env
+            if ckpt.vecnormalize_path is not None:
+                venv = VecNormalize.load(str(ckpt.vecnormalize_path), env)
+            model = PPO.load(ckpt.model_path, env=venv, device="cpu")
+        except Exception as err:  # noqa: BLE001  (whatever a damaged file raises)
+            aside = ckpt.model_path.with_name(ckpt.model_path.name + ".corrupt")
+            ckpt.model_path.rename(aside)
+            print(
+                f"srb-train: {ckpt.model_path} cannot be loaded ({type(err).__name__}: {err}); "
+                f"moved aside to {aside.name}, trying the checkpoint before it",
+                file=sys.stderr,
+            )
+            continue
         model.tensorboard_log = str(run_dir / "tb")
-        return model, env
+        return model, venv
+    raise ConfigError(f"{run_dir}: no checkpoint that loads, nothing to resume from")
+
+
+def _new_model(
+    config: TrainConfig, env: VecEnv, run_dir: Path, trust_pickle: bool
+) -> tuple[PPO, VecEnv]:
+    """A new model on ``env`` (wrapped in a normaliser when the run normalises), started
+    from ``config.init_from`` if given."""
     if config.normalize_obs:
         env = VecNormalize(env, norm_obs=True, norm_reward=False, gamma=config.ppo.gamma)
     model = new_model(config, env, run_dir)
     if config.init_from is not None:
-        start_from_policy(model, env, config.init_from, config.ppo.samples_per_update)
+        start_from_policy(model, env, config.init_from, config.ppo.samples_per_update, trust_pickle)
     return model, env
 
 
-def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> Path:
-    """Train (or resume) a run in ``run_dir``; returns the final model's path.
+def train(
+    config: TrainConfig, run_dir: Path, resume: bool = False, trust_pickle: bool = False
+) -> Path:
+    """Train (or resume) a run in ``run_dir``; returns the final policy file's path.
+
+    The run directory is locked while it works (``trainers.run_lock``); the temporary
+    files of a killed earlier run there are removed first.
+
+    Args:
+        trust_pickle: let ``config.init_from`` be an SB3 model without a policy file.
 
     Raises:
         ConfigError: starting a new run in a directory that holds one, or resuming a run
             that has no checkpoint.
+        RunLockedError: another srb-train works in ``run_dir``.
+        NotWritableError: ``run_dir`` (or the reference cache) cannot be written.
     """
-    checkpoint = latest_checkpoint(run_dir)
-    if resume and checkpoint is None:
-        raise ConfigError(f"{run_dir}: no checkpoint to resume from")
-    if not resume and (checkpoint is not None or (run_dir / "model.zip").exists()):
-        raise ConfigError(f"{run_dir}: holds a run already; pass --resume or choose another --out")
-    with atomic_path(run_dir / "config.json") as tmp:
-        tmp.write_text(json.dumps(config.to_dict(), indent=2))
+    check_writable(run_dir, "--out")
+    with run_lock(run_dir):
+        for folder in (run_dir, run_dir / CHECKPOINT_DIR):
+            for path in remove_partial_files(folder):
+                print(f"srb-train: removed {path}, left by a run that was killed", file=sys.stderr)
+        has_run = bool(checkpoints_newest_first(run_dir, config.normalize_obs))
+        if resume and not has_run:
+            raise ConfigError(f"{run_dir}: no checkpoint to resume from")
+        if not resume and (has_run or (run_dir / "model.zip").exists()):
+            raise ConfigError(
+                f"{run_dir}: holds a run already; pass --resume or choose another --out"
+            )
+        with atomic_path(run_dir / "config.json") as tmp:
+            tmp.write_text(json.dumps(config.to_dict(), indent=2))
+        _train_in(config, run_dir, resume, trust_pickle)
+    return policy_path_for(run_dir / "model.zip")
 
+
+def _train_in(config: TrainConfig, run_dir: Path, resume: bool, trust_pickle: bool) -> None:
     torch.set_num_threads(1)  # 2 x 64 MLPs: one thread is fastest, and the envs need the cores
+    trained_on = (config.env_id, config.env_kwargs)
     env = make_training_env(config)
     try:  # closes the workers whatever fails, a bad --init-from included
-        model, env = _model_and_env(config, env, checkpoint, run_dir)
+        if resume:
+            model, env = _resume(config, env, run_dir)
+        else:
+            model, env = _new_model(config, env, run_dir, trust_pickle)
         remaining = config.total_steps - model.num_timesteps
         if remaining > 0:
             model.learn(
                 remaining,
                 callback=[
                     ProgressBar(config.total_steps),
-                    PeriodicCheckpoint(run_dir, config.checkpoint_every),
+                    PeriodicCheckpoint(run_dir, config.checkpoint_every, trained_on),
                     PeriodicEvaluation(
                         run_dir,
                         config.env_id,
@@ -183,11 +237,10 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> Path:
                 reset_num_timesteps=False,
                 tb_log_name="ppo",
             )
-        save_checkpoint(run_dir, model, env)
-        save_model(model, env, run_dir / "model.zip", run_dir / "vecnormalize.pkl")
+        save_checkpoint(run_dir, model, env, trained_on)
+        save_model(model, env, run_dir / "model.zip", trained_on, export=True)
     finally:
         env.close()
-    return run_dir / "model.zip"
 
 
 def _flag(name: str) -> str:
@@ -201,7 +254,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     parser.add_argument("--env", dest="env_id", help="Gymnasium id (default SRBTrack-Walk-v0)")
     parser.add_argument(
-        "--env-kwargs", type=json.loads, help='JSON object, e.g. \'{"terrain": "flat"}\''
+        "--env-kwargs", type=json_object, help='JSON object, e.g. \'{"terrain": "flat"}\''
     )
     for name in (
         "n_envs",
@@ -220,6 +273,12 @@ def _parser() -> argparse.ArgumentParser:
         dest="init_from",
         help="start from this policy's weights and statistics (shipped name or run dir)",
     )
+    parser.add_argument(
+        "--trust-pickle",
+        action="store_true",
+        help="let --init-from read an SB3 model.zip without a policy file (unpickling it "
+        "runs any code it carries: only for files you trust)",
+    )
     for f in dataclasses.fields(PpoConfig):
         kind = type(f.default)
         parser.add_argument(
@@ -237,14 +296,14 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     if args.config is not None:
         config = load_config_file(args.config)
     elif args.resume and saved.is_file():
-        config = config_from_dict(json.loads(saved.read_text()), str(saved))
+        config = load_config_file(saved)
     else:
         config = TrainConfig()
     if args.resume and args.init_from is not None:
         raise ConfigError(
             "--init-from starts a new run; --resume continues one from its checkpoint"
         )
-    skip = {"config", "out", "resume"}
+    skip = {"config", "out", "resume", "trust_pickle"}
     changes = {k: v for k, v in vars(args).items() if k not in skip and v is not None}
     return config.replace(**changes) if changes else config
 
@@ -253,11 +312,11 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         config = config_from_args(args)
-        path = train(config, args.out, resume=args.resume)
-    except (ConfigError, FileNotFoundError) as err:
+        path = train(config, args.out, resume=args.resume, trust_pickle=args.trust_pickle)
+    except (ConfigError, FileNotFoundError, RunLockedError, NotWritableError) as err:
         print(f"srb-train: {err}", file=sys.stderr)
         return 2
-    print(f"model: {path}")
+    print(f"policy: {path} (SB3 export: {path.with_name('model.zip')})")
     return 0
 
 

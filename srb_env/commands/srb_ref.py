@@ -13,6 +13,7 @@ import sys
 from dataclasses import fields
 from pathlib import Path
 
+from srb_env.atomic import NotWritableError, check_writable
 from srb_env.motion import MotionFormatError, load_motion
 from srb_env.reference import ContactParams, load_reference
 from srb_env.reference.plots import plot_reference
@@ -24,7 +25,8 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "motions",
         nargs="+",
-        help="DeepMimic clip names (walk, run, jump, ...) or files (.txt/.json/.bvh)",
+        help="DeepMimic clip names (walk, run, jump, ...; a bare name is always the built-in "
+        "clip) or files, named with their suffix (.txt/.json/.bvh)",
     )
     parser.add_argument(
         "--out-dir", type=Path, default=Path("out/reference"), help="where plots go"
@@ -50,13 +52,18 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     params = ContactParams(**{f.name: getattr(args, f.name) for f in fields(ContactParams)})
+    try:
+        check_writable(args.out_dir, "--out-dir")
+    except NotWritableError as err:
+        print(f"srb-ref: {err}", file=sys.stderr)
+        return 2
     for spec in args.motions:
         try:
             motion = load_motion(spec)
-        except (MotionFormatError, FileNotFoundError, ValueError) as err:
+            ref = load_reference(motion, params, use_cache=not args.no_cache)
+        except (MotionFormatError, FileNotFoundError, NotWritableError, ValueError) as err:
             print(f"srb-ref: {err}", file=sys.stderr)
             return 2
-        ref = load_reference(motion, params, use_cache=not args.no_cache)
         print(format_summary(ref, summarize(ref)))
         path = plot_reference(ref, args.out_dir / f"{ref.name}.png")
         print(f"  plot: {path}")

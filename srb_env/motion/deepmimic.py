@@ -45,6 +45,14 @@ CLIP_NAMES = (
 )
 
 
+def is_clip_name(path_or_name: str | Path) -> bool:
+    """True for a bare name (no folder, no suffix: ``"walk"``), which always means a
+    built-in clip, never a file of that name in the working directory (write
+    ``./walk.txt``, or any path with a suffix, for a file)."""
+    text = str(path_or_name)
+    return "/" not in text and "\\" not in text and not Path(text).suffix
+
+
 def deepmimic_clip_path(name: str) -> Path:
     """Path of a clip shipped in ``pybullet_data`` (``"walk"`` -> ``humanoid3d_walk.txt``)."""
     import pybullet_data
@@ -77,7 +85,8 @@ def load_deepmimic_motion(path: str | Path, name: str | None = None) -> Motion:
     """Read a DeepMimic clip for the DeepMimic humanoid.
 
     Args:
-        path: the JSON file, or the name of a clip shipped in ``pybullet_data``.
+        path: the JSON file, or the name of a clip shipped in ``pybullet_data``
+            (``is_clip_name``).
         name: motion name; defaults to the file stem without ``humanoid3d_``.
 
     Raises:
@@ -85,9 +94,7 @@ def load_deepmimic_motion(path: str | Path, name: str | None = None) -> Motion:
             width, a NaN, a non-unit quaternion, an uneven frame rate or too few frames;
             the message names the file and the frame.
     """
-    path = (
-        Path(path) if Path(path).suffix or Path(path).exists() else deepmimic_clip_path(str(path))
-    )
+    path = deepmimic_clip_path(str(path)) if is_clip_name(path) else Path(path)
     try:
         doc = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:

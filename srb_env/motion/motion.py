@@ -10,6 +10,14 @@ import pinocchio as pin
 from srb_env.character.character import Character
 
 
+#: Bounds a clip's values must keep, so that a corrupt one (a stray 1e300) is refused at
+#: load instead of overflowing to NaN in the reference: root within 1 km of the origin,
+#: joint angles within a full turn, frames at least 1 per second.
+MAX_ROOT_POSITION_M = 1e3
+MAX_JOINT_ANGLE_RAD = 2 * np.pi
+MAX_FRAME_TIME_S = 1.0
+
+
 class MotionFormatError(ValueError):
     """A motion file that cannot be read; the message names the file and the frame or line."""
 
@@ -67,14 +75,43 @@ class Motion(UniformFrames):
             raise MotionFormatError(
                 f"{self.source}: a motion needs at least 2 frames, got {len(self.q)}"
             )
-        if not (np.isfinite(self.dt_s) and self.dt_s > 0):
-            raise MotionFormatError(f"{self.source}: frame time {self.dt_s} s must be > 0")
+        if not (np.isfinite(self.dt_s) and 0 < self.dt_s <= MAX_FRAME_TIME_S):
+            raise MotionFormatError(
+                f"{self.source}: frame time {self.dt_s} s must be in (0, {MAX_FRAME_TIME_S}] s"
+            )
         bad = np.flatnonzero(~np.isfinite(self.q).all(axis=1))
         if bad.size:
             raise MotionFormatError(f"{self.source}: frame {bad[0]} has a NaN or infinite value")
+        self._check_bounds()
         self.q.setflags(write=False)
         object.__setattr__(self, "v", self._velocities())
         self.v.setflags(write=False)
+
+    def _check_bounds(self) -> None:
+        """Root positions and revolute angles within ``MAX_ROOT_POSITION_M`` and
+        ``MAX_JOINT_ANGLE_RAD`` (quaternions are unit: bounded already)."""
+        model = self.character.model
+        for joint, name in zip(model.joints[1:], model.names[1:], strict=True):
+            kind = joint.shortname()
+            if kind == "JointModelFreeFlyer":
+                columns, bound, what = slice(joint.idx_q, joint.idx_q + 3), MAX_ROOT_POSITION_M, "m"
+            elif kind.startswith(("JointModelR", "JointModelRevolute")) and joint.nq == 1:
+                columns, bound, what = (
+                    slice(joint.idx_q, joint.idx_q + 1),
+                    MAX_JOINT_ANGLE_RAD,
+                    "rad",
+                )
+            else:
+                continue
+            values = self.q[:, columns]
+            beyond = np.argwhere(np.abs(values) > bound)
+            if beyond.size:
+                frame, axis = beyond[0]
+                field = f"{name} position {'xyz'[axis]}" if what == "m" else f"{name} angle"
+                raise MotionFormatError(
+                    f"{self.source}: frame {frame}: {field} is {values[frame, axis]:.3g} {what}, "
+                    f"beyond the bound of {bound:.3g} {what}"
+                )
 
     def _velocities(self) -> np.ndarray:
         model, q, n = self.character.model, self.q, len(self.q)

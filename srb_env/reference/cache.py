@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from srb_env.atomic import atomic_path
+from srb_env.atomic import atomic_path, check_writable
 from srb_env.motion.motion import Motion
 from srb_env.reference.contacts import ContactParams
 from srb_env.reference.srb_reference import ReferenceSRB, build_reference, reference_key
@@ -26,6 +26,11 @@ def load_reference(
     """The reference SRB motion of ``motion``, from the cache when its inputs are unchanged.
 
     A cache file that cannot be read (truncated, from another version) is rebuilt.
+
+    Raises:
+        NotWritableError: the reference is not cached and the cache folder cannot be
+            written (checked before the reference is built).
+        ValueError: the reference holds a NaN or infinite value (never cached).
     """
     params = params or ContactParams()
     path = cache_dir() / f"{motion.name}-{reference_key(motion, params)}.npz"
@@ -35,8 +40,14 @@ def load_reference(
                 return ReferenceSRB.from_arrays(dict(data))
         except (OSError, EOFError, ValueError, KeyError, TypeError, zipfile.BadZipFile):
             pass  # unreadable or stale: rebuild below
+    if use_cache:
+        check_writable(path.parent, "reference cache ($SRB_TRACK_CACHE)")
     ref = build_reference(motion, params)
+    arrays = ref.arrays()
+    for name, value in arrays.items():
+        if np.asarray(value).dtype.kind == "f" and not np.isfinite(value).all():
+            raise ValueError(f"{motion.source}: its reference SRB motion has non-finite {name}")
     if use_cache:
         with atomic_path(path) as tmp:
-            np.savez(tmp, **ref.arrays())
+            np.savez(tmp, **arrays)
     return ref

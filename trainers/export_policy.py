@@ -1,0 +1,125 @@
+"""Convert an SB3 policy (``model.zip`` + ``vecnormalize.pkl``) to a policy file.
+
+    python -m trainers.export_policy runs/old_walk --trust-pickle
+    python -m trainers.export_policy runs/x/checkpoints/model_0000500000.zip --trust-pickle
+
+Writes ``policy.json`` + ``policy.npz`` beside the model (``policy_<steps>.*`` beside a
+checkpoint), which ``srb-eval`` and the other commands then read without unpickling;
+with ``--sb3-export`` it also rewrites ``vecnormalize.pkl`` with the policy file's
+statistics (the never-varied rule), so that plain SB3 gives the same actions. Reading
+the SB3 files unpickles them, so the command wants ``--trust-pickle``: run it only on
+files whose source you trust. The shipped policies were converted with it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import sys
+from pathlib import Path
+
+from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+from trainers.checkpoints import (
+    load_normalizer,
+    policy_path_for,
+    run_config_path_for,
+    vecnormalize_path_for,
+)
+from trainers.config import ConfigError, config_from_dict
+from trainers.envs import make_env
+from trainers.policy import DEFAULT_ENV_ID
+from trainers.policy_file import PolicyFile, write_policy_file
+
+
+def read_sb3_policy(model_path: Path) -> PolicyFile:
+    """The policy of an SB3 model file, its normaliser and its run's ``config.json``.
+    This unpickles both SB3 files: only for trusted files.
+
+    Raises:
+        ConfigError: the run normalised observations (or there is no config saying it did
+            not) and the normaliser file is missing, or the config cannot be read.
+    """
+    config_path = run_config_path_for(model_path)
+    config = None
+    if config_path.is_file():
+        try:
+            config = config_from_dict(json.loads(config_path.read_text()), str(config_path))
+        except json.JSONDecodeError as err:
+            raise ConfigError(f"{config_path}: cannot parse ({err})") from err
+    stats_path = vecnormalize_path_for(model_path)
+    normalizer = None
+    if stats_path.is_file():
+        normalizer = load_normalizer(stats_path)
+    elif config is None or config.normalize_obs:
+        said = f"{config_path} says normalize_obs = true" if config else f"no {config_path}"
+        raise ConfigError(
+            f"{model_path}: its observation normaliser {stats_path.name} is missing ({said});"
+            " on raw observations the policy would act on inputs it never saw. Restore the "
+            "file, or, if it was trained without normalisation, say so in the run's "
+            "config.json (normalize_obs = false)"
+        )
+    model = PPO.load(model_path, device="cpu")
+    env_id, env_kwargs = (config.env_id, config.env_kwargs) if config else (DEFAULT_ENV_ID, {})
+    return PolicyFile.of_model(model, normalizer, env_id, env_kwargs)
+
+
+def export_policy(model_path: Path, sb3_export: bool = False) -> Path:
+    """Write the policy file of an SB3 model beside it (unpickles: trusted files only);
+    with ``sb3_export``, also rewrite its normaliser with the policy file's statistics.
+    Returns the policy file's path."""
+    contents = read_sb3_policy(model_path)
+    path = write_policy_file(policy_path_for(model_path), contents)
+    stats_path = vecnormalize_path_for(model_path)
+    if sb3_export and contents.normalizer is not None:
+        # An SB3 normaliser saves only with its venv attached (VecNormalize.load).
+        venv = DummyVecEnv([functools.partial(make_env, contents.env_id, contents.env_kwargs)])
+        try:
+            vec_normalize = VecNormalize.load(str(stats_path), venv)
+            contents.normalizer.save_into_vec_normalize(vec_normalize, stats_path)
+        finally:
+            venv.close()
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m trainers.export_policy", description=__doc__.split("\n\n")[0]
+    )
+    parser.add_argument("model", type=Path, nargs="+", help="model.zip or its run directory")
+    parser.add_argument(
+        "--trust-pickle",
+        action="store_true",
+        help="required: reading SB3 files unpickles them, which runs code they carry",
+    )
+    parser.add_argument(
+        "--sb3-export",
+        action="store_true",
+        help="also rewrite vecnormalize.pkl with the policy file's statistics",
+    )
+    args = parser.parse_args(argv)
+    if not args.trust_pickle:
+        print(
+            "export_policy: reading SB3 files unpickles them, and unpickling runs any code "
+            "their author put in; pass --trust-pickle if you trust their source",
+            file=sys.stderr,
+        )
+        return 2
+    for given in args.model:
+        model_path = given / "model.zip" if given.is_dir() else given
+        if not model_path.is_file():
+            print(f"export_policy: {model_path}: no such model file", file=sys.stderr)
+            return 2
+        try:
+            path = export_policy(model_path, args.sb3_export)
+        except (ConfigError, ValueError) as err:
+            print(f"export_policy: {err}", file=sys.stderr)
+            return 2
+        print(f"policy file: {path}, {path.with_suffix('.npz')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
