@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import csv
 
+import numpy as np
 import pytest
 
 from srb_env.rollout_file import load_rollout
 from trainers.evaluate import main as eval_main
 from trainers.policy import Policy
+from trainers.robustness import main as robustness_main
 from trainers.rollout import main as rollout_main
 
 
@@ -129,3 +131,57 @@ def test_policies_run_on_their_training_env_by_default(tmp_path):
     assert policy.env_for("SRBTrack-Walk-v0", {}) == ("SRBTrack-Walk-v0", {})
     assert Policy.load("zero").env_for(None, {}) == ("SRBTrack-Walk-v0", {})
     assert Policy.load("walk").trained_on == ("SRBTrack-Walk-v0", {})
+
+
+def test_rollout_name_not_ending_in_npz_is_refused_before_the_work(tmp_path, capsys):
+    for name in ("r.NPZ", "r.rollout", "r"):
+        assert rollout_main(["zero", "--seconds", "0.2", "-o", str(tmp_path / name)]) == 2
+        assert "must end in .npz" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []  # no empty file, no hidden one
+
+
+def test_unwritable_outputs_are_refused_before_the_work(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert eval_main(["zero", "--episodes", "1", "--out", str(blocker / "e")]) == 2
+    assert "--out" in capsys.readouterr().err
+    assert rollout_main(["zero", "-o", str(blocker / "r.npz")]) == 2
+    assert "-o" in capsys.readouterr().err
+    video = ["--video", str(blocker / "v.gif")]
+    assert rollout_main(["zero", "-o", str(tmp_path / "r.npz"), *video]) == 2
+    assert "--video" in capsys.readouterr().err
+    assert robustness_main(["zero", "--episodes", "1", "--out", str(blocker / "x")]) == 2
+    assert "cannot write there" in capsys.readouterr().err
+
+
+def test_robustness_refuses_zero_episodes(tmp_path, capsys):
+    assert robustness_main(["zero", "--episodes", "0", "--out", str(tmp_path)]) == 2
+    assert "--episodes 0 must be >= 1" in capsys.readouterr().err
+    assert not (tmp_path / "robustness.md").exists()
+
+
+def test_qp_fallbacks_are_counted_per_episode_and_reach_training():
+    import dataclasses
+
+    import gymnasium as gym
+
+    from srb_env.sim.contact_qp import ContactQp
+    from trainers.config import TrainConfig
+    from trainers.envs import make_training_env
+    from trainers.episodes import run_episode
+
+    env = gym.make("SRBTrack-Walk-v0", episode_s=0.5)
+    base = env.unwrapped
+    capped = dataclasses.replace(base.qp_settings, max_iter=1, check_termination=1)
+    base.sim.qp = ContactQp(base.body, capped)  # one ADMM iteration: fallbacks
+    stats = run_episode(env, Policy.load("zero"), seed=0)
+    assert 0 < stats.qp_fallbacks <= round(stats.duration_s * base.policy_hz)
+    env.close()
+    config = TrainConfig(n_envs=2, n_workers=2, vec_env="batched", seed=0)
+    venv = make_training_env(config.replace(**{"ppo.samples_per_update": 1024}))
+    try:
+        venv.reset()
+        _, _, _, infos = venv.step(np.zeros((2, 10), dtype=np.float32))
+        assert all("qp_fallback" in info for info in infos)  # not dropped by the workers
+    finally:
+        venv.close()

@@ -12,17 +12,19 @@ import subprocess
 import sys
 import time
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 from stable_baselines3 import PPO
-from stable_baselines3.common.vec_env import VecNormalize
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from trainers.checkpoints import latest_checkpoint
 from trainers.config import ConfigError, PpoConfig, TrainConfig, load_config_file
 from trainers.envs import make_training_env
 from trainers.policy import POLICY_DIR, Policy
 from trainers.policy_file import read_policy_file
+from trainers.run_lock import RunLockedError, run_lock
 from trainers.train import main, new_model, start_from_policy
 
 #: The walk with short evaluations: a real run, small enough for the default suite.
@@ -189,3 +191,179 @@ def test_a_checkpoint_loads_with_its_own_normaliser(tmp_path):
     assert (
         main([*SHORT, "--total-steps", "512", "--init-from", str(first), "--out", str(again)]) == 0
     )
+
+
+def test_a_run_writes_policy_files_whose_sb3_export_acts_the_same(tmp_path):
+    """Every checkpoint and the end write a policy file; a checkpoint evaluates on its
+    run's env (here with the body anchor); the final SB3 files give Policy's actions."""
+    out = tmp_path / "run"
+    body = ["--env-kwargs", '{"reference_anchor": "body"}', "--checkpoint-every", "512"]
+    body += ["--eval-every", "512"]
+    assert main([*SHORT, *body, "--total-steps", "1024", "--out", str(out)]) == 0
+    trained_on = (ENV, {"reference_anchor": "body"})
+    assert Policy.load(out).trained_on == trained_on
+    checkpoint = out / "checkpoints" / "model_0000000512.zip"
+    assert Policy.load(checkpoint).trained_on == trained_on  # policy_0000000512.json
+    for name in ("policy_0000000512.json", "policy_0000000512.npz"):
+        (out / "checkpoints" / name).unlink()
+    assert Policy.load(checkpoint, trust_pickle=True).trained_on == trained_on  # config.json
+    policy = Policy.load(out)
+    env = gym.make(ENV, terrain={"kind": "heightfield", "amplitude_m": 0.2})
+    venv = DummyVecEnv([lambda: gym.make(ENV)])
+    normalizer = VecNormalize.load(str(out / "vecnormalize.pkl"), venv)
+    normalizer.training = False
+    model = PPO.load(out / "model.zip", device="cpu")
+    obs, _ = env.reset(seed=0)
+    for _ in range(100):
+        expected, _ = model.predict(normalizer.normalize_obs(obs), deterministic=True)
+        action = policy(obs, 10)
+        np.testing.assert_allclose(action, expected, atol=1e-5)
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            obs, _ = env.reset()
+    rows = list(csv.DictReader((out / "eval.csv").open()))
+    assert all(int(r["qp_fallbacks"]) >= 0 and int(r["train_qp_fallbacks"]) >= 0 for r in rows)
+
+
+def test_a_second_run_on_a_locked_directory_is_refused_naming_the_first(tmp_path, capsys):
+    out = tmp_path / "run"
+    with run_lock(out):
+        assert main([*SHORT, "--total-steps", "512", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"another srb-train is working on it (pid {os.getpid()}" in err
+    assert not (out / "config.json").exists()
+    # kill -9 of the holder releases the lock: it is never stale.
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLD_LOCK, str(out)], stdout=subprocess.PIPE, text=True
+    )
+    assert holder.stdout.readline().strip() == "locked"
+    with pytest.raises(RunLockedError, match=f"pid {holder.pid}"), run_lock(out):
+        pass
+    os.kill(holder.pid, signal.SIGKILL)
+    holder.wait()
+    with run_lock(out):
+        pass
+
+
+HOLD_LOCK = """
+import sys, time
+from pathlib import Path
+from trainers.run_lock import run_lock
+with run_lock(Path(sys.argv[1])):
+    print("locked", flush=True)
+    time.sleep(600)
+"""
+
+
+@pytest.mark.slow
+def test_two_runs_started_on_one_directory_leave_one_run(tmp_path):
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "trainers.train", *SHORT, "--total-steps", "1e6"]
+    first = subprocess.Popen([*cmd, "--out", str(out)], stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / "config.json").is_file():
+            assert time.monotonic() < deadline and first.poll() is None
+            time.sleep(0.2)
+        second = subprocess.run(
+            [*cmd, "--out", str(out), "--seed", "1"], capture_output=True, text=True
+        )
+    finally:
+        os.kill(first.pid, signal.SIGKILL)
+        first.wait()
+    assert second.returncode == 2
+    assert f"pid {first.pid}" in second.stderr
+    assert json.loads((out / "config.json").read_text())["seed"] == 0  # the first run's
+
+
+def test_resume_cleans_temp_files_and_writes_the_resumed_evaluation(tmp_path, capsys):
+    """A run killed while evaluating at its newest checkpoint (the row is missing, the
+    file's last row truncated) resumes with that row written; the temp files a kill -9
+    leaves are removed."""
+    out = tmp_path / "run"
+    args = ["--checkpoint-every", "512", "--eval-every", "512"]
+    assert main([*SHORT, *args, "--total-steps", "1024", "--out", str(out)]) == 0
+    path = out / "eval.csv"
+    lines = path.read_text().splitlines()
+    assert [line.split(",")[0] for line in lines[1:]] == ["512", "1024"]
+    path.write_text("\n".join([*lines[:2], lines[2][:9]]) + "\n")  # row 1024 cut short
+    left = [out / ".eval.partial-k1ll3d9x.csv", out / "checkpoints" / ".model.partial-ab.zip"]
+    for stale in left:
+        stale.write_bytes(b"partial")
+    assert main(["--out", str(out), "--resume", "--total-steps", "1536"]) == 0
+    err = capsys.readouterr().err
+    assert "line 3 is incomplete" in err and "removed" in err
+    assert not any(p.exists() for p in left)
+    rows = list(csv.DictReader(path.open()))
+    assert [int(r["samples"]) for r in rows] == [512, 1024, 1536]
+
+
+def test_a_corrupt_newest_checkpoint_falls_back_to_the_one_before(tmp_path, capsys):
+    out = tmp_path / "run"
+    args = ["--checkpoint-every", "512", "--eval-every", "4096"]
+    assert main([*SHORT, *args, "--total-steps", "1024", "--out", str(out)]) == 0
+    newest = out / "checkpoints" / "model_0000001024.zip"
+    newest.write_bytes(newest.read_bytes()[:1000])  # truncated
+    assert main(["--out", str(out), "--resume", "--total-steps", "1536"]) == 0
+    assert "model_0000001024.zip cannot be loaded" in capsys.readouterr().err
+    assert newest.with_name("model_0000001024.zip.corrupt").is_file()
+    assert _trained_steps(out) == 1536
+
+
+def test_bad_keywords_types_and_outputs_are_clear_errors_before_the_work(tmp_path, capsys):
+    assert main([*SHORT, "--env-kwargs", '{"nosuch": 1}', "--out", str(tmp_path / "a")]) == 2
+    assert "unexpected keyword argument 'nosuch'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([*SHORT, "--env-kwargs", "[1]", "--out", str(tmp_path / "a")])
+    assert "expected a JSON object" in capsys.readouterr().err
+    config = tmp_path / "c.toml"
+    config.write_text('normalize_obs = "no"\n')
+    assert main(["--config", str(config), "--out", str(tmp_path / "b")]) == 2
+    assert "normalize_obs = 'no' must be true or false" in capsys.readouterr().err
+    with pytest.raises(ConfigError, match="ppo.n_epochs = 2.5 must be an integer"):
+        TrainConfig(ppo=PpoConfig(n_epochs=2.5))
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert main([*SHORT, "--out", str(blocker / "run")]) == 2
+    assert f"--out {blocker / 'run'}: cannot write there" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+def test_a_read_only_output_folder_is_refused_up_front(tmp_path, capsys):
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    folder.chmod(0o555)
+    assert main([*SHORT, "--out", str(folder / "run")]) == 2
+    assert "cannot write there" in capsys.readouterr().err
+
+
+def test_out_named_like_a_clip_trains_on_the_built_in_clip(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main([*SHORT, "--total-steps", "512", "--eval-every", "512", "--out", "walk"]) == 0
+    assert Policy.load("./walk").trained_on == (ENV, {})
+
+
+def test_training_counts_qp_fallbacks_in_eval_csv(tmp_path):
+    import dataclasses
+
+    from srb_env.sim.contact_qp import ContactQp
+    from trainers.callbacks import PeriodicEvaluation
+
+    config = TrainConfig(
+        n_envs=2, vec_env="dummy", ppo=PpoConfig(samples_per_update=512, batch_size=128)
+    )
+    env = VecNormalize(make_training_env(config), norm_obs=True, norm_reward=False)
+    for monitored in env.venv.envs:  # one ADMM iteration per solve: fallbacks
+        base = monitored.unwrapped
+        capped = dataclasses.replace(base.qp_settings, max_iter=1, check_termination=1)
+        base.sim.qp = ContactQp(base.body, capped)
+    try:
+        model = new_model(config, env, tmp_path)
+        evaluation = PeriodicEvaluation(tmp_path, ENV, {}, 512, 1, 0.5)
+        model.learn(512, callback=evaluation)
+    finally:
+        env.close()
+    (row,) = csv.DictReader((tmp_path / "eval.csv").open())
+    assert 0 < int(row["train_qp_fallbacks"]) <= 512
+    assert int(row["train_qp_fallbacks"]) == evaluation.train_qp_fallbacks
+    assert int(row["qp_fallbacks"]) >= 0  # the evaluation's own env is not capped

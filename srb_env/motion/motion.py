@@ -9,7 +9,6 @@ import pinocchio as pin
 
 from srb_env.character.character import Character
 
-
 #: Bounds a clip's values must keep, so that a corrupt one (a stray 1e300) is refused at
 #: load instead of overflowing to NaN in the reference: root within 1 km of the origin,
 #: joint angles within a full turn, frames at least 1 per second.
