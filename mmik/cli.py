@@ -37,6 +37,7 @@ from mmik.quality import ground_height_fn, quality_report
 from mmik.reference_rollout import reference_rollout
 from mmik.retarget import retarget
 from mmik.solver import MMIKWeights, SolverParams
+from srb_env.atomic import NotWritableError, check_writable
 from srb_env.motion import Motion, MotionFormatError, load_motion, write_bvh
 from srb_env.reference import ReferenceSRB, load_reference
 from srb_env.rollout_file import RolloutFormatError, load_rollout, motion_meta, save_rollout
@@ -58,11 +59,10 @@ def _check_fps(fps: float) -> float:
 
 
 def _writable_dir(path: Path) -> None:
-    parent = path.resolve().parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        raise UsageError(f"{path}: cannot create a file there ({parent} is not a directory)")
+    try:
+        check_writable(path.parent, "the folder")
+    except NotWritableError as err:
+        raise UsageError(f"{path}: cannot create a file there ({err})") from err
 
 
 def stand_in_deltas(motion: Motion, ref: ReferenceSRB, num_bins: int, fps: float) -> Deltas:

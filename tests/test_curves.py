@@ -28,3 +28,15 @@ def test_command_prints_and_plots(tmp_path, capsys):
     assert "| walk | 200 | 0.3 | 1.00 | 5.0 |" in capsys.readouterr().out
     assert (tmp_path / "c.png").stat().st_size > 1000
     assert main([str(tmp_path / "none"), "-o", str(tmp_path / "d.png")]) == 2
+
+
+def test_a_truncated_row_is_dropped_with_a_message(tmp_path, capsys):
+    run = tmp_path / "walk"
+    run.mkdir()
+    (run / "eval.csv").write_text(
+        "samples,wall_s,survival,com_error_cm\n100,10,1.0,5\n200,20,1.0,5\n300,30,1.\n"
+    )
+    assert main([str(run), "-o", str(tmp_path / "c.png")]) == 0
+    captured = capsys.readouterr()
+    assert "eval.csv: line 4 is incomplete" in captured.err
+    assert "| walk | 100 | 0.2 | 1.00 | 5.0 |" in captured.out

@@ -198,3 +198,12 @@ def test_body_anchored_deltas_ignore_the_drift_from_the_clip_path(walk_setup):
     np.testing.assert_allclose(body.centroidal_vel, on_path.centroidal_vel, atol=1e-9)
     world = compute_deltas(drifted("world"), walk, ref, **kwargs)
     assert np.abs(world.com_frame[:, :2]).max() > 0.3  # the mean drift, m
+
+
+@pytest.mark.skipif(__import__("os").geteuid() == 0, reason="root writes into read-only folders")
+def test_a_read_only_output_folder_is_refused_before_the_work(tmp_path, capsys):
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    folder.chmod(0o555)
+    assert main(["retarget", str(tmp_path / "none.npz"), "-o", str(folder / "full.npz")]) == 2
+    assert "cannot create a file there" in capsys.readouterr().err

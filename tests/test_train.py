@@ -292,7 +292,7 @@ def test_resume_cleans_temp_files_and_writes_the_resumed_evaluation(tmp_path, ca
         stale.write_bytes(b"partial")
     assert main(["--out", str(out), "--resume", "--total-steps", "1536"]) == 0
     err = capsys.readouterr().err
-    assert "line 3 is incomplete" in err and "removed" in err
+    assert "eval.csv: line 3 is incomplete" in err and "removed" in err
     assert not any(p.exists() for p in left)
     rows = list(csv.DictReader(path.open()))
     assert [int(r["samples"]) for r in rows] == [512, 1024, 1536]

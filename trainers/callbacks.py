@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -14,6 +13,7 @@ from tqdm import tqdm
 
 from srb_env.atomic import atomic_path
 from trainers.checkpoints import save_checkpoint
+from trainers.eval_csv import read_eval_rows
 
 
 class ProgressBar(BaseCallback):
@@ -70,29 +70,6 @@ class PeriodicCheckpoint(BaseCallback):
             save_checkpoint(self.run_dir, self.model, self.training_env, self.trained_on)
             self.next_at += self.every_steps
         return True
-
-
-def read_eval_rows(path: Path) -> list[dict[str, str]]:
-    """The rows of an ``eval.csv``, up to the first that is incomplete (a file damaged
-    outside srb-train, which writes it atomically): that one and those after it are
-    dropped with a message naming the line."""
-    rows = []
-    with path.open(newline="") as f:
-        for line, row in enumerate(csv.DictReader(f), start=2):
-            try:
-                int(row["samples"]), float(row["wall_s"])
-                complete = None not in row.values() and None not in row
-            except (KeyError, TypeError, ValueError):
-                complete = False
-            if not complete:
-                print(
-                    f"srb-train: {path}: line {line} is incomplete; it and any later rows are "
-                    "dropped",
-                    file=sys.stderr,
-                )
-                break
-            rows.append(row)
-    return rows
 
 
 class PeriodicEvaluation(BaseCallback):

@@ -11,7 +11,6 @@ times the best one of the run (the error has plateaued).
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +18,7 @@ from pathlib import Path
 from matplotlib.figure import Figure
 
 from srb_env.atomic import atomic_path
+from trainers.eval_csv import read_eval_rows
 
 SURVIVAL_TARGET = 0.95
 PLATEAU_RATIO = 1.25
@@ -39,8 +39,7 @@ class Curve:
         path = run_dir / "eval.csv"
         if not path.is_file():
             raise FileNotFoundError(f"{path}: no evaluations (was the run trained with srb-train?)")
-        with path.open(newline="") as f:
-            rows = list(csv.DictReader(f))
+        rows = read_eval_rows(path, numeric=("survival", "com_error_cm"))
         if not rows:
             raise ValueError(f"{path}: no rows")
         return cls(
