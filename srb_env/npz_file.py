@@ -41,7 +41,10 @@ def write_npz(
     except TypeError as err:
         raise TypeError(f"{path}: {kind} metadata is not JSON-serialisable ({err})") from err
     writer = np.savez_compressed if compress else np.savez
-    writer(path, meta=np.array(text), **arrays)
+    # Through a file object: given a name not ending in ".npz", numpy would write to that
+    # name plus ".npz" instead.
+    with open(path, "wb") as file:
+        writer(file, meta=np.array(text), **arrays)
 
 
 def save_npz(

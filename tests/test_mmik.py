@@ -217,3 +217,12 @@ def test_deltas_refuse_a_baseline_on_terrain_or_under_pushes(walk_setup):
         )
         with pytest.raises(ValueError, match=match):
             compute_deltas(other, walk, ref)
+
+
+@pytest.mark.skipif(__import__("os").geteuid() == 0, reason="root writes into read-only folders")
+def test_a_read_only_output_folder_is_refused_before_the_work(tmp_path, capsys):
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    folder.chmod(0o555)
+    assert main(["retarget", str(tmp_path / "none.npz"), "-o", str(folder / "full.npz")]) == 2
+    assert "cannot create a file there" in capsys.readouterr().err

@@ -53,6 +53,13 @@ def test_round_trip_is_exact(tmp_path):
     assert loaded.reference_anchor == "world" and loaded.terrain_config["kind"] == "flat"
 
 
+def test_any_file_name_holds_the_data(tmp_path):
+    for name in ("r.NPZ", "rollout", "r.data"):
+        loaded = load_rollout(save_rollout(tmp_path / name, _rollout()))
+        assert loaded.num_steps == 5
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.NPZ", "r.data", "rollout"]
+
+
 def test_bad_shapes_and_values_are_named():
     good = _rollout()
     with pytest.raises(RolloutFormatError, match=r"field 'foot_yaw_rad' has shape \(5, 3\)"):

@@ -29,6 +29,7 @@ class EpisodeStats:
             when no foot touched down.
         mean_reward: mean per-step reward.
         termination: why it ended early, or None.
+        qp_fallbacks: steps whose contact forces were a QP fallback (info ``qp_fallback``).
     """
 
     seed: int
@@ -39,6 +40,7 @@ class EpisodeStats:
     foot_error_cm: float | None
     mean_reward: float
     termination: str | None
+    qp_fallbacks: int
 
     def as_row(self) -> dict:
         return asdict(self)
@@ -61,8 +63,10 @@ def run_episode(
     stance = base.snapshot().contact
     com_errors, velocity_errors, foot_errors, rewards = [], [], [], []
     terminated = truncated = False
+    fallbacks = 0
     while not (terminated or truncated):
         obs, reward, terminated, truncated, info = env.step(policy(obs, action_dim))
+        fallbacks += bool(info["qp_fallback"])
         if video is not None:
             video.after_step(env, len(rewards))
         rewards.append(reward)
@@ -86,4 +90,5 @@ def run_episode(
         foot_error_cm=100 * float(np.mean(foot_errors)) if foot_errors else None,
         mean_reward=float(np.mean(rewards)),
         termination=info.get("termination_reason"),
+        qp_fallbacks=fallbacks,
     )

@@ -5,6 +5,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
+
+from srb_env.atomic import check_writable
 from srb_env.motion.motion import Motion
 from srb_env.npz_file import NpzFormatError, load_npz, save_npz
 from srb_env.reference.contacts import ContactParams
@@ -26,6 +29,11 @@ def load_reference(
     """The reference SRB motion of ``motion``, from the cache when its inputs are unchanged.
 
     A cache file that cannot be read (truncated, from another version) is rebuilt.
+
+    Raises:
+        NotWritableError: the reference is not cached and the cache folder cannot be
+            written (checked before the reference is built).
+        ValueError: the reference holds a NaN or infinite value (never cached).
     """
     params = params or ContactParams()
     path = cache_dir() / f"{motion.name}-{reference_key(motion, params)}.npz"
@@ -35,7 +43,13 @@ def load_reference(
             return ReferenceSRB.from_arrays(arrays)
         except (NpzFormatError, KeyError, TypeError, ValueError):
             pass  # unreadable or stale: rebuild below
-    ref = build_reference(motion, params)
     if use_cache:
-        save_npz(path, CACHE_KIND, CACHE_FORMAT_VERSION, {}, ref.arrays(), compress=False)
+        check_writable(path.parent, "reference cache ($SRB_TRACK_CACHE)")
+    ref = build_reference(motion, params)
+    arrays = ref.arrays()
+    for name, value in arrays.items():
+        if np.asarray(value).dtype.kind == "f" and not np.isfinite(value).all():
+            raise ValueError(f"{motion.source}: its reference SRB motion has non-finite {name}")
+    if use_cache:
+        save_npz(path, CACHE_KIND, CACHE_FORMAT_VERSION, {}, arrays, compress=False)
     return ref
