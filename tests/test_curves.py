@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from trainers.curves import Curve, main
+from trainers.cli import curves_main as main
+from trainers.curves import Curve
 
 
 def _curve(survival, error):

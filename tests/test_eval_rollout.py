@@ -8,10 +8,8 @@ import numpy as np
 import pytest
 
 from srb_env.rollout_file import load_rollout
-from trainers.evaluate import main as eval_main
+from trainers.cli import eval_main, robustness_main, rollout_main
 from trainers.policy import Policy
-from trainers.robustness import main as robustness_main
-from trainers.rollout import main as rollout_main
 
 
 def test_eval_writes_consistent_reports(tmp_path, capsys):

@@ -17,13 +17,10 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 import srb_env  # noqa: F401  (registers the envs)
 from srb_env.task.observation import OBS_NAMES
+from trainers.cli import eval_main, robustness_main, rollout_main, train_main
 from trainers.config import ConfigError
-from trainers.evaluate import main as eval_main
 from trainers.policy import POLICY_DIR, Policy, UntrustedPickleError, resolve_policy
 from trainers.policy_file import PolicyFormatError, read_policy_file, write_policy_file
-from trainers.robustness import main as robustness_main
-from trainers.rollout import main as rollout_main
-from trainers.train import main as train_main
 
 SHIPPED = ("walk", "run", "jump", "walk_push")
 TERRAIN = [i for i, name in enumerate(OBS_NAMES) if name.startswith("terrain_ahead")]

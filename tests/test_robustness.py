@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from trainers.robustness import default_cases, main
+from trainers.cli import robustness_main as main
+from trainers.robustness import default_cases
 
 
 def test_sweep_covers_terrains_and_pushes():

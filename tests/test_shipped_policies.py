@@ -6,9 +6,9 @@ import pytest
 
 from mmik.cli import main as mmik_main
 from mmik.output import load_npz
+from trainers.cli import rollout_main
 from trainers.evaluate import EvalSummary, evaluate
 from trainers.policy import POLICY_DIR, Policy, shipped_policies
-from trainers.rollout import main as rollout_main
 
 
 def test_shipped_walk_survives_seeded_flat_episodes():

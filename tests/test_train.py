@@ -20,12 +20,13 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from trainers.checkpoints import latest_checkpoint
+from trainers.cli import train_main as main
 from trainers.config import ConfigError, PpoConfig, TrainConfig, load_config_file
 from trainers.envs import make_training_env
 from trainers.policy import POLICY_DIR, Policy
 from trainers.policy_file import read_policy_file
 from trainers.run_lock import RunLockedError, run_lock
-from trainers.train import main, new_model, start_from_policy
+from trainers.train import new_model, start_from_policy
 
 #: The walk with short evaluations: a real run, small enough for the default suite.
 ENV = "SRBTrack-Walk-v0"
@@ -66,7 +67,8 @@ def test_resume_after_kill_9(tmp_path):
     cmd = [
         sys.executable,
         "-m",
-        "trainers.train",
+        "trainers.cli",
+        "srb-train",
         *SHORT,
         "--total-steps",
         "1000000",
@@ -258,7 +260,7 @@ with run_lock(Path(sys.argv[1])):
 @pytest.mark.slow
 def test_two_runs_started_on_one_directory_leave_one_run(tmp_path):
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "trainers.train", *SHORT, "--total-steps", "1e6"]
+    cmd = [sys.executable, "-m", "trainers.cli", "srb-train", *SHORT, "--total-steps", "1e6"]
     first = subprocess.Popen([*cmd, "--out", str(out)], stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120

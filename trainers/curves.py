@@ -10,8 +10,6 @@ times the best one of the run (the error has plateaued).
 
 from __future__ import annotations
 
-import argparse
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -88,28 +86,3 @@ def plot_curves(curves: list[Curve], path: Path) -> Path:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=100)
     return path
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="srb-curves", description=__doc__.split("\n\n")[0])
-    parser.add_argument("runs", nargs="+", type=Path, help="run directories")
-    parser.add_argument("-o", "--out", type=Path, default=Path("out/learning_curves.png"))
-    args = parser.parse_args(argv)
-    try:
-        curves = [Curve.read(run) for run in args.runs]
-    except (FileNotFoundError, ValueError) as err:
-        print(f"srb-curves: {err}", file=sys.stderr)
-        return 2
-    print("| run | converged at (samples) | wall time (min) | survival | COM error (cm) |")
-    print("| --- | --- | --- | --- | --- |")
-    for c in curves:
-        i = c.converged_index()
-        at = f"{c.samples[i]} | {c.wall_s[i] / 60:.1f}" if i is not None else "not converged | -"
-        j = -1 if i is None else i
-        print(f"| {c.name} | {at} | {c.survival[j]:.2f} | {c.com_error_cm[j]:.1f} |")
-    print(f"plot: {plot_curves(curves, args.out)}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -8,10 +8,7 @@ Prints a summary table and writes per-episode CSV and a markdown report::
 
 from __future__ import annotations
 
-import argparse
 import csv
-import json
-import sys
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -19,12 +16,11 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from srb_env.atomic import NotWritableError, atomic_path, check_writable
-from trainers.config import ConfigError, json_object
+from srb_env.atomic import atomic_path
 from trainers.envs import make_env
 from trainers.episodes import EpisodeStats, run_episode
 from trainers.policy import Policy
-from trainers.video import FrameGrabber, check_video_path
+from trainers.video import FrameGrabber
 
 
 @dataclass(frozen=True)
@@ -115,67 +111,3 @@ def write_reports(
     text += markdown_table([s.as_row() for s in stats]) + "\n"
     with atomic_path(out_dir / "report.md") as tmp:
         tmp.write_text(text)
-
-
-def add_policy_arguments(parser: argparse.ArgumentParser) -> None:
-    """The policy argument and ``--trust-pickle``, as every command that runs one takes them."""
-    parser.add_argument(
-        "policy",
-        help="shipped policy name, run directory, policy.json, model.zip (with its policy "
-        "file), or 'zero'",
-    )
-    parser.add_argument(
-        "--trust-pickle",
-        action="store_true",
-        help="also read an SB3 model.zip that has no policy file (unpickling it runs any "
-        "code it carries: only for files you trust)",
-    )
-
-
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="srb-eval", description=__doc__.split("\n\n")[0])
-    add_policy_arguments(parser)
-    parser.add_argument("--env", help="Gymnasium id (default: the policy's training env)")
-    parser.add_argument(
-        "--env-kwargs", type=json_object, default={}, help="JSON object of env keywords"
-    )
-    parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--episode-s", type=float, default=10.0, help="episode length (s)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=Path("out/eval"), help="report directory")
-    parser.add_argument("--video", type=Path, help="video of the first episode (.mp4 or .gif)")
-    return parser
-
-
-def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
-    if args.episodes < 1:
-        print(f"srb-eval: --episodes {args.episodes} must be >= 1", file=sys.stderr)
-        return 2
-    video = FrameGrabber() if args.video is not None else None
-    try:
-        check_writable(args.out, "--out")
-        if args.video is not None:
-            check_video_path(args.video)
-            check_writable(args.video.parent, "--video")
-        policy = Policy.load(args.policy, args.trust_pickle)
-        env_id, env_kwargs = policy.env_for(
-            args.env, {"episode_s": args.episode_s, **args.env_kwargs}
-        )
-        stats = evaluate(policy, env_id, env_kwargs, args.episodes, args.seed, video)
-    except (ConfigError, FileNotFoundError, NotWritableError, ValueError, TypeError) as err:
-        print(f"srb-eval: {err}", file=sys.stderr)
-        return 2
-    summary = EvalSummary.of(stats)
-    title = f"{args.policy} on {env_id} {json.dumps(env_kwargs)}"
-    write_reports(args.out, title, stats, summary)
-    print(title)
-    print(markdown_table([summary.__dict__]))
-    print(f"reports: {args.out / 'report.md'}, {args.out / 'episodes.csv'}")
-    if video is not None:
-        print(f"video: {video.save(args.video)}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

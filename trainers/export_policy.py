@@ -1,7 +1,7 @@
 """Convert an SB3 policy (``model.zip`` + ``vecnormalize.pkl``) to a policy file.
 
-    python -m trainers.export_policy runs/old_walk --trust-pickle
-    python -m trainers.export_policy runs/x/checkpoints/model_0000500000.zip --trust-pickle
+    srb-export-policy runs/old_walk --trust-pickle
+    srb-export-policy runs/x/checkpoints/model_0000500000.zip --trust-pickle
 
 Writes ``policy.json`` + ``policy.npz`` beside the model (``policy_<steps>.*`` beside a
 checkpoint), which ``srb-eval`` and the other commands then read without unpickling;
@@ -13,10 +13,8 @@ files whose source you trust. The shipped policies were converted with it.
 
 from __future__ import annotations
 
-import argparse
 import functools
 import json
-import sys
 from pathlib import Path
 
 from stable_baselines3 import PPO
@@ -82,44 +80,3 @@ def export_policy(model_path: Path, sb3_export: bool = False) -> Path:
         finally:
             venv.close()
     return path
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m trainers.export_policy", description=__doc__.split("\n\n")[0]
-    )
-    parser.add_argument("model", type=Path, nargs="+", help="model.zip or its run directory")
-    parser.add_argument(
-        "--trust-pickle",
-        action="store_true",
-        help="required: reading SB3 files unpickles them, which runs code they carry",
-    )
-    parser.add_argument(
-        "--sb3-export",
-        action="store_true",
-        help="also rewrite vecnormalize.pkl with the policy file's statistics",
-    )
-    args = parser.parse_args(argv)
-    if not args.trust_pickle:
-        print(
-            "export_policy: reading SB3 files unpickles them, and unpickling runs any code "
-            "their author put in; pass --trust-pickle if you trust their source",
-            file=sys.stderr,
-        )
-        return 2
-    for given in args.model:
-        model_path = given / "model.zip" if given.is_dir() else given
-        if not model_path.is_file():
-            print(f"export_policy: {model_path}: no such model file", file=sys.stderr)
-            return 2
-        try:
-            path = export_policy(model_path, args.sb3_export)
-        except (ConfigError, ValueError) as err:
-            print(f"export_policy: {err}", file=sys.stderr)
-            return 2
-        print(f"policy file: {path}, {path.with_suffix('.npz')}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -167,7 +167,7 @@ def read_policy(name_or_path: str | Path, trust_pickle: bool = False) -> PolicyF
             f"{path}: an SB3 model without a policy file ({policy_path_for(path).name}) "
             "beside it. Loading it unpickles, and unpickling runs any code its author put "
             "in it. If you trust where it comes from, pass --trust-pickle, or convert it "
-            f"once: python -m trainers.export_policy {path} --trust-pickle"
+            f"once: srb-export-policy {path} --trust-pickle"
         )
     from trainers.export_policy import read_sb3_policy  # the one place that unpickles
 

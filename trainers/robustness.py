@@ -11,19 +11,13 @@ they land at random points of the gait cycle.
 
 from __future__ import annotations
 
-import argparse
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from matplotlib.figure import Figure
-from tqdm import tqdm
 
-from srb_env.atomic import NotWritableError, atomic_path, check_writable
-from trainers.config import ConfigError
-from trainers.evaluate import EvalSummary, add_policy_arguments, evaluate, markdown_table
-from trainers.policy import Policy
+from srb_env.atomic import atomic_path
 
 
 @dataclass(frozen=True)
@@ -95,51 +89,3 @@ def plot_robustness(rows: list[dict[str, Any]], title: str, path: Path) -> Path:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=100)
     return path
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="srb-robustness", description=__doc__.split("\n\n")[0])
-    add_policy_arguments(parser)
-    parser.add_argument("--env", help="Gymnasium id (default: the policy's training env)")
-    parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--episode-s", type=float, default=10.0)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=Path("out/robustness"))
-    args = parser.parse_args(argv)
-    if args.episodes < 1:
-        print(f"srb-robustness: --episodes {args.episodes} must be >= 1", file=sys.stderr)
-        return 2
-    try:
-        check_writable(args.out, "--out")
-        policy = Policy.load(args.policy, args.trust_pickle)
-        rows = []
-        for case in tqdm(default_cases(), unit="case"):
-            env_id, kwargs = policy.env_for(
-                args.env, {"episode_s": args.episode_s, **case.env_kwargs}
-            )
-            stats = evaluate(policy, env_id, kwargs, args.episodes, args.seed)
-            summary = EvalSummary.of(stats)
-            rows.append(
-                {
-                    "category": case.category,
-                    "parameter": case.parameter,
-                    "value": case.value,
-                    **summary.__dict__,
-                }
-            )
-    except (ConfigError, FileNotFoundError, NotWritableError, ValueError, TypeError) as err:
-        print(f"srb-robustness: {err}", file=sys.stderr)
-        return 2
-    title = f"{args.policy} on {env_id}, {args.episodes} x {args.episode_s:g} s episodes per case"
-    table = markdown_table(rows)
-    with atomic_path(args.out / "robustness.md") as tmp:
-        tmp.write_text(f"# {title}\n\n{table}\n")
-    plot = plot_robustness(rows, title, args.out / "robustness.png")
-    print(title)
-    print(table)
-    print(f"report: {args.out / 'robustness.md'}, plot: {plot}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -12,8 +12,6 @@ The run directory layout is described in ``trainers.checkpoints``.
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -23,7 +21,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from srb_env.atomic import NotWritableError, atomic_path, check_writable, remove_partial_files
+from srb_env.atomic import atomic_path, check_writable, remove_partial_files
 from trainers.callbacks import PeriodicCheckpoint, PeriodicEvaluation, ProgressBar
 from trainers.checkpoints import (
     CHECKPOINT_DIR,
@@ -33,17 +31,13 @@ from trainers.checkpoints import (
     save_model,
 )
 from trainers.config import (
-    VEC_ENV_KINDS,
     ConfigError,
-    PpoConfig,
     TrainConfig,
-    json_object,
-    load_config_file,
 )
 from trainers.envs import make_training_env
 from trainers.policy import read_policy
 from trainers.policy_file import PolicyFormatError
-from trainers.run_lock import RunLockedError, run_lock
+from trainers.run_lock import run_lock
 
 
 def new_model(config: TrainConfig, env: VecEnv, run_dir: Path) -> PPO:
@@ -241,84 +235,3 @@ def _train_in(config: TrainConfig, run_dir: Path, resume: bool, trust_pickle: bo
         save_model(model, env, run_dir / "model.zip", trained_on, export=True)
     finally:
         env.close()
-
-
-def _flag(name: str) -> str:
-    return "--" + name.replace("_", "-")
-
-
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="srb-train", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--config", type=Path, help="TOML or JSON file of TrainConfig fields")
-    parser.add_argument("--out", type=Path, required=True, help="run directory")
-    parser.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
-    parser.add_argument("--env", dest="env_id", help="Gymnasium id (default SRBTrack-Walk-v0)")
-    parser.add_argument(
-        "--env-kwargs", type=json_object, help='JSON object, e.g. \'{"terrain": "flat"}\''
-    )
-    for name in (
-        "n_envs",
-        "n_workers",
-        "seed",
-        "total_steps",
-        "checkpoint_every",
-        "eval_every",
-        "eval_episodes",
-    ):
-        parser.add_argument(_flag(name), dest=name, type=lambda s: int(float(s)))
-    parser.add_argument("--vec-env", dest="vec_env", choices=VEC_ENV_KINDS)
-    parser.add_argument("--eval-episode-s", dest="eval_episode_s", type=float)
-    parser.add_argument(
-        "--init-from",
-        dest="init_from",
-        help="start from this policy's weights and statistics (shipped name or run dir)",
-    )
-    parser.add_argument(
-        "--trust-pickle",
-        action="store_true",
-        help="let --init-from read an SB3 model.zip without a policy file (unpickling it "
-        "runs any code it carries: only for files you trust)",
-    )
-    for f in dataclasses.fields(PpoConfig):
-        kind = type(f.default)
-        parser.add_argument(
-            _flag(f.name),
-            dest=f"ppo.{f.name}",
-            type=kind,
-            help=f"PPO {f.name} (default {f.default})",
-        )
-    return parser
-
-
-def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    """The config file (or a resumed run's saved config, or the defaults) plus flags."""
-    saved = args.out / "config.json"
-    if args.config is not None:
-        config = load_config_file(args.config)
-    elif args.resume and saved.is_file():
-        config = load_config_file(saved)
-    else:
-        config = TrainConfig()
-    if args.resume and args.init_from is not None:
-        raise ConfigError(
-            "--init-from starts a new run; --resume continues one from its checkpoint"
-        )
-    skip = {"config", "out", "resume", "trust_pickle"}
-    changes = {k: v for k, v in vars(args).items() if k not in skip and v is not None}
-    return config.replace(**changes) if changes else config
-
-
-def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
-    try:
-        config = config_from_args(args)
-        path = train(config, args.out, resume=args.resume, trust_pickle=args.trust_pickle)
-    except (ConfigError, FileNotFoundError, RunLockedError, NotWritableError) as err:
-        print(f"srb-train: {err}", file=sys.stderr)
-        return 2
-    print(f"policy: {path} (SB3 export: {path.with_name('model.zip')})")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
