@@ -18,9 +18,9 @@ least-squares kind (Stark and Parker's BVLS, on the normal equations). It works 
 Jacobi-scaled variable ``z = x / d``, ``d_j = (|A_j|^2 + r)^-1/2``, as OSQP's path does:
 the Hessian ``H = D (A^T A + r I) D`` then has a unit diagonal, and with
 ``h = D A^T (t - c)`` the cost's gradient in z is ``2 (H z - h) = D g``; at z = 0 its entries
-are bounded by ``2 |t - c|`` (the scaled columns have norm <= 1), the scale of the KKT test. Each iteration solves the
-equality-constrained problem on the current free set F (variables off their bounds) by a
-Cholesky factorisation of ``H_FF`` (at most n x n):
+are bounded by ``2 |t - c|`` (the scaled columns have norm <= 1), the scale of the KKT
+test. Each iteration solves the equality-constrained problem on the current free set F
+(variables off their bounds) by a Cholesky factorisation of ``H_FF`` (at most n x n):
 
 1. Crash: from the warm-start guess of which variables sit at which bound (all free when
    starting cold), solve on F; variables that leave their box go to the bound they cross;
@@ -424,8 +424,10 @@ def solve_box_qp(problem: BoxQp, warm_state: np.ndarray, settings: BoxQpSettings
         if progressed:
             blocked[:] = False
     for j in range(n):
-        z[j] = min(max(z[j], 0.0), upper[j])  # the crash's last pass, round-off in steps
-        weights[j] = z[j] * scale[j]
+        z[j] = min(max(z[j], 0.0), upper[j])  # against round-off in the steps
+        # (u / d) d need not round to u: the bound itself, and a clip in x's units.
+        weights[j] = problem.upper[j] if state[j] > 0 else z[j] * scale[j]
+        weights[j] = min(weights[j], problem.upper[j])
         if not math.isfinite(weights[j]):  # overflow of data that were finite
             weights[:] = 0.0
             state[:] = -1
