@@ -66,8 +66,8 @@ class BoxQpStatus(enum.IntEnum):
 
     #: The KKT conditions hold within the tolerance: the exact minimiser (to round-off).
     CONVERGED = 0
-    #: The iteration cap was reached: the weights are the last feasible iterate, not the
-    #: minimiser (cost no higher than the crash point's).
+    #: The iteration cap was reached: the weights are the last (feasible) iterate, not the
+    #: minimiser.
     MAX_ITER = 1
     #: The main loop could not free any violating variable (a degenerate or ill-posed
     #: problem past round-off): the weights are feasible, ``kkt_error`` says how far off.
@@ -104,8 +104,8 @@ class BoxQpSettings(NamedTuple):
 
     Attributes:
         max_iter: cap on the Cholesky factorisations (iterations) per solve, >= 1.
-        kkt_tol: tolerance on the scaled gradient ``(H z - h)_j`` relative to
-            ``|t - c|_2`` (see :func:`kkt_error`).
+        kkt_tol: tolerance on the KKT violation of the scaled gradient ``(H z - h)_j``,
+            relative to ``|t - c|_2`` (module docstring).
     """
 
     max_iter: int = 100
@@ -116,13 +116,15 @@ class BoxQpResult(NamedTuple):
     """Result of :func:`solve_box_qp`.
 
     Attributes:
-        weights: (n,) x, always finite and inside [0, u] (zero on invalid input).
+        weights: (n,) x, always finite and inside [0, u] (zero on non-finite or invalid
+            input).
         bound_state: (n,) int8, -1 where x_j = 0 is active, +1 where x_j = u_j, 0 free:
             the next solve's ``warm_state``.
         iterations: Cholesky factorisations (subspace solves) made.
         status: a :class:`BoxQpStatus` value (int).
-        kkt_error: max over j of the scaled KKT violation of ``weights``, relative to
-            ``|t - c|_2`` (:func:`kkt_error`); converged means <= ``kkt_tol``.
+        kkt_error: max over j of the KKT violation of ``(H z - h)_j`` at ``weights``,
+            relative to ``|t - c|_2``; converged means <= ``kkt_tol``; inf on non-finite
+            or invalid input.
     """
 
     weights: np.ndarray
