@@ -3,19 +3,26 @@
     mmik reference walk -o walk_ref.npz --duration 10
     mmik delta BASELINE.npz -o deltas.npz [--bins 32] [--fps 30]
     mmik retarget ROLLOUT.npz -o out.npz [--deltas deltas.npz | --no-deltas]
-                  [--video out.mp4|out.gif] [--still out.png] [--fps 30]
+                  [--off com|velocity] [--video out.mp4|out.gif] [--still out.png]
+                  [--fps 30] [--bvh-units m|cm] [--bvh-forward +x|+z|-x|-z]
+    mmik quality ROLLOUT.npz [--deltas deltas.npz] [--off com|velocity] [--json out.json]
+    mmik quality --reference walk [--seconds 15] [--json out.json]
 
 ``retarget`` writes ``out.npz`` (configurations) and ``out.bvh`` beside it, and the
 video or still if asked. Without ``--deltas``, the deltas are computed from a
 reference rollout of the clip (4 cycles), the stand-in baseline until a policy exists;
 ``--no-deltas`` then switches off the COM-frame and centroidal-velocity deltas
-(section 6.3; the contact-point deltas stay, they lift the swing feet). Every input is
-checked before any computation; outputs are written all at once or not at all.
+(section 6.3); ``--off com`` or ``--off velocity`` switches off one of them, for the
+term-by-term ablation. ``quality`` retargets without writing the motion and prints the
+figures of ``mmik.quality``; with ``--reference CLIP`` it scores the clip itself played
+back on the same frame grid (the floor). Every input is checked before any
+computation; outputs are written all at once or not at all.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -33,16 +40,20 @@ from mmik.deltas import (
 )
 from mmik.identity import RolloutMismatchError, check_identity, load_rollout_motion
 from mmik.output import VIDEO_SUFFIXES, result_motion, save_npz, write_outputs
-from mmik.quality import ground_height_fn, quality_report
+from mmik.quality import clip_quality, quality_report
 from mmik.reference_rollout import reference_rollout
 from mmik.retarget import retarget
 from mmik.solver import MMIKWeights, SolverParams
+from srb_env.atomic import atomic_path
 from srb_env.motion import Motion, MotionFormatError, load_motion, write_bvh
+from srb_env.motion.bvh_writer import BVH_FORWARD_AXES
 from srb_env.reference import ReferenceSRB, load_reference
 from srb_env.rollout_file import RolloutFormatError, load_rollout, motion_meta, save_rollout
 
 #: Cycles of the reference rollout used as the baseline when no deltas are given.
 STAND_IN_CYCLES = 4
+#: ``--bvh-units``: file units per metre.
+BVH_UNITS_PER_M = {"m": 1.0, "cm": 100.0}
 #: The still's 5 frames are spread over the first this many seconds.
 STILL_SPAN_S = 1.2
 
@@ -106,6 +117,43 @@ def cmd_delta(args: argparse.Namespace) -> int:
     return 0
 
 
+def _retarget_inputs(args: argparse.Namespace, fps: float):
+    """Rollout, clip, reference and the deltas (with ``--no-deltas`` / ``--off`` applied)."""
+    if args.deltas and args.no_deltas:
+        raise UsageError("--deltas and --no-deltas exclude each other")
+    rollout = load_rollout(args.rollout)
+    motion, ref = load_rollout_motion(rollout, args.rollout, args.motion)
+    if args.deltas:
+        deltas = load_deltas(args.deltas)
+        check_identity(deltas.meta.get("motion") or {}, motion, ref, args.deltas, "deltas file")
+        if abs(deltas.dt_s * fps - 1.0) > 1e-6:
+            raise UsageError(
+                f"{args.deltas}: deltas were computed at {1 / deltas.dt_s:g} fps; "
+                f"retarget with --fps {1 / deltas.dt_s:g} or recompute them at {fps:g}"
+            )
+        source = str(args.deltas)
+    else:
+        deltas = stand_in_deltas(motion, ref, DEFAULT_NUM_BINS, fps)
+        source = "reference rollout (stand-in baseline)"
+    off = set(args.off or []) | ({"com", "velocity"} if args.no_deltas else set())
+    deltas = deltas_without(deltas, off)
+    if rollout.time_s[-1] - rollout.time_s[0] < 1.0 / fps:
+        raise UsageError(f"{args.rollout}: the rollout is shorter than two output frames")
+    return rollout, motion, ref, deltas, source, sorted(off)
+
+
+def deltas_without(deltas: Deltas, off: set[str]) -> Deltas:
+    """``deltas`` with Delta T ("com") and / or Delta v ("velocity") set to zero."""
+    fields = {"com": "com_frame", "velocity": "centroidal_vel"}
+    unknown = off - set(fields)
+    if unknown:
+        raise UsageError(f"--off takes com or velocity, got {sorted(unknown)}")
+    if not off:
+        return deltas
+    zeros = {fields[k]: np.zeros_like(getattr(deltas, fields[k])) for k in off}
+    return dataclasses.replace(deltas, meta={**deltas.meta, "off": sorted(off)}, **zeros)
+
+
 def cmd_retarget(args: argparse.Namespace) -> int:
     fps = _check_fps(args.fps)
     out = Path(args.output)
@@ -124,28 +172,7 @@ def cmd_retarget(args: argparse.Namespace) -> int:
         writers_paths.append(still)
     for path in writers_paths:
         _writable_dir(path)
-    if args.deltas and args.no_deltas:
-        raise UsageError("--deltas and --no-deltas exclude each other")
-
-    rollout = load_rollout(args.rollout)
-    motion, ref = load_rollout_motion(rollout, args.rollout, args.motion)
-    if args.deltas:
-        deltas = load_deltas(args.deltas)
-        check_identity(deltas.meta.get("motion") or {}, motion, ref, args.deltas, "deltas file")
-        if abs(deltas.dt_s * fps - 1.0) > 1e-6:
-            raise UsageError(
-                f"{args.deltas}: deltas were computed at {1 / deltas.dt_s:g} fps; "
-                f"retarget with --fps {1 / deltas.dt_s:g} or recompute them at {fps:g}"
-            )
-        source = str(args.deltas)
-    else:
-        deltas = stand_in_deltas(motion, ref, DEFAULT_NUM_BINS, fps)
-        source = "reference rollout (stand-in baseline)"
-    if args.no_deltas:
-        deltas = deltas.without_com_and_velocity()
-    if rollout.time_s[-1] - rollout.time_s[0] < 1.0 / fps:
-        raise UsageError(f"{args.rollout}: the rollout is shorter than two output frames")
-
+    rollout, motion, ref, deltas, source, off = _retarget_inputs(args, fps)
     weights, params = MMIKWeights(), SolverParams()
     result = retarget(rollout, motion, ref, deltas, weights, params, progress=True)
     report = quality_report(result, motion.character)
@@ -153,25 +180,21 @@ def cmd_retarget(args: argparse.Namespace) -> int:
         "motion": motion_meta(motion, ref),
         "rollout": str(args.rollout),
         "deltas": source,
-        "com_and_velocity_deltas": not args.no_deltas,
+        "deltas_off": off,
         "weights": vars(weights),
         "solver": vars(params),
         "quality": report,
     }
     full = result_motion(result, motion.character, f"{motion.name}_mmik", str(npz_path))
+    bvh_options = {"units_per_m": BVH_UNITS_PER_M[args.bvh_units], "forward": args.bvh_forward}
     writers = {
         npz_path: lambda p: save_npz(p, result, motion.character, meta),
-        bvh_path: lambda p: write_bvh(p, full),
+        bvh_path: lambda p: write_bvh(p, full, **bvh_options),
     }
     if video is not None or still is not None:
-        from mmik.render import StickFigureRenderer, box_half_extents, filmstrip, write_video
+        from mmik.render import make_renderer, write_video
 
-        renderer = StickFigureRenderer(
-            motion.character,
-            result,
-            box_half_extents(ref.mass_kg, ref.mean_inertia_body_kgm2),
-            ground_height_fn(rollout.meta.get("env", {}).get("terrain")),
-        )
+        renderer = make_renderer(motion, ref, result, reference=args.side_by_side)
         if video is not None:
             writers[video] = lambda p: write_video(p, renderer, fps, progress=True)
         if still is not None:
@@ -179,11 +202,48 @@ def cmd_retarget(args: argparse.Namespace) -> int:
 
             span = min(len(result.q) - 1, round(STILL_SPAN_S * fps))
             picks = np.linspace(0, span, 5).round().astype(int).tolist()
-            writers[still] = lambda p: imageio.imwrite(p, filmstrip(renderer, picks))
+            writers[still] = lambda p: imageio.imwrite(p, renderer.filmstrip(picks))
     written = write_outputs(writers)
     print(json.dumps(report, indent=1))
     print("wrote " + ", ".join(map(str, written)))
     return 0
+
+
+def cmd_quality(args: argparse.Namespace) -> int:
+    fps = _check_fps(args.fps)
+    if (args.rollout is None) == (args.reference is None):
+        raise UsageError("give a rollout or --reference CLIP (not both)")
+    if args.json:
+        _writable_dir(Path(args.json))
+    if args.reference is not None:
+        if not args.seconds > 0:
+            raise UsageError(f"--seconds must be > 0, got {args.seconds}")
+        motion = load_motion(args.reference)
+        ref = load_reference(motion)
+        report = {"clip": motion.name, **clip_quality(motion, ref, args.seconds, 1.0 / fps)}
+    else:
+        rollout, motion, ref, deltas, source, off = _retarget_inputs(args, fps)
+        result = retarget(rollout, motion, ref, deltas, progress=True)
+        report = {
+            "rollout": str(args.rollout),
+            "deltas": source,
+            "deltas_off": off,
+            **quality_report(result, motion.character),
+        }
+    text = json.dumps(report, indent=1)
+    if args.json:
+        with atomic_path(Path(args.json)) as tmp:
+            tmp.write_text(text + "\n")
+    print(text)
+    return 0
+
+
+def _delta_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--deltas", help="deltas .npz from 'mmik delta'")
+    p.add_argument("--no-deltas", action="store_true", help="COM-frame and velocity deltas off")
+    p.add_argument(
+        "--off", action="append", choices=("com", "velocity"), help="this delta off (repeatable)"
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -208,13 +268,32 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("retarget", help="full-body motion (eq. 9) from an SRB rollout")
     p.add_argument("rollout", help="rollout .npz")
     p.add_argument("-o", "--output", required=True, help="output .npz (the .bvh goes beside it)")
-    p.add_argument("--deltas", help="deltas .npz from 'mmik delta'")
-    p.add_argument("--no-deltas", action="store_true", help="COM-frame and velocity deltas off")
+    _delta_options(p)
     p.add_argument("--video", help="also write an .mp4 or .gif")
     p.add_argument("--still", help="also write a .png of 5 frames over the first 1.2 s")
+    p.add_argument(
+        "--side-by-side", action="store_true", help="video / still: the reference beside it"
+    )
     p.add_argument("--fps", type=float, default=DEFAULT_FPS, help="output frame rate (30)")
     p.add_argument("--motion", help="read this clip instead of the one the rollout names")
+    p.add_argument("--bvh-units", choices=sorted(BVH_UNITS_PER_M), default="m", help="BVH unit")
+    p.add_argument(
+        "--bvh-forward",
+        choices=BVH_FORWARD_AXES,
+        default="+x",
+        help="BVH axis the motion's forward (world +x) becomes (+x)",
+    )
     p.set_defaults(run=cmd_retarget)
+
+    p = sub.add_parser("quality", help="quality figures of a retarget, or of a clip (the floor)")
+    p.add_argument("rollout", nargs="?", help="rollout .npz (retargeted, not written)")
+    p.add_argument("--reference", help="score this clip itself instead (name or file)")
+    p.add_argument("--seconds", type=float, default=15.0, help="clip playback length (15)")
+    _delta_options(p)
+    p.add_argument("--fps", type=float, default=DEFAULT_FPS, help="output frame rate (30)")
+    p.add_argument("--motion", help="read this clip instead of the one the rollout names")
+    p.add_argument("--json", help="also write the figures to this .json")
+    p.set_defaults(run=cmd_quality)
     return parser
 
 

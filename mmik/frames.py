@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from srb_env.character import Character
 from srb_env.spatial import yaw_matrix, yaw_of
 
 
@@ -44,4 +45,17 @@ def align_pose(q: np.ndarray, pose_frame: pin.SE3, target_frame: pin.SE3) -> np.
     move = target_frame * pose_frame.inverse()
     out = q.copy()
     out[:7] = pin.SE3ToXYZQUAT(move * pin.XYZQUATToSE3(q[:7]))
+    return out
+
+
+def contact_point_positions(character: Character, q: np.ndarray) -> np.ndarray:
+    """(N, F, K, 3) world positions of the contact frames for poses ``q`` (N, nq)."""
+    model = character.model
+    data = model.createData()
+    ids = character.contact_frame_ids()
+    out = np.empty((len(q), *ids.shape, 3))
+    for t, x in enumerate(q):
+        pin.framesForwardKinematics(model, data, x)
+        for (j, k), fid in np.ndenumerate(ids):
+            out[t, j, k] = data.oMf[int(fid)].translation
     return out

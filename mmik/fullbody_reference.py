@@ -7,7 +7,9 @@ are kept as recorded, and a looping clip's last frame differs from its first one
 jump at the wrap. Here the residual is split at the seam: over the last ``w`` frames
 the pose moves by up to +r/2, over the first ``w`` by up to -r/2 (ramps on the
 configuration's Lie group, ``pin.integrate``), so both sides meet at the geodesic
-midpoint of the two seam poses. Velocities are taken by differences of these poses
+midpoint of the two seam poses; the blended frames are kept within the clip's joint
+limits (``mmik.limits``: the ramps would otherwise take a nearly straight knee past
+straight). Velocities are taken by differences of these poses
 where needed (``mmik.deltas``, ``mmik.targets``), so they include the ramps. Heights
 are shifted by the reference's ground (``ReferenceSRB.ground_height_m``) so that the
 poses stand on z = 0 like the SRB, and cycle k is moved by k times
@@ -21,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from mmik.limits import limits_from_clip, project
 from srb_env.motion import Motion
 from srb_env.reference import ReferenceSRB
 
@@ -75,6 +78,8 @@ class FullBodyReference:
         if motion.loop:
             frames = int(np.clip(round(seam_blend_s / motion.dt_s), 1, (len(q) - 1) // 2))
             q = blend_seam(self.model, q, self.cycle_offset_m, frames)
+            limits = limits_from_clip(self.model, motion.q)
+            q = np.array([project(limits, x) for x in q])
         #: (T, nq) the clip's frames on z = 0, seam blended.
         self.frames_q = q
 

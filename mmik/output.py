@@ -1,8 +1,9 @@
 """Writing a retargeted motion: ``.npz`` of configurations, BVH, and a video, all or nothing.
 
 The ``.npz`` holds ``q`` (N, nq) pinocchio configurations (z-up world, metres),
-``time_s`` (N,), ``iterations`` (N,) and a JSON ``meta`` (format version, frame time,
-the motion's identity, the joint names, the settings and the quality figures).
+``time_s`` (N,), ``iterations`` (N,), ``converged`` (N,) and a JSON ``meta`` (format
+version, frame time, the motion's identity, the joint names, the settings and the
+quality figures).
 Every output goes to a temporary file beside its destination and all are renamed
 only once every one of them has been written, so an error leaves no partial output.
 """
@@ -49,6 +50,7 @@ def save_npz(
         q=result.q,
         time_s=result.time_s,
         iterations=result.iterations,
+        converged=result.converged,
     )
 
 

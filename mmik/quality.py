@@ -1,18 +1,31 @@
-"""Quality of a retargeted motion against its SRB rollout (the figures of docs/mmik.md).
+"""Quality of a full-body motion, scored the same way for MMIK's output and for the clip.
 
-All per-frame quantities come from the output poses with pinocchio; velocities are
-backward differences over the output frame time.
+``motion_quality`` takes poses q (N, nq) at frame time dt, the stance flags and the SRB
+velocity they should match; ``quality_report`` feeds it a retargeted result (and adds
+the solver's figures), ``clip_quality`` the reference clip played back on the same
+frame grid (the floor real mocap gives; ``mmik quality --reference CLIP``).
 
-* contact error during stance: distance from each *planted* contact point of a stance
-  foot to the SRB's contact point (planted: the target is the SRB's point, i.e. the
-  delta keeps the point on the ground; a heel rising before toe-off is not planted).
-* foot sliding during stance: horizontal speed of planted points on consecutive
-  planted frames.
-* ground penetration: depth of any contact point below the ground, all frames.
-* centroidal-velocity error: |I_f^-1 J_m x_dot - v_t| against the SRB's own velocity
-  (linear, and angular separately), frames 1..N-1.
-* joint jerk: third backward difference of the joint coordinates (root excluded),
-  RMS over coordinates, averaged over frames.
+Every difference is time-aligned: a velocity at frame t is the central difference on
+the configuration's Lie group, v_t = (difference(q_t, q_t+1) - difference(q_t, q_t-1))
+/ (2 dt), in the tangent at q_t, and is compared with quantities at frame t (a backward
+difference would lag by half a frame: 0.1-0.4 m/s at 30 fps on the clips).
+
+* centroidal velocity error: |I_f^-1 J_m v_t - v| (linear, m/s; and angular, rad/s)
+  against the SRB's velocity and, where given, against MMIK's own target (SRB velocity
+  plus Ad_{R_y} Delta v, eq. 8-9).
+* jerk: the motion resampled at ``JERK_RATE_HZ`` (``pin.interpolate``), so motions at
+  different frame rates are measured on one grid; third differences per unit time.
+  Joint jerk (rad/s^3): RMS over frames and every rotational coordinate, the root's
+  orientation included; root jerk (m/s^3): RMS of the root position's third difference.
+* ground penetration: the depth below the terrain of every collision shape's lowest
+  points (``mmik.body_shapes``), all bodies, all frames.
+* stance sliding: horizontal speed (central difference) of every contact point of a
+  foot in stance at t - 1, t and t + 1; mean, median and 95th percentile.
+* hyperextension: frames with a knee or elbow past straight (``mmik.limits``).
+* solver: frames that did not converge, iterations.
+* push response: for each push (a run of frames with a force), the pushed body point's
+  displacement relative to the COM over the push, along the force; the share of pushes
+  where it is positive.
 """
 
 from __future__ import annotations
@@ -23,70 +36,218 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from mmik.body_shapes import Shape, body_shapes, lowest_points
 from mmik.centroidal import centroidal_velocity
+from mmik.frames import contact_point_positions
+from mmik.ground import GroundFn, ground_height_fn
+from mmik.limits import JointLimits, hyperextended_frames, limits_from_clip
 from mmik.retarget import RetargetResult
 from srb_env.character import Character
-from srb_env.terrain import make_terrain
+from srb_env.motion import Motion
+from srb_env.reference import ReferenceSRB, sample_reference
 
-#: Ground-height functions for terrain configs simple enough to evaluate here.
-GroundFn = Callable[[np.ndarray], np.ndarray]
-
-
-def ground_height_fn(terrain: dict[str, Any] | None) -> GroundFn:
-    """z = h(x, y) of the rollout's terrain (its ``Terrain.config()``; None: flat at z = 0).
-
-    ``xy`` is (..., 2) in m; the result (...) in m.
-    """
-    if terrain is None:
-        return lambda xy: np.zeros(np.shape(xy)[:-1])
-    params = dict(terrain)
-    return make_terrain(params.pop("kind"), **params).height_m
+#: Common grid of the jerk figures, Hz.
+JERK_RATE_HZ = 30.0
 
 
-def contact_point_positions(character: Character, q: np.ndarray) -> np.ndarray:
-    """(N, F, K, 3) world positions of the contact frames for poses ``q`` (N, nq)."""
-    model = character.model
-    data = model.createData()
-    ids = character.contact_frame_ids()
-    out = np.empty((len(q), *ids.shape, 3))
-    for t, x in enumerate(q):
-        pin.framesForwardKinematics(model, data, x)
-        for (j, k), fid in np.ndenumerate(ids):
-            out[t, j, k] = data.oMf[int(fid)].translation
+def central_velocities(model: pin.Model, q: np.ndarray, dt_s: float) -> np.ndarray:
+    """(N - 2, nv) v_t at frames 1..N-2, the central difference in the tangent at q_t."""
+    out = np.empty((len(q) - 2, model.nv))
+    for t in range(1, len(q) - 1):
+        ahead = pin.difference(model, q[t], q[t + 1])
+        behind = pin.difference(model, q[t], q[t - 1])
+        out[t - 1] = (ahead - behind) / (2.0 * dt_s)
     return out
 
 
-def quality_report(result: RetargetResult, character: Character) -> dict[str, float]:
-    """The figures listed in the module docstring, as a flat dict (units in the keys)."""
-    model, data = character.model, character.model.createData()
-    roll, dt, q = result.rollout, result.dt_s, result.q
-    points = contact_point_positions(character, q)
-    planted = roll.contact[:, :, None] & (
-        np.linalg.norm(result.targets.contact_points_m - roll.contact_points_m, axis=-1) < 1e-6
+def resample_poses(model: pin.Model, q: np.ndarray, dt_s: float, rate_hz: float) -> np.ndarray:
+    """Poses ``q`` (N, nq) at frame time ``dt_s`` resampled every 1 / ``rate_hz`` s."""
+    step = 1.0 / rate_hz
+    if abs(step - dt_s) < 1e-9:
+        return q
+    times = np.arange(int(np.floor((len(q) - 1) * dt_s / step + 1e-9)) + 1) * step
+    u = times / dt_s
+    i0 = np.minimum(np.floor(u + 1e-9).astype(int), len(q) - 2)
+    w = np.clip(u - i0, 0.0, 1.0)
+    return np.array(
+        [pin.interpolate(model, q[i], q[i + 1], float(a)) for i, a in zip(i0, w, strict=True)]
     )
-    error = np.linalg.norm(points - roll.contact_points_m, axis=-1)[planted]
-    both = planted[1:] & planted[:-1]
-    slide = np.linalg.norm(np.diff(points[..., :2], axis=0), axis=-1)[both] / dt
-    ground = ground_height_fn(roll.meta.get("env", {}).get("terrain"))
-    depth = np.maximum(ground(points[..., :2]) - points[..., 2], 0.0)
-    vel = np.array([pin.difference(model, a, b) / dt for a, b in zip(q[:-1], q[1:], strict=True)])
-    cv = np.array([centroidal_velocity(model, data, x, v) for x, v in zip(q[1:], vel, strict=True)])
-    lin_err = np.linalg.norm(cv[:, :3] - roll.lin_vel_mps[1:], axis=1)
-    ang_err = np.linalg.norm(cv[:, 3:] - roll.ang_vel_radps[1:], axis=1)
-    jerk = np.diff(vel[:, 6:], n=2, axis=0) / dt**2
-    jerk_rms = np.sqrt((jerk**2).mean(axis=1)) if len(jerk) else np.array([np.nan])
 
-    def stat(values: np.ndarray, f: Callable[[np.ndarray], float]) -> float:
-        return float(f(values)) if values.size else float("nan")
 
-    return {
-        "contact_error_mean_cm": 100 * stat(error, np.mean),
-        "contact_error_max_cm": 100 * stat(error, np.max),
-        "foot_sliding_mean_cmps": 100 * stat(slide, np.mean),
-        "foot_sliding_max_cmps": 100 * stat(slide, np.max),
-        "penetration_max_cm": 100 * stat(depth, np.max),
-        "centroidal_vel_error_mean_mps": stat(lin_err, np.mean),
-        "centroidal_vel_error_max_mps": stat(lin_err, np.max),
-        "angular_vel_error_mean_radps": stat(ang_err, np.mean),
-        "joint_jerk_rms_radps3": stat(jerk_rms, np.mean),
-    }
+def jerk_rms(model: pin.Model, q: np.ndarray, dt_s: float) -> tuple[float, float]:
+    """(joint jerk RMS rad/s^3, root jerk RMS m/s^3) on the ``JERK_RATE_HZ`` grid."""
+    grid = resample_poses(model, q, dt_s, JERK_RATE_HZ)
+    h = 1.0 / JERK_RATE_HZ
+    if len(grid) < 4:
+        return float("nan"), float("nan")
+    vel = np.array(
+        [pin.difference(model, a, b) / h for a, b in zip(grid[:-1], grid[1:], strict=True)]
+    )
+    rotational = np.ones(model.nv, dtype=bool)
+    rotational[:3] = False  # the root's translation, in m: measured in the world below
+    joint = np.diff(vel[:, rotational], n=2, axis=0) / h**2
+    root = np.diff(grid[:, :3], n=3, axis=0) / h**3
+    return float(np.sqrt((joint**2).mean())), float(np.sqrt((root**2).sum(axis=1).mean()))
+
+
+def penetration_depths_m(
+    model: pin.Model, shapes: tuple[Shape, ...], q: np.ndarray, ground: GroundFn
+) -> np.ndarray:
+    """(N,) deepest penetration (m, >= 0) of any shape below the ground per frame."""
+    data = model.createData()
+    out = np.empty(len(q))
+    for t, x in enumerate(q):
+        pin.forwardKinematics(model, data, x)
+        points = lowest_points(shapes, data)
+        out[t] = max(float(np.max(ground(points[:, :2]) - points[:, 2])), 0.0)
+    return out
+
+
+def stance_sliding_mps(points_m: np.ndarray, stance: np.ndarray, dt_s: float) -> np.ndarray:
+    """Horizontal speeds (m/s) of contact points ``points_m`` (N, F, K, 3) of feet in stance
+    (``stance`` (N, F)) at t - 1, t and t + 1, by central difference; flat array."""
+    speed = np.linalg.norm(points_m[2:, ..., :2] - points_m[:-2, ..., :2], axis=-1) / (2 * dt_s)
+    held = stance[2:] & stance[1:-1] & stance[:-2]
+    return speed[np.broadcast_to(held[..., None], speed.shape)]
+
+
+def push_response(
+    model: pin.Model, q: np.ndarray, force_n: np.ndarray, point_m: np.ndarray
+) -> tuple[int, int]:
+    """(pushes, pushes whose pushed point moved along the force relative to the COM).
+
+    A push is a run of frames with a non-zero force; its point is the body frame
+    nearest the point of application at the run's first frame.
+    """
+    data = model.createData()
+    active = np.linalg.norm(force_n, axis=1) > 0.0
+    starts = np.flatnonzero(active & ~np.r_[False, active[:-1]])
+    along = 0
+    for s in starts:
+        e = s
+        while e + 1 < len(q) and active[e + 1]:
+            e += 1
+        pin.framesForwardKinematics(model, data, q[s])
+        frame = int(np.argmin([np.linalg.norm(f.translation - point_m[s]) for f in data.oMf[1:]]))
+        rel = []
+        for t in (max(s - 1, 0), e):
+            pin.framesForwardKinematics(model, data, q[t])
+            com = pin.centerOfMass(model, data, q[t])
+            rel.append(data.oMf[frame + 1].translation - com)
+        along += int((rel[1] - rel[0]) @ force_n[s] > 0.0)
+    return len(starts), along
+
+
+def _stat(values: np.ndarray, f: Callable[[np.ndarray], Any]) -> float:
+    return float(f(values)) if values.size else float("nan")
+
+
+def motion_quality(
+    character: Character,
+    q: np.ndarray,
+    dt_s: float,
+    stance: np.ndarray,
+    srb_velocity: np.ndarray,
+    ground: GroundFn,
+    limits: JointLimits,
+    target_velocity: np.ndarray | None = None,
+) -> dict[str, float]:
+    """The figures of the module docstring for poses ``q`` (N, nq) at frame time ``dt_s``.
+
+    Args:
+        stance: (N, F) feet in stance.
+        srb_velocity: (N, 6) [m/s, rad/s] the SRB's velocity per frame, world.
+        ground: the terrain's height.
+        limits: the character's joint limits (hyperextension).
+        target_velocity: (N, 6) MMIK's centroidal velocity target, or None.
+
+    Raises:
+        ValueError: fewer than 4 frames, or shapes that do not match ``q``.
+    """
+    model = character.model
+    n = len(q)
+    if n < 4:
+        raise ValueError(f"quality needs at least 4 frames, got {n}")
+    if stance.shape[0] != n or srb_velocity.shape != (n, 6):
+        raise ValueError(
+            f"stance {stance.shape} and srb_velocity {srb_velocity.shape} must have {n} rows"
+        )
+    data = model.createData()
+    vel = central_velocities(model, q, dt_s)
+    cv = np.array(
+        [centroidal_velocity(model, data, x, v) for x, v in zip(q[1:-1], vel, strict=True)]
+    )
+    report: dict[str, float] = {}
+    targets = {"srb": srb_velocity}
+    if target_velocity is not None:
+        targets["target"] = target_velocity
+    for name, want in targets.items():
+        lin = np.linalg.norm(cv[:, :3] - want[1:-1, :3], axis=1)
+        ang = np.linalg.norm(cv[:, 3:] - want[1:-1, 3:], axis=1)
+        report[f"centroidal_vel_error_vs_{name}_mean_mps"] = _stat(lin, np.mean)
+        report[f"centroidal_vel_error_vs_{name}_max_mps"] = _stat(lin, np.max)
+        report[f"angular_vel_error_vs_{name}_mean_radps"] = _stat(ang, np.mean)
+    joint_jerk, root_jerk = jerk_rms(model, q, dt_s)
+    report["joint_jerk_rms_radps3"] = joint_jerk
+    report["root_jerk_rms_mps3"] = root_jerk
+    depth = penetration_depths_m(model, body_shapes(character), q, ground)
+    report["penetration_max_cm"] = 100 * _stat(depth, np.max)
+    report["penetration_frames"] = int((depth > 0.0).sum())
+    slide = stance_sliding_mps(contact_point_positions(character, q), stance, dt_s)
+    report["stance_sliding_mean_cmps"] = 100 * _stat(slide, np.mean)
+    report["stance_sliding_median_cmps"] = 100 * _stat(slide, np.median)
+    report["stance_sliding_p95_cmps"] = 100 * _stat(slide, lambda v: np.percentile(v, 95))
+    report["hyperextended_frames"] = int(hyperextended_frames(limits, q).sum())
+    report["frames"] = n
+    return report
+
+
+def quality_report(
+    result: RetargetResult, character: Character, limits: JointLimits | None = None
+) -> dict[str, float]:
+    """``motion_quality`` of a retargeted motion, plus the solver's and the pushes' figures.
+
+    ``limits`` default to the solver's (``result.limits``).
+    """
+    roll = result.rollout
+    velocity = np.concatenate([roll.lin_vel_mps, roll.ang_vel_radps], axis=1)
+    report = motion_quality(
+        character,
+        result.q,
+        result.dt_s,
+        roll.contact,
+        velocity,
+        ground_height_fn(roll.meta.get("env", {}).get("terrain")),
+        limits or result.limits,
+        result.targets.centroidal_vel,
+    )
+    target_err = np.linalg.norm(
+        contact_point_positions(character, result.q) - result.targets.contact_points_m, axis=-1
+    )
+    report["contact_target_error_mean_cm"] = 100 * float(target_err.mean())
+    report["contact_target_error_max_cm"] = 100 * float(target_err.max())
+    report["unconverged_frames"] = int((~result.converged).sum())
+    report["iterations_mean"] = float(result.iterations.mean())
+    report["iterations_max"] = int(result.iterations.max())
+    pushes, along = push_response(character.model, result.q, roll.push_force_n, roll.push_point_m)
+    report["pushes"] = pushes
+    report["pushes_along_force"] = along
+    return report
+
+
+def clip_quality(
+    motion: Motion, ref: ReferenceSRB, duration_s: float, dt_s: float
+) -> dict[str, float]:
+    """``motion_quality`` of the clip itself (the floor): the full-body reference played
+    for ``duration_s`` at frame time ``dt_s`` on flat ground, its stance flags and
+    velocity from the reference SRB."""
+    from mmik.fullbody_reference import FullBodyReference
+
+    tau = np.arange(int(np.floor(duration_s / dt_s + 1e-9)) + 1) * dt_s
+    q = FullBodyReference(motion, ref).poses(tau)
+    s = sample_reference(ref, tau)
+    velocity = np.concatenate([s.com_vel_mps, s.ang_vel_radps], axis=1)
+    limits = limits_from_clip(motion.character.model, motion.q)
+    return motion_quality(
+        motion.character, q, dt_s, s.contact, velocity, ground_height_fn(None), limits
+    )

@@ -1,6 +1,10 @@
-"""Stick-figure rendering of a retargeted motion with its SRB and the ground (matplotlib).
+"""Rendering a retargeted motion: the shaded MuJoCo renderer, or a matplotlib stick figure.
 
-Each frame draws the body's segments (parent joint to child joint, and each joint to
+``make_renderer`` returns the shaded renderer (``mmik.shaded``) where the ``mujoco``
+package and a headless GL (EGL or OSMesa) are available, else the stick figure below,
+with a message saying why. Both draw frame t as an (H, W, 3) image and make filmstrips.
+
+Stick figure: each frame draws the body's segments (parent joint to child joint, and each joint to
 the frames on its link: toes, heels, wrists; a leaf link without frames to twice its
 COM offset), the SRB as the box of equal mass and inertia at the SRB's pose, the SRB's
 contact points (filled when the foot is in stance) and a ground grid around the COM.
@@ -12,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import Protocol
 
 import matplotlib
 
@@ -22,9 +27,12 @@ import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
+from mmik.ground import ground_height_fn  # noqa: E402
 from mmik.retarget import RetargetResult  # noqa: E402
 from srb_env.character import Character  # noqa: E402
-from srb_env.character.shapes import box_edges_of_inertia
+from srb_env.character.shapes import box_edges_of_inertia  # noqa: E402
+from srb_env.motion import Motion  # noqa: E402
+from srb_env.reference import ReferenceSRB  # noqa: E402
 
 #: Half-width of the view cube around the COM, m.
 VIEW_HALF_M = 0.9
@@ -138,13 +146,55 @@ class StickFigureRenderer:
         self.fig.canvas.draw()
         return np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()
 
+    @property
+    def num_frames(self) -> int:
+        return len(self.result.q)
+
+    def filmstrip(self, frames: list[int]) -> np.ndarray:
+        """Frames side by side: an (H, W * len(frames), 3) image (for stills in the docs)."""
+        return np.concatenate([self.draw(t) for t in frames], axis=1)
+
     def close(self) -> None:
         plt.close(self.fig)
 
 
-def write_video(path: Path, renderer: StickFigureRenderer, fps: float, progress: bool) -> None:
+class Renderer(Protocol):
+    """What videos and stills need of a renderer."""
+
+    @property
+    def num_frames(self) -> int: ...
+
+    def draw(self, t: int) -> np.ndarray: ...
+
+    def filmstrip(self, frames: list[int]) -> np.ndarray: ...
+
+
+def make_renderer(
+    motion: Motion, ref: ReferenceSRB, result: RetargetResult, reference: bool = False
+) -> Renderer:
+    """The shaded renderer for ``result``, or the stick figure where MuJoCo cannot render.
+
+    Args:
+        motion: the clip (its character); ``ref`` its reference SRB (the SRB box).
+        result: the retargeted motion.
+        reference: shaded only: draw the reference pose beside the body.
+    """
+    half = box_half_extents(ref.mass_kg, ref.mean_inertia_body_kgm2)
+    terrain = result.rollout.meta.get("env", {}).get("terrain")
+    flat = terrain is None or (terrain.get("kind") == "flat" and not terrain.get("height_offset_m"))
+    ground = ground_height_fn(terrain)
+    try:
+        from mmik.shaded import ShadedRenderer
+
+        return ShadedRenderer(motion.character, result, half, None if flat else ground, reference)
+    except (ImportError, RuntimeError) as err:
+        print(f"mmik: shaded rendering unavailable ({err}); drawing a stick figure instead")
+        return StickFigureRenderer(motion.character, result, half, ground)
+
+
+def write_video(path: Path, renderer: Renderer, fps: float, progress: bool) -> None:
     """Every frame of the renderer's motion to ``path`` (.mp4 or .gif by its suffix)."""
-    frames = range(len(renderer.result.q))
+    frames = range(renderer.num_frames)
     if progress:
         frames = tqdm(frames, desc="video", unit="frame")
     if path.suffix.lower() == ".gif":
@@ -154,8 +204,3 @@ def write_video(path: Path, renderer: StickFigureRenderer, fps: float, progress:
     with writer:
         for t in frames:
             writer.append_data(renderer.draw(t))
-
-
-def filmstrip(renderer: StickFigureRenderer, frames: list[int]) -> np.ndarray:
-    """Frames side by side: an (H, W * len(frames), 3) image (for stills in the docs)."""
-    return np.concatenate([renderer.draw(t) for t in frames], axis=1)

@@ -1,7 +1,12 @@
-"""SRB rollout to full-body motion: targets (``mmik.targets``) then eq. 9 frame by frame."""
+"""SRB rollout to full-body motion: targets (``mmik.targets``) then eq. 9 frame by frame.
+
+Frames that do not converge within ``SolverParams.max_iterations`` are flagged in
+``RetargetResult.converged`` and reported with a ``warnings.warn``.
+"""
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -10,8 +15,10 @@ from tqdm import tqdm
 
 from mmik.deltas import Deltas
 from mmik.fullbody_reference import FullBodyReference
+from mmik.ground import ground_height_fn
+from mmik.limits import JointLimits, limits_from_clip
 from mmik.resample import resample_rollout
-from mmik.solver import MMIKSolver, MMIKWeights, SolverParams
+from mmik.solver import FrameTargets, MMIKSolver, MMIKWeights, SolverParams
 from mmik.targets import Targets, rollout_targets
 from srb_env.motion import Motion
 from srb_env.reference import ReferenceSRB
@@ -30,7 +37,9 @@ class RetargetResult:
         dt_s: output frame time.
         rollout: the input rollout resampled at ``dt_s`` (what ``q`` matches, frame by frame).
         targets: the eq. 9 targets of each frame.
-        iterations: (N,) Gauss-Newton iterations taken per frame.
+        iterations: (N,) solver iterations taken per frame.
+        converged: (N,) whether each frame's solve converged.
+        limits: the joint limits the poses were kept in.
     """
 
     q: np.ndarray
@@ -38,6 +47,8 @@ class RetargetResult:
     rollout: Rollout
     targets: Targets
     iterations: np.ndarray
+    converged: np.ndarray
+    limits: JointLimits
 
     @property
     def time_s(self) -> np.ndarray:
@@ -67,11 +78,14 @@ def retarget(
     dt = deltas.dt_s
     roll = resample_rollout(rollout, dt)
     model = motion.character.model
-    targets = rollout_targets(roll, model, FullBodyReference(motion, ref), ref, deltas)
-    solver = MMIKSolver(motion.character, weights, params)
+    targets = rollout_targets(roll, motion.character, FullBodyReference(motion, ref), ref, deltas)
+    limits = limits_from_clip(model, motion.q)
+    ground = ground_height_fn(rollout.meta.get("env", {}).get("terrain"))
+    solver = MMIKSolver(motion.character, limits, ground, weights, params)
     n = roll.num_steps
     q = np.empty((n, model.nq))
     iterations = np.zeros(n, dtype=int)
+    converged = np.zeros(n, dtype=bool)
     x_prev = None
     x = targets.pose[0]
     pushed = np.linalg.norm(targets.push_force_n, axis=1) > 0.0
@@ -82,17 +96,22 @@ def retarget(
         if t > 0:  # warm start: the previous solution moved as x_bar moves over the frame
             x = pin.integrate(model, x, pin.difference(model, targets.pose[t - 1], targets.pose[t]))
         push_frame = solver.nearest_frame(x, targets.push_point_m[t]) if pushed[t] else None
-        x, iterations[t] = solver.solve(
-            x,
+        frame = FrameTargets(
             targets.pose[t],
             targets.pose_vel[t],
             targets.contact_points_m[t],
             targets.centroidal_vel[t],
-            x_prev,
-            dt,
             targets.push_force_n[t],
             push_frame,
         )
+        x, iterations[t], converged[t] = solver.solve(x, frame, x_prev, dt)
         q[t] = x
         x_prev = x
-    return RetargetResult(q=q, dt_s=dt, rollout=roll, targets=targets, iterations=iterations)
+    if not converged.all():
+        bad = np.flatnonzero(~converged)
+        warnings.warn(
+            f"mmik: {len(bad)} of {n} frames did not converge in "
+            f"{solver.params.max_iterations} iterations (first: {bad[:5].tolist()})",
+            stacklevel=2,
+        )
+    return RetargetResult(q, dt, roll, targets, iterations, converged, limits)

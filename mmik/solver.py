@@ -1,37 +1,66 @@
-"""Momentum-mapped IK (supplement eq. 9): one full-body pose per frame, by Gauss-Newton.
+"""Momentum-mapped IK (supplement eq. 9): one full-body pose per frame, damped least squares.
 
 E(x) = sum_jk ||C^jk(x) - c_target^jk||^2                      (contact points)
      + w_g ||I_f^-1 J_m (x - x_bar)||^2                         (momentum-mapped pose)
      + w_m ||I_f^-1 J_m x_dot - v_target||^2                    (centroidal velocity)
-     + w_p ||v_p - N_p J_p x_dot||_+^2                          (push; one-sided)
+     + w_p ||v_p - N_p (J_p - J_com) x_dot||_+^2                 (push; one-sided)
      + w_v ||x_dot - x_bar_dot||^2 + w_r ||x - x_bar||^2         (regularisers)
+     + w_s ||S (x - x_bar)||^2                                   (posture prior)
+     + sum_i ||h(x_i, y_i) - z_i||_+^2                           (soles above the ground)
+subject to the joint limits of ``mmik.limits`` (hinges one-sided, spherical joints in
+cones). x - x_bar = ``pin.difference(x_bar, x)`` (tangent at x_bar), x_dot the backward
+difference ``pin.difference(x_prev, x) / dt``, ||r||_+ = max(r, 0).
 
-with x - x_bar = ``pin.difference(x_bar, x)`` (tangent at x_bar), x_dot the backward
-difference ``pin.difference(x_prev, x) / dt`` and ||r||_+ = max(r, 0). Each iteration
-linearises every residual at the current x (I_f^-1 J_m held fixed over the step; the
-difference Jacobians from ``pin.dDifference``; contact and push Jacobians from
-``getFrameJacobian`` in LOCAL_WORLD_ALIGNED, after one ``computeJointJacobians``),
-solves the damped normal equations (H + lambda 1) delta = -g (Levenberg-Marquardt
-with a fixed damping) and steps on the configuration's Lie group with
-``pin.integrate``. Frames are warm-started from the previous frame's solution, so one
-or two iterations suffice. The first frame has no x_prev: its velocity terms are off.
+The push term is taken relative to the COM (J_com, the linear rows of I_f^-1 J_m): a
+push moves the whole SRB, and the full body follows the SRB through the other terms,
+so what the push term adds is the pushed point moving *ahead of the COM* along the
+force N_p, at least v_p = ``push_speed_mps_per_n`` times the force's magnitude (the
+supplement's threshold in proportion to the force). S selects the posture coordinates
+(the pelvis' orientation and the spine joints, ``posture_coordinates``): without it
+the trunk is the cheapest way to meet the momentum terms and sways at several times
+the clip's angular speed. The last term (not in the supplement) keeps the feet's
+collision shapes (``mmik.body_shapes``: the lowest points of each foot body's shapes,
+e.g. the DeepMimic foot box's corners) above the terrain h: the contact points are the
+sole's centre line only, and a foot rolled about it puts a box edge 5 cm into the
+ground.
 
-Units: residuals in m (contacts, momentum-mapped pose), m/s and rad/s (velocities),
-rad or m per generalized coordinate (regularisers); the weights are dimensionless
-factors on those squares.
+Each iteration stacks the weighted residuals r and their Jacobian J at x (I_f^-1 J_m
+held fixed over the step; the difference Jacobians from ``pin.dDifference``; contact
+and push Jacobians from ``getFrameJacobian`` in LOCAL_WORLD_ALIGNED) and solves
+(J^T J + lambda diag) delta = -J^T r (Levenberg-Marquardt). Hinges at a bound that the
+gradient pushes further out are held fixed for the step (projected Newton); the step
+is taken with ``pin.integrate`` and projected into the limits; it is kept only if E
+decreases (then lambda shrinks by Nielsen's rule, by how well the model predicted the
+decrease; else it grows and the step is retried). A frame has converged when the next
+step would be below ``step_tolerance`` or the linearised model predicts a decrease of
+E below ``cost_tolerance`` relative; frames are warm-started from the previous solution.
+Units: residuals in m, m/s and rad/s, rad or m per coordinate; weights are factors on
+those squares.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
+from mmik.body_shapes import Shape, body_shapes, lowest_points
 from mmik.centroidal import centroidal_map
+from mmik.ground import GroundFn, flat_ground
+from mmik.limits import JointLimits, cones_past, hinges_past, project
 from srb_env.character import Character
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+#: Sole points less than this above the ground enter the linearisation with a zero
+#: residual: the step's model then keeps them from going through (without it, steps
+#: that push a point just above the ground below it are rejected one after another).
+SOLE_MARGIN_M = 0.01
+#: A joint this close to a limit (rad) counts as on it (the projected-Newton hold).
+LIMIT_SLACK_RAD = 1e-6
+#: Joint names that make the spine (for the posture prior), matched case-insensitively.
+SPINE_NAME = re.compile(r"spine|chest|torso|back|abdomen|waist|thorax|neck", re.IGNORECASE)
 
 
 @dataclass(frozen=True)
@@ -41,18 +70,21 @@ class MMIKWeights:
     Attributes:
         momentum_pose: w_g, on the COM displacement (m) and average rotation (rad) that
             the change from x_bar to x would cause.
-        centroidal_velocity: w_m, on the centroidal velocity error (m/s, rad/s); at 30
-            fps a 1 cm per-frame COM error is a 0.3 m/s velocity error.
+        centroidal_velocity: w_m, on the centroidal velocity error (m/s, rad/s).
         push: w_p, on the pushed point's speed shortfall along the force (m/s).
         velocity: w_v, on x_dot - x_bar_dot per coordinate (m/s, rad/s).
         pose: w_r, on x - x_bar per coordinate (m, rad).
+        posture: w_s, on x - x_bar of the pelvis orientation and spine joints (rad).
+        ground: on the depth of a sole point below the terrain (m).
     """
 
-    momentum_pose: float = 1.0
+    momentum_pose: float = 0.1
     centroidal_velocity: float = 1e-3
     push: float = 0.1
     velocity: float = 1e-5
-    pose: float = 1e-2
+    pose: float = 1e-3
+    posture: float = 0.1
+    ground: float = 10.0
 
 
 @dataclass(frozen=True)
@@ -60,17 +92,68 @@ class SolverParams:
     """Iteration settings.
 
     Attributes:
-        max_iterations: Gauss-Newton iterations per frame at most.
-        step_tolerance: stop when the step's largest coordinate is below this (m or rad).
-        damping: Levenberg-Marquardt lambda added to the normal matrix's diagonal.
-        push_speed_mps_per_n: v_p = this times the push force's magnitude (the
-            supplement's "heuristic speed threshold in proportion to the force").
+        max_iterations: iterations per frame at most (a frame that needs more is
+            reported as not converged).
+        step_tolerance: converged when the next step's largest coordinate is below
+            this (m or rad).
+        cost_tolerance: converged when the next step's predicted decrease of E (by the
+            linearised model) is below this share of E.
+        damping: initial Levenberg-Marquardt lambda (times the normal matrix's diagonal
+            plus 1e-9).
+        push_speed_mps_per_n: v_p = this times the push force's magnitude.
     """
 
-    max_iterations: int = 3
+    max_iterations: int = 30
     step_tolerance: float = 1e-3
-    damping: float = 1e-6
-    push_speed_mps_per_n: float = 1e-3
+    cost_tolerance: float = 1e-2
+    damping: float = 1e-4
+    push_speed_mps_per_n: float = 2e-3
+
+
+@dataclass(frozen=True)
+class FrameTargets:
+    """What eq. 9 asks of one frame (``mmik.targets``).
+
+    Attributes:
+        pose: (nq,) x_bar; pose_vel: (nv,) x_bar_dot.
+        contact_points_m: (F, K, 3) contact targets, world.
+        centroidal_vel: (6,) [m/s, rad/s] target, world.
+        push_force_n: (3,) external force (zero: no push term).
+        push_frame: frame id of the pushed point, or None.
+    """
+
+    pose: np.ndarray
+    pose_vel: np.ndarray
+    contact_points_m: np.ndarray
+    centroidal_vel: np.ndarray
+    push_force_n: np.ndarray
+    push_frame: int | None
+
+
+def sole_points(character: Character, shapes: tuple[Shape, ...]) -> list[tuple[int, np.ndarray]]:
+    """Per foot: (joint id, (P, 3) lowest points of its body's shapes in the joint frame,
+    at the zero pose of the joint)."""
+    model = character.model
+    data = model.createData()
+    out = []
+    for foot in character.feet:
+        joint = int(model.frames[character.frame_id(foot.body_frame)].parentJoint)
+        mine = tuple(s for s in shapes if s.joint_id == joint)
+        for j in range(model.njoints):
+            data.oMi[j] = pin.SE3.Identity()
+        points = lowest_points(mine, data) if mine else np.zeros((0, 3))
+        out.append((joint, points))
+    return out
+
+
+def posture_coordinates(model: pin.Model) -> np.ndarray:
+    """Tangent indices of the pelvis orientation (root 3:6) and the spine joints' (by name)."""
+    idx = [3, 4, 5]
+    for j in range(2, model.njoints):
+        if SPINE_NAME.search(model.names[j]):
+            joint = model.joints[j]
+            idx.extend(range(joint.idx_v, joint.idx_v + joint.nv))
+    return np.array(idx, dtype=int)
 
 
 class MMIKSolver:
@@ -78,6 +161,8 @@ class MMIKSolver:
 
     Args:
         character: the full-body character; its feet's contact frames are the C^jk.
+        limits: joint limits (``mmik.limits.limits_from_clip``).
+        ground: the terrain's height (the sole term); None for z = 0.
         weights: eq. 9 weights.
         params: iteration settings.
     """
@@ -85,19 +170,41 @@ class MMIKSolver:
     def __init__(
         self,
         character: Character,
+        limits: JointLimits,
+        ground: GroundFn | None = None,
         weights: MMIKWeights | None = None,
         params: SolverParams | None = None,
     ) -> None:
         self.model = character.model
         self.data = self.model.createData()
+        self.limits = limits
         self.weights = weights or MMIKWeights()
         self.params = params or SolverParams()
         self.contact_ids = [int(i) for i in character.contact_frame_ids().ravel()]
+        self.ground = ground or flat_ground
+        self._soles = [(j, p) for j, p in sole_points(character, body_shapes(character)) if len(p)]
+        n_sole = sum(len(p) for _, p in self._soles)
         #: Frames a push can be applied at: every frame but the universe.
         self.push_candidates = list(range(1, len(self.model.frames)))
         nv = self.model.nv
         self._zero_v = np.zeros(nv)
-        self._damping = self.params.damping * np.eye(nv)
+        self._posture = posture_coordinates(self.model)
+        w = self.weights
+        self._sqrt_w = np.sqrt(
+            [
+                w.momentum_pose,
+                w.pose,
+                w.posture,
+                w.centroidal_velocity,
+                w.velocity,
+                w.push,
+                w.ground,
+            ]
+        )
+        rows = 3 * len(self.contact_ids) + 6 + nv + len(self._posture) + 6 + nv + 1 + n_sole
+        self._r, self._jac = np.empty(rows), np.empty((rows, nv))
+        self._mapping = np.zeros((6, nv))
+        self._diag = np.diag_indices(nv)
 
     def nearest_frame(self, q: np.ndarray, point_m: np.ndarray) -> int:
         """Id of the frame of pose ``q`` nearest ``point_m`` (3,) (the pushed point)."""
@@ -107,77 +214,121 @@ class MMIKSolver:
         ]
         return self.push_candidates[int(np.argmin(dist))]
 
+    def _linearise(
+        self, x: np.ndarray, tg: FrameTargets, x_prev: np.ndarray | None, dt_s: float
+    ) -> tuple[float, np.ndarray, np.ndarray]:
+        """E, the stacked weighted residuals r (m,) and their Jacobian J (m, nv) at ``x``."""
+        model, data = self.model, self.data
+        mapping = self._mapping  # I_f^-1 J_m at the frame's starting pose
+        pin.computeJointJacobians(model, data, x)
+        pin.updateFramePlacements(model, data)
+        nc = 3 * len(self.contact_ids)
+        r, jac = self._r, self._jac
+        targets = tg.contact_points_m.reshape(-1, 3)
+        for i, fid in enumerate(self.contact_ids):  # contact term
+            jac[3 * i : 3 * i + 3] = pin.getFrameJacobian(model, data, fid, _LWA)[:3]
+            r[3 * i : 3 * i + 3] = data.oMf[fid].translation - targets[i]
+        dev = pin.difference(model, tg.pose, x)  # x - x_bar
+        d_dev = pin.dDifference(model, tg.pose, x, pin.ARG1)
+        sg, sr, ss, sm, sv, sp, sh = self._sqrt_w
+        rows = [(sg * (mapping @ dev), sg * (mapping @ d_dev)), (sr * dev, sr * d_dev)]
+        rows.append((ss * dev[self._posture], ss * d_dev[self._posture]))
+        for joint, local in self._soles:  # one-sided (module docstring)
+            place = data.oMi[joint]
+            world = local @ place.rotation.T + place.translation
+            depth = self.ground(world[:, :2]) - world[:, 2]
+            below = depth > -SOLE_MARGIN_M
+            if below.any():
+                jac_j = pin.getJointJacobian(model, data, joint, _LWA)
+                lever = world[below] - place.translation  # z row of J_lin - [lever]x J_ang
+                jz = jac_j[2] + lever[:, 1:2] * jac_j[3] - lever[:, 0:1] * jac_j[4]
+                rows.append((sh * np.maximum(depth[below], 0.0), -sh * jz))
+        if x_prev is not None:
+            x_dot = pin.difference(model, x_prev, x) / dt_s
+            d_dot = pin.dDifference(model, x_prev, x, pin.ARG1) / dt_s
+            rows.append((sm * (mapping @ x_dot - tg.centroidal_vel), sm * (mapping @ d_dot)))
+            rows.append((sv * (x_dot - tg.pose_vel), sv * d_dot))
+            if tg.push_frame is not None:
+                magnitude = float(np.linalg.norm(tg.push_force_n))
+                direction = tg.push_force_n / max(magnitude, 1e-12)
+                jac_p = pin.getFrameJacobian(model, data, tg.push_frame, _LWA)[:3]
+                relative = direction @ (jac_p - mapping[:3])  # pushed point ahead of the COM
+                shortfall = self.params.push_speed_mps_per_n * magnitude - relative @ x_dot
+                if magnitude > 0.0 and shortfall > 0.0:  # the one-sided norm
+                    rows.append((np.array([sp * shortfall]), -sp * (relative @ d_dot)[None]))
+        row = nc
+        for res, j in rows:
+            r[row : row + len(res)] = res
+            jac[row : row + len(res)] = j
+            row += len(res)
+        return float(r[:row] @ r[:row]), r[:row].copy(), jac[:row].copy()
+
+    def _limited_step(
+        self, x: np.ndarray, grad: np.ndarray, damped: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The damped step within the joint limits, and the pose it leads to.
+
+        Projected Newton: a hinge or spherical joint at its limit that the step would
+        take further out is held fixed and the step solved again without it; a joint
+        that only reaches its limit in this step is projected onto it.
+        """
+        limits, model = self.limits, self.model
+        at_hinge = hinges_past(limits, x, LIMIT_SLACK_RAD)
+        at_cone = cones_past(limits, x, LIMIT_SLACK_RAD)
+        free = np.ones(model.nv, dtype=bool)
+        step = -np.linalg.solve(damped, grad)
+        raw = pin.integrate(model, x, step)
+        for _ in range(3):  # a held joint changes the others' step; a few passes at most
+            out_hinge = at_hinge & hinges_past(limits, raw) & free[limits.hinge_idx_v]
+            out_cone = at_cone & cones_past(limits, raw) & free[limits.cone_idx_v[:, 0]]
+            if not (out_hinge.any() or out_cone.any()):
+                break
+            free[limits.hinge_idx_v[out_hinge]] = False
+            free[limits.cone_idx_v[out_cone].ravel()] = False
+            step = np.zeros(model.nv)
+            step[free] = -np.linalg.solve(damped[np.ix_(free, free)], grad[free])
+            raw = pin.integrate(model, x, step)
+        return step, project(limits, raw)
+
     def solve(
         self,
         x_init: np.ndarray,
-        pose: np.ndarray,
-        pose_vel: np.ndarray,
-        contact_points_m: np.ndarray,
-        centroidal_vel: np.ndarray,
+        tg: FrameTargets,
         x_prev: np.ndarray | None,
         dt_s: float,
-        push_force_n: np.ndarray | None = None,
-        push_frame: int | None = None,
-    ) -> tuple[np.ndarray, int]:
-        """Minimise eq. 9 for one frame.
+    ) -> tuple[np.ndarray, int, bool]:
+        """Minimise eq. 9 for one frame within the joint limits.
 
         Args:
-            x_init: (nq,) starting pose (the previous frame's solution, or x_bar).
-            pose: (nq,) x_bar.
-            pose_vel: (nv,) x_bar_dot.
-            contact_points_m: (F, K, 3) contact targets, world.
-            centroidal_vel: (6,) centroidal velocity target [m/s, rad/s], world.
-            x_prev: (nq,) previous frame's pose, or None (velocity terms off).
+            x_init: (nq,) starting pose (the previous solution moved with x_bar, or x_bar).
+            tg: the frame's targets.
+            x_prev: (nq,) previous frame's pose, or None (velocity and push terms off).
             dt_s: frame time.
-            push_force_n: (3,) external force, or None / zero (push term off).
-            push_frame: frame id of the pushed point (see ``nearest_frame``).
 
         Returns:
-            The pose (nq,) and the number of iterations taken.
+            The pose (nq,), the iterations taken and whether the frame converged.
         """
-        model, data, w = self.model, self.data, self.weights
-        targets = contact_points_m.reshape(-1, 3)
-        push = None
-        if x_prev is not None and push_force_n is not None and push_frame is not None:
-            magnitude = float(np.linalg.norm(push_force_n))
-            if magnitude > 0.0:
-                push = (push_force_n / magnitude, self.params.push_speed_mps_per_n * magnitude)
-        x = x_init.copy()
-        iteration = 0
-        while iteration < self.params.max_iterations:
-            iteration += 1
-            pin.computeJointJacobians(model, data, x)
-            pin.updateFramePlacements(model, data)
-            hess = self._damping.copy()
-            grad = np.zeros(model.nv)
-            for fid, target in zip(self.contact_ids, targets, strict=True):  # contact term
-                jac = pin.getFrameJacobian(model, data, fid, _LWA)[:3]
-                hess += jac.T @ jac
-                grad += jac.T @ (data.oMf[fid].translation - target)
-            if push is not None:  # read while data.J is this iteration's (before ccrba)
-                push_jac = pin.getFrameJacobian(model, data, push_frame, _LWA)[:3]
-            mapping = centroidal_map(model, data, x, self._zero_v)  # I_f^-1 J_m at x
-            dev = pin.difference(model, pose, x)  # x - x_bar
-            d_dev = pin.dDifference(model, pose, x, pin.ARG1)
-            jac_g = mapping @ d_dev
-            hess += w.momentum_pose * (jac_g.T @ jac_g) + w.pose * (d_dev.T @ d_dev)
-            grad += w.momentum_pose * (jac_g.T @ (mapping @ dev)) + w.pose * (d_dev.T @ dev)
-            if x_prev is not None:
-                x_dot = pin.difference(model, x_prev, x) / dt_s
-                d_dot = pin.dDifference(model, x_prev, x, pin.ARG1) / dt_s
-                jac_m = mapping @ d_dot
-                hess += w.centroidal_velocity * (jac_m.T @ jac_m) + w.velocity * (d_dot.T @ d_dot)
-                grad += w.centroidal_velocity * (jac_m.T @ (mapping @ x_dot - centroidal_vel))
-                grad += w.velocity * (d_dot.T @ (x_dot - pose_vel))
-                if push is not None:
-                    direction, speed = push
-                    shortfall = speed - direction @ (push_jac @ x_dot)
-                    if shortfall > 0.0:  # the one-sided norm
-                        row = -(direction @ push_jac) @ d_dot
-                        hess += w.push * np.outer(row, row)
-                        grad += w.push * shortfall * row
-            step = -np.linalg.solve(hess, grad)
-            x = pin.integrate(model, x, step)
-            if np.abs(step).max() < self.params.step_tolerance:
-                break
-        return x, iteration
+        p = self.params
+        x = project(self.limits, x_init)
+        self._mapping = centroidal_map(self.model, self.data, x, self._zero_v)
+        cost, r, jac = self._linearise(x, tg, x_prev, dt_s)
+        lam, growth = p.damping, 2.0
+        for iteration in range(1, p.max_iterations + 1):
+            grad = jac.T @ r
+            hess = jac.T @ jac
+            damped = hess.copy()
+            damped[self._diag] += lam * (hess[self._diag] + 1e-9)
+            step, trial = self._limited_step(x, grad, damped)
+            predicted = -(2.0 * grad @ step + step @ hess @ step)  # decrease of |r + J step|^2
+            if predicted < p.cost_tolerance * cost or np.abs(step).max() < p.step_tolerance:
+                return x, iteration, True  # the model promises too little to go on
+            trial_cost, trial_r, trial_jac = self._linearise(trial, tg, x_prev, dt_s)
+            if trial_cost < cost:
+                gain = (cost - trial_cost) / predicted
+                x, cost, r, jac = trial, trial_cost, trial_r, trial_jac
+                # Nielsen's update: damping follows how well the model predicted the step
+                lam *= max(1.0 / 3.0, 1.0 - (2.0 * min(gain, 1.0) - 1.0) ** 3)
+                lam, growth = max(lam, 1e-9), 2.0
+            else:
+                lam, growth = lam * growth, 2.0 * growth
+        return x, p.max_iterations, False

@@ -1,17 +1,22 @@
 """What MMIK's eq. 9 asks of each output frame, from the SRB rollout and the deltas.
 
 Per frame t (phase psi_t, reference time tau_t):
-
 * x_bar_t: the full-body reference at tau_t (cycle shift included, loop seam blended;
   ``FullBodyReference``) moved rigidly so that its COM frame T_check(tau_t) lands on
   the SRB frame times the COM-frame delta, T_t exp(Delta T(psi_t)) (eq. 6, 9); and
   x_bar_dot_t = difference(x_bar_{t-1}, x_bar_t) / dt (zero at t = 0).
-* Contact targets (first term of eq. 9): F(F_t^j, f_t^j) Delta c^jk(psi_t), the
-  delta's points carried by the SRB foot frame. For a stance foot, the points that
-  the delta keeps on the ground are put on the SRB's own contact points instead (so
-  the full body stands where the SRB's contact forces act) and the points it lifts
-  (the heel rising before toe-off) follow the delta; between ``lift_band_m`` heights
-  the two are blended linearly, so the target moves continuously.
+* Contact targets (first term of eq. 9), from x_bar's own contact points X^k
+  (``contact_targets``). Departure: the supplement carries Delta c (eq. 7) by the SRB
+  foot frame F(F_t, f_t); but the SRB's swing foot frame snaps to its landing spot at
+  lift-off (20-36 cm on the shipped walk), so F_t Delta c jumps there and the full
+  body kicks; and a policy's stance feet stand up to 22 cm sideways of the clip's, so
+  the delta's lifted points (the heel rising) jump sideways against the planted ones.
+  Here a stance foot stands on the SRB's contact points, its points keeping the
+  reference foot's shape about its lowest point (a heel rises about the planted toe);
+  a swing foot goes from where it lifted off to where the SRB lands it, along the
+  reference foot's progress over its own swing, plus the reference's deviation from
+  that straight path (the lift). A swing under way at the first frame starts where
+  x_bar has the foot (the env's reset puts the SRB's swing foot at its landing spot).
 * Centroidal velocity target (third term): v_t + Ad_{R_y} Delta v(psi_t).
 * The push (fourth term): the rollout's force and point of application.
 """
@@ -24,15 +29,17 @@ import numpy as np
 import pinocchio as pin
 
 from mmik.deltas import Deltas
-from mmik.frames import align_pose, srb_frame
+from mmik.frames import align_pose, contact_point_positions, srb_frame
 from mmik.fullbody_reference import FullBodyReference
+from srb_env.character import Character
 from srb_env.reference import ReferenceSRB, sample_reference
 from srb_env.rollout_file import Rollout
 from srb_env.spatial import yaw_matrix, yaw_of
 
-#: Heights (m) of a delta contact point above its foot frame between which a stance
-#: foot's target goes from the SRB's contact point to the delta's.
-DEFAULT_LIFT_BAND_M = (0.02, 0.05)
+#: Height scale (m) of the soft choice of a stance foot's lowest point (its pivot).
+PIVOT_SOFTNESS_M = 0.01
+#: Below this reference stride (m) a swing's progress is its share of the swing's time.
+MIN_STRIDE_M = 0.05
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,33 +63,104 @@ class Targets:
     push_point_m: np.ndarray
 
 
-def contact_targets(
-    roll: Rollout, delta_points_m: np.ndarray, lift_band_m: tuple[float, float]
+def _runs(flags: np.ndarray) -> list[tuple[int, int, bool]]:
+    """(start, stop, value) of the runs of equal values in ``flags`` (N,), stop exclusive."""
+    edges = np.flatnonzero(np.diff(flags.astype(int))) + 1
+    bounds = np.r_[0, edges, len(flags)]
+    return [(int(a), int(b), bool(flags[a])) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+
+
+def stance_points(
+    srb_points_m: np.ndarray, ref_points_m: np.ndarray, yaw_turn_rad: np.ndarray
 ) -> np.ndarray:
+    """(N, K, 3) stance targets of one foot: on the SRB's points, in the reference's shape.
+
+    Each point k is put at sum_l w_l (S_l + R (X_k - X_l)): S the SRB's contact points,
+    X the reference foot's, R the turn about z from the reference foot's heading to the
+    SRB foot's, and w a soft choice of the reference's lowest point (weights
+    exp(-z_l / ``PIVOT_SOFTNESS_M``)). A flat reference foot puts every point on the
+    SRB's; a rising heel rises about the planted toe.
+
+    Args:
+        srb_points_m: (N, K, 3) S; ref_points_m: (N, K, 3) X; yaw_turn_rad: (N,).
+    """
+    z = ref_points_m[..., 2]
+    w = np.exp(-(z - z.min(axis=1, keepdims=True)) / PIVOT_SOFTNESS_M)
+    w /= w.sum(axis=1, keepdims=True)
+    turn = yaw_matrix(yaw_turn_rad)  # (N, 3, 3)
+    rel = ref_points_m[:, :, None] - ref_points_m[:, None]  # (N, k, l, 3): X_k - X_l
+    moved = srb_points_m[:, None] + np.einsum("nij,nklj->nkli", turn, rel)
+    return np.einsum("nl,nkli->nki", w, moved)
+
+
+def _foot_yaw(points_m: np.ndarray) -> np.ndarray:
+    """(N,) heading of a foot from its toe (first) to its heel (last) points (N, K, 3)."""
+    forward = points_m[:, 0] - points_m[:, -1]
+    return np.arctan2(forward[:, 1], forward[:, 0])
+
+
+def swing_points(
+    start_m: np.ndarray, end_m: np.ndarray, ref_points_m: np.ndarray, time_share: np.ndarray
+) -> np.ndarray:
+    """(M, K, 3) targets of one foot over a swing of M frames, between two placements.
+
+    The foot goes from ``start_m`` (K, 3) to ``end_m`` (K, 3) by the reference foot's
+    progress s along its own swing (the projection of its mean point's travel on its
+    stride, from ``ref_points_m`` (M + 2, K, 3): the frames before, during and after;
+    ``time_share`` (M,) where the reference stride is below ``MIN_STRIDE_M``), and adds
+    the reference's deviation from its own straight path: X(t) - lerp(X_0, X_end, s).
+    """
+    mean = ref_points_m.mean(axis=1)
+    stride = mean[-1] - mean[0]
+    length2 = float(stride[:2] @ stride[:2])
+    if length2 > MIN_STRIDE_M**2:
+        s = np.clip((mean[1:-1, :2] - mean[0, :2]) @ stride[:2] / length2, 0.0, 1.0)
+        s = np.maximum.accumulate(s)  # the foot does not go back
+    else:
+        s = time_share
+    s3 = s[:, None, None]
+    straight = (1 - s3) * ref_points_m[0] + s3 * ref_points_m[-1]
+    return (1 - s3) * start_m + s3 * end_m + (ref_points_m[1:-1] - straight)
+
+
+def contact_targets(roll: Rollout, ref_points_m: np.ndarray) -> np.ndarray:
     """(N, F, K, 3) contact targets of eq. 9's first term (module docstring).
 
     Args:
-        roll: the rollout at the output rate.
-        delta_points_m: (N, F, K, 3) Delta c at each frame's phase, foot frames.
-        lift_band_m: (low, high) blend heights, m.
+        roll: the rollout at the output rate (contact flags, SRB contact points, feet).
+        ref_points_m: (N, F, K, 3) x_bar's contact points, world.
     """
-    rot = yaw_matrix(roll.foot_yaw_rad)  # (N, F, 3, 3)
-    delta_world = roll.foot_pos_m[:, :, None] + np.einsum("nfij,nfkj->nfki", rot, delta_points_m)
-    low, high = lift_band_m
-    lifted = np.clip((delta_points_m[..., 2] - low) / (high - low), 0.0, 1.0)
-    share = np.where(roll.contact[:, :, None], lifted, 1.0)[..., None]
-    return share * delta_world + (1.0 - share) * roll.contact_points_m
+    n, feet = roll.contact.shape
+    out = np.empty_like(ref_points_m)
+    for j in range(feet):
+        ref = ref_points_m[:, j]
+        turn = roll.foot_yaw_rad[:, j] - _foot_yaw(ref)
+        turn = (turn + np.pi) % (2 * np.pi) - np.pi
+        stance = stance_points(roll.contact_points_m[:, j], ref, turn)
+        for a, b, in_stance in _runs(roll.contact[:, j]):
+            if in_stance:
+                out[a:b, j] = stance[a:b]
+                continue
+            # a swing: from the last stance target (or, at the start, the reference
+            # foot) to the next one (or, at the end, the reference foot)
+            start = stance[a - 1] if a > 0 else ref[0]
+            end = stance[b] if b < n else ref[n - 1]
+            before, after = max(a - 1, 0), min(b, n - 1)
+            frames = np.concatenate([ref[before : before + 1], ref[a:b], ref[after : after + 1]])
+            share = (np.arange(a, b) - before + 1.0) / (after - before + 1.0)
+            out[a:b, j] = swing_points(start, end, frames, share)
+    return out
 
 
 def rollout_targets(
     roll: Rollout,
-    model: pin.Model,
+    character: Character,
     reference: FullBodyReference,
     ref: ReferenceSRB,
     deltas: Deltas,
-    lift_band_m: tuple[float, float] = DEFAULT_LIFT_BAND_M,
 ) -> Targets:
     """Targets for every step of ``roll`` (already at the output frame time ``deltas.dt_s``)."""
+    model = character.model
     n, dt = roll.num_steps, deltas.dt_s
     tau = roll.reference_time_s
     delta = deltas.at(roll.phase_rad)
@@ -102,7 +180,7 @@ def rollout_targets(
     return Targets(
         pose=pose,
         pose_vel=pose_vel,
-        contact_points_m=contact_targets(roll, delta.contact_points_m, lift_band_m),
+        contact_points_m=contact_targets(roll, contact_point_positions(character, pose)),
         centroidal_vel=velocity,
         push_force_n=roll.push_force_n,
         push_point_m=roll.push_point_m,

@@ -43,7 +43,7 @@ def test_shipped_walk_push_survives_pushes_that_fell_the_walk():
 @pytest.mark.parametrize("name", ["walk", "run", "jump", "walk_push"])
 def test_shipped_policy_rollouts_retarget_with_their_deltas(name, tmp_path):
     """Each policy's rollout, retargeted with its shipped deltas, keeps the full body's
-    contact points on the SRB's (measured on 10 s held-out rollouts: 1.4-3.3 cm mean)."""
+    contact points on their targets, every frame converged, no knee or elbow bent backwards."""
     rollout, out = tmp_path / "r.npz", tmp_path / "full.npz"
     no_pushes = ["--env-kwargs", '{"pushes": null}']
     assert (
@@ -52,5 +52,6 @@ def test_shipped_policy_rollouts_retarget_with_their_deltas(name, tmp_path):
     deltas = POLICY_DIR / name / "deltas.npz"
     assert mmik_main(["retarget", str(rollout), "-o", str(out), "--deltas", str(deltas)]) == 0
     quality = load_npz(out)[2]["quality"]
-    assert quality["contact_error_mean_cm"] < 5.0, quality
-    assert quality["contact_error_max_cm"] < 20.0, quality
+    assert quality["contact_target_error_mean_cm"] < 5.0, quality
+    assert quality["contact_target_error_max_cm"] < 20.0, quality
+    assert quality["unconverged_frames"] == 0 and quality["hyperextended_frames"] == 0, quality

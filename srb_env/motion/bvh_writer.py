@@ -12,8 +12,15 @@ children gets an End Site at the farthest frame on its link (a toe contact, a
 wrist) or, when there is none, at twice the link's COM offset.
 
 Axes go back from the z-up world to y-up (p -> C^T p, R -> C^T R C with C =
-``Y_UP_TO_Z_UP``); lengths are written in ``units_per_m`` file units per metre.
-The file is written atomically (``srb_env.atomic``).
+``Y_UP_TO_Z_UP``), so the world's +x (the clips' forward) becomes the file's +x,
+z-up becomes y-up and the world's +y (left) the file's -z. ``forward`` turns the
+motion about the vertical first so that the world's +x lands on another horizontal
+file axis ("+z" for tools that expect a character walking along +z); only the root's
+position and rotation change. Lengths are written in ``units_per_m`` file units per
+metre (100 for centimetres). The rest pose (every rotation channel zero) is the
+model's zero configuration: for the DeepMimic humanoid a T-less standing pose, arms
+down, facing the file's forward axis (docs/bvh.md). The file is written atomically
+(``srb_env.atomic``).
 """
 
 from __future__ import annotations
@@ -33,9 +40,13 @@ from srb_env.motion.bvh_format import (
     matrix_to_euler,
 )
 from srb_env.motion.motion import Motion
-from srb_env.spatial import Y_UP_TO_Z_UP
+from srb_env.spatial import Y_UP_TO_Z_UP, yaw_matrix
 
 _REVOLUTE_AXIS = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
+#: ``forward`` choices: the file axis the world's +x becomes, and the turn about the
+#: world's z (rad) that takes it there (the file's +z is the world's -y).
+BVH_FORWARD_AXES = ("+x", "+z", "-x", "-z")
+_FORWARD_YAW_RAD = {"+x": 0.0, "+z": -np.pi / 2, "-x": np.pi, "-z": np.pi / 2}
 
 
 def _end_site(model: pin.Model, joint_id: int) -> np.ndarray | None:
@@ -62,7 +73,11 @@ def _depth_first(model: pin.Model) -> list[int]:
 
 
 def motion_to_bvh(
-    motion: Motion, *, rotation_order: str = "ZYX", units_per_m: float = 1.0
+    motion: Motion,
+    *,
+    rotation_order: str = "ZYX",
+    units_per_m: float = 1.0,
+    forward: str = "+x",
 ) -> BvhFile:
     """The BVH hierarchy and channel data of ``motion`` (see the module docstring).
 
@@ -72,19 +87,23 @@ def motion_to_bvh(
         rotation_order: Euler axes of the 3-channel rotations in channel order,
             e.g. "ZYX" or "ZXY".
         units_per_m: file units per metre (1 for metres, 100 for centimetres).
+        forward: the file axis the world's +x becomes (``BVH_FORWARD_AXES``).
 
     Raises:
         ValueError: on another joint type, a root that is not a free flyer, or a
-            bad rotation order or unit.
+            bad rotation order, unit or forward axis.
     """
     order = rotation_order.upper()
     if sorted(order) != ["X", "Y", "Z"]:
         raise ValueError(f"rotation_order {rotation_order!r} must name X, Y and Z once each")
     if not (np.isfinite(units_per_m) and units_per_m > 0):
         raise ValueError(f"units_per_m {units_per_m} must be > 0")
+    if forward not in _FORWARD_YAW_RAD:
+        raise ValueError(f"forward {forward!r} must be one of {BVH_FORWARD_AXES}")
     model = motion.character.model
     data = model.createData()
     rot = Y_UP_TO_Z_UP
+    turn = yaw_matrix(_FORWARD_YAW_RAD[forward])
     count = len(motion.q)
     local_rot = np.empty((model.njoints, count, 3, 3))
     root_pos = np.empty((count, 3))
@@ -92,7 +111,8 @@ def motion_to_bvh(
         pin.forwardKinematics(model, data, q)
         for j in range(1, model.njoints):
             local_rot[j, frame] = rot.T @ data.liMi[j].rotation @ rot
-        root_pos[frame] = rot.T @ data.liMi[1].translation * units_per_m
+        local_rot[1, frame] = rot.T @ turn @ data.liMi[1].rotation @ rot
+        root_pos[frame] = rot.T @ turn @ data.liMi[1].translation * units_per_m
     ord_channels = tuple(ROTATION_CHANNELS["XYZ".index(a)] for a in order)
     joints: list[BvhJoint] = []
     columns: list[np.ndarray] = []
@@ -137,7 +157,12 @@ def motion_to_bvh(
 
 
 def write_bvh(
-    path: str | Path, motion: Motion, *, rotation_order: str = "ZYX", units_per_m: float = 1.0
+    path: str | Path,
+    motion: Motion,
+    *,
+    rotation_order: str = "ZYX",
+    units_per_m: float = 1.0,
+    forward: str = "+x",
 ) -> Path:
     """Write ``motion`` to ``path`` as BVH, atomically (see ``motion_to_bvh`` for the options).
 
@@ -145,7 +170,10 @@ def write_bvh(
         The path written.
     """
     path = Path(path)
-    text = format_bvh(motion_to_bvh(motion, rotation_order=rotation_order, units_per_m=units_per_m))
+    bvh = motion_to_bvh(
+        motion, rotation_order=rotation_order, units_per_m=units_per_m, forward=forward
+    )
+    text = format_bvh(bvh)
     with atomic_path(path) as tmp, tmp.open("w", newline="\n") as file:
         file.write(text)
     return path
