@@ -22,5 +22,8 @@ def ground_height_fn(terrain: dict[str, Any] | None) -> GroundFn:
     """z = h(x, y) of a rollout's terrain (its ``Terrain.config()``; None: flat at z = 0)."""
     if terrain is None:
         return flat_ground
+    if terrain.get("kind") == "flat":  # one constant: no query per point
+        offset = float(terrain.get("height_offset_m", 0.0))
+        return lambda xy: np.full(np.shape(xy)[:-1], offset)
     params = dict(terrain)
     return make_terrain(params.pop("kind"), **params).height_m

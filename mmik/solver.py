@@ -25,8 +25,9 @@ sole's centre line only, and a foot rolled about it puts a box edge 5 cm into th
 ground.
 
 Each iteration stacks the weighted residuals r and their Jacobian J at x (I_f^-1 J_m
-held fixed over the step; the difference Jacobians from ``pin.dDifference``; contact
-and push Jacobians from ``getFrameJacobian`` in LOCAL_WORLD_ALIGNED) and solves
+taken once per frame at its starting pose; the difference Jacobians from
+``pin.dDifference``; contact and push points' from ``getFrameJacobian`` in
+LOCAL_WORLD_ALIGNED, sole points' from their foot joint's) and solves
 (J^T J + lambda diag) delta = -J^T r (Levenberg-Marquardt). Hinges at a bound that the
 gradient pushes further out are held fixed for the step (projected Newton); the step
 is taken with ``pin.integrate`` and projected into the limits; it is kept only if E
@@ -130,19 +131,41 @@ class FrameTargets:
     push_frame: int | None
 
 
-def sole_points(character: Character, shapes: tuple[Shape, ...]) -> list[tuple[int, np.ndarray]]:
-    """Per foot: (joint id, (P, 3) lowest points of its body's shapes in the joint frame,
-    at the zero pose of the joint)."""
+@dataclass(frozen=True)
+class FootPoints:
+    """The points of one foot that eq. 9 reads, fixed to the foot's joint.
+
+    Attributes:
+        joint_id: the foot's joint (its contact frames' parent joint).
+        contact_ids: (K,) frame ids of its contact points (the C^jk).
+        sole_m: (S, 3) lowest points of the foot body's collision shapes, joint frame.
+    """
+
+    joint_id: int
+    contact_ids: tuple[int, ...]
+    sole_m: np.ndarray
+
+
+def foot_points(character: Character, shapes: tuple[Shape, ...]) -> list[FootPoints]:
+    """Per foot: its contact frames and the lowest points of its shapes (``lowest_points``
+    at the joint's own frame), in the frame of the joint the contact frames hang from.
+
+    Raises:
+        ValueError: a foot whose contact frames hang from different joints.
+    """
     model = character.model
     data = model.createData()
+    for j in range(model.njoints):
+        data.oMi[j] = pin.SE3.Identity()
     out = []
-    for foot in character.feet:
-        joint = int(model.frames[character.frame_id(foot.body_frame)].parentJoint)
+    for foot, ids in zip(character.feet, character.contact_frame_ids(), strict=True):
+        joints = {int(model.frames[int(f)].parentJoint) for f in ids}
+        if len(joints) != 1:
+            raise ValueError(f"foot {foot.side!r}: contact frames on several joints {joints}")
+        joint = joints.pop()
         mine = tuple(s for s in shapes if s.joint_id == joint)
-        for j in range(model.njoints):
-            data.oMi[j] = pin.SE3.Identity()
-        points = lowest_points(mine, data) if mine else np.zeros((0, 3))
-        out.append((joint, points))
+        sole = lowest_points(mine, data) if mine else np.zeros((0, 3))
+        out.append(FootPoints(joint, tuple(int(f) for f in ids), sole))
     return out
 
 
@@ -180,10 +203,9 @@ class MMIKSolver:
         self.limits = limits
         self.weights = weights or MMIKWeights()
         self.params = params or SolverParams()
-        self.contact_ids = [int(i) for i in character.contact_frame_ids().ravel()]
         self.ground = ground or flat_ground
-        self._soles = [(j, p) for j, p in sole_points(character, body_shapes(character)) if len(p)]
-        n_sole = sum(len(p) for _, p in self._soles)
+        self._feet = foot_points(character, body_shapes(character))
+        n_points = sum(len(f.contact_ids) + len(f.sole_m) for f in self._feet)
         #: Frames a push can be applied at: every frame but the universe.
         self.push_candidates = list(range(1, len(self.model.frames)))
         nv = self.model.nv
@@ -191,17 +213,12 @@ class MMIKSolver:
         self._posture = posture_coordinates(self.model)
         w = self.weights
         self._sqrt_w = np.sqrt(
-            [
-                w.momentum_pose,
-                w.pose,
-                w.posture,
-                w.centroidal_velocity,
-                w.velocity,
-                w.push,
-                w.ground,
-            ]
+            [w.momentum_pose, w.centroidal_velocity, w.velocity, w.push, w.ground]
         )
-        rows = 3 * len(self.contact_ids) + 6 + nv + len(self._posture) + 6 + nv + 1 + n_sole
+        pose_w = np.full(nv, w.pose)
+        pose_w[self._posture] += w.posture
+        self._pose_w = pose_w
+        rows = 3 * n_points + 6 + 6 + 1
         self._r, self._jac = np.empty(rows), np.empty((rows, nv))
         self._mapping = np.zeros((6, nv))
         self._diag = np.diag_indices(nv)
@@ -217,37 +234,54 @@ class MMIKSolver:
     def _linearise(
         self, x: np.ndarray, tg: FrameTargets, x_prev: np.ndarray | None, dt_s: float
     ) -> tuple[float, np.ndarray, np.ndarray]:
-        """E, the stacked weighted residuals r (m,) and their Jacobian J (m, nv) at ``x``."""
+        """E at ``x``, its gradient (nv,) and the Gauss-Newton normal matrix (nv, nv).
+
+        The contact, momentum, sole and push residuals are stacked with their Jacobian;
+        the two regularisers (one weight per coordinate) enter the gradient exactly
+        (through ``dDifference``) but the normal matrix as their weights on the
+        diagonal: their difference Jacobians are the identity up to the deviation's
+        size, and a normal matrix only sets how fast the iteration goes, not where it ends.
+        """
         model, data = self.model, self.data
         mapping = self._mapping  # I_f^-1 J_m at the frame's starting pose
         pin.computeJointJacobians(model, data, x)
         pin.updateFramePlacements(model, data)
-        nc = 3 * len(self.contact_ids)
         r, jac = self._r, self._jac
-        targets = tg.contact_points_m.reshape(-1, 3)
-        for i, fid in enumerate(self.contact_ids):  # contact term
-            jac[3 * i : 3 * i + 3] = pin.getFrameJacobian(model, data, fid, _LWA)[:3]
-            r[3 * i : 3 * i + 3] = data.oMf[fid].translation - targets[i]
-        dev = pin.difference(model, tg.pose, x)  # x - x_bar
-        d_dev = pin.dDifference(model, tg.pose, x, pin.ARG1)
-        sg, sr, ss, sm, sv, sp, sh = self._sqrt_w
-        rows = [(sg * (mapping @ dev), sg * (mapping @ d_dev)), (sr * dev, sr * d_dev)]
-        rows.append((ss * dev[self._posture], ss * d_dev[self._posture]))
-        for joint, local in self._soles:  # one-sided (module docstring)
-            place = data.oMi[joint]
-            world = local @ place.rotation.T + place.translation
+        sg, sm, sv, sp, sh = self._sqrt_w
+        frames = data.oMf
+        row = 0
+        for foot, targets in zip(self._feet, tg.contact_points_m, strict=True):
+            for fid, target in zip(foot.contact_ids, targets, strict=True):  # contact term
+                jac[row : row + 3] = pin.getFrameJacobian(model, data, fid, _LWA)[:3]
+                r[row : row + 3] = frames[fid].translation - target
+                row += 3
+            place = data.oMi[foot.joint_id]  # soles above the ground: one-sided
+            lever = foot.sole_m @ place.rotation.T
+            world = lever + place.translation
             depth = self.ground(world[:, :2]) - world[:, 2]
             below = depth > -SOLE_MARGIN_M
             if below.any():
-                jac_j = pin.getJointJacobian(model, data, joint, _LWA)
-                lever = world[below] - place.translation  # z row of J_lin - [lever]x J_ang
-                jz = jac_j[2] + lever[:, 1:2] * jac_j[3] - lever[:, 0:1] * jac_j[4]
-                rows.append((sh * np.maximum(depth[below], 0.0), -sh * jz))
+                j = pin.getJointJacobian(model, data, foot.joint_id, _LWA)
+                lx, ly = lever[below, 0:1], lever[below, 1:2]  # z row of J_lin - [l]x J_ang
+                m = len(lx)
+                r[row : row + m] = sh * np.maximum(depth[below], 0.0)
+                jac[row : row + m] = -sh * (j[2] + ly * j[3] - lx * j[4])
+                row += m
+        dev = pin.difference(model, tg.pose, x)  # x - x_bar
+        d_dev = pin.dDifference(model, tg.pose, x, pin.ARG1)
+        blocks = [(sg * (mapping @ dev), sg * (mapping @ d_dev))]
+        pose_res = self._pose_w * dev  # pose regulariser and posture prior
+        cost = float(pose_res @ dev)
+        grad = d_dev.T @ pose_res
+        diag = self._pose_w
         if x_prev is not None:
             x_dot = pin.difference(model, x_prev, x) / dt_s
             d_dot = pin.dDifference(model, x_prev, x, pin.ARG1) / dt_s
-            rows.append((sm * (mapping @ x_dot - tg.centroidal_vel), sm * (mapping @ d_dot)))
-            rows.append((sv * (x_dot - tg.pose_vel), sv * d_dot))
+            blocks.append((sm * (mapping @ x_dot - tg.centroidal_vel), sm * (mapping @ d_dot)))
+            vel_err = x_dot - tg.pose_vel
+            cost += self.weights.velocity * float(vel_err @ vel_err)
+            grad += self.weights.velocity * (d_dot.T @ vel_err)
+            diag = diag + self.weights.velocity / dt_s**2
             if tg.push_frame is not None:
                 magnitude = float(np.linalg.norm(tg.push_force_n))
                 direction = tg.push_force_n / max(magnitude, 1e-12)
@@ -255,13 +289,15 @@ class MMIKSolver:
                 relative = direction @ (jac_p - mapping[:3])  # pushed point ahead of the COM
                 shortfall = self.params.push_speed_mps_per_n * magnitude - relative @ x_dot
                 if magnitude > 0.0 and shortfall > 0.0:  # the one-sided norm
-                    rows.append((np.array([sp * shortfall]), -sp * (relative @ d_dot)[None]))
-        row = nc
-        for res, j in rows:
+                    blocks.append((np.array([sp * shortfall]), -sp * (relative @ d_dot)[None]))
+        for res, j in blocks:
             r[row : row + len(res)] = res
             jac[row : row + len(res)] = j
             row += len(res)
-        return float(r[:row] @ r[:row]), r[:row].copy(), jac[:row].copy()
+        rs, js = r[:row], jac[:row]
+        hess = js.T @ js
+        hess[self._diag] += diag
+        return cost + float(rs @ rs), grad + js.T @ rs, hess
 
     def _limited_step(
         self, x: np.ndarray, grad: np.ndarray, damped: np.ndarray
@@ -273,11 +309,13 @@ class MMIKSolver:
         that only reaches its limit in this step is projected onto it.
         """
         limits, model = self.limits, self.model
+        step = -np.linalg.solve(damped, grad)
+        raw = pin.integrate(model, x, step)
+        if not (hinges_past(limits, raw).any() or cones_past(limits, raw).any()):
+            return step, raw  # the usual case: within every limit
         at_hinge = hinges_past(limits, x, LIMIT_SLACK_RAD)
         at_cone = cones_past(limits, x, LIMIT_SLACK_RAD)
         free = np.ones(model.nv, dtype=bool)
-        step = -np.linalg.solve(damped, grad)
-        raw = pin.integrate(model, x, step)
         for _ in range(3):  # a held joint changes the others' step; a few passes at most
             out_hinge = at_hinge & hinges_past(limits, raw) & free[limits.hinge_idx_v]
             out_cone = at_cone & cones_past(limits, raw) & free[limits.cone_idx_v[:, 0]]
@@ -311,21 +349,19 @@ class MMIKSolver:
         p = self.params
         x = project(self.limits, x_init)
         self._mapping = centroidal_map(self.model, self.data, x, self._zero_v)
-        cost, r, jac = self._linearise(x, tg, x_prev, dt_s)
+        cost, grad, hess = self._linearise(x, tg, x_prev, dt_s)
         lam, growth = p.damping, 2.0
         for iteration in range(1, p.max_iterations + 1):
-            grad = jac.T @ r
-            hess = jac.T @ jac
             damped = hess.copy()
             damped[self._diag] += lam * (hess[self._diag] + 1e-9)
             step, trial = self._limited_step(x, grad, damped)
-            predicted = -(2.0 * grad @ step + step @ hess @ step)  # decrease of |r + J step|^2
+            predicted = -(2.0 * grad @ step + step @ hess @ step)  # the model's decrease of E
             if predicted < p.cost_tolerance * cost or np.abs(step).max() < p.step_tolerance:
                 return x, iteration, True  # the model promises too little to go on
-            trial_cost, trial_r, trial_jac = self._linearise(trial, tg, x_prev, dt_s)
+            trial_cost, trial_grad, trial_hess = self._linearise(trial, tg, x_prev, dt_s)
             if trial_cost < cost:
                 gain = (cost - trial_cost) / predicted
-                x, cost, r, jac = trial, trial_cost, trial_r, trial_jac
+                x, cost, grad, hess = trial, trial_cost, trial_grad, trial_hess
                 # Nielsen's update: damping follows how well the model predicted the step
                 lam *= max(1.0 / 3.0, 1.0 - (2.0 * min(gain, 1.0) - 1.0) ** 3)
                 lam, growth = max(lam, 1e-9), 2.0
