@@ -6,7 +6,7 @@
                   [--off com|velocity] [--video out.mp4|out.gif] [--still out.png]
                   [--fps 30] [--bvh-units m|cm] [--bvh-forward +x|+z|-x|-z]
     mmik quality ROLLOUT.npz [--deltas deltas.npz] [--off com|velocity] [--json out.json]
-    mmik quality --reference walk [--seconds 15] [--json out.json]
+    mmik quality --reference walk [--seconds 15] [--rate 1] [--json out.json]
 
 ``retarget`` writes ``out.npz`` (configurations) and ``out.bvh`` beside it, and the
 video or still if asked. Without ``--deltas``, the deltas are computed from a
@@ -15,8 +15,8 @@ reference rollout of the clip (4 cycles), the stand-in baseline until a policy e
 (section 6.3); ``--off com`` or ``--off velocity`` switches off one of them, for the
 term-by-term ablation. ``quality`` retargets without writing the motion and prints the
 figures of ``mmik.quality``; with ``--reference CLIP`` it scores the clip itself played
-back on the same frame grid (the floor). Every input is checked before any
-computation; outputs are written all at once or not at all.
+back on the same frame grid (the floor), ``--rate`` times its speed. Every input is
+checked before any computation; outputs are written all at once or not at all.
 """
 
 from __future__ import annotations
@@ -220,7 +220,8 @@ def cmd_quality(args: argparse.Namespace) -> int:
             raise UsageError(f"--seconds must be > 0, got {args.seconds}")
         motion = load_motion(args.reference)
         ref = load_reference(motion)
-        report = {"clip": motion.name, **clip_quality(motion, ref, args.seconds, 1.0 / fps)}
+        quality = clip_quality(motion, ref, args.seconds, 1.0 / fps, args.rate)
+        report = {"clip": motion.name, "rate": args.rate, **quality}
     else:
         rollout, motion, ref, deltas, source, off = _retarget_inputs(args, fps)
         result = retarget(rollout, motion, ref, deltas, progress=True)
@@ -289,6 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("rollout", nargs="?", help="rollout .npz (retargeted, not written)")
     p.add_argument("--reference", help="score this clip itself instead (name or file)")
     p.add_argument("--seconds", type=float, default=15.0, help="clip playback length (15)")
+    p.add_argument("--rate", type=float, default=1.0, help="clip playback speed (1)")
     _delta_options(p)
     p.add_argument("--fps", type=float, default=DEFAULT_FPS, help="output frame rate (30)")
     p.add_argument("--motion", help="read this clip instead of the one the rollout names")

@@ -232,21 +232,35 @@ def quality_report(
     pushes, along = push_response(character.model, result.q, roll.push_force_n, roll.push_point_m)
     report["pushes"] = pushes
     report["pushes_along_force"] = along
+    span = roll.time_s[-1] - roll.time_s[0]
+    # the clip's pace in this rollout (eq. 5's phase rate): the floor to compare with
+    report["reference_rate"] = float((roll.reference_time_s[-1] - roll.reference_time_s[0]) / span)
     return report
 
 
 def clip_quality(
-    motion: Motion, ref: ReferenceSRB, duration_s: float, dt_s: float
+    motion: Motion, ref: ReferenceSRB, duration_s: float, dt_s: float, rate: float = 1.0
 ) -> dict[str, float]:
     """``motion_quality`` of the clip itself (the floor): the full-body reference played
     for ``duration_s`` at frame time ``dt_s`` on flat ground, its stance flags and
-    velocity from the reference SRB."""
+    velocity from the reference SRB.
+
+    ``rate`` plays the clip faster (reference time = rate x time), as a policy does
+    through eq. 5's phase rate: velocities scale by the rate, jerk by its cube, so a
+    policy at 1.7x the clip's pace is compared with the clip at that pace too.
+
+    Raises:
+        ValueError: a rate that is not positive.
+    """
     from mmik.fullbody_reference import FullBodyReference
 
-    tau = np.arange(int(np.floor(duration_s / dt_s + 1e-9)) + 1) * dt_s
+    if not (np.isfinite(rate) and rate > 0):
+        raise ValueError(f"rate must be > 0, got {rate}")
+    time_s = np.arange(int(np.floor(duration_s / dt_s + 1e-9)) + 1) * dt_s
+    tau = rate * time_s
     q = FullBodyReference(motion, ref).poses(tau)
     s = sample_reference(ref, tau)
-    velocity = np.concatenate([s.com_vel_mps, s.ang_vel_radps], axis=1)
+    velocity = rate * np.concatenate([s.com_vel_mps, s.ang_vel_radps], axis=1)
     limits = limits_from_clip(motion.character.model, motion.q)
     return motion_quality(
         motion.character, q, dt_s, s.contact, velocity, ground_height_fn(None), limits

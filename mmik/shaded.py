@@ -15,7 +15,8 @@ pose x_bar is drawn as a pale ghost ``GHOST_OFFSET_M`` beside the body (to its r
 in the image).
 
 Headless: MuJoCo's GL backend is chosen by ``MUJOCO_GL`` (``egl`` or ``osmesa``); this
-module sets ``egl`` when the variable is unset. Shadows are off (3x faster).
+module sets ``egl`` when the variable is unset. Shadows and multisampling are off: with
+Mesa's software GL each costs 2-3x the frame time.
 """
 
 from __future__ import annotations
@@ -41,8 +42,8 @@ PUSH_ARROW_M_PER_N = 2e-3
 #: The reference ghost's offset to the right of the body as the camera sees it, m.
 GHOST_OFFSET_M = 1.0
 #: Height-field resolution, m per cell, and margin around the motion's path, m.
-HFIELD_CELL_M = 0.04
-HFIELD_MARGIN_M = 6.0
+HFIELD_CELL_M = 0.1
+HFIELD_MARGIN_M = 4.0
 #: Camera: distance (m), azimuth from the heading (deg), elevation (deg), follow rate.
 CAMERA_DISTANCE_M = 3.4
 CAMERA_LOOKAT_DZ_M = 0.05
@@ -52,7 +53,7 @@ CAMERA_SMOOTHING = 0.15
 #: Body colours by side: left limbs lighter than right ones, so the legs tell apart.
 BODY_RGBA = {None: "0.30 0.45 0.80 1", "left": "0.45 0.70 0.95 1", "right": "0.15 0.25 0.60 1"}
 GHOST_RGBA = {None: "0.85 0.85 0.85 0.5", "left": "0.95 0.95 0.95 0.5", "right": "0.7 0.7 0.7 0.5"}
-SRB_RGBA = "1.0 0.55 0.1 0.18"
+SRB_RGBA = "1.0 0.55 0.1 0.12"
 
 
 def _geom_xml(shape: Shape, rgba: str) -> str:
@@ -153,11 +154,12 @@ class ShadedRenderer:
         width, height = size_px
         xml = f"""<mujoco>
   <visual><global offwidth="{width}" offheight="{height}"/>
-    <quality shadowsize="0"/><headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5"/></visual>
+    <quality shadowsize="0" offsamples="0"/>
+    <headlight ambient="0.3 0.3 0.3" diffuse="0.4 0.4 0.4"/></visual>
   <asset><texture name="sky" type="skybox" builtin="gradient" rgb1="0.75 0.85 0.95"
     rgb2="0.97 0.98 1.0" width="64" height="64"/>{asset}</asset>
   <worldbody>
-    <light directional="true" dir="-0.3 0.4 -1" diffuse="0.6 0.6 0.6" castshadow="false"/>
+    <light directional="true" dir="-0.6 0.5 -0.5" diffuse="0.8 0.8 0.8" castshadow="false"/>
     {floor}{figures}
     <body name="srb"><freejoint/><geom type="box" size="{half}" rgba="{SRB_RGBA}"/></body>
   </worldbody>

@@ -108,7 +108,7 @@ class SolverParams:
     step_tolerance: float = 1e-3
     cost_tolerance: float = 1e-2
     damping: float = 1e-4
-    push_speed_mps_per_n: float = 2e-3
+    push_speed_mps_per_n: float = 4e-3
 
 
 @dataclass(frozen=True)

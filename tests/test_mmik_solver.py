@@ -1,0 +1,183 @@
+"""MMIK's eq. 9 solve (limits, convergence, push), its contact targets (no snap at lift-off,
+a swing under way at the start), BVH export options and the shaded render."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from mmik.deltas import compute_deltas
+from mmik.limits import limits_from_clip, project
+from mmik.output import result_motion
+from mmik.reference_rollout import reference_rollout
+from mmik.retarget import retarget
+from mmik.solver import SolverParams
+from mmik.targets import contact_targets, swing_points
+from srb_env.motion import load_bvh_motion, write_bvh
+from srb_env.reference import load_reference
+from srb_env.spatial import yaw_matrix
+
+
+@pytest.fixture(scope="module")
+def setup(walk):
+    ref = load_reference(walk)
+    dt = 1 / 30
+    baseline = reference_rollout(walk, ref, 3 * ref.duration_s, dt)
+    deltas = compute_deltas(baseline, walk, ref, num_bins=32, fps=30)
+    rollout = reference_rollout(walk, ref, 1.5 * ref.duration_s, dt)
+    return walk, ref, deltas, rollout
+
+
+def _shifted_stance(rollout, foot: int, frames: slice, shift_m: np.ndarray):
+    """The rollout with one foot's SRB points moved (a policy that puts the foot elsewhere)."""
+    points = rollout.contact_points_m.copy()
+    feet = rollout.foot_pos_m.copy()
+    points[frames, foot] += shift_m
+    feet[frames, foot] += shift_m
+    return dataclasses.replace(rollout, contact_points_m=points, foot_pos_m=feet)
+
+
+def test_limits_hold_where_the_targets_ask_for_a_knee_bent_backwards(setup):
+    """Stance feet 25 cm ahead of the reference's: without limits the knee would hyperextend."""
+    walk, ref, deltas, rollout = setup
+    far = _shifted_stance(rollout, 0, slice(None), np.array([0.25, 0.0, 0.0]))
+    result = retarget(far, walk, ref, deltas)
+    limits = limits_from_clip(walk.character.model, walk.q)
+    for h in limits.hinges:
+        angle = result.q[:, h.idx_q]
+        assert (angle >= h.lower_rad - 1e-9).all() and (angle <= h.upper_rad + 1e-9).all()
+    for c in limits.cones:
+        for x in result.q:
+            rot = pin.Quaternion(x[c.idx_q : c.idx_q + 4]).toRotationMatrix()
+            assert np.linalg.norm(pin.log3(c.mean_rot.T @ rot)) <= c.half_angle_rad + 1e-6
+    np.testing.assert_allclose(project(limits, result.q[5]), result.q[5], atol=1e-12)
+
+
+def test_every_frame_converges_and_a_cut_off_solve_says_so(setup):
+    walk, ref, deltas, rollout = setup
+    result = retarget(rollout, walk, ref, deltas)
+    assert result.converged.all()
+    with pytest.warns(UserWarning, match="did not converge"):
+        cut = retarget(rollout, walk, ref, deltas, params=SolverParams(max_iterations=1))
+    assert not cut.converged.all() and cut.iterations.max() == 1
+
+
+def test_push_moves_the_pushed_point_ahead_of_the_com(setup):
+    """A 200 N push at the head, sideways: relative to the COM the head moves along it."""
+    walk, ref, deltas, rollout = setup
+    model = walk.character.model
+    calm = retarget(rollout, walk, ref, deltas)
+    data = model.createData()
+    head = model.getFrameId("neck")
+    window = slice(8, 14)
+    points = np.empty_like(rollout.push_point_m)
+    for t, x in enumerate(calm.q):
+        pin.framesForwardKinematics(model, data, x)
+        points[t] = data.oMf[head].translation
+    force = np.zeros_like(rollout.push_force_n)
+    force[window] = yaw_matrix(0.0) @ [0.0, 200.0, 0.0]
+    pushed = retarget(
+        dataclasses.replace(rollout, push_force_n=force, push_point_m=points), walk, ref, deltas
+    )
+
+    def head_from_com(q: np.ndarray) -> np.ndarray:
+        out = []
+        for x in q:
+            pin.framesForwardKinematics(model, data, x)
+            out.append(data.oMf[head].translation - pin.centerOfMass(model, data, x))
+        return np.array(out)
+
+    moved = head_from_com(pushed.q[window]) - head_from_com(calm.q[window])
+    assert moved[-1, 1] > 0.02  # m along the push, relative to the COM
+    assert pushed.converged.all()
+
+
+def test_swing_targets_do_not_follow_the_srb_landing_snap(setup):
+    """The SRB foot jumps 30 cm to its landing spot at lift-off; the swing target moves
+    from where the foot lifted off and reaches the landing spot at touchdown, smoothly."""
+    walk, ref, deltas, rollout = setup
+    from mmik.frames import contact_point_positions
+    from mmik.fullbody_reference import FullBodyReference
+
+    pose = FullBodyReference(walk, ref).poses(rollout.reference_time_s)
+    ref_points = contact_point_positions(walk.character, pose)
+    contact = rollout.contact[:, 0]
+    lift = int(np.flatnonzero(contact[:-1] & ~contact[1:])[0]) + 1
+    land = lift + int(np.flatnonzero(contact[lift:])[0])
+    snapped = rollout.contact_points_m.copy()
+    snapped[lift:land, 0] = rollout.contact_points_m[land, 0]  # the SRB's snap
+    snapped[land:, 0] += [0.1, 0.0, 0.0]  # and a landing 10 cm further than the clip's
+    roll = dataclasses.replace(rollout, contact_points_m=snapped)
+    targets = contact_targets(roll, ref_points)
+    steps = np.linalg.norm(np.diff(targets[lift - 2 : land + 2, 0], axis=0), axis=-1)
+    snap = np.linalg.norm(snapped[lift, 0] - snapped[lift - 1, 0], axis=-1).max()
+    assert snap > 0.2 and steps.max() < 0.5 * snap
+    np.testing.assert_allclose(targets[land, 0, :, :2], snapped[land, 0, :, :2], atol=0.02)
+
+
+def test_a_swing_under_way_at_the_first_frame_starts_at_the_reference_foot():
+    """No stance before: the swing starts where x_bar has the foot and ends on the SRB's."""
+    ref_points = np.zeros((7, 2, 3))
+    ref_points[:, :, 0] = np.linspace(0.0, 0.6, 7)[:, None]  # moves forward 0.6 m
+    ref_points[:, 0, 0] += 0.2  # toe ahead of heel
+    ref_points[1:-1, :, 2] = 0.05  # and lifted
+    start, end = ref_points[0], ref_points[-1] + [0.2, 0.0, 0.0]
+    out = swing_points(start, end, ref_points, np.linspace(0.2, 0.8, 5))
+    np.testing.assert_allclose(out[0, :, 0], ref_points[1, :, 0] + 0.2 * 1 / 6, atol=1e-9)
+    assert (np.diff(out[:, 0, 0]) > 0).all() and np.allclose(out[:, :, 2], 0.05)
+
+
+def test_bvh_units_and_forward_axis_survive_reimport(walk, tmp_path):
+    """Centimetres and a +z forward axis: read back, the same poses (turned by the yaw)."""
+    short = dataclasses.replace(walk, q=walk.q[::6].copy(), loop=False)
+    path = write_bvh(tmp_path / "cm.bvh", short, units_per_m=100.0, forward="+z")
+    text = path.read_text()
+    chest_up_cm = float(text.split("OFFSET")[2].split()[1])  # the file's y is the world's z
+    assert chest_up_cm == pytest.approx(
+        100 * walk.character.model.jointPlacements[2].translation[2], abs=1e-6
+    )
+    back = load_bvh_motion(path, scale=0.01)
+    turn = pin.SE3(yaw_matrix(-np.pi / 2), np.zeros(3))  # world +x -> file +z = world -y
+    a_model, b_model = walk.character.model, back.character.model
+    a_data, b_data = a_model.createData(), b_model.createData()
+    for x, y in zip(short.q, back.q, strict=True):
+        pin.forwardKinematics(a_model, a_data, x)
+        pin.forwardKinematics(b_model, b_data, y)
+        for j in range(1, a_model.njoints):
+            k = b_model.getJointId(a_model.names[j])
+            want = turn * a_data.oMi[j]
+            np.testing.assert_allclose(b_data.oMi[k].translation, want.translation, atol=1e-6)
+            np.testing.assert_allclose(b_data.oMi[k].rotation, want.rotation, atol=1e-6)
+    with pytest.raises(ValueError, match="forward"):
+        write_bvh(tmp_path / "bad.bvh", short, forward="y")
+
+
+@pytest.mark.skipif(importlib.util.find_spec("mujoco") is None, reason="mujoco not installed")
+def test_shaded_render_draws_the_body_on_the_terrain(setup, tmp_path):
+    walk, ref, deltas, rollout = setup
+    from mmik.render import make_renderer
+    from mmik.shaded import ShadedRenderer
+
+    hilly = dataclasses.replace(
+        rollout,
+        meta={**rollout.meta, "env": {"terrain": {"kind": "slope", "angle_deg": 5.0}}},
+    )
+    result = retarget(hilly, walk, ref, deltas)
+    try:
+        renderer = make_renderer(walk, ref, result, reference=True)
+    except RuntimeError as err:  # pragma: no cover - a machine without GL
+        pytest.skip(str(err))
+    if not isinstance(renderer, ShadedRenderer):
+        pytest.skip("no GL context on this machine (stick figure drawn instead)")
+    image = renderer.draw(3)
+    assert image.shape == (480, 640, 3) and image.dtype == np.uint8
+    rgb = image.astype(int)
+    blue = (rgb[..., 2] > rgb[..., 0] + 60).mean()  # the body's blue; sky and ground are not
+    assert 0.005 < blue < 0.3
+    assert renderer.filmstrip([0, 5]).shape == (480, 1280, 3)
+    full = result_motion(result, walk.character, "x", "x")
+    assert full.num_frames == renderer.num_frames
