@@ -7,7 +7,9 @@ target <= 0.02 s. Input: a rollout that follows the reference (``reference_rollo
 ``retarget`` call (targets, then eq. 9 frame by frame), best of ``--repeats``, in CPU
 time of this process (``time.process_time``: on a machine shared with other jobs, wall
 time counts their share too); the delta computation is reported separately (it runs
-once per policy).
+once per policy). The baseline, measured in the same run: a fixed pinocchio workload
+(``CALIBRATION_CALLS`` x ``computeJointJacobians`` + ``crba`` on the same character), so
+the ratio stays comparable across machines and loads where seconds do not.
 
     .venv/bin/python benchmarks/mmik_speed.py [--seconds 10] [--repeats 3] [--profile]
     .venv/bin/python benchmarks/mmik_speed.py --rollout r.npz --deltas DELTAS.npz
@@ -27,6 +29,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+import pinocchio as pin  # noqa: E402
 
 from mmik.cli import stand_in_deltas  # noqa: E402
 from mmik.deltas import load_deltas  # noqa: E402
@@ -38,8 +41,22 @@ from srb_env.reference import load_reference  # noqa: E402
 from srb_env.rollout_file import load_rollout  # noqa: E402
 
 PAPER_S_PER_S = (0.18, 0.23)
+CALIBRATION_CALLS = 2000
 TARGET_S_PER_S = 0.02
 FPS = 30.0
+
+
+def calibration_s(model: pin.Model, q: np.ndarray, repeats: int) -> float:
+    """CPU seconds of the baseline workload (module docstring), best of ``repeats``."""
+    data = model.createData()
+    best = np.inf
+    for _ in range(repeats):
+        start = time.process_time()
+        for _ in range(CALIBRATION_CALLS):
+            pin.computeJointJacobians(model, data, q)
+            pin.crba(model, data, q)
+        best = min(best, time.process_time() - start)
+    return best
 
 
 def main() -> None:
@@ -70,13 +87,16 @@ def main() -> None:
             result = retarget(rollout, motion, ref, deltas)
             best = min(best, time.process_time() - start)
         duration = result.time_s[-1] - result.time_s[0]
+        base = calibration_s(motion.character.model, result.q[0], args.repeats)
+        unconverged = int((~getattr(result, "converged", np.ones(1, bool))).sum())
         per_frame_ms = 1e3 * best / len(result.q)
         iters = result.iterations
         print(
             f"{Path(name).stem:5s} {best / duration:.4f} s per 1 s of motion "
             f"({per_frame_ms:.2f} ms/frame, {iters.mean():.2f} iterations/frame, "
-            f"{1e3 * best / iters.sum():.3f} ms/iteration, {(~result.converged).sum()} frames "
-            f"unconverged); loading / deltas {delta_s:.2f} s once; "
+            f"{1e3 * best / iters.sum():.3f} ms/iteration, {unconverged} frames unconverged); "
+            f"{best / duration / base:.2f} baselines per 1 s of motion (baseline {base:.3f} s); "
+            f"loading / deltas {delta_s:.2f} s once; "
             f"paper {PAPER_S_PER_S[0]}-{PAPER_S_PER_S[1]} s, target <= {TARGET_S_PER_S} s"
         )
         if args.profile:

@@ -4,6 +4,7 @@
     mmik delta BASELINE.npz -o deltas.npz [--bins 32] [--fps 30]
     mmik retarget ROLLOUT.npz -o out.npz [--deltas deltas.npz | --no-deltas]
                   [--off com|velocity] [--video out.mp4|out.gif] [--still out.png]
+                  [--still-start 0] [--side-by-side]
                   [--fps 30] [--bvh-units m|cm] [--bvh-forward +x|+z|-x|-z]
     mmik quality ROLLOUT.npz [--deltas deltas.npz] [--off com|velocity] [--json out.json]
     mmik quality --reference walk [--seconds 15] [--rate 1] [--json out.json]
@@ -54,7 +55,7 @@ from srb_env.rollout_file import RolloutFormatError, load_rollout, motion_meta, 
 STAND_IN_CYCLES = 4
 #: ``--bvh-units``: file units per metre.
 BVH_UNITS_PER_M = {"m": 1.0, "cm": 100.0}
-#: The still's 5 frames are spread over the first this many seconds.
+#: The still's 5 frames are spread over this many seconds from ``--still-start``.
 STILL_SPAN_S = 1.2
 
 
@@ -200,8 +201,9 @@ def cmd_retarget(args: argparse.Namespace) -> int:
         if still is not None:
             import imageio.v2 as imageio
 
-            span = min(len(result.q) - 1, round(STILL_SPAN_S * fps))
-            picks = np.linspace(0, span, 5).round().astype(int).tolist()
+            first = min(len(result.q) - 1, round(args.still_start * fps))
+            last = min(len(result.q) - 1, first + round(STILL_SPAN_S * fps))
+            picks = np.linspace(first, last, 5).round().astype(int).tolist()
             writers[still] = lambda p: imageio.imwrite(p, renderer.filmstrip(picks))
     written = write_outputs(writers)
     print(json.dumps(report, indent=1))
@@ -271,7 +273,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, help="output .npz (the .bvh goes beside it)")
     _delta_options(p)
     p.add_argument("--video", help="also write an .mp4 or .gif")
-    p.add_argument("--still", help="also write a .png of 5 frames over the first 1.2 s")
+    p.add_argument("--still", help="also write a .png of 5 frames over 1.2 s")
+    p.add_argument("--still-start", type=float, default=0.0, help="the still's first time (s)")
     p.add_argument(
         "--side-by-side", action="store_true", help="video / still: the reference beside it"
     )

@@ -144,6 +144,13 @@ def project(limits: JointLimits, q: np.ndarray) -> np.ndarray:
     return out
 
 
+def past_limits(
+    limits: JointLimits, q: np.ndarray, slack_rad: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """(``hinges_past``, ``cones_past``) of ``q`` in one call."""
+    return hinges_past(limits, q, slack_rad), cones_past(limits, q, slack_rad)
+
+
 def hinges_past(limits: JointLimits, q: np.ndarray, slack_rad: float = 0.0) -> np.ndarray:
     """(H,) hinges of ``q`` (nq,) within ``slack_rad`` of a bound or past it."""
     lower, upper = limits.hinge_bounds_rad

@@ -8,11 +8,10 @@ over the region the motion covers (height fields, slopes and stairs alike). Each
 writes every link's world placement (pinocchio forward kinematics) into ``qpos`` and
 runs ``mj_kinematics`` only. Pushes are drawn as red arrows from the point of
 application along the force (``PUSH_ARROW_M_PER_N``), the SRB's contact points as small
-spheres (red in stance, grey in swing), added to the scene after ``update_scene``. Left limbs
-are drawn lighter than right ones.
-The camera follows the COM (low-pass filtered). With ``reference=True`` the clip's
-pose x_bar is drawn as a pale ghost ``GHOST_OFFSET_M`` beside the body (to its right
-in the image).
+spheres (red in stance, grey in swing), added to the scene after ``update_scene``. Left
+limbs are drawn lighter than right ones. The camera follows the COM (low-pass filtered).
+With ``reference=True`` the clip's pose x_bar is drawn as a pale ghost
+``GHOST_OFFSET_M`` beside the body (to its right in the image), the camera between them.
 
 Headless: MuJoCo's GL backend is chosen by ``MUJOCO_GL`` (``egl`` or ``osmesa``); this
 module sets ``egl`` when the variable is unset. Shadows and multisampling are off: with
@@ -38,16 +37,16 @@ from srb_env.character.bvh_skeleton import side_of  # noqa: E402
 from srb_env.spatial import yaw_of  # noqa: E402
 
 #: Arrow length per newton of push, m.
-PUSH_ARROW_M_PER_N = 2e-3
+PUSH_ARROW_M_PER_N = 4e-3
 #: The reference ghost's offset to the right of the body as the camera sees it, m.
 GHOST_OFFSET_M = 1.0
 #: Height-field resolution, m per cell, and margin around the motion's path, m.
 HFIELD_CELL_M = 0.1
 HFIELD_MARGIN_M = 4.0
 #: Camera: distance (m), azimuth from the heading (deg), elevation (deg), follow rate.
-CAMERA_DISTANCE_M = 3.4
+CAMERA_DISTANCE_M = 3.0
 CAMERA_LOOKAT_DZ_M = 0.05
-CAMERA_AZIMUTH_DEG = 110.0
+CAMERA_AZIMUTH_DEG = 140.0
 CAMERA_ELEVATION_DEG = -14.0
 CAMERA_SMOOTHING = 0.15
 #: Body colours by side: left limbs lighter than right ones, so the legs tell apart.
@@ -90,7 +89,7 @@ def ground_xml(
     tex = (
         '<texture name="grid" type="2d" builtin="checker" rgb1="0.90 0.91 0.92" '
         'rgb2="0.74 0.76 0.78" width="256" height="256"/>'
-        '<material name="ground" texture="grid" texrepeat="4 4" texuniform="true" '
+        '<material name="ground" texture="grid" texrepeat="2 2" texuniform="true" '
         'reflectance="0"/>'
     )
     if ground is None:
@@ -205,8 +204,11 @@ class ShadedRenderer:
             turn = (heading - self._heading + np.pi) % (2 * np.pi) - np.pi
             self._heading += CAMERA_SMOOTHING * turn
         self._last_t = t
-        self.camera.lookat[:] = self._look + [0.0, 0.0, CAMERA_LOOKAT_DZ_M]
         self.camera.azimuth = np.degrees(self._heading) + CAMERA_AZIMUTH_DEG
+        azimuth = np.radians(self.camera.azimuth)
+        self._right = np.array([np.sin(azimuth), -np.cos(azimuth), 0.0])
+        centre = self._look + (0.5 * GHOST_OFFSET_M * self._right if self.reference else 0.0)
+        self.camera.lookat[:] = centre + [0.0, 0.0, CAMERA_LOOKAT_DZ_M]
 
     def _add_marker(self, kind: int, size: np.ndarray, pos: np.ndarray, rgba: np.ndarray):
         scene = self.renderer.scene
@@ -223,11 +225,8 @@ class ShadedRenderer:
         self._place_figure(result.q[t], 0, np.zeros(3))
         self._follow(t)
         if self.reference:  # beside the body as the camera sees it
-            azimuth = np.radians(self.camera.azimuth)
-            right = np.array([np.sin(azimuth), -np.cos(azimuth), 0.0])
-            self._place_figure(
-                result.targets.pose[t], self.pin_model.njoints - 1, GHOST_OFFSET_M * right
-            )
+            shift = GHOST_OFFSET_M * self._right
+            self._place_figure(result.targets.pose[t], self.pin_model.njoints - 1, shift)
         adr = self._qadr[-1]
         self.data.qpos[adr : adr + 3] = roll.com_pos_m[t]
         self.data.qpos[adr + 3 : adr + 7] = pin.Quaternion(roll.rot[t]).coeffs()[[3, 0, 1, 2]]
@@ -248,7 +247,7 @@ class ShadedRenderer:
             )
             if geom is not None:
                 mujoco.mjv_connector(
-                    geom, mujoco.mjtGeom.mjGEOM_ARROW, 0.035, start, roll.push_point_m[t]
+                    geom, mujoco.mjtGeom.mjGEOM_ARROW, 0.05, start, roll.push_point_m[t]
                 )
         return self.renderer.render().copy()
 

@@ -46,11 +46,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg import get_lapack_funcs
 
 from mmik.body_shapes import Shape, body_shapes, lowest_points
 from mmik.centroidal import centroidal_map
 from mmik.ground import GroundFn, flat_ground
-from mmik.limits import JointLimits, cones_past, hinges_past, project
+from mmik.limits import JointLimits, past_limits, project
 from srb_env.character import Character
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -167,6 +168,16 @@ def foot_points(character: Character, shapes: tuple[Shape, ...]) -> list[FootPoi
         sole = lowest_points(mine, data) if mine else np.zeros((0, 3))
         out.append(FootPoints(joint, tuple(int(f) for f in ids), sole))
     return out
+
+
+_POSV = get_lapack_funcs("posv", (np.eye(2),))
+
+
+def _solve_spd(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """``matrix^-1 rhs`` for a symmetric positive definite ``matrix`` (LAPACK posv, a
+    third of ``np.linalg.solve``'s overhead at this size); LU if it is not."""
+    _, out, info = _POSV(matrix, rhs)
+    return out if info == 0 else np.linalg.solve(matrix, rhs)
 
 
 def posture_coordinates(model: pin.Model) -> np.ndarray:
@@ -309,22 +320,30 @@ class MMIKSolver:
         that only reaches its limit in this step is projected onto it.
         """
         limits, model = self.limits, self.model
-        step = -np.linalg.solve(damped, grad)
-        raw = pin.integrate(model, x, step)
-        if not (hinges_past(limits, raw).any() or cones_past(limits, raw).any()):
-            return step, raw  # the usual case: within every limit
-        at_hinge = hinges_past(limits, x, LIMIT_SLACK_RAD)
-        at_cone = cones_past(limits, x, LIMIT_SLACK_RAD)
+        at_hinge, at_cone = past_limits(limits, x, LIMIT_SLACK_RAD)
         free = np.ones(model.nv, dtype=bool)
+        # a hinge on its bound that the gradient pushes out is held from the start
+        lower, _ = limits.hinge_bounds_rad
+        pushed_out = np.where(lower == 0.0, 1.0, -1.0) * grad[limits.hinge_idx_v] > 0.0
+        free[limits.hinge_idx_v[at_hinge & pushed_out]] = False
+        if free.all():
+            step = -_solve_spd(damped, grad)
+        else:
+            step = np.zeros(model.nv)
+            step[free] = -_solve_spd(damped[np.ix_(free, free)], grad[free])
+        raw = pin.integrate(model, x, step)
         for _ in range(3):  # a held joint changes the others' step; a few passes at most
-            out_hinge = at_hinge & hinges_past(limits, raw) & free[limits.hinge_idx_v]
-            out_cone = at_cone & cones_past(limits, raw) & free[limits.cone_idx_v[:, 0]]
+            past_hinge, past_cone = past_limits(limits, raw)
+            if not (past_hinge.any() or past_cone.any()):
+                return step, raw  # the usual case: within every limit
+            out_hinge = at_hinge & past_hinge & free[limits.hinge_idx_v]
+            out_cone = at_cone & past_cone & free[limits.cone_idx_v[:, 0]]
             if not (out_hinge.any() or out_cone.any()):
                 break
             free[limits.hinge_idx_v[out_hinge]] = False
             free[limits.cone_idx_v[out_cone].ravel()] = False
             step = np.zeros(model.nv)
-            step[free] = -np.linalg.solve(damped[np.ix_(free, free)], grad[free])
+            step[free] = -_solve_spd(damped[np.ix_(free, free)], grad[free])
             raw = pin.integrate(model, x, step)
         return step, project(limits, raw)
 
