@@ -232,6 +232,7 @@ class MMIKSolver:
         rows = 3 * n_points + 6 + 6 + 1
         self._r, self._jac = np.empty(rows), np.empty((rows, nv))
         self._mapping = np.zeros((6, nv))
+        self._pose_map = self._vel_map = self._mapping
         self._diag = np.diag_indices(nv)
 
     def nearest_frame(self, q: np.ndarray, point_m: np.ndarray) -> int:
@@ -255,10 +256,11 @@ class MMIKSolver:
         """
         model, data = self.model, self.data
         mapping = self._mapping  # I_f^-1 J_m at the frame's starting pose
+        pose_map, vel_map = self._pose_map, self._vel_map  # weighted copies of it
         pin.computeJointJacobians(model, data, x)
         pin.updateFramePlacements(model, data)
         r, jac = self._r, self._jac
-        sg, sm, sv, sp, sh = self._sqrt_w
+        _, sm, _, sp, sh = self._sqrt_w
         frames = data.oMf
         row = 0
         for foot, targets in zip(self._feet, tg.contact_points_m, strict=True):
@@ -280,18 +282,18 @@ class MMIKSolver:
                 row += m
         dev = pin.difference(model, tg.pose, x)  # x - x_bar
         d_dev = pin.dDifference(model, tg.pose, x, pin.ARG1)
-        blocks = [(sg * (mapping @ dev), sg * (mapping @ d_dev))]
+        blocks = [(pose_map @ dev, pose_map @ d_dev)]
         pose_res = self._pose_w * dev  # pose regulariser and posture prior
         cost = float(pose_res @ dev)
         grad = d_dev.T @ pose_res
         diag = self._pose_w
         if x_prev is not None:
             x_dot = pin.difference(model, x_prev, x) / dt_s
-            d_dot = pin.dDifference(model, x_prev, x, pin.ARG1) / dt_s
-            blocks.append((sm * (mapping @ x_dot - tg.centroidal_vel), sm * (mapping @ d_dot)))
+            d_step = pin.dDifference(model, x_prev, x, pin.ARG1)  # d_dot = d_step / dt
+            blocks.append((vel_map @ x_dot - sm * tg.centroidal_vel, (vel_map / dt_s) @ d_step))
             vel_err = x_dot - tg.pose_vel
             cost += self.weights.velocity * float(vel_err @ vel_err)
-            grad += self.weights.velocity * (d_dot.T @ vel_err)
+            grad += (self.weights.velocity / dt_s) * (d_step.T @ vel_err)
             diag = diag + self.weights.velocity / dt_s**2
             if tg.push_frame is not None:
                 magnitude = float(np.linalg.norm(tg.push_force_n))
@@ -300,7 +302,8 @@ class MMIKSolver:
                 relative = direction @ (jac_p - mapping[:3])  # pushed point ahead of the COM
                 shortfall = self.params.push_speed_mps_per_n * magnitude - relative @ x_dot
                 if magnitude > 0.0 and shortfall > 0.0:  # the one-sided norm
-                    blocks.append((np.array([sp * shortfall]), -sp * (relative @ d_dot)[None]))
+                    row_p = (-sp / dt_s) * (relative @ d_step)
+                    blocks.append((np.array([sp * shortfall]), row_p[None]))
         for res, j in blocks:
             r[row : row + len(res)] = res
             jac[row : row + len(res)] = j
@@ -322,10 +325,18 @@ class MMIKSolver:
         limits, model = self.limits, self.model
         at_hinge, at_cone = past_limits(limits, x, LIMIT_SLACK_RAD)
         free = np.ones(model.nv, dtype=bool)
-        # a hinge on its bound that the gradient pushes out is held from the start
+        # a joint on its limit that the gradient pushes out is held from the start: a
+        # hinge by the gradient's sign, a spherical joint by its gradient against the
+        # direction away from the cone's axis (the log of its rotation from the mean)
         lower, _ = limits.hinge_bounds_rad
         pushed_out = np.where(lower == 0.0, 1.0, -1.0) * grad[limits.hinge_idx_v] > 0.0
         free[limits.hinge_idx_v[at_hinge & pushed_out]] = False
+        for c in np.flatnonzero(at_cone):
+            cone = limits.cones[c]
+            rot = pin.Quaternion(x[cone.idx_q : cone.idx_q + 4]).toRotationMatrix()
+            away = pin.log3(cone.mean_rot.T @ rot)
+            if grad[cone.idx_v : cone.idx_v + 3] @ away < 0.0:  # descent goes further out
+                free[cone.idx_v : cone.idx_v + 3] = False
         if free.all():
             step = -_solve_spd(damped, grad)
         else:
@@ -368,6 +379,8 @@ class MMIKSolver:
         p = self.params
         x = project(self.limits, x_init)
         self._mapping = centroidal_map(self.model, self.data, x, self._zero_v)
+        self._pose_map = self._sqrt_w[0] * self._mapping
+        self._vel_map = self._sqrt_w[1] * self._mapping
         cost, grad, hess = self._linearise(x, tg, x_prev, dt_s)
         lam, growth = p.damping, 2.0
         for iteration in range(1, p.max_iterations + 1):
