@@ -1,37 +1,68 @@
-"""Momentum-mapped IK (supplement eq. 9): one full-body pose per frame, by Gauss-Newton.
+"""Momentum-mapped IK (supplement eq. 9): one full-body pose per frame, damped least squares.
 
 E(x) = sum_jk ||C^jk(x) - c_target^jk||^2                      (contact points)
      + w_g ||I_f^-1 J_m (x - x_bar)||^2                         (momentum-mapped pose)
      + w_m ||I_f^-1 J_m x_dot - v_target||^2                    (centroidal velocity)
-     + w_p ||v_p - N_p J_p x_dot||_+^2                          (push; one-sided)
+     + w_p ||v_p - N_p (J_p - J_com) x_dot||_+^2                 (push; one-sided)
      + w_v ||x_dot - x_bar_dot||^2 + w_r ||x - x_bar||^2         (regularisers)
+     + w_s ||S (x - x_bar)||^2                                   (posture prior)
+     + sum_i ||h(x_i, y_i) - z_i||_+^2                           (soles above the ground)
+subject to the joint limits of ``mmik.limits`` (hinges one-sided, spherical joints in
+cones). x - x_bar = ``pin.difference(x_bar, x)`` (tangent at x_bar), x_dot the backward
+difference ``pin.difference(x_prev, x) / dt``, ||r||_+ = max(r, 0).
 
-with x - x_bar = ``pin.difference(x_bar, x)`` (tangent at x_bar), x_dot the backward
-difference ``pin.difference(x_prev, x) / dt`` and ||r||_+ = max(r, 0). Each iteration
-linearises every residual at the current x (I_f^-1 J_m held fixed over the step; the
-difference Jacobians from ``pin.dDifference``; contact and push Jacobians from
-``getFrameJacobian`` in LOCAL_WORLD_ALIGNED, after one ``computeJointJacobians``),
-solves the damped normal equations (H + lambda 1) delta = -g (Levenberg-Marquardt
-with a fixed damping) and steps on the configuration's Lie group with
-``pin.integrate``. Frames are warm-started from the previous frame's solution, so one
-or two iterations suffice. The first frame has no x_prev: its velocity terms are off.
+The push term is taken relative to the COM (J_com, the linear rows of I_f^-1 J_m): a
+push moves the whole SRB, and the full body follows the SRB through the other terms,
+so what the push term adds is the pushed point moving *ahead of the COM* along the
+force N_p, at least v_p = ``push_speed_mps_per_n`` times the force's magnitude (the
+supplement's threshold in proportion to the force). S selects the posture coordinates
+(the pelvis' orientation and the spine joints, ``posture_coordinates``): without it
+the trunk is the cheapest way to meet the momentum terms and sways at several times
+the clip's angular speed. The last term (not in the supplement) keeps the feet's
+collision shapes (``mmik.body_shapes``: the lowest points of each foot body's shapes,
+e.g. the DeepMimic foot box's corners) above the terrain h: the contact points are the
+sole's centre line only, and a foot rolled about it puts a box edge 5 cm into the
+ground.
 
-Units: residuals in m (contacts, momentum-mapped pose), m/s and rad/s (velocities),
-rad or m per generalized coordinate (regularisers); the weights are dimensionless
-factors on those squares.
+Each iteration stacks the weighted residuals r and their Jacobian J at x (I_f^-1 J_m
+taken once per frame at its starting pose; the difference Jacobians from
+``pin.dDifference``; contact and push points' from ``getFrameJacobian`` in
+LOCAL_WORLD_ALIGNED, sole points' from their foot joint's) and solves
+(J^T J + lambda diag) delta = -J^T r (Levenberg-Marquardt). Hinges at a bound that the
+gradient pushes further out are held fixed for the step (projected Newton); the step
+is taken with ``pin.integrate`` and projected into the limits; it is kept only if E
+decreases (then lambda shrinks by Nielsen's rule, by how well the model predicted the
+decrease; else it grows and the step is retried). A frame has converged when the next
+step would be below ``step_tolerance`` or the linearised model predicts a decrease of
+E below ``cost_tolerance`` relative; frames are warm-started from the previous solution.
+Units: residuals in m, m/s and rad/s, rad or m per coordinate; weights are factors on
+those squares.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg import get_lapack_funcs
 
+from mmik.body_shapes import Shape, body_shapes, lowest_points
 from mmik.centroidal import centroidal_map
+from mmik.ground import GroundFn, flat_ground
+from mmik.limits import JointLimits, past_limits, project
 from srb_env.character import Character
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+#: Sole points less than this above the ground enter the linearisation with a zero
+#: residual: the step's model then keeps them from going through (without it, steps
+#: that push a point just above the ground below it are rejected one after another).
+SOLE_MARGIN_M = 0.01
+#: A joint this close to a limit (rad) counts as on it (the projected-Newton hold).
+LIMIT_SLACK_RAD = 1e-6
+#: Joint names that make the spine (for the posture prior), matched case-insensitively.
+SPINE_NAME = re.compile(r"spine|chest|torso|back|abdomen|waist|thorax|neck", re.IGNORECASE)
 
 
 @dataclass(frozen=True)
@@ -41,18 +72,21 @@ class MMIKWeights:
     Attributes:
         momentum_pose: w_g, on the COM displacement (m) and average rotation (rad) that
             the change from x_bar to x would cause.
-        centroidal_velocity: w_m, on the centroidal velocity error (m/s, rad/s); at 30
-            fps a 1 cm per-frame COM error is a 0.3 m/s velocity error.
+        centroidal_velocity: w_m, on the centroidal velocity error (m/s, rad/s).
         push: w_p, on the pushed point's speed shortfall along the force (m/s).
         velocity: w_v, on x_dot - x_bar_dot per coordinate (m/s, rad/s).
         pose: w_r, on x - x_bar per coordinate (m, rad).
+        posture: w_s, on x - x_bar of the pelvis orientation and spine joints (rad).
+        ground: on the depth of a sole point below the terrain (m).
     """
 
-    momentum_pose: float = 1.0
+    momentum_pose: float = 0.1
     centroidal_velocity: float = 1e-3
     push: float = 0.1
     velocity: float = 1e-5
-    pose: float = 1e-2
+    pose: float = 1e-3
+    posture: float = 0.1
+    ground: float = 10.0
 
 
 @dataclass(frozen=True)
@@ -60,17 +94,100 @@ class SolverParams:
     """Iteration settings.
 
     Attributes:
-        max_iterations: Gauss-Newton iterations per frame at most.
-        step_tolerance: stop when the step's largest coordinate is below this (m or rad).
-        damping: Levenberg-Marquardt lambda added to the normal matrix's diagonal.
-        push_speed_mps_per_n: v_p = this times the push force's magnitude (the
-            supplement's "heuristic speed threshold in proportion to the force").
+        max_iterations: iterations per frame at most (a frame that needs more is
+            reported as not converged).
+        step_tolerance: converged when the next step's largest coordinate is below
+            this (m or rad).
+        cost_tolerance: converged when the next step's predicted decrease of E (by the
+            linearised model) is below this share of E.
+        damping: initial Levenberg-Marquardt lambda (times the normal matrix's diagonal
+            plus 1e-9).
+        push_speed_mps_per_n: v_p = this times the push force's magnitude.
     """
 
-    max_iterations: int = 3
+    max_iterations: int = 30
     step_tolerance: float = 1e-3
-    damping: float = 1e-6
-    push_speed_mps_per_n: float = 1e-3
+    cost_tolerance: float = 1e-2
+    damping: float = 1e-4
+    push_speed_mps_per_n: float = 4e-3
+
+
+@dataclass(frozen=True)
+class FrameTargets:
+    """What eq. 9 asks of one frame (``mmik.targets``).
+
+    Attributes:
+        pose: (nq,) x_bar; pose_vel: (nv,) x_bar_dot.
+        contact_points_m: (F, K, 3) contact targets, world.
+        centroidal_vel: (6,) [m/s, rad/s] target, world.
+        push_force_n: (3,) external force (zero: no push term).
+        push_frame: frame id of the pushed point, or None.
+    """
+
+    pose: np.ndarray
+    pose_vel: np.ndarray
+    contact_points_m: np.ndarray
+    centroidal_vel: np.ndarray
+    push_force_n: np.ndarray
+    push_frame: int | None
+
+
+@dataclass(frozen=True)
+class FootPoints:
+    """The points of one foot that eq. 9 reads, fixed to the foot's joint.
+
+    Attributes:
+        joint_id: the foot's joint (its contact frames' parent joint).
+        contact_ids: (K,) frame ids of its contact points (the C^jk).
+        sole_m: (S, 3) lowest points of the foot body's collision shapes, joint frame.
+    """
+
+    joint_id: int
+    contact_ids: tuple[int, ...]
+    sole_m: np.ndarray
+
+
+def foot_points(character: Character, shapes: tuple[Shape, ...]) -> list[FootPoints]:
+    """Per foot: its contact frames and the lowest points of its shapes (``lowest_points``
+    at the joint's own frame), in the frame of the joint the contact frames hang from.
+
+    Raises:
+        ValueError: a foot whose contact frames hang from different joints.
+    """
+    model = character.model
+    data = model.createData()
+    for j in range(model.njoints):
+        data.oMi[j] = pin.SE3.Identity()
+    out = []
+    for foot, ids in zip(character.feet, character.contact_frame_ids(), strict=True):
+        joints = {int(model.frames[int(f)].parentJoint) for f in ids}
+        if len(joints) != 1:
+            raise ValueError(f"foot {foot.side!r}: contact frames on several joints {joints}")
+        joint = joints.pop()
+        mine = tuple(s for s in shapes if s.joint_id == joint)
+        sole = lowest_points(mine, data) if mine else np.zeros((0, 3))
+        out.append(FootPoints(joint, tuple(int(f) for f in ids), sole))
+    return out
+
+
+_POSV = get_lapack_funcs("posv", (np.eye(2),))
+
+
+def _solve_spd(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """``matrix^-1 rhs`` for a symmetric positive definite ``matrix`` (LAPACK posv, a
+    third of ``np.linalg.solve``'s overhead at this size); LU if it is not."""
+    _, out, info = _POSV(matrix, rhs)
+    return out if info == 0 else np.linalg.solve(matrix, rhs)
+
+
+def posture_coordinates(model: pin.Model) -> np.ndarray:
+    """Tangent indices of the pelvis orientation (root 3:6) and the spine joints' (by name)."""
+    idx = [3, 4, 5]
+    for j in range(2, model.njoints):
+        if SPINE_NAME.search(model.names[j]):
+            joint = model.joints[j]
+            idx.extend(range(joint.idx_v, joint.idx_v + joint.nv))
+    return np.array(idx, dtype=int)
 
 
 class MMIKSolver:
@@ -78,6 +195,8 @@ class MMIKSolver:
 
     Args:
         character: the full-body character; its feet's contact frames are the C^jk.
+        limits: joint limits (``mmik.limits.limits_from_clip``).
+        ground: the terrain's height (the sole term); None for z = 0.
         weights: eq. 9 weights.
         params: iteration settings.
     """
@@ -85,19 +204,36 @@ class MMIKSolver:
     def __init__(
         self,
         character: Character,
+        limits: JointLimits,
+        ground: GroundFn | None = None,
         weights: MMIKWeights | None = None,
         params: SolverParams | None = None,
     ) -> None:
         self.model = character.model
         self.data = self.model.createData()
+        self.limits = limits
         self.weights = weights or MMIKWeights()
         self.params = params or SolverParams()
-        self.contact_ids = [int(i) for i in character.contact_frame_ids().ravel()]
+        self.ground = ground or flat_ground
+        self._feet = foot_points(character, body_shapes(character))
+        n_points = sum(len(f.contact_ids) + len(f.sole_m) for f in self._feet)
         #: Frames a push can be applied at: every frame but the universe.
         self.push_candidates = list(range(1, len(self.model.frames)))
         nv = self.model.nv
         self._zero_v = np.zeros(nv)
-        self._damping = self.params.damping * np.eye(nv)
+        self._posture = posture_coordinates(self.model)
+        w = self.weights
+        self._sqrt_w = np.sqrt(
+            [w.momentum_pose, w.centroidal_velocity, w.velocity, w.push, w.ground]
+        )
+        pose_w = np.full(nv, w.pose)
+        pose_w[self._posture] += w.posture
+        self._pose_w = pose_w
+        rows = 3 * n_points + 6 + 6 + 1
+        self._r, self._jac = np.empty(rows), np.empty((rows, nv))
+        self._mapping = np.zeros((6, nv))
+        self._pose_map = self._vel_map = self._mapping
+        self._diag = np.diag_indices(nv)
 
     def nearest_frame(self, q: np.ndarray, point_m: np.ndarray) -> int:
         """Id of the frame of pose ``q`` nearest ``point_m`` (3,) (the pushed point)."""
@@ -107,77 +243,160 @@ class MMIKSolver:
         ]
         return self.push_candidates[int(np.argmin(dist))]
 
+    def _linearise(
+        self, x: np.ndarray, tg: FrameTargets, x_prev: np.ndarray | None, dt_s: float
+    ) -> tuple[float, np.ndarray, np.ndarray]:
+        """E at ``x``, its gradient (nv,) and the Gauss-Newton normal matrix (nv, nv).
+
+        The contact, momentum, sole and push residuals are stacked with their Jacobian;
+        the two regularisers (one weight per coordinate) enter the gradient exactly
+        (through ``dDifference``) but the normal matrix as their weights on the
+        diagonal: their difference Jacobians are the identity up to the deviation's
+        size, and a normal matrix only sets how fast the iteration goes, not where it ends.
+        """
+        model, data = self.model, self.data
+        mapping = self._mapping  # I_f^-1 J_m at the frame's starting pose
+        pose_map, vel_map = self._pose_map, self._vel_map  # weighted copies of it
+        pin.computeJointJacobians(model, data, x)
+        pin.updateFramePlacements(model, data)
+        r, jac = self._r, self._jac
+        _, sm, _, sp, sh = self._sqrt_w
+        frames = data.oMf
+        row = 0
+        for foot, targets in zip(self._feet, tg.contact_points_m, strict=True):
+            for fid, target in zip(foot.contact_ids, targets, strict=True):  # contact term
+                jac[row : row + 3] = pin.getFrameJacobian(model, data, fid, _LWA)[:3]
+                r[row : row + 3] = frames[fid].translation - target
+                row += 3
+            place = data.oMi[foot.joint_id]  # soles above the ground: one-sided
+            lever = foot.sole_m @ place.rotation.T
+            world = lever + place.translation
+            depth = self.ground(world[:, :2]) - world[:, 2]
+            below = depth > -SOLE_MARGIN_M
+            if below.any():
+                j = pin.getJointJacobian(model, data, foot.joint_id, _LWA)
+                lx, ly = lever[below, 0:1], lever[below, 1:2]  # z row of J_lin - [l]x J_ang
+                m = len(lx)
+                r[row : row + m] = sh * np.maximum(depth[below], 0.0)
+                jac[row : row + m] = -sh * (j[2] + ly * j[3] - lx * j[4])
+                row += m
+        dev = pin.difference(model, tg.pose, x)  # x - x_bar
+        d_dev = pin.dDifference(model, tg.pose, x, pin.ARG1)
+        blocks = [(pose_map @ dev, pose_map @ d_dev)]
+        pose_res = self._pose_w * dev  # pose regulariser and posture prior
+        cost = float(pose_res @ dev)
+        grad = d_dev.T @ pose_res
+        diag = self._pose_w
+        if x_prev is not None:
+            x_dot = pin.difference(model, x_prev, x) / dt_s
+            d_step = pin.dDifference(model, x_prev, x, pin.ARG1)  # d_dot = d_step / dt
+            blocks.append((vel_map @ x_dot - sm * tg.centroidal_vel, (vel_map / dt_s) @ d_step))
+            vel_err = x_dot - tg.pose_vel
+            cost += self.weights.velocity * float(vel_err @ vel_err)
+            grad += (self.weights.velocity / dt_s) * (d_step.T @ vel_err)
+            diag = diag + self.weights.velocity / dt_s**2
+            if tg.push_frame is not None:
+                magnitude = float(np.linalg.norm(tg.push_force_n))
+                direction = tg.push_force_n / max(magnitude, 1e-12)
+                jac_p = pin.getFrameJacobian(model, data, tg.push_frame, _LWA)[:3]
+                relative = direction @ (jac_p - mapping[:3])  # pushed point ahead of the COM
+                shortfall = self.params.push_speed_mps_per_n * magnitude - relative @ x_dot
+                if magnitude > 0.0 and shortfall > 0.0:  # the one-sided norm
+                    row_p = (-sp / dt_s) * (relative @ d_step)
+                    blocks.append((np.array([sp * shortfall]), row_p[None]))
+        for res, j in blocks:
+            r[row : row + len(res)] = res
+            jac[row : row + len(res)] = j
+            row += len(res)
+        rs, js = r[:row], jac[:row]
+        hess = js.T @ js
+        hess[self._diag] += diag
+        return cost + float(rs @ rs), grad + js.T @ rs, hess
+
+    def _limited_step(
+        self, x: np.ndarray, grad: np.ndarray, damped: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The damped step within the joint limits, and the pose it leads to.
+
+        Projected Newton: a hinge or spherical joint at its limit that the step would
+        take further out is held fixed and the step solved again without it; a joint
+        that only reaches its limit in this step is projected onto it.
+        """
+        limits, model = self.limits, self.model
+        at_hinge, at_cone = past_limits(limits, x, LIMIT_SLACK_RAD)
+        free = np.ones(model.nv, dtype=bool)
+        # a joint on its limit that the gradient pushes out is held from the start: a
+        # hinge by the gradient's sign, a spherical joint by its gradient against the
+        # direction away from the cone's axis (the log of its rotation from the mean)
+        lower, _ = limits.hinge_bounds_rad
+        pushed_out = np.where(lower == 0.0, 1.0, -1.0) * grad[limits.hinge_idx_v] > 0.0
+        free[limits.hinge_idx_v[at_hinge & pushed_out]] = False
+        for c in np.flatnonzero(at_cone):
+            cone = limits.cones[c]
+            rot = pin.Quaternion(x[cone.idx_q : cone.idx_q + 4]).toRotationMatrix()
+            away = pin.log3(cone.mean_rot.T @ rot)
+            if grad[cone.idx_v : cone.idx_v + 3] @ away < 0.0:  # descent goes further out
+                free[cone.idx_v : cone.idx_v + 3] = False
+        if free.all():
+            step = -_solve_spd(damped, grad)
+        else:
+            step = np.zeros(model.nv)
+            step[free] = -_solve_spd(damped[np.ix_(free, free)], grad[free])
+        raw = pin.integrate(model, x, step)
+        for _ in range(3):  # a held joint changes the others' step; a few passes at most
+            past_hinge, past_cone = past_limits(limits, raw)
+            if not (past_hinge.any() or past_cone.any()):
+                return step, raw  # the usual case: within every limit
+            out_hinge = at_hinge & past_hinge & free[limits.hinge_idx_v]
+            out_cone = at_cone & past_cone & free[limits.cone_idx_v[:, 0]]
+            if not (out_hinge.any() or out_cone.any()):
+                break
+            free[limits.hinge_idx_v[out_hinge]] = False
+            free[limits.cone_idx_v[out_cone].ravel()] = False
+            step = np.zeros(model.nv)
+            step[free] = -_solve_spd(damped[np.ix_(free, free)], grad[free])
+            raw = pin.integrate(model, x, step)
+        return step, project(limits, raw)
+
     def solve(
         self,
         x_init: np.ndarray,
-        pose: np.ndarray,
-        pose_vel: np.ndarray,
-        contact_points_m: np.ndarray,
-        centroidal_vel: np.ndarray,
+        tg: FrameTargets,
         x_prev: np.ndarray | None,
         dt_s: float,
-        push_force_n: np.ndarray | None = None,
-        push_frame: int | None = None,
-    ) -> tuple[np.ndarray, int]:
-        """Minimise eq. 9 for one frame.
+    ) -> tuple[np.ndarray, int, bool]:
+        """Minimise eq. 9 for one frame within the joint limits.
 
         Args:
-            x_init: (nq,) starting pose (the previous frame's solution, or x_bar).
-            pose: (nq,) x_bar.
-            pose_vel: (nv,) x_bar_dot.
-            contact_points_m: (F, K, 3) contact targets, world.
-            centroidal_vel: (6,) centroidal velocity target [m/s, rad/s], world.
-            x_prev: (nq,) previous frame's pose, or None (velocity terms off).
+            x_init: (nq,) starting pose (the previous solution moved with x_bar, or x_bar).
+            tg: the frame's targets.
+            x_prev: (nq,) previous frame's pose, or None (velocity and push terms off).
             dt_s: frame time.
-            push_force_n: (3,) external force, or None / zero (push term off).
-            push_frame: frame id of the pushed point (see ``nearest_frame``).
 
         Returns:
-            The pose (nq,) and the number of iterations taken.
+            The pose (nq,), the iterations taken and whether the frame converged.
         """
-        model, data, w = self.model, self.data, self.weights
-        targets = contact_points_m.reshape(-1, 3)
-        push = None
-        if x_prev is not None and push_force_n is not None and push_frame is not None:
-            magnitude = float(np.linalg.norm(push_force_n))
-            if magnitude > 0.0:
-                push = (push_force_n / magnitude, self.params.push_speed_mps_per_n * magnitude)
-        x = x_init.copy()
-        iteration = 0
-        while iteration < self.params.max_iterations:
-            iteration += 1
-            pin.computeJointJacobians(model, data, x)
-            pin.updateFramePlacements(model, data)
-            hess = self._damping.copy()
-            grad = np.zeros(model.nv)
-            for fid, target in zip(self.contact_ids, targets, strict=True):  # contact term
-                jac = pin.getFrameJacobian(model, data, fid, _LWA)[:3]
-                hess += jac.T @ jac
-                grad += jac.T @ (data.oMf[fid].translation - target)
-            if push is not None:  # read while data.J is this iteration's (before ccrba)
-                push_jac = pin.getFrameJacobian(model, data, push_frame, _LWA)[:3]
-            mapping = centroidal_map(model, data, x, self._zero_v)  # I_f^-1 J_m at x
-            dev = pin.difference(model, pose, x)  # x - x_bar
-            d_dev = pin.dDifference(model, pose, x, pin.ARG1)
-            jac_g = mapping @ d_dev
-            hess += w.momentum_pose * (jac_g.T @ jac_g) + w.pose * (d_dev.T @ d_dev)
-            grad += w.momentum_pose * (jac_g.T @ (mapping @ dev)) + w.pose * (d_dev.T @ dev)
-            if x_prev is not None:
-                x_dot = pin.difference(model, x_prev, x) / dt_s
-                d_dot = pin.dDifference(model, x_prev, x, pin.ARG1) / dt_s
-                jac_m = mapping @ d_dot
-                hess += w.centroidal_velocity * (jac_m.T @ jac_m) + w.velocity * (d_dot.T @ d_dot)
-                grad += w.centroidal_velocity * (jac_m.T @ (mapping @ x_dot - centroidal_vel))
-                grad += w.velocity * (d_dot.T @ (x_dot - pose_vel))
-                if push is not None:
-                    direction, speed = push
-                    shortfall = speed - direction @ (push_jac @ x_dot)
-                    if shortfall > 0.0:  # the one-sided norm
-                        row = -(direction @ push_jac) @ d_dot
-                        hess += w.push * np.outer(row, row)
-                        grad += w.push * shortfall * row
-            step = -np.linalg.solve(hess, grad)
-            x = pin.integrate(model, x, step)
-            if np.abs(step).max() < self.params.step_tolerance:
-                break
-        return x, iteration
+        p = self.params
+        x = project(self.limits, x_init)
+        self._mapping = centroidal_map(self.model, self.data, x, self._zero_v)
+        self._pose_map = self._sqrt_w[0] * self._mapping
+        self._vel_map = self._sqrt_w[1] * self._mapping
+        cost, grad, hess = self._linearise(x, tg, x_prev, dt_s)
+        lam, growth = p.damping, 2.0
+        for iteration in range(1, p.max_iterations + 1):
+            damped = hess.copy()
+            damped[self._diag] += lam * (hess[self._diag] + 1e-9)
+            step, trial = self._limited_step(x, grad, damped)
+            predicted = -(2.0 * grad @ step + step @ hess @ step)  # the model's decrease of E
+            if predicted < p.cost_tolerance * cost or np.abs(step).max() < p.step_tolerance:
+                return x, iteration, True  # the model promises too little to go on
+            trial_cost, trial_grad, trial_hess = self._linearise(trial, tg, x_prev, dt_s)
+            if trial_cost < cost:
+                gain = (cost - trial_cost) / predicted
+                x, cost, grad, hess = trial, trial_cost, trial_grad, trial_hess
+                # Nielsen's update: damping follows how well the model predicted the step
+                lam *= max(1.0 / 3.0, 1.0 - (2.0 * min(gain, 1.0) - 1.0) ** 3)
+                lam, growth = max(lam, 1e-9), 2.0
+            else:
+                lam, growth = lam * growth, 2.0 * growth
+        return x, p.max_iterations, False
