@@ -13,6 +13,6 @@ ENV_KWARGS='{"terrain": {"kind": "heightfield", "amplitude_m": 0.05},
 srb-rollout walk --seconds 10 --seed 0 --env-kwargs "$ENV_KWARGS" \
     -o out/demo/walk_rollout.npz --video out/demo/walk_srb.mp4
 mmik retarget out/demo/walk_rollout.npz -o out/demo/walk_fullbody.npz \
-    --deltas assets/policies/walk/deltas.npz \
+    --deltas walk \
     --video out/demo/walk_fullbody.mp4
 echo "outputs: out/reference/*.png, out/demo/walk_srb.mp4, out/demo/walk_fullbody.{npz,bvh,mp4}"

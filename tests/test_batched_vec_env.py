@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import multiprocessing
 from multiprocessing.shared_memory import SharedMemory
 
 import gymnasium as gym
@@ -137,3 +138,59 @@ class _CountingResets(gym.Wrapper):
         obs, info = self.env.reset(**kwargs)
         self.resets += 1
         return obs, {**info, "resets": self.resets}
+
+
+def test_has_attr_answers_without_killing_a_worker():
+    venv = BatchedSubprocVecEnv(_fns(3), n_workers=2)
+    try:
+        assert venv.has_attr("spec") and not venv.has_attr("no_such_attribute")
+        venv.reset()
+        venv.step(np.zeros((3, 1), dtype=np.float32))  # both workers still answer
+        assert all(proc.is_alive() for proc in venv.processes)
+    finally:
+        venv.close()
+
+
+def test_close_drains_a_step_in_flight_and_closes_the_parent_pipes():
+    venv = BatchedSubprocVecEnv(_fns(3), n_workers=2)
+    name = venv.shared.shm.name
+    venv.reset()
+    venv.step_async(np.zeros((3, 1), dtype=np.float32))
+    venv.close()  # before step_wait: the replies are read, then the workers told to close
+    assert all(remote.closed for remote in venv.remotes)
+    assert [proc.exitcode for proc in venv.processes] == [0, 0]  # closed, not terminated
+    with pytest.raises(FileNotFoundError):
+        SharedMemory(name)
+
+
+def test_every_call_to_a_dead_worker_names_it():
+    venv = BatchedSubprocVecEnv(_fns(3), n_workers=2)
+    try:
+        venv.reset()
+        venv.processes[1].kill()
+        venv.processes[1].join()
+        dead = r"worker 1 \(envs 2-2\) exited with code -9"
+        calls = {
+            "reset": venv.reset,
+            "get_attr": lambda: venv.get_attr("spec"),
+            "set_attr": lambda: venv.set_attr("x", 1),
+            "env_method": lambda: venv.env_method("render"),
+            "has_attr": lambda: venv.has_attr("spec"),
+            "env_is_wrapped": lambda: venv.env_is_wrapped(Monitor),
+            "step": lambda: venv.step(np.zeros((3, 1), dtype=np.float32)),
+        }
+        for what, call in calls.items():
+            with pytest.raises(RuntimeError, match=dead):
+                call()
+            assert venv.processes[0].is_alive(), what
+    finally:
+        venv.close()
+    assert not any(proc.is_alive() for proc in venv.processes)
+
+
+def test_a_worker_whose_envs_fail_to_build_is_named_and_the_others_stopped():
+    fns = [functools.partial(make_env, "Pendulum-v1", {}) for _ in range(2)]
+    fns.append(functools.partial(make_env, "Pendulum-v1", {"no_such_keyword": 1}))
+    with pytest.raises(RuntimeError, match=r"worker 1 \(envs 2-2\) exited with code 1"):
+        BatchedSubprocVecEnv(fns, n_workers=2)
+    assert multiprocessing.active_children() == []  # worker 0 was stopped too

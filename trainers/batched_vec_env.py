@@ -159,6 +159,7 @@ def _worker(
         "set_attr": lambda data: envs.set_attr(data[0], data[1], data[2]),
         "env_method": lambda data: envs.env_method(data[0], *data[1], indices=data[3], **data[2]),
         "is_wrapped": lambda data: envs.env_is_wrapped(data[0], data[1]),
+        "has_attr": lambda name: envs.has_attr(name),  # False, not an AttributeError
         "render": lambda _: envs.get_images(),
     }
     try:
@@ -227,36 +228,46 @@ class BatchedSubprocVecEnv(VecEnv):
             work_remote.close()
             self.remotes.append(remote)
             self.processes.append(proc)
-        self.closed = False
-        self.remotes[0].send(("get_spaces", None))
-        observation_space, action_space = self.remotes[0].recv()
-        try:
+        self.closed = self.waiting = False
+        self.shared: SharedStepBuffers | None = None
+        try:  # a worker whose envs fail to build has died: named, the others stopped
+            observation_space, action_space = self._call([(0, ("get_spaces", None))])[0]
             _check_space(observation_space, "observation")
             _check_space(action_space, "action")
-        except ValueError:
-            self._stop_workers()
+            self.shared = SharedStepBuffers(n_envs, observation_space, action_space)
+            name = self.shared.shm.name
+            self._call(
+                [
+                    (worker, ("attach", (name, n_envs, slice(block.start, block.stop))))
+                    for worker, block in enumerate(self.blocks)
+                ]
+            )
+        except (ValueError, RuntimeError):
+            self.close()
             raise
-        self.shared = SharedStepBuffers(n_envs, observation_space, action_space)
-        for remote, block in zip(self.remotes, self.blocks, strict=True):
-            remote.send(("attach", (self.shared.shm.name, n_envs, slice(block.start, block.stop))))
-        for remote in self.remotes:
-            remote.recv()
         super().__init__(n_envs, observation_space, action_space)
 
-    def _by_worker(self, indices: Any) -> list[tuple[Any, list[int]]]:
-        """(remote, local indices) for each worker holding some of ``indices``."""
+    def _by_worker(self, indices: Any) -> list[tuple[int, list[int]]]:
+        """(worker, local indices) for each worker holding some of ``indices``."""
         wanted = set(self._get_indices(indices))
         out = []
-        for remote, block in zip(self.remotes, self.blocks, strict=True):
+        for worker, block in enumerate(self.blocks):
             local = [i - block.start for i in block if i in wanted]
             if local:
-                out.append((remote, local))
+                out.append((worker, local))
         return out
+
+    def _call(self, requests: list[tuple[int, tuple[str, Any]]]) -> list[Any]:
+        """Send each (worker, message), then gather the replies in the same order."""
+        for worker, message in requests:
+            self._send(worker, message)
+        return [self._receive(worker) for worker, _ in requests]
 
     def step_async(self, actions: np.ndarray) -> None:
         self.shared.arrays["actions"][:] = actions
-        for remote in self.remotes:
-            remote.send(("step", None))
+        for worker in range(len(self.blocks)):
+            self._send(worker, ("step", None))
+        self.waiting = True
 
     def step_wait(self) -> Any:
         infos = []
@@ -265,6 +276,7 @@ class BatchedSubprocVecEnv(VecEnv):
             infos += step_infos
             for i, reset_info in reset_infos.items():  # as SubprocVecEnv keeps them
                 self.reset_infos[block.start + i] = reset_info
+        self.waiting = False
         arrays = self.shared.arrays
         return (
             arrays["observations"].copy(),
@@ -273,41 +285,63 @@ class BatchedSubprocVecEnv(VecEnv):
             infos,
         )
 
+    def _send(self, worker: int, message: tuple[str, Any]) -> None:
+        """Send to one worker; if it died, an error naming it and its envs."""
+        try:
+            self.remotes[worker].send(message)
+        except OSError as err:  # BrokenPipeError, ConnectionResetError
+            raise self._dead_worker(worker) from err
+
     def _receive(self, worker: int) -> Any:
         """The reply of one worker; if it died, an error naming it and its envs."""
         try:
             return self.remotes[worker].recv()
-        except EOFError as err:
-            proc, block = self.processes[worker], self.blocks[worker]
-            proc.join(_JOIN_TIMEOUT_S)
-            raise RuntimeError(
-                f"BatchedSubprocVecEnv worker {worker} (envs {block.start}-{block.stop - 1}) "
-                f"exited with code {proc.exitcode}; its traceback is on stderr above"
-            ) from err
+        except (EOFError, OSError) as err:
+            raise self._dead_worker(worker) from err
+
+    def _dead_worker(self, worker: int) -> RuntimeError:
+        proc, block = self.processes[worker], self.blocks[worker]
+        proc.join(_JOIN_TIMEOUT_S)
+        return RuntimeError(
+            f"BatchedSubprocVecEnv worker {worker} (envs {block.start}-{block.stop - 1}) "
+            f"exited with code {proc.exitcode}; its traceback, if any, is on stderr above"
+        )
 
     def reset(self) -> np.ndarray:
-        for remote, block in zip(self.remotes, self.blocks, strict=True):
-            # VecEnv.seed(s) gives env i the seed s + i: contiguous within a block.
-            first_seed = self._seeds[block.start]
-            remote.send(("reset", (first_seed, self._options[block.start : block.stop])))
-        self.reset_infos = [info for remote in self.remotes for info in remote.recv()]
+        # VecEnv.seed(s) gives env i the seed s + i: contiguous within a block.
+        replies = self._call(
+            [
+                (
+                    worker,
+                    ("reset", (self._seeds[block.start], self._options[block.start : block.stop])),
+                )
+                for worker, block in enumerate(self.blocks)
+            ]
+        )
+        self.reset_infos = [info for infos in replies for info in infos]
         self._reset_seeds()
         self._reset_options()
         return self.shared.arrays["observations"].copy()
 
     def _stop_workers(self) -> None:
-        """Ask each worker to close, then join it; a worker that died (its env raised, or
-        it was killed) or does not stop in ``_JOIN_TIMEOUT_S`` is terminated."""
+        """Drain a step in flight, ask each worker to close, join it and close the parent's
+        pipe ends; a worker that died (its env raised, or it was killed) or does not
+        answer or stop within ``_JOIN_TIMEOUT_S`` is terminated."""
         for remote in self.remotes:
             try:
+                if self.waiting and remote.poll(_JOIN_TIMEOUT_S):
+                    remote.recv()  # the step's reply: the worker reads "close" next
                 remote.send(("close", None))
-            except OSError:  # BrokenPipeError: the worker is gone
+            except (EOFError, OSError):  # the worker is gone
                 pass
+        self.waiting = False
         for proc in self.processes:
             proc.join(_JOIN_TIMEOUT_S)
             if proc.is_alive():
                 proc.terminate()
                 proc.join()
+        for remote in self.remotes:
+            remote.close()
         self.closed = True
 
     def close(self) -> None:
@@ -316,36 +350,39 @@ class BatchedSubprocVecEnv(VecEnv):
         try:
             self._stop_workers()
         finally:
-            self.shared.close()
+            if self.shared is not None:
+                self.shared.close()
 
     def get_images(self) -> Sequence[np.ndarray | None]:
-        for remote in self.remotes:
-            remote.send(("render", None))
-        return [image for remote in self.remotes for image in remote.recv()]
+        replies = self._call([(worker, ("render", None)) for worker in range(len(self.blocks))])
+        return [image for images in replies for image in images]
+
+    def has_attr(self, attr_name: str) -> bool:
+        """Whether every env has ``attr_name`` (asked in the workers, as SubprocVecEnv does:
+        the base class's ``get_attr`` would raise AttributeError in a worker)."""
+        requests = [(worker, ("has_attr", attr_name)) for worker in range(len(self.blocks))]
+        return all(self._call(requests))
+
+    def _per_worker(self, cmd: str, indices: Any, *data: Any) -> list[Any]:
+        """``cmd`` with ``(*data, local indices)`` on each worker holding ``indices``;
+        the workers' result lists joined in env order."""
+        requests = [(worker, (cmd, (*data, local))) for worker, local in self._by_worker(indices)]
+        return [value for values in self._call(requests) for value in values]
 
     def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-        targets = self._by_worker(indices)
-        for remote, local in targets:
-            remote.send(("get_attr", (attr_name, local)))
-        return [value for remote, _ in targets for value in remote.recv()]
+        return self._per_worker("get_attr", indices, attr_name)
 
     def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        targets = self._by_worker(indices)
-        for remote, local in targets:
-            remote.send(("set_attr", (attr_name, value, local)))
-        for remote, _ in targets:
-            remote.recv()
+        requests = [
+            (worker, ("set_attr", (attr_name, value, local)))
+            for worker, local in self._by_worker(indices)
+        ]
+        self._call(requests)
 
     def env_method(
         self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any
     ) -> list[Any]:
-        targets = self._by_worker(indices)
-        for remote, local in targets:
-            remote.send(("env_method", (method_name, method_args, method_kwargs, local)))
-        return [value for remote, _ in targets for value in remote.recv()]
+        return self._per_worker("env_method", indices, method_name, method_args, method_kwargs)
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: Any = None) -> list[bool]:
-        targets = self._by_worker(indices)
-        for remote, local in targets:
-            remote.send(("is_wrapped", (wrapper_class, local)))
-        return [value for remote, _ in targets for value in remote.recv()]
+        return self._per_worker("is_wrapped", indices, wrapper_class)

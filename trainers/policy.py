@@ -17,10 +17,11 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
+from srb_env.locations import policies_dir
 from trainers.checkpoints import load_normalizer, vecnormalize_path_for
 
-#: Shipped policies: ``assets/policies/<name>/model.zip``.
-POLICY_DIR = Path(__file__).resolve().parents[1] / "assets" / "policies"
+#: Shipped policies: ``assets/policies/<name>/model.zip`` (package data when installed).
+POLICY_DIR = policies_dir()
 ZERO_POLICY = "zero"
 #: The env of policies that do not say where they were trained (the zero policy).
 DEFAULT_ENV_ID = "SRBTrack-Walk-v0"

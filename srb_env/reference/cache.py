@@ -2,22 +2,21 @@
 
 from __future__ import annotations
 
-import os
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from srb_env.atomic import atomic_path
+from srb_env.locations import cache_root
 from srb_env.motion.motion import Motion
 from srb_env.reference.contacts import ContactParams
 from srb_env.reference.srb_reference import ReferenceSRB, build_reference, reference_key
 
 
 def cache_dir() -> Path:
-    """``$SRB_TRACK_CACHE`` or ``~/.cache/srb-track``, sub-folder ``reference``."""
-    root = os.environ.get("SRB_TRACK_CACHE") or Path.home() / ".cache" / "srb-track"
-    return Path(root) / "reference"
+    """The reference motions' cache: :func:`cache_root`, sub-folder ``reference``."""
+    return cache_root() / "reference"
 
 
 def load_reference(

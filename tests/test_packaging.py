@@ -1,0 +1,54 @@
+"""The package's files: shipped data found from a checkout or an install, the wheel's
+contents, and the kernels compiled once per stamp."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from srb_env import kernel_warmup
+from srb_env.locations import policies_dir
+from trainers.policy import POLICY_DIR
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_shipped_policies_are_found_in_the_checkout():
+    assert POLICY_DIR == policies_dir() == ROOT / "assets" / "policies"
+    assert (policies_dir() / "walk" / "model.zip").is_file()
+
+
+@pytest.mark.slow
+def test_the_wheel_holds_every_shipped_file_and_the_license(tmp_path):
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w", tmp_path, ROOT],
+        check=True,
+    )
+    (wheel,) = tmp_path.glob("srb_track-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    shipped = {
+        "srb_track_assets/" + p.relative_to(ROOT / "assets").as_posix()
+        for p in (ROOT / "assets" / "policies").rglob("*")
+        if p.is_file()
+    }
+    assert shipped and shipped <= names, sorted(shipped - names)
+    assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names)
+    assert "srb_env/locations.py" in names and "trainers/policy.py" in names
+
+
+def test_kernels_compile_once_per_stamp(tmp_path, monkeypatch):
+    monkeypatch.setenv("SRB_TRACK_CACHE", str(tmp_path))
+    kernel_warmup.ensure_compiled()  # the kernels are cached here: loads them, writes the stamp
+    assert kernel_warmup.stamp_path().read_text() == kernel_warmup.kernels_stamp()
+
+    def must_not_run():
+        raise AssertionError("stepped an env although the stamp is current")
+
+    monkeypatch.setattr(kernel_warmup, "_step_once", must_not_run)
+    kernel_warmup.ensure_compiled()
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))  # another numba cache
+    assert kernel_warmup.kernels_stamp() != kernel_warmup.stamp_path().read_text()
