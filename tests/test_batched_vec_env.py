@@ -66,6 +66,7 @@ def test_info_keys_are_filtered_in_the_worker():
         venv.close()
 
 
+@pytest.mark.slow  # exit codes and unlink: also in the close-drain test
 def test_workers_release_the_shared_block_and_it_is_unlinked_on_close():
     venv = BatchedSubprocVecEnv(_fns(3), n_workers=2)
     name = venv.shared.shm.name
@@ -93,6 +94,7 @@ class _DictObservation(gym.ObservationWrapper):
         return {"state": observation}
 
 
+@pytest.mark.slow  # a dead worker named: also in the kill test
 def test_a_worker_whose_env_raises_is_named_and_close_releases_the_block():
     fns = [functools.partial(_FailingStep, make_env("Pendulum-v1", {})) for _ in range(3)]
     venv = BatchedSubprocVecEnv(fns, n_workers=2)

@@ -8,10 +8,13 @@ import sys
 import zipfile
 from pathlib import Path
 
+import gymnasium as gym
+import numpy as np
 import pytest
 
 from srb_env import kernel_warmup
 from srb_env.locations import policies_dir
+from srb_env.sim import contact_qp
 from trainers.policy import POLICY_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -52,3 +55,14 @@ def test_kernels_compile_once_per_stamp(tmp_path, monkeypatch):
     kernel_warmup.ensure_compiled()
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))  # another numba cache
     assert kernel_warmup.kernels_stamp() != kernel_warmup.stamp_path().read_text()
+
+
+def test_pushes_add_no_kernel_specialisation():
+    """A pushed step gives the QP kernels the argument types of an unpushed one: no
+    compile mid-episode at the first push, nothing beyond the start-up compile."""
+    env = gym.make("SRBTrack-Walk-v0", pushes={"times_s": (0.1,), "duration_s": 0.1})
+    env.reset(seed=0)
+    for _ in range(20):  # unpushed, pushed (6 steps from 0.1 s), unpushed
+        env.step(np.zeros(env.action_space.shape, env.action_space.dtype))
+    assert len(contact_qp.prepare_qp.signatures) == 1
+    assert len(contact_qp.free_acceleration.signatures) == 1

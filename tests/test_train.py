@@ -58,6 +58,7 @@ def test_resume_continues_the_step_count(tmp_path):
     assert json.loads((out / "config.json").read_text())["total_steps"] == 1536
 
 
+@pytest.mark.slow  # a training subprocess; test_resume_continues_the_step_count stays fast
 def test_resume_after_kill_9(tmp_path):
     out = tmp_path / "run"
     cmd = [
@@ -165,14 +166,23 @@ def test_init_from_runs_and_names_what_does_not_fit(tmp_path, capsys):
     assert "its network does not fit" in capsys.readouterr().err
 
 
-def test_batched_training_and_a_failed_start_leaves_no_worker(tmp_path, capsys):
-    batched = [*SHORT[:5], "batched", *SHORT[6:], "--n-workers", "2"]  # the default vec env
+#: SHORT on the default vec env (BatchedSubprocVecEnv) with two workers.
+BATCHED = [*SHORT[:5], "batched", *SHORT[6:], "--n-workers", "2"]
+
+
+@pytest.mark.slow
+def test_batched_training(tmp_path):
     assert SHORT[4:6] == ["--vec-env", "dummy"]
     out = tmp_path / "run"
-    assert main([*batched, "--total-steps", "512", "--eval-every", "512", "--out", str(out)]) == 0
+    assert main([*BATCHED, "--total-steps", "512", "--eval-every", "512", "--out", str(out)]) == 0
     assert _trained_steps(out) == 512
-    assert main([*batched, "--init-from", "nosuch", "--out", str(tmp_path / "a")]) == 2
+
+
+def test_a_failed_start_leaves_no_worker_and_resume_refuses_init_from(tmp_path, capsys):
+    assert main([*BATCHED, "--init-from", "nosuch", "--out", str(tmp_path / "a")]) == 2
     assert multiprocessing.active_children() == []  # the env's workers were closed
+    out = tmp_path / "run"
+    main([*SHORT, "--total-steps", "512", "--out", str(out)])
     assert main(["--out", str(out), "--resume", "--init-from", "walk"]) == 2
     assert "--init-from starts a new run" in capsys.readouterr().err
 

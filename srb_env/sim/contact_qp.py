@@ -463,7 +463,7 @@ class ContactQp:
         points_m = np.asarray(points_m, dtype=float)
         normals = np.asarray(normals, dtype=float)
         active = np.asarray(active, dtype=bool)
-        wrench = _ZERO6 if external_wrench is None else np.asarray(external_wrench, float)
+        wrench = _ZERO6 if external_wrench is None else _read_only(external_wrench)
         self._check_shapes(qdd_des, points_m, active, normals, wrench)
 
         free = self._free
@@ -890,6 +890,14 @@ _OSQP_DEFAULT_RHO = 0.1
 
 _ZERO6 = np.zeros(6)
 _ZERO6.setflags(write=False)
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    """A read-only float view: the compiled kernels see one array type (numba types a
+    read-only array apart), whether the wrench is ``_ZERO6`` or a push's."""
+    view = np.asarray(array, float).view()
+    view.setflags(write=False)
+    return view
 
 
 #: OSQP statuses whose iterate is still a meaningful (if inaccurate) point to project.
