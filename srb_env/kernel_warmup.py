@@ -69,8 +69,8 @@ class _KernelBar(event.Listener):
     def on_start(self, ev: event.Event) -> None:
         if self.bar is None and _is_ours(ev):
             print(
-                "srb-track: compiling the simulation kernels once (20-35 s; numba caches "
-                "them, later starts take about 1 s)",
+                "srb-track: compiling the simulation kernels once (about 30 s of CPU time; "
+                "numba caches them, later starts take about 1 s)",
                 file=sys.stderr,
             )
             self.bar = tqdm(total=_num_kernels(), unit="kernel", file=sys.stderr, mininterval=0.5)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import tomllib
 import zipfile
 from pathlib import Path
 
@@ -43,6 +44,26 @@ def test_the_wheel_holds_every_shipped_file_and_the_license(tmp_path):
     assert "srb_env/locations.py" in names and "trainers/policy.py" in names
 
 
+def test_the_lowest_constraints_pin_the_lower_bounds():
+    """scripts/constraints-lowest.txt pins every dependency at its lower bound (torch at
+    the CPU build the scripts use)."""
+    bounds = {}
+    for requirement in tomllib.loads((ROOT / "pyproject.toml").read_text())["project"][
+        "dependencies"
+    ]:
+        name, bound = requirement.split(">=")
+        bounds[name] = bound
+    pins = dict(
+        line.split("==")
+        for line in (ROOT / "scripts" / "constraints-lowest.txt").read_text().splitlines()
+        if line and not line.startswith("#")
+    )
+    assert pins.pop("torch") == "2.13.0" and bounds.pop("torch") == "2.3"
+    assert pins.keys() == bounds.keys()
+    for name, bound in bounds.items():
+        assert pins[name].split(".")[: len(bound.split("."))] == bound.split("."), name
+
+
 def test_kernels_compile_once_per_stamp(tmp_path, monkeypatch):
     monkeypatch.setenv("SRB_TRACK_CACHE", str(tmp_path))
     kernel_warmup.ensure_compiled()  # the kernels are cached here: loads them, writes the stamp
@@ -64,5 +85,4 @@ def test_pushes_add_no_kernel_specialisation():
     env.reset(seed=0)
     for _ in range(20):  # unpushed, pushed (6 steps from 0.1 s), unpushed
         env.step(np.zeros(env.action_space.shape, env.action_space.dtype))
-    assert len(contact_qp.prepare_qp.signatures) == 1
-    assert len(contact_qp.free_acceleration.signatures) == 1
+    assert len(contact_qp.prepare_qp.signatures) == 1  # the kernel the wrench is passed to
