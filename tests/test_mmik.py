@@ -9,14 +9,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from mmik.cli import UsageError, main, resolve_deltas
+from mmik.cli import main
 from mmik.deltas import compute_deltas, load_deltas, save_deltas
 from mmik.fullbody_reference import FullBodyReference
 from mmik.output import load_npz
 from mmik.quality import contact_point_positions, quality_report
 from mmik.reference_rollout import reference_rollout
 from mmik.retarget import retarget
-from srb_env.locations import policies_dir
 from srb_env.motion import load_bvh_motion
 from srb_env.reference import load_reference
 from srb_env.rollout_file import save_rollout
@@ -199,10 +198,3 @@ def test_body_anchored_deltas_ignore_the_drift_from_the_clip_path(walk_setup):
     np.testing.assert_allclose(body.centroidal_vel, on_path.centroidal_vel, atol=1e-9)
     world = compute_deltas(drifted("world"), walk, ref, **kwargs)
     assert np.abs(world.com_frame[:, :2]).max() > 0.3  # the mean drift, m
-
-
-def test_deltas_are_a_file_or_a_shipped_policy_name(tmp_path):
-    assert resolve_deltas("walk") == policies_dir() / "walk" / "deltas.npz"
-    assert resolve_deltas(str(tmp_path / "walk.NPZ")) == tmp_path / "walk.NPZ"  # a file
-    with pytest.raises(UsageError, match=r"'no_such'.*shipped: \[.*'walk'"):
-        resolve_deltas("no_such")

@@ -1,5 +1,6 @@
-"""The package's files: shipped data found from a checkout or an install, the wheel's
-contents, and the kernels compiled once per stamp."""
+"""The package's files: shipped data found from a checkout or an install (and by
+``mmik --deltas NAME``), the wheel's contents, the dependency bounds, and the kernels
+compiled once per stamp."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from mmik.cli import UsageError, resolve_deltas
 from srb_env import kernel_warmup
 from srb_env.locations import policies_dir
 from srb_env.sim import contact_qp
@@ -23,7 +25,14 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_the_shipped_policies_are_found_in_the_checkout():
     assert POLICY_DIR == policies_dir() == ROOT / "assets" / "policies"
-    assert (policies_dir() / "walk" / "model.zip").is_file()
+    assert (policies_dir() / "walk" / "deltas.npz").is_file()
+
+
+def test_mmik_deltas_are_a_file_or_a_shipped_policy_name(tmp_path):
+    assert resolve_deltas("walk") == policies_dir() / "walk" / "deltas.npz"
+    assert resolve_deltas(str(tmp_path / "walk.NPZ")) == tmp_path / "walk.NPZ"  # a file
+    with pytest.raises(UsageError, match=r"'no_such'.*shipped: \[.*'walk'"):
+        resolve_deltas("no_such")
 
 
 @pytest.mark.slow
