@@ -181,13 +181,39 @@ def test_every_call_to_a_dead_worker_names_it():
             "env_is_wrapped": lambda: venv.env_is_wrapped(Monitor),
             "step": lambda: venv.step(np.zeros((3, 1), dtype=np.float32)),
         }
-        for what, call in calls.items():
+        for what, call in calls.items():  # the first finds it dead, the others refuse
             with pytest.raises(RuntimeError, match=dead):
                 call()
             assert venv.processes[0].is_alive(), what
     finally:
         venv.close()
     assert not any(proc.is_alive() for proc in venv.processes)
+
+
+_FIRST_CALLS = {
+    "reset": lambda venv: venv.reset(),
+    "step": lambda venv: venv.step(np.zeros((3, 1), dtype=np.float32)),
+    "get_attr": lambda venv: venv.get_attr("spec"),
+    "set_attr": lambda venv: venv.set_attr("x", 1),
+    "env_method": lambda venv: venv.env_method("render"),
+    "has_attr": lambda venv: venv.has_attr("spec"),
+    "env_is_wrapped": lambda venv: venv.env_is_wrapped(Monitor),
+    "get_images": lambda venv: venv.get_images(),
+}
+
+
+@pytest.mark.slow  # a vector env per call; the test above covers reset as the first call
+@pytest.mark.parametrize("what", sorted(_FIRST_CALLS))
+def test_each_call_finds_a_dead_worker_and_names_it(what):
+    venv = BatchedSubprocVecEnv(_fns(3), n_workers=2)
+    try:
+        venv.reset()
+        venv.processes[1].kill()
+        venv.processes[1].join()
+        with pytest.raises(RuntimeError, match=r"worker 1 \(envs 2-2\) exited with code -9"):
+            _FIRST_CALLS[what](venv)
+    finally:
+        venv.close()
 
 
 def test_a_worker_whose_envs_fail_to_build_is_named_and_the_others_stopped():

@@ -230,6 +230,9 @@ class BatchedSubprocVecEnv(VecEnv):
             self.processes.append(proc)
         self.closed = self.waiting = False
         self.shared: SharedStepBuffers | None = None
+        #: Set when a worker is found dead: every later call raises it (the replies still
+        #: in the other workers' pipes would be read as answers to the wrong request).
+        self.failure: str | None = None
         try:  # a worker whose envs fail to build has died: named, the others stopped
             observation_space, action_space = self._call([(0, ("get_spaces", None))])[0]
             _check_space(observation_space, "observation")
@@ -265,9 +268,9 @@ class BatchedSubprocVecEnv(VecEnv):
 
     def step_async(self, actions: np.ndarray) -> None:
         self.shared.arrays["actions"][:] = actions
+        self.waiting = True  # before the sends: close() drains the workers that got one
         for worker in range(len(self.blocks)):
             self._send(worker, ("step", None))
-        self.waiting = True
 
     def step_wait(self) -> Any:
         infos = []
@@ -286,14 +289,18 @@ class BatchedSubprocVecEnv(VecEnv):
         )
 
     def _send(self, worker: int, message: tuple[str, Any]) -> None:
-        """Send to one worker; if it died, an error naming it and its envs."""
+        """Send to one worker; if it (or any worker before) died, an error naming it."""
+        if self.failure is not None:
+            raise RuntimeError(self.failure)
         try:
             self.remotes[worker].send(message)
         except OSError as err:  # BrokenPipeError, ConnectionResetError
             raise self._dead_worker(worker) from err
 
     def _receive(self, worker: int) -> Any:
-        """The reply of one worker; if it died, an error naming it and its envs."""
+        """The reply of one worker; if it (or any worker before) died, an error naming it."""
+        if self.failure is not None:
+            raise RuntimeError(self.failure)
         try:
             return self.remotes[worker].recv()
         except (EOFError, OSError) as err:
@@ -302,10 +309,12 @@ class BatchedSubprocVecEnv(VecEnv):
     def _dead_worker(self, worker: int) -> RuntimeError:
         proc, block = self.processes[worker], self.blocks[worker]
         proc.join(_JOIN_TIMEOUT_S)
-        return RuntimeError(
+        self.failure = (
             f"BatchedSubprocVecEnv worker {worker} (envs {block.start}-{block.stop - 1}) "
-            f"exited with code {proc.exitcode}; its traceback, if any, is on stderr above"
+            f"exited with code {proc.exitcode}; its traceback, if any, is on stderr above; "
+            "close this vector env"
         )
+        return RuntimeError(self.failure)
 
     def reset(self) -> np.ndarray:
         # VecEnv.seed(s) gives env i the seed s + i: contiguous within a block.
