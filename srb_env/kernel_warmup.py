@@ -2,12 +2,13 @@
 
 srb_env's per-step kernels are numba functions cached on disk (``cache=True``). A fresh
 install (or a new numba, or edited sources) compiles them all at the first reset and
-step: 20-35 s in which nothing would be printed. :func:`ensure_compiled`, run by
-``import srb_env``, does that compile at once when the kernels' stamp (the sources'
-sizes and times, numba's version, its cache folder and the CPU: what numba keys its
-cache on) differs from the one recorded after the last compile: it says so, steps one
-env while a tqdm bar counts the kernels compiled, and records the stamp. Later imports
-only compare the stamp (a few ``stat`` calls). ``benchmarks/startup_time.py`` measures both.
+step: about 30 s of CPU time in which nothing would be printed. :func:`ensure_compiled`,
+run by ``import srb_env``, does that compile at once when the kernels' stamp (the
+sources' sizes and times, numba's version, its cache folder and the CPU: what numba keys
+its cache on) differs from the one recorded after the last compile: it steps one env,
+and if numba compiles anything it says so and a tqdm bar counts the kernels compiled;
+then it records the stamp. Later imports only compare the stamp (a few ``stat`` calls).
+``benchmarks/startup_time.py`` measures both.
 """
 
 from __future__ import annotations
