@@ -2,13 +2,12 @@
 
     mmik reference walk -o walk_ref.npz --duration 10
     mmik delta BASELINE.npz -o deltas.npz [--bins 32] [--fps 30]
-    mmik retarget ROLLOUT.npz -o out.npz [--deltas deltas.npz|POLICY | --no-deltas]
+    mmik retarget ROLLOUT.npz -o out.npz [--deltas deltas.npz | --no-deltas]
                   [--video out.mp4|out.gif] [--still out.png] [--fps 30]
 
 ``retarget`` writes ``out.npz`` (configurations) and ``out.bvh`` beside it, and the
-video or still if asked. ``--deltas walk`` takes a shipped policy's deltas. Without
-``--deltas``, the deltas are computed from a reference rollout of the clip (4 cycles),
-the stand-in baseline until a policy exists;
+video or still if asked. Without ``--deltas``, the deltas are computed from a
+reference rollout of the clip (4 cycles), the stand-in baseline until a policy exists;
 ``--no-deltas`` then switches off the COM-frame and centroidal-velocity deltas
 (section 6.3; the contact-point deltas stay, they lift the swing feet). Every input is
 checked before any computation; outputs are written all at once or not at all.
@@ -57,21 +56,6 @@ def _check_fps(fps: float) -> float:
     if not (np.isfinite(fps) and fps > 0):
         raise UsageError(f"--fps must be > 0, got {fps}")
     return fps
-
-
-def resolve_deltas(value: str) -> Path:
-    """A deltas file (any name ending in ``.npz``) or a shipped policy's name (its
-    ``deltas.npz``): a name never ends in ``.npz``, so a file never shadows it."""
-    if value.lower().endswith(".npz"):
-        return Path(value)
-    path = policies_dir() / value / "deltas.npz"
-    if not path.is_file():
-        shipped = sorted(p.parent.name for p in policies_dir().glob("*/deltas.npz"))
-        raise UsageError(
-            f"--deltas {value!r}: neither a .npz file nor a shipped policy with deltas "
-            f"(shipped: {shipped})"
-        )
-    return path
 
 
 def _writable_dir(path: Path) -> None:
@@ -143,19 +127,18 @@ def cmd_retarget(args: argparse.Namespace) -> int:
         _writable_dir(path)
     if args.deltas and args.no_deltas:
         raise UsageError("--deltas and --no-deltas exclude each other")
-    deltas_path = resolve_deltas(args.deltas) if args.deltas else None
 
     rollout = load_rollout(args.rollout)
     motion, ref = load_rollout_motion(rollout, args.rollout, args.motion)
-    if deltas_path is not None:
-        deltas = load_deltas(deltas_path)
-        check_identity(deltas.meta.get("motion") or {}, motion, ref, deltas_path, "deltas file")
+    if args.deltas:
+        deltas = load_deltas(args.deltas)
+        check_identity(deltas.meta.get("motion") or {}, motion, ref, args.deltas, "deltas file")
         if abs(deltas.dt_s * fps - 1.0) > 1e-6:
             raise UsageError(
-                f"{deltas_path}: deltas were computed at {1 / deltas.dt_s:g} fps; "
+                f"{args.deltas}: deltas were computed at {1 / deltas.dt_s:g} fps; "
                 f"retarget with --fps {1 / deltas.dt_s:g} or recompute them at {fps:g}"
             )
-        source = str(deltas_path)
+        source = str(args.deltas)
     else:
         deltas = stand_in_deltas(motion, ref, DEFAULT_NUM_BINS, fps)
         source = "reference rollout (stand-in baseline)"
@@ -204,6 +187,21 @@ def cmd_retarget(args: argparse.Namespace) -> int:
     return 0
 
 
+def resolve_deltas(value: str) -> Path:
+    """``--deltas``: a file (any name ending in ``.npz``) or a shipped policy's name (its
+    ``deltas.npz``); a name never ends in ``.npz``, so no file shadows it."""
+    if value.lower().endswith(".npz"):
+        return Path(value)
+    path = policies_dir() / value / "deltas.npz"
+    if not path.is_file():
+        shipped = sorted(p.parent.name for p in policies_dir().glob("*/deltas.npz"))
+        raise argparse.ArgumentTypeError(
+            f"{value!r} is neither a .npz file nor a shipped policy with deltas "
+            f"(shipped: {shipped})"
+        )
+    return path
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mmik", description=__doc__.split("\n")[0].strip(" `:"))
     sub = parser.add_subparsers(dest="command", required=True)
@@ -227,7 +225,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("rollout", help="rollout .npz")
     p.add_argument("-o", "--output", required=True, help="output .npz (the .bvh goes beside it)")
     p.add_argument(
-        "--deltas", help="deltas .npz from 'mmik delta', or a shipped policy's name (walk)"
+        "--deltas",
+        type=resolve_deltas,
+        help="deltas .npz from 'mmik delta', or a shipped policy's name (walk)",
     )
     p.add_argument("--no-deltas", action="store_true", help="COM-frame and velocity deltas off")
     p.add_argument("--video", help="also write an .mp4 or .gif")

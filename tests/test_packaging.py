@@ -14,7 +14,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from mmik.cli import UsageError, resolve_deltas
+from mmik.cli import build_parser
 from srb_env import kernel_warmup
 from srb_env.locations import policies_dir
 from srb_env.sim import contact_qp
@@ -28,11 +28,16 @@ def test_the_shipped_policies_are_found_in_the_checkout():
     assert (policies_dir() / "walk" / "deltas.npz").is_file()
 
 
-def test_mmik_deltas_are_a_file_or_a_shipped_policy_name(tmp_path):
-    assert resolve_deltas("walk") == policies_dir() / "walk" / "deltas.npz"
-    assert resolve_deltas(str(tmp_path / "walk.NPZ")) == tmp_path / "walk.NPZ"  # a file
-    with pytest.raises(UsageError, match=r"'no_such'.*shipped: \[.*'walk'"):
-        resolve_deltas("no_such")
+def test_mmik_deltas_are_a_file_or_a_shipped_policy_name(tmp_path, capsys):
+    args = ["retarget", "r.npz", "-o", "o.npz", "--deltas"]
+    parse = build_parser().parse_args
+    assert parse([*args, "walk"]).deltas == policies_dir() / "walk" / "deltas.npz"
+    assert parse([*args, str(tmp_path / "walk.NPZ")]).deltas == tmp_path / "walk.NPZ"  # a file
+    with pytest.raises(SystemExit) as exit_:
+        parse([*args, "no_such"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert "'no_such' is neither a .npz file nor a shipped policy" in err and "'walk'" in err
 
 
 @pytest.mark.slow
