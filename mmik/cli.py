@@ -46,6 +46,7 @@ from mmik.reference_rollout import reference_rollout
 from mmik.retarget import retarget
 from mmik.solver import MMIKWeights, SolverParams
 from srb_env.atomic import NotWritableError, atomic_path, check_writable
+from srb_env.locations import policies_dir
 from srb_env.motion import Motion, MotionFormatError, load_motion, write_bvh
 from srb_env.motion.bvh_writer import BVH_FORWARD_AXES
 from srb_env.reference import ReferenceSRB, load_reference
@@ -210,6 +211,21 @@ def cmd_retarget(args: argparse.Namespace) -> int:
     return 0
 
 
+def resolve_deltas(value: str) -> Path:
+    """``--deltas``: a file (any name ending in ``.npz``) or a shipped policy's name (its
+    ``deltas.npz``); a name never ends in ``.npz``, so no file shadows it."""
+    if value.lower().endswith(".npz"):
+        return Path(value)
+    path = policies_dir() / value / "deltas.npz"
+    if not path.is_file():
+        shipped = sorted(p.parent.name for p in policies_dir().glob("*/deltas.npz"))
+        raise argparse.ArgumentTypeError(
+            f"{value!r} is neither a .npz file nor a shipped policy with deltas "
+            f"(shipped: {shipped})"
+        )
+    return path
+
+
 def cmd_quality(args: argparse.Namespace) -> int:
     fps = _check_fps(args.fps)
     if (args.rollout is None) == (args.reference is None):
@@ -241,7 +257,11 @@ def cmd_quality(args: argparse.Namespace) -> int:
 
 
 def _delta_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--deltas", help="deltas .npz from 'mmik delta'")
+    p.add_argument(
+        "--deltas",
+        type=resolve_deltas,
+        help="deltas .npz from 'mmik delta', or a shipped policy's name (walk)",
+    )
     p.add_argument("--no-deltas", action="store_true", help="COM-frame and velocity deltas off")
     p.add_argument(
         "--off", action="append", choices=("com", "velocity"), help="this delta off (repeatable)"

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
 from srb_env.atomic import check_writable
+from srb_env.locations import cache_root
 from srb_env.motion.motion import Motion
 from srb_env.npz_file import NpzFormatError, load_npz, save_npz
 from srb_env.reference.contacts import ContactParams
@@ -18,9 +18,8 @@ CACHE_FORMAT_VERSION = 1
 
 
 def cache_dir() -> Path:
-    """``$SRB_TRACK_CACHE`` or ``~/.cache/srb-track``, sub-folder ``reference``."""
-    root = os.environ.get("SRB_TRACK_CACHE") or Path.home() / ".cache" / "srb-track"
-    return Path(root) / "reference"
+    """The reference motions' cache: :func:`cache_root`, sub-folder ``reference``."""
+    return cache_root() / "reference"
 
 
 def load_reference(
