@@ -15,28 +15,31 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib
 import os
 import subprocess
 import sys
+import tempfile
 import time
-import types
 from pathlib import Path
 
 import numpy as np
 import osqp
-import scipy.optimize
 import scipy.sparse as sp
 
-from srb_env.sim.contact_qp import (
-    ContactQp,
-    ContactQpSettings,
-    contact_wrench_map,
-    friction_pyramid,
+from srb_env.sim.contact_qp import ContactQp, ContactQpSettings
+from srb_env.sim.friction_geometry import friction_pyramid
+from srb_env.sim.rigid_body import (
+    STANDARD_GRAVITY,
+    RigidBodyParams,
+    RigidBodyState,
+    bias_wrench,
+    mass_matrix,
 )
-from srb_env.sim.rigid_body import RigidBodyParams, RigidBodyState, bias_wrench, mass_matrix
 from srb_env.sim.srb_sim import SrbSimulator, desired_acceleration
 from srb_env.spatial import so3_exp
 from srb_env.terrain import SlopeTerrain
+from tests.qp_oracles import bvls_reference, contact_wrench_map
 
 DT = 1 / 120
 START = np.array([0.0, 0.0, 0.9])
@@ -99,22 +102,10 @@ def record_problems(n_steps: int) -> list[tuple]:
     return problems
 
 
-def reference_forces(problem, mu: float, ratio: float) -> np.ndarray:
+def reference_forces(problem) -> np.ndarray:
     """Forces of the same QP solved by scipy's bounded least squares (BVLS) to 1e-12."""
     state, qdd, points, active, normals = problem
-    minv = np.linalg.inv(mass_matrix(BODY, state.rotation))
-    edges = friction_pyramid(normals, mu) * np.repeat(active, 1)[:, None, None]
-    a = minv @ contact_wrench_map(state.position_m, points, edges)
-    c = minv @ -bias_wrench(BODY, state)
-    n = a.shape[1]
-    res = scipy.optimize.lsq_linear(
-        np.vstack([a, ratio * np.eye(n)]),
-        np.concatenate([qdd - c, np.zeros(n)]),
-        bounds=(0.0, np.inf),
-        method="bvls",
-        tol=1e-12,
-    )
-    return np.einsum("nk,nkj->nj", res.x.reshape(-1, 4), edges)
+    return bvls_reference(BODY, state, qdd, points, active, normals)[0]
 
 
 def naive_solve(problem, mu: float, w_acc: float, w_lambda: float) -> np.ndarray:
@@ -187,34 +178,43 @@ def quiet_stdout():
 def load_previous(rev: str):
     """ContactQp and the srb_sim module of git revision ``rev``, or None if unavailable.
 
-    The revision's rigid_body, contact_qp and srb_sim are executed as a private package
+    The revision's srb_env/sim modules of the QP step are executed as a private package
     ``srb_prev`` (its imports rewritten to it), so both implementations run side by side
-    in this process on the same problems; srb_env.spatial is shared (append-only).
+    in this process on the same problems; srb_env.spatial is shared. Modules the revision
+    does not have (the QP was one module before the split) are skipped.
     """
     root = Path(__file__).resolve().parents[1]
-    names = ("rigid_body", "contact_qp", "srb_sim")  # dependency order
-    try:
-        sources = [
-            subprocess.run(
+    names = (  # dependency order
+        "rigid_body",
+        "friction_geometry",
+        "contact_qp_kernels",
+        "osqp_stance_solver",
+        "contact_qp",
+        "srb_sim",
+    )
+    sources: dict[str, str] = {}
+    for name in names:
+        try:
+            sources[name] = subprocess.run(
                 ["git", "show", f"{rev}:srb_env/sim/{name}.py"],
                 cwd=root,
                 capture_output=True,
                 text=True,
                 check=True,
             ).stdout
-            for name in names
-        ]
-    except (OSError, subprocess.CalledProcessError):
+        except (OSError, subprocess.CalledProcessError):
+            continue
+    if "contact_qp" not in sources or "srb_sim" not in sources:
         return None
-    package = types.ModuleType("srb_prev")
-    package.__path__ = []
-    sys.modules["srb_prev"] = package
-    for name, source in zip(names, sources, strict=True):
-        module = types.ModuleType(f"srb_prev.{name}")
-        sys.modules[module.__name__] = module  # dataclasses look their module up here
-        code = compile(source.replace("srb_env.sim.", "srb_prev."), f"{rev}:{name}.py", "exec")
-        exec(code, module.__dict__)
-    return sys.modules["srb_prev.contact_qp"].ContactQp, sys.modules["srb_prev.srb_sim"]
+    # Real files (not exec'd strings): numba's on-disk cache needs a source file.
+    folder = Path(tempfile.mkdtemp(prefix="qp_step_prev_")) / "srb_prev"
+    folder.mkdir()
+    (folder / "__init__.py").write_text("")
+    for name, source in sources.items():
+        (folder / f"{name}.py").write_text(source.replace("srb_env.sim.", "srb_prev."))
+    sys.path.insert(0, str(folder.parent))
+    contact_qp = importlib.import_module("srb_prev.contact_qp")
+    return contact_qp.ContactQp, importlib.import_module("srb_prev.srb_sim")
 
 
 def time_closed_loop(make_sim, pd_law, n_steps: int, repeats: int = 3) -> tuple[float, float]:
@@ -252,9 +252,8 @@ def main() -> None:
     with quiet_stdout():
         problems = record_problems(args.steps)
     base = ContactQpSettings()
-    ratio = np.sqrt(base.weight_lambda / base.weight_acc)
-    refs = [reference_forces(p, base.friction_mu, ratio) for p in problems]
-    weight = BODY.mass_kg * 9.80665
+    refs = [reference_forces(p) for p in problems]
+    weight = BODY.mass_kg * STANDARD_GRAVITY
     previous = load_previous(args.previous) if args.previous else None
 
     print(f"{len(problems)} QP problems recorded from a 120 Hz closed loop (stance switches)")
@@ -317,8 +316,7 @@ def main() -> None:
             1,
         )
         naive_err = max(
-            wrench_error(naive_solve(p, 1.0, 1e4, 1e-4), reference_forces(p, 1.0, ratio), p)
-            for p in subset
+            wrench_error(naive_solve(p, 1.0, 1e4, 1e-4), reference_forces(p), p) for p in subset
         )
     print(f"{'naive: (qdd, lambda) rebuilt + set up per step':64s} {t_naive * 1e6:8.1f}", end="")
     print(f" {'':6s} {'':6s} {'':6s} {naive_err / weight:10.1e}")

@@ -105,12 +105,6 @@ def wrap_angle(angle_rad: np.ndarray | float) -> np.ndarray:
     return (np.asarray(angle_rad) + np.pi) % (2 * np.pi) - np.pi
 
 
-def skew(vec: np.ndarray) -> np.ndarray:
-    """(3, 3) cross-product matrix of a 3-vector."""
-    x, y, z = vec
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-
-
 def so3_exp(omega: np.ndarray) -> np.ndarray:
     """Rodrigues' formula: rotation matrices exp([omega]) of (..., 3) rotation vectors."""
     omega = np.asarray(omega, dtype=float)

@@ -2,20 +2,21 @@
 
 import numpy as np
 import pytest
-import scipy.optimize
 
-from srb_env.sim.contact_qp import (
-    ContactQp,
-    ContactQpSettings,
-    QpOutcome,
-    contact_wrench_map,
-    friction_pyramid,
+from srb_env.sim.contact_qp import ContactQp, ContactQpSettings, QpOutcome
+from srb_env.sim.friction_geometry import friction_pyramid
+from srb_env.sim.rigid_body import (
+    STANDARD_GRAVITY,
+    RigidBodyParams,
+    RigidBodyState,
+    bias_wrench,
+    mass_matrix,
 )
-from srb_env.sim.rigid_body import RigidBodyParams, RigidBodyState, bias_wrench, mass_matrix
 from srb_env.spatial import so3_exp
 from srb_env.terrain import SlopeTerrain
+from tests.qp_oracles import bvls_reference
 
-G = 9.80665
+G = STANDARD_GRAVITY
 BODY = RigidBodyParams(45.0, np.diag([3.1, 2.6, 0.7]))
 FEET = np.array([[0.12, 0.1, 0.0], [-0.12, 0.1, 0.0], [0.12, -0.1, 0.0], [-0.12, -0.1, 0.0]])
 UP = np.tile([0.0, 0.0, 1.0], (4, 1))
@@ -117,7 +118,6 @@ def test_inactive_points_carry_no_force_and_the_active_set_can_change():
 def test_solution_matches_a_high_accuracy_bounded_least_squares_reference():
     rng = np.random.default_rng(7)
     qp = ContactQp(BODY)
-    s = ContactQpSettings()
     for _ in range(20):
         state = RigidBodyState(
             position_m=np.array([0.0, 0.0, 0.9]) + 0.1 * rng.normal(size=3),
@@ -128,25 +128,14 @@ def test_solution_matches_a_high_accuracy_bounded_least_squares_reference():
         qdd_des = rng.normal(size=6) * [3, 3, 3, 10, 10, 10]
         sol = qp.solve(state, qdd_des, FEET, ALL, UP)
         # Same problem in the original variables, solved by scipy's BVLS to 1e-12.
-        minv = np.linalg.inv(mass_matrix(BODY, state.rotation))
-        a = minv @ contact_wrench_map(state.position_m, FEET, friction_pyramid(UP, 1.0))
-        c = minv @ -bias_wrench(BODY, state)
-        ratio = np.sqrt(s.weight_lambda / s.weight_acc)
-        ref = scipy.optimize.lsq_linear(
-            np.vstack([a, ratio * np.eye(16)]),
-            np.concatenate([qdd_des - c, np.zeros(16)]),
-            bounds=(0.0, np.inf),
-            method="bvls",
-            tol=1e-12,
-        )
+        _, ref_wrench, ref_acceleration = bvls_reference(BODY, state, qdd_des, FEET, ALL, UP)
         assert sol.outcome is QpOutcome.SOLVED
         # The physically relevant output, the total wrench and hence the acceleration,
         # is pinned down; single point forces may differ along the null space of G,
         # where only the 1e-8-relative lambda regulariser decides.
-        ref_wrench = np.linalg.inv(minv) @ (a @ ref.x)
         np.testing.assert_allclose(sol.contact_wrench, ref_wrench, atol=0.01 * BODY.mass_kg * G)
         # eps 1e-5 in the scaled problem: ~1% of these (large, random) accelerations.
-        np.testing.assert_allclose(sol.acceleration, a @ ref.x + c, atol=0.1)
+        np.testing.assert_allclose(sol.acceleration, ref_acceleration, atol=0.1)
 
 
 def test_no_active_contact_is_ballistic_without_calling_the_solver():
@@ -211,25 +200,6 @@ def test_repeated_runs_are_bit_identical():
     np.testing.assert_array_equal(run(), run())
 
 
-def _bvls_reference(state, qdd_des, feet, mask, normals):
-    """Exact optimum of the same QP (scipy BVLS): point forces (N, 3) and total wrench."""
-    s = ContactQpSettings()
-    minv = np.linalg.inv(mass_matrix(BODY, state.rotation))
-    edges = friction_pyramid(normals, 1.0) * mask[:, None, None]
-    a = minv @ contact_wrench_map(state.position_m, feet, edges)
-    c = minv @ -bias_wrench(BODY, state)
-    n = a.shape[1]
-    ref = scipy.optimize.lsq_linear(
-        np.vstack([a, np.sqrt(s.weight_lambda / s.weight_acc) * np.eye(n)]),
-        np.concatenate([qdd_des - c, np.zeros(n)]),
-        bounds=(0.0, np.inf),
-        method="bvls",
-        tol=1e-12,
-    )
-    forces = np.einsum("nk,nkj->nj", ref.x.reshape(-1, 4), edges)
-    return forces, np.linalg.inv(minv) @ (a @ ref.x)
-
-
 def test_default_settings_meet_the_stated_accuracy_in_wrench_and_point_forces():
     # docs/simulation.md: total wrench within 1e-3 m g; polished steps also resolve the
     # split between the points (the null space of G, decided by the 1e-8 regulariser).
@@ -248,7 +218,7 @@ def test_default_settings_meet_the_stated_accuracy_in_wrench_and_point_forces():
         qdd_des = rng.normal(size=6) * [1, 1, 1, 3, 3, 3]
         sol = qp.solve(state, qdd_des, FEET, mask, UP)
         assert sol.outcome is QpOutcome.SOLVED
-        ref_forces, ref_wrench = _bvls_reference(state, qdd_des, FEET, mask, UP)
+        ref_forces, ref_wrench, _ = bvls_reference(BODY, state, qdd_des, FEET, mask, UP)
         np.testing.assert_allclose(sol.contact_wrench, ref_wrench, atol=1e-3 * weight)
         point_errors.append(np.abs(sol.forces_n - ref_forces).max() / weight)
     assert np.median(point_errors) < 1e-4

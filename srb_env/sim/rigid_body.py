@@ -15,11 +15,17 @@ Conventions (world frame z-up, SI units):
   hand side holds only the contact and external wrenches. The angular row is the
   world-frame Euler equation ``I_w dw/dt + w x I_w w = tau``, which is exactly
   ``dL/dt = tau`` for the angular momentum ``L = I_w w`` about the COM.
+
+Compiled kernels read the parameters and the state as records (:class:`BodyRecord`,
+:class:`StateRecord`), which they receive as plain tuples, ``tuple(record)``, and rebuild
+by name with ``Record(*values)``: numba's dispatcher types a plain tuple argument in C but
+a NamedTuple in Python (measured ~0.6 us more per record and call).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -30,33 +36,69 @@ from srb_env.spatial import cross_one, mat3_mul, mat3_tvec, mat3_vec, so3_exp_on
 STANDARD_GRAVITY = 9.80665
 
 
-@dataclass
+class StateRecord(NamedTuple):
+    """The SRB state's arrays as compiled kernels read them (shapes of RigidBodyState)."""
+
+    position_m: np.ndarray
+    rotation: np.ndarray
+    linear_velocity_mps: np.ndarray
+    angular_velocity_radps: np.ndarray
+
+
+class BodyRecord(NamedTuple):
+    """The SRB's inertial parameters as compiled kernels read them (see RigidBodyParams).
+
+    Attributes:
+        mass_kg: m (kg).
+        gravity_mps2: g (m/s^2), along -z.
+        inertia_body_kgm2: (3, 3) I_b, body frame.
+        inertia_body_inv: (3, 3) I_b^-1.
+    """
+
+    mass_kg: float
+    gravity_mps2: float
+    inertia_body_kgm2: np.ndarray
+    inertia_body_inv: np.ndarray
+
+
+@dataclass(frozen=True)
 class RigidBodyState:
-    """Mutable kinematic state of the SRB; arrays are updated in place by ``integrate``.
+    """Kinematic state of the SRB; its arrays are updated in place by ``integrate``.
+
+    The attributes cannot be rebound (the arrays are shared with :attr:`record`); change
+    the state by writing into the arrays, or replace the whole state.
 
     Attributes:
         position_m: (3,) COM position, world frame, m.
         rotation: (3, 3) body-to-world rotation matrix.
         linear_velocity_mps: (3,) COM velocity, world frame, m/s.
         angular_velocity_radps: (3,) angular velocity, world frame, rad/s.
+        record: the same arrays as a :class:`StateRecord`, for the compiled kernels.
     """
 
     position_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
     linear_velocity_mps: np.ndarray = field(default_factory=lambda: np.zeros(3))
     angular_velocity_radps: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    record: StateRecord = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        self.position_m = _checked(self.position_m, (3,), "position_m")
-        self.rotation = _checked(self.rotation, (3, 3), "rotation")
-        self.linear_velocity_mps = _checked(self.linear_velocity_mps, (3,), "linear_velocity_mps")
-        self.angular_velocity_radps = _checked(
-            self.angular_velocity_radps, (3,), "angular_velocity_radps"
+        record = StateRecord(
+            position_m=_checked(self.position_m, (3,), "position_m"),
+            rotation=_checked(self.rotation, (3, 3), "rotation"),
+            linear_velocity_mps=_checked(self.linear_velocity_mps, (3,), "linear_velocity_mps"),
+            angular_velocity_radps=_checked(
+                self.angular_velocity_radps, (3,), "angular_velocity_radps"
+            ),
         )
-        if not np.allclose(self.rotation.T @ self.rotation, np.eye(3), atol=1e-6) or (
-            np.linalg.det(self.rotation) < 0
+        rotation = record.rotation
+        if not np.allclose(rotation.T @ rotation, np.eye(3), atol=1e-6) or (
+            np.linalg.det(rotation) < 0
         ):
             raise ValueError("rotation must be a proper rotation matrix (R^T R = I, det R = +1)")
+        for name, value in record._asdict().items():
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "record", record)
 
     def copy(self) -> RigidBodyState:
         """Deep copy (the arrays are not shared)."""
@@ -106,12 +148,23 @@ class RigidBodyParams:
         object.__setattr__(self, "inertia_body_kgm2", inertia)
         inv = np.linalg.inv(inertia)
         inv.setflags(write=False)
-        object.__setattr__(self, "_inertia_body_inv", inv)
+        record = BodyRecord(
+            mass_kg=float(self.mass_kg),
+            gravity_mps2=float(self.gravity_mps2),
+            inertia_body_kgm2=inertia,
+            inertia_body_inv=inv,
+        )
+        object.__setattr__(self, "_record", record)
 
     @property
     def inertia_body_inv(self) -> np.ndarray:
         """(3, 3) inverse of I_b (kg^-1 m^-2), computed once."""
-        return self._inertia_body_inv  # type: ignore[attr-defined]
+        return self._record.inertia_body_inv  # type: ignore[attr-defined]
+
+    @property
+    def record(self) -> BodyRecord:
+        """The parameters as a :class:`BodyRecord`, for the compiled kernels."""
+        return self._record  # type: ignore[attr-defined]
 
     @property
     def gravity_vector_mps2(self) -> np.ndarray:
@@ -122,11 +175,6 @@ class RigidBodyParams:
 def world_inertia(params: RigidBodyParams, rotation: np.ndarray) -> np.ndarray:
     """I_w = R I_b R^T (kg m^2), (3, 3): the inertia about the COM in world axes."""
     return rotation @ params.inertia_body_kgm2 @ rotation.T
-
-
-def world_inertia_inv(params: RigidBodyParams, rotation: np.ndarray) -> np.ndarray:
-    """I_w^-1 = R I_b^-1 R^T, (3, 3); exact and cheaper than inverting I_w."""
-    return rotation @ params.inertia_body_inv @ rotation.T
 
 
 def mass_matrix(params: RigidBodyParams, rotation: np.ndarray) -> np.ndarray:
@@ -157,12 +205,6 @@ def linear_momentum(params: RigidBodyParams, state: RigidBodyState) -> np.ndarra
 def angular_momentum(params: RigidBodyParams, state: RigidBodyState) -> np.ndarray:
     """(3,) angular momentum about the COM, L = I_w w (kg m^2/s), world frame."""
     return world_inertia(params, state.rotation) @ state.angular_velocity_radps
-
-
-def kinetic_energy(params: RigidBodyParams, state: RigidBodyState) -> float:
-    """Translational plus rotational kinetic energy (J)."""
-    v, w = state.linear_velocity_mps, state.angular_velocity_radps
-    return 0.5 * params.mass_kg * float(v @ v) + 0.5 * float(w @ angular_momentum(params, state))
 
 
 def integrate(
@@ -197,55 +239,36 @@ def integrate(
         dt_s: step length (s), > 0.
     """
     integrate_arrays(
-        params.mass_kg,
-        params.gravity_mps2,
-        params.inertia_body_kgm2,
-        params.inertia_body_inv,
-        state.position_m,
-        state.rotation,
-        state.linear_velocity_mps,
-        state.angular_velocity_radps,
-        np.asarray(wrench, dtype=float),
-        float(dt_s),
+        tuple(params.record), tuple(state.record), np.asarray(wrench, dtype=float), float(dt_s)
     )
 
 
 @njit(cache=True)
-def integrate_arrays(
-    mass_kg: float,
-    gravity_mps2: float,
-    inertia_body_kgm2: np.ndarray,
-    inertia_body_inv: np.ndarray,
-    position_m: np.ndarray,
-    rotation: np.ndarray,
-    linear_velocity_mps: np.ndarray,
-    angular_velocity_radps: np.ndarray,
-    wrench: np.ndarray,
-    dt_s: float,
-) -> None:
+def integrate_arrays(body: tuple, state: tuple, wrench: np.ndarray, dt_s: float) -> None:
     """The compiled step of :func:`integrate` on the state's arrays (updated in place).
 
     Args:
-        mass_kg, gravity_mps2: m (kg) and g (m/s^2).
-        inertia_body_kgm2, inertia_body_inv: (3, 3) I_b (kg m^2) and its inverse.
-        position_m, rotation, linear_velocity_mps, angular_velocity_radps: the state
-            ((3,), (3, 3), (3,), (3,), world frame), advanced in place.
+        body: ``tuple(BodyRecord)`` of the body.
+        state: ``tuple(StateRecord)`` of the state to advance (its arrays, world frame).
         wrench: (6,) total non-gravity wrench (N, N m), world frame.
         dt_s: step length (s).
     """
+    body, state = BodyRecord(*body), StateRecord(*state)
+    velocity = state.linear_velocity_mps
     # Linear: the velocity gets the exact impulse of the step.
     for i in range(3):
-        gravity = gravity_mps2 if i == 2 else 0.0
-        linear_velocity_mps[i] += dt_s * (wrench[i] / mass_kg - gravity)
+        gravity = body.gravity_mps2 if i == 2 else 0.0
+        velocity[i] += dt_s * (wrench[i] / body.mass_kg - gravity)
     for i in range(3):
-        position_m[i] += dt_s * linear_velocity_mps[i]
+        state.position_m[i] += dt_s * velocity[i]
     # Angular, in momentum form (body-frame products avoid forming I_w explicitly).
-    rot = rotation.copy()
-    ang_mom = mat3_vec(rot, mat3_vec(inertia_body_kgm2, mat3_tvec(rot, angular_velocity_radps)))
+    rot = state.rotation.copy()
+    inertia, inertia_inv = body.inertia_body_kgm2, body.inertia_body_inv
+    ang_mom = mat3_vec(rot, mat3_vec(inertia, mat3_tvec(rot, state.angular_velocity_radps)))
     ang_mom += dt_s * wrench[3:]
-    omega = _world_inv_inertia_times(rot, inertia_body_inv, ang_mom)
+    omega = _world_inv_inertia_times(rot, inertia_inv, ang_mom)
     half = mat3_mul(so3_exp_one((0.5 * dt_s) * omega), rot)
-    omega = _world_inv_inertia_times(half, inertia_body_inv, ang_mom)
+    omega = _world_inv_inertia_times(half, inertia_inv, ang_mom)
     rot = mat3_mul(so3_exp_one(dt_s * omega), rot)
     # Polar Newton step R (3 I - R^T R) / 2.
     gram = np.empty((3, 3))
@@ -254,8 +277,8 @@ def integrate_arrays(
             gram[i, j] = (1.5 if i == j else 0.0) - 0.5 * (
                 rot[0, i] * rot[0, j] + rot[1, i] * rot[1, j] + rot[2, i] * rot[2, j]
             )
-    rotation[:, :] = mat3_mul(rot, gram)
-    angular_velocity_radps[:] = _world_inv_inertia_times(rotation, inertia_body_inv, ang_mom)
+    state.rotation[:, :] = mat3_mul(rot, gram)
+    state.angular_velocity_radps[:] = _world_inv_inertia_times(state.rotation, inertia_inv, ang_mom)
 
 
 @njit(cache=True)
@@ -266,17 +289,18 @@ def _world_inv_inertia_times(
     return mat3_vec(rot, mat3_vec(inertia_body_inv, mat3_tvec(rot, vec)))
 
 
+@njit(cache=True)
 def wrench_of_point_force(
     position_m: np.ndarray, force_n: np.ndarray, point_m: np.ndarray
 ) -> np.ndarray:
     """(6,) wrench (F, (point - p) x F) of a force F (N) applied at a world point (m).
 
     Args:
-        position_m: (3,) COM position p, world frame.
-        force_n: (3,) force, world frame.
-        point_m: (3,) point of application, world frame.
+        position_m: (3,) COM position p, world frame (float64).
+        force_n: (3,) force, world frame (float64).
+        point_m: (3,) point of application, world frame (float64).
     """
     out = np.empty(6)
     out[:3] = force_n
-    out[3:] = cross_one(np.asarray(point_m) - position_m, force_n)
+    out[3:] = cross_one(point_m - position_m, force_n)
     return out

@@ -1,6 +1,6 @@
 """One step of the SRB simulation: desired acceleration -> contact QP -> integration.
 
-The desired acceleration (DESIGN, "desired acceleration") is a PD law towards the
+The desired acceleration (docs/simulation.md, "Desired acceleration") is a PD law towards the
 reference SRB frame, shifted by the policy through ``v_target``; the contact QP
 (:mod:`srb_env.sim.contact_qp`) turns it into ground-reaction forces inside the friction
 pyramids, and :func:`srb_env.sim.rigid_body.integrate` advances the body with those forces
@@ -13,10 +13,15 @@ import numpy as np
 from numba import njit
 
 from srb_env.sim.contact_qp import ContactQp, ContactQpSettings, ContactSolution
-from srb_env.sim.rigid_body import RigidBodyParams, RigidBodyState, integrate
-from srb_env.spatial import cross_one, mat3_mul, so3_log_one
+from srb_env.sim.rigid_body import (
+    RigidBodyParams,
+    RigidBodyState,
+    integrate,
+    wrench_of_point_force,
+)
+from srb_env.spatial import mat3_mul, so3_log_one
 
-#: DESIGN: kp 120 (walk) to 340 (1/s^2), kd 35 (1/s), clamped at +-400.
+#: PD gains: kp 120 (walk) to 340 (1/s^2), kd 35 (1/s), clamped at +-400 (docs/simulation.md).
 DEFAULT_KP = 120.0
 DEFAULT_KD = 35.0
 DEFAULT_ACC_LIMIT = 400.0
@@ -123,7 +128,6 @@ class SrbSimulator:
         self.params = params
         self.state = state.copy()
         self.qp = ContactQp(params, qp_settings)
-        self._wrench = np.zeros(6)
 
     def reset(self, state: RigidBodyState) -> None:
         """Replace the state (copied); the QP's next solve starts cold."""
@@ -147,7 +151,7 @@ class SrbSimulator:
             points_m: (N, 3) contact point positions, world frame, m.
             active: (N,) bool, True for stance points.
             normals: (N, 3) terrain unit normals at the points.
-            dt_s: step length (s), > 0 (DESIGN: 1/120).
+            dt_s: step length (s), > 0 (the env: 1/120).
             push_force_n: (3,) external force (N), world frame, or None.
             push_point_m: (3,) its point of application, world frame (m); None means the
                 COM (no torque).
@@ -161,12 +165,11 @@ class SrbSimulator:
         state = self.state
         wrench = None
         if push_force_n is not None:
-            wrench = self._wrench
-            wrench[:3] = push_force_n
-            wrench[3:] = (
-                0.0
-                if push_point_m is None
-                else cross_one(np.asarray(push_point_m) - state.position_m, wrench[:3])
+            point = state.position_m if push_point_m is None else push_point_m
+            wrench = wrench_of_point_force(
+                state.position_m,
+                np.asarray(push_force_n, dtype=float),
+                np.asarray(point, dtype=float),
             )
         sol = self.qp.solve(state, qdd_des, points_m, active, normals, wrench)
         # The wrench held over the step: the contacts' plus the push (gravity is added
