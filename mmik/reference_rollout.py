@@ -16,9 +16,8 @@ import numpy as np
 from srb_env.motion import Motion
 from srb_env.reference import ReferenceSRB, sample_reference
 from srb_env.rollout_file import Rollout, motion_meta
+from srb_env.sim.rigid_body import STANDARD_GRAVITY
 from srb_env.spatial import yaw_matrix
-
-GRAVITY_MPS2 = 9.81
 
 
 def srb_contact_points(
@@ -80,7 +79,7 @@ def reference_rollout(
     n, (feet, points) = len(time), ref.contact_offsets_m.shape[:2]
     forces = np.zeros((n, feet, points, 3))
     stance_points = points * s.contact.sum(axis=1)
-    share = ref.mass_kg * GRAVITY_MPS2 / np.maximum(stance_points, 1)
+    share = ref.mass_kg * STANDARD_GRAVITY / np.maximum(stance_points, 1)
     forces[..., 2] = (s.contact * share[:, None])[:, :, None]
     foot_pos, foot_yaw = s.foot_pos_m, s.foot_yaw_rad
     if hold_stance:

@@ -42,8 +42,11 @@ def bvls_reference(
     active: np.ndarray,
     normals: np.ndarray,
     settings: ContactQpSettings | None = None,
+    external_wrench: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Exact optimum of the same QP by scipy's bounded least squares (BVLS, tol 1e-12).
+
+    ``external_wrench`` (6,) is an extra wrench (N, N m about the COM), None for none.
 
     Returns:
         Point forces (N, 3) N, the total contact wrench (6,) about the COM, and the
@@ -56,7 +59,8 @@ def bvls_reference(
         * np.asarray(active, bool)[:, None, None]
     )
     a = minv @ contact_wrench_map(state.position_m, points_m, edges)
-    c = minv @ -bias_wrench(body, state)
+    extra = np.zeros(6) if external_wrench is None else np.asarray(external_wrench, float)
+    c = minv @ (extra - bias_wrench(body, state))
     n = a.shape[1]
     ref = scipy.optimize.lsq_linear(
         np.vstack([a, np.sqrt(s.weight_lambda / s.weight_acc) * np.eye(n)]),

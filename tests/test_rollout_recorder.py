@@ -8,6 +8,7 @@ import pytest
 
 import srb_env  # noqa: F401
 from srb_env.rollout_file import load_rollout
+from srb_env.sim.rigid_body import STANDARD_GRAVITY
 from srb_env.wrappers import RolloutRecorder
 
 
@@ -29,7 +30,7 @@ def test_records_the_episode_and_round_trips(tmp_path):
     assert rollout.meta["env"]["terrain"]["kind"] == "flat" and rollout.meta["policy"] == "zero"
     # Stance feet carry the load: the recorded forces hold the body up on average.
     mean_vertical = rollout.contact_force_n[..., 2].sum(axis=(1, 2)).mean()
-    assert mean_vertical == pytest.approx(env.unwrapped.ref.mass_kg * 9.80665, rel=0.3)
+    assert mean_vertical == pytest.approx(env.unwrapped.ref.mass_kg * STANDARD_GRAVITY, rel=0.3)
     env.reset(seed=3)
     with pytest.raises(RuntimeError, match="no steps recorded"):
         env.rollout()

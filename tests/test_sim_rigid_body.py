@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from srb_env.sim.rigid_body import (
+    STANDARD_GRAVITY,
     RigidBodyParams,
     RigidBodyState,
     angular_momentum,
@@ -15,7 +16,7 @@ from srb_env.sim.rigid_body import (
 )
 from srb_env.spatial import mat3_mul, mat3_tvec, mat3_vec, so3_exp, so3_exp_one, so3_log_one
 
-G = 9.80665
+G = STANDARD_GRAVITY
 DT = 1 / 120
 BODY = RigidBodyParams(45.0, np.diag([3.1, 2.6, 0.7]))
 

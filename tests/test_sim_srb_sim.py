@@ -5,6 +5,7 @@ import pytest
 
 from srb_env.sim.contact_qp import QpOutcome
 from srb_env.sim.rigid_body import (
+    STANDARD_GRAVITY,
     RigidBodyParams,
     RigidBodyState,
     angular_momentum,
@@ -13,7 +14,7 @@ from srb_env.sim.rigid_body import (
 from srb_env.sim.srb_sim import SrbSimulator, desired_acceleration
 from srb_env.spatial import so3_exp
 
-G = 9.80665
+G = STANDARD_GRAVITY
 DT = 1 / 120
 BODY = RigidBodyParams(45.0, np.diag([3.1, 2.6, 0.7]))
 FEET = np.array([[0.12, 0.1, 0.0], [-0.12, 0.1, 0.0], [0.12, -0.1, 0.0], [-0.12, -0.1, 0.0]])

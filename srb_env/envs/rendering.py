@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from srb_env.character.shapes import box_edges_of_inertia
+from srb_env.sim.rigid_body import STANDARD_GRAVITY
 from srb_env.terrain import Terrain
 
 #: Half side of the square terrain patch drawn around the COM (m).
@@ -80,7 +81,7 @@ class SrbRenderer:
         terrain: the ground (``height_m`` is sampled around the COM).
         mass_kg: body mass (sizes the box and scales the force arrows).
         inertia_body_kgm2: (3, 3) body inertia (sizes the box).
-        gravity_mps2: gravity magnitude (the force scale is 1 m per m g; 9.81 if 0).
+        gravity_mps2: gravity magnitude (the force scale is 1 m per m g; standard gravity if 0).
         size_px: (width, height) of the frames.
     """
 
@@ -98,7 +99,7 @@ class SrbRenderer:
 
         self.terrain = terrain
         self.edges_m = box_edges_of_inertia(mass_kg, inertia_body_kgm2)
-        self.force_scale_m_per_n = 1.0 / (mass_kg * (gravity_mps2 or 9.81))
+        self.force_scale_m_per_n = 1.0 / (mass_kg * (gravity_mps2 or STANDARD_GRAVITY))
         dpi = 100
         self._figure = Figure(figsize=(size_px[0] / dpi, size_px[1] / dpi), dpi=dpi)
         self._canvas = FigureCanvasAgg(self._figure)
