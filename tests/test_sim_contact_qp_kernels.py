@@ -99,7 +99,7 @@ def test_prepare_qp_writes_the_jacobi_scaled_p_and_q_of_the_dense_problem(active
     np.testing.assert_allclose(stance.lin[:n], COST_SCALE * d * (a.T @ (c - qdd_des)), rtol=1e-9)
     # contact_outputs of any z >= 0: qdd = A lambda + c, wrench G lambda, forces V lambda.
     z = np.append(np.random.default_rng(2).uniform(0.0, 3.0, n), 0.0)
-    outputs, finite = contact_outputs(z, tuple(stance), free, state.position_m)
+    outputs, finite = contact_outputs(z, stance.maps, stance.scale, free, state.position_m)
     weights = d * z[:n]
     assert finite
     np.testing.assert_allclose(outputs[:6], a @ weights + c, rtol=1e-9, atol=1e-9)

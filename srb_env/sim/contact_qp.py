@@ -317,7 +317,10 @@ class ContactQp:
         result = self.last_stance_solve = self._solver.solve()
         if result.status is SolveStatus.FAILED:
             return self._ballistic(free.copy(), result.message)
-        outputs, finite = contact_outputs(result.z, self._stance_values, free, state.position_m)
+        stance = self._stance
+        outputs, finite = contact_outputs(
+            result.z, stance.maps, stance.scale, free, state.position_m
+        )
         if not finite:
             return self._ballistic(free.copy(), result.message)
         return ContactSolution(

@@ -12,8 +12,9 @@ the stance geometry is the one the stance data were built for, writes P and q in
 OSQP solver's buffers; :func:`contact_outputs` turns OSQP's solution into the
 acceleration, the contact wrench and the point forces.
 
-The kernels read records (NamedTuples): the body (:class:`~srb_env.sim.rigid_body.BodyRecord`),
-its state (:class:`~srb_env.sim.rigid_body.StateRecord`), the step's problem
+:func:`prepare_qp` reads records (NamedTuples): the body
+(:class:`~srb_env.sim.rigid_body.BodyRecord`), its state
+(:class:`~srb_env.sim.rigid_body.StateRecord`), the step's problem
 (:class:`ContactProblem`), the cost scaling (:class:`CostScaling`) and the stance
 (:class:`StanceData`). Like the integrator they receive them as plain tuples,
 ``tuple(record)``, and rebuild them with ``Record(*values)`` (see
@@ -216,7 +217,7 @@ def qp_data(
 
 @njit(cache=True)
 def contact_outputs(
-    z: np.ndarray, stance: tuple, free: np.ndarray, position_m: np.ndarray
+    z: np.ndarray, maps: np.ndarray, scale: np.ndarray, free: np.ndarray, position_m: np.ndarray
 ) -> tuple[np.ndarray, bool]:
     """Acceleration, contact wrench and point forces of OSQP's solution z.
 
@@ -225,7 +226,8 @@ def contact_outputs(
 
     Args:
         z: (n + 1,) OSQP's solution (scaled weights).
-        stance: ``tuple(StanceData)``: its maps and Jacobi scales d.
+        maps: (12 + 3N, n) the stance's stacked maps (``StanceData.maps``).
+        scale: (n,) its Jacobi scales d (``StanceData.scale``).
         free: (6,) free acceleration.
         position_m: (3,) COM position p.
 
@@ -234,8 +236,6 @@ def contact_outputs(
         about the COM N m, ``Mo - p x F`` from the moment Mo about the world origin), the
         point forces (3N, N); and whether qdd is finite.
     """
-    stance_r = StanceData(*stance)
-    maps, scale = stance_r.maps, stance_r.scale
     n = maps.shape[1]
     weights = np.empty(n)
     for j in range(n):
