@@ -1,4 +1,4 @@
-"""How often the contact QP's cold retry, refine and retry stages run, and whether they matter.
+"""How often the contact QP's refine and retry stages run, and whether they matter.
 
 Runs ``SRBTrack-Walk-v0`` with random actions and with the shipped walk policy on flat
 ground, a height field and a slope, pushed every 2 s, and records every QP problem the
@@ -48,7 +48,6 @@ class Record:
 
     problem: tuple  # (state, qdd_des, points_m, active, normals, external_wrench)
     osqp_called: bool
-    cold_retry: bool
     stages: int
 
 
@@ -75,7 +74,6 @@ def record_rollouts(
             Record(
                 (*problem, wrench),
                 report is not None,
-                bool(report and report.cold_retry),
                 report.stages if report else 0,
             )
         )
@@ -129,12 +127,12 @@ def main() -> None:
 
     print(f"{args.steps} policy steps per scenario, pushes {PUSHES}; changed: wrench gap to")
     print(f"the default > {args.tol:g} m g. Stage counts are per OSQP-solved QP problem.")
-    header = f"{'scenario':32s} {'QPs':>6s} {'OSQP':>6s} {'cold':>5s} {'refine':>6s} {'retry':>6s}"
+    header = f"{'scenario':32s} {'QPs':>6s} {'OSQP':>6s} {'refine':>6s} {'retry':>6s}"
     for name in VARIANTS:
         header += f" | {name + ': chg':>16s} {'max/mg':>8s}"
     header += f" | {'BVLS err/mg on stage steps: default':>36s} " + " ".join(VARIANTS)
     print(header + " | CPU time / default's: " + " ".join(VARIANTS))
-    totals = {"solves": 0, "cold": 0, "refine": 0, "retry": 0}
+    totals = {"solves": 0, "refine": 0, "retry": 0}
     totals.update({name: 0 for name in VARIANTS})
     totals_s = dict.fromkeys(["default", *VARIANTS], 0.0)
     for policy_name, policy in policies.items():
@@ -144,7 +142,6 @@ def main() -> None:
             weight = body.mass_kg * STANDARD_GRAVITY
             solved = [rec for rec in records if rec.osqp_called]
             has_refine = settings.refine_eps is not None
-            cold = sum(rec.cold_retry for rec in solved)
             refine = sum(rec.stages >= 1 for rec in solved) if has_refine else 0
             retry = sum(rec.stages >= (2 if has_refine else 1) for rec in solved)
             runs = {"default": settings}
@@ -156,8 +153,8 @@ def main() -> None:
                     best[name] = min(best[name], seconds)
             default = sols["default"]
             row = f"{policy_name + ', ' + terrain_name:32s} {len(records):6d} {len(solved):6d}"
-            row += f" {cold:5d} {refine:6d} {retry:6d}"
-            staged = [i for i, rec in enumerate(records) if rec.stages or rec.cold_retry]
+            row += f" {refine:6d} {retry:6d}"
+            staged = [i for i, rec in enumerate(records) if rec.stages]
             refs = {
                 i: bvls_reference(body, *records[i].problem[:5], settings, records[i].problem[5])[1]
                 for i in staged
@@ -184,13 +181,12 @@ def main() -> None:
             print(row)
             for name in runs:
                 totals_s[name] += best[name]
-            for key, value in (("solves", len(solved)), ("cold", cold)):
-                totals[key] += value
+            totals["solves"] += len(solved)
             totals["refine"] += refine
             totals["retry"] += retry
     n = max(totals["solves"], 1)
     print(
-        f"all: {totals['solves']} OSQP-solved problems; cold retry {totals['cold'] / n:.1%}, "
+        f"all: {totals['solves']} OSQP-solved problems; "
         f"refine {totals['refine'] / n:.1%}, retry {totals['retry'] / n:.1%}; changed beyond "
         + ", ".join(f"{name} {totals[name]} ({totals[name] / n:.1%})" for name in VARIANTS)
     )

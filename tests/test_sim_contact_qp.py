@@ -264,3 +264,45 @@ def test_stance_switches_and_flights_match_fresh_solves():
             sol.contact_wrench, fresh.contact_wrench, atol=1e-3 * BODY.mass_kg * G
         )
         np.testing.assert_array_equal(sol.forces_n[~mask], 0.0)
+
+
+def test_every_solve_of_a_hard_sequence_keeps_the_physics_invariants():
+    # The schedule without a cold rerun of a failed warm start (docs/simulation.md): warm
+    # starts from extreme steps, stance switches, flights and pushes must still give
+    # forces in the cones and the Newton-Euler equation, and recover to the m g balance.
+    qp = ContactQp(BODY)
+    rng = np.random.default_rng(21)
+    masks = [ALL, np.array([1, 1, 0, 0], bool), np.array([0, 0, 1, 1], bool), ~ALL]
+    weight = BODY.mass_kg * G
+    outcomes = []
+    for k in range(120):
+        state = RigidBodyState(
+            position_m=np.array([0.0, 0.0, 0.9]) + 0.05 * rng.normal(size=3),
+            rotation=so3_exp(0.2 * rng.normal(size=3)),
+            linear_velocity_mps=rng.normal(size=3),
+            angular_velocity_radps=2.0 * rng.normal(size=3),
+        )
+        scale = 300.0 if k % 7 == 3 else 3.0  # an extreme step now and then
+        qdd_des = scale * rng.normal(size=6)
+        push = np.concatenate([200.0 * rng.normal(size=3), 20.0 * rng.normal(size=3)])
+        mask = masks[k % len(masks)] if k % 5 else masks[rng.integers(3)]
+        sol = qp.solve(state, qdd_des, FEET, mask, UP, push if k % 4 == 0 else None)
+        outcomes.append(sol.outcome)
+        assert sol.outcome is not QpOutcome.BALLISTIC
+        slack, f_n = _cone_slack(sol.forces_n, UP, 1.0)
+        assert np.all(slack >= -1e-9 * weight) and np.all(f_n >= -1e-9 * weight)
+        np.testing.assert_array_equal(sol.forces_n[~mask], 0.0)
+        wrench = sol.contact_wrench + (push if k % 4 == 0 else 0.0)
+        np.testing.assert_allclose(
+            mass_matrix(BODY, state.rotation) @ sol.acceleration + bias_wrench(BODY, state),
+            wrench,
+            atol=1e-8 * weight,
+        )
+        np.testing.assert_allclose(sol.forces_n.sum(0), sol.contact_wrench[:3], atol=1e-9)
+        # After any of these, standing still is solved and carries exactly the weight.
+        rest = qp.solve(_standing(), np.zeros(6), FEET, ALL, UP)
+        assert rest.outcome is QpOutcome.SOLVED
+        assert rest.forces_n.sum(0)[2] == pytest.approx(weight, rel=0.01)
+    assert outcomes.count(QpOutcome.SOLVED) >= 0.95 * sum(
+        o is not QpOutcome.NO_CONTACT for o in outcomes
+    )

@@ -7,11 +7,12 @@ and :attr:`OsqpStanceSolver.lin` in place; the sparsity pattern (dense upper tri
 one variable fixed to 0) and the bounds never change, so only P and q are updated.
 
 **The solve schedule.** A loose ADMM run (``eps``, polished) identifies the active set and
-OSQP's polishing solves the equality-constrained QP on it. A warm-started run that does
-not converge is retried once cold. If polishing fails (a wrong active-set guess), ADMM
-goes on from its iterate through the fallback stages, in order: ``refine_eps`` with
-another polish, then the tight ``retry_eps`` without polishing; the loop stops at the
-first stage that polishes successfully or stops converging.
+OSQP's polishing solves the equality-constrained QP on it. If polishing fails (a wrong
+active-set guess), ADMM goes on from its iterate through the fallback stages, in order:
+``refine_eps`` with another polish, then the tight ``retry_eps`` without polishing; the
+loop stops at the first stage that polishes successfully or stops converging. A run that
+stops early leaves an iterate to project (``SolveStatus.INACCURATE``) and the next solve
+starts cold (docs/simulation.md: how often each stage runs and matters).
 
 **osqp API.** Set-up, warm starts and the rho reset use osqp's public ``OSQP`` API. The
 per-solve calls (update of q and P, the solve, its info and solution, and the swap of the
@@ -113,7 +114,6 @@ class StanceSolve(NamedTuple):
         status: see :class:`SolveStatus`.
         message: OSQP's status string ("solved", "maximum iterations reached", ...).
         iterations: ADMM iterations summed over the runs of the schedule.
-        cold_retry: whether the warm-started run failed and was rerun cold.
         stages: fallback stages run after a failed polish (0, 1 refine, 2 refine + retry;
             1 is the retry alone without a refine stage).
     """
@@ -122,7 +122,6 @@ class StanceSolve(NamedTuple):
     status: SolveStatus
     message: str
     iterations: int
-    cold_retry: bool
     stages: int
 
 
@@ -241,22 +240,12 @@ class OsqpStanceSolver:
         ext = self._ext
         ext.update_data_vec(self.lin, None, None)  # positional: cheaper for pybind
         ext.update_data_mat(self.p_values, None, None, None)
-        cold = self.cold_start_next
-        if cold:
+        if self.cold_start_next:
             self.cold_start()
         ext.solve()
         info = ext.info
         status, polished, iterations = info.status_val, info.status_polish, info.iter
         stages = 0
-        cold_retry = status != _SOLVED and not cold
-        if cold_retry:
-            # A warm start far from this problem's optimum (after a stance switch or an
-            # extreme step) can stall ADMM; one cold retry recovers those cases.
-            self.cold_start()
-            ext.solve()
-            info = ext.info
-            status, polished = info.status_val, info.status_polish
-            iterations += info.iter
         if status == _SOLVED and polished != POLISH_SUCCESS and self._stages:
             # The loose iterate is not accurate enough: ADMM goes on from it.
             for stage in self._stages:
@@ -278,4 +267,4 @@ class OsqpStanceSolver:
         else:
             outcome = SolveStatus.FAILED
             self.cold_start_next = True
-        return StanceSolve(z, outcome, info.status, int(iterations), cold_retry, stages)
+        return StanceSolve(z, outcome, info.status, int(iterations), stages)
