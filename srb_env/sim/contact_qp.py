@@ -232,16 +232,20 @@ class ContactQp:
         )
         n_pts = settings.max_contacts
         no_index = np.zeros(0, dtype=np.int64)
+        # OSQP's buffers of a stance without active points (never written).
+        self._no_buffers = {
+            "triu_rows": no_index,
+            "triu_cols": no_index,
+            "p_values": np.zeros(1),
+            "lin": np.zeros(1),
+        }
         self._stance = StanceData(  # NaN points: never equal, the first call builds
             active=np.zeros(n_pts, dtype=bool),
             points_m=np.full((n_pts, 3), np.nan),
             normals=np.full((n_pts, 3), np.nan),
             maps=np.zeros((12 + 3 * n_pts, 0)),
-            triu_rows=no_index,
-            triu_cols=no_index,
             scale=np.zeros(0),
-            p_values=np.zeros(1),
-            lin=np.zeros(1),
+            **self._no_buffers,
         )
         self._stance_values = tuple(self._stance)
         self._free = np.zeros(6)
@@ -352,20 +356,22 @@ class ContactQp:
             self.settings.friction_mu,
             self.params.mass_kg,
         )
-        self._stance = empty = self._stance._replace(
+        buffers = self._no_buffers
+        if solver is not None:
+            buffers = {
+                "triu_rows": solver.triu_rows,
+                "triu_cols": solver.triu_cols,
+                "p_values": solver.p_values,
+                "lin": solver.lin,
+            }
+        self._stance = StanceData(
             active=active,
             points_m=problem.points_m.copy(),
             normals=problem.normals.copy(),
             maps=maps,
             scale=np.empty(maps.shape[1]),
+            **buffers,
         )
-        if solver is not None:
-            self._stance = empty._replace(
-                triu_rows=solver.triu_rows,
-                triu_cols=solver.triu_cols,
-                p_values=solver.p_values,
-                lin=solver.lin,
-            )
         self._stance_values = tuple(self._stance)
 
     def _ballistic(self, free: np.ndarray, status: str) -> ContactSolution:
