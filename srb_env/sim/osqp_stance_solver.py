@@ -16,9 +16,10 @@ starts cold (docs/simulation.md: how often each stage runs and matters).
 
 **osqp API.** Set-up, warm starts and the rho reset use osqp's public ``OSQP`` API. The
 per-solve calls (update of q and P, the solve, its info and solution, and the swap of the
-stage settings) use the solver object of the osqp 1.x extension that ``OSQP`` wraps,
-because the public calls cost more than the work they wrap on this tiny problem
-(measured with 17 variables, CPU time per call: ``OSQP.solve`` 21 us against 12 us, as
+stage settings, whose objects are built with the extension's ``OSQPSettings`` and
+defaults as ``OSQP.setup`` builds its own) use the solver object of the osqp 1.x extension
+that ``OSQP`` wraps, because the public calls cost more than the work they wrap on this
+tiny problem (measured with 17 variables, CPU time per call: ``OSQP.solve`` 21 us against 12 us, as
 it builds a namespace of every info field; ``OSQP.update(q=, Px=)`` 3.7 against 2.4 us;
 ``OSQP.update_settings`` 4.7 against 0.2 us; the QP runs 2-3 solves per policy step).
 That handle is taken in one place, :func:`extension_solver`, behind a check of the osqp
@@ -42,8 +43,8 @@ _EXTENSION_CALLS = ("update_data_vec", "update_data_mat", "update_settings", "so
 #: OSQPInfo.status_polish of a successful polish (osqp's C API documentation: successful
 #: (1), unperformed (0), unsuccessful (-1)); osqp does not export the enum to Python.
 POLISH_SUCCESS = 1
-#: OSQP statuses whose iterate is still a meaningful (if inaccurate) point to project.
 _SOLVED = osqp.SolverStatus.OSQP_SOLVED
+#: OSQP statuses whose iterate is still a meaningful (if inaccurate) point to project.
 _USABLE_ITERATE = (
     osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
     osqp.SolverStatus.OSQP_MAX_ITER_REACHED,
