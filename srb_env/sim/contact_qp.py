@@ -295,15 +295,17 @@ class ContactQp:
                 f"normals ({n_pts}, 3), external_wrench (6,); got {qdd_des.shape}, "
                 f"{points_m.shape}, {active.shape}, {normals.shape}, {wrench.shape}"
             )
-        problem = ContactProblem(qdd_des, points_m, active, normals, wrench)
-        problem_values, state_values = tuple(problem), tuple(state.record)
+        # ContactProblem's fields in order, as the kernel takes it (a plain tuple: building
+        # the NamedTuple costs more than this whole list of arguments).
+        problem_values = (qdd_des, points_m, active, normals, wrench)
+        state_values = tuple(state.record)
 
         free = self._free
         code = prepare_qp(
             self._body, state_values, problem_values, self._cost, self._stance_values, free
         )
         if code == NEW_GEOMETRY:
-            self._update_geometry(problem)
+            self._update_geometry(ContactProblem(*problem_values))
             code = prepare_qp(
                 self._body, state_values, problem_values, self._cost, self._stance_values, free
             )
@@ -311,11 +313,11 @@ class ContactQp:
                 code = NON_FINITE
         if code == NO_CONTACT:
             if not np.isfinite(free).all():
-                self._raise_non_finite(state, problem)
+                self._raise_non_finite(state, ContactProblem(*problem_values))
             self.reset()  # after a flight the last solutions are stale warm starts
             return self._zero_force(free.copy(), QpOutcome.NO_CONTACT, "no_contact")
         if code == NON_FINITE:
-            self._raise_non_finite(state, problem)
+            self._raise_non_finite(state, ContactProblem(*problem_values))
             return self._ballistic(free.copy(), "non-finite QP data (overflow)")
 
         result = self.last_stance_solve = self._solver.solve()

@@ -16,7 +16,7 @@ from srb_env.sim.contact_qp import ContactQp, ContactQpSettings, ContactSolution
 from srb_env.sim.rigid_body import (
     RigidBodyParams,
     RigidBodyState,
-    integrate,
+    integrate_arrays,
     wrench_of_point_force,
 )
 from srb_env.spatial import mat3_mul, so3_log_one
@@ -128,6 +128,7 @@ class SrbSimulator:
         self.params = params
         self.state = state.copy()
         self.qp = ContactQp(params, qp_settings)
+        self._body = tuple(params.record)  # the integrator's record (rigid_body.integrate)
 
     def reset(self, state: RigidBodyState) -> None:
         """Replace the state (copied); the QP's next solve starts cold."""
@@ -175,5 +176,5 @@ class SrbSimulator:
         # The wrench held over the step: the contacts' plus the push (gravity is added
         # by integrate), so the step's momentum change is exactly its impulse.
         total = sol.contact_wrench if wrench is None else sol.contact_wrench + wrench
-        integrate(self.params, state, total, dt_s)
+        integrate_arrays(self._body, tuple(state.record), total, float(dt_s))
         return sol
