@@ -19,9 +19,10 @@ import scipy.optimize
 
 from srb_env.npz_file import load_npz
 from srb_env.sim.box_qp import BoxQp, BoxQpSettings, BoxQpStatus, solve_box_qp
-from srb_env.sim.contact_qp import contact_wrench_map, friction_pyramid
+from srb_env.sim.friction_geometry import friction_pyramid
 from srb_env.sim.rigid_body import RigidBodyParams, RigidBodyState, bias_wrench, mass_matrix
 from srb_env.terrain import SlopeTerrain
+from tests.qp_oracles import contact_wrench_map
 
 CORPUS_PATH = Path(__file__).parent / "data" / "contact_qp_corpus.npz"
 SETTINGS = BoxQpSettings()

@@ -19,7 +19,7 @@ from srb_env.sim.feet import (
     landing_yaws,
 )
 from srb_env.sim.reference_clock import ReferenceClock, ReferenceState
-from srb_env.sim.rigid_body import BodyRecord
+from srb_env.sim.rigid_body import StateRecord
 from srb_env.spatial import matrix_to_quat_xyzw, so3_exp, yaw_matrix
 from srb_env.task.action import ACTION_DIM, ACTION_SCALE, scale_action
 from srb_env.task.config import TaskConfig
@@ -37,8 +37,8 @@ from srb_env.task.termination import height_bounds_m, termination_reason
 from srb_env.terrain import make_terrain
 
 
-def _body(position, rotation, linear, angular) -> BodyRecord:
-    return BodyRecord(*(np.asarray(a, dtype=float) for a in (position, rotation, linear, angular)))
+def _body(position, rotation, linear, angular) -> StateRecord:
+    return StateRecord(*(np.asarray(a, dtype=float) for a in (position, rotation, linear, angular)))
 
 
 def _feet(xy, vel, yaw, stance=(False, False)) -> FeetState:

@@ -8,8 +8,12 @@
 * :mod:`~srb_env.sim.feet`: landing targets (eq. 1, 4), the filtered feet (eq. 2-3) and
   their contact points on the terrain.
 * :mod:`~srb_env.sim.lqr_filter`: the LQR mass-particle filter.
-* :mod:`~srb_env.sim.srb_sim`, :mod:`~srb_env.sim.rigid_body` and the contact QP: the
-  rigid body's physics.
+* :mod:`~srb_env.sim.srb_sim`, :mod:`~srb_env.sim.rigid_body`: the rigid body's step and
+  its integrator.
+* the contact QP: :mod:`~srb_env.sim.friction_geometry`,
+  :mod:`~srb_env.sim.contact_qp_kernels`, :mod:`~srb_env.sim.osqp_stance_solver`
+  (the one module that imports osqp), :mod:`~srb_env.sim.contact_qp` (``ContactQp``), and
+  :mod:`~srb_env.sim.box_qp` (a compiled exact solver of the same problem).
 
 See docs/architecture.md and docs/simulation.md.
 """

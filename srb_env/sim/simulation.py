@@ -34,7 +34,7 @@ from srb_env.sim.config import SimConfig
 from srb_env.sim.contact_qp import ContactQpSettings, ContactSolution
 from srb_env.sim.feet import ContactGeometry, FootState, place_contact_points
 from srb_env.sim.reference_clock import ReferenceClock, ReferenceState, reference_at
-from srb_env.sim.rigid_body import BodyRecord, RigidBodyParams, RigidBodyState
+from srb_env.sim.rigid_body import RigidBodyParams, RigidBodyState, StateRecord
 from srb_env.sim.srb_sim import DEFAULT_ACC_LIMIT, PdGains, SrbSimulator
 from srb_env.sim.substep import Control, SubstepConstants, substep_inputs, tracking_target
 from srb_env.terrain import Terrain, make_terrain, surface_point
@@ -161,7 +161,7 @@ class Simulation:
             feet_filter=self.feet.filter_record(config.dt_s),
             anchor_body=config.reference_anchor == "body",
         )
-        self._body = self.srb.state.record()
+        self._body = self.srb.state.record
         self._now = None
         self._bind_kernels()
 
@@ -187,7 +187,7 @@ class Simulation:
     # ------------------------------------------------------------ state
 
     @property
-    def body(self) -> BodyRecord:
+    def body(self) -> StateRecord:
         """The SRB state's arrays (live; read-only by convention)."""
         return self._body
 
@@ -266,7 +266,7 @@ class Simulation:
         # The QP's solvers restart cold (zero warm start), so a seeded reset does not
         # depend on history (tested).
         self.srb.reset(RigidBodyState(com, now.rot, now.com_vel_mps, now.ang_vel_radps))
-        self._body = self.srb.state.record()
+        self._body = self.srb.state.record
         self.feet.reset(now.foot_pos_m[:, :2], now.foot_yaw_rad, now.contact)
         offsets = self._constants.contact_offsets_m
         per_foot = offsets.shape[1]

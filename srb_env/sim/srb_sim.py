@@ -1,6 +1,6 @@
 """One step of the SRB simulation: desired acceleration -> contact QP -> integration.
 
-The desired acceleration (docs/simulation.md) is a PD law towards the
+The desired acceleration (docs/simulation.md, "Desired acceleration") is a PD law towards the
 reference SRB frame, shifted by the policy through ``v_target``; the contact QP
 (:mod:`srb_env.sim.contact_qp`) turns it into ground-reaction forces inside the friction
 pyramids, and :func:`srb_env.sim.rigid_body.integrate` advances the body with those forces
@@ -15,8 +15,14 @@ import numpy as np
 from numba import njit
 
 from srb_env.sim.contact_qp import ContactQp, ContactQpSettings, ContactSolution
-from srb_env.sim.rigid_body import BodyRecord, RigidBodyParams, RigidBodyState, integrate
-from srb_env.spatial import cross_one, mat3_mul, so3_log_one
+from srb_env.sim.rigid_body import (
+    RigidBodyParams,
+    RigidBodyState,
+    StateRecord,
+    integrate_arrays,
+    wrench_of_point_force,
+)
+from srb_env.spatial import mat3_mul, so3_log_one
 
 #: The authors' code: kp 120 (walk) to 340 (1/s^2), kd 35 (1/s), clamped at +-400.
 DEFAULT_KP = 120.0
@@ -71,7 +77,7 @@ def desired_acceleration(
         (6,) desired (dv/dt, dw/dt), world frame.
     """
     return pd_acceleration(
-        state.record(),
+        state.record,
         np.asarray(ref_position_m, dtype=float),
         np.asarray(ref_rotation, dtype=float),
         np.asarray(target_velocity, dtype=float),
@@ -81,7 +87,7 @@ def desired_acceleration(
 
 @njit(cache=True)
 def pd_acceleration(
-    body: BodyRecord,
+    body: StateRecord,
     ref_position_m: np.ndarray,
     ref_rotation: np.ndarray,
     target_velocity: np.ndarray,
@@ -129,7 +135,7 @@ class SrbSimulator:
         self.params = params
         self.state = state.copy()
         self.qp = ContactQp(params, qp_settings)
-        self._wrench = np.zeros(6)
+        self._body = tuple(params.record)  # the integrator's record (rigid_body.integrate)
 
     def reset(self, state: RigidBodyState) -> None:
         """Replace the state (copied); the QP's next solve starts cold."""
@@ -153,7 +159,7 @@ class SrbSimulator:
             points_m: (N, 3) contact point positions, world frame, m.
             active: (N,) bool, True for stance points.
             normals: (N, 3) terrain unit normals at the points.
-            dt_s: step length (s), > 0 (1/120 in the authors' code).
+            dt_s: step length (s), > 0 (the env: 1/120).
             push_force_n: (3,) external force (N), world frame, or None.
             push_point_m: (3,) its point of application, world frame (m); None means the
                 COM (no torque).
@@ -167,16 +173,15 @@ class SrbSimulator:
         state = self.state
         wrench = None
         if push_force_n is not None:
-            wrench = self._wrench
-            wrench[:3] = push_force_n
-            wrench[3:] = (
-                0.0
-                if push_point_m is None
-                else cross_one(np.asarray(push_point_m) - state.position_m, wrench[:3])
+            point = state.position_m if push_point_m is None else push_point_m
+            wrench = wrench_of_point_force(
+                state.position_m,
+                np.asarray(push_force_n, dtype=float),
+                np.asarray(point, dtype=float),
             )
         sol = self.qp.solve(state, qdd_des, points_m, active, normals, wrench)
         # The wrench held over the step: the contacts' plus the push (gravity is added
         # by integrate), so the step's momentum change is exactly its impulse.
         total = sol.contact_wrench if wrench is None else sol.contact_wrench + wrench
-        integrate(self.params, state, total, dt_s)
+        integrate_arrays(self._body, tuple(state.record), total, float(dt_s))
         return sol

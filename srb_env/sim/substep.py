@@ -34,7 +34,7 @@ from srb_env.sim.feet import (
     swing_goals,
 )
 from srb_env.sim.reference_clock import landing_states
-from srb_env.sim.rigid_body import BodyRecord
+from srb_env.sim.rigid_body import StateRecord
 from srb_env.sim.srb_sim import PdGains, pd_acceleration
 from srb_env.spatial import heading_rad
 from srb_env.terrain import Surface, surface_point
@@ -97,7 +97,7 @@ def substep_inputs(
     tau_s: float,
     touchdowns_s: np.ndarray,
     constants: SubstepConstants,
-    body: BodyRecord,
+    body: StateRecord,
     control: Control,
     feet: FeetState,
     contacts: ContactGeometry,

@@ -35,7 +35,7 @@ import numpy as np
 from numba import njit
 
 from srb_env.sim.feet import FeetState
-from srb_env.sim.rigid_body import BodyRecord
+from srb_env.sim.rigid_body import StateRecord
 from srb_env.spatial import heading_rad, mat3_mul, so3_log_one, wrap_angle_one
 from srb_env.terrain import Surface, surface_query
 
@@ -104,7 +104,7 @@ def height_queries(
 
 @njit(cache=True)
 def observation_vector(
-    body: BodyRecord,
+    body: StateRecord,
     feet: FeetState,
     phase_rad: float,
     target_heading_rad: float,

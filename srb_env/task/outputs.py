@@ -9,7 +9,7 @@ from numba import njit
 
 from srb_env.sim.feet import FeetState, foot_points_xy
 from srb_env.sim.reference_clock import ReferenceState
-from srb_env.sim.rigid_body import BodyRecord
+from srb_env.sim.rigid_body import StateRecord
 from srb_env.task.observation import observation_vector
 from srb_env.task.reward import RewardTerms, RewardWeights, reward_terms
 from srb_env.terrain import Surface
@@ -17,7 +17,7 @@ from srb_env.terrain import Surface
 
 @njit(cache=True)
 def step_outputs(
-    body: BodyRecord,
+    body: StateRecord,
     feet: FeetState,
     reference: ReferenceState,
     tracking_com_pos_m: np.ndarray,

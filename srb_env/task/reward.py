@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit
 
 from srb_env.sim.reference_clock import ReferenceState
-from srb_env.sim.rigid_body import BodyRecord
+from srb_env.sim.rigid_body import StateRecord
 from srb_env.spatial import heading_rad, mat3_mul, so3_log_one
 
 
@@ -86,7 +86,7 @@ class RewardTerms(NamedTuple):
 
 @njit(cache=True)
 def reward_terms(
-    body: BodyRecord,
+    body: StateRecord,
     points_xy_m: np.ndarray,
     reference: ReferenceState,
     tracking_com_pos_m: np.ndarray,
