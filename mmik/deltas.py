@@ -203,7 +203,7 @@ def compute_deltas(
     # tracked (with the body anchor, at the SRB's own horizontal position).
     srb = [srb_frame(roll.com_pos_m[t], roll.rot[t]) for t in range(n)]
     ref_com = [srb_frame(ref_now.com_pos_m[t], ref_now.rot[t]) for t in range(n)]
-    tracked = [srb_frame(roll.tracking_com_pos_m[t], ref_now.rot[t]) for t in range(n)]
+    tracked = [srb_frame(roll.tracking_com_pos_m[t], roll.tracking_rot[t]) for t in range(n)]
     logs = np.array([pin.log6(srb[t].actInv(tracked[t])).vector for t in range(n)])
     com_delta, counts = bin_mean(logs, bins, num_bins)
 

@@ -92,4 +92,5 @@ def reference_rollout(
         push_force_n=np.zeros((n, 3)),
         push_point_m=s.com_pos_m.copy(),
         tracking_com_pos_m=s.com_pos_m.copy(),
+        tracking_rot=s.rot.copy(),
     )

@@ -37,11 +37,15 @@ def resample_rollout(rollout: Rollout, dt_s: float) -> Rollout:
         wb = w.reshape(-1, *([1] * (a.ndim - 1)))
         return (1 - wb) * a[i0] + wb * a[i0 + 1]
 
-    rot0 = rollout.rot[i0]
-    step = so3_log(np.einsum("nji,njk->nik", rot0, rollout.rot[i0 + 1]))
+    def slerp(rot: np.ndarray) -> np.ndarray:
+        rot0 = rot[i0]
+        step = so3_log(np.einsum("nji,njk->nik", rot0, rot[i0 + 1]))
+        return rot0 @ so3_exp(w[:, None] * step)
+
     fields = {
         "time_s": out_t,
-        "rot": rot0 @ so3_exp(w[:, None] * step),
+        "rot": slerp(rollout.rot),
+        "tracking_rot": slerp(rollout.tracking_rot),
         "phase_rad": lerp(np.unwrap(rollout.phase_rad)) % (2 * np.pi),
         "foot_yaw_rad": lerp(np.unwrap(rollout.foot_yaw_rad, axis=0)),
         "contact": rollout.contact[at_or_before],

@@ -22,7 +22,7 @@ from srb_env.npz_file import NpzFormatError, load_npz, save_npz
 from srb_env.reference.srb_reference import ReferenceSRB
 
 ROLLOUT_KIND = "rollout"
-ROLLOUT_FORMAT_VERSION = 2
+ROLLOUT_FORMAT_VERSION = 3
 #: Largest deviation of a recorded rotation from orthonormality, max |R^T R - I|.
 ROTATION_TOLERANCE = 1e-6
 
@@ -71,6 +71,8 @@ class Rollout:
         tracking_com_pos_m: (N, 3) the COM the env's PD law and reward tracked (the
             reference COM on the terrain; with ``reference_anchor="body"`` at the SRB's
             own horizontal position).
+        tracking_rot: (N, 3, 3) the orientation they tracked (the reference's; turned
+            about z with ``reference_anchor="root"``).
     """
 
     meta: dict[str, Any]
@@ -89,6 +91,7 @@ class Rollout:
     push_force_n: np.ndarray
     push_point_m: np.ndarray
     tracking_com_pos_m: np.ndarray
+    tracking_rot: np.ndarray
 
     def __post_init__(self) -> None:
         _check(self, "<in memory>")
@@ -130,6 +133,7 @@ _SHAPES: dict[str, tuple[str | int, ...]] = {
     "push_force_n": (3,),
     "push_point_m": (3,),
     "tracking_com_pos_m": (3,),
+    "tracking_rot": (3, 3),
 }
 _ARRAYS = [f.name for f in fields(Rollout) if f.name != "meta"]
 assert set(_SHAPES) == set(_ARRAYS)
@@ -161,14 +165,16 @@ def _check(rollout: Rollout, source: str) -> None:
         raise RolloutFormatError(
             f"{source}: meta 'env' has no 'config' with 'terrain' and 'reference_anchor'"
         )
-    rot = rollout.rot
-    error = np.abs(np.einsum("nji,njk->nik", rot, rot) - np.eye(3)).max(axis=(1, 2))
-    bad = np.flatnonzero((error > ROTATION_TOLERANCE) | (np.linalg.det(rot) < 0))
-    if len(bad):
-        raise RolloutFormatError(
-            f"{source}: field 'rot' is not a rotation at step {int(bad[0])} "
-            f"(max |R^T R - I| = {error[bad[0]]:.3g}, det = {np.linalg.det(rot[bad[0]]):.3g})"
-        )
+    for name in ("rot", "tracking_rot"):
+        rot = getattr(rollout, name)
+        error = np.abs(np.einsum("nji,njk->nik", rot, rot) - np.eye(3)).max(axis=(1, 2))
+        det = np.linalg.det(rot)
+        bad = np.flatnonzero((error > ROTATION_TOLERANCE) | (det < 0))
+        if len(bad):
+            raise RolloutFormatError(
+                f"{source}: field {name!r} is not a rotation at step {int(bad[0])} "
+                f"(max |R^T R - I| = {error[bad[0]]:.3g}, det = {det[bad[0]]:.3g})"
+            )
 
 
 def save_rollout(path: str | Path, rollout: Rollout) -> Path:

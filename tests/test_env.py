@@ -10,6 +10,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import srb_env  # noqa: F401  (registers the ids)
 from srb_env.envs import SRBTrackEnv
+from srb_env.spatial import heading_rad, yaw_matrix
 from srb_env.task.observation import OBS_DIM
 from tests.conftest import CMU_BVH
 
@@ -266,7 +267,7 @@ def test_contact_timing_scales_the_phase_rate(walk_env, tau, lift_m, factor):
 
 def test_reference_anchor_keyword():
     with pytest.raises(
-        ValueError, match=r"reference_anchor 'x': choose one of \('world', 'body'\)"
+        ValueError, match=r"reference_anchor 'x': choose one of \('world', 'body', 'root'\)"
     ):
         SRBTrackEnv(motion="walk", reference_anchor="x")
     for anchor in ("body", "world"):
@@ -281,3 +282,30 @@ def test_reference_anchor_keyword():
             np.testing.assert_allclose(snap.tracking_com_pos_m, snap.reference.com_pos_m)
         # Flat ground: the reference height either way.
         assert snap.tracking_com_pos_m[2] == pytest.approx(snap.reference.com_pos_m[2])
+
+
+@pytest.mark.parametrize("anchor", ["root", "world"])
+def test_root_anchor_carries_the_reference_with_the_turned_body(anchor):
+    """With the "root" anchor the reference is moved onto the SRB two clip frames back
+    (yaw and x, y), so a body turned by hand is tracked where it now faces; with the
+    world anchor the reference stays where the clip has it."""
+    env = SRBTrackEnv(motion="walk", reference_anchor=anchor)
+    env.reset(seed=0, options={"reference_time_s": 0.3})
+    clip = env.snapshot().reference
+    np.testing.assert_allclose(clip.com_pos_m, env.snapshot().com_pos_m, atol=1e-4)
+    turn = yaw_matrix(0.6)
+    body = env.simulation.body
+    body.rotation[:] = turn @ body.rotation  # the live state, turned by hand
+    body.position_m[:2] += 0.3
+    for _ in range(6):  # past the two clip frames (4 policy steps) of the anchor's delay
+        env.step(np.zeros(10))
+    snap = env.snapshot()
+    from_clip = (
+        heading_rad(snap.reference.rot) - env.simulation.clock.at(snap.reference_time_s).yaw_rad
+    )
+    if anchor == "root":
+        assert from_clip == pytest.approx(0.6, abs=0.05)
+        assert np.linalg.norm(snap.tracking_com_pos_m[:2] - snap.com_pos_m[:2]) < 0.1
+    else:
+        assert from_clip == pytest.approx(0.0, abs=1e-12)
+        np.testing.assert_allclose(snap.tracking_rot, snap.reference.rot)

@@ -173,10 +173,10 @@ def test_reward_is_one_on_the_reference_and_decreases_with_error():
     state = (np.array([0, 0, 0.9]), rot, np.ones(3), np.zeros(3))
     now = _reference_state(*state, [True, False])
     weights = RewardWeights()
-    exact = reward_terms(_body(*state), pts, now, state[0], pts, weights)
+    exact = reward_terms(_body(*state), pts, now, state[0], pts, 0.3, weights)
     assert exact.reward == pytest.approx(1.0)
     moved = _body(np.array([0.1, 0, 0.9]), so3_exp(np.array([0.0, 0.3, 0.0])) @ rot, *state[2:])
-    off = reward_terms(moved, pts, now, state[0], pts, weights)
+    off = reward_terms(moved, pts, now, state[0], pts, 0.3, weights)
     assert 0 < off.reward < 1
     assert off.e_com == pytest.approx(0.01)
     assert off.e_rot == pytest.approx(0.09)

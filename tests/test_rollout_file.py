@@ -7,7 +7,13 @@ import json
 import numpy as np
 import pytest
 
-from srb_env.rollout_file import Rollout, RolloutFormatError, load_rollout, save_rollout
+from srb_env.rollout_file import (
+    ROLLOUT_FORMAT_VERSION,
+    Rollout,
+    RolloutFormatError,
+    load_rollout,
+    save_rollout,
+)
 from srb_env.sim.config import SimConfig
 from srb_env.spatial import so3_exp
 from srb_env.task.config import TaskConfig
@@ -38,6 +44,7 @@ def _rollout(n: int = 5, k: int = 2) -> Rollout:
         push_force_n=np.zeros((n, 3)),
         push_point_m=np.zeros((n, 3)),
         tracking_com_pos_m=rng.normal(size=(n, 3)),
+        tracking_rot=so3_exp(rng.normal(size=(n, 3))),
     )
 
 
@@ -91,7 +98,7 @@ def test_other_version_truncated_and_foreign_files(tmp_path):
     with pytest.raises(RolloutFormatError, match="v99.npz: rollout format version 99"):
         load_rollout(tmp_path / "v99.npz")
     del contents["contact"]
-    contents["meta"] = np.array(json.dumps({**meta, "format_version": 2}))
+    contents["meta"] = np.array(json.dumps({**meta, "format_version": ROLLOUT_FORMAT_VERSION}))
     np.savez(tmp_path / "missing.npz", **contents)
     with pytest.raises(RolloutFormatError, match=r"missing field\(s\) \['contact'\]"):
         load_rollout(tmp_path / "missing.npz")

@@ -30,8 +30,8 @@ def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
-def expected_observation(snap, terrain) -> np.ndarray:
-    """The observation of docs/environment.md, from the snapshot alone."""
+def expected_observation(snap, terrain, target_heading: float) -> np.ndarray:
+    """The observation of docs/environment.md, from the snapshot and the target heading."""
     yaw = _yaw(snap.rot)
     ground = terrain.height_m(snap.com_pos_m[:2])
     quat = Rotation.from_matrix(Rotation.from_euler("z", -yaw).as_matrix() @ snap.rot).as_quat()
@@ -42,7 +42,7 @@ def expected_observation(snap, terrain) -> np.ndarray:
         vel = _to_heading(yaw, np.append(snap.foot_vel_mps[j], 0.0))
         feet += [rel[0], rel[1], snap.foot_pos_m[j, 2] - snap.com_pos_m[2], vel[0], vel[1]]
         feet.append(_wrap(snap.foot_yaw_rad[j] - yaw))
-    target = _yaw(snap.reference.rot) - yaw
+    target = target_heading - yaw
     ahead = [
         terrain.height_m(snap.com_pos_m[:2] + d * np.array([math.cos(yaw), math.sin(yaw)])) - ground
         for d in AHEAD_DISTANCES_M
@@ -70,8 +70,10 @@ def _points_xy(foot_xy: np.ndarray, foot_yaw: np.ndarray, offsets: np.ndarray) -
     )
 
 
-def expected_reward_terms(snap, offsets: np.ndarray, w: RewardWeights) -> dict[str, float]:
-    """The reward of docs/environment.md, from the snapshot alone."""
+def expected_reward_terms(
+    snap, offsets: np.ndarray, w: RewardWeights, target_heading: float
+) -> dict[str, float]:
+    """The reward of docs/environment.md, from the snapshot and the target heading."""
     now = snap.reference
     e_rot = float(np.sum(Rotation.from_matrix(now.rot.T @ snap.rot).as_rotvec() ** 2))
     com_error = snap.com_pos_m - snap.tracking_com_pos_m
@@ -84,7 +86,7 @@ def expected_reward_terms(snap, offsets: np.ndarray, w: RewardWeights) -> dict[s
     e_pose = w.rotation * e_rot + w.com * e_com + w.feet * e_feet
     lin, ang = snap.lin_vel_mps - now.com_vel_mps, snap.ang_vel_radps - now.ang_vel_radps
     e_vel = w.linear_velocity * float(lin @ lin) + w.angular_velocity * float(ang @ ang)
-    heading = math.exp(w.heading * (math.cos(_yaw(snap.rot) - _yaw(now.rot)) - 1.0))
+    heading = math.exp(w.heading * (math.cos(_yaw(snap.rot) - target_heading) - 1.0))
     reward = math.exp(-w.pose_scale * e_pose) * math.exp(-w.velocity_scale * e_vel) * heading
     return {
         "reward": reward,
@@ -103,6 +105,14 @@ def expected_reward_terms(snap, offsets: np.ndarray, w: RewardWeights) -> dict[s
         ("SRBTrack-Walk-v0", {"terrain": {"kind": "heightfield", "amplitude_m": 0.1}}),
         ("SRBTrack-Run-v0", {"reference_anchor": "body", "pushes": {"interval_s": 0.3}}),
         ("SRBTrack-Jump-v0", {"terrain": {"kind": "slope", "angle_deg": 8.0}}),
+        (
+            "SRBTrack-Walk-v0",
+            {
+                "reference_anchor": "root",
+                "heading_commands": {"interval_s": 0.5},
+                "phase_params": {"signed_stride": True},
+            },
+        ),
     ],
 )
 def test_observation_and_reward_equal_independent_computations(env_id, kwargs):
@@ -110,16 +120,22 @@ def test_observation_and_reward_equal_independent_computations(env_id, kwargs):
     offsets = env.ref.contact_offsets_m
     weights = env.task_config.reward_weights
     rng = np.random.default_rng(0)
-    obs, _ = env.reset(seed=1)
-    np.testing.assert_allclose(obs, expected_observation(env.snapshot(), env.terrain), atol=2e-5)
+    obs, info = env.reset(seed=1)
+    expected = expected_observation(env.snapshot(), env.terrain, info["target_heading_rad"])
+    np.testing.assert_allclose(obs, expected, atol=2e-5)
+    # Without a command the target is the reference's heading, with one the command.
+    yaw_ref = _yaw(env.snapshot().reference.rot)
+    if env.heading_commands is None:
+        assert info["target_heading_rad"] == pytest.approx(yaw_ref)
     checked = 0
     for _ in range(120):
         obs, reward, terminated, truncated, info = env.step(rng.uniform(-1, 1, 10))
         snap = env.snapshot()
-        expected_obs = expected_observation(snap, env.terrain)
+        target = info["target_heading_rad"]
+        expected_obs = expected_observation(snap, env.terrain, target)
         for i, name in enumerate(OBS_NAMES):
             assert obs[i] == pytest.approx(expected_obs[i], abs=2e-5), name
-        expected = expected_reward_terms(snap, offsets, weights)
+        expected = expected_reward_terms(snap, offsets, weights, target)
         for name, value in expected.items():
             assert info["reward_terms"][name] == pytest.approx(value, rel=1e-9, abs=1e-12), name
         assert reward == info["reward_terms"]["reward"]
@@ -132,6 +148,8 @@ def test_observation_and_reward_equal_independent_computations(env_id, kwargs):
         if terminated or truncated:
             break
     assert checked > 20
+    if env.heading_commands is not None:  # commands were drawn, away from the reference
+        assert abs(info["target_heading_rad"] - _yaw(env.snapshot().reference.rot)) > 1e-3
 
 
 def _slope_heights_match(env) -> None:

@@ -25,8 +25,13 @@ from srb_env.task.tracking import TaskOutputs, TrackingTask
 
 _SIM_FIELDS = frozenset(SimConfig.__dataclass_fields__)
 _TASK_FIELDS = frozenset(TaskConfig.__dataclass_fields__)
-#: What ``reset(options=...)`` takes: a start time, and any setting but the clip.
-RESET_OPTIONS = ("reference_time_s", *sorted((_SIM_FIELDS - {"motion"}) | _TASK_FIELDS))
+#: What ``reset(options=...)`` takes: a start time, a heading command, and any setting
+#: but the clip.
+RESET_OPTIONS = (
+    "reference_time_s",
+    "heading_rad",
+    *sorted((_SIM_FIELDS - {"motion"}) | _TASK_FIELDS),
+)
 
 
 def _refuse_setting(name: str) -> AttributeError:
@@ -59,7 +64,7 @@ class SRBTrackEnv(gym.Env):
     Args:
         motion, terrain, friction_mu, gravity_mps2, policy_hz, sim_hz, kp, kd, alpha,
             reference_anchor: the simulation (:class:`srb_env.sim.config.SimConfig`).
-        episode_s, phase_params, reward_weights, pushes: the task
+        episode_s, phase_params, reward_weights, pushes, heading_commands: the task
             (:class:`srb_env.task.config.TaskConfig`).
         render_mode: None, or "rgb_array" for ``render()`` to return RGB frames
             (see :mod:`srb_env.envs.rendering`).
@@ -83,6 +88,7 @@ class SRBTrackEnv(gym.Env):
     phase_params = _Setting()
     reward_weights = _Setting()
     pushes = _Setting()
+    heading_commands = _Setting()
 
     def __init__(
         self,
@@ -101,6 +107,7 @@ class SRBTrackEnv(gym.Env):
         pushes: Any = None,
         render_mode: str | None = None,
         reference_anchor: str = "world",
+        heading_commands: Any = None,
     ):
         valid_modes = [None, *self.metadata["render_modes"]]
         if render_mode not in valid_modes:
@@ -118,7 +125,7 @@ class SRBTrackEnv(gym.Env):
             alpha=defaults.alpha if alpha is None else alpha,
             reference_anchor=reference_anchor,
         )
-        task_config = TaskConfig(episode_s, phase_params, reward_weights, pushes)
+        task_config = TaskConfig(episode_s, phase_params, reward_weights, pushes, heading_commands)
         self.simulation = Simulation(sim_config)
         self.task = TrackingTask(task_config, self.simulation)
         self.render_mode = render_mode
@@ -190,8 +197,9 @@ class SRBTrackEnv(gym.Env):
         """Start on the reference state at a uniformly random phase (seeded by ``seed``).
 
         ``options`` may hold ``reference_time_s`` (start there instead; the random draw
-        is still made, so the generator's stream does not depend on it) and any setting
-        of the simulation or the task but the clip (``terrain``, ``kp``, ``pushes``,
+        is still made, so the generator's stream does not depend on it), ``heading_rad``
+        (a heading command from the start, rad about world z) and any setting of the
+        simulation or the task but the clip (``terrain``, ``kp``, ``pushes``,
         ``friction_mu``, ...), which stays in force for later episodes: a curriculum.
 
         Raises:
@@ -204,8 +212,10 @@ class SRBTrackEnv(gym.Env):
         if unknown:
             raise ValueError(f"unknown reset option(s) {unknown}; valid: {list(RESET_OPTIONS)}")
         tau = options.pop("reference_time_s", tau)
+        heading = options.pop("heading_rad", None)
         self._configure(options)
         self.simulation.reset(tau)
+        self.task.reset(self.simulation, heading)
         self._last = None
         out = self.task.after_step(self.simulation)
         return out.observation, self._info(out)
@@ -234,6 +244,7 @@ class SRBTrackEnv(gym.Env):
             "phase_rate_scale": sim.phase_rate,
             "reference_com_pos_m": sim.reference_com_pos_m(),
             "foot_contact": sim.feet.stance.copy(),
+            "target_heading_rad": self.task.target_heading_rad(sim),
         }
         last = self._last
         if last is None:
@@ -253,6 +264,11 @@ class SRBTrackEnv(gym.Env):
             termination_reason=out.termination,
         )
         return info
+
+    def set_command(self, heading_rad: float | None) -> None:
+        """Command the heading to face (rad about world z) from the next step on; None
+        follows the reference's heading again (docs/steering.md)."""
+        self.task.set_command(heading_rad)
 
     def snapshot(self) -> Snapshot:
         """The simulation's state after the last step or reset (copies); what the rollout

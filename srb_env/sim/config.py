@@ -15,7 +15,7 @@ from srb_env.sim.srb_sim import DEFAULT_KD, DEFAULT_KP
 from srb_env.terrain import make_terrain
 
 #: Values of ``reference_anchor``.
-REFERENCE_ANCHORS = ("world", "body")
+REFERENCE_ANCHORS = ("world", "body", "root")
 
 
 def terrain_config(terrain: str | dict[str, Any]) -> dict[str, Any]:
@@ -54,10 +54,13 @@ class SimConfig:
         kp: PD stiffness towards the reference pose (1/s^2), >= 0.
         kd: PD damping towards the target velocity (1/s), >= 0.
         alpha: LQR filter strength of the swing feet (supplement: 8).
-        reference_anchor: where the PD law and the reward's COM term put the reference
-            COM: "world" (where the clip puts it: the SRB is pulled back to the clip's
-            path) or "body" (horizontally at the SRB's own COM: only height,
-            orientation and velocities are tracked; docs/training.md).
+        reference_anchor: where the PD law, the feet and the reward put the reference:
+            "world" (where the clip puts it: the SRB is pulled back to the clip's path),
+            "body" (its COM horizontally at the SRB's own COM: height, orientation and
+            velocities tracked; docs/training.md) or "root" (the authors' arrangement:
+            every policy step the whole reference is turned and shifted about z so that
+            its SRB two clip frames back lies on the simulated SRB two clip frames back;
+            nothing ties the SRB to the clip's heading or path, so it can be steered).
 
     Raises:
         ValueError: a bad value; the message names the field and the valid choices.

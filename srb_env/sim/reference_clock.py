@@ -51,6 +51,91 @@ class ReferenceState(NamedTuple):
         return heading_rad(self.rot)
 
 
+class Anchor(NamedTuple):
+    """A rigid motion of the reference about world z: rotate by yaw, then shift (x, y).
+
+    With ``reference_anchor="root"`` the simulation re-anchors the reference every policy
+    step onto the simulated SRB (docs/environment.md); otherwise it is :data:`NO_ANCHOR`.
+
+    Attributes:
+        cos_yaw, sin_yaw: the rotation about world z.
+        shift_xy_m: (2,) the horizontal shift after the rotation (m).
+    """
+
+    cos_yaw: float
+    sin_yaw: float
+    shift_xy_m: np.ndarray
+
+    @classmethod
+    def of(cls, yaw_rad: float, shift_xy_m: np.ndarray) -> Anchor:
+        return cls(math.cos(yaw_rad), math.sin(yaw_rad), np.asarray(shift_xy_m, dtype=float))
+
+
+#: The identity anchor: the reference where the clip puts it.
+NO_ANCHOR = Anchor(1.0, 0.0, np.zeros(2))
+
+
+@njit(cache=True)
+def anchor_point(anchor: Anchor, point_m: np.ndarray) -> np.ndarray:
+    """(3,) a world point of the reference moved by ``anchor`` (z unchanged)."""
+    c, s = anchor.cos_yaw, anchor.sin_yaw
+    out = point_m.copy()
+    out[0] = c * point_m[0] - s * point_m[1] + anchor.shift_xy_m[0]
+    out[1] = s * point_m[0] + c * point_m[1] + anchor.shift_xy_m[1]
+    return out
+
+
+@njit(cache=True)
+def anchor_vector(anchor: Anchor, vector: np.ndarray) -> np.ndarray:
+    """(3,) a world vector of the reference (a velocity) rotated by ``anchor``."""
+    c, s = anchor.cos_yaw, anchor.sin_yaw
+    out = vector.copy()
+    out[0] = c * vector[0] - s * vector[1]
+    out[1] = s * vector[0] + c * vector[1]
+    return out
+
+
+@njit(cache=True)
+def anchor_rotation(anchor: Anchor, rotation: np.ndarray) -> np.ndarray:
+    """(3, 3) a reference orientation rotated by ``anchor``'s yaw (left product)."""
+    c, s = anchor.cos_yaw, anchor.sin_yaw
+    out = rotation.copy()
+    for j in range(3):
+        out[0, j] = c * rotation[0, j] - s * rotation[1, j]
+        out[1, j] = s * rotation[0, j] + c * rotation[1, j]
+    return out
+
+
+@njit(cache=True)
+def anchor_yaw(anchor: Anchor, yaw_rad: float) -> float:
+    """A heading (rad about world z) of the reference turned by ``anchor``'s yaw."""
+    return yaw_rad + math.atan2(anchor.sin_yaw, anchor.cos_yaw)
+
+
+@njit(cache=True)
+def anchored_reference(tau_s: float, table: PlaybackTable, anchor: Anchor) -> ReferenceState:
+    """The reference at ``tau_s`` moved by ``anchor`` (every position, orientation,
+    velocity and foot)."""
+    now = reference_at(tau_s, table)
+    n_feet = now.foot_yaw_rad.shape[0]
+    feet = np.empty((n_feet, 3))
+    yaws = np.empty(n_feet)
+    for j in range(n_feet):
+        feet[j] = anchor_point(anchor, now.foot_pos_m[j])
+        yaws[j] = anchor_yaw(anchor, now.foot_yaw_rad[j])
+    return ReferenceState(
+        now.time_s,
+        now.phase_rad,
+        anchor_point(anchor, now.com_pos_m),
+        anchor_vector(anchor, now.com_vel_mps),
+        anchor_rotation(anchor, now.rot),
+        anchor_vector(anchor, now.ang_vel_radps),
+        now.contact,
+        feet,
+        yaws,
+    )
+
+
 @njit(cache=True)
 def reference_at(tau_s: float, table: PlaybackTable) -> ReferenceState:
     """The reference at reference time ``tau_s`` (any real for a loop)."""

@@ -23,6 +23,7 @@ callers, the rollout recorder, the evaluation loop and the renderer.
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import NamedTuple
 
 import numpy as np
@@ -33,10 +34,18 @@ from srb_env.reference import load_reference
 from srb_env.sim.config import SimConfig
 from srb_env.sim.contact_qp import ContactQpSettings, ContactSolution
 from srb_env.sim.feet import ContactGeometry, FootState, place_contact_points
-from srb_env.sim.reference_clock import ReferenceClock, ReferenceState, reference_at
+from srb_env.sim.reference_clock import (
+    NO_ANCHOR,
+    Anchor,
+    ReferenceClock,
+    ReferenceState,
+    anchored_reference,
+    reference_at,
+)
 from srb_env.sim.rigid_body import RigidBodyParams, RigidBodyState, StateRecord
 from srb_env.sim.srb_sim import DEFAULT_ACC_LIMIT, PdGains, SrbSimulator
 from srb_env.sim.substep import Control, SubstepConstants, substep_inputs, tracking_target
+from srb_env.spatial import heading_rad
 from srb_env.terrain import Terrain, make_terrain, surface_point
 
 
@@ -72,10 +81,12 @@ class Snapshot(NamedTuple):
             there in the last QP step (zero for swing feet; zero after a reset).
         push_force_n, push_point_m: (3,) the push acting in the last QP step and its
             point (zero and the COM when none).
-        reference: the reference at tau, as the clip has it (on z = 0 ground).
-        reference_com_pos_m: (3,) the reference COM lifted by the terrain under it.
+        reference: the reference at tau as tracked: the clip's (on z = 0 ground), moved by
+            the anchor with ``reference_anchor="root"``.
+        reference_com_pos_m: (3,) that reference COM lifted by the terrain under it.
         tracking_com_pos_m: (3,) the COM the PD law and the reward track (with
             ``reference_anchor="body"``, at the SRB's own horizontal position).
+        tracking_rot: (3, 3) the orientation they track (the reference's, anchored).
     """
 
     time_s: float
@@ -98,6 +109,7 @@ class Snapshot(NamedTuple):
     reference: ReferenceState
     reference_com_pos_m: np.ndarray
     tracking_com_pos_m: np.ndarray
+    tracking_rot: np.ndarray
 
 
 class Simulation:
@@ -163,6 +175,13 @@ class Simulation:
         )
         self._body = self.srb.state.record
         self._now = None
+        self._anchor = NO_ANCHOR
+        # "root" anchor: the SRB's (x, y, yaw) after each of the last policy steps, as far
+        # back as two clip frames (the authors' re-anchoring delay).
+        self._root_steps_back = max(1, round(2 * self.ref.dt_s * config.policy_hz))
+        self._root_history: deque[tuple[float, float, float]] = deque(
+            maxlen=self._root_steps_back + 1
+        )
         self._bind_kernels()
 
     def _bind_kernels(self) -> None:
@@ -174,12 +193,14 @@ class Simulation:
             0.0,
             np.zeros(2),
             self._constants,
+            NO_ANCHOR,
             body,
             control,
             self.feet.record,
             self.contacts,
         )
         self._reference_at = specialise(reference_at, 0.0, self.clock.table)
+        self._anchored_reference = specialise(anchored_reference, 0.0, self.clock.table, NO_ANCHOR)
         self._tracking_target = specialise(
             tracking_target, np.zeros(3), np.zeros(3), True, self.terrain.surface
         )
@@ -193,7 +214,8 @@ class Simulation:
 
     @property
     def reference(self) -> ReferenceState:
-        """The reference at the current reference time (as the clip has it, z = 0)."""
+        """The reference at the current reference time as the simulation tracks it (the
+        clip's, z = 0; with ``reference_anchor="root"`` moved by :attr:`anchor`)."""
         if self._now is None:
             raise RuntimeError("call reset() first")
         return self._now
@@ -207,6 +229,11 @@ class Simulation:
     def reference_time_s(self) -> float:
         """tau (s)."""
         return self._tau_s
+
+    @property
+    def anchor(self) -> Anchor:
+        """Where the reference is moved for the next step (``NO_ANCHOR`` but for "root")."""
+        return self._anchor
 
     @property
     def phase_rate(self) -> float:
@@ -263,6 +290,7 @@ class Simulation:
             raise ValueError(f"reference_time_s must be finite, got {tau}")
         now = self._reference_at(tau, self.clock.table)
         com = self._tracking_target(now.com_pos_m, now.com_pos_m, False, self.terrain.surface)
+        self._anchor = NO_ANCHOR
         # The QP's solvers restart cold (zero warm start), so a seeded reset does not
         # depend on history (tested).
         self.srb.reset(RigidBodyState(com, now.rot, now.com_vel_mps, now.ang_vel_radps))
@@ -281,7 +309,14 @@ class Simulation:
         self._push_point_body_m = np.zeros(3)
         self._push_steps_left = 0
         self._push_now: tuple[np.ndarray, np.ndarray] | None = None
-        self._set_reference(now)
+        if self._config.reference_anchor == "root":
+            # As if the SRB had followed the clip so far: the first anchor is the identity.
+            self._root_history.clear()
+            for back in range(self._root_steps_back, 0, -1):
+                past = self._reference_at(tau - back * self.policy_dt_s, self.clock.table)
+                self._root_history.append(_root_of(past.com_pos_m, past.rot))
+        self._record_root()
+        self._set_reference()
 
     def push(
         self, force_n: np.ndarray, duration_s: float, point_body_m: np.ndarray = (0.0, 0.0, 0.0)
@@ -330,6 +365,7 @@ class Simulation:
                 self._tau_s,
                 self.clock.next_touchdowns_s(self._tau_s),
                 self._constants,
+                self._anchor,
                 body,
                 control,
                 self.feet.record,
@@ -356,10 +392,27 @@ class Simulation:
         self._forces_n[:] = solution.forces_n
         self._steps += 1
         self._rate = rate
-        self._set_reference(self._reference_at(self._tau_s, self.clock.table))
+        self._record_root()
+        self._set_reference()
         return StepResult(solution, fallback, iterations)
 
-    def _set_reference(self, now: ReferenceState) -> None:
+    def _record_root(self) -> None:
+        """With the "root" anchor: note the SRB's root and re-anchor the reference so that
+        its SRB two clip frames back lies (yaw, x, y) on the SRB then."""
+        if self._config.reference_anchor != "root":
+            return
+        self._root_history.append(_root_of(self._body.position_m, self._body.rotation))
+        x, y, yaw = self._root_history[0]
+        back = self._reference_at(self._tau_s - 2 * self.ref.dt_s, self.clock.table)
+        _, _, ref_yaw = _root_of(back.com_pos_m, back.rot)
+        turn = yaw - ref_yaw
+        c, s = math.cos(turn), math.sin(turn)
+        ref_x, ref_y = back.com_pos_m[0], back.com_pos_m[1]
+        shift = np.array([x - (c * ref_x - s * ref_y), y - (s * ref_x + c * ref_y)])
+        self._anchor = Anchor(c, s, shift)
+
+    def _set_reference(self) -> None:
+        now = self._anchored_reference(self._tau_s, self.clock.table, self._anchor)
         self._now = now
         self._tracking_com_m = self._tracking_target(
             now.com_pos_m,
@@ -398,4 +451,10 @@ class Simulation:
             reference=now,
             reference_com_pos_m=self.reference_com_pos_m(),
             tracking_com_pos_m=self._tracking_com_m.copy(),
+            tracking_rot=now.rot.copy(),
         )
+
+
+def _root_of(position_m: np.ndarray, rotation: np.ndarray) -> tuple[float, float, float]:
+    """(x, y, heading) of an SRB frame: what the "root" anchor aligns."""
+    return float(position_m[0]), float(position_m[1]), heading_rad(rotation)

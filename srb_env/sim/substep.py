@@ -33,7 +33,14 @@ from srb_env.sim.feet import (
     place_contact_points,
     swing_goals,
 )
-from srb_env.sim.reference_clock import landing_states
+from srb_env.sim.reference_clock import (
+    Anchor,
+    anchor_point,
+    anchor_rotation,
+    anchor_vector,
+    anchor_yaw,
+    landing_states,
+)
 from srb_env.sim.rigid_body import StateRecord
 from srb_env.sim.srb_sim import PdGains, pd_acceleration
 from srb_env.spatial import heading_rad
@@ -97,6 +104,7 @@ def substep_inputs(
     tau_s: float,
     touchdowns_s: np.ndarray,
     constants: SubstepConstants,
+    anchor: Anchor,
     body: StateRecord,
     control: Control,
     feet: FeetState,
@@ -108,16 +116,24 @@ def substep_inputs(
     Args:
         tau_s: reference time tau (s).
         touchdowns_s: (F,) each foot's next touch-down time (inf: none ahead).
-        constants: reference, terrain, contact offsets, gains, feet filter, anchor.
+        constants: reference, terrain, contact offsets, gains, feet filter, anchor mode.
+        anchor: where the reference is moved this step (``NO_ANCHOR`` but for the "root"
+            reference anchor).
         body: the SRB state.
         control: the policy step's control (landing offsets, velocity offsets).
         feet: the feet, advanced in place; their stance flags set from the reference.
         contacts: receives the contact points, normals and active flags.
     """
     table = constants.reference
-    row, ref_rotation, frame, _ = sample_track(tau_s, table)
-    ref_com = row[0:3]
-    landing_pos, landing_yaw = landing_states(touchdowns_s, tau_s, table)
+    row, clip_rotation, frame, _ = sample_track(tau_s, table)
+    ref_com = anchor_point(anchor, row[0:3])
+    ref_rotation = anchor_rotation(anchor, clip_rotation)
+    clip_landing_pos, clip_landing_yaw = landing_states(touchdowns_s, tau_s, table)
+    landing_pos = np.empty_like(clip_landing_pos)
+    landing_yaw = np.empty_like(clip_landing_yaw)
+    for j in range(landing_pos.shape[0]):
+        landing_pos[j] = anchor_point(anchor, clip_landing_pos[j])
+        landing_yaw[j] = anchor_yaw(anchor, clip_landing_yaw[j])
     goals = swing_goals(
         body.position_m,
         heading_rad(body.rotation),
@@ -142,8 +158,8 @@ def substep_inputs(
     for i in range(contacts.active.shape[0]):
         contacts.active[i] = feet.stance[i // per_foot]
     target_velocity = np.empty(6)
-    target_velocity[0:3] = row[3:6]
-    target_velocity[3:6] = row[6:9]
+    target_velocity[0:3] = anchor_vector(anchor, row[3:6])
+    target_velocity[3:6] = anchor_vector(anchor, row[6:9])
     target_velocity += control.velocity_offset
     target = tracking_target(ref_com, body.position_m, constants.anchor_body, constants.surface)
     return pd_acceleration(body, target, ref_rotation, target_velocity, constants.gains)

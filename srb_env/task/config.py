@@ -8,6 +8,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from srb_env.task.commands import HeadingSchedule
 from srb_env.task.phase import PhaseParams
 from srb_env.task.push import PushSchedule
 from srb_env.task.reward import RewardWeights
@@ -42,6 +43,9 @@ class TaskConfig:
         pushes: a push schedule, a dict of its fields (e.g. ``{"force_n": 200,
             "duration_s": 0.2, "interval_s": 2, "direction": "random"}``), or None for no
             scheduled pushes.
+        heading_commands: random heading commands (a ``HeadingSchedule`` or a dict of
+            its fields, e.g. ``{"interval_s": 2, "max_turn_deg": 90}``), or None for none
+            (commands can still be set by hand).
 
     Raises:
         ValueError, TypeError: a bad value or key (named).
@@ -51,6 +55,7 @@ class TaskConfig:
     phase_params: PhaseParams = field(default_factory=PhaseParams)
     reward_weights: RewardWeights = field(default_factory=RewardWeights)
     pushes: PushSchedule | None = None
+    heading_commands: HeadingSchedule | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.episode_s, bool) or not isinstance(self.episode_s, int | float):
@@ -62,13 +67,15 @@ class TaskConfig:
         weights = _record(self.reward_weights, RewardWeights, "reward_weights").checked()
         object.__setattr__(self, "phase_params", phase)
         object.__setattr__(self, "reward_weights", weights)
-        pushes = self.pushes
-        if isinstance(pushes, dict):
-            object.__setattr__(self, "pushes", PushSchedule.from_config(pushes))
-        elif pushes is not None and not isinstance(pushes, PushSchedule):
-            raise TypeError(
-                f"pushes must be None, a dict or a PushSchedule, got {type(pushes).__name__}"
-            )
+        for name, schedule in (("pushes", PushSchedule), ("heading_commands", HeadingSchedule)):
+            value = getattr(self, name)
+            if isinstance(value, dict):
+                object.__setattr__(self, name, schedule.from_config(value))
+            elif value is not None and not isinstance(value, schedule):
+                raise TypeError(
+                    f"{name} must be None, a dict or a {schedule.__name__}, "
+                    f"got {type(value).__name__}"
+                )
 
     def to_dict(self) -> dict[str, Any]:
         """The fields as JSON-compatible values; ``TaskConfig(**to_dict())`` is equal."""
@@ -77,6 +84,9 @@ class TaskConfig:
             "phase_params": self.phase_params._asdict(),
             "reward_weights": self.reward_weights._asdict(),
             "pushes": None if self.pushes is None else self.pushes.to_dict(),
+            "heading_commands": (
+                None if self.heading_commands is None else self.heading_commands.to_dict()
+            ),
         }
 
     def replace(self, **changes: Any) -> TaskConfig:

@@ -46,6 +46,7 @@ def step_outputs(
         reference,
         tracking_com_pos_m,
         foot_points_xy(reference.foot_pos_m[:, :2], reference.foot_yaw_rad, contact_offsets_m),
+        target_heading_rad,
         weights,
     )
     return obs, terms

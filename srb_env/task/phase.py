@@ -46,6 +46,9 @@ class PhaseParams(NamedTuple):
             which the contact is early (m), >= 0.
         late_scale: rate factor for a late contact (supplement: 1/2), > 0.
         early_scale: rate factor for an early contact (supplement: 2), > 0.
+        signed_stride: False for eq. 5 as printed; True for the signed stride rule of
+            :func:`signed_stride_scale` (beta then dimensionless), which lets the clock
+            run slower as well as faster, so strides keep the clip's length.
     """
 
     beta: float = DEFAULT_BETA
@@ -53,6 +56,7 @@ class PhaseParams(NamedTuple):
     early_threshold_m: float = EARLY_THRESHOLD_M
     late_scale: float = 0.5
     early_scale: float = 2.0
+    signed_stride: bool = False
 
     def checked(self) -> PhaseParams:
         """The same parameters as floats, validated.
@@ -61,7 +65,11 @@ class PhaseParams(NamedTuple):
             ValueError: a negative or non-finite threshold or weight, or a non-positive
                 factor (the message names it).
         """
-        values = PhaseParams(*(float(v) for v in self))
+        values = PhaseParams(*(float(v) for v in self[:-1]), bool(self.signed_stride))
+        if not isinstance(self.signed_stride, bool | np.bool_):
+            raise TypeError(
+                f"phase_params.signed_stride must be a bool, got {self.signed_stride!r}"
+            )
         for name in ("beta", "late_threshold_m", "early_threshold_m"):
             value = getattr(values, name)
             if not (math.isfinite(value) and value >= 0):
@@ -84,6 +92,28 @@ def stride_scale(speed_error_mps: float, mean_speed: float, beta: float = DEFAUL
         beta: the weight (s^2/m^2).
     """
     return 1.0 + beta * speed_error_mps * mean_speed
+
+
+#: Speeds below which the signed stride rule measures the speed error against this one
+#: instead of the clip's mean speed (m/s): in-place clips (a jump) keep a finite gain.
+MIN_STRIDE_SPEED_MPS = 0.7
+#: The signed stride rule's factor stays within these (the contact-timing factors').
+STRIDE_SCALE_BOUNDS = (0.5, 2.0)
+
+
+@njit(cache=True)
+def signed_stride_scale(
+    forward_error_mps: float, mean_speed: float, beta: float = DEFAULT_BETA
+) -> float:
+    """The signed stride rule: ``1 + beta * dv_f / max(v_bar, 0.7 m/s)``, within [0.5, 2].
+
+    ``dv_f`` is the simulated minus the reference COM velocity along the reference's
+    heading: a body that moves faster than the clip plays it faster, one held back
+    plays it slower, so the strides stay the clip's (eq. 5 as printed can only speed
+    the clock up). Dimensionless ``beta``.
+    """
+    scale = 1.0 + beta * forward_error_mps / max(mean_speed, MIN_STRIDE_SPEED_MPS)
+    return min(max(scale, STRIDE_SCALE_BOUNDS[0]), STRIDE_SCALE_BOUNDS[1])
 
 
 @njit(cache=True)
@@ -139,7 +169,12 @@ def phase_rate(inputs: PhaseInputs, reference, params: PhaseParams) -> float:
         params: the adjustment's parameters.
     """
     dv = inputs.linear_velocity_mps - reference.com_vel_mps
-    rate = stride_scale(math.sqrt(np.sum(dv * dv)), inputs.mean_speed_mps, params.beta)
+    if params.signed_stride:
+        yaw = math.atan2(reference.rot[1, 0], reference.rot[0, 0])
+        forward = dv[0] * math.cos(yaw) + dv[1] * math.sin(yaw)
+        rate = signed_stride_scale(forward, inputs.mean_speed_mps, params.beta)
+    else:
+        rate = stride_scale(math.sqrt(np.sum(dv * dv)), inputs.mean_speed_mps, params.beta)
     window_end = reference.time_s + rate * inputs.window_s
     touchdowns_s = inputs.touchdowns_s
     due = awaiting = False

@@ -10,7 +10,9 @@ With the simulated SRB (p, R, v, w), the reference SRB at the current phase
   in stance, of the squared horizontal error of the point relative to its COM,
   ``||(c - p)_xy - (c_hat - p_hat)_xy||^2`` (0 when the reference is in flight);
 * ``e_vel = w_lin ||v - v_hat||^2 + w_ang ||w - w_hat||^2`` (m^2/s^2 and rad^2/s^2);
-* ``r_heading = exp(w_f (cos(yaw - yaw_hat) - 1))``, yaw the headings about world z.
+* ``r_heading = exp(w_f (cos(yaw - yaw_hat) - 1))``, yaw the heading about world z and
+  yaw_hat the target heading: the command when the task has one (docs/steering.md),
+  otherwise the reference's.
 
 k_p = k_v = 2 as in the authors' code; the weights inside the errors are this project's (the
 authors' code mixes the same kinds of terms with its own weights): a 0.1 m COM or foot
@@ -91,6 +93,7 @@ def reward_terms(
     reference: ReferenceState,
     tracking_com_pos_m: np.ndarray,
     ref_points_xy_m: np.ndarray,
+    target_heading_rad: float,
     weights: RewardWeights,
 ) -> RewardTerms:
     """The reward of the module docstring.
@@ -102,6 +105,8 @@ def reward_terms(
         tracking_com_pos_m: (3,) p_hat, the COM the reward tracks (the simulation's
             tracking target: the reference COM, anchored as configured).
         ref_points_xy_m: (F, K, 2) reference contact-point ground positions.
+        target_heading_rad: yaw_hat of the heading term: the commanded heading, or the
+            reference's when there is no command (rad about world z).
         weights: term weights.
     """
     rot_error = so3_log_one(mat3_mul(reference.rot.T, body.rotation))
@@ -125,7 +130,7 @@ def reward_terms(
     e_vel = weights.linear_velocity * np.sum(lin_error * lin_error) + (
         weights.angular_velocity * np.sum(ang_error * ang_error)
     )
-    dyaw = heading_rad(body.rotation) - heading_rad(reference.rot)
+    dyaw = heading_rad(body.rotation) - target_heading_rad
     heading_term = math.exp(weights.heading * (math.cos(dyaw) - 1.0))
     reward = (
         math.exp(-weights.pose_scale * e_pose)

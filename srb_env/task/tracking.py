@@ -17,6 +17,7 @@ class with the same hooks; the simulation and the env shell stay as they are.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -24,7 +25,7 @@ import numpy as np
 from srb_env.compiled import specialise
 from srb_env.sim.simulation import Simulation
 from srb_env.sim.substep import Control
-from srb_env.spatial import heading_rad
+from srb_env.spatial import heading_rad as heading_rad_of
 from srb_env.task.action import ACTION_DIM, scale_action, velocity_offset_world
 from srb_env.task.config import TaskConfig
 from srb_env.task.observation import OBS_DIM
@@ -62,6 +63,7 @@ class TrackingTask:
 
     def __init__(self, config: TaskConfig, sim: Simulation):
         self.config = config
+        self._heading_command_rad: float | None = None
         self.bind(sim)
 
     def bind(self, sim: Simulation) -> None:
@@ -96,6 +98,35 @@ class TrackingTask:
         """Where an episode starts: a uniformly random reference time in one clip."""
         return float(rng.uniform(0.0, sim.ref.duration_s))
 
+    def reset(self, sim: Simulation, heading_rad: float | None = None) -> None:
+        """Start an episode (after the simulation's reset): the heading command is
+        ``heading_rad``, or with a schedule the character's heading, or none."""
+        if heading_rad is None and self.config.heading_commands is not None:
+            heading_rad = heading_rad_of(sim.body.rotation)
+        self.set_command(heading_rad)
+
+    @property
+    def heading_command_rad(self) -> float | None:
+        """The commanded heading (rad about world z), or None: follow the reference's."""
+        return self._heading_command_rad
+
+    def set_command(self, heading_rad: float | None) -> None:
+        """Command a heading (rad about world z) from the next step on; None: none.
+
+        Raises:
+            ValueError: a non-finite heading.
+        """
+        if heading_rad is not None:
+            heading_rad = float(heading_rad)
+            if not math.isfinite(heading_rad):
+                raise ValueError(f"heading command must be finite, got {heading_rad}")
+        self._heading_command_rad = heading_rad
+
+    def target_heading_rad(self, sim: Simulation) -> float:
+        """yaw_hat of the observation and the reward: the command, else the reference's."""
+        command = self._heading_command_rad
+        return sim.reference.yaw_rad if command is None else command
+
     def before_step(self, action: np.ndarray, sim: Simulation, rng: np.random.Generator) -> Control:
         """The simulation's control for ``action``; starts a scheduled push if one is due.
 
@@ -103,9 +134,12 @@ class TrackingTask:
             ValueError: a mis-shaped action or a NaN/inf entry (named).
         """
         act = scale_action(action)
-        pushes = self.config.pushes
-        if pushes is not None and pushes.starts_at_step(sim.steps, sim.config.policy_hz):
+        pushes, headings = self.config.pushes, self.config.heading_commands
+        policy_hz = sim.config.policy_hz
+        if pushes is not None and pushes.starts_at_step(sim.steps, policy_hz):
             sim.push(pushes.force_vector_n(rng), pushes.duration_s, pushes.point_body_m)
+        if headings is not None and headings.due(sim.steps, policy_hz):
+            self.set_command(headings.draw(heading_rad_of(sim.body.rotation), rng))
         now, body = sim.reference, sim.body
         rate = self._phase_rate(
             PhaseInputs(
@@ -119,7 +153,7 @@ class TrackingTask:
             self.config.phase_params,
         )
         offset = velocity_offset_world(
-            heading_rad(body.rotation), act.linear_velocity_mps, act.angular_velocity_radps
+            heading_rad_of(body.rotation), act.linear_velocity_mps, act.angular_velocity_radps
         )
         return Control(act.landing_xy_m, offset, rate)
 
@@ -135,7 +169,7 @@ class TrackingTask:
             sim.feet.record,
             now,
             sim.tracking_com_pos_m,
-            now.yaw_rad,
+            self.target_heading_rad(sim),
             self._offsets_m,
             sim.terrain.surface,
             self.config.reward_weights,
