@@ -184,3 +184,33 @@ def test_qp_fallbacks_are_counted_per_episode_and_reach_training():
         assert all("qp_fallback" in info for info in infos)  # not dropped by the workers
     finally:
         venv.close()
+
+
+def test_heading_plans_are_validated_and_drive_the_command(tmp_path):
+    from srb_env.spatial import heading_rad
+    from trainers.rollout import PlanSegment, load_plan, record_rollout
+
+    good = tmp_path / "plan.toml"
+    good.write_text(
+        "[[segment]]\nheading_deg = 0\nduration_s = 0.5\n"
+        "[[segment]]\nheading_deg = 90\nduration_s = 0.5\n"
+    )
+    plan = load_plan(good)
+    assert plan == [PlanSegment(0.0, 0.5), PlanSegment(90.0, 0.5)]
+    for text, match in [
+        ("[[segment]]\nheading_deg = 0\n", "exactly"),
+        ("[[segment]]\nheading_deg = 0\nduration_s = -1\n", "duration_s must be > 0"),
+        ("[x]\n", "segment"),
+        ("not toml [", "not a readable TOML"),
+    ]:
+        bad = tmp_path / "bad.toml"
+        bad.write_text(text)
+        with pytest.raises(ValueError, match=match):
+            load_plan(bad)
+    kwargs = {"reference_anchor": "root"}
+    env, _ = record_rollout(Policy.load("zero"), "SRBTrack-Walk-v0", kwargs, 5.0, 0, plan=plan)
+    rollout = env.rollout()
+    assert rollout.num_steps == 60  # the plan's 1 s, not the 5 s asked
+    start = heading_rad(rollout.rot[0])
+    commanded = env.unwrapped.task.heading_command_rad
+    assert commanded == pytest.approx(start + np.pi / 2, abs=0.1)  # the second segment's

@@ -166,17 +166,24 @@ def rollout_main(argv: list[str] | None = None) -> int:
     add_env_arguments(parser)
     parser.add_argument("--seconds", type=float, default=10.0, help="length (s, default 10)")
     parser.add_argument("--seed", type=int, default=0, help="the episode's seed")
+    parser.add_argument(
+        "--plan",
+        type=Path,
+        help="TOML heading plan: [[segment]] heading_deg (relative to the start), "
+        "duration_s; the rollout lasts the plan (docs/steering.md)",
+    )
     add_video_argument(parser, "the SRB")
     args = parser.parse_args(argv)
 
     def body() -> int:
         rollout.check_rollout_path(args.out)
         check_writable(args.out.parent, "-o")
+        plan = None if args.plan is None else rollout.load_plan(args.plan)
         video = _check_video(args.video)
         policy = Policy.load(args.policy, args.trust_pickle)
         env_id, env_kwargs = policy.env_for(args.env, args.env_kwargs or {})
         env, fell = rollout.record_rollout(
-            policy, env_id, env_kwargs, args.seconds, args.seed, video
+            policy, env_id, env_kwargs, args.seconds, args.seed, video, plan
         )
         recorded = env.rollout()
         path = save_rollout(args.out, recorded)

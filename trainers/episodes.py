@@ -30,6 +30,12 @@ class EpisodeStats:
         mean_reward: mean per-step reward.
         termination: why it ended early, or None.
         qp_fallbacks: steps whose contact forces were a QP fallback (info ``qp_fallback``).
+        heading_error_deg: mean |yaw - yaw_hat| over the steps, yaw_hat the target heading
+            (the command, or the reference's heading without one), wrapped, degrees.
+        turns_settled: of the target's changes by more than ``SETTLED_DEG``, the fraction
+            after which the heading came within ``SETTLED_DEG`` of it within
+            ``SETTLE_WINDOW_S`` (changes with less than that time left are not counted);
+            None when there was none.
     """
 
     seed: int
@@ -41,9 +47,42 @@ class EpisodeStats:
     mean_reward: float
     termination: str | None
     qp_fallbacks: int
+    heading_error_deg: float
+    turns_settled: float | None
 
     def as_row(self) -> dict:
         return asdict(self)
+
+
+#: A heading within this of its target counts as settled (issue 12's target, degrees).
+SETTLED_DEG = 10.0
+#: The time a turn gets to settle (s).
+SETTLE_WINDOW_S = 2.0
+
+
+def turns_settled(
+    time_s: np.ndarray, heading_rad: np.ndarray, target_rad: np.ndarray
+) -> float | None:
+    """The fraction of target changes by more than ``SETTLED_DEG`` after which the
+    heading came within ``SETTLED_DEG`` of the new target within ``SETTLE_WINDOW_S``.
+
+    Args:
+        time_s: (N,) step times; heading_rad, target_rad: (N,) heading and target.
+    """
+    tol = np.radians(SETTLED_DEG)
+    error = np.abs(_wrap(heading_rad - target_rad))
+    changes = np.flatnonzero(np.abs(_wrap(np.diff(target_rad))) > tol) + 1
+    settled = []
+    for start in changes:
+        if time_s[-1] - time_s[start] < SETTLE_WINDOW_S:
+            continue
+        window = (time_s >= time_s[start]) & (time_s <= time_s[start] + SETTLE_WINDOW_S)
+        settled.append(bool((error[window] < tol).any()))
+    return float(np.mean(settled)) if settled else None
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
 def _heading_offset(point_xy: np.ndarray, com: np.ndarray, yaw: float) -> np.ndarray:
@@ -64,6 +103,7 @@ def run_episode(
     com_errors, velocity_errors, foot_errors, rewards = [], [], [], []
     terminated = truncated = False
     fallbacks = 0
+    times, headings, targets = [], [], []
     while not (terminated or truncated):
         obs, reward, terminated, truncated, info = env.step(policy(obs, action_dim))
         fallbacks += bool(info["qp_fallback"])
@@ -72,6 +112,9 @@ def run_episode(
         rewards.append(reward)
         snap = base.snapshot()
         now = snap.reference
+        times.append(snap.time_s)
+        headings.append(heading_rad(snap.rot))
+        targets.append(info["target_heading_rad"])
         com_errors.append(np.linalg.norm(snap.com_pos_m - snap.reference_com_pos_m))
         velocity_errors.append(np.linalg.norm(snap.lin_vel_mps - now.com_vel_mps))
         landed = snap.contact & ~stance
@@ -91,4 +134,8 @@ def run_episode(
         mean_reward=float(np.mean(rewards)),
         termination=info.get("termination_reason"),
         qp_fallbacks=fallbacks,
+        heading_error_deg=float(
+            np.degrees(np.mean(np.abs(_wrap(np.array(headings) - np.array(targets)))))
+        ),
+        turns_settled=turns_settled(np.array(times), np.array(headings), np.array(targets)),
     )

@@ -35,6 +35,8 @@ class EvalSummary:
     foot_error_cm: float | None
     mean_reward: float
     qp_fallbacks: int
+    heading_error_deg: float
+    turns_settled: float | None
 
     @classmethod
     def of(cls, stats: list[EpisodeStats]) -> EvalSummary:
@@ -43,6 +45,7 @@ class EvalSummary:
             raise ValueError("no episodes to summarise")
         falls = [s.duration_s for s in stats if not s.survived]
         feet = [s.foot_error_cm for s in stats if s.foot_error_cm is not None]
+        turns = [s.turns_settled for s in stats if s.turns_settled is not None]
         return cls(
             episodes=len(stats),
             survival=float(np.mean([s.survived for s in stats])),
@@ -52,6 +55,8 @@ class EvalSummary:
             foot_error_cm=float(np.mean(feet)) if feet else None,
             mean_reward=float(np.mean([s.mean_reward for s in stats])),
             qp_fallbacks=sum(s.qp_fallbacks for s in stats),
+            heading_error_deg=float(np.mean([s.heading_error_deg for s in stats])),
+            turns_settled=float(np.mean(turns)) if turns else None,
         )
 
 
