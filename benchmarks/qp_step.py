@@ -62,11 +62,13 @@ def sway_reference(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     phase = (t % 1.2) / 1.2
     left, right = np.array([True, True, False, False]), np.array([False, False, True, True])
     active = [np.ones(4, bool), left, np.ones(4, bool), right][int(phase * 4)]
-    ref = START + [
-        0.03 * np.sin(2 * np.pi * phase),
-        0.1 * np.sin(2 * np.pi * (phase - 0.125)),
-        0.02 * np.sin(4 * np.pi * phase),
-    ]
+    ref = START + np.array(
+        [
+            0.03 * np.sin(2 * np.pi * phase),
+            0.1 * np.sin(2 * np.pi * (phase - 0.125)),
+            0.02 * np.sin(4 * np.pi * phase),
+        ]
+    )
     return active, ref, so3_exp(np.array([0.0, 0.05 * np.sin(3 * t), 0.2 * np.sin(t)]))
 
 

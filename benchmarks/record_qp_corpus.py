@@ -197,7 +197,7 @@ def run_scenario(
                 action = env.action_space.sample()
             else:
                 action = policy(obs, env.action_space.shape[0])
-            obs, _, terminated, truncated, info = env.step(action)
+            obs, _, terminated, truncated, _ = env.step(action)
             per_step = 2  # sim_hz / policy_hz of every env here
             new = len(recorder.calls) - n_before
             # Contact-free QP steps are not recorded; they break a sequence like a reset.

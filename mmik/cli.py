@@ -155,24 +155,27 @@ def deltas_without(deltas: Deltas, off: set[str]) -> Deltas:
     return dataclasses.replace(deltas, meta={**deltas.meta, "off": sorted(off)}, **zeros)
 
 
-def cmd_retarget(args: argparse.Namespace) -> int:
-    fps = _check_fps(args.fps)
+def _retarget_outputs(args: argparse.Namespace) -> tuple[Path, Path, Path | None, Path | None]:
+    """The ``.npz`` and ``.bvh`` outputs, the video and the still (None when not asked
+    for), their suffixes and folders checked before the work."""
     out = Path(args.output)
     npz_path = out if out.suffix == ".npz" else out.with_name(out.name + ".npz")
-    bvh_path = npz_path.with_suffix(".bvh")
-    writers_paths = [npz_path, bvh_path]
     video = Path(args.video) if args.video else None
     still = Path(args.still) if args.still else None
-    if video is not None:
-        if video.suffix.lower() not in VIDEO_SUFFIXES:
-            raise UsageError(f"{video}: the video must end in {' or '.join(VIDEO_SUFFIXES)}")
-        writers_paths.append(video)
-    if still is not None:
-        if still.suffix.lower() != ".png":
-            raise UsageError(f"{still}: the still must end in .png")
-        writers_paths.append(still)
-    for path in writers_paths:
-        _writable_dir(path)
+    if video is not None and video.suffix.lower() not in VIDEO_SUFFIXES:
+        raise UsageError(f"{video}: the video must end in {' or '.join(VIDEO_SUFFIXES)}")
+    if still is not None and still.suffix.lower() != ".png":
+        raise UsageError(f"{still}: the still must end in .png")
+    paths = (npz_path, npz_path.with_suffix(".bvh"), video, still)
+    for path in paths:
+        if path is not None:
+            _writable_dir(path)
+    return paths
+
+
+def cmd_retarget(args: argparse.Namespace) -> int:
+    fps = _check_fps(args.fps)
+    npz_path, bvh_path, video, still = _retarget_outputs(args)
     rollout, motion, ref, deltas, source, off = _retarget_inputs(args, fps)
     weights, params = MMIKWeights(), SolverParams()
     result = retarget(rollout, motion, ref, deltas, weights, params, progress=True)

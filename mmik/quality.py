@@ -30,6 +30,7 @@ difference would lag by half a frame: 0.1-0.4 m/s at 30 fps on the clips).
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from typing import Any
 
@@ -80,9 +81,7 @@ def jerk_rms(model: pin.Model, q: np.ndarray, dt_s: float) -> tuple[float, float
     h = 1.0 / JERK_RATE_HZ
     if len(grid) < 4:
         return float("nan"), float("nan")
-    vel = np.array(
-        [pin.difference(model, a, b) / h for a, b in zip(grid[:-1], grid[1:], strict=True)]
-    )
+    vel = np.array([pin.difference(model, a, b) / h for a, b in itertools.pairwise(grid)])
     rotational = np.ones(model.nv, dtype=bool)
     rotational[:3] = False  # the root's translation, in m: measured in the world below
     joint = np.diff(vel[:, rotational], n=2, axis=0) / h**2

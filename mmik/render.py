@@ -21,18 +21,18 @@ from typing import Protocol
 import matplotlib
 
 matplotlib.use("Agg")
-import imageio.v2 as imageio  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pinocchio as pin  # noqa: E402
-from tqdm import tqdm  # noqa: E402
+import imageio.v2 as imageio
+import matplotlib.pyplot as plt
+import numpy as np
+import pinocchio as pin
+from tqdm import tqdm
 
-from mmik.ground import ground_height_fn  # noqa: E402
-from mmik.retarget import RetargetResult  # noqa: E402
-from srb_env.character import Character  # noqa: E402
-from srb_env.character.shapes import box_edges_of_inertia  # noqa: E402
-from srb_env.motion import Motion  # noqa: E402
-from srb_env.reference import ReferenceSRB  # noqa: E402
+from mmik.ground import ground_height_fn
+from mmik.retarget import RetargetResult
+from srb_env.character import Character
+from srb_env.character.shapes import box_edges_of_inertia
+from srb_env.motion import Motion
+from srb_env.reference import ReferenceSRB
 
 #: Half-width of the view cube around the COM, m.
 VIEW_HALF_M = 0.9

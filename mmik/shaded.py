@@ -24,17 +24,17 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from collections.abc import Callable  # noqa: E402
+from collections.abc import Callable
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-import pinocchio as pin  # noqa: E402
+import mujoco
+import numpy as np
+import pinocchio as pin
 
-from mmik.body_shapes import Shape, body_shapes  # noqa: E402
-from mmik.retarget import RetargetResult  # noqa: E402
-from srb_env.character import Character  # noqa: E402
-from srb_env.character.bvh_skeleton import side_of  # noqa: E402
-from srb_env.spatial import yaw_of  # noqa: E402
+from mmik.body_shapes import Shape, body_shapes
+from mmik.retarget import RetargetResult
+from srb_env.character import Character
+from srb_env.character.bvh_skeleton import side_of
+from srb_env.spatial import yaw_of
 
 #: Arrow length per newton of push, m.
 PUSH_ARROW_M_PER_N = 4e-3
@@ -208,7 +208,7 @@ class ShadedRenderer:
         azimuth = np.radians(self.camera.azimuth)
         self._right = np.array([np.sin(azimuth), -np.cos(azimuth), 0.0])
         centre = self._look + (0.5 * GHOST_OFFSET_M * self._right if self.reference else 0.0)
-        self.camera.lookat[:] = centre + [0.0, 0.0, CAMERA_LOOKAT_DZ_M]
+        self.camera.lookat[:] = centre + np.array([0.0, 0.0, CAMERA_LOOKAT_DZ_M])
 
     def _add_marker(self, kind: int, size: np.ndarray, pos: np.ndarray, rgba: np.ndarray):
         scene = self.renderer.scene

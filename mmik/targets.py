@@ -23,6 +23,7 @@ Per frame t (phase psi_t, reference time tau_t):
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,7 +68,7 @@ def _runs(flags: np.ndarray) -> list[tuple[int, int, bool]]:
     """(start, stop, value) of the runs of equal values in ``flags`` (N,), stop exclusive."""
     edges = np.flatnonzero(np.diff(flags.astype(int))) + 1
     bounds = np.r_[0, edges, len(flags)]
-    return [(int(a), int(b), bool(flags[a])) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    return [(int(a), int(b), bool(flags[a])) for a, b in itertools.pairwise(bounds)]
 
 
 def stance_points(

@@ -206,7 +206,7 @@ def so3_log_one(rot: np.ndarray) -> np.ndarray:
 
 @njit(cache=True)
 def cross_one(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product a x b of two (3,) vectors (np.cross costs ~30 us on one pair)."""
+    """Cross product a x b of two (3,) vectors (np.cross's overhead dominates on one pair)."""
     out = np.empty(3)
     out[0] = a[1] * b[2] - a[2] * b[1]
     out[1] = a[2] * b[0] - a[0] * b[2]

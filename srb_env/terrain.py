@@ -371,7 +371,7 @@ def surface_point(surface: Surface, x: float, y: float) -> tuple[float, float, f
     n = grid_m.shape[0]
     u = min(max((x - params[0]) / params[2], 0.0), n - 1.0)
     v = min(max((y - params[1]) / params[3], 0.0), n - 1.0)
-    iu, iv = min(int(math.floor(u)), n - 2), min(int(math.floor(v)), n - 2)
+    iu, iv = min(math.floor(u), n - 2), min(math.floor(v), n - 2)
     wu, du = _catmull_rom(u - iu)
     wv, dv = _catmull_rom(v - iv)
     height = dh_du = dh_dv = 0.0

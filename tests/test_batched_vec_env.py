@@ -61,7 +61,8 @@ def test_info_keys_are_filtered_in_the_worker():
         for _ in range(7):  # the 7th step hits the time limit: terminal_observation
             _, _, dones, infos = venv.step(np.zeros((2, 1), dtype=np.float32))
             assert [sorted(info) for info in infos] == [["TimeLimit.truncated"]] * 2
-        assert dones.all() and all(info["TimeLimit.truncated"] for info in infos)
+        assert dones.all()
+        assert all(info["TimeLimit.truncated"] for info in infos)
     finally:
         venv.close()
 
@@ -81,7 +82,7 @@ def test_workers_release_the_shared_block_and_it_is_unlinked_on_close():
 
 def test_dict_observation_spaces_are_refused():
     fns = [functools.partial(_DictObservation, make_env("Pendulum-v1", {})) for _ in range(2)]
-    with pytest.raises(ValueError, match="needs array observation spaces.*got Dict"):
+    with pytest.raises(ValueError, match=r"needs array observation spaces.*got Dict"):
         BatchedSubprocVecEnv(fns, n_workers=2)
 
 
@@ -145,7 +146,8 @@ class _CountingResets(gym.Wrapper):
 def test_has_attr_answers_without_killing_a_worker():
     venv = BatchedSubprocVecEnv(_fns(3), n_workers=2)
     try:
-        assert venv.has_attr("spec") and not venv.has_attr("no_such_attribute")
+        assert venv.has_attr("spec")
+        assert not venv.has_attr("no_such_attribute")
         venv.reset()
         venv.step(np.zeros((3, 1), dtype=np.float32))  # both workers still answer
         assert all(proc.is_alive() for proc in venv.processes)

@@ -1,14 +1,14 @@
 """The compiled box-QP solver on the recorded corpus of real contact QPs, and on edge cases.
 
 Tolerances (justified in the tests that use them):
-* KKT: scaled gradient violation <= 1e-12 of |t - c| (the solver's own test; measured
-  2.4e-15), checked here with numpy from the unscaled problem;
-* against scipy's BVLS: total wrench 1e-10 m g, point forces 1e-7 m g (measured 8e-14,
-  1.1e-9: the internal forces are held by the 1e-8 regulariser alone);
+* KKT: scaled gradient violation <= 1e-12 of |t - c| (the solver's own test), checked
+  here with numpy from the unscaled problem;
+* against scipy's BVLS: total wrench 1e-10 m g, point forces 1e-7 m g (looser: the
+  internal forces are held by the 1e-8 regulariser alone);
 * against OSQP's recorded answers: never a higher cost; total wrench within 1e-6 m g and
-  point forces within 1e-2 m g wherever OSQP's answer passes the KKT check at 1e-8
-  (measured 2.2e-7 and 1.5e-3 m g); the median wrench difference below 1e-9 m g. Where
-  they differ more, OSQP's answer is not optimal (its cost is higher).
+  point forces within 1e-2 m g wherever OSQP's answer passes the KKT check at 1e-8; the
+  median wrench difference below 1e-9 m g. Where they differ more, OSQP's answer is not
+  optimal (its cost is higher).
 """
 
 from pathlib import Path
@@ -314,22 +314,26 @@ def test_finite_upper_bounds_satisfy_kkt_and_match_bvls():
 def test_no_variables_all_fixed_and_huge_targets():
     empty = BoxQp(np.zeros((6, 0)), np.ones(6), np.zeros(6), np.zeros(0), 1e-8)
     res = cold(empty)
-    assert res.status == BoxQpStatus.CONVERGED and res.weights.shape == (0,)
+    assert res.status == BoxQpStatus.CONVERGED
+    assert res.weights.shape == (0,)
     rng = np.random.default_rng(2)
     fixed = random_problem(rng, 8, bounded=0.0)._replace(upper=np.zeros(8))
     res = cold(fixed)
-    assert res.status == BoxQpStatus.CONVERGED and np.all(res.weights == 0.0)
+    assert res.status == BoxQpStatus.CONVERGED
+    assert np.all(res.weights == 0.0)
     # t = c: zero force is exact.
     same = random_problem(rng, 8, bounded=0.0)
     same = same._replace(target_acc=same.free_acc.copy())
     res = cold(same)
-    assert res.status == BoxQpStatus.CONVERGED and np.all(res.weights == 0.0)
+    assert res.status == BoxQpStatus.CONVERGED
+    assert np.all(res.weights == 0.0)
     for magnitude in (1e6, 1e150):
         huge = random_problem(rng, 16, bounded=0.0)
         huge = huge._replace(target_acc=huge.target_acc * magnitude)
         res = cold(huge)
         assert res.status == BoxQpStatus.CONVERGED
-        assert np.all(np.isfinite(res.weights)) and kkt_violation(huge, res.weights) <= KKT_TOL
+        assert np.all(np.isfinite(res.weights))
+        assert kkt_violation(huge, res.weights) <= KKT_TOL
 
 
 @pytest.mark.parametrize(
@@ -362,7 +366,8 @@ def test_invalid_inputs_are_flagged_not_solved(field, value):
         upper[2] = value
         problem = problem._replace(upper=upper)
     res = cold(problem)
-    assert res.status == BoxQpStatus.INVALID_INPUT and np.all(res.weights == 0.0)
+    assert res.status == BoxQpStatus.INVALID_INPUT
+    assert np.all(res.weights == 0.0)
     wrong_state = np.zeros(8, np.int8)
     wrong_state[0] = 2
     good = random_problem(np.random.default_rng(4), 8, bounded=0.0)
@@ -376,8 +381,10 @@ def test_iteration_cap_returns_a_feasible_point_and_says_so(corpus, cold_results
             continue
         problem = problem_of(corpus, i)
         res = solve_box_qp(problem, np.zeros(len(problem.upper), np.int8), BoxQpSettings(1))
-        assert res.status == BoxQpStatus.MAX_ITER and res.iterations == 1
-        assert np.all(np.isfinite(res.weights)) and np.all(res.weights >= 0.0)
+        assert res.status == BoxQpStatus.MAX_ITER
+        assert res.iterations == 1
+        assert np.all(np.isfinite(res.weights))
+        assert np.all(res.weights >= 0.0)
         assert res.kkt_error > KKT_TOL
         capped += 1
     assert capped >= 50

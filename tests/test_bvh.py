@@ -130,10 +130,13 @@ def cmu() -> Motion:
 
 def test_cmu_clip_loads_with_its_units_rate_and_joints(cmu: Motion) -> None:
     bvh = read_bvh(CMU_BVH)
-    assert len(bvh.joints) == 31 and bvh.num_frames == 1247
+    assert len(bvh.joints) == 31
+    assert bvh.num_frames == 1247
     assert 1 / bvh.frame_time_s == pytest.approx(120, rel=1e-4)
     assert guess_scale(bvh) == pytest.approx(0.0564, abs=2e-4)
-    assert cmu.num_frames == 1247 and cmu.dt_s == bvh.frame_time_s and not cmu.loop
+    assert cmu.num_frames == 1247
+    assert cmu.dt_s == bvh.frame_time_s
+    assert not cmu.loop
     model = cmu.character.model
     assert model.njoints == 32  # universe + 31 joints, all with rotation channels
     assert model.nq == 7 + 4 * 30
@@ -156,7 +159,8 @@ def test_cmu_body_is_human_sized_with_exact_mass(cmu: Motion) -> None:
     head = data.oMf[model.getFrameId("Head")].translation[2]
     assert 1.25 < head - contacts[:, 2].min() < 1.9
     ag = pin.computeCentroidalMap(model, data, q0)
-    assert ag.shape == (6, model.nv) and np.isfinite(ag).all()
+    assert ag.shape == (6, model.nv)
+    assert np.isfinite(ag).all()
     pin.ccrba(model, data, q0, cmu.v[0])
     assert data.Ig.mass == pytest.approx(70.0)
     assert np.all(np.linalg.eigvalsh(data.Ig.inertia) > 0)
@@ -215,7 +219,8 @@ def joint_poses(motion: Motion) -> dict[str, np.ndarray]:
 
 
 def assert_same_poses(a: Motion, b: Motion) -> None:
-    assert a.num_frames == b.num_frames and b.dt_s == pytest.approx(a.dt_s, abs=1e-9)
+    assert a.num_frames == b.num_frames
+    assert b.dt_s == pytest.approx(a.dt_s, abs=1e-9)
     pa, pb = joint_poses(a), joint_poses(b)
     assert set(pa) == set(pb)
     for name in pa:
@@ -227,11 +232,11 @@ def test_deepmimic_walk_write_read_round_trip(tmp_path: Path) -> None:
     walk = load_deepmimic_motion("walk")
     path = write_bvh(tmp_path / "walk.bvh", walk, rotation_order="ZXY")
     text = path.read_text()
-    assert text.startswith("HIERARCHY\nROOT root\n") and "\nMOTION\nFrames: 39\nFrame Time:" in text
+    assert text.startswith("HIERARCHY\nROOT root\n")
+    assert "\nMOTION\nFrames: 39\nFrame Time:" in text
     # Three rotation channels on every joint, hinges too: Blender rejects fewer.
-    assert (
-        "CHANNELS 1 " not in text and text.count("CHANNELS 3 ") == walk.character.model.njoints - 2
-    )
+    assert "CHANNELS 1 " not in text
+    assert text.count("CHANNELS 3 ") == walk.character.model.njoints - 2
     assert not list(tmp_path.glob(".*"))  # the temporary file was renamed
     back = load_motion(path)
     assert guess_scale(read_bvh(path)) == 1.0

@@ -39,7 +39,8 @@ def _hand_com(root_height_m: float) -> np.ndarray:
 
 def test_total_mass_is_45_kg(humanoid):
     assert humanoid.mass_kg == pytest.approx(45.0)
-    assert humanoid.model.nq == 43 and humanoid.model.nv == 34
+    assert humanoid.model.nq == 43
+    assert humanoid.model.nv == 34
 
 
 def test_com_of_upright_neutral_pose_matches_hand_computation(humanoid):
@@ -56,7 +57,8 @@ def test_neutral_pose_stands_upright_on_its_soles(humanoid):
     pin.framesForwardKinematics(model, data, q)
     toe, heel = (data.oMf[humanoid.frame_id(n)].translation for n in ("left_toe", "left_heel"))
     head = data.oMf[humanoid.frame_id("neck")].translation
-    assert toe[2] == pytest.approx(heel[2]) and toe[2] < -0.8  # soles level, below the root
+    assert toe[2] == pytest.approx(heel[2])
+    assert toe[2] < -0.8
     assert toe[0] > heel[0]  # toes point along +x
     assert head[2] > 0.4  # the neck is above the root: z is up
     right_toe = data.oMf[humanoid.frame_id("right_toe")].translation

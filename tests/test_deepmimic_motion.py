@@ -45,7 +45,8 @@ def _write(tmp_path, doc) -> str:
 @given(data=frames())
 def test_frames_convert_to_z_up(tmp_path, data):
     motion = load_deepmimic_motion(_write(tmp_path, {"Loop": "none", "Frames": data}))
-    assert motion.q.shape == (len(data), 43) and not motion.loop
+    assert motion.q.shape == (len(data), 43)
+    assert not motion.loop
     for frame, q in zip(data, motion.q, strict=True):
         np.testing.assert_allclose(q[:3], Y_UP_TO_Z_UP @ frame[1:4], atol=1e-12)
         root = pin.Quaternion(q[6], *q[3:6]).toRotationMatrix()
@@ -99,7 +100,7 @@ def test_bad_documents_are_named(tmp_path, doc, match):
 
 
 def test_unknown_clip_name_lists_the_choices():
-    with pytest.raises(ValueError, match="choose one of .*'walk'"):
+    with pytest.raises(ValueError, match=r"choose one of .*'walk'"):
         load_deepmimic_motion("moonwalk")
 
 

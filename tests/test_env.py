@@ -37,9 +37,11 @@ def test_sb3_env_checker_passes(walk_env):
 def test_registered_ids_make_and_step(env_id):
     env = gym.make(env_id)
     obs, info = env.reset(seed=0)
-    assert obs.shape == (OBS_DIM,) and env.observation_space.contains(obs)
-    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
-    assert 0.0 <= reward <= 1.0 and np.isfinite(reward)
+    assert obs.shape == (OBS_DIM,)
+    assert env.observation_space.contains(obs)
+    obs, reward, _terminated, _truncated, info = env.step(env.action_space.sample())
+    assert 0.0 <= reward <= 1.0
+    assert np.isfinite(reward)
     assert {
         "contact_forces_n",
         "foot_contact",
@@ -125,7 +127,8 @@ def test_time_limit_truncates():
     env = SRBTrackEnv(motion="walk", episode_s=0.1)
     env.reset(seed=3)
     flags = [env.step(np.zeros(10))[2:4] for _ in range(6)]
-    assert flags[-1] == (False, True) and all(f == (False, False) for f in flags[:-1])
+    assert flags[-1] == (False, True)
+    assert all(f == (False, False) for f in flags[:-1])
 
 
 def _zero_action_survival_s(env, seed, max_steps=1200):
@@ -157,14 +160,16 @@ def test_contact_forces_are_finite_and_inside_the_friction_cones(mu):
         for _ in range(90):
             _, _, terminated, truncated, info = env.step(rng.uniform(-0.3, 0.3, 10))
             forces, active = info["contact_forces_n"], info["contact_active"]
-            assert forces.shape == (4, 3) and np.all(np.isfinite(forces))
+            assert forces.shape == (4, 3)
+            assert np.all(np.isfinite(forces))
             assert np.all(forces[~active] == 0.0)
             fn = forces @ normal
             ft = np.linalg.norm(forces - fn[:, None] * normal, axis=1)
             assert np.all(fn >= -1e-6)
             # The pyramid inscribed in the cone: |f_t| <= mu f_n (its edges lie on the cone).
             assert np.all(ft <= mu * fn + 1e-6 * (1 + fn))
-            assert np.isfinite(info["qp_iterations"]) and isinstance(info["qp_status"], str)
+            assert np.isfinite(info["qp_iterations"])
+            assert isinstance(info["qp_status"], str)
             loaded += int(np.sum(fn > 1.0))
             if terminated or truncated:
                 break
@@ -180,7 +185,8 @@ def test_push_in_flight_changes_momentum_by_its_impulse():
     pushed.push(force, duration_s=1 / 60, point_body_m=[0.0, 0.0, 0.3])
     info_p = pushed.step(np.zeros(10))[4]
     info_f = free.step(np.zeros(10))[4]
-    assert not info_p["contact_active"].any() and not info_f["contact_active"].any()
+    assert not info_p["contact_active"].any()
+    assert not info_f["contact_active"].any()
     np.testing.assert_array_equal(info_p["push_force_n"], force)
     after_p, after_f = pushed.snapshot(), free.snapshot()
     lever = info_p["push_point_m"] - after_p.com_pos_m  # COM moved on 1/120 s since
@@ -240,9 +246,11 @@ def test_standing_forces_carry_the_weight_inside_the_cones():
     weight = body.mass_kg * body.gravity_mps2
     for _ in range(30):  # 0.5 s
         _, _, terminated, truncated, info = env.step(np.zeros(10))
-        assert not (terminated or truncated)
+        assert not terminated
+        assert not truncated
     forces = info["contact_forces_n"]
-    assert info["foot_contact"].all() and info["qp_status"] == "solved"
+    assert info["foot_contact"].all()
+    assert info["qp_status"] == "solved"
     assert abs(forces[:, 2].sum() / weight - 1.0) < 0.01
     tangential = np.linalg.norm(forces[:, :2], axis=1)
     assert np.all(tangential <= env.friction_mu * forces[:, 2] + 1e-6)

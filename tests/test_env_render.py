@@ -57,7 +57,8 @@ def test_render_without_mode_warns_and_returns_none(recwarn):
 def test_write_video(frames, tmp_path, suffix):
     path = write_video(frames, tmp_path / f"walk{suffix}", fps=60)
     back = imageio.mimread(path)
-    assert len(back) == len(frames) and back[0].shape[:2] == (480, 640)
+    assert len(back) == len(frames)
+    assert back[0].shape[:2] == (480, 640)
 
 
 def test_write_video_errors(frames, tmp_path):

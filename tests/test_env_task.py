@@ -115,7 +115,8 @@ def test_walk_touchdowns_are_the_reference_schedule(walk):
         assert len(td) >= 1
         for t in td:
             sample = sample_reference(ref, [t - 1e-3, t + 1e-3])
-            assert not sample.contact[0, foot] and sample.contact[1, foot]
+            assert not sample.contact[0, foot]
+            assert sample.contact[1, foot]
     assert mean_speed_mps(ref) == pytest.approx(np.linalg.norm(ref.cycle_offset_m) / ref.duration_s)
 
 
@@ -130,7 +131,7 @@ def test_phase_rate_rules():
     assert contact_timing_scale(-0.11, False, False, p) == 1.0
     with pytest.raises(ValueError, match="beta"):
         PhaseParams(beta=-1.0).checked()
-    with pytest.raises(ValueError, match="phase_params.*unknown"):
+    with pytest.raises(ValueError, match=r"phase_params.*unknown"):
         TaskConfig(phase_params={"betta": 0.3})
 
 
@@ -190,7 +191,8 @@ def test_observation_layout_in_the_heading_frame():
     obs = _observation(
         state, make_terrain("flat"), feet_xy, np.zeros((2, 2)), np.array([1.6, 1.5]), 0.0, 1.6
     )
-    assert obs.dtype == np.float32 and obs.shape == (OBS_DIM,)
+    assert obs.dtype == np.float32
+    assert obs.shape == (OBS_DIM,)
     assert obs[0] == pytest.approx(0.9)
     np.testing.assert_allclose(obs[1:5], [0, 0, 0, 1], atol=1e-7)  # upright, no relative yaw
     np.testing.assert_allclose(obs[5:8], [1, 0, 0], atol=1e-7)  # moving forward

@@ -50,12 +50,13 @@ def test_rollout_saves_a_loadable_file(tmp_path, capsys):
     path = tmp_path / "r.npz"
     assert rollout_main(["zero", "--seconds", "0.5", "-o", str(path)]) == 0
     rollout = load_rollout(path)
-    assert rollout.num_steps == 30 and rollout.meta["policy"] == "zero"
+    assert rollout.num_steps == 30
+    assert rollout.meta["policy"] == "zero"
     assert "30 steps" in capsys.readouterr().out
 
 
 def test_unknown_policy_and_env_are_named(tmp_path, capsys):
-    with pytest.raises(FileNotFoundError, match="policy 'nope'.*shipped policies"):
+    with pytest.raises(FileNotFoundError, match=r"policy 'nope'.*shipped policies"):
         Policy.load("nope")
     assert eval_main(["nope", "--out", str(tmp_path)]) == 2
     assert "nope" in capsys.readouterr().err

@@ -21,9 +21,8 @@ from srb_env.motion import load_bvh_motion
 from srb_env.reference import load_reference
 from srb_env.rollout_file import save_rollout
 
-#: Tolerances, from the walk (measured: joints 0.11 rad max, 0.014 rad mean; contact
-#: targets 0.7 cm; centroidal velocity against the target 0.07 m/s mean, 0.28 m/s max
-#: at the loop seam).
+#: Tolerances for the walk, with a margin over what it gives (the largest centroidal
+#: velocity error is at the loop seam).
 JOINT_MAX_RAD, JOINT_MEAN_RAD = 0.2, 0.06
 CONTACT_CM = 1.5
 CENTROIDAL_MEAN_MPS, CENTROIDAL_MAX_MPS = 0.12, 0.45
@@ -46,16 +45,18 @@ def test_reference_rollout_gives_back_the_reference(walk_setup):
     expected = FullBodyReference(walk, ref).poses(rollout.reference_time_s)
     err = np.array([pin.difference(model, a, b) for a, b in zip(expected, result.q, strict=True)])
     joints = np.abs(err[:, 6:])
-    assert joints.max() < JOINT_MAX_RAD and joints.mean() < JOINT_MEAN_RAD
+    assert joints.max() < JOINT_MAX_RAD
+    assert joints.mean() < JOINT_MEAN_RAD
     assert np.abs(err[:, :3]).max() < 0.02  # root position, m (local axes)
     points = contact_point_positions(walk.character, result.q)
     want = contact_point_positions(walk.character, expected)
     # stance points go onto the SRB's ground (z = 0); the reference's toe frames stand
-    # 0.8-2 cm above it, and at toe-off its toe has moved off the SRB's point (measured:
-    # 1.8 cm mean, 4.4 cm max)
+    # 0.8-2 cm above it, and at toe-off its toe has moved off the SRB's point
     gap = np.linalg.norm(points - want, axis=-1)
-    assert gap.mean() < 0.025 and gap.max() < 0.05
-    assert result.converged.all() and np.median(result.iterations) <= 3
+    assert gap.mean() < 0.025
+    assert gap.max() < 0.05
+    assert result.converged.all()
+    assert np.median(result.iterations) <= 3
 
 
 def test_stance_points_on_srb_feet_and_velocity_matches(walk_setup):
@@ -65,7 +66,8 @@ def test_stance_points_on_srb_feet_and_velocity_matches(walk_setup):
     assert report["penetration_max_cm"] < 1.0
     assert report["centroidal_vel_error_vs_target_mean_mps"] < CENTROIDAL_MEAN_MPS
     assert report["centroidal_vel_error_vs_target_max_mps"] < CENTROIDAL_MAX_MPS
-    assert report["hyperextended_frames"] == 0 and report["unconverged_frames"] == 0
+    assert report["hyperextended_frames"] == 0
+    assert report["unconverged_frames"] == 0
     # the swing feet lift: the contact deltas raise points well off the ground
     assert deltas.contact_points_m[..., 2].max() > 0.08
 
@@ -74,7 +76,8 @@ def test_deltas_file_round_trip(walk_setup, tmp_path):
     deltas = walk_setup[2]
     back = load_deltas(save_deltas(tmp_path / "d.npz", deltas))
     np.testing.assert_array_equal(back.contact_points_m, deltas.contact_points_m)
-    assert back.dt_s == deltas.dt_s and back.meta == deltas.meta
+    assert back.dt_s == deltas.dt_s
+    assert back.meta == deltas.meta
     phases = np.linspace(0, 2 * np.pi, 7)
     np.testing.assert_allclose(back.at(phases).centroidal_vel, deltas.at(phases).centroidal_vel)
 
@@ -116,11 +119,13 @@ def test_command_writes_npz_bvh_and_video_and_bvh_reads_back(walk, tmp_path):
     rollout = _cli_rollout(tmp_path, walk)
     out = tmp_path / "out" / "walk.npz"
     assert main(["retarget", str(rollout), "-o", str(out), "--video", str(tmp_path / "v.gif")]) == 0
-    q, time_s, meta = load_npz(out)
-    assert q.shape == (31, walk.character.model.nq) and meta["motion"]["name"] == "walk"
+    q, _time_s, meta = load_npz(out)
+    assert q.shape == (31, walk.character.model.nq)
+    assert meta["motion"]["name"] == "walk"
     assert (tmp_path / "v.gif").stat().st_size > 1000
     back = load_bvh_motion(out.with_suffix(".bvh"))
-    assert back.num_frames == len(q) and back.dt_s == pytest.approx(1 / 30)
+    assert back.num_frames == len(q)
+    assert back.dt_s == pytest.approx(1 / 30)
     a_model, b_model = walk.character.model, back.character.model
     a_data, b_data = a_model.createData(), b_model.createData()
     for x, y in zip(q, back.q, strict=True):

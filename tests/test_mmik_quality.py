@@ -26,7 +26,7 @@ from srb_env.reference import load_reference
 
 def _cubic_motion(model: pin.Model, q0: np.ndarray, fps: float, seconds: float):
     """Poses whose joint coordinates (hinges) and root height are cubics a t^3 in time."""
-    t = np.arange(int(round(seconds * fps)) + 1) / fps
+    t = np.arange(round(seconds * fps) + 1) / fps
     q = np.repeat(q0[None], len(t), axis=0)
     knee = model.joints[model.getJointId("right_knee")].idx_q
     q[:, knee] = 0.3 + 0.5 * t**3  # rad: jerk 3 rad/s^3
@@ -168,7 +168,8 @@ def test_quality_command_scores_the_clip(tmp_path, capsys):
     out = tmp_path / "floor.json"
     assert main(["quality", "--reference", "walk", "--seconds", "2", "--json", str(out)]) == 0
     report = json.loads(out.read_text())
-    assert report["clip"] == "walk" and report["frames"] == 61
+    assert report["clip"] == "walk"
+    assert report["frames"] == 61
     assert json.loads(capsys.readouterr().out)["frames"] == 61
     assert main(["quality"]) == 2
     assert "give a rollout or --reference" in capsys.readouterr().err

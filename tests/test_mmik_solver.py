@@ -49,7 +49,8 @@ def test_limits_hold_where_the_targets_ask_for_a_knee_bent_backwards(setup):
     limits = limits_from_clip(walk.character.model, walk.q)
     for h in limits.hinges:
         angle = result.q[:, h.idx_q]
-        assert (angle >= h.lower_rad - 1e-9).all() and (angle <= h.upper_rad + 1e-9).all()
+        assert (angle >= h.lower_rad - 1e-9).all()
+        assert (angle <= h.upper_rad + 1e-9).all()
     for c in limits.cones:
         for x in result.q:
             rot = pin.Quaternion(x[c.idx_q : c.idx_q + 4]).toRotationMatrix()
@@ -63,7 +64,8 @@ def test_every_frame_converges_and_a_cut_off_solve_says_so(setup):
     assert result.converged.all()
     with pytest.warns(UserWarning, match="did not converge"):
         cut = retarget(rollout, walk, ref, deltas, params=SolverParams(max_iterations=1))
-    assert not cut.converged.all() and cut.iterations.max() == 1
+    assert not cut.converged.all()
+    assert cut.iterations.max() == 1
 
 
 def test_push_moves_the_pushed_point_ahead_of_the_com(setup):
@@ -99,7 +101,7 @@ def test_push_moves_the_pushed_point_ahead_of_the_com(setup):
 def test_swing_targets_do_not_follow_the_srb_landing_snap(setup):
     """The SRB foot jumps 30 cm to its landing spot at lift-off; the swing target moves
     from where the foot lifted off and reaches the landing spot at touchdown, smoothly."""
-    walk, ref, deltas, rollout = setup
+    walk, ref, _deltas, rollout = setup
     from mmik.frames import contact_point_positions
     from mmik.fullbody_reference import FullBodyReference
 
@@ -115,7 +117,8 @@ def test_swing_targets_do_not_follow_the_srb_landing_snap(setup):
     targets = contact_targets(roll, ref_points)
     steps = np.linalg.norm(np.diff(targets[lift - 2 : land + 2, 0], axis=0), axis=-1)
     snap = np.linalg.norm(snapped[lift, 0] - snapped[lift - 1, 0], axis=-1).max()
-    assert snap > 0.2 and steps.max() < 0.5 * snap
+    assert snap > 0.2
+    assert steps.max() < 0.5 * snap
     np.testing.assert_allclose(targets[land, 0, :, :2], snapped[land, 0, :, :2], atol=0.02)
 
 
@@ -128,7 +131,8 @@ def test_a_swing_under_way_at_the_first_frame_starts_at_the_reference_foot():
     start, end = ref_points[0], ref_points[-1] + [0.2, 0.0, 0.0]
     out = swing_points(start, end, ref_points, np.linspace(0.2, 0.8, 5))
     np.testing.assert_allclose(out[0, :, 0], ref_points[1, :, 0] + 0.2 * 1 / 6, atol=1e-9)
-    assert (np.diff(out[:, 0, 0]) > 0).all() and np.allclose(out[:, :, 2], 0.05)
+    assert (np.diff(out[:, 0, 0]) > 0).all()
+    assert np.allclose(out[:, :, 2], 0.05)
 
 
 def test_bvh_units_and_forward_axis_survive_reimport(walk, tmp_path):
@@ -183,7 +187,8 @@ def test_shaded_render_draws_the_body_on_the_terrain(setup, tmp_path):
     if not isinstance(renderer, ShadedRenderer):
         pytest.skip("no GL context on this machine (stick figure drawn instead)")
     image = renderer.draw(3)
-    assert image.shape == (480, 640, 3) and image.dtype == np.uint8
+    assert image.shape == (480, 640, 3)
+    assert image.dtype == np.uint8
     rgb = image.astype(int)
     blue = (rgb[..., 2] > rgb[..., 0] + 60).mean()  # the body's blue; sky and ground are not
     assert 0.005 < blue < 0.3

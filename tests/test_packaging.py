@@ -37,7 +37,8 @@ def test_mmik_deltas_are_a_file_or_a_shipped_policy_name(tmp_path, capsys):
         parse([*args, "no_such"])
     assert exit_.value.code == 2
     err = capsys.readouterr().err
-    assert "'no_such' is neither a .npz file nor a shipped policy" in err and "'walk'" in err
+    assert "'no_such' is neither a .npz file nor a shipped policy" in err
+    assert "'walk'" in err
 
 
 @pytest.mark.slow
@@ -53,9 +54,11 @@ def test_the_wheel_holds_every_shipped_file_and_the_license(tmp_path):
         for p in (ROOT / "assets" / "policies").rglob("*")
         if p.is_file()
     }
-    assert shipped and shipped <= names, sorted(shipped - names)
+    assert shipped
+    assert shipped <= names, sorted(shipped - names)
     assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names)
-    assert "srb_env/locations.py" in names and "trainers/policy.py" in names
+    assert "srb_env/locations.py" in names
+    assert "trainers/policy.py" in names
 
 
 def test_the_lowest_constraints_pin_the_lower_bounds():
@@ -72,7 +75,8 @@ def test_the_lowest_constraints_pin_the_lower_bounds():
         for line in (ROOT / "scripts" / "constraints-lowest.txt").read_text().splitlines()
         if line and not line.startswith("#")
     )
-    assert pins.pop("torch") == "2.13.0" and bounds.pop("torch") == "2.3"
+    assert pins.pop("torch") == "2.13.0"
+    assert bounds.pop("torch") == "2.3"
     assert pins.keys() == bounds.keys()
     for name, bound in bounds.items():
         assert pins[name].split(".")[: len(bound.split("."))] == bound.split("."), name

@@ -76,7 +76,8 @@ def test_a_crafted_policy_folder_executes_nothing(tmp_path, capsys):
     assert not marker.exists()
     # The folder is no dud: trusting it runs its code.
     (folder / "policy.json").unlink()
-    with pytest.raises(Exception):  # noqa: B017  (whatever the trap's return breaks)
+    # The normaliser unpickles as the trap's file object, which has no statistics.
+    with pytest.raises(AttributeError, match="obs_rms"):
         Policy.load(folder, trust_pickle=True)
     assert marker.exists()
 
@@ -162,7 +163,7 @@ def test_policy_file_round_trip_and_its_errors_are_named(tmp_path):
         read_policy_file(path)
     write_policy_file(path, source)
     npz.unlink()
-    with pytest.raises(PolicyFormatError, match="arrays file .* is missing"):
+    with pytest.raises(PolicyFormatError, match=r"arrays file .* is missing"):
         read_policy_file(path)
 
 
@@ -171,10 +172,10 @@ def test_an_sb3_model_without_its_normaliser_is_refused(tmp_path):
     folder.mkdir()
     shutil.copy(POLICY_DIR / "walk" / "model.zip", folder)
     shutil.copy(POLICY_DIR / "walk" / "config.json", folder)
-    with pytest.raises(ConfigError, match="normaliser vecnormalize.pkl is missing"):
+    with pytest.raises(ConfigError, match=r"normaliser vecnormalize\.pkl is missing"):
         Policy.load(folder, trust_pickle=True)
     (folder / "config.json").unlink()
-    with pytest.raises(ConfigError, match="normaliser vecnormalize.pkl is missing"):
+    with pytest.raises(ConfigError, match=r"normaliser vecnormalize\.pkl is missing"):
         Policy.load(folder, trust_pickle=True)
     config = json.loads((POLICY_DIR / "walk" / "config.json").read_text())
     (folder / "config.json").write_text(json.dumps({**config, "normalize_obs": False}))

@@ -51,19 +51,23 @@ def test_walk_contacts_match_hand_checked_frames(walk):
     # left heel is down (1.2 cm) at frame 18 and the right at frame 37: double stance.
     contact = build_reference(walk).contact
     left, right = contact[:, 0], contact[:, 1]
-    assert not left[3:16].any() and right[3:16].all()
-    assert not right[22:35].any() and left[22:35].all()
+    assert not left[3:16].any()
+    assert right[3:16].all()
+    assert not right[22:35].any()
+    assert left[22:35].all()
     assert contact[[0, 18, 37, 38]].all()
 
 
 def test_gaits_have_their_phases(clip):
     summary = summarize(build_reference(clip))
     if clip.name == "walk":  # alternates single and double stance, never flies
-        assert summary.flight_time_s == 0 and 0 < summary.double_stance_fraction < 0.3
+        assert summary.flight_time_s == 0
+        assert 0 < summary.double_stance_fraction < 0.3
         assert all(0.5 < f < 0.65 for f in summary.stance_fraction.values())
         assert summary.mean_speed_mps == pytest.approx(0.98, abs=0.05)
     elif clip.name == "run":  # flight phases between single stances
-        assert summary.double_stance_fraction == 0 and summary.flight_time_s > 0.3
+        assert summary.double_stance_fraction == 0
+        assert summary.flight_time_s > 0.3
         assert all(0.1 < f < 0.35 for f in summary.stance_fraction.values())
     else:  # jump: a long flight, landing on both feet
         assert summary.flight_time_s > 0.4
@@ -91,7 +95,8 @@ def test_phase_covers_the_cycle(walk):
     ref = build_reference(walk)
     t = np.linspace(0, 3 * ref.duration_s, 301)
     phase = sample_reference(ref, t).phase_rad
-    assert phase.min() >= 0 and phase.max() < 2 * np.pi
+    assert phase.min() >= 0
+    assert phase.max() < 2 * np.pi
     np.testing.assert_allclose(phase, ref.phase(t), atol=1e-9)
 
 
@@ -129,7 +134,8 @@ def test_cache_round_trip_is_exact_and_read_not_rebuilt(walk, monkeypatch):
     cached = load_reference(walk)
     for name, value in built.arrays().items():
         np.testing.assert_array_equal(cached.arrays()[name], value, err_msg=name)
-    assert cached.contact_params == built.contact_params and cached.loop is True
+    assert cached.contact_params == built.contact_params
+    assert cached.loop is True
 
 
 def test_corrupt_cache_file_is_rebuilt(walk, tmp_path, monkeypatch):

@@ -47,10 +47,13 @@ def test_round_trip_is_exact(tmp_path):
     assert loaded.meta == original.meta
     for name in ("com_pos_m", "contact", "contact_force_n", "rot"):
         np.testing.assert_array_equal(getattr(loaded, name), getattr(original, name))
-    assert loaded.contact.dtype == bool and loaded.num_steps == 5
+    assert loaded.contact.dtype == bool
+    assert loaded.num_steps == 5
     # The env's whole configuration comes back, the push schedule included.
-    assert loaded.env_config == ENV_CONFIG and loaded.env_config["pushes"]["force_n"] == 50.0
-    assert loaded.reference_anchor == "world" and loaded.terrain_config["kind"] == "flat"
+    assert loaded.env_config == ENV_CONFIG
+    assert loaded.env_config["pushes"]["force_n"] == 50.0
+    assert loaded.reference_anchor == "world"
+    assert loaded.terrain_config["kind"] == "flat"
 
 
 def test_any_file_name_holds_the_data(tmp_path):
@@ -74,7 +77,7 @@ def test_bad_shapes_and_values_are_named():
         Rollout(**{**good.__dict__, "rot": scaled})
     mirrored = good.rot.copy()
     mirrored[4, :, 0] *= -1.0  # orthonormal, det -1
-    with pytest.raises(RolloutFormatError, match="not a rotation at step 4.*det = -1"):
+    with pytest.raises(RolloutFormatError, match=r"not a rotation at step 4.*det = -1"):
         Rollout(**{**good.__dict__, "rot": mirrored})
     with pytest.raises(RolloutFormatError, match="'config' with 'terrain'"):
         Rollout(**{**good.__dict__, "meta": {**good.meta, "env": {"kwargs": {}}}})
@@ -88,7 +91,7 @@ def test_other_version_truncated_and_foreign_files(tmp_path):
     meta["format_version"] = 99
     contents["meta"] = np.array(json.dumps(meta))
     np.savez(tmp_path / "v99.npz", **contents)
-    with pytest.raises(RolloutFormatError, match="v99.npz: rollout format version 99"):
+    with pytest.raises(RolloutFormatError, match=r"v99\.npz: rollout format version 99"):
         load_rollout(tmp_path / "v99.npz")
     del contents["contact"]
     contents["meta"] = np.array(json.dumps({**meta, "format_version": 2}))
@@ -96,7 +99,7 @@ def test_other_version_truncated_and_foreign_files(tmp_path):
     with pytest.raises(RolloutFormatError, match=r"missing field\(s\) \['contact'\]"):
         load_rollout(tmp_path / "missing.npz")
     (tmp_path / "cut.npz").write_bytes(path.read_bytes()[:200])
-    with pytest.raises(RolloutFormatError, match="cut.npz: not a readable rollout file"):
+    with pytest.raises(RolloutFormatError, match=r"cut\.npz: not a readable rollout file"):
         load_rollout(tmp_path / "cut.npz")
     contents["meta"] = np.array(json.dumps({**meta, "kind": "deltas"}))
     np.savez(tmp_path / "deltas.npz", **contents)
@@ -105,5 +108,5 @@ def test_other_version_truncated_and_foreign_files(tmp_path):
     np.savez(tmp_path / "other.npz", x=np.zeros(3))
     with pytest.raises(RolloutFormatError, match="no 'meta' entry"):
         load_rollout(tmp_path / "other.npz")
-    with pytest.raises(FileNotFoundError, match="nope.npz"):
+    with pytest.raises(FileNotFoundError, match=r"nope\.npz"):
         load_rollout(tmp_path / "nope.npz")

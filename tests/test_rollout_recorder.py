@@ -20,14 +20,16 @@ def test_records_the_episode_and_round_trips(tmp_path):
         _, _, terminated, truncated, info = env.step(np.zeros(10, dtype=np.float32))
         coms.append(env.unwrapped.snapshot().com_pos_m)
         forces.append(info["contact_forces_n"].copy())
-        assert not (terminated or truncated)
+        assert not terminated
+        assert not truncated
     rollout = load_rollout(env.save(tmp_path / "walk.npz"))
     assert rollout.num_steps == 20
     np.testing.assert_array_equal(rollout.com_pos_m, np.array(coms))
     np.testing.assert_array_equal(rollout.contact_force_n.reshape(20, -1, 3), np.array(forces))
     np.testing.assert_allclose(np.diff(rollout.time_s), 1 / 60)
     assert rollout.meta["motion"]["reference_key"] == env.unwrapped.ref.key
-    assert rollout.terrain_config["kind"] == "flat" and rollout.meta["policy"] == "zero"
+    assert rollout.terrain_config["kind"] == "flat"
+    assert rollout.meta["policy"] == "zero"
     # The recorded config rebuilds the env, and the tracking target is the env's own.
     assert rollout.env_config == env.unwrapped.config()
     np.testing.assert_array_equal(

@@ -22,7 +22,8 @@ def test_shipped_walk_survives_seeded_flat_episodes():
 def test_shipped_run_survives_seeded_flat_episodes_on_its_training_env():
     policy = Policy.load("run")
     env_id, env_kwargs = policy.env_for(None, {"episode_s": 5.0})
-    assert env_id == "SRBTrack-Run-v0" and env_kwargs["reference_anchor"] == "body"
+    assert env_id == "SRBTrack-Run-v0"
+    assert env_kwargs["reference_anchor"] == "body"
     summary = EvalSummary.of(evaluate(policy, env_id, env_kwargs, 4, seed=30_000))
     assert summary.survival == 1.0
     assert summary.velocity_error_mps < 1.0  # of the clip's 3.5 m/s
@@ -36,7 +37,7 @@ def test_shipped_walk_push_survives_pushes_that_fell_the_walk():
         env_id, env_kwargs = policy.env_for(None, {"episode_s": 10.0, "pushes": pushes})
         stats = evaluate(policy, env_id, env_kwargs, 10, seed=20_000)
         survival[name] = EvalSummary.of(stats).survival
-    assert survival["walk_push"] >= 0.8, survival  # measured 0.9 (walk: 0.5)
+    assert survival["walk_push"] >= 0.8, survival  # figures: docs/robustness.md
     assert survival["walk_push"] >= survival["walk"] + 0.3, survival
 
 
@@ -54,4 +55,5 @@ def test_shipped_policy_rollouts_retarget_with_their_deltas(name, tmp_path):
     quality = load_npz(out)[2]["quality"]
     assert quality["contact_target_error_mean_cm"] < 5.0, quality
     assert quality["contact_target_error_max_cm"] < 20.0, quality
-    assert quality["unconverged_frames"] == 0 and quality["hyperextended_frames"] == 0, quality
+    assert quality["unconverged_frames"] == 0, quality
+    assert quality["hyperextended_frames"] == 0, quality

@@ -37,12 +37,14 @@ def _cone_slack(forces, normals, mu):
 def test_double_stance_at_rest_carries_the_weight_inside_the_cones():
     qp = ContactQp(BODY)
     sol = qp.solve(_standing(), np.zeros(6), FEET, ALL, UP)
-    assert sol.outcome is QpOutcome.SOLVED and not sol.fallback
+    assert sol.outcome is QpOutcome.SOLVED
+    assert not sol.fallback
     total = sol.forces_n.sum(0)
     assert total[2] == pytest.approx(BODY.mass_kg * G, rel=0.01)
     assert np.abs(total[:2]).max() < 0.01 * BODY.mass_kg * G
     slack, f_n = _cone_slack(sol.forces_n, UP, 1.0)
-    assert np.all(slack >= -1e-9) and np.all(f_n >= -1e-9)
+    assert np.all(slack >= -1e-9)
+    assert np.all(f_n >= -1e-9)
     np.testing.assert_allclose(sol.acceleration, 0.0, atol=0.05)
     # The reported wrench is consistent with the reported acceleration: M qdd + b = G lambda.
     state = _standing()
@@ -77,7 +79,8 @@ def test_standing_on_a_slope_keeps_forces_in_the_slope_normal_cones(angle_deg, m
     sol = qp.solve(_standing(1.0), np.zeros(6), feet, ALL, normals)
     assert sol.outcome is QpOutcome.SOLVED
     slack, f_n = _cone_slack(sol.forces_n, normals, mu)
-    assert np.all(slack >= -1e-9) and np.all(f_n > 0)
+    assert np.all(slack >= -1e-9)
+    assert np.all(f_n > 0)
     # tan(angle) < mu: friction holds the body still, so the forces carry its weight.
     np.testing.assert_allclose(
         sol.forces_n.sum(0), [0.0, 0.0, BODY.mass_kg * G], atol=0.01 * BODY.mass_kg * G
@@ -94,7 +97,8 @@ def test_too_steep_for_friction_the_body_slides_and_forces_stay_in_the_cone():
     slack, _ = _cone_slack(sol.forces_n, normals, 0.5)
     assert np.all(slack >= -1e-9)
     # The weight cannot be carried: the body accelerates, with a downhill (-x) component.
-    assert np.linalg.norm(sol.acceleration[:3]) > 1.0 and sol.acceleration[0] < 0
+    assert np.linalg.norm(sol.acceleration[:3]) > 1.0
+    assert sol.acceleration[0] < 0
 
 
 def test_inactive_points_carry_no_force_and_the_active_set_can_change():
@@ -112,7 +116,8 @@ def test_inactive_points_carry_no_force_and_the_active_set_can_change():
     # closest achievable acceleration (a fall towards the unsupported side, +y -> -y).
     one_foot = np.array([True, True, False, False])
     sol = qp.solve(state, np.zeros(6), FEET, one_foot, UP)
-    assert sol.outcome is QpOutcome.SOLVED and np.abs(sol.acceleration).max() > 0.1
+    assert sol.outcome is QpOutcome.SOLVED
+    assert np.abs(sol.acceleration).max() > 0.1
 
 
 def test_solution_matches_a_high_accuracy_bounded_least_squares_reference():
@@ -140,7 +145,9 @@ def test_solution_matches_a_high_accuracy_bounded_least_squares_reference():
 
 def test_no_active_contact_is_ballistic_without_calling_the_solver():
     sol = ContactQp(BODY).solve(_standing(), np.ones(6), FEET, np.zeros(4, bool), UP)
-    assert sol.outcome is QpOutcome.NO_CONTACT and sol.iterations == 0 and not sol.fallback
+    assert sol.outcome is QpOutcome.NO_CONTACT
+    assert sol.iterations == 0
+    assert not sol.fallback
     np.testing.assert_array_equal(sol.forces_n, 0.0)
     np.testing.assert_allclose(sol.acceleration, [0, 0, -G, 0, 0, 0])
 
@@ -152,11 +159,13 @@ def test_no_active_contact_is_ballistic_without_calling_the_solver():
 def test_huge_desired_acceleration_never_yields_nan(scale):
     qp = ContactQp(BODY)
     sol = qp.solve(_standing(), scale * np.array([1.0, -1.0, 1.0, 1.0, 1.0, -1.0]), FEET, ALL, UP)
-    assert np.isfinite(sol.forces_n).all() and np.isfinite(sol.acceleration).all()
+    assert np.isfinite(sol.forces_n).all()
+    assert np.isfinite(sol.acceleration).all()
     slack, _ = _cone_slack(sol.forces_n, UP, 1.0)
     assert np.all(slack >= -1e-6 * max(1.0, np.abs(sol.forces_n).max()))
     if scale > 1e300:  # the QP data overflow: the reported zero-force fallback
-        assert sol.outcome is QpOutcome.BALLISTIC and sol.fallback
+        assert sol.outcome is QpOutcome.BALLISTIC
+        assert sol.fallback
         np.testing.assert_array_equal(sol.forces_n, 0.0)
     # The solver recovers on the next ordinary step.
     after = qp.solve(_standing(), np.zeros(6), FEET, ALL, UP)
@@ -167,10 +176,12 @@ def test_huge_desired_acceleration_never_yields_nan(scale):
 def test_iteration_cap_gives_the_projected_fallback_inside_the_cones():
     qp = ContactQp(BODY, ContactQpSettings(max_iter=1, check_termination=1))
     sol = qp.solve(_standing(), np.array([5.0, 0, 30.0, 0, 20.0, 0]), FEET, ALL, UP)
-    assert sol.outcome is QpOutcome.PROJECTED and sol.fallback
+    assert sol.outcome is QpOutcome.PROJECTED
+    assert sol.fallback
     assert np.isfinite(sol.forces_n).all()
     slack, f_n = _cone_slack(sol.forces_n, UP, 1.0)
-    assert np.all(slack >= -1e-9) and np.all(f_n >= 0)
+    assert np.all(slack >= -1e-9)
+    assert np.all(f_n >= 0)
 
 
 @pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
@@ -290,7 +301,8 @@ def test_every_solve_of_a_hard_sequence_keeps_the_physics_invariants():
         outcomes.append(sol.outcome)
         assert sol.outcome is not QpOutcome.BALLISTIC
         slack, f_n = _cone_slack(sol.forces_n, UP, 1.0)
-        assert np.all(slack >= -1e-9 * weight) and np.all(f_n >= -1e-9 * weight)
+        assert np.all(slack >= -1e-9 * weight)
+        assert np.all(f_n >= -1e-9 * weight)
         np.testing.assert_array_equal(sol.forces_n[~mask], 0.0)
         wrench = sol.contact_wrench + (push if k % 4 == 0 else 0.0)
         np.testing.assert_allclose(

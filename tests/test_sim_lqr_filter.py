@@ -47,8 +47,10 @@ def test_default_filter_reaches_a_step_target_without_overshoot():
     path = np.array(path)
     np.testing.assert_allclose(path[-1], target, atol=1e-9)
     # Monotone approach, never past the target (bound 1e-12 m, round-off).
-    assert np.all(np.diff(path[:, 0]) >= -1e-12) and path[:, 0].max() <= 0.5 + 1e-12
-    assert np.all(np.diff(path[:, 1]) <= 1e-12) and path[:, 1].min() >= -0.2 - 1e-12
+    assert np.all(np.diff(path[:, 0]) >= -1e-12)
+    assert path[:, 0].max() <= 0.5 + 1e-12
+    assert np.all(np.diff(path[:, 1]) <= 1e-12)
+    assert path[:, 1].min() >= -0.2 - 1e-12
 
 
 def test_underdamped_choice_overshoots_by_the_textbook_amount():

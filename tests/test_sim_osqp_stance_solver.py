@@ -58,7 +58,7 @@ def test_installed_osqp_is_supported_and_other_majors_are_refused_by_name():
 
 
 def test_extension_solver_refuses_an_osqp_object_that_was_not_set_up():
-    with pytest.raises(RuntimeError, match="OSQP._solver lacks"):
+    with pytest.raises(RuntimeError, match=r"OSQP\._solver lacks"):
         extension_solver(osqp.OSQP())
 
 
@@ -69,7 +69,8 @@ def test_solves_a_box_qp_to_its_optimum_warm_and_cold(n_var):
     expected = _box_optimum(hessian, lin)
     for _ in range(3):  # cold, then warm started from its own solution
         result = solver.solve()
-        assert result.status is SolveStatus.SOLVED and result.message == "solved"
+        assert result.status is SolveStatus.SOLVED
+        assert result.message == "solved"
         np.testing.assert_allclose(result.z[:n_var], expected, atol=1e-6)
         assert result.z[n_var] == 0.0  # the variable fixed by l = u = 0
     solver.cold_start_next = True
@@ -82,7 +83,8 @@ def test_iteration_cap_reports_an_inaccurate_iterate_and_a_cold_next_start():
     _box_qp(solver)
     result = solver.solve()
     assert result.status is SolveStatus.INACCURATE
-    assert np.isfinite(result.z).all() and solver.cold_start_next
+    assert np.isfinite(result.z).all()
+    assert solver.cold_start_next
 
 
 def test_fallback_stages_follow_the_schedule():

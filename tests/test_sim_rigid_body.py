@@ -69,8 +69,8 @@ def test_torque_free_general_body_conserves_angular_momentum_and_nearly_energy()
         np.testing.assert_allclose(state.rotation.T @ state.rotation, np.eye(3), atol=1e-12)
         worst = max(worst, abs(_rotational_energy(state) - energy0))
     np.testing.assert_allclose(angular_momentum(BODY, state), momentum0, rtol=1e-12, atol=1e-12)
-    # Energy is not an exact invariant of the integrator; its error stays small (measured
-    # 1e-6 here; the plain explicit rotation update would exceed 1%).
+    # Energy is not an exact invariant of the integrator; its error stays small (the
+    # plain explicit rotation update would exceed this bound).
     assert worst <= 1e-4 * energy0
 
 

@@ -33,12 +33,17 @@ def test_desired_acceleration_terms_and_frames():
     # whatever the current heading (world-frame error).
     ref = so3_exp(np.array([0.0, 0.0, 0.4]))
     acc = desired_acceleration(
-        state, START + [0.01, 0, 0], ref, np.array([0, 0, 0, 0.2, 0, 0]), kp=100.0, kd=10.0
+        state,
+        START + np.array([0.01, 0, 0]),
+        ref,
+        np.array([0, 0, 0, 0.2, 0, 0]),
+        kp=100.0,
+        kd=10.0,
     )
     np.testing.assert_allclose(acc, [1.0, 0.0, 0.0, 2.0, 0.0, 10.0], atol=1e-9)
     # Clamp per component at +-limit.
     far = desired_acceleration(
-        state, START + [10.0, 0, 0], state.rotation, np.zeros(6), limit=400.0
+        state, START + np.array([10.0, 0, 0]), state.rotation, np.zeros(6), limit=400.0
     )
     assert far[0] == 400.0
 

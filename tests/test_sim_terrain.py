@@ -84,7 +84,8 @@ def test_slope_height_and_normal_angle():
     assert t.height_m(np.array([5.0, 2.0])) == pytest.approx(2.0 * np.tan(np.radians(30.0)))
     n = t.normal(np.zeros(2))
     assert np.degrees(np.arccos(n[2])) == pytest.approx(30.0)
-    assert n[1] < 0 and abs(n[0]) < 1e-15  # the normal leans away from uphill
+    assert n[1] < 0
+    assert abs(n[0]) < 1e-15
 
 
 def test_stairs_heights_and_tread_normals():

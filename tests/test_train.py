@@ -44,9 +44,11 @@ def test_short_run_writes_a_loadable_model_and_its_config(tmp_path):
     assert main([*SHORT, *args, "--out", str(out)]) == 0
     assert _trained_steps(out) == 1024
     saved = json.loads((out / "config.json").read_text())
-    assert saved["env_id"] == ENV and saved["ppo"]["samples_per_update"] == 512
+    assert saved["env_id"] == ENV
+    assert saved["ppo"]["samples_per_update"] == 512
     assert saved["ppo"]["gamma"] == 0.995  # the supplement's default
-    assert (out / "vecnormalize.pkl").is_file() and any((out / "tb").iterdir())
+    assert (out / "vecnormalize.pkl").is_file()
+    assert any((out / "tb").iterdir())
     assert latest_checkpoint(out).steps == 1024
     rows = list(csv.DictReader((out / "eval.csv").open()))
     assert [int(r["samples"]) for r in rows] == [512, 1024]
@@ -152,7 +154,8 @@ def test_init_from_loads_the_policy_weights_and_observation_statistics(tmp_path)
         stats = read_policy_file(POLICY_DIR / "walk" / "policy.json").normalizer
         np.testing.assert_array_equal(env.obs_rms.mean, stats.mean)
         np.testing.assert_array_equal(env.obs_rms.var, stats.training_var)  # not inf
-        assert stats.count > 1e6 and env.obs_rms.count == 512  # re-estimated quickly
+        assert stats.count > 1e6
+        assert env.obs_rms.count == 512
     finally:
         env.close()
 
@@ -198,7 +201,8 @@ def test_a_checkpoint_loads_with_its_own_normaliser(tmp_path):
     policy = Policy.load(first)  # reads policy_0000000512.json beside it
     assert policy.normalizer is not None  # vecnormalize_0000000512.pkl, not none at all
     with (out / "checkpoints" / "vecnormalize_0000000512.pkl").open("rb") as f:
-        np.testing.assert_array_equal(policy.normalizer.mean, pickle.load(f).obs_rms.mean)
+        saved = pickle.load(f)  # noqa: S301  (the normaliser this test's own run wrote)
+    np.testing.assert_array_equal(policy.normalizer.mean, saved.obs_rms.mean)
     again = tmp_path / "again"
     assert (
         main([*SHORT, "--total-steps", "512", "--init-from", str(first), "--out", str(again)]) == 0
@@ -275,7 +279,8 @@ def test_two_runs_started_on_one_directory_leave_one_run(tmp_path):
     try:
         deadline = time.monotonic() + 120
         while not (out / "config.json").is_file():
-            assert time.monotonic() < deadline and first.poll() is None
+            assert time.monotonic() < deadline
+            assert first.poll() is None
             time.sleep(0.2)
         second = subprocess.run(
             [*cmd, "--out", str(out), "--seed", "1"], capture_output=True, text=True
@@ -304,7 +309,8 @@ def test_resume_cleans_temp_files_and_writes_the_resumed_evaluation(tmp_path, ca
         stale.write_bytes(b"partial")
     assert main(["--out", str(out), "--resume", "--total-steps", "1536"]) == 0
     err = capsys.readouterr().err
-    assert "eval.csv: line 3 is incomplete" in err and "removed" in err
+    assert "eval.csv: line 3 is incomplete" in err
+    assert "removed" in err
     assert not any(p.exists() for p in left)
     rows = list(csv.DictReader(path.open()))
     assert [int(r["samples"]) for r in rows] == [512, 1024, 1536]
@@ -332,7 +338,7 @@ def test_bad_keywords_types_and_outputs_are_clear_errors_before_the_work(tmp_pat
     config.write_text('normalize_obs = "no"\n')
     assert main(["--config", str(config), "--out", str(tmp_path / "b")]) == 2
     assert "normalize_obs = 'no' must be true or false" in capsys.readouterr().err
-    with pytest.raises(ConfigError, match="ppo.n_epochs = 2.5 must be an integer"):
+    with pytest.raises(ConfigError, match=r"ppo\.n_epochs = 2\.5 must be an integer"):
         TrainConfig(ppo=PpoConfig(n_epochs=2.5))
     blocker = tmp_path / "file"
     blocker.write_text("")

@@ -146,7 +146,8 @@ def test_reset_options_change_the_terrain_everywhere_and_persist():
     env = gym.make("SRBTrack-Walk-v0").unwrapped
     slope = {"kind": "slope", "angle_deg": 10.0, "uphill_yaw_deg": 0.0}
     env.reset(seed=0, options={"terrain": slope, "kp": 200.0, "pushes": {"force_n": 5.0}})
-    assert env.terrain.config()["kind"] == "slope" and env.kp == 200.0
+    assert env.terrain.config()["kind"] == "slope"
+    assert env.kp == 200.0
     assert env.config()["pushes"]["force_n"] == 5.0
     _slope_heights_match(env)  # the QP's contact points, not only the observation
     env.reset(seed=1)  # settings stay in force for later episodes

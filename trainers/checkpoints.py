@@ -57,7 +57,8 @@ def load_normalizer(path: Path) -> VecNormalize:
     """A saved SB3 observation normaliser, without its venv. It is a pickle: only for
     files of your own runs or trusted ones (``--trust-pickle``)."""
     with path.open("rb") as f:
-        return pickle.load(f)  # VecNormalize pickles without its venv
+        # VecNormalize pickles without its venv.
+        return pickle.load(f)  # noqa: S301  (own runs' files, or trusted: --trust-pickle)
 
 
 def _steps_suffix(model_path: Path) -> str:

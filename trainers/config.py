@@ -3,7 +3,7 @@
 Supplement section 5: separate policy and value MLPs of two 64-unit tanh layers, an
 update every m = 1024 samples, minibatches of n = 256, gamma = 0.995. The authors'
 released code adds lambda = 0.95, clip 0.2, learning rate 1e-4, entropy 0.01 and
-running mean/std observation normalisation (DESIGN.md). One default departs from the
+running mean/std observation normalisation. One default departs from the
 supplement: an update every 16 x 1024 samples, as in the authors' code (measured better,
 docs/training.md).
 """
@@ -144,12 +144,19 @@ class TrainConfig:
             raise ConfigError(f"ppo = {self.ppo!r} must be a table of PPO settings")
         _check_types(self)
         _check_types(self.ppo, "ppo.")
+        self._check_choices()
+        self._check_ranges()
+        self._check_multiples()
+
+    def _check_choices(self) -> None:
         if self.ppo.lr_schedule not in LR_SCHEDULES:
             raise ConfigError(
                 f"ppo.lr_schedule = {self.ppo.lr_schedule!r}; choose one of {LR_SCHEDULES}"
             )
         if self.vec_env not in VEC_ENV_KINDS:
             raise ConfigError(f"vec_env = {self.vec_env!r}; choose one of {VEC_ENV_KINDS}")
+
+    def _check_ranges(self) -> None:
         if self.n_workers < 0:
             raise ConfigError(f"n_workers = {self.n_workers} must be >= 0 (0: one per core)")
         positive = {
@@ -173,6 +180,8 @@ class TrainConfig:
             value = getattr(self.ppo, name)
             if not 0 < value <= 1:
                 raise ConfigError(f"ppo.{name} = {value} must be in (0, 1]")
+
+    def _check_multiples(self) -> None:
         if self.ppo.samples_per_update % self.n_envs:
             raise ConfigError(
                 f"ppo.samples_per_update = {self.ppo.samples_per_update} must be a multiple "

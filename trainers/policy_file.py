@@ -297,16 +297,8 @@ def _widths(doc: dict, key: str, where: str) -> tuple[int, ...]:
     return tuple(widths)
 
 
-def read_policy_file(path: str | Path) -> PolicyFile:
-    """Read and check a policy file (JSON and its arrays); nothing is unpickled.
-
-    Raises:
-        FileNotFoundError: no such file.
-        PolicyFormatError: unreadable, another format or version, arrays from another
-            save, a missing field or array, a wrong shape or a NaN; the message names
-            the file and the field.
-    """
-    path = Path(path)
+def _read_doc(path: Path) -> dict:
+    """The policy file's JSON, checked to be this format and version."""
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such policy file")
     try:
@@ -321,6 +313,11 @@ def read_policy_file(path: str | Path) -> PolicyFile:
         raise PolicyFormatError(
             f"{where}: format_version {version}; this version reads {POLICY_FORMAT_VERSION}"
         )
+    return doc
+
+
+def _hidden_widths(doc: dict, where: str) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """(policy, value) hidden layer widths of the field ``network``."""
     network = _get(doc, "network", dict, where)
     net_where = f"{where}: network"
     if network.get("kind") != NETWORK_KIND or network.get("activation") not in ACTIVATIONS:
@@ -328,15 +325,12 @@ def read_policy_file(path: str | Path) -> PolicyFile:
             f"{net_where}: kind {network.get('kind')!r}, activation {network.get('activation')!r};"
             f" expected {NETWORK_KIND!r} with one of {ACTIVATIONS}"
         )
-    policy_hidden = _widths(network, "policy_hidden", net_where)
-    value_hidden = _widths(network, "value_hidden", net_where)
-    obs_size = _get(doc, "observation_size", int, where)
-    action_size = _get(doc, "action_size", int, where)
-    norm_doc = doc.get("normalizer")
-    if norm_doc is not None and not isinstance(norm_doc, dict):
-        raise PolicyFormatError(f"{where}: field 'normalizer' must be an object or null")
+    return _widths(network, "policy_hidden", net_where), _widths(network, "value_hidden", net_where)
 
-    npz = arrays_path_for(path)
+
+def _read_arrays(path: Path, doc: dict) -> dict[str, np.ndarray]:
+    """The arrays file named by ``doc``, checked to be the one saved with it."""
+    where, npz = str(path), arrays_path_for(path)
     if _get(doc, "arrays", str, where) != npz.name:
         raise PolicyFormatError(
             f"{where}: field 'arrays' is {doc['arrays']!r}; expected {npz.name!r}"
@@ -351,56 +345,88 @@ def read_policy_file(path: str | Path) -> PolicyFile:
         )
     try:
         with np.load(npz, allow_pickle=False) as f:
-            arrays = {name: f[name] for name in f.files}
+            return {name: f[name] for name in f.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
         raise PolicyFormatError(f"{npz}: not a readable arrays file ({err})") from err
 
-    def array(name: str, shape: tuple[int, ...], allow_inf: bool = False) -> np.ndarray:
-        if name not in arrays:
-            raise PolicyFormatError(f"{npz}: array {name!r} is missing")
-        value = arrays[name]
+
+@dataclass(frozen=True)
+class _Arrays:
+    """The arrays of one arrays file ``npz``, taken by name with their checks."""
+
+    npz: Path
+    arrays: dict[str, np.ndarray]
+
+    def take(self, name: str, shape: tuple[int, ...], allow_inf: bool = False) -> np.ndarray:
+        """Array ``name``: floats of ``shape``, finite (no NaN with ``allow_inf``)."""
+        if name not in self.arrays:
+            raise PolicyFormatError(f"{self.npz}: array {name!r} is missing")
+        value = self.arrays[name]
         if value.shape != shape or value.dtype.kind != "f":
             raise PolicyFormatError(
-                f"{npz}: array {name!r} is {value.dtype} of shape {value.shape}; expected "
+                f"{self.npz}: array {name!r} is {value.dtype} of shape {value.shape}; expected "
                 f"floats of shape {shape}"
             )
         bad = np.isnan(value) if allow_inf else ~np.isfinite(value)
         if bad.any():
-            raise PolicyFormatError(f"{npz}: array {name!r} holds NaN or infinite values")
+            raise PolicyFormatError(f"{self.npz}: array {name!r} holds NaN or infinite values")
         return value
 
+
+def _normalizer(norm_doc: dict, arrays: _Arrays, obs_size: int, where: str) -> ObsNormalizer:
+    """The observation normaliser: statistics from ``arrays``, settings from ``norm_doc``."""
+    norm_where = f"{where}: normalizer"
+    var = arrays.take("normalizer/var", (obs_size,), allow_inf=True)
+    training_var = arrays.take("normalizer/training_var", (obs_size,))
+    if (var <= 0).any() or (training_var < 0).any():
+        raise PolicyFormatError(f"{arrays.npz}: normalizer variances must be >= 0")
+    return ObsNormalizer(
+        mean=arrays.take("normalizer/mean", (obs_size,)),
+        var=var,
+        training_var=training_var,
+        count=float(_get(norm_doc, "count", (int, float), norm_where)),
+        epsilon=float(_get(norm_doc, "epsilon", (int, float), norm_where)),
+        clip_obs=float(_get(norm_doc, "clip_obs", (int, float), norm_where)),
+    )
+
+
+def read_policy_file(path: str | Path) -> PolicyFile:
+    """Read and check a policy file (JSON and its arrays); nothing is unpickled.
+
+    Raises:
+        FileNotFoundError: no such file.
+        PolicyFormatError: unreadable, another format or version, arrays from another
+            save, a missing field or array, a wrong shape or a NaN; the message names
+            the file and the field.
+    """
+    path = Path(path)
+    doc = _read_doc(path)
+    where = str(path)
+    policy_hidden, value_hidden = _hidden_widths(doc, where)
+    obs_size = _get(doc, "observation_size", int, where)
+    action_size = _get(doc, "action_size", int, where)
+    norm_doc = doc.get("normalizer")
+    if norm_doc is not None and not isinstance(norm_doc, dict):
+        raise PolicyFormatError(f"{where}: field 'normalizer' must be an object or null")
+    arrays = _Arrays(arrays_path_for(path), _read_arrays(path, doc))
     shapes = expected_param_shapes(obs_size, action_size, policy_hidden, value_hidden)
-    held = {n.removeprefix("params/") for n in arrays if n.startswith("params/")}
+    held = {n.removeprefix("params/") for n in arrays.arrays if n.startswith("params/")}
     if held != set(shapes):
         raise PolicyFormatError(
-            f"{npz}: parameters {sorted(held ^ set(shapes))} do not match the network of "
+            f"{arrays.npz}: parameters {sorted(held ^ set(shapes))} do not match the network of "
             f"{path.name} (missing or unexpected)"
         )
-    params = {name: array(f"params/{name}", shape) for name, shape in shapes.items()}
+    params = {name: arrays.take(f"params/{name}", shape) for name, shape in shapes.items()}
     adam = None
-    if any(n.startswith("adam/") for n in arrays):
+    if any(n.startswith("adam/") for n in arrays.arrays):
         adam = {
             name: {
-                slot: array(f"adam/{name}/{slot}", () if slot == "step" else shape)
+                slot: arrays.take(f"adam/{name}/{slot}", () if slot == "step" else shape)
                 for slot in ADAM_SLOTS
             }
             for name, shape in shapes.items()
         }
-    normalizer = None
-    if norm_doc is not None:
-        norm_where = f"{where}: normalizer"
-        var = array("normalizer/var", (obs_size,), allow_inf=True)
-        training_var = array("normalizer/training_var", (obs_size,))
-        if (var <= 0).any() or (training_var < 0).any():
-            raise PolicyFormatError(f"{npz}: normalizer variances must be >= 0")
-        normalizer = ObsNormalizer(
-            mean=array("normalizer/mean", (obs_size,)),
-            var=var,
-            training_var=training_var,
-            count=float(_get(norm_doc, "count", (int, float), norm_where)),
-            epsilon=float(_get(norm_doc, "epsilon", (int, float), norm_where)),
-            clip_obs=float(_get(norm_doc, "clip_obs", (int, float), norm_where)),
-        )
+    normalizer = None if norm_doc is None else _normalizer(norm_doc, arrays, obs_size, where)
     return PolicyFile(
         env_id=_get(doc, "env_id", str, where),
         env_kwargs=_get(doc, "env_kwargs", dict, where),
@@ -408,8 +434,8 @@ def read_policy_file(path: str | Path) -> PolicyFile:
         policy_hidden=policy_hidden,
         value_hidden=value_hidden,
         params=params,
-        action_low=array("action/low", (action_size,)),
-        action_high=array("action/high", (action_size,)),
+        action_low=arrays.take("action/low", (action_size,)),
+        action_high=arrays.take("action/high", (action_size,)),
         normalizer=normalizer,
         adam=adam,
     )

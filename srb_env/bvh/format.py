@@ -208,8 +208,8 @@ class _Tokens:
         return np.array([self.number(f"{what} component {k}") for k in "xyz"])
 
 
-def _parse_joint(tokens: _Tokens, joints: list[BvhJoint], parent: int | None, line: int) -> None:
-    """Parse one joint block; the ROOT/JOINT keyword at ``line`` has been consumed."""
+def _joint_name(tokens: _Tokens, joints: list[BvhJoint], line: int) -> str:
+    """The name after ROOT/JOINT at ``line``, with the block's ``{`` consumed."""
     words = tokens.rest_of_line(line)
     opened = bool(words) and words[-1] == "{"
     name = " ".join(words[:-1] if opened else words)
@@ -219,30 +219,53 @@ def _parse_joint(tokens: _Tokens, joints: list[BvhJoint], parent: int | None, li
         raise tokens.error(f"joint name {name!r} is used twice", line)
     if not opened:
         tokens.expect("{")
+    return name
+
+
+def _channels(tokens: _Tokens, name: str) -> tuple[str, ...]:
+    """The joint's ``CHANNELS n c1 .. cn`` line, if it has one; () otherwise."""
+    if (tokens.peek() or "").upper() != "CHANNELS":
+        return ()
+    channels_line = tokens.expect("CHANNELS")
+    count = tokens.number(f"joint {name!r} channel count")
+    if count != int(count) or not 0 <= count <= 6:
+        raise tokens.error(f"joint {name!r}: channel count {count:g} not in 0..6", channels_line)
+    parsed: list[str] = []
+    for _ in range(int(count)):
+        word, word_line = tokens.next(f"a channel name of joint {name!r}")
+        channel = _CHANNEL_BY_LOWER.get(word.lower())
+        if channel is None:
+            raise tokens.error(
+                f"joint {name!r}: unknown channel {word!r}; expected one of "
+                f"{POSITION_CHANNELS + ROTATION_CHANNELS}",
+                word_line,
+            )
+        if channel in parsed:
+            raise tokens.error(f"joint {name!r}: channel {channel} listed twice", word_line)
+        parsed.append(channel)
+    return tuple(parsed)
+
+
+def _end_site(tokens: _Tokens, name: str, line: int, second: bool) -> np.ndarray:
+    """The offset of an ``End Site`` block whose ``End`` keyword at ``line`` was consumed;
+    ``second``: the joint has had one (an error)."""
+    if [w.upper() for w in tokens.rest_of_line(line)][:1] != ["SITE"]:
+        raise tokens.error("expected 'End Site'", line)
+    if second:
+        raise tokens.error(f"joint {name!r} has a second End Site", line)
+    tokens.expect("{")
+    tokens.expect("OFFSET")
+    offset = tokens.vector(f"End Site of joint {name!r} OFFSET")
+    tokens.expect("}")
+    return offset
+
+
+def _parse_joint(tokens: _Tokens, joints: list[BvhJoint], parent: int | None, line: int) -> None:
+    """Parse one joint block; the ROOT/JOINT keyword at ``line`` has been consumed."""
+    name = _joint_name(tokens, joints, line)
     tokens.expect("OFFSET")
     offset = tokens.vector(f"joint {name!r} OFFSET")
-    channels: tuple[str, ...] = ()
-    if (tokens.peek() or "").upper() == "CHANNELS":
-        channels_line = tokens.expect("CHANNELS")
-        count = tokens.number(f"joint {name!r} channel count")
-        if count != int(count) or not 0 <= count <= 6:
-            raise tokens.error(
-                f"joint {name!r}: channel count {count:g} not in 0..6", channels_line
-            )
-        parsed = []
-        for _ in range(int(count)):
-            word, word_line = tokens.next(f"a channel name of joint {name!r}")
-            channel = _CHANNEL_BY_LOWER.get(word.lower())
-            if channel is None:
-                raise tokens.error(
-                    f"joint {name!r}: unknown channel {word!r}; expected one of "
-                    f"{POSITION_CHANNELS + ROTATION_CHANNELS}",
-                    word_line,
-                )
-            if channel in parsed:
-                raise tokens.error(f"joint {name!r}: channel {channel} listed twice", word_line)
-            parsed.append(channel)
-        channels = tuple(parsed)
+    channels = _channels(tokens, name)
     index = len(joints)
     joints.append(BvhJoint(name, parent, offset, channels, None, line))
     end_site = None
@@ -254,14 +277,7 @@ def _parse_joint(tokens: _Tokens, joints: list[BvhJoint], parent: int | None, li
         if keyword == "JOINT":
             _parse_joint(tokens, joints, index, word_line)
         elif keyword == "END":
-            if [w.upper() for w in tokens.rest_of_line(word_line)][:1] != ["SITE"]:
-                raise tokens.error("expected 'End Site'", word_line)
-            if end_site is not None:
-                raise tokens.error(f"joint {name!r} has a second End Site", word_line)
-            tokens.expect("{")
-            tokens.expect("OFFSET")
-            end_site = tokens.vector(f"End Site of joint {name!r} OFFSET")
-            tokens.expect("}")
+            end_site = _end_site(tokens, name, word_line, second=end_site is not None)
         else:
             raise tokens.error(
                 f"in joint {name!r}: expected JOINT, End Site or '}}', found {word!r}"
@@ -271,21 +287,8 @@ def _parse_joint(tokens: _Tokens, joints: list[BvhJoint], parent: int | None, li
         joints[index] = BvhJoint(old.name, parent, old.offset, old.channels, end_site, old.line)
 
 
-def parse_bvh(text: str, source: str = "<string>") -> BvhFile:
-    """Parse the text of a BVH file.
-
-    Args:
-        text: the whole file.
-        source: name used in error messages.
-
-    Raises:
-        BvhFormatError: ``<source>:<line>: <what is wrong>`` for a missing keyword or
-            brace, a truncated hierarchy, an unknown or repeated channel name, a frame
-            with the wrong number of values or a non-numeric, NaN or infinite one, zero
-            frames, or a ``Frames:`` count that does not match the frame lines.
-    """
-    lines = text.splitlines()  # LF, CRLF and CR, mixed
-    tokens = _Tokens(lines, source)
+def _parse_hierarchy(tokens: _Tokens) -> list[BvhJoint]:
+    """The joints of the HIERARCHY section, checked to declare channels and reach MOTION."""
     tokens.expect("HIERARCHY")
     joints: list[BvhJoint] = []
     _parse_joint(tokens, joints, None, tokens.expect("ROOT"))
@@ -294,17 +297,19 @@ def parse_bvh(text: str, source: str = "<string>") -> BvhFile:
         raise tokens.error(f"expected MOTION after the ROOT block, found {word!r}")
     if not tokens.motion_line:
         raise tokens.error("no MOTION section after the hierarchy", tokens.last_line)
-    width = sum(len(j.channels) for j in joints)
-    if width == 0:
+    if sum(len(j.channels) for j in joints) == 0:
         raise tokens.error("the hierarchy declares no channels", joints[0].line)
+    return joints
 
-    # MOTION: "Frames: N", "Frame Time: dt", then one line per frame.
-    body = [(n, line.strip()) for n, line in enumerate(lines, start=1)][tokens.motion_line + 1 :]
-    body = [(n, line) for n, line in body if line]
+
+def _frame_time_s(tokens: _Tokens, body: list[tuple[int, str]], n_lines: int) -> float:
+    """The seconds of ``Frame Time: dt``: pops ``Frames: N`` and ``Frame Time: dt`` from
+    the front of ``body`` (the MOTION section's non-empty (line number, text) pairs) and
+    checks that N frame lines remain."""
     header = []
     for pattern, what in ((_FRAMES_RE, "Frames: <count>"), (_FRAME_TIME_RE, "Frame Time: <s>")):
         if not body:
-            raise tokens.error(f"file ends where '{what}' was expected", len(lines))
+            raise tokens.error(f"file ends where '{what}' was expected", n_lines)
         number, line = body.pop(0)
         match = pattern.match(line)
         if match is None:
@@ -336,7 +341,15 @@ def parse_bvh(text: str, source: str = "<string>") -> BvhFile:
             "this is the first extra one",
             body[declared][0],
         )
-    data = np.empty((declared, width))
+    return frame_time
+
+
+def _frame_values(
+    tokens: _Tokens, body: list[tuple[int, str]], joints: list[BvhJoint]
+) -> np.ndarray:
+    """(T, C) values of the frame lines ``body``, checked for count and finiteness."""
+    width = sum(len(j.channels) for j in joints)
+    data = np.empty((len(body), width))
     for row, (number, line) in enumerate(body):
         words = line.split()
         if len(words) != width:
@@ -358,6 +371,30 @@ def parse_bvh(text: str, source: str = "<string>") -> BvhFile:
             "is not finite",
             int(body[row][0]),
         )
+    return data
+
+
+def parse_bvh(text: str, source: str = "<string>") -> BvhFile:
+    """Parse the text of a BVH file.
+
+    Args:
+        text: the whole file.
+        source: name used in error messages.
+
+    Raises:
+        BvhFormatError: ``<source>:<line>: <what is wrong>`` for a missing keyword or
+            brace, a truncated hierarchy, an unknown or repeated channel name, a frame
+            with the wrong number of values or a non-numeric, NaN or infinite one, zero
+            frames, or a ``Frames:`` count that does not match the frame lines.
+    """
+    lines = text.splitlines()  # LF, CRLF and CR, mixed
+    tokens = _Tokens(lines, source)
+    joints = _parse_hierarchy(tokens)
+    # MOTION: "Frames: N", "Frame Time: dt", then one line per frame.
+    body = [(n, line.strip()) for n, line in enumerate(lines, start=1)][tokens.motion_line + 1 :]
+    body = [(n, line) for n, line in body if line]
+    frame_time = _frame_time_s(tokens, body, len(lines))
+    data = _frame_values(tokens, body, joints)
     frame_lines = np.array([number for number, _ in body])
     return BvhFile(source, tuple(joints), frame_time, data, frame_lines)
 

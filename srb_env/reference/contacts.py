@@ -95,7 +95,7 @@ def detect_foot_contacts(
         point_speed_mps < params.speed_threshold_mps
     )
     foot = touching.any(axis=2)
-    min_frames = max(1, int(round(params.min_duration_s / dt_s)))
+    min_frames = max(1, round(params.min_duration_s / dt_s))
     if loop:
         # The last frame repeats the first: clean the cycle without it, then copy frame 0.
         cycle = np.stack([remove_short_runs(f, min_frames, True) for f in foot[:-1].T], axis=1)
