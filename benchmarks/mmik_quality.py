@@ -34,7 +34,7 @@ from mmik.identity import load_rollout_motion  # noqa: E402
 from mmik.quality import clip_quality, quality_report  # noqa: E402
 from mmik.retarget import retarget  # noqa: E402
 from srb_env.rollout_file import load_rollout  # noqa: E402
-from trainers.rollout import main as rollout_main  # noqa: E402
+from trainers.cli import rollout_main  # noqa: E402
 
 POLICY_DIR = Path(__file__).resolve().parents[1] / "assets" / "policies"
 POLICIES = ("walk", "walk_push", "run", "jump")
