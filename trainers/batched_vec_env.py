@@ -22,6 +22,7 @@ What crosses the process boundary each step is kept small:
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing as mp
 from collections.abc import Callable, Sequence
 from multiprocessing import resource_tracker
@@ -210,7 +211,7 @@ class BatchedSubprocVecEnv(VecEnv):
         if not 1 <= n_workers <= n_envs:
             raise ValueError(f"n_workers = {n_workers} must be in [1, n_envs = {n_envs}]")
         bounds = np.linspace(0, n_envs, n_workers + 1).round().astype(int)
-        self.blocks = [range(a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        self.blocks = [range(a, b) for a, b in itertools.pairwise(bounds)]
         method = start_method or (
             "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
         )

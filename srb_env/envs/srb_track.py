@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -74,7 +74,7 @@ class SRBTrackEnv(gym.Env):
             choices.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 60}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 60}
 
     friction_mu = _Setting()
     gravity_mps2 = _Setting()
@@ -90,7 +90,7 @@ class SRBTrackEnv(gym.Env):
     pushes = _Setting()
     heading_commands = _Setting()
 
-    def __init__(
+    def __init__(  # noqa: PLR0913 (the keywords are the env's public configuration)
         self,
         motion: str | Path = "walk",
         terrain: str | dict[str, Any] = "flat",

@@ -179,7 +179,7 @@ def _scaled_data(problem: BoxQp, hess: np.ndarray, lin: np.ndarray, scale: np.nd
 
 
 @njit(cache=True)
-def _subspace_solve(
+def _subspace_solve(  # noqa: C901 (one step of the active-set method, kept whole in the compiled loop)
     hess: np.ndarray,
     lin: np.ndarray,
     z: np.ndarray,
@@ -283,7 +283,7 @@ def _invalid(problem: BoxQp, n: int, warm_state: np.ndarray) -> bool:
 
 
 @njit(cache=True)
-def _descend(
+def _descend(  # noqa: C901 (one step of the active-set method, kept whole in the compiled loop)
     hess: np.ndarray,
     lin: np.ndarray,
     upper: np.ndarray,
@@ -336,7 +336,9 @@ def _descend(
 
 
 @njit(cache=True)
-def solve_box_qp(problem: BoxQp, warm_state: np.ndarray, settings: BoxQpSettings) -> BoxQpResult:
+def solve_box_qp(  # noqa: C901 (the active-set method: crash, free, step; one compiled loop)
+    problem: BoxQp, warm_state: np.ndarray, settings: BoxQpSettings
+) -> BoxQpResult:
     """The minimiser of ``problem`` (module docstring), warm started from a guess.
 
     Args:

@@ -14,6 +14,17 @@ from srb_env.sim.rigid_body import STANDARD_GRAVITY
 from srb_env.sim.srb_sim import DEFAULT_KD, DEFAULT_KP
 from srb_env.terrain import make_terrain
 
+#: The numeric fields: True must be > 0, False >= 0, None any finite value.
+_NUMERIC_FIELDS = {
+    "friction_mu": True,
+    "gravity_mps2": False,
+    "policy_hz": True,
+    "sim_hz": True,
+    "kp": False,
+    "kd": False,
+    "alpha": None,
+}
+
 #: Values of ``reference_anchor``.
 REFERENCE_ANCHORS = ("world", "body", "root")
 
@@ -83,21 +94,7 @@ class SimConfig:
         if not isinstance(self.motion, str):
             raise TypeError(f"motion must be a clip name or a path, got {self.motion!r}")
         object.__setattr__(self, "terrain", terrain_config(self.terrain))
-        for name in ("friction_mu", "gravity_mps2", "policy_hz", "sim_hz", "kp", "kd", "alpha"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise TypeError(f"{name} must be a number, got {value!r}")
-            object.__setattr__(self, name, float(value))
-        for name in ("friction_mu", "policy_hz", "sim_hz"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be finite and > 0, got {value}")
-        for name in ("gravity_mps2", "kp", "kd"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be finite and >= 0, got {value}")
-        if not math.isfinite(self.alpha):
-            raise ValueError(f"alpha must be finite, got {self.alpha}")
+        self._check_numbers()
         substeps = self.sim_hz / self.policy_hz
         if abs(substeps - round(substeps)) > 1e-9 or round(substeps) < 1:
             raise ValueError(
@@ -108,6 +105,21 @@ class SimConfig:
             raise ValueError(
                 f"reference_anchor {self.reference_anchor!r}: choose one of {REFERENCE_ANCHORS}"
             )
+
+    def _check_numbers(self) -> None:
+        """Every numeric field a finite float in its range (named when not)."""
+        for name, positive in _NUMERIC_FIELDS.items():
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise TypeError(f"{name} must be a number, got {value!r}")
+            value = float(value)
+            if not math.isfinite(value):
+                raise ValueError(f"{name} must be finite, got {value}")
+            if positive is not None and not (value > 0 if positive else value >= 0):
+                raise ValueError(
+                    f"{name} must be finite and {'>' if positive else '>='} 0, got {value}"
+                )
+            object.__setattr__(self, name, value)
 
     @property
     def substeps(self) -> int:
