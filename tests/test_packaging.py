@@ -100,3 +100,17 @@ def test_pushes_add_no_kernel_specialisation():
     for _ in range(20):  # unpushed, pushed (6 steps from 0.1 s), unpushed
         env.step(np.zeros(env.action_space.shape, env.action_space.dtype))
     assert len(contact_qp.prepare_qp.signatures) == 1  # the kernel the wrench is passed to
+
+
+def test_ray_is_an_optional_extra_the_plain_install_does_not_pull():
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    assert not any(d.startswith("ray") for d in project["dependencies"])
+    assert project["optional-dependencies"]["ray"][0].startswith("ray[rllib]")
+    out = subprocess.run(
+        [sys.executable, "-c", "import sys, trainers.train; print('ray' in sys.modules)"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        check=True,
+    )
+    assert out.stdout.strip() == "False"  # srb-train's SB3 path imports no ray

@@ -16,6 +16,25 @@ from trainers.checkpoints import save_checkpoint
 from trainers.eval_csv import read_eval_rows
 
 
+def evaluation_summary(
+    policy: Any, env_id: str, env_kwargs: dict[str, Any], episodes: int
+) -> dict[str, Any]:
+    """``EvalSummary`` fields of ``episodes`` seeded episodes (seeds 10_000 + i, disjoint
+    from the training seeds) of the deterministic ``policy`` (a ``trainers.policy.Policy``)."""
+    from trainers.evaluate import EvalSummary, evaluate
+
+    stats = evaluate(policy, env_id, env_kwargs, episodes, seed=10_000)
+    return EvalSummary.of(stats).__dict__
+
+
+def write_eval_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    """Write ``eval.csv`` (atomically) with ``rows``, the columns of the last row."""
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[-1]), restval="")
+        writer.writeheader()
+        writer.writerows(rows)
+
+
 class ProgressBar(BaseCallback):
     """tqdm bar over the run's total samples (resumed runs start where they stopped).
 
@@ -127,25 +146,19 @@ class PeriodicEvaluation(BaseCallback):
         return True
 
     def evaluate_now(self) -> None:
-        from trainers.evaluate import EvalSummary, evaluate
         from trainers.policy import Policy
 
         started = time.monotonic()
         policy = Policy.from_model(self.model, self.training_env)
-        stats = evaluate(policy, self.env_id, self.env_kwargs, self.episodes, seed=10_000)
-        summary = EvalSummary.of(stats)
         row = {
             "samples": self.model.num_timesteps,
             "wall_s": time.monotonic() - self._clock_origin,
-            **summary.__dict__,
+            **evaluation_summary(policy, self.env_id, self.env_kwargs, self.episodes),
             "train_qp_fallbacks": self.train_qp_fallbacks,
         }
         self.rows.append(row)
         self._clock_origin += time.monotonic() - started  # evaluation is not training time
-        with atomic_path(self.path) as tmp, tmp.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(row), restval="")
-            writer.writeheader()
-            writer.writerows(self.rows)
+        write_eval_csv(self.path, self.rows)
         for key in (
             "survival",
             "com_error_cm",

@@ -34,6 +34,7 @@ from srb_env.atomic import NotWritableError, atomic_path, check_writable
 from srb_env.rollout_file import save_rollout
 from trainers import curves, evaluate, export_policy, robustness, rollout, train
 from trainers.config import (
+    BACKENDS,
     VEC_ENV_KINDS,
     ConfigError,
     PpoConfig,
@@ -326,6 +327,20 @@ def _train_parser() -> argparse.ArgumentParser:
     ):
         parser.add_argument(_flag(name), dest=name, type=lambda s: int(float(s)))
     parser.add_argument("--vec-env", dest="vec_env", choices=VEC_ENV_KINDS)
+    parser.add_argument(
+        "--backend", choices=BACKENDS, help="sb3 (default) or rllib (Ray RLlib, the ray extra)"
+    )
+    parser.add_argument(
+        "--env-runners",
+        dest="env_runners",
+        type=int,
+        help="rllib: env runner processes (default 0: one per core of this machine)",
+    )
+    parser.add_argument(
+        "--address",
+        dest="ray_address",
+        help="rllib: the Ray cluster to join ('auto': the one `ray start --head` began here)",
+    )
     parser.add_argument("--eval-episode-s", dest="eval_episode_s", type=float)
     parser.add_argument(
         "--init-from",

@@ -19,6 +19,9 @@ from pathlib import Path
 from typing import Any
 
 VEC_ENV_KINDS = ("batched", "subproc", "dummy")
+#: Values of ``TrainConfig.backend``: Stable-Baselines3 on this machine, or Ray RLlib
+#: (``trainers.rllib_backend``) on its env runners, local or on a Ray cluster.
+BACKENDS = ("sb3", "rllib")
 #: Values of ``PpoConfig.lr_schedule``.
 LR_SCHEDULES = ("constant", "linear")
 
@@ -121,6 +124,13 @@ class TrainConfig:
             weights and observation statistics start a new run: fine-tuning, e.g. the
             flat-ground walk under pushes. None: from scratch. A resumed run ignores it
             (its checkpoint holds both).
+        backend: "sb3" (Stable-Baselines3, the vector envs above) or "rllib" (Ray
+            RLlib's PPO with the same networks, normalisation and PPO settings,
+            ``trainers.rllib_backend``; needs the ``ray`` extra).
+        env_runners: RLlib env runner processes (0: one per core of this machine); the
+            ``n_envs`` envs are shared out evenly among them.
+        ray_address: the Ray cluster to join ("auto": the one ``ray start`` began on
+            this machine), or None for a Ray of this process's own on this machine.
         ppo: PPO hyperparameters.
     """
 
@@ -137,6 +147,9 @@ class TrainConfig:
     eval_episodes: int = 10
     eval_episode_s: float = 10.0
     init_from: str | None = None
+    backend: str = "sb3"
+    env_runners: int = 0
+    ray_address: str | None = None
     ppo: PpoConfig = field(default_factory=PpoConfig)
 
     def __post_init__(self) -> None:
@@ -150,6 +163,17 @@ class TrainConfig:
             )
         if self.vec_env not in VEC_ENV_KINDS:
             raise ConfigError(f"vec_env = {self.vec_env!r}; choose one of {VEC_ENV_KINDS}")
+        if self.backend not in BACKENDS:
+            raise ConfigError(f"backend = {self.backend!r}; choose one of {BACKENDS}")
+        if self.env_runners < 0:
+            raise ConfigError(f"env_runners = {self.env_runners} must be >= 0 (0: one per core)")
+        if self.backend == "rllib" and self.init_from is not None:
+            raise ConfigError("init_from is not supported with backend = 'rllib' (yet)")
+        if self.env_runners and self.n_envs % self.env_runners:
+            raise ConfigError(
+                f"n_envs = {self.n_envs} must be a multiple of env_runners = {self.env_runners}"
+                " (the envs are shared out evenly)"
+            )
         if self.n_workers < 0:
             raise ConfigError(f"n_workers = {self.n_workers} must be >= 0 (0: one per core)")
         positive = {

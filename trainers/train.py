@@ -22,6 +22,7 @@ from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from srb_env.atomic import atomic_path, check_writable, remove_partial_files
+from trainers import rllib_backend
 from trainers.callbacks import PeriodicCheckpoint, PeriodicEvaluation, ProgressBar
 from trainers.checkpoints import (
     CHECKPOINT_DIR,
@@ -171,7 +172,8 @@ def _new_model(
 def train(
     config: TrainConfig, run_dir: Path, resume: bool = False, trust_pickle: bool = False
 ) -> Path:
-    """Train (or resume) a run in ``run_dir``; returns the final policy file's path.
+    """Train (or resume) a run in ``run_dir`` with ``config.backend``; returns the final
+    policy file's path.
 
     The run directory is locked while it works (``trainers.run_lock``); the temporary
     files of a killed earlier run there are removed first.
@@ -191,15 +193,22 @@ def train(
             for path in remove_partial_files(folder):
                 print(f"srb-train: removed {path}, left by a run that was killed", file=sys.stderr)
         has_run = bool(checkpoints_newest_first(run_dir, config.normalize_obs))
+        has_run = has_run or rllib_backend.latest_checkpoint(run_dir) is not None
         if resume and not has_run:
             raise ConfigError(f"{run_dir}: no checkpoint to resume from")
-        if not resume and (has_run or (run_dir / "model.zip").exists()):
+        finished = (run_dir / "model.zip").exists() or (run_dir / "policy.json").exists()
+        if not resume and (has_run or finished):
             raise ConfigError(
                 f"{run_dir}: holds a run already; pass --resume or choose another --out"
             )
+        if config.backend == "rllib":
+            rllib_backend.import_ray()  # a missing extra is named before any file is written
         with atomic_path(run_dir / "config.json") as tmp:
             tmp.write_text(json.dumps(config.to_dict(), indent=2))
-        _train_in(config, run_dir, resume, trust_pickle)
+        if config.backend == "rllib":
+            rllib_backend.train_rllib(config, run_dir, resume)
+        else:
+            _train_in(config, run_dir, resume, trust_pickle)
     return policy_path_for(run_dir / "model.zip")
 
 
