@@ -47,9 +47,11 @@ def run_dir(tmp_path_factory):
 
 def test_a_short_run_writes_checkpoints_evaluations_and_a_policy_file(run_dir):
     contents = read_policy_file(run_dir / "policy.json")
-    assert contents.samples == 1024 and contents.env_id == ENV
+    assert contents.samples == 1024
+    assert contents.env_id == ENV
     assert contents.policy_hidden == contents.value_hidden == (64, 64)
-    assert contents.normalizer is not None and contents.normalizer.count >= 1024
+    assert contents.normalizer is not None
+    assert contents.normalizer.count >= 1024
     assert latest_checkpoint(run_dir)[0] == 1024
     assert (run_dir / "checkpoints" / "policy_0000000512.json").is_file()
     rows = list(csv.DictReader((run_dir / "eval.csv").open()))
@@ -62,7 +64,8 @@ def test_srb_eval_reads_the_run(run_dir, tmp_path, capsys):
     out = tmp_path / "eval"
     args = [str(run_dir), "--episodes", "1", "--episode-s", "0.5", "--out", str(out)]
     assert eval_main(args) == 0
-    assert (out / "episodes.csv").is_file() and ENV in capsys.readouterr().out
+    assert (out / "episodes.csv").is_file()
+    assert ENV in capsys.readouterr().out
 
 
 def _rllib_actions(checkpoint, observation_space, observations: np.ndarray) -> np.ndarray:
@@ -117,13 +120,18 @@ def test_resume_continues_from_the_ray_checkpoint(run_dir):
 def test_settings_reach_rllib_and_bad_ones_are_named():
     config = TrainConfig(backend="rllib", env_runners=4, n_envs=8)
     ppo_config = algorithm_config(config)
-    assert ppo_config.num_env_runners == 4 and ppo_config.num_envs_per_env_runner == 2
-    assert ppo_config.gamma == 0.995 and ppo_config.lambda_ == 0.95
+    assert ppo_config.num_env_runners == 4
+    assert ppo_config.num_envs_per_env_runner == 2
+    assert ppo_config.gamma == 0.995
+    assert ppo_config.lambda_ == 0.95
     assert ppo_config.train_batch_size_per_learner == 16384
-    assert ppo_config.minibatch_size == 256 and ppo_config.num_epochs == 10
+    assert ppo_config.minibatch_size == 256
+    assert ppo_config.num_epochs == 10
     model = ppo_config.model_config
-    assert model["fcnet_hiddens"] == [64, 64] and model["fcnet_activation"] == "tanh"
-    assert model["free_log_std"] and not model["vf_share_layers"]
+    assert model["fcnet_hiddens"] == [64, 64]
+    assert model["fcnet_activation"] == "tanh"
+    assert model["free_log_std"]
+    assert not model["vf_share_layers"]
     with pytest.raises(ConfigError, match="env_runners = 3"):
         TrainConfig(backend="rllib", env_runners=3)
     with pytest.raises(ConfigError, match="init_from"):
