@@ -63,7 +63,8 @@ class SRBTrackEnv(gym.Env):
 
     Args:
         motion, terrain, friction_mu, gravity_mps2, policy_hz, sim_hz, kp, kd, alpha,
-            reference_anchor: the simulation (:class:`srb_env.sim.config.SimConfig`).
+            reference_anchor, steer_lead_deg: the simulation
+            (:class:`srb_env.sim.config.SimConfig`).
         episode_s, phase_params, reward_weights, pushes, heading_commands: the task
             (:class:`srb_env.task.config.TaskConfig`).
         render_mode: None, or "rgb_array" for ``render()`` to return RGB frames
@@ -84,6 +85,7 @@ class SRBTrackEnv(gym.Env):
     kd = _Setting()
     alpha = _Setting()
     reference_anchor = _Setting()
+    steer_lead_deg = _Setting()
     episode_s = _Setting()
     phase_params = _Setting()
     reward_weights = _Setting()
@@ -108,6 +110,7 @@ class SRBTrackEnv(gym.Env):
         render_mode: str | None = None,
         reference_anchor: str = "world",
         heading_commands: Any = None,
+        steer_lead_deg: float = 0.0,
     ):
         valid_modes = [None, *self.metadata["render_modes"]]
         if render_mode not in valid_modes:
@@ -124,6 +127,7 @@ class SRBTrackEnv(gym.Env):
             kd=defaults.kd if kd is None else kd,
             alpha=defaults.alpha if alpha is None else alpha,
             reference_anchor=reference_anchor,
+            steer_lead_deg=steer_lead_deg,
         )
         task_config = TaskConfig(episode_s, phase_params, reward_weights, pushes, heading_commands)
         self.simulation = Simulation(sim_config)

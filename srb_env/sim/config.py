@@ -23,6 +23,7 @@ _NUMERIC_FIELDS = {
     "kp": False,
     "kd": False,
     "alpha": None,
+    "steer_lead_deg": False,
 }
 
 #: Values of ``reference_anchor``.
@@ -72,6 +73,10 @@ class SimConfig:
             every policy step the whole reference is turned and shifted about z so that
             its SRB two clip frames back lies on the simulated SRB two clip frames back;
             nothing ties the SRB to the clip's heading or path, so it can be steered).
+        steer_lead_deg: with the "root" anchor and a heading command, the reference is
+            turned towards the command by up to this angle ahead of the SRB's heading
+            (deg, >= 0), so the PD law itself turns the body along; 0: the command acts
+            through the policy and the reward only (docs/steering.md).
 
     Raises:
         ValueError: a bad value; the message names the field and the valid choices.
@@ -87,6 +92,7 @@ class SimConfig:
     kd: float = DEFAULT_KD
     alpha: float = DEFAULT_ALPHA
     reference_anchor: str = "world"
+    steer_lead_deg: float = 0.0
 
     def __post_init__(self) -> None:
         if isinstance(self.motion, Path):

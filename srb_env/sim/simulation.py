@@ -392,13 +392,15 @@ class Simulation:
         self._forces_n[:] = solution.forces_n
         self._steps += 1
         self._rate = rate
-        self._record_root()
+        self._record_root(control.heading_rad)
         self._set_reference()
         return StepResult(solution, fallback, iterations)
 
-    def _record_root(self) -> None:
+    def _record_root(self, command_rad: float = math.nan) -> None:
         """With the "root" anchor: note the SRB's root and re-anchor the reference so that
-        its SRB two clip frames back lies (yaw, x, y) on the SRB then."""
+        its SRB two clip frames back lies (yaw, x, y) on the SRB then; with a heading
+        command and ``steer_lead_deg``, turned further towards the command by up to that
+        lead over the SRB's heading now."""
         if self._config.reference_anchor != "root":
             return
         self._root_history.append(_root_of(self._body.position_m, self._body.rotation))
@@ -406,6 +408,13 @@ class Simulation:
         back = self._reference_at(self._tau_s - 2 * self.ref.dt_s, self.clock.table)
         _, _, ref_yaw = _root_of(back.com_pos_m, back.rot)
         turn = yaw - ref_yaw
+        lead = math.radians(self._config.steer_lead_deg)
+        if lead > 0 and math.isfinite(command_rad):
+            now_yaw = heading_rad(self._body.rotation)
+            ahead = math.remainder(command_rad - now_yaw, 2 * math.pi)
+            # The reference turns so that it faces up to ``lead`` beyond the body now.
+            behind = math.remainder(now_yaw - yaw, 2 * math.pi)
+            turn += behind + min(max(ahead, -lead), lead)
         c, s = math.cos(turn), math.sin(turn)
         ref_x, ref_y = back.com_pos_m[0], back.com_pos_m[1]
         shift = np.array([x - (c * ref_x - s * ref_y), y - (s * ref_x + c * ref_y)])

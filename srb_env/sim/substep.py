@@ -19,6 +19,7 @@ composed here they are one (docs/benchmarks.md).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -55,11 +56,14 @@ class Control(NamedTuple):
         velocity_offset: (6,) offsets of the desired COM linear (m/s) and SRB angular
             (rad/s) velocity, world frame.
         phase_rate: dpsi/dt over the reference's for this step (section 2, eq. 5).
+        heading_rad: a heading command (rad about world z) the "root" anchor turns the
+            reference towards (``SimConfig.steer_lead_deg``), or NaN for none.
     """
 
     landing_xy_m: np.ndarray
     velocity_offset: np.ndarray
     phase_rate: float
+    heading_rad: float = math.nan
 
 
 class SubstepConstants(NamedTuple):

@@ -155,7 +155,8 @@ class TrackingTask:
         offset = velocity_offset_world(
             heading_rad_of(body.rotation), act.linear_velocity_mps, act.angular_velocity_radps
         )
-        return Control(act.landing_xy_m, offset, rate)
+        command = self._heading_command_rad
+        return Control(act.landing_xy_m, offset, rate, math.nan if command is None else command)
 
     def after_step(self, sim: Simulation) -> TaskOutputs:
         """Observation, reward and termination at the simulation's current state.
