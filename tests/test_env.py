@@ -317,3 +317,19 @@ def test_root_anchor_carries_the_reference_with_the_turned_body(anchor):
     else:
         assert from_clip == pytest.approx(0.0, abs=1e-12)
         np.testing.assert_allclose(snap.tracking_rot, snap.reference.rot)
+
+
+def test_steer_lead_turns_the_body_towards_the_command():
+    """With the root anchor and a lead, the reference leads the body towards a heading
+    command and the PD law turns the body (zero action); without a lead it does not."""
+    turned = {}
+    for lead in (0.0, 25.0):
+        env = SRBTrackEnv(motion="walk", reference_anchor="root", steer_lead_deg=lead)
+        env.reset(seed=0, options={"reference_time_s": 0.3})
+        start = heading_rad(env.snapshot().rot)
+        env.set_command(start + np.pi / 2)
+        for _ in range(45):  # 0.75 s
+            env.step(np.zeros(10))
+        turned[lead] = np.degrees(np.remainder(heading_rad(env.snapshot().rot) - start, 2 * np.pi))
+    assert turned[25.0] > 30.0  # well on the way to 90 deg
+    assert turned[0.0] < 10.0 or turned[0.0] > 350.0  # the clip's own heading changes only
