@@ -7,12 +7,11 @@ round-robin passes (the machine is shared):
 
 * ``ContactQp.solve`` (OSQP, default settings) replayed on the recorded inputs in order,
   restarted cold at each window's start: the present path, Python glue included;
-* the box solver's whole QP step compiled, on the same inputs: the existing kernels
-  (``free_acceleration``, ``stance_maps`` cached while the stance geometry is unchanged as
-  in ContactQp, ``qp_data`` for A's angular rows), :func:`solve_box_qp` warm started from the
-  last bound state of the same stance within the window, and ``contact_outputs``
-  (acceleration, wrench, point forces) in one compiled loop: what a compiled env step
-  would run;
+* the box path's whole QP step, ``solve_box_contact``
+  (:mod:`srb_env.sim.box_stance_solver`: the free acceleration, the stance cache, A's
+  angular rows, :func:`solve_box_qp` warm started from the last bound state of the same
+  set of active points, the outputs), in one compiled loop over the same inputs: what
+  ``ContactQp`` with ``solver="box"`` and the compiled policy step run;
 * :func:`solve_box_qp` alone in a compiled loop (cold and warm), and called from Python
   once per problem (specialised, so without numba's type dispatch).
 
@@ -27,6 +26,7 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -34,16 +34,10 @@ from numba import njit
 from srb_env.compiled import specialise
 from srb_env.npz_file import load_npz
 from srb_env.sim.box_qp import BoxQp, BoxQpSettings, BoxQpStatus, solve_box_qp
-from srb_env.sim.contact_qp import (
-    ContactQp,
-    ContactQpSettings,
-    contact_outputs,
-    free_acceleration,
-    qp_data,
-    same_active_geometry,
-    stance_maps,
-)
-from srb_env.sim.rigid_body import RigidBodyParams, RigidBodyState
+from srb_env.sim.box_stance_solver import BoxContactSettings, BoxStanceCache, solve_box_contact
+from srb_env.sim.contact_qp import ContactQp, ContactQpSettings
+from srb_env.sim.contact_qp_kernels import ContactProblem
+from srb_env.sim.rigid_body import BodyRecord, RigidBodyParams, RigidBodyState, StateRecord
 
 CORPUS = Path(__file__).resolve().parents[1] / "tests" / "data" / "contact_qp_corpus.npz"
 
@@ -59,8 +53,8 @@ def window_starts(data: dict) -> np.ndarray:
     return np.concatenate([[True], seg[1:] != seg[:-1]])
 
 
-def replay_contact_qp(data: dict) -> tuple[float, list]:
-    """Seconds (CPU) for ContactQp.solve over the corpus, and its solutions."""
+def replay_contact_qp(data: dict, solver: str = "osqp") -> tuple[float, list]:
+    """Seconds (CPU) for ContactQp.solve (``solver``) over the corpus, and its solutions."""
     qps: dict[tuple, ContactQp] = {}
     args = []
     for i in range(len(data["n_var"])):
@@ -69,7 +63,9 @@ def replay_contact_qp(data: dict) -> tuple[float, list]:
             params = RigidBodyParams(
                 float(data["mass_kg"][i]), data["inertia_body_kgm2"][i], data["gravity_mps2"][i]
             )
-            qps[key] = ContactQp(params, ContactQpSettings(friction_mu=data["friction_mu"][i]))
+            qps[key] = ContactQp(
+                params, ContactQpSettings(friction_mu=data["friction_mu"][i], solver=solver)
+            )
         state = RigidBodyState(
             data["position_m"][i],
             data["rotation"][i],
@@ -97,120 +93,86 @@ def replay_contact_qp(data: dict) -> tuple[float, list]:
     return time.process_time() - t0, sols
 
 
+class CorpusBodies(NamedTuple):
+    """Per problem (P,): the body and the QP's constants (inertia (P, 3, 3))."""
+
+    mass_kg: np.ndarray
+    gravity_mps2: np.ndarray
+    inertia_body_kgm2: np.ndarray
+    inertia_body_inv: np.ndarray
+    friction_mu: np.ndarray
+    reg: np.ndarray
+
+
 @njit(cache=True)
 def box_contact_steps(
-    mass_kg: np.ndarray,
-    gravity_mps2: np.ndarray,
-    inertia_body: np.ndarray,
-    inertia_body_inv: np.ndarray,
-    mu: np.ndarray,
-    reg: np.ndarray,
-    position_m: np.ndarray,
-    rotation: np.ndarray,
-    angular_velocity_radps: np.ndarray,
-    wrench: np.ndarray,
-    qdd_des: np.ndarray,
-    points_m: np.ndarray,
-    active: np.ndarray,
-    normals: np.ndarray,
+    bodies: CorpusBodies,
+    states: StateRecord,
+    problems: ContactProblem,
     starts: np.ndarray,
     settings: BoxQpSettings,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The whole contact-QP step with the box solver for every problem: (P, 6) contact
-    wrenches and (P,) iterations; warm started per stance (active flags) within a window."""
-    n_prob = len(mass_kg)
+    """The box path's whole QP step (``solve_box_contact``: free acceleration, the stance
+    cache, A's angular rows, the warm-started solve, the outputs) for every problem, the
+    cache and warm starts restarted at each window's start: (P, 6) contact wrenches and
+    (P,) iterations. ``states`` and ``problems`` hold the (P, ...) stacked fields."""
+    n_prob = len(bodies.mass_kg)
     wrenches = np.zeros((n_prob, 6))
     iterations = np.zeros(n_prob, dtype=np.int64)
-    free = np.empty(6)
-    no_index = np.zeros(0, dtype=np.int64)
-    no_values = np.zeros(1)
-    last_mask = np.zeros((4, active.shape[1]), dtype=np.bool_)
-    last_state = np.zeros((4, 16), dtype=np.int8)
-    n_last = 0
-    # The stance geometry's cache, as ContactQp keeps it (rebuilt when points or normals of
-    # the active points change).
-    maps = np.zeros((12 + 3 * active.shape[1], 0))
-    key_active = np.zeros(active.shape[1], dtype=np.bool_)
-    key_points = np.zeros(points_m.shape[1:])
-    key_normals = np.zeros(normals.shape[1:])
+    n_points = problems.active.shape[1]
+    cache = BoxStanceCache(
+        np.zeros(n_points, dtype=np.bool_),
+        np.full((n_points, 3), np.nan),
+        np.full((n_points, 3), np.nan),
+        np.zeros((12 + 3 * n_points, 4 * n_points)),
+        np.zeros(1, dtype=np.int64),
+        np.zeros((2**n_points, 4 * n_points), dtype=np.int8),
+    )
     for i in range(n_prob):
-        if starts[i]:
-            n_last = 0
-        free_acceleration(
-            mass_kg[i],
-            gravity_mps2[i],
-            inertia_body[i],
-            inertia_body_inv[i],
-            rotation[i],
-            angular_velocity_radps[i],
-            wrench[i],
-            free,
+        if starts[i]:  # another body or episode: cold, and the stance rebuilt
+            cache.warm[:, :] = 0
+            cache.points_m[:, :] = np.nan
+        body = BodyRecord(
+            bodies.mass_kg[i],
+            bodies.gravity_mps2[i],
+            bodies.inertia_body_kgm2[i],
+            bodies.inertia_body_inv[i],
         )
-        if starts[i] or not same_active_geometry(
-            active[i], points_m[i], normals[i], key_active, key_points, key_normals
-        ):
-            maps = stance_maps(points_m[i], normals[i], active[i], mu[i], mass_kg[i])
-            key_active[:] = active[i]
-            key_points[:] = points_m[i]
-            key_normals[:] = normals[i]
-        n = maps.shape[1]
-        scale = np.empty(n)
-        lin = np.empty(n + 1)
-        qp_data(
-            inertia_body_inv[i],
-            position_m[i],
-            rotation[i],
-            free,
-            qdd_des[i],
-            maps,
-            no_index,
-            no_index,
-            reg[i],
-            1.0,
-            scale,
-            no_values,
-            lin,
+        state = StateRecord(
+            states.position_m[i],
+            states.rotation[i],
+            states.linear_velocity_mps[i],
+            states.angular_velocity_radps[i],
         )
-        slot = -1
-        for s in range(n_last):
-            if np.all(last_mask[s] == active[i]):
-                slot = s
-        warm = last_state[slot, :n].copy() if slot >= 0 else np.zeros(n, dtype=np.int8)
-        problem = BoxQp(
-            np.ascontiguousarray(maps[:6]), free, qdd_des[i], np.full(n, np.inf), reg[i]
+        problem = ContactProblem(
+            problems.qdd_des[i],
+            problems.points_m[i],
+            problems.active[i],
+            problems.normals[i],
+            problems.external_wrench[i],
         )
-        res = solve_box_qp(problem, warm, settings)
-        iterations[i] = res.iterations
-        if slot < 0:
-            slot = n_last % 4
-            n_last = min(n_last + 1, 4)
-            last_mask[slot] = active[i]
-        last_state[slot, :n] = res.bound_state
-        outputs, _ = contact_outputs(res.weights, np.ones(n), maps, free, position_m[i])
+        constants = BoxContactSettings(bodies.friction_mu[i], bodies.reg[i], settings)
+        outputs, _, _, used = solve_box_contact(body, state, problem, constants, cache)
+        iterations[i] = used
         wrenches[i] = outputs[6:12]
     return wrenches, iterations
 
 
 def contact_step_args(data: dict, settings: BoxQpSettings) -> tuple:
-    inv = np.linalg.inv(data["inertia_body_kgm2"])
-    return (
+    inertia = np.ascontiguousarray(data["inertia_body_kgm2"])
+    bodies = CorpusBodies(
         data["mass_kg"],
         data["gravity_mps2"],
-        np.ascontiguousarray(data["inertia_body_kgm2"]),
-        np.ascontiguousarray(inv),
+        inertia,
+        np.ascontiguousarray(np.linalg.inv(inertia)),
         data["friction_mu"],
         data["reg"],
-        data["position_m"],
-        data["rotation"],
-        data["angular_velocity_radps"],
-        data["external_wrench"],
-        data["qdd_des"],
-        data["points_m"],
-        data["active"],
-        data["normals"],
-        window_starts(data),
-        settings,
     )
+    states = StateRecord(*(np.ascontiguousarray(data[name]) for name in StateRecord._fields))
+    problems = ContactProblem(
+        *(np.ascontiguousarray(data[name]) for name in ContactProblem._fields)
+    )
+    return bodies, states, problems, window_starts(data), settings
 
 
 @njit(cache=True)
@@ -287,10 +249,13 @@ def main() -> None:
     warm_iters = box_solves(*solve_args, warm_flags, settings)
     statuses = {solve(p, s, settings).status for p, s in zip(problems, colds, strict=True)}
 
-    times = dict.fromkeys(("osqp", "step", "cold", "warm", "python"), np.inf)
+    replay_contact_qp(data, "box")  # compile outside the timings
+    times = dict.fromkeys(("osqp", "box_qp", "step", "cold", "warm", "python"), np.inf)
     for _ in range(args.repeats):
         t_osqp, sols = replay_contact_qp(data)
         times["osqp"] = min(times["osqp"], t_osqp)
+        t_box, box_sols = replay_contact_qp(data, "box")
+        times["box_qp"] = min(times["box_qp"], t_box)
         times["step"] = min(times["step"], best_time(lambda: box_contact_steps(*step_args), 1))
         times["cold"] = min(
             times["cold"], best_time(lambda: box_solves(*solve_args, cold_flags, settings), 1)
@@ -313,6 +278,8 @@ def main() -> None:
     print(f"{n_prob} recorded contact QPs ({np.sum(data['n_var'] == 8)} single stance, ", end="")
     print(f"{np.sum(data['n_var'] == 16)} double), CPU time per QP, best of {args.repeats}")
     print(f"  ContactQp.solve (OSQP, Python glue included)        {per['osqp']:7.2f} us")
+    print(f"  ContactQp.solve (solver='box', Python glue)         {per['box_qp']:7.2f} us", end="")
+    print(f"   {per['osqp'] / per['box_qp']:5.1f}x")
     print(f"  box QP step compiled (data + solve + outputs, warm) {per['step']:7.2f} us", end="")
     print(f"   {per['osqp'] / per['step']:5.1f}x faster")
     print(f"  solve_box_qp alone, compiled loop, cold             {per['cold']:7.2f} us", end="")
@@ -334,6 +301,9 @@ def main() -> None:
     print(f"box statuses: {sorted(BoxQpStatus(s).name for s in statuses)}")
     print("total contact wrench, box step - ContactQp.solve replay, / m g:", end="")
     print(f" median {np.median(diff):.1e}, p99 {np.percentile(diff, 99):.1e}, max {diff.max():.1e}")
+    box_wrench = np.array([s.contact_wrench for s in box_sols])
+    same = np.abs(box_wrench - box_wrenches).max() / weight.min()
+    print(f"ContactQp.solve (box) - compiled loop, total contact wrench / m g: max {same:.1e}")
 
 
 if __name__ == "__main__":

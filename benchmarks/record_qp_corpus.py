@@ -17,8 +17,10 @@ tests/test_box_qp.py reads it). Problems are padded to 4 points / 16 variables.
 
     PYTHONPATH=. .venv/bin/python benchmarks/record_qp_corpus.py [--policy-steps 250]
 
-This reads ContactQp's private ``_solver``, ``_solvers`` and ``_scale`` (OSQP's scaled
-solution z and the scales d, ``lambda = d max(z, 0)``): update it with ContactQp.
+This reads ContactQp's private ``_solver``, ``_solvers`` and ``_stance.scale`` and the
+stance solvers' private ``_ext`` (OSQP's extension handle: the scaled solution z, the
+scales d, ``lambda = d max(z, 0)``, the polish status): update it with ContactQp and
+srb_env/sim/osqp_stance_solver.py.
 """
 
 from __future__ import annotations
@@ -31,16 +33,18 @@ import numpy as np
 
 import srb_env  # noqa: F401  (registers the envs)
 from srb_env.npz_file import save_npz
-from srb_env.sim import contact_qp
-from srb_env.sim.contact_qp import ContactQp, contact_wrench_map, friction_pyramid
+from srb_env.sim.contact_qp import ContactQp
+from srb_env.sim.friction_geometry import EDGES_PER_POINT, friction_pyramid
+from srb_env.sim.osqp_stance_solver import POLISH_SUCCESS, OsqpStanceSolver
 from srb_env.sim.rigid_body import RigidBodyState, bias_wrench, mass_matrix
+from tests.qp_oracles import contact_wrench_map
 from trainers.policy import Policy
 
 CORPUS_KIND = "contact_qp_corpus"
 CORPUS_VERSION = 1
 OUT = Path(__file__).resolve().parents[1] / "tests" / "data" / "contact_qp_corpus.npz"
 MAX_POINTS = 4
-MAX_VARS = contact_qp.EDGES_PER_POINT * MAX_POINTS
+MAX_VARS = EDGES_PER_POINT * MAX_POINTS
 
 _HF = "heightfield"
 #: (env id, policy name or "random", terrain, pushes or None).
@@ -88,17 +92,17 @@ class QpRecorder:
         self.calls: list[dict[str, np.ndarray]] = []
 
     def install(self) -> None:
-        stance_init = contact_qp._StanceSolver.__init__
+        stance_init = OsqpStanceSolver.__init__
         solve = ContactQp.solve
         recorder = self
 
         def counting_init(solver, *args, **kwargs):
             stance_init(solver, *args, **kwargs)
-            solver.ext = _CountingHandle(solver.ext)
+            solver._ext = _CountingHandle(solver._ext)
 
         def recording_solve(qp, state, qdd_des, points_m, active, normals, wrench=None):
             for solver in qp._solvers.values():
-                solver.ext.solves = 0
+                solver._ext.solves = 0
             inputs = {
                 "position_m": state.position_m.copy(),
                 "rotation": state.rotation.copy(),
@@ -116,17 +120,17 @@ class QpRecorder:
             return sol
 
         self._restore = (stance_init, solve)
-        contact_qp._StanceSolver.__init__ = counting_init
+        OsqpStanceSolver.__init__ = counting_init
         ContactQp.solve = recording_solve
 
     def uninstall(self) -> None:
-        contact_qp._StanceSolver.__init__, ContactQp.solve = self._restore
+        OsqpStanceSolver.__init__, ContactQp.solve = self._restore
 
     @staticmethod
     def _record(qp: ContactQp, inputs: dict, sol) -> dict[str, np.ndarray]:
         params, settings = qp.params, qp.settings
         active = inputs["active"]
-        n_var = contact_qp.EDGES_PER_POINT * int(active.sum())
+        n_var = EDGES_PER_POINT * int(active.sum())
         normals = inputs["normals"][active]
         normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
         edges = friction_pyramid(normals, settings.friction_mu)
@@ -135,8 +139,8 @@ class QpRecorder:
         grasp = contact_wrench_map(state.position_m, inputs["points_m"][active], edges)
         acc_map = minv @ grasp
         free_acc = minv @ (inputs["external_wrench"] - bias_wrench(params, state))
-        ext = qp._solver.ext
-        weights = np.maximum(ext.solution.x[:n_var], 0.0) * qp._scale
+        ext = qp._solver._ext
+        weights = np.maximum(ext.solution.x[:n_var], 0.0) * qp._stance.scale
         # Self-check of the recomputed problem against what OSQP's path reported.
         np.testing.assert_allclose(acc_map @ weights + free_acc, sol.acceleration, atol=1e-8)
         pad = MAX_VARS - n_var
@@ -159,7 +163,7 @@ class QpRecorder:
             "osqp_outcome": np.array(sol.outcome.value),
             "osqp_iterations": np.int32(sol.iterations),
             "osqp_solves": np.int8(ext.solves),
-            "osqp_polished": np.bool_(ext.info.status_polish == contact_qp._POLISH_SUCCESS),
+            "osqp_polished": np.bool_(ext.info.status_polish == POLISH_SUCCESS),
         }
 
 

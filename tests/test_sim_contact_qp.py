@@ -21,6 +21,7 @@ BODY = RigidBodyParams(45.0, np.diag([3.1, 2.6, 0.7]))
 FEET = np.array([[0.12, 0.1, 0.0], [-0.12, 0.1, 0.0], [0.12, -0.1, 0.0], [-0.12, -0.1, 0.0]])
 UP = np.tile([0.0, 0.0, 1.0], (4, 1))
 ALL = np.ones(4, dtype=bool)
+SOLVERS = ("osqp", "box")
 
 
 def _standing(height=0.9):
@@ -34,8 +35,9 @@ def _cone_slack(forces, normals, mu):
     return mu * f_n - f_t, f_n
 
 
-def test_double_stance_at_rest_carries_the_weight_inside_the_cones():
-    qp = ContactQp(BODY)
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_double_stance_at_rest_carries_the_weight_inside_the_cones(solver):
+    qp = ContactQp(BODY, ContactQpSettings(solver=solver))
     sol = qp.solve(_standing(), np.zeros(6), FEET, ALL, UP)
     assert sol.outcome is QpOutcome.SOLVED and not sol.fallback
     total = sol.forces_n.sum(0)
@@ -68,12 +70,13 @@ def test_pyramid_edges_lie_on_the_cone_about_any_normal():
 # The inscribed pyramid holds a tangential load of mu / (|cos a| + |sin a|) times the
 # normal one at angle a to its edges: 0.8 / 1.37 = 0.59 > tan 25 deg here.
 @pytest.mark.parametrize(("angle_deg", "mu"), [(20.0, 1.0), (25.0, 0.8)])
-def test_standing_on_a_slope_keeps_forces_in_the_slope_normal_cones(angle_deg, mu):
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_standing_on_a_slope_keeps_forces_in_the_slope_normal_cones(angle_deg, mu, solver):
     slope = SlopeTerrain(angle_deg=angle_deg, uphill_yaw_deg=30.0)
     feet = FEET.copy()
     feet[:, 2] = slope.height_m(feet[:, :2])
     normals = slope.normal(feet[:, :2])
-    qp = ContactQp(BODY, ContactQpSettings(friction_mu=mu))
+    qp = ContactQp(BODY, ContactQpSettings(friction_mu=mu, solver=solver))
     sol = qp.solve(_standing(1.0), np.zeros(6), feet, ALL, normals)
     assert sol.outcome is QpOutcome.SOLVED
     slack, f_n = _cone_slack(sol.forces_n, normals, mu)
@@ -84,12 +87,13 @@ def test_standing_on_a_slope_keeps_forces_in_the_slope_normal_cones(angle_deg, m
     )
 
 
-def test_too_steep_for_friction_the_body_slides_and_forces_stay_in_the_cone():
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_too_steep_for_friction_the_body_slides_and_forces_stay_in_the_cone(solver):
     slope = SlopeTerrain(angle_deg=50.0)  # tan 50 deg = 1.19 > mu = 0.5
     feet = FEET.copy()
     feet[:, 2] = slope.height_m(feet[:, :2])
     normals = slope.normal(feet[:, :2])
-    qp = ContactQp(BODY, ContactQpSettings(friction_mu=0.5))
+    qp = ContactQp(BODY, ContactQpSettings(friction_mu=0.5, solver=solver))
     sol = qp.solve(_standing(1.0), np.zeros(6), feet, ALL, normals)
     slack, _ = _cone_slack(sol.forces_n, normals, 0.5)
     assert np.all(slack >= -1e-9)
@@ -97,8 +101,9 @@ def test_too_steep_for_friction_the_body_slides_and_forces_stay_in_the_cone():
     assert np.linalg.norm(sol.acceleration[:3]) > 1.0 and sol.acceleration[0] < 0
 
 
-def test_inactive_points_carry_no_force_and_the_active_set_can_change():
-    qp = ContactQp(BODY)
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_inactive_points_carry_no_force_and_the_active_set_can_change(solver):
+    qp = ContactQp(BODY, ContactQpSettings(solver=solver))
     state = _standing()
     # Each diagonal pair (left toe + right heel, ...) has the COM above its support line,
     # so the weight can be carried with zero acceleration.
@@ -115,9 +120,10 @@ def test_inactive_points_carry_no_force_and_the_active_set_can_change():
     assert sol.outcome is QpOutcome.SOLVED and np.abs(sol.acceleration).max() > 0.1
 
 
-def test_solution_matches_a_high_accuracy_bounded_least_squares_reference():
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_solution_matches_a_high_accuracy_bounded_least_squares_reference(solver):
     rng = np.random.default_rng(7)
-    qp = ContactQp(BODY)
+    qp = ContactQp(BODY, ContactQpSettings(solver=solver))
     for _ in range(20):
         state = RigidBodyState(
             position_m=np.array([0.0, 0.0, 0.9]) + 0.1 * rng.normal(size=3),
@@ -138,8 +144,11 @@ def test_solution_matches_a_high_accuracy_bounded_least_squares_reference():
         np.testing.assert_allclose(sol.acceleration, ref_acceleration, atol=0.1)
 
 
-def test_no_active_contact_is_ballistic_without_calling_the_solver():
-    sol = ContactQp(BODY).solve(_standing(), np.ones(6), FEET, np.zeros(4, bool), UP)
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_no_active_contact_is_ballistic_without_calling_the_solver(solver):
+    sol = ContactQp(BODY, ContactQpSettings(solver=solver)).solve(
+        _standing(), np.ones(6), FEET, np.zeros(4, bool), UP
+    )
     assert sol.outcome is QpOutcome.NO_CONTACT and sol.iterations == 0 and not sol.fallback
     np.testing.assert_array_equal(sol.forces_n, 0.0)
     np.testing.assert_allclose(sol.acceleration, [0, 0, -G, 0, 0, 0])
@@ -149,8 +158,9 @@ def test_no_active_contact_is_ballistic_without_calling_the_solver():
 @pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
 @pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
 @pytest.mark.parametrize("scale", [1e6, 1e200, 1e306])
-def test_huge_desired_acceleration_never_yields_nan(scale):
-    qp = ContactQp(BODY)
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_huge_desired_acceleration_never_yields_nan(scale, solver):
+    qp = ContactQp(BODY, ContactQpSettings(solver=solver))
     sol = qp.solve(_standing(), scale * np.array([1.0, -1.0, 1.0, 1.0, 1.0, -1.0]), FEET, ALL, UP)
     assert np.isfinite(sol.forces_n).all() and np.isfinite(sol.acceleration).all()
     slack, _ = _cone_slack(sol.forces_n, UP, 1.0)
@@ -174,8 +184,9 @@ def test_iteration_cap_gives_the_projected_fallback_inside_the_cones():
 
 
 @pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
-def test_non_finite_or_misshapen_inputs_raise_naming_them():
-    qp = ContactQp(BODY)
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_non_finite_or_misshapen_inputs_raise_naming_them(solver):
+    qp = ContactQp(BODY, ContactQpSettings(solver=solver))
     bad = FEET.copy()
     bad[2, 1] = np.nan
     with pytest.raises(ValueError, match="points_m"):
@@ -188,9 +199,14 @@ def test_non_finite_or_misshapen_inputs_raise_naming_them():
         ContactQpSettings(friction_mu=0.0)
 
 
-def test_repeated_runs_are_bit_identical():
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_repeated_runs_are_bit_identical(solver):
     def run():
-        qp, rng, out = ContactQp(BODY), np.random.default_rng(0), []
+        qp, rng, out = (
+            ContactQp(BODY, ContactQpSettings(solver=solver)),
+            np.random.default_rng(0),
+            [],
+        )
         for k in range(50):
             mask = ALL if k % 10 < 7 else np.array([True, True, False, False])
             sol = qp.solve(_standing(), rng.normal(size=6), FEET, mask, UP)
@@ -248,17 +264,20 @@ def test_retry_eps_is_validated_and_can_be_disabled():
     assert sol.forces_n.sum(0)[2] == pytest.approx(BODY.mass_kg * G, rel=0.01)
 
 
-def test_stance_switches_and_flights_match_fresh_solves():
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_stance_switches_and_flights_match_fresh_solves(solver):
     # One OSQP instance per set of active points, warm started from its own last solve
     # (cold after a flight): the answers must not depend on the history.
-    qp = ContactQp(BODY)
+    qp = ContactQp(BODY, ContactQpSettings(solver=solver))
     left, right, none = np.array([1, 1, 0, 0], bool), np.array([0, 0, 1, 1], bool), ~ALL
     rng = np.random.default_rng(4)
     for mask in (ALL, left, ALL, right, none, right, ALL, left):
         state = RigidBodyState(position_m=np.array([0.0, 0.0, 0.9]) + 0.02 * rng.normal(size=3))
         qdd_des = rng.normal(size=6)
         sol = qp.solve(state, qdd_des, FEET, mask, UP)
-        fresh = ContactQp(BODY).solve(state, qdd_des, FEET, mask, UP)
+        fresh = ContactQp(BODY, ContactQpSettings(solver=solver)).solve(
+            state, qdd_des, FEET, mask, UP
+        )
         assert sol.outcome is fresh.outcome
         np.testing.assert_allclose(
             sol.contact_wrench, fresh.contact_wrench, atol=1e-3 * BODY.mass_kg * G
@@ -266,11 +285,12 @@ def test_stance_switches_and_flights_match_fresh_solves():
         np.testing.assert_array_equal(sol.forces_n[~mask], 0.0)
 
 
-def test_every_solve_of_a_hard_sequence_keeps_the_physics_invariants():
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_every_solve_of_a_hard_sequence_keeps_the_physics_invariants(solver):
     # The schedule without a cold rerun of a failed warm start (docs/simulation.md): warm
     # starts from extreme steps, stance switches, flights and pushes must still give
     # forces in the cones and the Newton-Euler equation, and recover to the m g balance.
-    qp = ContactQp(BODY)
+    qp = ContactQp(BODY, ContactQpSettings(solver=solver))
     rng = np.random.default_rng(21)
     masks = [ALL, np.array([1, 1, 0, 0], bool), np.array([0, 0, 1, 1], bool), ~ALL]
     weight = BODY.mass_kg * G
@@ -306,3 +326,48 @@ def test_every_solve_of_a_hard_sequence_keeps_the_physics_invariants():
     assert outcomes.count(QpOutcome.SOLVED) >= 0.95 * sum(
         o is not QpOutcome.NO_CONTACT for o in outcomes
     )
+
+
+def test_box_iteration_cap_gives_the_projected_fallback_and_a_cold_restart():
+    qp = ContactQp(BODY, ContactQpSettings(solver="box", box_max_iter=1))
+    qdd_des = np.array([5.0, 0, 30.0, 0, 20.0, 0])
+    sol = qp.solve(_standing(), qdd_des, FEET, ALL, UP)
+    assert sol.outcome is QpOutcome.PROJECTED and sol.fallback and sol.status == "max_iter"
+    slack, f_n = _cone_slack(sol.forces_n, UP, 1.0)
+    assert np.all(slack >= -1e-9) and np.all(f_n >= 0)
+    state = _standing()
+    np.testing.assert_allclose(
+        mass_matrix(BODY, state.rotation) @ sol.acceleration + bias_wrench(BODY, state),
+        sol.contact_wrench,
+        atol=1e-8 * BODY.mass_kg * G,
+    )
+    np.testing.assert_array_equal(qp.box_cache.warm, 0)  # the next solve starts cold
+
+
+def test_box_and_osqp_agree_and_box_warm_starts_do_not_change_the_answer():
+    rng = np.random.default_rng(11)
+    osqp, box = (ContactQp(BODY, ContactQpSettings(solver=s)) for s in SOLVERS)
+    left = np.array([1, 1, 0, 0], bool)
+    for k in range(40):
+        state = RigidBodyState(
+            position_m=np.array([0.0, 0.0, 0.9]) + 0.02 * rng.normal(size=3),
+            rotation=so3_exp(0.1 * rng.normal(size=3)),
+        )
+        qdd_des, mask = rng.normal(size=6), (ALL if k % 3 else left)
+        warm = box.solve(state, qdd_des, FEET, mask, UP)
+        cold = ContactQp(BODY, ContactQpSettings(solver="box")).solve(
+            state, qdd_des, FEET, mask, UP
+        )
+        assert warm.outcome is cold.outcome is QpOutcome.SOLVED and warm.status == "converged"
+        np.testing.assert_allclose(warm.forces_n, cold.forces_n, atol=1e-9 * BODY.mass_kg * G)
+        ref = osqp.solve(state, qdd_des, FEET, mask, UP)
+        np.testing.assert_allclose(
+            warm.contact_wrench, ref.contact_wrench, atol=1e-3 * BODY.mass_kg * G
+        )
+
+
+def test_unknown_solver_raises_naming_the_choices():
+    with pytest.raises(ValueError, match=r"solver 'gurobi': choose one of \('osqp', 'box'\)"):
+        ContactQpSettings(solver="gurobi")
+    with pytest.raises(ValueError, match="box_max_iter"):
+        ContactQpSettings(solver="box", box_max_iter=0)

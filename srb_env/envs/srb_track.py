@@ -58,7 +58,7 @@ class SRBTrackEnv(gym.Env):
 
     Args:
         motion, terrain, friction_mu, gravity_mps2, policy_hz, sim_hz, kp, kd, alpha,
-            reference_anchor: the simulation (:class:`srb_env.sim.config.SimConfig`).
+            reference_anchor, qp_solver: the simulation (:class:`srb_env.sim.config.SimConfig`).
         episode_s, phase_params, reward_weights, pushes: the task
             (:class:`srb_env.task.config.TaskConfig`).
         render_mode: None, or "rgb_array" for ``render()`` to return RGB frames
@@ -79,6 +79,7 @@ class SRBTrackEnv(gym.Env):
     kd = _Setting()
     alpha = _Setting()
     reference_anchor = _Setting()
+    qp_solver = _Setting()
     episode_s = _Setting()
     phase_params = _Setting()
     reward_weights = _Setting()
@@ -101,6 +102,7 @@ class SRBTrackEnv(gym.Env):
         pushes: Any = None,
         render_mode: str | None = None,
         reference_anchor: str = "world",
+        qp_solver: str = "osqp",
     ):
         valid_modes = [None, *self.metadata["render_modes"]]
         if render_mode not in valid_modes:
@@ -117,6 +119,7 @@ class SRBTrackEnv(gym.Env):
             kd=defaults.kd if kd is None else kd,
             alpha=defaults.alpha if alpha is None else alpha,
             reference_anchor=reference_anchor,
+            qp_solver=qp_solver,
         )
         task_config = TaskConfig(episode_s, phase_params, reward_weights, pushes)
         self.simulation = Simulation(sim_config)

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from srb_env.sim.contact_qp import QP_SOLVERS
 from srb_env.sim.lqr_filter import DEFAULT_ALPHA
 from srb_env.sim.rigid_body import STANDARD_GRAVITY
 from srb_env.sim.srb_sim import DEFAULT_KD, DEFAULT_KP
@@ -58,6 +59,9 @@ class SimConfig:
             COM: "world" (where the clip puts it: the SRB is pulled back to the clip's
             path) or "body" (horizontally at the SRB's own COM: only height,
             orientation and velocities are tracked; docs/training.md).
+        qp_solver: the contact QP's solver: "osqp" (the solver of record) or "box" (the
+            exact compiled solver, docs/box-qp.md; each policy step then runs as one
+            compiled call, docs/simulation.md).
 
     Raises:
         ValueError: a bad value; the message names the field and the valid choices.
@@ -73,6 +77,7 @@ class SimConfig:
     kd: float = DEFAULT_KD
     alpha: float = DEFAULT_ALPHA
     reference_anchor: str = "world"
+    qp_solver: str = "osqp"
 
     def __post_init__(self) -> None:
         if isinstance(self.motion, Path):
@@ -105,6 +110,8 @@ class SimConfig:
             raise ValueError(
                 f"reference_anchor {self.reference_anchor!r}: choose one of {REFERENCE_ANCHORS}"
             )
+        if self.qp_solver not in QP_SOLVERS:
+            raise ValueError(f"qp_solver {self.qp_solver!r}: choose one of {QP_SOLVERS}")
 
     @property
     def substeps(self) -> int:

@@ -47,6 +47,13 @@ from typing import NamedTuple
 
 import numpy as np
 
+from srb_env.sim import box_stance_solver
+from srb_env.sim.box_qp import BoxQpSettings, BoxQpStatus
+from srb_env.sim.box_stance_solver import (
+    BoxContactSettings,
+    BoxStanceCache,
+    solve_box_contact,
+)
 from srb_env.sim.contact_qp_kernels import (
     NEW_GEOMETRY,
     NO_CONTACT,
@@ -74,6 +81,10 @@ from srb_env.sim.rigid_body import RigidBodyParams, RigidBodyState, StateRecord
 #: 100. At 1000 the total-wrench error of the loose run grows (7e-3 m g).
 COST_SCALE = 100.0
 
+#: Values of ``ContactQpSettings.solver``: OSQP (the solver of record) or the exact
+#: compiled box-QP solver (docs/box-qp.md).
+QP_SOLVERS = ("osqp", "box")
+
 _ZERO6 = np.zeros(6)
 _ZERO6.setflags(write=False)
 
@@ -81,13 +92,15 @@ _ZERO6.setflags(write=False)
 class QpOutcome(enum.Enum):
     """How the returned contact forces were obtained."""
 
-    #: OSQP converged (status "solved"); weights clipped to the bounds (a ~eps_abs change).
+    #: OSQP converged (status "solved"; weights clipped to the bounds, a ~eps_abs change),
+    #: or the box solver met the KKT conditions (its exact minimiser).
     SOLVED = "solved"
     #: No active contact point: zero force is the exact solution; OSQP is not called.
     NO_CONTACT = "no_contact"
     #: Fallback. OSQP stopped early (max_iter, inaccurate): its finite iterate is projected
-    #: onto the bounds, which is feasible, so forces stay in their cones. The next solve
-    #: starts cold.
+    #: onto the bounds, which is feasible, so forces stay in their cones; or the box
+    #: solver stopped at a feasible point that is not the minimiser (max_iter, stalled).
+    #: The next solve starts cold.
     PROJECTED = "projected"
     #: Fallback. No usable iterate (non-finite data or solution, solver error): zero contact
     #: force, i.e. a ballistic step. The next solve starts cold.
@@ -96,7 +109,7 @@ class QpOutcome(enum.Enum):
 
 @dataclass(frozen=True)
 class ContactQpSettings:
-    """Problem weights and OSQP settings.
+    """Problem weights, the solver and its settings.
 
     The solver settings are the ones measured by ``benchmarks/qp_step.py`` (see
     docs/simulation.md): a loose ADMM run plus polishing, with one tight retry when
@@ -123,6 +136,11 @@ class ContactQpSettings:
             retry (the loose ADMM iterate is then returned).
         rho: OSQP's initial ADMM step size (osqp's documented default), also restored at
             every cold start.
+        solver: "osqp" (the solver of record; the settings above) or "box" (the exact
+            compiled solver of docs/box-qp.md with ``box_max_iter``; the OSQP settings are
+            then unused).
+        box_max_iter: the box solver's cap on factorisations per solve (corpus: at most
+            21 needed).
     """
 
     friction_mu: float = 1.0
@@ -138,8 +156,12 @@ class ContactQpSettings:
     refine_eps: float | None = 1e-3
     retry_eps: float | None = 1e-6
     rho: float = 0.1
+    solver: str = "osqp"
+    box_max_iter: int = BoxQpSettings().max_iter
 
     def __post_init__(self) -> None:
+        if self.solver not in QP_SOLVERS:
+            raise ValueError(f"solver {self.solver!r}: choose one of {QP_SOLVERS}")
         if not (np.isfinite(self.friction_mu) and self.friction_mu > 0):
             raise ValueError(f"friction_mu must be finite and > 0, got {self.friction_mu}")
         if self.max_contacts < 1:
@@ -152,7 +174,7 @@ class ContactQpSettings:
             value = getattr(self, name)
             if value is not None and not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be None or finite and > 0, got {value}")
-        for name in ("max_iter", "check_termination"):
+        for name in ("max_iter", "check_termination", "box_max_iter"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.scaling < 0:
@@ -169,9 +191,11 @@ class ContactSolution(NamedTuple):
         contact_wrench: (6,) total contact wrench G lambda (force N, torque about the COM
             N m), world frame; ``M acceleration + b = contact_wrench + external wrench``.
         outcome: how the forces were obtained (see :class:`QpOutcome`).
-        status: OSQP's status string ("solved", "maximum iterations reached", ...), or
-            the outcome's name when OSQP was not called or failed.
-        iterations: OSQP iterations (0 when not called).
+        status: OSQP's status string ("solved", "maximum iterations reached", ...), the
+            box solver's status in lower case ("converged", "max_iter", "stalled", ...),
+            or the outcome's name when no solver was called or it failed.
+        iterations: OSQP's ADMM iterations or the box solver's factorisations (0 when
+            not called).
     """
 
     forces_n: np.ndarray
@@ -201,9 +225,14 @@ class ContactQp:
     stance, so they are cached in the stance's :class:`StanceData`, and the angular rows
     of ``A`` are one product ``[-I_w^-1 [p]x, I_w^-1] [E; c x e]`` per step.
 
+    With ``settings.solver == "box"`` the same problem is solved exactly by the compiled
+    box-QP path instead (:mod:`srb_env.sim.box_stance_solver`: one compiled call per
+    step, its stance cache and one warm start per set of active points in
+    :attr:`box_cache`).
+
     Args:
         params: the body's inertial parameters.
-        settings: weights, friction and OSQP settings.
+        settings: weights, friction, the solver and its settings.
     """
 
     def __init__(self, params: RigidBodyParams, settings: ContactQpSettings | None = None):
@@ -249,6 +278,14 @@ class ContactQp:
         )
         self._stance_values = tuple(self._stance)
         self._free = np.zeros(6)
+        #: The box path's constants and its state between steps (stance cache, warm
+        #: starts), shared with the compiled policy step (srb_env.sim.policy_step).
+        self.box_settings = BoxContactSettings(
+            settings.friction_mu,
+            settings.weight_lambda / settings.weight_acc,
+            BoxQpSettings(max_iter=settings.box_max_iter),
+        )
+        self.box_cache = BoxStanceCache.empty(n_pts)
 
     def solve(
         self,
@@ -298,6 +335,8 @@ class ContactQp:
         # ContactProblem's fields in order, as the kernel takes it (a plain tuple: building
         # the NamedTuple costs more than this whole list of arguments).
         problem_values = (qdd_des, points_m, active, normals, wrench)
+        if self.settings.solver == "box":
+            return self._solve_box(state, ContactProblem(*problem_values))
         state_values = tuple(state.record)
 
         free = self._free
@@ -337,6 +376,15 @@ class ContactQp:
             result.message,
             result.iterations,
         )
+
+    def _solve_box(self, state: RigidBodyState, problem: ContactProblem) -> ContactSolution:
+        """The box path's step (:func:`srb_env.sim.box_stance_solver.solve_box_contact`)."""
+        outputs, outcome, status, iterations = solve_box_contact(
+            self.params.record, state.record, problem, self.box_settings, self.box_cache
+        )
+        if outcome == box_stance_solver.BAD_INPUT:
+            self._raise_non_finite(state, problem)
+        return box_solution(outputs, outcome, status, iterations)
 
     def _update_geometry(self, problem: ContactProblem) -> None:
         """Switch solver and rebuild the stance data for new active points or normals."""
@@ -390,6 +438,7 @@ class ContactQp:
         """Forget the warm starts (e.g. at an episode reset): the next solves start cold."""
         for solver in self._solvers.values():
             solver.cold_start_next = True
+        self.box_cache.warm[:] = 0
 
     @staticmethod
     def _raise_non_finite(state: RigidBodyState, problem: ContactProblem) -> None:
@@ -399,6 +448,26 @@ class ContactQp:
         for name, arr in named:
             if name != "active" and not np.isfinite(arr).all():
                 raise ValueError(f"{name} must be finite, got {arr}")
+
+
+_BOX_OUTCOMES = {
+    box_stance_solver.SOLVED: QpOutcome.SOLVED,
+    box_stance_solver.NO_CONTACT: QpOutcome.NO_CONTACT,
+    box_stance_solver.PROJECTED: QpOutcome.PROJECTED,
+    box_stance_solver.BALLISTIC: QpOutcome.BALLISTIC,
+}
+
+
+def box_solution(
+    outputs: np.ndarray, outcome: int, status: int, iterations: int
+) -> ContactSolution:
+    """The :class:`ContactSolution` of a box-path step's packed outputs and codes
+    (:func:`srb_env.sim.box_stance_solver.solve_box_contact`)."""
+    kind = _BOX_OUTCOMES[outcome]
+    message = kind.value if status < 0 else BoxQpStatus(status).name.lower()
+    return ContactSolution(
+        outputs[12:].reshape(-1, 3), outputs[:6], outputs[6:12], kind, message, int(iterations)
+    )
 
 
 def _read_only(array: np.ndarray) -> np.ndarray:

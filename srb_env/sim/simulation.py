@@ -150,7 +150,11 @@ class Simulation:
         self.srb = SrbSimulator(
             self.body_params,
             RigidBodyState(),
-            ContactQpSettings(friction_mu=config.friction_mu, max_contacts=len(self._forces_n)),
+            ContactQpSettings(
+                friction_mu=config.friction_mu,
+                max_contacts=len(self._forces_n),
+                solver=config.qp_solver,
+            ),
         )
         self.feet = FootState(config.alpha)
         self._constants = SubstepConstants(

@@ -1,0 +1,164 @@
+"""The switchable contact-QP solver (``qp_solver``): the exact box solver and OSQP give
+the same closed-loop motion, both keep the physics invariants, the box path is
+deterministic, and a bad value is refused by name."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from srb_env.envs.srb_track import SRBTrackEnv
+from srb_env.sim.config import SimConfig
+from srb_env.sim.contact_qp import QpOutcome
+from srb_env.sim.rigid_body import RigidBodyState, bias_wrench, mass_matrix
+from tests.conftest import CMU_BVH
+from trainers.policy import Policy
+
+_HF = "heightfield"
+_PUSHES = {"force_n": 500.0, "interval_s": 0.3}
+#: (shipped policy, env id, terrain, pushes): the three clips, flat and rough ground, pushes.
+SCENARIOS = [
+    ("walk", "SRBTrack-Walk-v0", {"kind": "flat"}, None),
+    ("run", "SRBTrack-Run-v0", {"kind": _HF, "amplitude_m": 0.1}, None),
+    ("jump", "SRBTrack-Jump-v0", {"kind": "flat"}, {"force_n": 400.0, "interval_s": 0.4}),
+    ("walk_push", "SRBTrack-Walk-v0", {"kind": _HF, "amplitude_m": 0.2}, _PUSHES),
+]
+#: Policy steps compared: 1 s at 60 Hz.
+STEPS = 60
+
+
+def _make(policy: Policy, env_id: str, terrain: dict, pushes, solver: str) -> SRBTrackEnv:
+    kwargs = {"terrain": terrain, "pushes": pushes, "qp_solver": solver}
+    env_id, kwargs = policy.env_for(env_id, kwargs)
+    return gym.make(env_id, **kwargs).unwrapped
+
+
+def _states(env: SRBTrackEnv, policy: Policy, seed: int = 3) -> np.ndarray:
+    """(steps, 18) COM position, rotation, velocities after each policy step."""
+    obs, _ = env.reset(seed=seed)
+    out = []
+    for _ in range(STEPS):
+        obs, _, terminated, _, _ = env.step(policy(obs, env.action_space.shape[0]))
+        snap = env.snapshot()
+        out.append(
+            np.concatenate([snap.com_pos_m, snap.rot.ravel(), snap.lin_vel_mps, snap.ang_vel_radps])
+        )
+        assert not terminated
+    return np.array(out)
+
+
+class _QpChecker:
+    """Wraps a simulation's ``ContactQp.solve`` and checks every solution against numpy:
+    Newton-Euler with the state it was given, forces in the cones, their sum and moment
+    equal to the reported wrench, no force at inactive points."""
+
+    def __init__(self, env: SRBTrackEnv):
+        sim = env.simulation
+        self.params, self.mu = sim.body_params, sim.config.friction_mu
+        self.solved = self.calls = 0
+        qp = sim.srb.qp
+        solve = qp.solve
+
+        def checked(state, qdd_des, points, active, normals, wrench=None):
+            before = RigidBodyState(*(a.copy() for a in state.record))
+            sol = solve(state, qdd_des, points, active, normals, wrench)
+            self._check(before, sol, points, active, normals, wrench)
+            return sol
+
+        qp.solve = checked
+
+    def _check(self, state, sol, points, active, normals, wrench) -> None:
+        weight = self.params.mass_kg * self.params.gravity_mps2
+        self.calls += 1
+        self.solved += sol.outcome in (QpOutcome.SOLVED, QpOutcome.NO_CONTACT)
+        external = np.zeros(6) if wrench is None else wrench
+        np.testing.assert_allclose(
+            mass_matrix(self.params, state.rotation) @ sol.acceleration
+            + bias_wrench(self.params, state),
+            sol.contact_wrench + external,
+            atol=1e-8 * weight,
+        )
+        forces = sol.forces_n
+        np.testing.assert_array_equal(forces[~active], 0.0)
+        f_n = np.sum(forces * normals, axis=1)
+        f_t = np.linalg.norm(forces - f_n[:, None] * normals, axis=1)
+        assert np.all(f_t <= self.mu * f_n + 1e-9 * weight)
+        np.testing.assert_allclose(forces.sum(0), sol.contact_wrench[:3], atol=1e-9 * weight)
+        moment = np.cross(points - state.position_m, forces).sum(0)
+        np.testing.assert_allclose(moment, sol.contact_wrench[3:], atol=1e-8 * weight)
+
+
+@pytest.mark.parametrize(("name", "env_id", "terrain", "pushes"), SCENARIOS)
+def test_box_and_osqp_closed_loops_stay_close_and_keep_the_invariants(
+    name, env_id, terrain, pushes
+):
+    policy = Policy.load(name)
+    runs = {}
+    for solver in ("osqp", "box"):
+        env = _make(policy, env_id, terrain, pushes, solver)
+        checker = _QpChecker(env)
+        runs[solver] = _states(env, policy)
+        assert checker.calls == 2 * STEPS and checker.solved == checker.calls
+    diff = np.abs(runs["box"] - runs["osqp"]).max(axis=0)
+    # The bound: 5 mm, 5e-3 in the rotation matrix (0.3 deg), 0.05 m/s, 0.1 rad/s after
+    # 1 s. Measured (seeds 3 and 4): at most 8.5e-4 m, 5e-4, 4.2e-3 m/s, 7.9e-3 rad/s (the
+    # run on the height field; the others 2e-5 m or less). OSQP's answers differ from the
+    # exact ones by ~1e-5 m g on most steps, up to 2e-2 m g on rare ones
+    # (docs/box-qp.md); the policy's closed loop carries such differences forward.
+    assert diff[:3].max() < 5e-3, diff
+    assert diff[3:12].max() < 5e-3, diff
+    assert diff[12:15].max() < 5e-2, diff
+    assert diff[15:].max() < 1e-1, diff
+
+
+def test_box_standing_forces_carry_the_weight_inside_the_cones():
+    # Past its end the open CMU clip holds its last frame: standing in double stance.
+    env = gym.make("SRBTrack-v0", motion=str(CMU_BVH), qp_solver="box").unwrapped
+    env.reset(seed=0, options={"reference_time_s": 1e3})
+    body = env.simulation.body_params
+    weight = body.mass_kg * body.gravity_mps2
+    for _ in range(30):  # 0.5 s
+        _, _, terminated, truncated, info = env.step(np.zeros(10))
+        assert not (terminated or truncated)
+    forces = info["contact_forces_n"]
+    assert info["foot_contact"].all() and info["qp_status"] == "converged"
+    assert info["qp_outcome"] == "solved" and not info["qp_fallback"]
+    assert abs(forces[:, 2].sum() / weight - 1.0) < 0.01
+    tangential = np.linalg.norm(forces[:, :2], axis=1)
+    assert np.all(tangential <= env.friction_mu * forces[:, 2] + 1e-6)
+
+
+def _rollout(env: SRBTrackEnv, seed: int, steps: int) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    for _ in range(steps):
+        obs, reward, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 10))
+        out.append(np.append(obs, reward))
+        if terminated or truncated:
+            break
+    return out
+
+
+def test_box_path_same_seed_same_trajectory():
+    pushes = {"force_n": 300.0, "interval_s": 0.3}
+    a = _rollout(SRBTrackEnv(motion="walk", qp_solver="box", pushes=pushes), 7, 60)
+    env = SRBTrackEnv(motion="walk", qp_solver="box", pushes=pushes)
+    _rollout(env, 3, 30)  # history (warm starts, stance cache) must not leak through a reset
+    for x, y in zip(a, _rollout(env, 7, 60), strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_qp_solver_setting_is_validated_and_switches_between_episodes():
+    with pytest.raises(ValueError, match=r"qp_solver 'cvx': choose one of \('osqp', 'box'\)"):
+        SimConfig(qp_solver="cvx")
+    with pytest.raises(ValueError, match="qp_solver"):
+        SRBTrackEnv(motion="walk", qp_solver="cvx")
+    env = SRBTrackEnv(motion="walk")
+    assert env.qp_solver == "osqp" and env.config()["qp_solver"] == "osqp"
+    env.reset(seed=0, options={"qp_solver": "box"})
+    assert env.qp_solver == "box" and env.simulation.srb.qp.settings.solver == "box"
+    assert env.step(np.zeros(10))[4]["qp_status"] in ("converged", "no_contact")
+    with pytest.raises(AttributeError, match="reset"):
+        env.qp_solver = "osqp"
