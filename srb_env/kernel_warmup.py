@@ -29,7 +29,8 @@ from srb_env.atomic import atomic_path
 from srb_env.locations import cache_root
 
 _PACKAGE_DIR = Path(__file__).resolve().parent
-#: The env stepped to compile every kernel (other envs and terrains add none).
+#: The env stepped, with each QP solver, to compile every kernel (other envs and
+#: terrains add none).
 WARMUP_ENV_ID = "SRBTrack-Walk-v0"
 WARMUP_STEPS = 3
 
@@ -108,11 +109,14 @@ def _num_kernels() -> int:
 def _step_once() -> None:
     import gymnasium as gym
 
-    env = gym.make(WARMUP_ENV_ID)
-    env.reset(seed=0)
-    for _ in range(WARMUP_STEPS):
-        env.step(np.zeros(env.action_space.shape, env.action_space.dtype))
-    env.close()
+    from srb_env.sim.contact_qp import QP_SOLVERS
+
+    for solver in QP_SOLVERS:  # each solver path has its own kernels
+        env = gym.make(WARMUP_ENV_ID, qp_solver=solver)
+        env.reset(seed=0)
+        for _ in range(WARMUP_STEPS):
+            env.step(np.zeros(env.action_space.shape, env.action_space.dtype))
+        env.close()
 
 
 def ensure_compiled() -> None:

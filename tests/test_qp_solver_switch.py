@@ -1,16 +1,20 @@
 """The switchable contact-QP solver (``qp_solver``): the exact box solver and OSQP give
 the same closed-loop motion, both keep the physics invariants, the box path is
-deterministic, and a bad value is refused by name."""
+deterministic, a bad value is refused by name; the box path's compiled policy step
+(srb_env/sim/policy_step.py) gives the Python loop's trajectory."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
 from srb_env.envs.srb_track import SRBTrackEnv
+from srb_env.reference.schedule import next_touchdown_s, next_touchdowns, touchdown_table
 from srb_env.sim.config import SimConfig
-from srb_env.sim.contact_qp import QpOutcome
+from srb_env.sim.contact_qp import ContactQp, QpOutcome
 from srb_env.sim.rigid_body import RigidBodyState, bias_wrench, mass_matrix
 from tests.conftest import CMU_BVH
 from trainers.policy import Policy
@@ -97,7 +101,9 @@ def test_box_and_osqp_closed_loops_stay_close_and_keep_the_invariants(
     runs = {}
     for solver in ("osqp", "box"):
         env = _make(policy, env_id, terrain, pushes, solver)
-        checker = _QpChecker(env)
+        # The box path's QP steps through ContactQp.solve, where the checker sees them
+        # (the compiled policy step gives the same trajectory: tested below).
+        checker = _QpChecker(_python_loop(env))
         runs[solver] = _states(env, policy)
         assert checker.calls == 2 * STEPS and checker.solved == checker.calls
     diff = np.abs(runs["box"] - runs["osqp"]).max(axis=0)
@@ -162,3 +168,100 @@ def test_qp_solver_setting_is_validated_and_switches_between_episodes():
     assert env.step(np.zeros(10))[4]["qp_status"] in ("converged", "no_contact")
     with pytest.raises(AttributeError, match="reset"):
         env.qp_solver = "osqp"
+
+
+def _trace(env: SRBTrackEnv, actions, seed: int = 5) -> np.ndarray:
+    """Per policy step: observation, reward, the snapshot's state, feet, contact forces,
+    push, tau, and the step's QP report."""
+    obs, _ = env.reset(seed=seed)
+    rows = []
+    for action in actions(obs):
+        obs, reward, terminated, truncated, info = env.step(action)
+        snap = env.snapshot()
+        fields = [
+            obs,
+            [reward, snap.reference_time_s, info["qp_iterations"], info["qp_fallback"]],
+            snap.com_pos_m,
+            snap.rot.ravel(),
+            snap.lin_vel_mps,
+            snap.ang_vel_radps,
+            snap.foot_pos_m.ravel(),
+            snap.foot_vel_mps.ravel(),
+            snap.contact_points_m.ravel(),
+            snap.contact_force_n.ravel(),
+            snap.push_force_n,
+            snap.push_point_m,
+            snap.tracking_com_pos_m,
+        ]
+        rows.append(np.concatenate([np.ravel(f) for f in fields]))
+        if terminated or truncated:
+            obs, _ = env.reset(seed=seed + len(rows))
+    return np.array(rows)
+
+
+def _python_loop(env: SRBTrackEnv) -> SRBTrackEnv:
+    """The same env stepping its QP steps in Python through ContactQp(solver="box")."""
+    env.simulation._policy_step = None
+    return env
+
+
+@pytest.mark.parametrize(("name", "env_id", "terrain", "pushes"), SCENARIOS)
+def test_compiled_policy_step_gives_the_python_loop_trajectory(name, env_id, terrain, pushes):
+    policy = Policy.load(name)
+
+    def actions(obs0):
+        rng = np.random.default_rng(0)
+        for k in range(90):  # the policy's actions, then random ones (falls, flights)
+            yield policy(obs0, 10) if k < 45 else rng.uniform(-1, 1, 10)
+
+    compiled = _make(policy, env_id, terrain, pushes, "box")
+    assert compiled.simulation._policy_step is not None
+    a = _trace(compiled, actions)
+    b = _trace(_python_loop(_make(policy, env_id, terrain, pushes, "box")), actions)
+    # Equal to round-off (measured: bit-identical here; the two paths sum a push point
+    # p + R r in a different order).
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+    assert a[:, -21:-15].any() or pushes is None  # the pushes acted
+
+
+def test_compiled_policy_step_projected_fallbacks_match_the_python_loop():
+    runs = []
+    for compiled in (True, False):
+        env = SRBTrackEnv(motion="jump", qp_solver="box")
+        sim = env.simulation
+        settings = dataclasses.replace(sim.srb.qp.settings, box_max_iter=3)
+        sim.srb.qp = ContactQp(sim.body_params, settings)
+        sim._bind_kernels()
+        if not compiled:
+            _python_loop(env)
+        actions = np.random.default_rng(1).uniform(-1, 1, (60, 10))
+        runs.append(_trace(env, lambda _, actions=actions: iter(actions)))
+    fallbacks = runs[0][:, env.observation_space.shape[0] + 3]
+    assert 0 < fallbacks.sum() < len(fallbacks)  # some steps fell back, some solved
+    np.testing.assert_allclose(runs[0], runs[1], rtol=0, atol=1e-9)
+
+
+def test_compiled_policy_step_names_a_non_finite_input():
+    for compiled in (True, False):
+        env = SRBTrackEnv(motion="walk", qp_solver="box")
+        if not compiled:
+            _python_loop(env)
+        env.reset(seed=0)
+        env.simulation.body.angular_velocity_radps[1] = np.nan  # the live state, by hand
+        with pytest.raises(ValueError, match="qdd_des must be finite"):
+            env.step(np.zeros(10))
+
+
+@pytest.mark.parametrize("motion", ["walk", "run", "jump", str(CMU_BVH)])
+def test_compiled_next_touchdowns_are_the_reference_clocks(motion):
+    sim = SRBTrackEnv(motion=motion).simulation
+    table = touchdown_table(sim.ref)
+    period = sim.clock.period_s
+    taus = np.concatenate(
+        [np.linspace(-1.5 * period, 3.5 * period, 997), np.asarray(sim.clock.touchdowns_s[0])]
+    )
+    for tau in taus:
+        expected = [
+            next_touchdown_s(td, float(tau), period, sim.ref.loop) for td in sim.clock.touchdowns_s
+        ]
+        np.testing.assert_array_equal(next_touchdowns(float(tau), table), expected)

@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import bisect
 import math
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from srb_env.reference.srb_reference import ReferenceSRB
 
@@ -67,3 +69,58 @@ def next_touchdown_s(
         if i < len(touchdowns_s)
         else (cycle + 1) * period_s + touchdowns_s[0]
     )
+
+
+class TouchdownTable(NamedTuple):
+    """The touch-down schedule as compiled data (:func:`next_touchdowns`).
+
+    Attributes:
+        times_s: (F, K) per foot its sorted touch-down times within one clip
+            (:func:`touchdown_times_s`) in the first ``counts[j]`` entries, padded with inf.
+        counts: (F,) int64, the number of touch-downs per foot.
+        period_s: clip period T (s).
+        loop: whether the clip repeats.
+    """
+
+    times_s: np.ndarray
+    counts: np.ndarray
+    period_s: float
+    loop: bool
+
+
+def touchdown_table(ref: ReferenceSRB) -> TouchdownTable:
+    """The reference's :class:`TouchdownTable`."""
+    per_foot = touchdown_times_s(ref)
+    times = np.full((len(per_foot), max(1, *(len(t) for t in per_foot))), np.inf)
+    for j, foot in enumerate(per_foot):
+        times[j, : len(foot)] = foot
+    counts = np.array([len(t) for t in per_foot], dtype=np.int64)
+    return TouchdownTable(times, counts, float(ref.duration_s), bool(ref.loop))
+
+
+@njit(cache=True)
+def next_touchdowns(time_s: float, table: TouchdownTable) -> np.ndarray:
+    """(F,) :func:`next_touchdown_s` of every foot, compiled: the same floats (the same
+    operations in the same order; tested)."""
+    n_feet = table.counts.shape[0]
+    out = np.empty(n_feet)
+    period = table.period_s
+    for j in range(n_feet):
+        count = table.counts[j]
+        times = table.times_s[j]
+        if count == 0:
+            out[j] = math.inf
+            continue
+        cycle = math.floor(time_s / period) if table.loop else 0
+        base = cycle * period if table.loop else 0.0
+        local = time_s - base if table.loop else time_s
+        i = 0  # bisect_left: the first touch-down >= local
+        while i < count and times[i] < local:
+            i += 1
+        if i < count:
+            out[j] = base + times[i] if table.loop else times[i]
+        elif table.loop:
+            out[j] = (cycle + 1) * period + times[0]
+        else:
+            out[j] = math.inf
+    return out

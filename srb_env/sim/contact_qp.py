@@ -352,11 +352,11 @@ class ContactQp:
                 code = NON_FINITE
         if code == NO_CONTACT:
             if not np.isfinite(free).all():
-                self._raise_non_finite(state, ContactProblem(*problem_values))
+                raise_non_finite(state, ContactProblem(*problem_values))
             self.reset()  # after a flight the last solutions are stale warm starts
             return self._zero_force(free.copy(), QpOutcome.NO_CONTACT, "no_contact")
         if code == NON_FINITE:
-            self._raise_non_finite(state, ContactProblem(*problem_values))
+            raise_non_finite(state, ContactProblem(*problem_values))
             return self._ballistic(free.copy(), "non-finite QP data (overflow)")
 
         result = self.last_stance_solve = self._solver.solve()
@@ -383,7 +383,7 @@ class ContactQp:
             self.params.record, state.record, problem, self.box_settings, self.box_cache
         )
         if outcome == box_stance_solver.BAD_INPUT:
-            self._raise_non_finite(state, problem)
+            raise_non_finite(state, problem)
         return box_solution(outputs, outcome, status, iterations)
 
     def _update_geometry(self, problem: ContactProblem) -> None:
@@ -440,14 +440,15 @@ class ContactQp:
             solver.cold_start_next = True
         self.box_cache.warm[:] = 0
 
-    @staticmethod
-    def _raise_non_finite(state: RigidBodyState, problem: ContactProblem) -> None:
-        """Raise naming the first non-finite input; return if all are finite (overflow)."""
-        named = [(name, getattr(problem, name)) for name in ContactProblem._fields]
-        named += [(f"state.{name}", getattr(state, name)) for name in StateRecord._fields]
-        for name, arr in named:
-            if name != "active" and not np.isfinite(arr).all():
-                raise ValueError(f"{name} must be finite, got {arr}")
+
+def raise_non_finite(state: RigidBodyState | StateRecord, problem: ContactProblem) -> None:
+    """Raise naming the first non-finite input of a QP step; return if all are finite (an
+    overflow inside the QP data)."""
+    named = [(name, getattr(problem, name)) for name in ContactProblem._fields]
+    named += [(f"state.{name}", getattr(state, name)) for name in StateRecord._fields]
+    for name, arr in named:
+        if name != "active" and not np.isfinite(arr).all():
+            raise ValueError(f"{name} must be finite, got {arr}")
 
 
 _BOX_OUTCOMES = {

@@ -33,6 +33,7 @@ from srb_env.reference import load_reference
 from srb_env.sim.config import SimConfig
 from srb_env.sim.contact_qp import ContactQpSettings, ContactSolution
 from srb_env.sim.feet import ContactGeometry, FootState, place_contact_points
+from srb_env.sim.policy_step import PolicyStep, PushInput
 from srb_env.sim.reference_clock import ReferenceClock, ReferenceState, reference_at
 from srb_env.sim.rigid_body import RigidBodyParams, RigidBodyState, StateRecord
 from srb_env.sim.srb_sim import DEFAULT_ACC_LIMIT, PdGains, SrbSimulator
@@ -46,7 +47,8 @@ class StepResult(NamedTuple):
     Attributes:
         contact: the last QP step's solution (forces, acceleration, report).
         fallback: any QP step of the policy step fell back (projected or ballistic).
-        qp_iterations: OSQP iterations over the policy step's QP steps.
+        qp_iterations: the QP solver's iterations over the policy step's QP steps (OSQP's ADMM
+            iterations, or the box solver's factorisations).
     """
 
     contact: ContactSolution
@@ -187,6 +189,18 @@ class Simulation:
         self._tracking_target = specialise(
             tracking_target, np.zeros(3), np.zeros(3), True, self.terrain.surface
         )
+        # qp_solver "box": a policy step's QP steps in one compiled call (policy_step.py).
+        self._policy_step = None
+        if self._config.qp_solver == "box":
+            self._policy_step = PolicyStep(
+                self._constants,
+                self.ref,
+                self.srb.qp,
+                self.feet.record,
+                self.contacts,
+                (self._config.substeps, self._config.dt_s),
+                body,
+            )
 
     # ------------------------------------------------------------ state
 
@@ -329,7 +343,15 @@ class Simulation:
         config, contacts, body = self._config, self.contacts, self._body
         dt_s = config.dt_s
         fallback, iterations = False, 0
-        for _ in range(config.substeps):
+        substeps = config.substeps
+        if self._policy_step is not None:  # all QP steps in one compiled call
+            push = PushInput(self._push_force_n, self._push_point_body_m, self._push_steps_left)
+            done = self._policy_step(body, control, self._tau_s, push)
+            solution, fallback, iterations = done.contact, done.fallback, done.qp_iterations
+            self._tau_s, self._push_steps_left = done.tau_s, done.push_steps_left
+            self._push_now = done.push_now
+            substeps = 0
+        for _ in range(substeps):
             qdd_des = self._substep(
                 self._tau_s,
                 self.clock.next_touchdowns_s(self._tau_s),
