@@ -20,6 +20,12 @@ cores), CPU-time figures much less: both are printed. For a vector env, "per CPU
 the CPU seconds of all its processes; "x cores" multiplies it by the number of cores, the
 rate the cores would give if they were free.
 
+The contact QP's solvers (``--qp-solvers``, default ``osqp,box``; the env's ``qp_solver``:
+OSQP, the solver of record, or the exact compiled box solver, with which a policy step is
+one compiled call) are compared on the one env and the batched vector env (training), in
+rounds alternating between the solvers, so their ratio is measured under the same load;
+the other cases run with the first solver.
+
 With ``--previous REV`` (default: the revision before the batched vector env moved its
 step arrays to shared memory) the one-env case and the batched vector env (training) are
 also measured for that git revision, in subprocesses alternating with the current tree's,
@@ -27,7 +33,7 @@ so each speed-up is a ratio measured under the same load.
 
 Usage: PYTHONPATH=. .venv/bin/python benchmarks/env_throughput.py
        [--env SRBTrack-Walk-v0] [--steps 6000] [--repeats 3] [--actions zero|random]
-       [--previous REV]
+       [--qp-solvers osqp,box] [--previous REV]
 """
 
 from __future__ import annotations
@@ -92,14 +98,16 @@ def _actions(kind: str, rng: np.random.Generator, shape: tuple[int, ...]) -> np.
     return np.zeros(shape) if kind == "zero" else rng.uniform(-1.0, 1.0, shape)
 
 
-def single_env(env_id: str, steps: int, repeats: int, kind: str) -> tuple[Rate, float, float]:
+def single_env(
+    env_id: str, steps: int, repeats: int, kind: str, env_kwargs: dict | None = None
+) -> tuple[Rate, float, float]:
     """(rate, policy Hz, seconds of import + make + reset + first step) of one env."""
     start = time.perf_counter()
     import gymnasium as gym
 
     import srb_env  # noqa: F401  (registers the ids)
 
-    env = gym.make(env_id)
+    env = gym.make(env_id, **(env_kwargs or {}))
     env.reset(seed=0)
     env.step(np.zeros(10))
     startup = time.perf_counter() - start
@@ -176,11 +184,14 @@ def previous_and_current(rev: str, args: argparse.Namespace) -> dict[str, dict[s
     return best
 
 
-def vector_env(make_vec, env_id: str, steps: int, repeats: int, kind: str) -> Rate:
+def vector_env(
+    make_vec, env_id: str, steps: int, repeats: int, kind: str, env_kwargs: dict | None = None
+) -> Rate:
     """Rate (total policy steps over all envs) of a vector env of N_VEC_ENVS copies."""
     from trainers.envs import make_env
 
-    vec = make_vec([functools.partial(make_env, env_id, {}) for _ in range(N_VEC_ENVS)])
+    make = functools.partial(make_env, env_id, env_kwargs or {})
+    vec = make_vec([make for _ in range(N_VEC_ENVS)])
     vec.seed(0)
     vec.reset()
     rng = np.random.default_rng(0)
@@ -196,6 +207,25 @@ def vector_env(make_vec, env_id: str, steps: int, repeats: int, kind: str) -> Ra
         return best_rate(run, repeats, [p.pid for p in vec.processes])
     finally:
         vec.close()
+
+
+def solver_rates(args: argparse.Namespace, solvers: list[str]) -> dict[tuple[str, str], Rate]:
+    """Best rates per (case, solver) of the one env and the batched vector env (training),
+    in ``args.repeats`` rounds that alternate between the solvers."""
+    best = {(case, s): Rate(0.0, 0.0) for case in COMPARED_CASES for s in solvers}
+    for _ in range(args.repeats):
+        for solver in solvers:
+            kwargs = {"qp_solver": solver}
+            rates = {
+                "one env": single_env(args.env, args.steps, 1, args.actions, kwargs)[0],
+                "batched vector env": vector_env(
+                    _batched_training, args.env, args.steps, 1, args.actions, kwargs
+                ),
+            }
+            for case, rate in rates.items():
+                old = best[case, solver]
+                best[case, solver] = Rate(max(old.wall, rate.wall), max(old.cpu, rate.cpu))
+    return best
 
 
 def deepmimic(steps: int, repeats: int) -> Rate | str:
@@ -257,8 +287,16 @@ def main() -> None:
         default=PREVIOUS_REV,
         help="git revision measured alongside in the compared cases ('' to skip)",
     )
+    parser.add_argument(
+        "--qp-solvers",
+        default="osqp,box",
+        help="comma-separated qp_solver values compared (the first runs the other cases)",
+    )
     parser.add_argument("--case-only", choices=COMPARED_CASES, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    solvers = args.qp_solvers.split(",")
+    if not solvers or any(s not in ("osqp", "box") for s in solvers):
+        parser.error(f"--qp-solvers {args.qp_solvers!r}: comma-separated 'osqp' and 'box'")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     if args.case_only:  # the subprocess of previous_and_current: print wall and CPU rate
         rate = run_case(args.case_only, args)
@@ -271,7 +309,8 @@ def main() -> None:
         f"{args.repeats}; {cores} cores, load average {load:.1f} at start"
     )
 
-    single, policy_hz, startup = single_env(args.env, args.steps, args.repeats, args.actions)
+    first = {"qp_solver": solvers[0]}
+    single, policy_hz, startup = single_env(args.env, args.steps, args.repeats, args.actions, first)
     print(f"startup (import srb_env + gym.make + reset + first step): {startup:.2f} s")
 
     from stable_baselines3.common.vec_env import SubprocVecEnv
@@ -281,39 +320,44 @@ def main() -> None:
     workers = min(cores, N_VEC_ENVS)
     rows: list[tuple[str, Rate | str, float]] = [
         ("DeepMimic pybullet env, 1 core (baseline)", deepmimic(args.steps, args.repeats), 30.0),
-        (f"{args.env}, 1 env, 1 core", single, policy_hz),
+        (f"{args.env}, 1 env, 1 core, {solvers[0]}", single, policy_hz),
         (
-            f"BatchedSubprocVecEnv, {N_VEC_ENVS} envs / {workers} workers (training)",
-            vector_env(_batched_training, args.env, args.steps, args.repeats, args.actions),
+            f"BatchedSubprocVecEnv, {N_VEC_ENVS} envs / {workers} workers (training), {solvers[0]}",
+            vector_env(_batched_training, args.env, args.steps, args.repeats, args.actions, first),
             policy_hz,
         ),
         (
-            f"BatchedSubprocVecEnv, {N_VEC_ENVS} envs / {workers} workers, all infos",
+            f"BatchedSubprocVecEnv, {N_VEC_ENVS} envs / {workers} workers, all infos, {solvers[0]}",
             vector_env(
                 lambda fns: BatchedSubprocVecEnv(fns, n_workers=workers),
                 args.env,
                 args.steps,
                 args.repeats,
                 args.actions,
+                first,
             ),
             policy_hz,
         ),
         (
-            f"SubprocVecEnv, {N_VEC_ENVS} envs / {N_VEC_ENVS} processes",
-            vector_env(SubprocVecEnv, args.env, args.steps, args.repeats, args.actions),
+            f"SubprocVecEnv, {N_VEC_ENVS} envs / {N_VEC_ENVS} processes, {solvers[0]}",
+            vector_env(SubprocVecEnv, args.env, args.steps, args.repeats, args.actions, first),
             policy_hz,
         ),
     ]
+    by_solver = solver_rates(args, solvers) if len(solvers) > 1 else {}
+    case_names = {
+        "one env": f"{args.env}, 1 env",
+        "batched vector env": "BatchedSubprocVecEnv (training)",
+    }
+    for (case, solver), rate in by_solver.items():
+        rows.append((f"{case_names[case]}, {solver}, alternating rounds", rate, policy_hz))
     if args.previous:
         compared = previous_and_current(args.previous, args)
-        names = {
-            "one env": f"{args.env}, 1 env",
-            "batched vector env": "BatchedSubprocVecEnv (training)",
-        }
         for case, rates in compared.items():
+            name = case_names[case]
             rows += [
-                (f"{names[case]}, previous revision {args.previous}", rates["previous"], policy_hz),
-                (f"{names[case]}, this tree (same rounds)", rates["current"], policy_hz),
+                (f"{name}, previous revision {args.previous}", rates["previous"], policy_hz),
+                (f"{name}, this tree (same rounds)", rates["current"], policy_hz),
             ]
     else:
         compared = {}
@@ -337,6 +381,13 @@ def main() -> None:
             f"{rate.wall / hz:12.1f} {rate.cpu * parallel / reference:7.1f}x "
             f"{rate.cpu * parallel / PAPER_STEPS_PER_S:7.1f}x"
         )
+    for case in COMPARED_CASES:
+        for solver in solvers[1:] if by_solver else ():
+            new, base_rate = by_solver[case, solver], by_solver[case, solvers[0]]
+            print(
+                f"qp_solver={solver} / {solvers[0]}, {case}, alternating rounds: "
+                f"{new.cpu / base_rate.cpu:.2f}x (CPU), {new.wall / base_rate.wall:.2f}x (wall)"
+            )
     for case, rates in compared.items():
         previous, current = rates["previous"], rates["current"]
         if isinstance(previous, str) or isinstance(current, str):
