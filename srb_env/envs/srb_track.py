@@ -63,7 +63,7 @@ class SRBTrackEnv(gym.Env):
 
     Args:
         motion, terrain, friction_mu, gravity_mps2, policy_hz, sim_hz, kp, kd, alpha,
-            reference_anchor, steer_lead_deg: the simulation
+            reference_anchor, steer_lead_deg, qp_solver: the simulation
             (:class:`srb_env.sim.config.SimConfig`).
         episode_s, phase_params, reward_weights, pushes, heading_commands: the task
             (:class:`srb_env.task.config.TaskConfig`).
@@ -86,6 +86,7 @@ class SRBTrackEnv(gym.Env):
     alpha = _Setting()
     reference_anchor = _Setting()
     steer_lead_deg = _Setting()
+    qp_solver = _Setting()
     episode_s = _Setting()
     phase_params = _Setting()
     reward_weights = _Setting()
@@ -111,6 +112,7 @@ class SRBTrackEnv(gym.Env):
         reference_anchor: str = "world",
         heading_commands: Any = None,
         steer_lead_deg: float = 0.0,
+        qp_solver: str = "osqp",
     ):
         valid_modes = [None, *self.metadata["render_modes"]]
         if render_mode not in valid_modes:
@@ -128,6 +130,7 @@ class SRBTrackEnv(gym.Env):
             alpha=defaults.alpha if alpha is None else alpha,
             reference_anchor=reference_anchor,
             steer_lead_deg=steer_lead_deg,
+            qp_solver=qp_solver,
         )
         task_config = TaskConfig(episode_s, phase_params, reward_weights, pushes, heading_commands)
         self.simulation = Simulation(sim_config)

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from srb_env.sim.contact_qp import QP_SOLVERS
 from srb_env.sim.lqr_filter import DEFAULT_ALPHA
 from srb_env.sim.rigid_body import STANDARD_GRAVITY
 from srb_env.sim.srb_sim import DEFAULT_KD, DEFAULT_KP
@@ -77,6 +78,9 @@ class SimConfig:
             turned towards the command by up to this angle ahead of the SRB's heading
             (deg, >= 0), so the PD law itself turns the body along; 0: the command acts
             through the policy and the reward only (docs/steering.md).
+        qp_solver: the contact QP's solver: "osqp" (the solver of record) or "box" (the
+            exact compiled solver, docs/box-qp.md; each policy step then runs as one
+            compiled call, docs/simulation.md).
 
     Raises:
         ValueError: a bad value; the message names the field and the valid choices.
@@ -93,6 +97,7 @@ class SimConfig:
     alpha: float = DEFAULT_ALPHA
     reference_anchor: str = "world"
     steer_lead_deg: float = 0.0
+    qp_solver: str = "osqp"
 
     def __post_init__(self) -> None:
         if isinstance(self.motion, Path):
@@ -111,6 +116,8 @@ class SimConfig:
             raise ValueError(
                 f"reference_anchor {self.reference_anchor!r}: choose one of {REFERENCE_ANCHORS}"
             )
+        if self.qp_solver not in QP_SOLVERS:
+            raise ValueError(f"qp_solver {self.qp_solver!r}: choose one of {QP_SOLVERS}")
 
     def _check_numbers(self) -> None:
         """Every numeric field a finite float in its range (named when not)."""
