@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from mmik.cli import main as mmik_main
@@ -41,12 +42,43 @@ def test_shipped_walk_push_survives_pushes_that_fell_the_walk():
     assert survival["walk_push"] >= survival["walk"] + 0.3, survival
 
 
-@pytest.mark.parametrize("name", ["walk", "run", "jump", "walk_push"])
+def test_shipped_walk_steer_turns_to_its_commands():
+    """The steerable walk turns 90 deg either way and settles within 10 deg in 2 s, in
+    most seeded episodes (docs/steering.md: survival 0.8 over 20 s of random commands)."""
+    import gymnasium as gym
+
+    from srb_env.spatial import heading_rad
+
+    policy = Policy.load("walk_steer")
+    env_id, kwargs = policy.env_for(None, {"heading_commands": None, "episode_s": 10.0})
+    env = gym.make(env_id, **kwargs).unwrapped
+    survived = 0
+    for seed in range(5):
+        obs, _ = env.reset(seed=seed)
+        start = heading_rad(env.snapshot().rot)
+        fell = False
+        for turn in (np.pi / 2, 0.0, -np.pi / 2):
+            env.set_command(start + turn)
+            errors = []
+            for _ in range(150):  # 2.5 s
+                obs, _, fell, _, _ = env.step(policy(obs, 10))
+                if fell:
+                    break
+                yaw = heading_rad(env.snapshot().rot)
+                errors.append(abs(np.remainder(yaw - start - turn + np.pi, 2 * np.pi) - np.pi))
+            if fell:
+                break
+            assert min(errors[:120]) < np.radians(10.0), (seed, np.degrees(min(errors)))
+        survived += not fell
+    assert survived >= 3, survived
+
+
+@pytest.mark.parametrize("name", ["walk", "run", "jump", "walk_push", "walk_steer"])
 def test_shipped_policy_rollouts_retarget_with_their_deltas(name, tmp_path):
     """Each policy's rollout, retargeted with its shipped deltas, keeps the full body's
     contact points on their targets, every frame converged, no knee or elbow bent backwards."""
     rollout, out = tmp_path / "r.npz", tmp_path / "full.npz"
-    no_pushes = ["--env-kwargs", '{"pushes": null}']
+    no_pushes = ["--env-kwargs", '{"pushes": null, "heading_commands": null}']
     assert (
         rollout_main([name, "--seconds", "3", "--seed", "2", *no_pushes, "-o", str(rollout)]) == 0
     )
