@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from srb_env.fields import from_fields
+
 
 @dataclass(frozen=True)
 class HeadingSchedule:
@@ -42,11 +44,7 @@ class HeadingSchedule:
     @classmethod
     def from_config(cls, config: dict[str, Any]) -> HeadingSchedule:
         """Build from a dict of the attributes; unknown keys raise, listing the valid ones."""
-        valid = [f.name for f in dataclasses.fields(cls)]
-        unknown = sorted(set(config) - set(valid))
-        if unknown:
-            raise ValueError(f"heading_commands: unknown key(s) {unknown}; valid keys: {valid}")
-        return cls(**config)
+        return from_fields(cls, config, "heading_commands")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -8,6 +8,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from srb_env.fields import from_fields
 from srb_env.task.commands import HeadingSchedule
 from srb_env.task.phase import PhaseParams
 from srb_env.task.push import PushSchedule
@@ -24,10 +25,7 @@ def _record(value: Any, record: type, name: str) -> Any:
     if isinstance(value, record):
         return value
     if isinstance(value, dict):
-        unknown = sorted(set(value) - set(record._fields))
-        if unknown:
-            raise ValueError(f"{name}: unknown key(s) {unknown}; valid keys: {record._fields}")
-        return record(**value)
+        return from_fields(record, value, name)
     raise TypeError(f"{name} must be None, a dict or a {record.__name__}, got {value!r}")
 
 

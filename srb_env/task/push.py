@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from srb_env.fields import from_fields
+
 
 @dataclass(frozen=True)
 class PushSchedule:
@@ -74,11 +76,7 @@ class PushSchedule:
     @classmethod
     def from_config(cls, config: dict[str, Any]) -> PushSchedule:
         """Build from a dict of the attributes; unknown keys raise, listing the valid ones."""
-        valid = [f.name for f in dataclasses.fields(cls)]
-        unknown = sorted(set(config) - set(valid))
-        if unknown:
-            raise ValueError(f"pushes: unknown key(s) {unknown}; valid keys: {valid}")
-        return cls(**config)
+        return from_fields(cls, config, "pushes")
 
     def to_dict(self) -> dict[str, Any]:
         """The fields as JSON-compatible values; ``from_config(to_dict())`` is equal."""

@@ -1,0 +1,28 @@
+"""Building a record or a frozen dataclass from a dict of its fields, unknown keys named."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+
+def from_fields(cls: type, values: dict[str, Any], what: str) -> Any:
+    """``cls(**values)`` after refusing keys that are not fields of ``cls``.
+
+    Args:
+        cls: a dataclass or a NamedTuple class.
+        values: the fields by name.
+        what: the setting's name for the error message.
+
+    Raises:
+        ValueError: unknown keys, listed with the valid ones.
+    """
+    valid = (
+        [f.name for f in dataclasses.fields(cls)]
+        if dataclasses.is_dataclass(cls)
+        else list(cls._fields)
+    )
+    unknown = sorted(set(values) - set(valid))
+    if unknown:
+        raise ValueError(f"{what}: unknown key(s) {unknown}; valid keys: {valid}")
+    return cls(**values)
