@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from srb_env.character import load_deepmimic_humanoid
@@ -31,3 +32,17 @@ def clip(request):
 @pytest.fixture(scope="session")
 def walk():
     return load_deepmimic_motion("walk")
+
+
+def seeded_rollout(env, seed: int, steps: int) -> list[np.ndarray]:
+    """Observations (and rewards) of up to ``steps`` seeded random-action steps of ``env``
+    after ``reset(seed=seed)``: what determinism tests compare."""
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    for _ in range(steps):
+        obs, reward, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 10))
+        out.append(np.append(obs, reward))
+        if terminated or truncated:
+            break
+    return out

@@ -12,7 +12,7 @@ import srb_env  # noqa: F401  (registers the ids)
 from srb_env.envs import SRBTrackEnv
 from srb_env.spatial import heading_rad, yaw_matrix
 from srb_env.task.observation import OBS_DIM
-from tests.conftest import CMU_BVH
+from tests.conftest import CMU_BVH, seeded_rollout
 
 #: Zero-action survival on the flat walk, seeds 0-4 (s). Measured 2026-12-13:
 #: 1.98, 1.53, 1.68, 3.52, 1.82 (mean 2.11); the floors sit slightly below.
@@ -79,29 +79,17 @@ def test_bad_keywords_raise_with_the_valid_choices(kwargs, match):
         SRBTrackEnv(**{"motion": "walk", **kwargs})
 
 
-def _rollout(env, seed, steps):
-    rng = np.random.default_rng(seed)
-    obs, _ = env.reset(seed=seed)
-    out = [obs]
-    for _ in range(steps):
-        obs, reward, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 10))
-        out.append(np.append(obs, reward))
-        if terminated or truncated:
-            break
-    return out
-
-
 def test_same_seed_same_trajectory():
-    a = _rollout(SRBTrackEnv(motion="walk"), 7, 60)
-    b = _rollout(SRBTrackEnv(motion="walk"), 7, 60)
+    a = seeded_rollout(SRBTrackEnv(motion="walk"), 7, 60)
+    b = seeded_rollout(SRBTrackEnv(motion="walk"), 7, 60)
     assert len(a) == len(b)
     for x, y in zip(a, b, strict=True):
         np.testing.assert_array_equal(x, y)
     env = SRBTrackEnv(motion="walk")
-    _rollout(env, 3, 30)  # history must not leak through a seeded reset
-    for x, y in zip(a, _rollout(env, 7, 60), strict=True):
+    seeded_rollout(env, 3, 30)  # history must not leak through a seeded reset
+    for x, y in zip(a, seeded_rollout(env, 7, 60), strict=True):
         np.testing.assert_array_equal(x, y)
-    c = _rollout(SRBTrackEnv(motion="walk"), 8, 60)
+    c = seeded_rollout(SRBTrackEnv(motion="walk"), 8, 60)
     assert not np.array_equal(a[0], c[0])
 
 

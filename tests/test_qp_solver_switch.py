@@ -16,7 +16,7 @@ from srb_env.reference.schedule import next_touchdown_s, next_touchdowns, touchd
 from srb_env.sim.config import SimConfig
 from srb_env.sim.contact_qp import ContactQp, QpOutcome
 from srb_env.sim.rigid_body import RigidBodyState, bias_wrench, mass_matrix
-from tests.conftest import CMU_BVH
+from tests.conftest import CMU_BVH, seeded_rollout
 from trainers.policy import Policy
 
 _HF = "heightfield"
@@ -139,24 +139,12 @@ def test_box_standing_forces_carry_the_weight_inside_the_cones():
     assert np.all(tangential <= env.friction_mu * forces[:, 2] + 1e-6)
 
 
-def _rollout(env: SRBTrackEnv, seed: int, steps: int) -> list[np.ndarray]:
-    rng = np.random.default_rng(seed)
-    obs, _ = env.reset(seed=seed)
-    out = [obs]
-    for _ in range(steps):
-        obs, reward, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 10))
-        out.append(np.append(obs, reward))
-        if terminated or truncated:
-            break
-    return out
-
-
 def test_box_path_same_seed_same_trajectory():
     pushes = {"force_n": 300.0, "interval_s": 0.3}
-    a = _rollout(SRBTrackEnv(motion="walk", qp_solver="box", pushes=pushes), 7, 60)
+    a = seeded_rollout(SRBTrackEnv(motion="walk", qp_solver="box", pushes=pushes), 7, 60)
     env = SRBTrackEnv(motion="walk", qp_solver="box", pushes=pushes)
-    _rollout(env, 3, 30)  # history (warm starts, stance cache) must not leak through a reset
-    for x, y in zip(a, _rollout(env, 7, 60), strict=True):
+    seeded_rollout(env, 3, 30)  # history (warm starts, stance cache) must not leak through a reset
+    for x, y in zip(a, seeded_rollout(env, 7, 60), strict=True):
         np.testing.assert_array_equal(x, y)
 
 
