@@ -227,9 +227,10 @@ def test_bad_manual_push_and_reset_options_raise(walk_env):
         walk_env.reset(seed=0, options={"phase": 1.0})
 
 
-def test_standing_forces_carry_the_weight_inside_the_cones():
+@pytest.mark.parametrize(("solver", "status"), [("osqp", "solved"), ("box", "converged")])
+def test_standing_forces_carry_the_weight_inside_the_cones(solver, status):
     # Past its end the open CMU clip holds its last frame: standing in double stance.
-    env = gym.make("SRBTrack-v0", motion=str(CMU_BVH)).unwrapped
+    env = gym.make("SRBTrack-v0", motion=str(CMU_BVH), qp_solver=solver).unwrapped
     env.reset(seed=0, options={"reference_time_s": 1e3})
     body = env.simulation.body_params
     weight = body.mass_kg * body.gravity_mps2
@@ -239,7 +240,9 @@ def test_standing_forces_carry_the_weight_inside_the_cones():
         assert not truncated
     forces = info["contact_forces_n"]
     assert info["foot_contact"].all()
-    assert info["qp_status"] == "solved"
+    assert info["qp_status"] == status
+    assert info["qp_outcome"] == "solved"
+    assert not info["qp_fallback"]
     assert abs(forces[:, 2].sum() / weight - 1.0) < 0.01
     tangential = np.linalg.norm(forces[:, :2], axis=1)
     assert np.all(tangential <= env.friction_mu * forces[:, 2] + 1e-6)

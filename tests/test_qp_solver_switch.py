@@ -119,26 +119,6 @@ def test_box_and_osqp_closed_loops_stay_close_and_keep_the_invariants(
     assert diff[15:].max() < 1e-1, diff
 
 
-def test_box_standing_forces_carry_the_weight_inside_the_cones():
-    # Past its end the open CMU clip holds its last frame: standing in double stance.
-    env = gym.make("SRBTrack-v0", motion=str(CMU_BVH), qp_solver="box").unwrapped
-    env.reset(seed=0, options={"reference_time_s": 1e3})
-    body = env.simulation.body_params
-    weight = body.mass_kg * body.gravity_mps2
-    for _ in range(30):  # 0.5 s
-        _, _, terminated, truncated, info = env.step(np.zeros(10))
-        assert not terminated
-        assert not truncated
-    forces = info["contact_forces_n"]
-    assert info["foot_contact"].all()
-    assert info["qp_status"] == "converged"
-    assert info["qp_outcome"] == "solved"
-    assert not info["qp_fallback"]
-    assert abs(forces[:, 2].sum() / weight - 1.0) < 0.01
-    tangential = np.linalg.norm(forces[:, :2], axis=1)
-    assert np.all(tangential <= env.friction_mu * forces[:, 2] + 1e-6)
-
-
 def test_box_path_same_seed_same_trajectory():
     pushes = {"force_n": 300.0, "interval_s": 0.3}
     a = seeded_rollout(SRBTrackEnv(motion="walk", qp_solver="box", pushes=pushes), 7, 60)
