@@ -15,10 +15,15 @@ Per phase bin (B bins over [0, 2 pi), bin b centred at 2 pi b / B):
   (the reference moved rigidly so that its COM frame is T_bar exp(Delta T), eq. 9), so
   the delta stays meaningful when the baseline drifts away from the reference's global
   path; for a baseline on the reference path it is the supplement's global c_check.
-* eq. 8, centroidal velocity: the mean of Ad_{R_y^T}(I_f^-1 J_m x_dot - v_bar_t) in the
-  baseline's heading frame R_y; x_dot is the reference's own velocity over the step,
-  by backward difference of its poses at the baseline's consecutive reference times
-  (the difference MMIK's eq. 9 takes of its output), I_f and J_m at x_bar.
+* eq. 8, centroidal velocity: the mean of Ad_{R_y^T}(I_f^-1 J_m x_dot_t - v_bar_t) in the
+  baseline's heading frame R_y, x_dot_t the velocity of the reference as the baseline's
+  env tracked it (the clip's pose moved rigidly onto the tracked COM frame, as eq. 6
+  takes it), by central difference at frame t, so time-aligned with v_bar_t. Departure
+  (measured on the shipped run, body anchor, 1.66x the clip's pace): the clip's own
+  velocity at the baseline's reference times goes at pace x clip speed (5.9 m/s) where
+  the SRB goes at its own (3.6 m/s), so Delta v carried 2.3 m/s (up to 5.4) that no
+  full body standing on the SRB's feet can follow; and a backward difference against
+  v_bar_t built half a frame's lag into every bin.
 
 Lookups interpolate linearly between bin centres, periodically. A bin without samples
 takes the periodic interpolation of its neighbours. Deltas are saved as ``.npz``
@@ -175,12 +180,12 @@ def compute_deltas(
 ) -> Deltas:
     """Eq. 6-8 from a ``baseline`` rollout (several cycles) of ``motion``'s reference.
 
-    The baseline is first resampled at ``fps`` (the velocities of eq. 8 are taken over
-    that frame time, as MMIK's backward differences will be). The caller checks that the
+    The baseline is first resampled at ``fps`` (the velocities of eq. 8 are taken on
+    that frame grid, as MMIK's are). The caller checks that the
     baseline matches the motion (``mmik.identity``).
 
     Raises:
-        ValueError: fewer than 2 bins or steps, or a baseline off flat ground or under
+        ValueError: fewer than 2 bins or 3 steps, or a baseline off flat ground or under
             pushes (:func:`check_baseline`).
     """
     if num_bins < 2:
@@ -188,8 +193,8 @@ def compute_deltas(
     check_baseline(baseline, source)
     dt = 1.0 / fps
     roll = resample_rollout(baseline, dt)
-    if roll.num_steps < 2:
-        raise ValueError(f"{source}: a baseline needs at least 2 steps at {fps} fps")
+    if roll.num_steps < 3:
+        raise ValueError(f"{source}: a baseline needs at least 3 steps at {fps} fps")
     model = motion.character.model
     data = model.createData()
     frame_ids = motion.character.contact_frame_ids()
@@ -218,22 +223,25 @@ def compute_deltas(
     )
     dT = partial.at(roll.phase_rad).com_frame
     points = np.empty((n, *frame_ids.shape, 3))
-    vel = np.empty((n - 1, 6))
     for t in range(n):
-        target = srb[t] * pin.exp6(dT[t])
-        x_bar = align_pose(q_ref[t], ref_com[t], target)
+        x_bar = align_pose(q_ref[t], ref_com[t], srb[t] * pin.exp6(dT[t]))
         pin.framesForwardKinematics(model, data, x_bar)
         for (j, k), fid in np.ndenumerate(frame_ids):
             foot = foot_frame(roll.foot_pos_m[t, j], roll.foot_yaw_rad[t, j])
             points[t, j, k] = foot.actInv(data.oMf[int(fid)].translation)
-        if t > 0:
-            x_dot = pin.difference(model, q_ref[t - 1], q_ref[t]) / dt
-            cv = centroidal_velocity(model, data, x_bar, x_dot)
-            v_bar = np.concatenate([roll.lin_vel_mps[t], roll.ang_vel_radps[t]])
-            heading = heading_rotation(roll.rot[t])
-            vel[t - 1] = ((cv - v_bar).reshape(2, 3) @ heading).reshape(6)  # Ad_{R_y^T}
     point_delta, _ = bin_mean(points, bins, num_bins)
-    vel_delta, _ = bin_mean(vel, bins[1:], num_bins)
+    track = np.array([align_pose(q_ref[t], ref_com[t], tracked[t]) for t in range(n)])
+    vel = np.empty((n - 2, 6))
+    for t in range(1, n - 1):  # eq. 8 against the tracked reference, time-aligned
+        x_dot = (
+            pin.difference(model, track[t], track[t + 1])
+            - pin.difference(model, track[t], track[t - 1])
+        ) / (2.0 * dt)
+        cv = centroidal_velocity(model, data, track[t], x_dot)
+        v_bar = np.concatenate([roll.lin_vel_mps[t], roll.ang_vel_radps[t]])
+        heading = heading_rotation(roll.rot[t])
+        vel[t - 1] = ((cv - v_bar).reshape(2, 3) @ heading).reshape(6)  # Ad_{R_y^T}
+    vel_delta, _ = bin_mean(vel, bins[1:-1], num_bins)
     return Deltas(
         com_frame=com_delta,
         contact_points_m=point_delta,

@@ -100,9 +100,10 @@ def retarget(
             targets.pose[t],
             targets.pose_vel[t],
             targets.contact_points_m[t],
-            targets.centroidal_vel[t],
+            targets.step_centroidal_vel[t],
             targets.push_force_n[t],
             push_frame,
+            roll.contact[t],
         )
         x, iterations[t], converged[t] = solver.solve(x, frame, x_prev, dt)
         q[t] = x

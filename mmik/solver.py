@@ -70,6 +70,7 @@ class MMIKWeights:
     """Weights of eq. 9 (the contact term has weight 1).
 
     Attributes:
+        stance: on the contact points of a foot in stance (the swing feet's weigh 1).
         momentum_pose: w_g, on the COM displacement (m) and average rotation (rad) that
             the change from x_bar to x would cause.
         centroidal_velocity: w_m, on the centroidal velocity error (m/s, rad/s).
@@ -80,6 +81,7 @@ class MMIKWeights:
         ground: on the depth of a sole point below the terrain (m).
     """
 
+    stance: float = 1.0
     momentum_pose: float = 0.1
     centroidal_velocity: float = 1e-3
     push: float = 0.1
@@ -122,6 +124,7 @@ class FrameTargets:
         centroidal_vel: (6,) [m/s, rad/s] target, world.
         push_force_n: (3,) external force (zero: no push term).
         push_frame: frame id of the pushed point, or None.
+        stance: (F,) feet in stance (their points weigh ``MMIKWeights.stance``), or None.
     """
 
     pose: np.ndarray
@@ -130,6 +133,7 @@ class FrameTargets:
     centroidal_vel: np.ndarray
     push_force_n: np.ndarray
     push_frame: int | None
+    stance: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -226,6 +230,7 @@ class MMIKSolver:
         self._sqrt_w = np.sqrt(
             [w.momentum_pose, w.centroidal_velocity, w.velocity, w.push, w.ground]
         )
+        self._sqrt_stance = float(np.sqrt(w.stance))
         pose_w = np.full(nv, w.pose)
         pose_w[self._posture] += w.posture
         self._pose_w = pose_w
@@ -263,10 +268,12 @@ class MMIKSolver:
         _, sm, _, sp, sh = self._sqrt_w
         frames = data.oMf
         row = 0
-        for foot, targets in zip(self._feet, tg.contact_points_m, strict=True):
+        stance = np.zeros(len(self._feet), bool) if tg.stance is None else tg.stance
+        for foot, targets, held in zip(self._feet, tg.contact_points_m, stance, strict=True):
+            sc = self._sqrt_stance if held else 1.0
             for fid, target in zip(foot.contact_ids, targets, strict=True):  # contact term
-                jac[row : row + 3] = pin.getFrameJacobian(model, data, fid, _LWA)[:3]
-                r[row : row + 3] = frames[fid].translation - target
+                jac[row : row + 3] = sc * pin.getFrameJacobian(model, data, fid, _LWA)[:3]
+                r[row : row + 3] = sc * (frames[fid].translation - target)
                 row += 3
             place = data.oMi[foot.joint_id]  # soles above the ground: one-sided
             lever = foot.sole_m @ place.rotation.T

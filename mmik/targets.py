@@ -17,7 +17,10 @@ Per frame t (phase psi_t, reference time tau_t):
   reference foot's progress over its own swing, plus the reference's deviation from
   that straight path (the lift). A swing under way at the first frame starts where
   x_bar has the foot (the env's reset puts the SRB's swing foot at its landing spot).
-* Centroidal velocity target (third term): v_t + Ad_{R_y} Delta v(psi_t).
+* Centroidal velocity target (third term): v_t + Ad_{R_y} Delta v(psi_t), at frame t;
+  eq. 9's backward difference x_dot_t is a velocity over the step from t - 1 to t, so
+  it is compared with the mean of the targets at t - 1 and t (time-aligned: against
+  the target at t it lagged by half a frame, 0.1-0.4 m/s on the clips at 30 fps).
 * The push (fourth term): the rollout's force and point of application.
 """
 
@@ -52,6 +55,8 @@ class Targets:
         pose_vel: (N, nv) x_bar_dot by backward difference (row 0 zero).
         contact_points_m: (N, F, K, 3) contact-point targets, world.
         centroidal_vel: (N, 6) [m/s, rad/s] world-frame centroidal velocity targets.
+        step_centroidal_vel: (N, 6) the target over the step from t - 1 to t (the mean of
+            the two frames'; row 0 frame 0's), what eq. 9's backward difference meets.
         push_force_n: (N, 3) external force (zero when none).
         push_point_m: (N, 3) its point of application.
     """
@@ -60,6 +65,7 @@ class Targets:
     pose_vel: np.ndarray
     contact_points_m: np.ndarray
     centroidal_vel: np.ndarray
+    step_centroidal_vel: np.ndarray
     push_force_n: np.ndarray
     push_point_m: np.ndarray
 
@@ -183,6 +189,7 @@ def rollout_targets(
         pose_vel=pose_vel,
         contact_points_m=contact_targets(roll, contact_point_positions(character, pose)),
         centroidal_vel=velocity,
+        step_centroidal_vel=np.concatenate([velocity[:1], 0.5 * (velocity[1:] + velocity[:-1])]),
         push_force_n=roll.push_force_n,
         push_point_m=roll.push_point_m,
     )
