@@ -5,7 +5,8 @@ on flat ground and on a 0.15 m height field (``srb-rollout``, pushes off), retar
 at 30 fps with the policy's own deltas, scored by ``mmik.quality`` (``mmik quality``);
 beside it, the floor: the policy's clip itself scored the same way (``mmik quality
 --reference``), at the clip's pace and at the rollout's (eq. 5 lets a policy play the
-clip faster; jerk scales with the pace cubed). Then the deltas ablation term by term
+clip faster; jerk scales with the pace cubed; the verdicts are against the clip's own
+pace, the floors at the rollout's pace are shown beside them). Then the deltas ablation term by term
 (flat: all deltas, Delta T off, Delta v off, both off), and pushes of 200 N every 2 s at
 the head, an arm and a leg (walk_push), scored by the share of pushes whose pushed point
 moves along the force relative to the COM. Prints markdown tables (docs/mmik.md).
@@ -83,9 +84,10 @@ def main() -> None:
     print(
         "| policy | ground | joint jerk (rad/s^3) MMIK / floor | stance sliding mean (cm/s) "
         "| sliding median (cm/s) | penetration max (cm) | hyperextended frames | unconverged "
-        "frames | centroidal vel. err vs target (m/s) / floor | pace | jerk floor at pace |"
+        "frames | centroidal vel. err vs target (m/s) / floor | pace | jerk floor at pace "
+        "| vel. floor at pace |"
     )
-    print("| --- " * 11 + "|")
+    print("| --- " * 12 + "|")
     floors: dict[tuple[str, float], dict] = {}
     for policy in args.policies:
         for ground, terrain in TERRAINS.items():
@@ -119,7 +121,9 @@ def main() -> None:
                     VELOCITY_RATIO * k,
                 )
             )
-            cells += [f"{pace:.2f}x", f"{floors[motion.name, pace]['joint_jerk_rms_radps3']:.4g}"]
+            at_pace = floors[motion.name, pace]
+            cells += [f"{pace:.2f}x", f"{at_pace['joint_jerk_rms_radps3']:.4g}"]
+            cells.append(f"{at_pace['centroidal_vel_error_vs_srb_mean_mps']:.3g}")
             print(f"| {policy} | {ground} | " + " | ".join(cells) + " |")
     print(
         "\nDeltas ablation (flat): centroidal velocity error against the SRB and against "

@@ -81,7 +81,7 @@ class MMIKWeights:
         ground: on the depth of a sole point below the terrain (m).
     """
 
-    stance: float = 1.0
+    stance: float = 10.0
     momentum_pose: float = 0.1
     centroidal_velocity: float = 1e-3
     push: float = 0.1
