@@ -14,7 +14,7 @@ from mmik.cli import main
 from mmik.deltas import compute_deltas, load_deltas, save_deltas
 from mmik.fullbody_reference import FullBodyReference
 from mmik.output import load_npz
-from mmik.quality import contact_point_positions, quality_report
+from mmik.quality import clip_quality, contact_point_positions, quality_report
 from mmik.reference_rollout import reference_rollout
 from mmik.retarget import retarget
 from srb_env.motion import load_bvh_motion
@@ -26,6 +26,8 @@ from srb_env.rollout_file import save_rollout
 JOINT_MAX_RAD, JOINT_MEAN_RAD = 0.2, 0.06
 CONTACT_CM = 1.5
 CENTROIDAL_MEAN_MPS, CENTROIDAL_MAX_MPS = 0.12, 0.45
+#: A baseline's drift from the clip's path (m/s, x and y): lagging, sideways.
+DRIFT_MPS = np.array([-0.4, 0.15])
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +58,7 @@ def test_reference_rollout_gives_back_the_reference(walk_setup):
     assert gap.mean() < 0.025
     assert gap.max() < 0.05
     assert result.converged.all()
-    assert np.median(result.iterations) <= 3
+    assert np.median(result.iterations) <= 4  # 3 with the stance weight at 1
 
 
 def test_stance_points_on_srb_feet_and_velocity_matches(walk_setup):
@@ -184,11 +186,12 @@ def test_bad_inputs_raise_clear_errors_and_leave_no_output(walk, tmp_path, capsy
 def test_body_anchored_deltas_ignore_the_drift_from_the_clip_path(walk_setup):
     """With reference_anchor="body" the env tracks the reference at the SRB's own
     horizontal position, so eq. 6 is taken against that: a baseline drifting from the
-    clip's path gives the deltas of one on it. With the world anchor the drift enters."""
+    clip's path gives the deltas of one on it (eq. 6-8). With the world anchor the drift
+    enters."""
     walk, ref, on_path, _, _ = walk_setup
     baseline = reference_rollout(walk, ref, 3 * ref.duration_s, ref.dt_s)
     drift = np.zeros((baseline.num_steps, 3))
-    drift[:, :2] = np.outer(baseline.time_s, [-0.4, 0.15])  # m, growing: lagging, sideways
+    drift[:, :2] = np.outer(baseline.time_s, DRIFT_MPS)  # m, growing: lagging, sideways
 
     def drifted(anchor: str):
         config = {**baseline.env_config, "reference_anchor": anchor}
@@ -199,6 +202,7 @@ def test_body_anchored_deltas_ignore_the_drift_from_the_clip_path(walk_setup):
             meta={**baseline.meta, "env": {**baseline.meta["env"], "config": config}},
             tracking_com_pos_m=tracking,
             com_pos_m=baseline.com_pos_m + drift,
+            lin_vel_mps=baseline.lin_vel_mps + np.r_[DRIFT_MPS, 0.0],
             foot_pos_m=baseline.foot_pos_m + drift[:, None],
             contact_points_m=baseline.contact_points_m + drift[:, None, None],
             push_point_m=baseline.push_point_m + drift,
@@ -208,9 +212,30 @@ def test_body_anchored_deltas_ignore_the_drift_from_the_clip_path(walk_setup):
     body = compute_deltas(drifted("body"), walk, ref, **kwargs)
     np.testing.assert_allclose(body.com_frame, on_path.com_frame, atol=1e-9)
     np.testing.assert_allclose(body.contact_points_m, on_path.contact_points_m, atol=1e-9)
-    np.testing.assert_allclose(body.centroidal_vel, on_path.centroidal_vel, atol=1e-9)
+    # eq. 8's central difference on SE(3) adds a world drift up to its second order (a
+    # body turning over the two frames): within 0.02 m/s of the on-path velocities
+    np.testing.assert_allclose(body.centroidal_vel, on_path.centroidal_vel, atol=0.02)
     world = compute_deltas(drifted("world"), walk, ref, **kwargs)
     assert np.abs(world.com_frame[:, :2]).max() > 0.3  # the mean drift, m
+    # eq. 8 too: the drift's velocity is the SRB's own with the body anchor (above), a
+    # difference from the clip's (tracked) velocity with the world anchor
+    gap = np.linalg.norm(world.centroidal_vel[:, :2] - on_path.centroidal_vel[:, :2], axis=1)
+    np.testing.assert_allclose(gap, np.linalg.norm(DRIFT_MPS), atol=0.01)
+
+
+def test_velocity_deltas_are_time_aligned(walk):
+    """On the reference itself eq. 8 is the gap between the clip's centroidal velocity
+    and its SRB's at the same instant (the loop residual that the reference SRB spreads
+    over the cycle): the gap the clip floor of ``mmik.quality`` measures, on the same
+    grid. A backward difference against the velocity at t added half a frame's lag
+    (0.092 m/s mean on this walk at 30 fps)."""
+    ref = load_reference(walk)
+    baseline = reference_rollout(walk, ref, 3 * ref.duration_s, 1 / 30)
+    deltas = compute_deltas(baseline, walk, ref, num_bins=32, fps=30)
+    gap = np.linalg.norm(deltas.centroidal_vel[:, :3], axis=1).mean()
+    floor = clip_quality(walk, ref, 3 * ref.duration_s, 1 / 30)
+    assert gap == pytest.approx(floor["centroidal_vel_error_vs_srb_mean_mps"], abs=0.01)
+    assert gap < 0.08
 
 
 def test_deltas_refuse_a_baseline_on_terrain_or_under_pushes(walk_setup):

@@ -11,11 +11,13 @@ import pinocchio as pin
 import pytest
 
 from mmik.deltas import compute_deltas
+from mmik.frames import contact_point_positions
 from mmik.limits import limits_from_clip, project
 from mmik.output import result_motion
+from mmik.quality import stance_sliding_mps
 from mmik.reference_rollout import reference_rollout
 from mmik.retarget import retarget
-from mmik.solver import SolverParams
+from mmik.solver import MMIKWeights, SolverParams
 from mmik.targets import contact_targets, swing_points
 from srb_env.motion import load_bvh_motion, write_bvh
 from srb_env.reference import load_reference
@@ -68,6 +70,39 @@ def test_every_frame_converges_and_a_cut_off_solve_says_so(setup):
     assert cut.iterations.max() == 1
 
 
+def test_stance_feet_hold_their_points_against_the_momentum_terms(setup):
+    """Stance feet 15 cm sideways of the reference's: the momentum-mapped pose pulls the
+    body back towards x_bar; weighted as stance, the feet stay on the SRB's points, and
+    their slip relative to the points (the sliding MMIK adds to the targets') shrinks."""
+    walk, ref, deltas, rollout = setup
+    wide = _shifted_stance(rollout, 0, slice(None), np.array([0.0, 0.15, 0.0]))
+    light = retarget(wide, walk, ref, deltas, weights=MMIKWeights(stance=1.0))
+    held = retarget(wide, walk, ref, deltas)  # the default stance weight
+    assert MMIKWeights().stance > 1.0
+
+    def stance_figures(result):
+        off = contact_point_positions(walk.character, result.q) - result.targets.contact_points_m
+        slip = stance_sliding_mps(off, result.rollout.contact, result.dt_s)
+        return np.linalg.norm(off, axis=-1)[result.rollout.contact].mean(), slip.mean()
+
+    (err_light, slip_light), (err_held, slip_held) = stance_figures(light), stance_figures(held)
+    assert err_held < 0.6 * err_light
+    assert slip_held < 0.6 * slip_light
+    assert held.converged.all()
+
+
+def test_the_velocity_term_meets_the_step_s_mean_target(setup):
+    """Eq. 9's backward difference is a velocity over the step from t - 1 to t: the target
+    it meets is the mean of the two frames' (time-aligned), row 0 frame 0's."""
+    walk, ref, deltas, rollout = setup
+    result = retarget(rollout, walk, ref, deltas)
+    tg = result.targets
+    np.testing.assert_allclose(
+        tg.step_centroidal_vel[1:], 0.5 * (tg.centroidal_vel[1:] + tg.centroidal_vel[:-1])
+    )
+    np.testing.assert_array_equal(tg.step_centroidal_vel[0], tg.centroidal_vel[0])
+
+
 def test_push_moves_the_pushed_point_ahead_of_the_com(setup):
     """A 200 N push at the head, sideways: relative to the COM the head moves along it."""
     walk, ref, deltas, rollout = setup
@@ -102,7 +137,6 @@ def test_swing_targets_do_not_follow_the_srb_landing_snap(setup):
     """The SRB foot jumps 30 cm to its landing spot at lift-off; the swing target moves
     from where the foot lifted off and reaches the landing spot at touchdown, smoothly."""
     walk, ref, _deltas, rollout = setup
-    from mmik.frames import contact_point_positions
     from mmik.fullbody_reference import FullBodyReference
 
     pose = FullBodyReference(walk, ref).poses(rollout.reference_time_s)
