@@ -1,8 +1,8 @@
 """Momentum-mapped IK (supplement eq. 9): one full-body pose per frame, damped least squares.
 
-E(x) = sum_jk ||C^jk(x) - c_target^jk||^2                      (contact points)
+E(x) = sum_jk w_c ||C^jk(x) - c_target^jk||^2                  (contact points)
      + w_g ||I_f^-1 J_m (x - x_bar)||^2                         (momentum-mapped pose)
-     + w_m ||I_f^-1 J_m x_dot - v_target||^2                    (centroidal velocity)
+     + ||I_f^-1 J_m x_dot - v_target||^2_W                      (centroidal velocity)
      + w_p ||v_p - N_p (J_p - J_com) x_dot||_+^2                 (push; one-sided)
      + w_v ||x_dot - x_bar_dot||^2 + w_r ||x - x_bar||^2         (regularisers)
      + w_s ||S (x - x_bar)||^2                                   (posture prior)
@@ -10,6 +10,18 @@ E(x) = sum_jk ||C^jk(x) - c_target^jk||^2                      (contact points)
 subject to the joint limits of ``mmik.limits`` (hinges one-sided, spherical joints in
 cones). x - x_bar = ``pin.difference(x_bar, x)`` (tangent at x_bar), x_dot the backward
 difference ``pin.difference(x_prev, x) / dt``, ||r||_+ = max(r, 0).
+
+Weights (departures from the supplement's single contact and momentum weights, each
+measured on the shipped policies, docs/mmik.md): w_c is 10 for a foot in stance and 1
+in swing (with one weight the momentum terms slid the stance feet: walk_push's median
+stance sliding 6.9 cm/s against the clip's 3.4; now 1.3). W = diag(w_m 1, w_a 1) with
+w_m = 8e-3 on the COM velocity (m/s) and w_a = 2e-4 on the average angular velocity
+(rad/s), w_a = w_m (0.16 m)^2: an angular error w moves points 0.16 m from the COM
+(about the trunk's radius of gyration) at 0.16 w m/s. With w_a = w_m, raising w_m to
+follow the COM velocity made the limbs chase the SRB's angular velocity (a rigid body's,
+which an articulated one cannot match frame by frame): at w_m = w_a = 1e-2 walk_push's
+jerk went 1.5x the clip's and the run's feet 1.1 cm into the ground; at w_m = w_a =
+1e-3 the COM velocity was 4-7x the clip floor's error from its target.
 
 The push term is taken relative to the COM (J_com, the linear rows of I_f^-1 J_m): a
 push moves the whole SRB, and the full body follows the SRB through the other terms,
@@ -73,7 +85,8 @@ class MMIKWeights:
         stance: on the contact points of a foot in stance (the swing feet's weigh 1).
         momentum_pose: w_g, on the COM displacement (m) and average rotation (rad) that
             the change from x_bar to x would cause.
-        centroidal_velocity: w_m, on the centroidal velocity error (m/s, rad/s).
+        centroidal_velocity: w_m, on the centroidal velocity error's linear rows (m/s).
+        centroidal_angular_velocity: on its angular rows (rad/s).
         push: w_p, on the pushed point's speed shortfall along the force (m/s).
         velocity: w_v, on x_dot - x_bar_dot per coordinate (m/s, rad/s).
         pose: w_r, on x - x_bar per coordinate (m, rad).
@@ -83,7 +96,8 @@ class MMIKWeights:
 
     stance: float = 10.0
     momentum_pose: float = 0.1
-    centroidal_velocity: float = 1e-3
+    centroidal_velocity: float = 8e-3
+    centroidal_angular_velocity: float = 2e-4
     push: float = 0.1
     velocity: float = 1e-5
     pose: float = 1e-3
@@ -227,9 +241,11 @@ class MMIKSolver:
         self._zero_v = np.zeros(nv)
         self._posture = posture_coordinates(self.model)
         w = self.weights
-        self._sqrt_w = np.sqrt(
-            [w.momentum_pose, w.centroidal_velocity, w.velocity, w.push, w.ground]
-        )
+        self._sqrt_w = [
+            np.sqrt(w.momentum_pose),
+            np.sqrt(np.repeat([w.centroidal_velocity, w.centroidal_angular_velocity], 3)),
+            *np.sqrt([w.velocity, w.push, w.ground]),
+        ]
         self._sqrt_stance = float(np.sqrt(w.stance))
         pose_w = np.full(nv, w.pose)
         pose_w[self._posture] += w.posture
@@ -387,7 +403,7 @@ class MMIKSolver:
         x = project(self.limits, x_init)
         self._mapping = centroidal_map(self.model, self.data, x, self._zero_v)
         self._pose_map = self._sqrt_w[0] * self._mapping
-        self._vel_map = self._sqrt_w[1] * self._mapping
+        self._vel_map = self._sqrt_w[1][:, None] * self._mapping
         cost, grad, hess = self._linearise(x, tg, x_prev, dt_s)
         lam, growth = p.damping, 2.0
         for iteration in range(1, p.max_iterations + 1):
