@@ -17,7 +17,7 @@ from mmik.output import result_motion
 from mmik.quality import stance_sliding_mps
 from mmik.reference_rollout import reference_rollout
 from mmik.retarget import retarget
-from mmik.solver import MMIKWeights, SolverParams
+from mmik.solver import FrameTargets, MMIKSolver, MMIKWeights, SolverParams
 from mmik.targets import contact_targets, swing_points
 from srb_env.motion import load_bvh_motion, write_bvh
 from srb_env.reference import load_reference
@@ -89,6 +89,35 @@ def test_stance_feet_hold_their_points_against_the_momentum_terms(setup):
     assert err_held < 0.6 * err_light
     assert slip_held < 0.6 * slip_light
     assert held.converged.all()
+
+
+def test_the_velocity_term_weighs_its_linear_and_angular_rows_apart(setup):
+    """A 5 rad/s yaw added to one frame's angular target: with the angular rows at zero
+    weight the pose is unchanged, with the default weight it turns towards it."""
+    walk, ref, deltas, rollout = setup
+    result = retarget(rollout, walk, ref, deltas)
+    tg, t = result.targets, 10
+    limits = limits_from_clip(walk.character.model, walk.q)
+
+    def solve(weights: MMIKWeights, yaw_radps: float) -> np.ndarray:
+        want = tg.step_centroidal_vel[t] + [0.0, 0.0, 0.0, 0.0, 0.0, yaw_radps]
+        frame = FrameTargets(
+            tg.pose[t],
+            tg.pose_vel[t],
+            tg.contact_points_m[t],
+            want,
+            np.zeros(3),
+            None,
+            result.rollout.contact[t],
+        )
+        solver = MMIKSolver(walk.character, limits, weights=weights)
+        return solver.solve(result.q[t], frame, result.q[t - 1], result.dt_s)[0]
+
+    linear_only = MMIKWeights(centroidal_angular_velocity=0.0)
+    np.testing.assert_allclose(solve(linear_only, 5.0), solve(linear_only, 0.0), atol=1e-12)
+    model = walk.character.model
+    turned = pin.difference(model, solve(MMIKWeights(), 0.0), solve(MMIKWeights(), 5.0))
+    assert np.abs(turned).max() > 1e-3
 
 
 def test_the_velocity_term_meets_the_step_s_mean_target(setup):
