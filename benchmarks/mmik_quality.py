@@ -6,10 +6,11 @@ at 30 fps with the policy's own deltas, scored by ``mmik.quality`` (``mmik quali
 beside it, the floor: the policy's clip itself scored the same way (``mmik quality
 --reference``), at the clip's pace and at the rollout's (eq. 5 lets a policy play the
 clip faster; jerk scales with the pace cubed; the verdicts are against the clip's own
-pace, the floors at the rollout's pace are shown beside them). Then the deltas ablation term by term
-(flat: all deltas, Delta T off, Delta v off, both off), and pushes of 200 N every 2 s at
-the head, an arm and a leg (walk_push), scored by the share of pushes whose pushed point
-moves along the force relative to the COM. Prints markdown tables (docs/mmik.md).
+pace, the floors at the rollout's pace are shown beside them). Then the deltas
+ablation term by term (flat: all deltas, Delta T off, Delta v off, both off), and
+pushes of 200 N every 2 s at the head, an arm and a leg (walk_push), scored by the share
+of pushes whose pushed point moves along the force relative to the COM. Prints markdown
+tables (docs/mmik.md).
 
     .venv/bin/python benchmarks/mmik_quality.py [--seconds 15] [--seed 2] [--out DIR]
 
@@ -127,11 +128,14 @@ def main() -> None:
             print(f"| {policy} | {ground} | " + " | ".join(cells) + " |")
     print(
         "\nDeltas ablation (flat): centroidal velocity error against the SRB and against "
-        "MMIK's target (m/s), joint jerk (rad/s^3), stance sliding mean (cm/s), contact "
-        "target error mean (cm)\n"
+        "MMIK's target (m/s), average angular velocity error against the target (rad/s), "
+        "joint jerk (rad/s^3), stance sliding mean (cm/s), contact target error mean (cm)\n"
     )
-    print("| policy | deltas | vel err vs SRB | vs target | joint jerk | sliding | contact err |")
-    print("| --- " * 7 + "|")
+    print(
+        "| policy | deltas | vel err vs SRB | vs target | ang. vel err vs target | joint jerk "
+        "| sliding | contact err |"
+    )
+    print("| --- " * 8 + "|")
     ablations = (
         ("all", set()),
         ("Delta T off", {"com"}),
@@ -144,6 +148,7 @@ def main() -> None:
             print(
                 f"| {policy} | {label} | {rep['centroidal_vel_error_vs_srb_mean_mps']:.3f} "
                 f"| {rep['centroidal_vel_error_vs_target_mean_mps']:.3f} "
+                f"| {rep['angular_vel_error_vs_target_mean_radps']:.2f} "
                 f"| {rep['joint_jerk_rms_radps3']:.4g} | {rep['stance_sliding_mean_cmps']:.3g} "
                 f"| {rep['contact_target_error_mean_cm']:.2f} |"
             )
