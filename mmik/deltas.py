@@ -21,7 +21,7 @@ Per phase bin (B bins over [0, 2 pi), bin b centred at 2 pi b / B):
   takes it), by central difference at frame t, so time-aligned with v_bar_t. Departure
   (measured on the shipped run, body anchor, 1.66x the clip's pace): the clip's own
   velocity at the baseline's reference times goes at pace x clip speed (5.9 m/s) where
-  the SRB goes at its own (3.6 m/s), so Delta v carried 2.3 m/s (up to 5.4) that no
+  the SRB goes at its own (3.6 m/s), so Delta v carried 2.5 m/s (up to 5.4) that no
   full body standing on the SRB's feet can follow; and a backward difference against
   v_bar_t built half a frame's lag into every bin.
 
@@ -181,8 +181,8 @@ def compute_deltas(
     """Eq. 6-8 from a ``baseline`` rollout (several cycles) of ``motion``'s reference.
 
     The baseline is first resampled at ``fps`` (the velocities of eq. 8 are taken on
-    that frame grid, as MMIK's are). The caller checks that the
-    baseline matches the motion (``mmik.identity``).
+    that frame grid, as MMIK's are). The caller checks that the baseline matches the
+    motion (``mmik.identity``).
 
     Raises:
         ValueError: fewer than 2 bins or 3 steps, or a baseline off flat ground or under
@@ -224,7 +224,8 @@ def compute_deltas(
     dT = partial.at(roll.phase_rad).com_frame
     points = np.empty((n, *frame_ids.shape, 3))
     for t in range(n):
-        x_bar = align_pose(q_ref[t], ref_com[t], srb[t] * pin.exp6(dT[t]))
+        target = srb[t] * pin.exp6(dT[t])
+        x_bar = align_pose(q_ref[t], ref_com[t], target)
         pin.framesForwardKinematics(model, data, x_bar)
         for (j, k), fid in np.ndenumerate(frame_ids):
             foot = foot_frame(roll.foot_pos_m[t, j], roll.foot_yaw_rad[t, j])

@@ -79,10 +79,10 @@ SPINE_NAME = re.compile(r"spine|chest|torso|back|abdomen|waist|thorax|neck", re.
 
 @dataclass(frozen=True)
 class MMIKWeights:
-    """Weights of eq. 9 (the contact term has weight 1).
+    """Weights of eq. 9 (a swing foot's contact points weigh 1).
 
     Attributes:
-        stance: on the contact points of a foot in stance (the swing feet's weigh 1).
+        stance: w_c, on the contact points of a foot in stance.
         momentum_pose: w_g, on the COM displacement (m) and average rotation (rad) that
             the change from x_bar to x would cause.
         centroidal_velocity: w_m, on the centroidal velocity error's linear rows (m/s).
@@ -138,7 +138,8 @@ class FrameTargets:
         centroidal_vel: (6,) [m/s, rad/s] target, world.
         push_force_n: (3,) external force (zero: no push term).
         push_frame: frame id of the pushed point, or None.
-        stance: (F,) feet in stance (their points weigh ``MMIKWeights.stance``), or None.
+        stance: (F,) feet in stance (their points weigh ``MMIKWeights.stance``); None:
+            every foot weighs as in swing.
     """
 
     pose: np.ndarray
