@@ -22,7 +22,7 @@ from srb_env.npz_file import NpzFormatError, load_npz, save_npz
 from srb_env.reference.srb_reference import ReferenceSRB
 
 ROLLOUT_KIND = "rollout"
-ROLLOUT_FORMAT_VERSION = 3
+ROLLOUT_FORMAT_VERSION = 4
 #: Largest deviation of a recorded rotation from orthonormality, max |R^T R - I|.
 ROTATION_TOLERANCE = 1e-6
 
@@ -73,6 +73,12 @@ class Rollout:
             own horizontal position).
         tracking_rot: (N, 3, 3) the orientation they tracked (the reference's; turned
             about z with ``reference_anchor="root"``).
+        box_center_m: (N, B, 3) the centres of the env's B boxes (``obstacles``;
+            docs/objects.md); B = 0 without (the default when built in memory).
+        box_force_n: (N, B, 3) the character's force on each box.
+        hand_point_m: (N, B, 3) the hands on each box's face (their rest reach when off).
+        hands_on_box: (N, B) the arms push each box.
+        box_penetration_m: (N, B) how far the chest is inside each box (m).
     """
 
     meta: dict[str, Any]
@@ -92,8 +98,20 @@ class Rollout:
     push_point_m: np.ndarray
     tracking_com_pos_m: np.ndarray
     tracking_rot: np.ndarray
+    box_center_m: np.ndarray | None = None
+    box_force_n: np.ndarray | None = None
+    hand_point_m: np.ndarray | None = None
+    hands_on_box: np.ndarray | None = None
+    box_penetration_m: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        n = len(self.time_s)
+        for name in _BOX_FIELDS:
+            if getattr(self, name) is None:
+                empty = np.zeros((n, 0, 3)) if name in _BOX_VECTORS else np.zeros((n, 0))
+                if name == "hands_on_box":
+                    empty = empty.astype(bool)
+                object.__setattr__(self, name, empty)
         _check(self, "<in memory>")
 
     @property
@@ -134,7 +152,14 @@ _SHAPES: dict[str, tuple[str | int, ...]] = {
     "push_point_m": (3,),
     "tracking_com_pos_m": (3,),
     "tracking_rot": (3, 3),
+    "box_center_m": ("B", 3),
+    "box_force_n": ("B", 3),
+    "hand_point_m": ("B", 3),
+    "hands_on_box": ("B",),
+    "box_penetration_m": ("B",),
 }
+_BOX_VECTORS = ("box_center_m", "box_force_n", "hand_point_m")
+_BOX_FIELDS = (*_BOX_VECTORS, "hands_on_box", "box_penetration_m")
 _ARRAYS = [f.name for f in fields(Rollout) if f.name != "meta"]
 assert set(_SHAPES) == set(_ARRAYS)
 
@@ -143,9 +168,12 @@ def _check(rollout: Rollout, source: str) -> None:
     n = len(rollout.time_s)
     if n < 1:
         raise RolloutFormatError(f"{source}: the rollout has no steps")
+    env = rollout.meta.get("env") if isinstance(rollout.meta, dict) else None
+    config = env.get("config") if isinstance(env, dict) else None
     sizes = {
         "F": 2,
         "K": rollout.contact_points_m.shape[2] if rollout.contact_points_m.ndim == 4 else -1,
+        "B": len(config.get("obstacles") or ()) if isinstance(config, dict) else 0,
     }
     for name in _ARRAYS:
         value = getattr(rollout, name)

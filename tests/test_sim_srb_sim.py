@@ -10,6 +10,7 @@ from srb_env.sim.rigid_body import (
     RigidBodyState,
     angular_momentum,
     linear_momentum,
+    wrench_of_point_force,
 )
 from srb_env.sim.srb_sim import SrbSimulator, desired_acceleration
 from srb_env.spatial import so3_exp
@@ -66,7 +67,8 @@ def test_push_in_flight_changes_momenta_by_its_impulse(offset):
     force, steps = np.array([200.0, 50.0, 0.0]), 24  # the authors' default push: 200 N, 0.2 s
     for _ in range(steps):
         point = sim.state.position_m + offset
-        result = sim.step(np.zeros(6), FEET, np.zeros(4, bool), UP, DT, force, point)
+        wrench = wrench_of_point_force(sim.state.position_m, force, point)
+        result = sim.step(np.zeros(6), FEET, np.zeros(4, bool), UP, DT, wrench)
         assert result.outcome is QpOutcome.NO_CONTACT
     duration = steps * DT
     expected = (force + BODY.mass_kg * np.array([0.0, 0.0, -G])) * duration
@@ -86,7 +88,7 @@ def test_simulation_is_bit_identical_across_runs():
             qdd = desired_acceleration(
                 sim.state, START + 0.05 * rng.normal(size=3), np.eye(3), np.zeros(6)
             )
-            push = np.array([150.0, 0.0, 0.0]) if 30 <= k < 40 else None
+            push = np.array([150.0, 0.0, 0.0, 0.0, 0.0, 0.0]) if 30 <= k < 40 else None
             res = sim.step(qdd, FEET, mask, UP, DT, push)
             trace.append(
                 np.concatenate(

@@ -17,7 +17,7 @@ A frame shows, in a 3-D view that follows the COM:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -59,6 +59,9 @@ class FrameData:
         push_point_m: (3,) its point of application.
         time_s: episode time, shown in the title.
         phase_rad: phase psi, shown in the title.
+        box_corners_m: (B, 8, 3) the boxes' corners (bottom four first), B >= 0.
+        box_force_n: (B, 3) the character's force on each box.
+        hand_point_m: (B, 3) where the hands touch each box.
     """
 
     com_pos_m: np.ndarray
@@ -72,6 +75,20 @@ class FrameData:
     push_point_m: np.ndarray
     time_s: float
     phase_rad: float
+    box_corners_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 8, 3)))
+    box_force_n: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    hand_point_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+
+#: The six faces of a box by its corners as ``box_corners_m`` orders them.
+_BOX_CORNER_FACES = (
+    (0, 1, 2, 3),
+    (4, 5, 6, 7),
+    (0, 1, 5, 4),
+    (1, 2, 6, 5),
+    (2, 3, 7, 6),
+    (3, 0, 4, 7),
+)
 
 
 class SrbRenderer:
@@ -141,6 +158,16 @@ class SrbRenderer:
             ax.quiver(
                 p[:, 0], p[:, 1], p[:, 2], a[:, 0], a[:, 1], a[:, 2], color="red", linewidth=2
             )
+        for corners, force, hand in zip(
+            frame.box_corners_m, frame.box_force_n, frame.hand_point_m, strict=True
+        ):
+            faces = corners[np.array(_BOX_CORNER_FACES)]
+            ax.add_collection3d(
+                Poly3DCollection(faces, facecolor="peru", alpha=0.7, edgecolor="saddlebrown")
+            )
+            if np.any(force):
+                a = force * self.force_scale_m_per_n
+                ax.quiver(*hand, *a, color="magenta", linewidth=2)
         if np.any(frame.push_force_n):
             a = frame.push_force_n * self.force_scale_m_per_n
             tail = frame.push_point_m - a

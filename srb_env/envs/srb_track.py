@@ -63,7 +63,7 @@ class SRBTrackEnv(gym.Env):
 
     Args:
         motion, terrain, friction_mu, gravity_mps2, policy_hz, sim_hz, kp, kd, alpha,
-            reference_anchor, steer_lead_deg, qp_solver: the simulation
+            reference_anchor, steer_lead_deg, qp_solver, obstacles: the simulation
             (:class:`srb_env.sim.config.SimConfig`).
         episode_s, phase_params, reward_weights, pushes, heading_commands: the task
             (:class:`srb_env.task.config.TaskConfig`).
@@ -87,6 +87,7 @@ class SRBTrackEnv(gym.Env):
     reference_anchor = _Setting()
     steer_lead_deg = _Setting()
     qp_solver = _Setting()
+    obstacles = _Setting()
     episode_s = _Setting()
     phase_params = _Setting()
     reward_weights = _Setting()
@@ -113,6 +114,7 @@ class SRBTrackEnv(gym.Env):
         heading_commands: Any = None,
         steer_lead_deg: float = 0.0,
         qp_solver: str = "osqp",
+        obstacles: Any = (),
     ):
         valid_modes = [None, *self.metadata["render_modes"]]
         if render_mode not in valid_modes:
@@ -131,6 +133,7 @@ class SRBTrackEnv(gym.Env):
             reference_anchor=reference_anchor,
             steer_lead_deg=steer_lead_deg,
             qp_solver=qp_solver,
+            obstacles=obstacles,
         )
         task_config = TaskConfig(episode_s, phase_params, reward_weights, pushes, heading_commands)
         self.simulation = Simulation(sim_config)
@@ -315,6 +318,9 @@ class SRBTrackEnv(gym.Env):
                 push_point_m=snap.push_point_m,
                 time_s=snap.time_s,
                 phase_rad=snap.phase_rad,
+                box_corners_m=np.array(self.simulation.box_corners_m()).reshape(-1, 8, 3),
+                box_force_n=snap.box_force_n,
+                hand_point_m=snap.hand_point_m,
             )
         )
 

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from srb_env.objects import BoxSpec, obstacle_spec
 from srb_env.sim.contact_qp import QP_SOLVERS
 from srb_env.sim.lqr_filter import DEFAULT_ALPHA
 from srb_env.sim.rigid_body import STANDARD_GRAVITY
@@ -81,6 +82,9 @@ class SimConfig:
         qp_solver: the contact QP's solver: "osqp" (the solver of record) or "box" (the
             exact compiled solver, docs/box-qp.md; each policy step then runs as one
             compiled call, docs/simulation.md).
+        obstacles: objects beside the SRB, each a :class:`srb_env.objects.BoxSpec` or its
+            dict (``{"kind": "box", "mass_kg": ..., ...}``, docs/objects.md); placed at
+            each reset ahead of the SRB.
 
     Raises:
         ValueError: a bad value; the message names the field and the valid choices.
@@ -98,6 +102,7 @@ class SimConfig:
     reference_anchor: str = "world"
     steer_lead_deg: float = 0.0
     qp_solver: str = "osqp"
+    obstacles: tuple[BoxSpec, ...] = ()
 
     def __post_init__(self) -> None:
         if isinstance(self.motion, Path):
@@ -105,6 +110,9 @@ class SimConfig:
         if not isinstance(self.motion, str):
             raise TypeError(f"motion must be a clip name or a path, got {self.motion!r}")
         object.__setattr__(self, "terrain", terrain_config(self.terrain))
+        if not isinstance(self.obstacles, list | tuple):
+            raise TypeError(f"obstacles must be a list of dicts, got {self.obstacles!r}")
+        object.__setattr__(self, "obstacles", tuple(obstacle_spec(o) for o in self.obstacles))
         self._check_numbers()
         substeps = self.sim_hz / self.policy_hz
         if abs(substeps - round(substeps)) > 1e-9 or round(substeps) < 1:
@@ -146,7 +154,9 @@ class SimConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """The fields as JSON-compatible values; ``SimConfig(**to_dict())`` is equal."""
-        return dataclasses.asdict(self)
+        values = dataclasses.asdict(self)
+        values["obstacles"] = [o.to_dict() for o in self.obstacles]
+        return values
 
     def replace(self, **changes: Any) -> SimConfig:
         """A copy with ``changes`` applied and validated.

@@ -13,8 +13,9 @@ phase rate) and runs ``sim_hz / policy_hz`` QP steps; each QP step
 2. sends the stance feet's toe/heel points on the terrain to the contact QP with the PD
    acceleration towards the tracking target (target velocity = reference velocity plus
    the control's offsets);
-3. integrates the body under the contact forces, gravity and any push, and advances tau
-   by ``phase_rate * dt``.
+3. integrates the body under the contact forces, gravity, any push and the reaction of
+   any box the hands push (:mod:`srb_env.objects`), moves the boxes, and advances tau by
+   ``phase_rate * dt``.
 
 :meth:`Simulation.snapshot` is the one public view of the state, read by the task's
 callers, the rollout recorder, the evaluation loop and the renderer.
@@ -30,6 +31,15 @@ import numpy as np
 
 from srb_env.compiled import specialise
 from srb_env.motion import load_motion
+from srb_env.objects import (
+    BoxSpec,
+    BoxState,
+    HandContact,
+    advance_box,
+    box_corners_m,
+    hand_contact,
+    placed_box,
+)
 from srb_env.reference import load_reference
 from srb_env.sim.config import SimConfig
 from srb_env.sim.contact_qp import ContactQpSettings, ContactSolution
@@ -43,11 +53,19 @@ from srb_env.sim.reference_clock import (
     anchored_reference,
     reference_at,
 )
-from srb_env.sim.rigid_body import RigidBodyParams, RigidBodyState, StateRecord
+from srb_env.sim.rigid_body import (
+    RigidBodyParams,
+    RigidBodyState,
+    StateRecord,
+    wrench_of_point_force,
+)
 from srb_env.sim.srb_sim import DEFAULT_ACC_LIMIT, PdGains, SrbSimulator
 from srb_env.sim.substep import Control, SubstepConstants, substep_inputs, tracking_target
 from srb_env.spatial import heading_rad
 from srb_env.terrain import Terrain, make_terrain, surface_point
+
+#: Time constant (s) of the low-pass of the boxes' reaction that the landings lean into.
+_LEAN_TIME_S = 0.1
 
 
 class StepResult(NamedTuple):
@@ -89,6 +107,12 @@ class Snapshot(NamedTuple):
         tracking_com_pos_m: (3,) the COM the PD law and the reward track (with
             ``reference_anchor="body"``, at the SRB's own horizontal position).
         tracking_rot: (3, 3) the orientation they track (the reference's, anchored).
+        box_center_m: (B, 3) the centres of the boxes (``obstacles``; B = 0 without).
+        box_vel_mps: (B, 3) their velocities.
+        box_force_n: (B, 3) the character's force on each in the last QP step.
+        hand_point_m: (B, 3) the hands on each box's face (their rest reach when off it).
+        hands_on_box: (B,) the arms push each box.
+        box_penetration_m: (B,) how far the chest is inside each box (m).
     """
 
     time_s: float
@@ -112,6 +136,12 @@ class Snapshot(NamedTuple):
     reference_com_pos_m: np.ndarray
     tracking_com_pos_m: np.ndarray
     tracking_rot: np.ndarray
+    box_center_m: np.ndarray
+    box_vel_mps: np.ndarray
+    box_force_n: np.ndarray
+    hand_point_m: np.ndarray
+    hands_on_box: np.ndarray
+    box_penetration_m: np.ndarray
 
 
 class Simulation:
@@ -182,6 +212,8 @@ class Simulation:
         self._body = self.srb.state.record
         self._now = None
         self._anchor = NO_ANCHOR
+        self._boxes: list[BoxState] = []  # placed at each reset
+        self._box_touch: list[HandContact] = []
         # "root" anchor: the SRB's (x, y, yaw) after each of the last policy steps, as far
         # back as two clip frames (the authors' re-anchoring delay).
         self._root_steps_back = max(1, round(2 * self.ref.dt_s * config.policy_hz))
@@ -335,6 +367,95 @@ class Simulation:
                 self._root_history.append(_root_of(past.com_pos_m, past.rot))
         self._record_root()
         self._set_reference()
+        self._place_boxes()
+
+    def _place_boxes(self) -> None:
+        """Put each box ahead of the SRB on the reference's path (its spec's distance along
+        the direction the clip travels in a cycle; the SRB's heading for a clip that
+        stays in place), at rest.
+
+        Raises:
+            ValueError: a box over the SRB's chest or one of its feet at the reset.
+        """
+        body = self._body
+        travel = self.ref.cycle_offset_m[:2]
+        if np.hypot(*travel) > 0.1:
+            heading = math.atan2(travel[1], travel[0])
+        else:
+            heading = heading_rad(body.rotation)
+        self._boxes = [
+            placed_box(spec, body.position_m, heading) for spec in self._config.obstacles
+        ]
+        self._box_touch = []
+        self._reaction_n = np.zeros(2)
+        feet = np.column_stack([self.feet.xy_m, np.zeros(len(self.feet.xy_m))])
+        for k, (spec, box) in enumerate(zip(self._config.obstacles, self._boxes, strict=True)):
+            touch = self._box_contact(k)
+            inside = [i for i, xy in enumerate(feet) if _over_footprint(spec, box, xy)]
+            if touch.penetration_m > 0 or inside:
+                raise ValueError(
+                    f"obstacles[{k}]: the box is inside the character at the reset "
+                    f"(chest {touch.penetration_m:.3f} m into it, feet over it: {inside}); "
+                    f"place it farther than distance_m={spec.distance_m}"
+                )
+            self._box_touch.append(touch)
+
+    def _box_contact(self, k: int) -> HandContact:
+        """The hands' and chest's contact with box ``k`` now."""
+        box, body = self._boxes[k], self._body
+        base_z = self.ground_height_m(*box.center_xy_m)
+        return hand_contact(
+            self._config.obstacles[k],
+            box,
+            body.position_m,
+            body.rotation,
+            (body.linear_velocity_mps, body.angular_velocity_radps),
+            base_z,
+        )
+
+    def _external_wrench(self) -> np.ndarray | None:
+        """The wrench of this QP step's push and box reactions on the SRB (None: none);
+        advances the push's countdown and notes the box contacts."""
+        body, wrench = self._body, None
+        self._push_now = None
+        if self._push_steps_left > 0:
+            self._push_steps_left -= 1
+            point = body.position_m + body.rotation @ self._push_point_body_m
+            self._push_now = (self._push_force_n, point)
+            wrench = wrench_of_point_force(body.position_m, self._push_force_n, point)
+        for k in range(len(self._boxes)):
+            touch = self._box_contact(k)
+            self._box_touch[k] = touch
+            if touch.force_on_box_n.any() or touch.penetration_m > 0:
+                wrench = touch.wrench_on_body if wrench is None else wrench + touch.wrench_on_body
+        return wrench
+
+    def _advance_boxes(self, dt_s: float) -> None:
+        gravity = self._config.gravity_mps2
+        for k, (spec, touch) in enumerate(
+            zip(self._config.obstacles, self._box_touch, strict=True)
+        ):
+            self._boxes[k] = advance_box(spec, self._boxes[k], touch.force_on_box_n, gravity, dt_s)
+
+    def _lean_into_boxes(self, control: Control) -> Control:
+        """The control with its landings moved against the boxes' sustained reaction.
+
+        A steady horizontal force F on the body is carried without tipping when the
+        ground's reaction points through the COM: the feet then land ``h F / (m g)``
+        along F from under the COM (h: the COM's height). The reaction is low-passed
+        over ``_LEAN_TIME_S`` so that an impact does not move the feet.
+        """
+        reaction = np.zeros(2)
+        for touch in self._box_touch:
+            reaction -= touch.force_on_box_n[:2]
+        blend = min(1.0, self.policy_dt_s / _LEAN_TIME_S)
+        self._reaction_n += blend * (reaction - self._reaction_n)
+        body = self.body_params
+        lean = self.com_height_m() * self._reaction_n / (body.mass_kg * body.gravity_mps2)
+        yaw = heading_rad(self._body.rotation)
+        c, s = math.cos(yaw), math.sin(yaw)
+        local = np.array([c * lean[0] + s * lean[1], -s * lean[0] + c * lean[1]])
+        return control._replace(landing_xy_m=control.landing_xy_m + local)
 
     def push(
         self, force_n: np.ndarray, duration_s: float, point_body_m: np.ndarray = (0.0, 0.0, 0.0)
@@ -377,9 +498,11 @@ class Simulation:
             raise ValueError(f"phase_rate must be finite and > 0, got {rate}")
         config, contacts, body = self._config, self.contacts, self._body
         dt_s = config.dt_s
+        if self._boxes:
+            control = self._lean_into_boxes(control)
         fallback, iterations = False, 0
         substeps = config.substeps
-        if self._policy_step is not None:  # all QP steps in one compiled call
+        if self._policy_step is not None and not self._boxes:  # one compiled call
             push = PushInput(self._push_force_n, self._push_point_body_m, self._push_steps_left)
             done = self._policy_step(body, control, self._anchor, self._tau_s, push)
             solution, fallback, iterations = done.contact, done.fallback, done.qp_iterations
@@ -397,21 +520,15 @@ class Simulation:
                 self.feet.record,
                 contacts,
             )
-            push_force = push_point = None
-            if self._push_steps_left > 0:
-                self._push_steps_left -= 1
-                push_force = self._push_force_n
-                push_point = body.position_m + body.rotation @ self._push_point_body_m
-            self._push_now = None if push_force is None else (push_force, push_point)
             solution = self.srb.step(
                 qdd_des,
                 contacts.points_m,
                 contacts.active,
                 contacts.normals,
                 dt_s,
-                push_force,
-                push_point,
+                self._external_wrench(),
             )
+            self._advance_boxes(dt_s)
             fallback |= solution.fallback
             iterations += solution.iterations
             self._tau_s += rate * dt_s
@@ -487,7 +604,41 @@ class Simulation:
             reference_com_pos_m=self.reference_com_pos_m(),
             tracking_com_pos_m=self._tracking_com_m.copy(),
             tracking_rot=now.rot.copy(),
+            **self._box_views(),
         )
+
+    def _box_views(self) -> dict[str, np.ndarray]:
+        """The boxes' fields of :class:`Snapshot` (B rows; new arrays)."""
+        n = len(self._boxes)
+        center, vel = np.zeros((n, 3)), np.zeros((n, 3))
+        for k, (spec, box) in enumerate(zip(self._config.obstacles, self._boxes, strict=True)):
+            base_z = self.ground_height_m(*box.center_xy_m)
+            center[k] = (*box.center_xy_m, base_z + 0.5 * spec.size_m[2])
+            vel[k, :2] = box.vel_xy_mps
+        touches = self._box_touch
+        return {
+            "box_center_m": center,
+            "box_vel_mps": vel,
+            "box_force_n": np.array([t.force_on_box_n for t in touches]).reshape(n, 3),
+            "hand_point_m": np.array([t.hand_point_m for t in touches]).reshape(n, 3),
+            "hands_on_box": np.array([t.hands_on_box for t in touches], dtype=bool),
+            "box_penetration_m": np.array([t.penetration_m for t in touches], dtype=float),
+        }
+
+    def box_corners_m(self) -> list[np.ndarray]:
+        """Each box's (8, 3) corners now, world frame (for renderers)."""
+        return [
+            box_corners_m(spec, box, self.ground_height_m(*box.center_xy_m))
+            for spec, box in zip(self._config.obstacles, self._boxes, strict=True)
+        ]
+
+
+def _over_footprint(spec: BoxSpec, box: BoxState, xy: np.ndarray) -> bool:
+    """Whether the horizontal point ``xy`` lies over the box's footprint."""
+    rel = np.asarray(xy[:2], dtype=float) - box.center_xy_m
+    along = rel @ box.axis_xy
+    across = -rel[0] * box.axis_xy[1] + rel[1] * box.axis_xy[0]
+    return abs(along) <= 0.5 * spec.size_m[0] and abs(across) <= 0.5 * spec.size_m[1]
 
 
 def _root_of(position_m: np.ndarray, rotation: np.ndarray) -> tuple[float, float, float]:

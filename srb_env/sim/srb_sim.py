@@ -4,7 +4,7 @@ The desired acceleration (docs/simulation.md, "Desired acceleration") is a PD la
 reference SRB frame, shifted by the policy through ``v_target``; the contact QP
 (:mod:`srb_env.sim.contact_qp`) turns it into ground-reaction forces inside the friction
 pyramids, and :func:`srb_env.sim.rigid_body.integrate` advances the body with those forces
-plus gravity and any push.
+plus gravity and any external wrench (a push, a box).
 """
 
 from __future__ import annotations
@@ -20,7 +20,6 @@ from srb_env.sim.rigid_body import (
     RigidBodyState,
     StateRecord,
     integrate_arrays,
-    wrench_of_point_force,
 )
 from srb_env.spatial import mat3_mul, so3_log_one
 
@@ -149,8 +148,7 @@ class SrbSimulator:
         active: np.ndarray,
         normals: np.ndarray,
         dt_s: float,
-        push_force_n: np.ndarray | None = None,
-        push_point_m: np.ndarray | None = None,
+        external_wrench: np.ndarray | None = None,
     ) -> ContactSolution:
         """Solve the contact QP and integrate one step of ``dt_s`` seconds.
 
@@ -160,28 +158,24 @@ class SrbSimulator:
             active: (N,) bool, True for stance points.
             normals: (N, 3) terrain unit normals at the points.
             dt_s: step length (s), > 0 (the env: 1/120).
-            push_force_n: (3,) external force (N), world frame, or None.
-            push_point_m: (3,) its point of application, world frame (m); None means the
-                COM (no torque).
+            external_wrench: (6,) wrench held over the step besides the contacts' and
+                gravity (force N, torque about the COM N m, world frame): a push
+                (:func:`srb_env.sim.rigid_body.wrench_of_point_force`), a box's reaction;
+                None for none. The QP knows it.
 
         Returns:
             The step's QP solution: contact forces, the acceleration applied over the
-            step (the push included: the full Newton-Euler acceleration) and the report.
+            step (the external wrench included: the full Newton-Euler acceleration) and
+            the report.
         """
         if not dt_s > 0:
             raise ValueError(f"dt_s must be > 0, got {dt_s}")
         state = self.state
-        wrench = None
-        if push_force_n is not None:
-            point = state.position_m if push_point_m is None else push_point_m
-            wrench = wrench_of_point_force(
-                state.position_m,
-                np.asarray(push_force_n, dtype=float),
-                np.asarray(point, dtype=float),
-            )
-        sol = self.qp.solve(state, qdd_des, points_m, active, normals, wrench)
-        # The wrench held over the step: the contacts' plus the push (gravity is added
-        # by integrate), so the step's momentum change is exactly its impulse.
-        total = sol.contact_wrench if wrench is None else sol.contact_wrench + wrench
+        sol = self.qp.solve(state, qdd_des, points_m, active, normals, external_wrench)
+        # The wrench held over the step: the contacts' plus the external one (gravity is
+        # added by integrate), so the step's momentum change is exactly its impulse.
+        total = sol.contact_wrench
+        if external_wrench is not None:
+            total = total + external_wrench
         integrate_arrays(self._body, tuple(state.record), total, float(dt_s))
         return sol
