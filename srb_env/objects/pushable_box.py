@@ -90,7 +90,7 @@ class BoxSpec:
     torso_depth_m: float = 0.12
     arm_stiffness_npm: float = 600.0
     arm_damping_nspm: float = 150.0
-    torso_stiffness_npm: float = 30000.0
+    torso_stiffness_npm: float = 100000.0
     max_push_n: float = 300.0
     hand_mu: float = 0.3
     hand_slip_nspm: float = 400.0

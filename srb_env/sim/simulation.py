@@ -65,7 +65,13 @@ from srb_env.spatial import heading_rad
 from srb_env.terrain import Terrain, make_terrain, surface_point
 
 #: Time constant (s) of the low-pass of the boxes' reaction that the landings lean into.
-_LEAN_TIME_S = 0.1
+_LEAN_TIME_S = 0.3
+#: Gain on the static lean h F / (m g): the landing targets are reached only at the
+#: touch-down, and the COM travels on over the stance. Chosen by a sweep of the walk
+#: pushing 20 kg on friction 0.5 (benchmarks/box_push.py; docs/objects.md, "The lean").
+_LEAN_GAIN = 1.9
+#: The largest lean (m): about a foot's length.
+_LEAN_MAX_M = 0.25
 
 
 class StepResult(NamedTuple):
@@ -442,8 +448,9 @@ class Simulation:
 
         A steady horizontal force F on the body is carried without tipping when the
         ground's reaction points through the COM: the feet then land ``h F / (m g)``
-        along F from under the COM (h: the COM's height). The reaction is low-passed
-        over ``_LEAN_TIME_S`` so that an impact does not move the feet.
+        along F from under the COM (h: the COM's height), scaled by ``_LEAN_GAIN``. The
+        reaction is low-passed over ``_LEAN_TIME_S`` so that an impact does not move the
+        feet.
         """
         reaction = np.zeros(2)
         for touch in self._box_touch:
@@ -451,7 +458,12 @@ class Simulation:
         blend = min(1.0, self.policy_dt_s / _LEAN_TIME_S)
         self._reaction_n += blend * (reaction - self._reaction_n)
         body = self.body_params
-        lean = self.com_height_m() * self._reaction_n / (body.mass_kg * body.gravity_mps2)
+        lean = (
+            _LEAN_GAIN * self.com_height_m() * self._reaction_n / (body.mass_kg * body.gravity_mps2)
+        )
+        size = math.hypot(lean[0], lean[1])
+        if size > _LEAN_MAX_M:
+            lean *= _LEAN_MAX_M / size
         yaw = heading_rad(self._body.rotation)
         c, s = math.cos(yaw), math.sin(yaw)
         local = np.array([c * lean[0] + s * lean[1], -s * lean[0] + c * lean[1]])
