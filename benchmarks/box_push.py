@@ -48,7 +48,8 @@ def run_case(policy: Policy, box: dict, episodes: int, episode_s: float) -> dict
             penetration = max(penetration, float(snap.box_penetration_m[0]))
         survived += not terminated
         seconds = snap.time_s
-        box_speed.append(np.linalg.norm(snap.box_center_m[0, :2] - start.box_center_m[0, :2]) / seconds)
+        box_travel = snap.box_center_m[0, :2] - start.box_center_m[0, :2]
+        box_speed.append(np.linalg.norm(box_travel) / seconds)
         body_speed.append(np.linalg.norm(snap.com_pos_m[:2] - start.com_pos_m[:2]) / seconds)
     env.close()
     return {
@@ -80,15 +81,28 @@ def main(argv: list[str] | None = None) -> int:
     cases += [{"mass_kg": 20.0, "friction_mu": f} for f in frictions[1:]]
     rows = []
     for case in tqdm(cases, unit="case", file=sys.stderr):
-        rows.append(run_case(policy, {"kind": "box", **case, **extra}, args.episodes, args.episode_s))
+        box = {"kind": "box", **case, **extra}
+        rows.append(run_case(policy, box, args.episodes, args.episode_s))
     print(f"policy {args.policy}, {args.episodes} episodes of {args.episode_s} s a case")
-    print("| mass (kg) | friction | survival | hands on box | box speed (m/s) | body speed (m/s) | box / body | mean force (N) | max penetration (cm) |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    columns = (
+        "mass (kg)",
+        "friction",
+        "survival",
+        "hands on box",
+        "box speed (m/s)",
+        "body speed (m/s)",
+        "box / body",
+        "mean force (N)",
+        "max penetration (cm)",
+    )
+    print("| " + " | ".join(columns) + " |")
+    print("|" + " --- |" * len(columns))
     for row in rows:
         box = row["box"]
         print(
             f"| {box['mass_kg']:g} | {box['friction_mu']:g} | {row['survival']:.2f} | "
-            f"{row['hands_on_box']:.2f} | {row['box_speed_mps']:.2f} | {row['body_speed_mps']:.2f} | "
+            f"{row['hands_on_box']:.2f} | {row['box_speed_mps']:.2f} | "
+            f"{row['body_speed_mps']:.2f} | "
             f"{row['box_over_body_speed']:.2f} | {row['mean_force_n']:.0f} | "
             f"{100 * row['max_penetration_m']:.2f} |"
         )

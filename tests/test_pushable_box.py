@@ -62,7 +62,8 @@ def test_no_force_before_the_hands_reach_the_face():
     near_face = 1.0 - 0.5 * SPEC.size_m[0]
     _, touch = _contact(SPEC, near_face - SPEC.reach_m - 0.01, vel_x=1.0)
     assert not touch.hands_on_box
-    assert not touch.force_on_box_n.any() and not touch.wrench_on_body.any()
+    assert not touch.force_on_box_n.any()
+    assert not touch.wrench_on_body.any()
 
 
 def test_the_arms_push_as_a_capped_spring_damper_and_the_body_feels_the_opposite():
@@ -101,7 +102,8 @@ def test_the_chest_is_pushed_out_through_the_face_it_came_by():
 def test_a_body_beside_the_box_does_not_touch_it():
     near_face = 1.0 - 0.5 * SPEC.size_m[0]
     _, touch = _contact(SPEC, near_face - SPEC.reach_m + 0.05, yaw=math.radians(80))
-    assert not touch.hands_on_box and not touch.force_on_box_n.any()
+    assert not touch.hands_on_box
+    assert not touch.force_on_box_n.any()
 
 
 @pytest.mark.parametrize(
