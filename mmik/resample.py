@@ -14,8 +14,8 @@ def resample_rollout(rollout: Rollout, dt_s: float) -> Rollout:
     """``rollout`` at times t_0, t_0 + dt_s, ... up to its last step.
 
     Vectors and angles (headings and phase unwrapped first) are interpolated linearly,
-    orientations along the geodesic; contact flags and the push are those of the step at
-    or before each time (a push acts over its whole step). A rollout already at ``dt_s``
+    orientations along the geodesic; contact flags, the push and the boxes' contacts are
+    those of the step at or before each time (a push acts over its whole step). A rollout already at ``dt_s``
     is returned as it is.
 
     Raises:
@@ -51,6 +51,10 @@ def resample_rollout(rollout: Rollout, dt_s: float) -> Rollout:
         "contact": rollout.contact[at_or_before],
         "push_force_n": rollout.push_force_n[at_or_before],
         "push_point_m": rollout.push_point_m[at_or_before],
+        "box_force_n": rollout.box_force_n[at_or_before],
+        "hand_point_m": rollout.hand_point_m[at_or_before],
+        "hands_on_box": rollout.hands_on_box[at_or_before],
+        "box_penetration_m": rollout.box_penetration_m[at_or_before],
     }
     for name in (
         "reference_time_s",
@@ -61,6 +65,7 @@ def resample_rollout(rollout: Rollout, dt_s: float) -> Rollout:
         "contact_points_m",
         "contact_force_n",
         "tracking_com_pos_m",
+        "box_center_m",
     ):
         fields[name] = lerp(getattr(rollout, name))
     return dataclasses.replace(rollout, meta={**rollout.meta, "dt_s": dt_s}, **fields)
