@@ -15,7 +15,7 @@ import numpy as np
 
 from srb_env.motion import Motion
 from srb_env.reference import ReferenceSRB, sample_reference
-from srb_env.rollout_file import Rollout, motion_meta
+from srb_env.rollout_file import Rollout, motion_meta, one_controller
 from srb_env.sim.config import SimConfig
 from srb_env.sim.feet import contact_points
 from srb_env.sim.rigid_body import STANDARD_GRAVITY
@@ -76,6 +76,7 @@ def reference_rollout(
             "motion": motion_meta(motion, ref),
             "policy": None,
             "dt_s": dt_s,
+            "controllers": [{"policy": None, "motion": motion_meta(motion, ref)}],
         },
         time_s=time,
         reference_time_s=time.copy(),
@@ -93,4 +94,5 @@ def reference_rollout(
         push_point_m=s.com_pos_m.copy(),
         tracking_com_pos_m=s.com_pos_m.copy(),
         tracking_rot=s.rot.copy(),
+        **one_controller(time),
     )

@@ -51,7 +51,14 @@ def resample_rollout(rollout: Rollout, dt_s: float) -> Rollout:
         "contact": rollout.contact[at_or_before],
         "push_force_n": rollout.push_force_n[at_or_before],
         "push_point_m": rollout.push_point_m[at_or_before],
+        "controller": rollout.controller[at_or_before],
+        "blend_weight": lerp(rollout.blend_weight),
     }
+    # each clip's time between steps of the same controllers, else the step's at or before
+    same = (rollout.controller[i0] == rollout.controller[i0 + 1]).all(axis=1)
+    fields["clip_time_s"] = np.where(
+        same[:, None], lerp(rollout.clip_time_s), rollout.clip_time_s[at_or_before]
+    )
     for name in (
         "reference_time_s",
         "com_pos_m",

@@ -22,7 +22,9 @@ from srb_env.npz_file import NpzFormatError, load_npz, save_npz
 from srb_env.reference.srb_reference import ReferenceSRB
 
 ROLLOUT_KIND = "rollout"
-ROLLOUT_FORMAT_VERSION = 3
+#: 4: the controllers in force per step (``controller``, ``blend_weight``, ``clip_time_s``,
+#: ``meta["controllers"]``); a reader of version 3 refuses these files by their version.
+ROLLOUT_FORMAT_VERSION = 4
 #: Largest deviation of a recorded rotation from orthonormality, max |R^T R - I|.
 ROTATION_TOLERANCE = 1e-6
 
@@ -39,6 +41,17 @@ def motion_meta(motion: Motion, ref: ReferenceSRB) -> dict[str, Any]:
     }
 
 
+def one_controller(reference_time_s: np.ndarray) -> dict[str, np.ndarray]:
+    """The ``controller``, ``blend_weight`` and ``clip_time_s`` arrays of a rollout of
+    one policy alone (controller 0 throughout), for (N,) reference times."""
+    tau = np.asarray(reference_time_s, dtype=float)
+    return {
+        "controller": np.zeros((len(tau), 2), dtype=np.int64),
+        "blend_weight": np.zeros(len(tau)),
+        "clip_time_s": np.column_stack([tau, tau]),
+    }
+
+
 class RolloutFormatError(NpzFormatError):
     """A rollout file that cannot be used; the message names the file and the field."""
 
@@ -52,8 +65,10 @@ class Rollout:
     Attributes:
         meta: JSON-compatible description: ``env`` (``id`` and ``config``, every keyword
             of the env as ``SRBTrackEnv.config()`` gives it), ``motion`` (``name``,
-            ``source``, ``reference_key``, ``character``), ``policy`` (name or path, or
-            None), ``dt_s`` (time between recorded steps).
+            ``source``, ``reference_key``, ``character``; the env's clip, that of
+            controller 0), ``policy`` (name or path, or None), ``dt_s`` (time between
+            recorded steps), ``controllers`` (per controller index, its ``policy`` and
+            ``motion``; one entry for a single policy).
         time_s: (N,) simulation time.
         reference_time_s: (N,) reference time tau (grows across cycles; phase-adjusted).
         phase_rad: (N,) phase psi in [0, 2 pi).
@@ -73,6 +88,11 @@ class Rollout:
             own horizontal position).
         tracking_rot: (N, 3, 3) the orientation they tracked (the reference's; turned
             about z with ``reference_anchor="root"``).
+        controller: (N, 2) int, the controllers A and B in force (indices into
+            ``meta["controllers"]``; (i, i) when one acts alone).
+        blend_weight: (N,) the weight of B in [0, 1] (0 when one acts alone).
+        clip_time_s: (N, 2) each one's own clip time, aligned by phase (both the
+            reference time when one acts alone).
     """
 
     meta: dict[str, Any]
@@ -92,6 +112,9 @@ class Rollout:
     push_point_m: np.ndarray
     tracking_com_pos_m: np.ndarray
     tracking_rot: np.ndarray
+    controller: np.ndarray
+    blend_weight: np.ndarray
+    clip_time_s: np.ndarray
 
     def __post_init__(self) -> None:
         _check(self, "<in memory>")
@@ -134,6 +157,9 @@ _SHAPES: dict[str, tuple[str | int, ...]] = {
     "push_point_m": (3,),
     "tracking_com_pos_m": (3,),
     "tracking_rot": (3, 3),
+    "controller": (2,),
+    "blend_weight": (),
+    "clip_time_s": (2,),
 }
 _ARRAYS = [f.name for f in fields(Rollout) if f.name != "meta"]
 assert set(_SHAPES) == set(_ARRAYS)
@@ -157,7 +183,7 @@ def _check(rollout: Rollout, source: str) -> None:
         if value.dtype != bool and not np.isfinite(value).all():
             step = int(np.flatnonzero(~np.isfinite(value.reshape(n, -1)).all(axis=1))[0])
             raise RolloutFormatError(f"{source}: field {name!r} has a NaN or inf at step {step}")
-    for key in ("env", "motion", "dt_s"):
+    for key in ("env", "motion", "dt_s", "controllers"):
         if key not in rollout.meta:
             raise RolloutFormatError(f"{source}: meta has no {key!r} entry")
     config = rollout.meta["env"].get("config") if isinstance(rollout.meta["env"], dict) else None
@@ -165,6 +191,7 @@ def _check(rollout: Rollout, source: str) -> None:
         raise RolloutFormatError(
             f"{source}: meta 'env' has no 'config' with 'terrain' and 'reference_anchor'"
         )
+    _check_controllers(rollout, source)
     for name in ("rot", "tracking_rot"):
         rot = getattr(rollout, name)
         error = np.abs(np.einsum("nji,njk->nik", rot, rot) - np.eye(3)).max(axis=(1, 2))
@@ -175,6 +202,18 @@ def _check(rollout: Rollout, source: str) -> None:
                 f"{source}: field {name!r} is not a rotation at step {int(bad[0])} "
                 f"(max |R^T R - I| = {error[bad[0]]:.3g}, det = {det[bad[0]]:.3g})"
             )
+
+
+def _check_controllers(rollout: Rollout, source: str) -> None:
+    """The controller indices name entries of ``meta["controllers"]``; weights in [0, 1]."""
+    count = len(rollout.meta["controllers"])
+    if not ((rollout.controller >= 0).all() and (rollout.controller < count).all()):
+        raise RolloutFormatError(
+            f"{source}: field 'controller' names a controller outside the {count} of "
+            "meta['controllers']"
+        )
+    if not ((rollout.blend_weight >= 0).all() and (rollout.blend_weight <= 1).all()):
+        raise RolloutFormatError(f"{source}: field 'blend_weight' lies outside [0, 1]")
 
 
 def save_rollout(path: str | Path, rollout: Rollout) -> Path:

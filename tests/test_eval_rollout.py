@@ -199,7 +199,7 @@ def test_heading_plans_are_validated_and_drive_the_command(tmp_path):
     plan = load_plan(good)
     assert plan == [PlanSegment(0.0, 0.5), PlanSegment(90.0, 0.5)]
     for text, match in [
-        ("[[segment]]\nheading_deg = 0\n", "exactly"),
+        ("[[segment]]\nheading_deg = 0\n", "needs duration_s"),
         ("[[segment]]\nheading_deg = 0\nduration_s = -1\n", "duration_s must be > 0"),
         ("[x]\n", "segment"),
         ("not toml [", "not a readable TOML"),

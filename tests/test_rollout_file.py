@@ -12,6 +12,7 @@ from srb_env.rollout_file import (
     Rollout,
     RolloutFormatError,
     load_rollout,
+    one_controller,
     save_rollout,
 )
 from srb_env.sim.config import SimConfig
@@ -28,6 +29,7 @@ def _rollout(n: int = 5, k: int = 2) -> Rollout:
             "env": {"id": "SRBTrack-Walk-v0", "config": ENV_CONFIG},
             "motion": {"name": "walk"},
             "dt_s": 1 / 60,
+            "controllers": [{"policy": None, "motion": {"name": "walk"}}],
         },
         time_s=np.arange(n) / 60,
         reference_time_s=np.arange(n) / 60,
@@ -45,6 +47,7 @@ def _rollout(n: int = 5, k: int = 2) -> Rollout:
         push_point_m=np.zeros((n, 3)),
         tracking_com_pos_m=rng.normal(size=(n, 3)),
         tracking_rot=so3_exp(rng.normal(size=(n, 3))),
+        **one_controller(np.arange(n) / 60),
     )
 
 

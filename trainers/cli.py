@@ -33,6 +33,7 @@ from tqdm import tqdm
 from srb_env.atomic import NotWritableError, atomic_path, check_writable
 from srb_env.rollout_file import save_rollout
 from trainers import curves, evaluate, export_policy, robustness, rollout, train
+from trainers.blended_policy import check_shared_settings
 from trainers.config import (
     BACKENDS,
     VEC_ENV_KINDS,
@@ -170,8 +171,9 @@ def rollout_main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--plan",
         type=Path,
-        help="TOML heading plan: [[segment]] heading_deg (relative to the start), "
-        "duration_s; the rollout lasts the plan (docs/steering.md)",
+        help="TOML plan: [[segment]] duration_s, optional heading_deg (relative to the "
+        "start), controller (a policy; POLICY until the first) and blend_s (its blend in, "
+        "s); the rollout lasts the plan (docs/steering.md)",
     )
     add_video_argument(parser, "the SRB")
     args = parser.parse_args(argv)
@@ -179,12 +181,22 @@ def rollout_main(argv: list[str] | None = None) -> int:
     def body() -> int:
         rollout.check_rollout_path(args.out)
         check_writable(args.out.parent, "-o")
-        plan = None if args.plan is None else rollout.load_plan(args.plan)
+        plan, controllers = None, None
+        given = args.env_kwargs or {}
+        if args.plan is not None:
+            plan, controllers = rollout.plan_controllers(
+                rollout.load_plan(args.plan), args.policy, args.trust_pickle
+            )
+            check_shared_settings(controllers, set(given))
+            # the plan's segments command the heading, not the training's random schedule
+            given = {"heading_commands": None, **given}
         video = _check_video(args.video)
-        policy = Policy.load(args.policy, args.trust_pickle)
-        env_id, env_kwargs = policy.env_for(args.env, args.env_kwargs or {})
+        policy = (
+            controllers[0].policy if controllers else Policy.load(args.policy, args.trust_pickle)
+        )
+        env_id, env_kwargs = policy.env_for(args.env, given)
         env, fell = rollout.record_rollout(
-            policy, env_id, env_kwargs, args.seconds, args.seed, video, plan
+            policy, env_id, env_kwargs, args.seconds, args.seed, video, plan, controllers
         )
         recorded = env.rollout()
         path = save_rollout(args.out, recorded)

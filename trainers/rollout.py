@@ -2,10 +2,12 @@
 
 srb-rollout walk --seconds 10 -o out/walk_rollout.npz --video out/walk_srb.mp4
 srb-rollout zero --env SRBTrack-Walk-v0 --env-kwargs '{"terrain": "heightfield"}' -o r.npz
+srb-rollout walk_push --plan walk_run_walk.toml -o r.npz   # segments name controllers
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass
@@ -16,6 +18,7 @@ from tqdm import tqdm
 
 from srb_env.spatial import heading_rad
 from srb_env.wrappers import RolloutRecorder
+from trainers.blended_policy import BlendedController, Controller
 from trainers.envs import make_env
 from trainers.policy import Policy
 from trainers.video import FrameGrabber
@@ -28,22 +31,33 @@ def check_rollout_path(path: Path) -> None:
         raise ValueError(f"-o {path}: a rollout file's name must end in .npz (lower case)")
 
 
+#: A segment's blend when its controller changes and it gives no ``blend_s`` (s).
+DEFAULT_BLEND_S = 0.5
+_SEGMENT_KEYS = {"heading_deg", "duration_s", "controller", "blend_s"}
+
+
 @dataclass(frozen=True)
 class PlanSegment:
-    """One segment of a heading plan: face ``heading_deg`` (degrees about world z,
-    relative to the heading at the start) for ``duration_s`` seconds."""
+    """One segment of a plan: for ``duration_s`` seconds, face ``heading_deg`` (degrees
+    about world z, relative to the heading at the start; None: no command, the
+    reference's heading) with the policy ``controller`` (None: the one before, the
+    command line's for the first segment), blended in over ``blend_s`` seconds when it
+    changes (0: a switch)."""
 
-    heading_deg: float
+    heading_deg: float | None
     duration_s: float
+    controller: str | None = None
+    blend_s: float = DEFAULT_BLEND_S
 
 
 def load_plan(path: Path) -> list[PlanSegment]:
-    """A heading plan from a TOML file of ``[[segment]]`` tables with ``heading_deg``
-    and ``duration_s``.
+    """A plan from a TOML file of ``[[segment]]`` tables: ``duration_s`` and optionally
+    ``heading_deg``, ``controller`` (a policy name) and ``blend_s`` (docs/steering.md).
 
     Raises:
-        ValueError: unreadable TOML, no segment, an unknown or missing key, a bad value
-            (the file and the segment are named).
+        ValueError: unreadable TOML, no segment, an unknown or missing key, a bad value,
+            a ``blend_s`` that is negative, longer than its segment or where no
+            controller changes (the file and the segment are named).
     """
     try:
         data = tomllib.loads(Path(path).read_text())
@@ -52,18 +66,83 @@ def load_plan(path: Path) -> list[PlanSegment]:
     unknown = sorted(set(data) - {"segment"})
     if unknown or not data.get("segment"):
         raise ValueError(f"--plan {path}: expected [[segment]] tables only, got {sorted(data)}")
-    segments = []
+    segments: list[PlanSegment] = []
     for i, table in enumerate(data["segment"]):
-        keys = {"heading_deg", "duration_s"}
-        if set(table) != keys:
-            raise ValueError(f"--plan {path}: segment {i} needs exactly {sorted(keys)}")
-        heading, duration = table["heading_deg"], table["duration_s"]
-        if not all(isinstance(v, int | float) and math.isfinite(v) for v in (heading, duration)):
-            raise ValueError(f"--plan {path}: segment {i} has a non-numeric value")
-        if duration <= 0:
-            raise ValueError(f"--plan {path}: segment {i} duration_s must be > 0")
-        segments.append(PlanSegment(float(heading), float(duration)))
+        segment = _segment(table, f"--plan {path}: segment {i}")
+        before = segments[-1].controller if segments else None
+        changes = segment.controller is not None and segment.controller != before and i > 0
+        if "blend_s" in table and not changes:
+            raise ValueError(
+                f"--plan {path}: segment {i} has blend_s but changes no controller "
+                "(give its controller, another than the segment before's)"
+            )
+        if segment.controller is None and segments:
+            segment = PlanSegment(segment.heading_deg, segment.duration_s, before, segment.blend_s)
+        segments.append(segment)
     return segments
+
+
+def _segment(table: dict[str, Any], where: str) -> PlanSegment:
+    """One ``[[segment]]`` table, its keys and values checked (``where`` names it)."""
+    unknown = sorted(set(table) - _SEGMENT_KEYS)
+    if unknown or "duration_s" not in table:
+        raise ValueError(
+            f"{where} needs duration_s and may have {sorted(_SEGMENT_KEYS - {'duration_s'})}; "
+            f"got {sorted(table)}"
+        )
+    numbers = {k: table[k] for k in ("heading_deg", "duration_s", "blend_s") if k in table}
+    for key, value in numbers.items():
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
+        ):
+            raise ValueError(f"{where} {key} must be a finite number, got {value!r}")
+    duration, blend = float(table["duration_s"]), float(table.get("blend_s", DEFAULT_BLEND_S))
+    if duration <= 0:
+        raise ValueError(f"{where} duration_s must be > 0, got {duration}")
+    if blend < 0:
+        raise ValueError(f"{where} blend_s must be >= 0 (0: a switch), got {blend}")
+    if blend > duration:
+        raise ValueError(f"{where} blend_s {blend} is longer than its duration_s {duration}")
+    controller = table.get("controller")
+    if controller is not None and (not isinstance(controller, str) or not controller):
+        raise ValueError(f"{where} controller must be a policy name, got {controller!r}")
+    heading = table.get("heading_deg")
+    return PlanSegment(None if heading is None else float(heading), duration, controller, blend)
+
+
+def plan_controllers(
+    plan: list[PlanSegment], default: str, trust_pickle: bool = False
+) -> tuple[list[PlanSegment], list[Controller]]:
+    """The plan with every segment's controller named (``default`` up to the first one
+    given), and its controllers in order of appearance.
+
+    Raises:
+        ValueError: a controller that is no policy (the message lists the shipped ones).
+    """
+    segments, names = [], []
+    for segment in plan:
+        name = segment.controller or default
+        segments.append(dataclasses.replace(segment, controller=name))
+        if name not in names:
+            names.append(name)
+    controllers = []
+    for name in names:
+        try:
+            controllers.append(Controller.load(name, trust_pickle))
+        except FileNotFoundError as err:
+            raise ValueError(f"--plan: unknown controller {name!r}: {err}") from err
+    return segments, controllers
+
+
+def segment_starts(plan: list[PlanSegment], policy_hz: float) -> dict[int, PlanSegment]:
+    """The policy step at which each segment of ``plan`` starts, and the segment."""
+    starts, begin = {}, 0.0
+    for segment in plan:
+        starts[round(begin * policy_hz)] = segment
+        begin += segment.duration_s
+    return starts
 
 
 def record_rollout(
@@ -74,35 +153,42 @@ def record_rollout(
     seed: int,
     video: FrameGrabber | None = None,
     plan: list[PlanSegment] | None = None,
+    controllers: list[Controller] | None = None,
 ) -> tuple[RolloutRecorder, str | None]:
     """Run one episode of up to ``seconds`` (a plan's total with ``plan``); returns the
     recorder and why it ended early.
 
     With ``video``, the env renders and its frames are collected there. With ``plan``,
-    the heading command follows its segments (the policy must be a steered one, trained
-    with ``reference_anchor="root"`` and heading commands: docs/steering.md).
+    the heading command follows its segments (a steered policy: trained with
+    ``reference_anchor="root"`` and heading commands, docs/steering.md), and with
+    ``controllers`` (:func:`plan_controllers`; the env is the first one's) so does the
+    controller, blended in at each change (``trainers.blended_policy``).
     """
     if plan is not None:
         seconds = sum(segment.duration_s for segment in plan)
     kwargs = {**env_kwargs, "episode_s": seconds}
     if video is not None:
         kwargs["render_mode"] = "rgb_array"
-    env = RolloutRecorder(make_env(env_id, kwargs), policy=policy.name)
+    inner = make_env(env_id, kwargs)
+    driver = None if controllers is None else BlendedController(inner.unwrapped, controllers)
+    env = RolloutRecorder(inner, policy=policy.name, controllers=driver)
     obs, _ = env.reset(seed=seed)
     base = env.unwrapped
     action_dim = env.action_space.shape[0]
     steps = round(seconds * base.policy_hz)
     start_heading = heading_rad(base.snapshot().rot)
-    starts = {}
-    if plan is not None:
-        begin = 0.0
-        for segment in plan:
-            starts[round(begin * base.policy_hz)] = segment.heading_deg
-            begin += segment.duration_s
+    starts = segment_starts(plan or [], base.policy_hz)
     for step in tqdm(range(steps), unit="step", leave=False):
         if step in starts:
-            base.set_command(start_heading + math.radians(starts[step]))
-        obs, _, terminated, truncated, info = env.step(policy(obs, action_dim))
+            segment = starts[step]
+            heading = segment.heading_deg
+            base.set_command(None if heading is None else start_heading + math.radians(heading))
+            if driver is not None:
+                driver.start(segment.controller, segment.blend_s)
+        action = policy(obs, action_dim) if driver is None else driver(obs)
+        obs, _, terminated, truncated, info = env.step(action)
+        if driver is not None:
+            driver.after_step()
         if video is not None:
             video.after_step(env, step)
         if terminated:

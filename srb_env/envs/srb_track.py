@@ -277,6 +277,17 @@ class SRBTrackEnv(gym.Env):
         follows the reference's heading again (docs/steering.md)."""
         self.task.set_command(heading_rad)
 
+    def play_reference(self, ref: Any, reference_time_s: float) -> None:
+        """Track another reference SRB motion (:class:`srb_env.reference.ReferenceSRB`)
+        from its time ``reference_time_s`` on, until the next reset: a transition between
+        controllers (:meth:`srb_env.sim.simulation.Simulation.play`, docs/steering.md)."""
+        self.simulation.play(ref, reference_time_s)
+
+    def set_gains(self, kp: float, kd: float) -> None:
+        """The PD law's gains from the next step on, until the next reset (a controller's
+        own gains during a transition; :meth:`srb_env.sim.simulation.Simulation.set_gains`)."""
+        self.simulation.set_gains(kp, kd)
+
     def snapshot(self) -> Snapshot:
         """The simulation's state after the last step or reset (copies); what the rollout
         recorder, the evaluation loop and the renderer read."""

@@ -30,7 +30,7 @@ import numpy as np
 
 from srb_env.compiled import specialise
 from srb_env.motion import load_motion
-from srb_env.reference import load_reference
+from srb_env.reference import ReferenceSRB, load_reference
 from srb_env.sim.config import SimConfig
 from srb_env.sim.contact_qp import ContactQpSettings, ContactSolution
 from srb_env.sim.feet import ContactGeometry, FootState, place_contact_points
@@ -127,7 +127,8 @@ class Simulation:
     def __init__(self, config: SimConfig):
         self.motion = load_motion(config.motion)
         self.ref = load_reference(self.motion)
-        self.clock = ReferenceClock(self.ref)
+        # the configured clip's clock; ``play`` swaps in another until the next reset
+        self.clock = self._own_clock = ReferenceClock(self.ref)
         offsets = self.ref.contact_offsets_m
         self.contacts = ContactGeometry.empty(offsets.shape[0] * offsets.shape[1])
         self._forces_n = np.zeros_like(self.contacts.points_m)
@@ -156,6 +157,7 @@ class Simulation:
                 "build a new env for another clip"
             )
         self._config = config
+        self.clock = self._own_clock
         self.terrain: Terrain = make_terrain(**config.terrain)
         inertia = self.ref.mean_inertia_body_kgm2
         self.body_params = RigidBodyParams(
@@ -184,7 +186,8 @@ class Simulation:
         self._anchor = NO_ANCHOR
         # "root" anchor: the SRB's (x, y, yaw) after each of the last policy steps, as far
         # back as two clip frames (the authors' re-anchoring delay).
-        self._root_steps_back = max(1, round(2 * self.ref.dt_s * config.policy_hz))
+        self._anchor_delay_s = 2 * self.ref.dt_s
+        self._root_steps_back = max(1, round(self._anchor_delay_s * config.policy_hz))
         self._root_history: deque[tuple[float, float, float]] = deque(
             maxlen=self._root_steps_back + 1
         )
@@ -210,18 +213,70 @@ class Simulation:
         self._tracking_target = specialise(
             tracking_target, np.zeros(3), np.zeros(3), True, self.terrain.surface
         )
-        # qp_solver "box": a policy step's QP steps in one compiled call (policy_step.py).
+        self._bind_policy_step()
+
+    def _bind_policy_step(self) -> None:
+        """qp_solver "box": a policy step's QP steps in one compiled call (policy_step.py),
+        bound to the clip being played and the gains in force."""
         self._policy_step = None
         if self._config.qp_solver == "box":
             self._policy_step = PolicyStep(
                 self._constants,
-                self.ref,
+                self.clock.ref,
                 self.srb.qp,
                 self.feet.record,
                 self.contacts,
                 (self._config.substeps, self._config.dt_s),
-                body,
+                self._body,
             )
+
+    # ------------------------------------------------------------ what is played
+
+    def play(self, ref: ReferenceSRB, reference_time_s: float) -> None:
+        """Track ``ref`` from now on, from its time ``reference_time_s``: a transition
+        between controllers (docs/steering.md). The body, the feet, the push, the anchor's
+        history and the body's inertia stay; the next :meth:`reset` plays the configured
+        clip again.
+
+        Raises:
+            RuntimeError: no reset yet.
+            ValueError: a clip with another number of feet or contact points, or a
+                non-finite time.
+        """
+        if self._now is None:
+            raise RuntimeError("call reset() before play()")
+        if ref.contact_offsets_m.shape != self.ref.contact_offsets_m.shape:
+            raise ValueError(
+                f"play: clip {ref.name!r} has feet x points {ref.contact_offsets_m.shape[:2]}, "
+                f"the simulation's {self.ref.contact_offsets_m.shape[:2]}"
+            )
+        tau = float(reference_time_s)
+        if not math.isfinite(tau):
+            raise ValueError(f"play: reference_time_s must be finite, got {tau}")
+        self._swap(ReferenceClock(ref), self._constants.gains)
+        self._tau_s = tau
+        self._set_reference()
+
+    def set_gains(self, kp: float, kd: float) -> None:
+        """The PD law's stiffness kp (1/s^2) and damping kd (1/s) from the next step on
+        (a controller's own gains during a transition); the next :meth:`reset` restores
+        the configured ones.
+
+        Raises:
+            ValueError: a negative or non-finite gain.
+        """
+        for name, value in (("kp", kp), ("kd", kd)):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"set_gains: {name} must be finite and >= 0, got {value}")
+        gains = self._constants.gains._replace(kp=float(kp), kd=float(kd))
+        if gains != self._constants.gains:
+            self._swap(self.clock, gains)
+
+    def _swap(self, clock: ReferenceClock, gains: PdGains) -> None:
+        """Play ``clock``'s clip with ``gains`` (same record types: no new compilation)."""
+        self.clock = clock
+        self._constants = self._constants._replace(reference=clock.table, gains=gains)
+        self._bind_policy_step()
 
     # ------------------------------------------------------------ state
 
@@ -306,6 +361,9 @@ class Simulation:
         tau = float(reference_time_s)
         if not math.isfinite(tau):
             raise ValueError(f"reference_time_s must be finite, got {tau}")
+        configured = PdGains(self._config.kp, self._config.kd, DEFAULT_ACC_LIMIT)
+        if self.clock is not self._own_clock or self._constants.gains != configured:
+            self._swap(self._own_clock, configured)
         now = self._reference_at(tau, self.clock.table)
         com = self._tracking_target(now.com_pos_m, now.com_pos_m, False, self.terrain.surface)
         self._anchor = NO_ANCHOR
@@ -431,7 +489,7 @@ class Simulation:
             return
         self._root_history.append(_root_of(self._body.position_m, self._body.rotation))
         x, y, yaw = self._root_history[0]
-        back = self._reference_at(self._tau_s - 2 * self.ref.dt_s, self.clock.table)
+        back = self._reference_at(self._tau_s - self._anchor_delay_s, self.clock.table)
         _, _, ref_yaw = _root_of(back.com_pos_m, back.rot)
         turn = yaw - ref_yaw
         lead = math.radians(self._config.steer_lead_deg)

@@ -16,8 +16,12 @@ import numpy as np
 
 from srb_env.rollout_file import Rollout, motion_meta, save_rollout
 
+#: The rollout's arrays on the controllers in force, from ``controllers.state()``.
+_CONTROLLER_FIELDS = ("controller", "blend_weight", "clip_time_s")
 #: The rollout's arrays, read off the env's snapshot after each step (same names).
-_RECORDED = tuple(name for name in Rollout.__dataclass_fields__ if name != "meta")
+_RECORDED = tuple(
+    name for name in Rollout.__dataclass_fields__ if name not in ("meta", *_CONTROLLER_FIELDS)
+)
 
 
 class RolloutRecorder(gym.Wrapper):
@@ -26,11 +30,15 @@ class RolloutRecorder(gym.Wrapper):
     Args:
         env: an SRBTrack env (possibly wrapped).
         policy: name or path of the policy driving it, stored in the file's meta.
+        controllers: for a run of several controllers, what drives the env
+            (``trainers.blended_policy.BlendedController``: its ``state()`` after each
+            step and its ``controllers_meta()``); None: ``policy`` alone.
     """
 
-    def __init__(self, env: gym.Env, policy: str | None = None):
+    def __init__(self, env: gym.Env, policy: str | None = None, controllers: Any = None):
         super().__init__(env)
         self.policy = policy
+        self.controllers = controllers
         self._steps: list[dict[str, np.ndarray]] = []
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
@@ -44,17 +52,32 @@ class RolloutRecorder(gym.Wrapper):
 
     def _record(self) -> dict[str, np.ndarray]:
         snap = self.env.unwrapped.snapshot()
-        return {name: np.asarray(getattr(snap, name)) for name in _RECORDED}
+        out = {name: np.asarray(getattr(snap, name)) for name in _RECORDED}
+        if self.controllers is None:
+            pair, weight, times = (0, 0), 0.0, (snap.reference_time_s, snap.reference_time_s)
+        else:
+            pair, weight, times = self.controllers.state()
+        out.update(
+            controller=np.asarray(pair, dtype=np.int64),
+            blend_weight=np.asarray(weight, dtype=float),
+            clip_time_s=np.asarray(times, dtype=float),
+        )
+        return out
 
     def meta(self) -> dict[str, Any]:
         """The file's description of the env, the reference motion and the policy."""
         env = self.env.unwrapped
         spec = env.spec
+        if self.controllers is None:
+            controllers = [{"policy": self.policy, "motion": motion_meta(env.motion, env.ref)}]
+        else:
+            controllers = self.controllers.controllers_meta()
         return {
             "env": {"id": spec.id if spec else type(env).__name__, "config": env.config()},
             "motion": motion_meta(env.motion, env.ref),
             "policy": self.policy,
             "dt_s": env.simulation.policy_dt_s,
+            "controllers": controllers,
         }
 
     def rollout(self) -> Rollout:

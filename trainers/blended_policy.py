@@ -1,0 +1,311 @@
+"""Transitions between learned controllers at run time, without additional training.
+
+A *controller* is a shipped (or trained) policy with the clip and the PD gains it was
+trained with (:class:`Controller`). :class:`BlendedController` drives one env with a
+sequence of them: :meth:`BlendedController.start` blends the controller in force (A)
+into another (B) from the current phase over ``blend_s`` seconds of reference time
+(0: a switch). During the blend
+
+* the env plays the blended reference (:func:`srb_env.reference.blend.transition_reference`,
+  through the env's public :meth:`~srb_env.envs.srb_track.SRBTrackEnv.play_reference`):
+  A's and B's reference SRB motions aligned by phase, their contact timing blended as
+  signed remaining times;
+* each policy sees its own observation: the env's, with the phase and the target heading
+  taken against its own clip (:func:`observation_against`), through its own normaliser;
+  the actions are blended with the weight, and so are the PD gains (``set_gains``);
+* once the weight is 1 and the blended contacts agree with B's (at most a cycle of B
+  later), the env plays B's clip, placed where the blend left it.
+
+The maths is in :mod:`srb_env.reference.blend`; this class holds the run-time state only.
+
+The controllers must share the settings that shape one simulation
+(:data:`SHARED_SETTINGS`: the reference anchor, the phase clock, the rates, the feet's
+filter); :func:`check_shared_settings` says which differ, and the caller either gives
+those settings explicitly (every controller then runs with them, the others away from
+their training setting) or uses controllers trained alike (walk_steer with root-anchored
+run_steer, jump_steer).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from srb_env.envs.registration import REGISTERED
+from srb_env.motion import load_motion
+from srb_env.reference import ReferenceSRB, load_reference, sample_reference
+from srb_env.reference.blend import (
+    TRANSITION_LEAD_S,
+    Placement,
+    Transition,
+    aligned_start_s,
+    place_reference,
+    transition_reference,
+)
+from srb_env.rollout_file import motion_meta
+from srb_env.sim.config import SimConfig
+from srb_env.spatial import heading_rad, wrap_angle_one, yaw_of
+from srb_env.task.config import TaskConfig
+from srb_env.task.observation import OBS_NAMES
+from trainers.policy import Policy
+
+#: Settings every controller of one run must share (one simulation, one phase clock).
+SHARED_SETTINGS = (
+    "reference_anchor",
+    "steer_lead_deg",
+    "phase_params",
+    "policy_hz",
+    "sim_hz",
+    "alpha",
+)
+_PHASE = OBS_NAMES.index("phase_cos")
+_TARGET = OBS_NAMES.index("target_heading_cos")
+
+
+def observation_against(obs: np.ndarray, phase_rad: float, target_rel_rad: float) -> np.ndarray:
+    """The env's observation with the phase and the target heading (relative to the SRB's
+    heading, rad) of another reference: entries 23-26 (docs/environment.md)."""
+    out = np.array(obs, dtype=np.float32)
+    out[_PHASE], out[_PHASE + 1] = math.cos(phase_rad), math.sin(phase_rad)
+    out[_TARGET], out[_TARGET + 1] = math.cos(target_rel_rad), math.sin(target_rel_rad)
+    return out
+
+
+def training_settings(policy: Policy) -> dict[str, Any]:
+    """The env settings a policy was trained with: its env id's registered keywords, its
+    training keywords, and the defaults (``phase_params`` as a full dict)."""
+    env_id, kwargs = policy.trained_on or ("SRBTrack-Walk-v0", {})
+    merged = {**SimConfig().to_dict(), **REGISTERED.get(env_id, {}), **kwargs}
+    merged["phase_params"] = TaskConfig(phase_params=merged.get("phase_params")).to_dict()[
+        "phase_params"
+    ]
+    return merged
+
+
+@dataclass(frozen=True, eq=False)
+class Controller:
+    """A policy with its clip's reference and the PD gains it was trained with.
+
+    Attributes:
+        name: the policy's name (as ``Policy.load`` takes it).
+        policy: the policy.
+        ref: its clip's reference SRB motion.
+        kp, kd: its PD gains.
+        settings: its training settings (:func:`training_settings`).
+    """
+
+    name: str
+    policy: Policy
+    ref: ReferenceSRB
+    kp: float
+    kd: float
+    settings: dict[str, Any]
+
+    @classmethod
+    def load(cls, name: str, trust_pickle: bool = False) -> Controller:
+        """The controller of a policy name or path (``Policy.load``'s).
+
+        Raises:
+            FileNotFoundError: no such policy (the message lists the shipped ones).
+        """
+        policy = Policy.load(name, trust_pickle)
+        settings = training_settings(policy)
+        ref = load_reference(load_motion(settings["motion"]))
+        return cls(name, policy, ref, float(settings["kp"]), float(settings["kd"]), settings)
+
+
+def check_shared_settings(controllers: list[Controller], given: set[str]) -> None:
+    """Raise unless the controllers agree on :data:`SHARED_SETTINGS` not in ``given``.
+
+    Raises:
+        ValueError: names each differing setting with every controller's value and how
+            to run them together anyway.
+    """
+    differ = []
+    for key in SHARED_SETTINGS:
+        values = {c.name: c.settings.get(key) for c in controllers}
+        if key not in given and len({repr(v) for v in values.values()}) > 1:
+            differ.append(f"{key}: " + ", ".join(f"{n} {v!r}" for n, v in values.items()))
+    if differ:
+        raise ValueError(
+            "the controllers were trained with different settings ("
+            + "; ".join(differ)
+            + "). Give the setting in --env-kwargs to run them all with it (the others "
+            "then run away from their training setting), or blend controllers trained "
+            "alike (docs/steering.md)"
+        )
+
+
+@dataclass(frozen=True)
+class _Blend:
+    """A transition in progress: from ``source`` into ``target``."""
+
+    source: int
+    target: int
+    ref_a: ReferenceSRB
+    ref_b: ReferenceSRB
+    table: ReferenceSRB
+    timing: Transition
+
+
+class BlendedController:
+    """Runs controllers on one SRBTrack env, blending between them (module docstring).
+
+    Args:
+        env: the env (unwrapped ``SRBTrackEnv``); built for ``controllers[0]``'s clip.
+        controllers: the controllers; the first is in force after each :meth:`reset`.
+
+    Raises:
+        ValueError: the env plays another clip than the first controller's.
+    """
+
+    def __init__(self, env: Any, controllers: list[Controller]):
+        if not controllers:
+            raise ValueError("BlendedController needs at least one controller")
+        if env.ref.key != controllers[0].ref.key:
+            raise ValueError(
+                f"the env plays clip {env.ref.name!r}, the first controller "
+                f"{controllers[0].name!r} was trained on {controllers[0].ref.name!r}"
+            )
+        self.env = env
+        self.controllers = controllers
+        self.reset()
+
+    def index(self, name: str) -> int:
+        """The index of the controller called ``name``.
+
+        Raises:
+            ValueError: no such controller (the known ones are listed).
+        """
+        names = [c.name for c in self.controllers]
+        if name not in names:
+            raise ValueError(f"controller {name!r} is not one of {names}")
+        return names.index(name)
+
+    def reset(self) -> None:
+        """After the env's reset: the first controller on the env's own clip."""
+        self.active = 0
+        self._ref = self.env.ref  # the clip in force, placed where the env plays it
+        self._blend: _Blend | None = None
+
+    @property
+    def blending(self) -> bool:
+        """A transition is in progress."""
+        return self._blend is not None
+
+    def start(self, name: str, blend_s: float) -> None:
+        """Blend from the controller in force into ``name`` over ``blend_s`` seconds of
+        reference time (0: switch now); a blend in progress is finished first (its
+        target takes over as it stands).
+
+        Raises:
+            ValueError: an unknown controller, or a negative or non-finite ``blend_s``.
+        """
+        target = self.index(name)
+        if not (math.isfinite(blend_s) and blend_s >= 0):
+            raise ValueError(f"blend_s must be finite and >= 0, got {blend_s}")
+        if self._blend is not None:
+            self._finish()
+        if target == self.active:
+            return
+        sim = self.env.simulation
+        ref_a, ref_b = self._ref, self.controllers[target].ref
+        start_a = sim.reference_time_s
+        start_b = aligned_start_s(start_a, ref_a.duration_s, ref_b.duration_s)
+        placed = place_reference(ref_b, Placement.aligning(ref_a, start_a, ref_b, start_b))
+        timing = Transition(ref_a.duration_s, ref_b.duration_s, start_a, start_b, blend_s)
+        if blend_s == 0:
+            self._enter(target, placed, start_b)
+            return
+        table = transition_reference(ref_a, placed, timing)
+        self._blend = _Blend(self.active, target, ref_a, placed, table, timing)
+        self.env.play_reference(table, TRANSITION_LEAD_S)
+
+    def _enter(self, target: int, placed: ReferenceSRB, time_s: float) -> None:
+        """Controller ``target`` in force alone, its clip ``placed``, from ``time_s``."""
+        self.active, self._ref, self._blend = target, placed, None
+        controller = self.controllers[target]
+        self.env.play_reference(placed, time_s)
+        self.env.set_gains(controller.kp, controller.kd)
+
+    def _finish(self) -> None:
+        blend = self._blend
+        _, time_b = blend.timing.clip_times_s(self._progress_s())
+        self._enter(blend.target, blend.ref_b, float(time_b))
+
+    def _progress_s(self) -> float:
+        """u: reference time since the blend started."""
+        return self.env.simulation.reference_time_s - TRANSITION_LEAD_S
+
+    def state(self) -> tuple[tuple[int, int], float, tuple[float, float]]:
+        """What is in force now: (A, B) controller indices, the weight of B, and each
+        clip's own reference time (one controller alone: (i, i), 0, (tau, tau))."""
+        tau = self.env.simulation.reference_time_s
+        if self._blend is None:
+            return (self.active, self.active), 0.0, (tau, tau)
+        blend, u = self._blend, self._progress_s()
+        time_a, time_b = blend.timing.clip_times_s(u)
+        return (
+            (blend.source, blend.target),
+            float(blend.timing.weight(u)),
+            (
+                float(time_a),
+                float(time_b),
+            ),
+        )
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """The action for the env's observation ``obs`` (blended during a transition);
+        during a blend also sets the blended PD gains for the coming step."""
+        action_dim = self.env.action_space.shape[0]
+        if self._blend is None:
+            return self.controllers[self.active].policy(obs, action_dim)
+        blend = self._blend
+        (a, b), weight, (time_a, time_b) = self.state()
+        actions = []
+        for index, ref, time_s in ((a, blend.ref_a, time_a), (b, blend.ref_b, time_b)):
+            own = observation_against(obs, float(ref.phase(time_s)), self._target_rel(ref, time_s))
+            actions.append(self.controllers[index].policy(own, action_dim))
+        first, second = self.controllers[a], self.controllers[b]
+        self.env.set_gains(
+            (1 - weight) * first.kp + weight * second.kp,
+            (1 - weight) * first.kd + weight * second.kd,
+        )
+        return ((1 - weight) * actions[0] + weight * actions[1]).astype(np.float32)
+
+    def _target_rel(self, ref: ReferenceSRB, time_s: float) -> float:
+        """The target heading against ``ref`` at ``time_s``, relative to the SRB's heading:
+        the command, else that clip's heading moved as the env moves its reference."""
+        sim = self.env.simulation
+        command = self.env.task.heading_command_rad
+        if command is None:
+            anchor = sim.anchor
+            yaw = float(yaw_of(sample_reference(ref, time_s).rot[0]))
+            command = yaw + math.atan2(anchor.sin_yaw, anchor.cos_yaw)
+        return wrap_angle_one(command - heading_rad(sim.body.rotation))
+
+    def after_step(self) -> None:
+        """After the env's step: hand over to B once the blend is over and the blended
+        contacts agree with B's (or the transition clip ends)."""
+        blend = self._blend
+        if blend is None:
+            return
+        u = self._progress_s()
+        if u < blend.timing.blend_s:
+            return
+        _, time_b = blend.timing.clip_times_s(u)
+        own = sample_reference(blend.ref_b, float(time_b)).contact[0]
+        played = self.env.simulation.feet.stance
+        if np.array_equal(own, played) or u >= blend.timing.blend_s + blend.timing.period_b_s:
+            self._finish()
+
+    def controllers_meta(self) -> list[dict[str, Any]]:
+        """Per controller, what a rollout file records: its policy and its clip."""
+        out = []
+        for c in self.controllers:
+            motion = load_motion(c.settings["motion"])
+            out.append({"policy": c.name, "motion": motion_meta(motion, c.ref)})
+        return out
