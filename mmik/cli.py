@@ -50,7 +50,13 @@ from srb_env.locations import policies_dir
 from srb_env.motion import Motion, MotionFormatError, load_motion, write_bvh
 from srb_env.motion.bvh_writer import BVH_FORWARD_AXES
 from srb_env.reference import ReferenceSRB, load_reference
-from srb_env.rollout_file import RolloutFormatError, load_rollout, motion_meta, save_rollout
+from srb_env.rollout_file import (
+    Rollout,
+    RolloutFormatError,
+    load_rollout,
+    motion_meta,
+    save_rollout,
+)
 
 #: Cycles of the reference rollout used as the baseline when no deltas are given.
 STAND_IN_CYCLES = 4
@@ -140,7 +146,35 @@ def _retarget_inputs(args: argparse.Namespace, fps: float):
     deltas = deltas_without(deltas, off)
     if rollout.time_s[-1] - rollout.time_s[0] < 1.0 / fps:
         raise UsageError(f"{args.rollout}: the rollout is shorter than two output frames")
-    return rollout, motion, ref, deltas, source, sorted(off)
+    more = tuple(
+        (m, r, deltas_without(d, off)) for m, r, d in controller_clips(rollout, args.rollout, fps)
+    )
+    return rollout, motion, ref, deltas, source, sorted(off), more
+
+
+def controller_clips(
+    rollout: Rollout, source: str, fps: float
+) -> list[tuple[Motion, ReferenceSRB, Deltas]]:
+    """Clip, reference and deltas of controllers 1, 2, ... of a rollout that blends
+    controllers (``meta["controllers"]``): each clip as its entry names it (checked), the
+    deltas its shipped policy ships at ``fps`` (``assets/policies/NAME/deltas.npz``), else
+    stand-ins from its reference rollout.
+
+    Raises:
+        RolloutMismatchError: a clip that does not match its entry.
+    """
+    out = []
+    for entry in rollout.meta["controllers"][1:]:
+        meta = entry["motion"]
+        motion = load_motion(meta["source"])
+        ref = load_reference(motion)
+        check_identity(meta, motion, ref, source)
+        shipped = policies_dir() / str(entry.get("policy")) / "deltas.npz"
+        deltas = load_deltas(shipped) if shipped.is_file() else None
+        if deltas is None or abs(deltas.dt_s * fps - 1.0) > 1e-6:
+            deltas = stand_in_deltas(motion, ref, DEFAULT_NUM_BINS, fps)
+        out.append((motion, ref, deltas))
+    return out
 
 
 def deltas_without(deltas: Deltas, off: set[str]) -> Deltas:
@@ -176,9 +210,9 @@ def _retarget_outputs(args: argparse.Namespace) -> tuple[Path, Path, Path | None
 def cmd_retarget(args: argparse.Namespace) -> int:
     fps = _check_fps(args.fps)
     npz_path, bvh_path, video, still = _retarget_outputs(args)
-    rollout, motion, ref, deltas, source, off = _retarget_inputs(args, fps)
+    rollout, motion, ref, deltas, source, off, more = _retarget_inputs(args, fps)
     weights, params = MMIKWeights(), SolverParams()
-    result = retarget(rollout, motion, ref, deltas, weights, params, progress=True)
+    result = retarget(rollout, motion, ref, deltas, weights, params, True, more)
     report = quality_report(result, motion.character)
     meta = {
         "motion": motion_meta(motion, ref),
@@ -243,8 +277,8 @@ def cmd_quality(args: argparse.Namespace) -> int:
         quality = clip_quality(motion, ref, args.seconds, 1.0 / fps, args.rate)
         report = {"clip": motion.name, "rate": args.rate, **quality}
     else:
-        rollout, motion, ref, deltas, source, off = _retarget_inputs(args, fps)
-        result = retarget(rollout, motion, ref, deltas, progress=True)
+        rollout, motion, ref, deltas, source, off, more = _retarget_inputs(args, fps)
+        result = retarget(rollout, motion, ref, deltas, progress=True, more_clips=more)
         report = {
             "rollout": str(args.rollout),
             "deltas": source,

@@ -19,7 +19,7 @@ from mmik.ground import ground_height_fn
 from mmik.limits import JointLimits, limits_from_clip
 from mmik.resample import resample_rollout
 from mmik.solver import FrameTargets, MMIKSolver, MMIKWeights, SolverParams
-from mmik.targets import Targets, rollout_targets
+from mmik.targets import ClipTargets, Targets, rollout_targets
 from srb_env.motion import Motion
 from srb_env.reference import ReferenceSRB
 from srb_env.rollout_file import Rollout
@@ -63,6 +63,7 @@ def retarget(
     weights: MMIKWeights | None = None,
     params: SolverParams | None = None,
     progress: bool = False,
+    more_clips: tuple[tuple[Motion, ReferenceSRB, Deltas], ...] = (),
 ) -> RetargetResult:
     """Full-body poses for ``rollout`` at the deltas' frame time ``deltas.dt_s``.
 
@@ -74,12 +75,28 @@ def retarget(
         deltas: eq. 6-8 deltas (``Deltas.without_com_and_velocity`` for section 6.3's off).
         weights, params: solver settings (defaults documented there).
         progress: show a tqdm bar on rollouts of more than ``PROGRESS_MIN_FRAMES`` frames.
+        more_clips: (clip, reference, deltas) of controllers 1, 2, ... of a rollout that
+            blends controllers (``meta["controllers"]``; the first is ``motion``'s); their
+            deltas at the same frame time. The joint limits then span every clip's.
+
+    Raises:
+        ValueError: the rollout names more controllers than clips are given, or deltas
+            at different frame times.
     """
     dt = deltas.dt_s
+    clips = ((motion, ref, deltas), *more_clips)
+    count = len(rollout.meta.get("controllers", [None]))
+    if count > len(clips) or any(abs(d.dt_s - dt) > 1e-12 for _, _, d in clips):
+        raise ValueError(
+            f"the rollout blends {count} controllers: give each one's clip, reference and "
+            f"deltas at one frame time (got {len(clips)})"
+        )
     roll = resample_rollout(rollout, dt)
     model = motion.character.model
-    targets = rollout_targets(roll, motion.character, FullBodyReference(motion, ref), ref, deltas)
-    limits = limits_from_clip(model, motion.q)
+    targets = rollout_targets(
+        roll, motion.character, [ClipTargets(FullBodyReference(m, r), r, d) for m, r, d in clips]
+    )
+    limits = limits_from_clip(model, np.concatenate([m.q for m, _, _ in clips]))
     ground = ground_height_fn(rollout.terrain_config)
     solver = MMIKSolver(motion.character, limits, ground, weights, params)
     n = roll.num_steps

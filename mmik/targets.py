@@ -153,31 +153,73 @@ def contact_targets(roll: Rollout, ref_points_m: np.ndarray) -> np.ndarray:
     return out
 
 
-def rollout_targets(
-    roll: Rollout,
-    character: Character,
-    reference: FullBodyReference,
-    ref: ReferenceSRB,
-    deltas: Deltas,
-) -> Targets:
-    """Targets for every step of ``roll`` (already at the output frame time ``deltas.dt_s``)."""
-    model = character.model
-    n, dt = roll.num_steps, deltas.dt_s
-    tau = roll.reference_time_s
-    delta = deltas.at(roll.phase_rad)
-    ref_now = sample_reference(ref, tau)
-    q_ref = reference.poses(tau)
+@dataclass(frozen=True, eq=False)
+class ClipTargets:
+    """One controller's clip as MMIK reads it: its full-body reference, its reference SRB
+    and its deltas (a blended rollout has one per entry of ``meta["controllers"]``)."""
+
+    reference: FullBodyReference
+    ref: ReferenceSRB
+    deltas: Deltas
+
+
+def _clip_poses(
+    roll: Rollout, clip: ClipTargets, rows: np.ndarray, tau: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """x_bar at ``rows`` (M,) of ``roll`` from ``clip`` at its own times ``tau`` (M,), and
+    its centroidal-velocity deltas (M, 6) (module docstring; eq. 6, 8, 9)."""
+    delta = clip.deltas.at(clip.ref.phase(tau))
+    ref_now = sample_reference(clip.ref, tau)
+    q_ref = clip.reference.poses(tau)
     pose = np.empty_like(q_ref)
-    for t in range(n):
-        target = srb_frame(roll.com_pos_m[t], roll.rot[t]) * pin.exp6(delta.com_frame[t])
-        pose[t] = align_pose(q_ref[t], srb_frame(ref_now.com_pos_m[t], ref_now.rot[t]), target)
+    for k, t in enumerate(rows):
+        target = srb_frame(roll.com_pos_m[t], roll.rot[t]) * pin.exp6(delta.com_frame[k])
+        pose[k] = align_pose(q_ref[k], srb_frame(ref_now.com_pos_m[k], ref_now.rot[k]), target)
+    return pose, delta.centroidal_vel
+
+
+def _side_poses(
+    roll: Rollout, clips: list[ClipTargets], side: int, rows: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """x_bar and Delta v at ``rows`` from the controllers on ``side`` (0: A, 1: B) of
+    ``roll.controller``, each at its own clip time."""
+    n_q = clips[0].reference.model.nq
+    pose, dv = np.empty((len(rows), n_q)), np.empty((len(rows), 6))
+    owners = roll.controller[rows, side]
+    for index in np.unique(owners):
+        mine = owners == index
+        pose[mine], dv[mine] = _clip_poses(
+            roll, clips[index], rows[mine], roll.clip_time_s[rows[mine], side]
+        )
+    return pose, dv
+
+
+def rollout_targets(roll: Rollout, character: Character, clips: list[ClipTargets]) -> Targets:
+    """Targets for every step of ``roll`` (already at the output frame time of the deltas).
+
+    ``clips`` holds one :class:`ClipTargets` per controller of ``meta["controllers"]``.
+    Where a step blends controllers A and B with weight w, x_bar is the interpolation
+    (on the configuration's group) of A's and B's x_bar, each aligned on the SRB with its
+    own COM-frame delta, and Delta v is interpolated with the same w: the deltas of A and
+    B blended with the weight of the SRB's blend.
+    """
+    model = character.model
+    n, dt = roll.num_steps, clips[0].deltas.dt_s
+    every = np.arange(n)
+    pose, dv = _side_poses(roll, clips, 0, every)
+    blended = np.flatnonzero(roll.blend_weight > 0)
+    if len(blended):
+        pose_b, dv_b = _side_poses(roll, clips, 1, blended)
+        weight = roll.blend_weight[blended]
+        for k, t in enumerate(blended):
+            pose[t] = pin.interpolate(model, pose[t], pose_b[k], float(weight[k]))
+        dv[blended] = (1 - weight)[:, None] * dv[blended] + weight[:, None] * dv_b
     pose_vel = np.zeros((n, model.nv))
     for t in range(1, n):
         pose_vel[t] = pin.difference(model, pose[t - 1], pose[t]) / dt
     heading = yaw_matrix(yaw_of(roll.rot))  # (N, 3, 3)
-    dv = delta.centroidal_vel.reshape(n, 2, 3)
     velocity = np.concatenate([roll.lin_vel_mps, roll.ang_vel_radps], axis=1)
-    velocity += np.einsum("nij,nsj->nsi", heading, dv).reshape(n, 6)  # Ad_{R_y}
+    velocity += np.einsum("nij,nsj->nsi", heading, dv.reshape(n, 2, 3)).reshape(n, 6)  # Ad_{R_y}
     return Targets(
         pose=pose,
         pose_vel=pose_vel,
