@@ -1,0 +1,170 @@
+"""Transitions between controllers without additional training: issue 12's targets.
+
+For each pair (A, B) asked (default: walk_push -> run -> walk_push and walk_push -> jump
+-> walk_push, the shipped policies that share the body anchor), ``--episodes`` seeded
+episodes of a plan A for 3-4 s, B for ``--b-seconds``, A for 4 s, each change blended
+over ``--blend-s`` (``trainers.blended_policy``); the first segment's length is drawn
+per seed and the episode starts at a random phase, so the transitions fall at random
+phases. Reported per pair:
+
+* survival: the share of episodes that stand to the end;
+* full-body jerk (``mmik.quality.jerk_rms``, joint RMS in rad/s^3, on the episodes that
+  survived, retargeted at 30 fps with each controller's shipped deltas): over the 1 s
+  centred on each blend, against the steady state of the policies on either side, each
+  over its segment's steady part (from 1 s after its blend to 0.25 s before the next),
+  and the ratio of the transition's to the larger steady figure of the two sides.
+
+    .venv/bin/python benchmarks/transitions.py [--episodes 20] [--blend-s 0.5]
+        [--pairs walk_push:run walk_push:jump] [--env-kwargs JSON] [--no-jerk]
+
+Prints a markdown table (docs/steering.md).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import warnings  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from mmik.deltas import load_deltas  # noqa: E402
+from mmik.quality import jerk_rms  # noqa: E402
+from mmik.retarget import retarget  # noqa: E402
+from srb_env.locations import policies_dir  # noqa: E402
+from srb_env.motion import load_motion  # noqa: E402
+from trainers.blended_policy import check_shared_settings  # noqa: E402
+from trainers.rollout import PlanSegment, plan_controllers, record_rollout  # noqa: E402
+
+#: The signed stride clock for every controller: eq. 5 as printed runs the run's clock
+#: away from a walking start (docs/steering.md).
+DEFAULT_ENV_KWARGS = {
+    "pushes": None,
+    "heading_commands": None,
+    "phase_params": {"signed_stride": True},
+}
+FPS = 30.0
+WINDOW_S = 1.0
+#: The steady part of a segment starts this long after its blend ends (s) and stops this
+#: long before the next blend starts.
+SETTLE_S, MARGIN_S = 1.0, 0.25
+
+
+def episode_plan(a: str, b: str, seed: int, b_seconds: float, blend_s: float) -> list[PlanSegment]:
+    """A -> B -> A with a first segment of 3-4 s drawn from ``seed``."""
+    first = 3.0 + float(np.random.default_rng(1000 + seed).uniform(0.0, 1.0))
+    return [
+        PlanSegment(None, first, a),
+        PlanSegment(None, b_seconds, b, blend_s),
+        PlanSegment(None, 4.0, a, blend_s),
+    ]
+
+
+def windows(plan: list[PlanSegment], blend_s: float) -> tuple[list, list]:
+    """The 1 s windows centred on each blend, and each segment's steady part (s)."""
+    starts = np.cumsum([0.0] + [s.duration_s for s in plan])
+    blends = [
+        (t + blend_s / 2 - WINDOW_S / 2, t + blend_s / 2 + WINDOW_S / 2) for t in starts[1:-1]
+    ]
+    steady = [
+        (starts[i] + (SETTLE_S + blend_s if i else SETTLE_S), starts[i + 1] - MARGIN_S)
+        for i in range(len(plan))
+    ]
+    return blends, steady
+
+
+def full_body(recorder, controllers) -> tuple[np.ndarray, float, object]:
+    """The episode retargeted at 30 fps with each controller's shipped deltas."""
+    clips = []
+    for c in controllers:
+        motion = load_motion(c.settings["motion"])
+        clips.append((motion, c.ref, load_deltas(policies_dir() / c.name / "deltas.npz")))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = retarget(recorder.rollout(), *clips[0], more_clips=tuple(clips[1:]))
+    return result.q, result.dt_s, clips[0][0].character.model
+
+
+def window_jerk(model, q: np.ndarray, dt_s: float, span: tuple[float, float]) -> float:
+    first, last = max(0, round(span[0] / dt_s)), min(len(q), round(span[1] / dt_s) + 1)
+    return jerk_rms(model, q[first:last], dt_s)[0]
+
+
+def measure_pair(a: str, b: str, args: argparse.Namespace) -> dict:
+    env_kwargs = {**DEFAULT_ENV_KWARGS, **json.loads(args.env_kwargs or "{}")}
+    survived, ratios, at_blend, steady_a, steady_b = 0, [], [], [], []
+    for seed in range(args.seed, args.seed + args.episodes):
+        plan, controllers = plan_controllers(
+            episode_plan(a, b, seed, args.b_seconds, args.blend_s), a
+        )
+        check_shared_settings(controllers, set(env_kwargs))
+        policy = controllers[0].policy
+        env_id, kwargs = policy.env_for(None, env_kwargs)
+        recorder, fell = record_rollout(
+            policy, env_id, kwargs, 0.0, seed, plan=plan, controllers=controllers
+        )
+        recorder.close()
+        if fell is not None:
+            print(f"  {a}->{b} seed {seed}: fell ({fell}) at {recorder.rollout().time_s[-1]:.2f} s")
+            continue
+        survived += 1
+        if args.no_jerk:
+            continue
+        q, dt_s, model = full_body(recorder, controllers)
+        blends, steady = windows(plan, args.blend_s)
+        side = [window_jerk(model, q, dt_s, span) for span in steady]
+        for k, span in enumerate(blends):
+            jerk = window_jerk(model, q, dt_s, span)
+            at_blend.append(jerk)
+            ratios.append(jerk / max(side[k], side[k + 1]))
+        steady_a += [side[0], side[2]]
+        steady_b.append(side[1])
+    row = {
+        "pair": f"{a} -> {b} -> {a}",
+        "episodes": args.episodes,
+        "survival": survived / args.episodes,
+    }
+    if ratios:
+        row.update(
+            transition_jerk=float(np.median(at_blend)),
+            steady_a=float(np.median(steady_a)),
+            steady_b=float(np.median(steady_b)),
+            ratio_median=float(np.median(ratios)),
+            ratio_max=float(np.max(ratios)),
+        )
+    return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--blend-s", type=float, default=0.5)
+    parser.add_argument("--b-seconds", type=float, default=4.0)
+    parser.add_argument("--pairs", nargs="+", default=["walk_push:run", "walk_push:jump"])
+    parser.add_argument(
+        "--env-kwargs", help="JSON, over the defaults " + json.dumps(DEFAULT_ENV_KWARGS)
+    )
+    parser.add_argument("--no-jerk", action="store_true", help="survival only (no MMIK)")
+    args = parser.parse_args()
+    rows = [measure_pair(*pair.split(":"), args) for pair in args.pairs]
+    keys = list(max(rows, key=len))
+    print(
+        f"\nblend {args.blend_s} s, {args.episodes} episodes from seed {args.seed}; jerk in rad/s^3"
+    )
+    print("| " + " | ".join(keys) + " |")
+    print("|" + "---|" * len(keys))
+    for row in rows:
+        cells = [
+            f"{row[k]:.3g}" if isinstance(row.get(k), float) else str(row.get(k, "")) for k in keys
+        ]
+        print("| " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()

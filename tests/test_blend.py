@@ -1,0 +1,273 @@
+"""Transitions between controllers: the blend's maths, the env's public hooks, plans."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from srb_env.motion import load_motion
+from srb_env.reference import load_reference, sample_reference
+from srb_env.reference.blend import (
+    Placement,
+    Transition,
+    aligned_start_s,
+    blend_samples,
+    blended_contact,
+    place_reference,
+    signed_contact_times_s,
+    transition_reference,
+)
+from srb_env.spatial import yaw_of
+
+
+@pytest.fixture(scope="module")
+def walk():
+    return load_reference(load_motion("walk"))
+
+
+@pytest.fixture(scope="module")
+def run():
+    return load_reference(load_motion("run"))
+
+
+def test_the_shared_phase_advances_at_the_blended_rate():
+    timing = Transition(1.2, 0.8, 0.3, aligned_start_s(0.3, 1.2, 0.8), 0.5)
+    assert timing.start_b_s == pytest.approx(0.2)  # the same quarter of its cycle
+    u = np.linspace(-0.2, 1.0, 1201)
+    w, cycles = timing.weight(u), timing.cycles(u)
+    assert w[u <= 0].max() == 0.0
+    assert w[u >= 0.5].min() == 1.0
+    rate = np.gradient(cycles, u)
+    expected = (1 - w) / 1.2 + w / 0.8
+    np.testing.assert_allclose(rate[1:-1], expected[1:-1], atol=1e-3)
+    time_a, time_b = timing.clip_times_s(u)
+    np.testing.assert_allclose(time_a / 1.2 - 0.25, time_b / 0.8 - 0.25)  # phase-aligned
+
+
+def test_weights_0_and_1_give_each_reference_exactly(walk, run):
+    a = sample_reference(walk, np.linspace(0, 2, 50))
+    b = sample_reference(run, np.linspace(0, 2, 50))
+    for weight, side in ((0.0, a), (1.0, b)):
+        out = blend_samples(a, b, np.full(50, weight))
+        for name, value in out.items():
+            np.testing.assert_array_equal(value, getattr(side, name), err_msg=name)
+    half = blend_samples(a, b, np.full(50, 0.5))
+    np.testing.assert_allclose(half["com_pos_m"], 0.5 * (a.com_pos_m + b.com_pos_m))
+    np.testing.assert_allclose(
+        np.einsum("nji,njk->nik", half["rot"], half["rot"])[0], np.eye(3), atol=1e-12
+    )
+
+
+@pytest.mark.parametrize("clip", ["walk", "run", "jump"])
+def test_signed_times_agree_with_the_clips_contacts(clip):
+    ref = load_reference(load_motion(clip))
+    times = ref.times_s[:-1] + 1e-9  # on the frames (a loop's last repeats the first)
+    down, off = signed_contact_times_s(ref, times)
+    stance = ref.contact[:-1]
+    assert ((down <= 0) & (off > 0) == stance).all()
+    assert ((down > 0) & (off <= 0) == ~stance).all()
+    # they count down at the clip's pace between events
+    later_down, later_off = signed_contact_times_s(ref, times + 0.001)
+    same = (later_down - down < 0) & (later_off - off < 0)
+    np.testing.assert_allclose((later_down - down)[same], -0.001, atol=1e-9)
+
+
+def test_contact_changes_exactly_where_the_blended_time_crosses_zero(walk, run):
+    u = np.arange(0, 1.5, 1 / 240)
+    weight = np.clip(u / 1.0, 0, 1)
+    down_a, off_a = signed_contact_times_s(walk, 0.4 + u)
+    down_b, off_b = signed_contact_times_s(run, 0.1 + u)
+    w = weight[:, None]
+    down, off = (1 - w) * down_a + w * down_b, (1 - w) * off_a + w * off_b
+    flags = blended_contact(sample_reference(walk, 0.4).contact[0], down, off)
+    landed = (down[:-1] > 0) & (down[1:] <= 0)
+    lifted = (off[:-1] > 0) & (off[1:] <= 0)
+    changed = flags[1:] != flags[:-1]
+    assert changed.any()
+    np.testing.assert_array_equal(changed & flags[1:], landed & ~flags[:-1])
+    np.testing.assert_array_equal(changed & ~flags[1:], lifted & flags[:-1])
+    # with A alone the rule gives A's own contacts
+    alone = blended_contact(sample_reference(walk, 0.4).contact[0], down_a, off_a)
+    np.testing.assert_array_equal(alone, sample_reference(walk, 0.4 + u + 1e-9).contact)
+
+
+def test_placement_puts_b_on_a(walk, run):
+    start_b = aligned_start_s(0.5, walk.duration_s, run.duration_s)
+    placed = place_reference(run, Placement.aligning(walk, 0.5, run, start_b))
+    a, b = sample_reference(walk, 0.5), sample_reference(placed, start_b)
+    np.testing.assert_allclose(b.com_pos_m[0, :2], a.com_pos_m[0, :2], atol=1e-12)
+    assert yaw_of(b.rot[0]) == pytest.approx(yaw_of(a.rot[0]), abs=1e-12)
+    assert b.com_pos_m[0, 2] == pytest.approx(sample_reference(run, start_b).com_pos_m[0, 2])
+
+
+def test_transition_clip_starts_as_a_and_ends_as_b(walk, run):
+    start_b = aligned_start_s(0.5, walk.duration_s, run.duration_s)
+    placed = place_reference(run, Placement.aligning(walk, 0.5, run, start_b))
+    timing = Transition(walk.duration_s, run.duration_s, 0.5, start_b, 0.5)
+    clip = transition_reference(walk, placed, timing, lead_s=0.1)
+    before, after = 0.05, 0.1 + 0.5 + 0.3  # u = -0.05 and u = 0.8
+    a = sample_reference(walk, timing.clip_times_s(before - 0.1)[0])
+    b = sample_reference(placed, timing.clip_times_s(after - 0.1)[1])
+    for got, want in ((sample_reference(clip, before), a), (sample_reference(clip, after), b)):
+        np.testing.assert_allclose(got.com_pos_m, want.com_pos_m, atol=2e-3)
+        np.testing.assert_allclose(got.rot, want.rot, atol=2e-3)
+    assert not clip.loop
+    assert clip.name == "walk->run"
+
+
+# ---------------------------------------------------------------- the env and the controller
+
+BODY = {"pushes": None, "heading_commands": None, "phase_params": {"signed_stride": True}}
+
+
+def _arrays(recorder) -> dict[str, np.ndarray]:
+    rollout = recorder.rollout()
+    return {
+        name: getattr(rollout, name)
+        for name in ("com_pos_m", "rot", "lin_vel_mps", "contact", "foot_pos_m", "reference_time_s")
+    }
+
+
+def _plain(name: str, seconds: float, seed: int):
+    from trainers.policy import Policy
+    from trainers.rollout import record_rollout
+
+    policy = Policy.load(name)
+    env_id, kwargs = policy.env_for(None, BODY)
+    recorder, _ = record_rollout(policy, env_id, kwargs, seconds, seed)
+    return _arrays(recorder)
+
+
+def _planned(plan, seed: int):
+    from trainers.rollout import plan_controllers, record_rollout
+
+    plan, controllers = plan_controllers(plan, plan[0].controller)
+    policy = controllers[0].policy
+    env_id, kwargs = policy.env_for(None, BODY)
+    recorder, fell = record_rollout(
+        policy, env_id, kwargs, 0, seed, plan=plan, controllers=controllers
+    )
+    return recorder, fell
+
+
+@pytest.mark.parametrize("name", ["walk_push", "run"])
+def test_a_controller_at_weight_0_or_1_is_the_plain_policy_bit_for_bit(name):
+    from trainers.rollout import PlanSegment
+
+    plain = _plain(name, 1.5, 3)
+    recorder, _ = _planned([PlanSegment(None, 1.5, name)], 3)
+    for key, value in _arrays(recorder).items():
+        np.testing.assert_array_equal(value, plain[key], err_msg=key)
+    rollout = recorder.rollout()
+    assert (rollout.blend_weight == 0).all()
+    assert (rollout.controller == 0).all()
+
+
+def test_until_a_blend_starts_the_run_is_a_alone_and_then_b_takes_over():
+    from trainers.rollout import PlanSegment
+
+    plain = _plain("walk_push", 2.0, 5)
+    recorder, fell = _planned(
+        [PlanSegment(None, 1.0, "walk_push"), PlanSegment(None, 1.5, "run", 0.5)], 5
+    )
+    rollout = recorder.rollout()
+    assert fell is None
+    before = 60  # the first segment's steps: weight 0, bit-equal to walk_push alone
+    for key, value in _arrays(recorder).items():
+        np.testing.assert_array_equal(value[:before], plain[key][:before], err_msg=key)
+    weight = rollout.blend_weight[before:]
+    blending = (rollout.controller[before:] == [0, 1]).all(axis=1)
+    assert blending[0]
+    assert (np.diff(weight[blending]) > 0).all()
+    assert weight[blending][-1] > 0.9
+    assert (rollout.controller[-1] == [1, 1]).all()  # B alone at the end
+    assert [c["policy"] for c in rollout.meta["controllers"]] == ["walk_push", "run"]
+    # each clip's time follows the shared phase
+    times = rollout.clip_time_s[before:][blending]
+    np.testing.assert_allclose(
+        np.sin(2 * np.pi * times[:, 0] / 1.266616),
+        np.sin(2 * np.pi * times[:, 1] / 0.799968),
+        atol=1e-3,
+    )
+
+
+def test_the_simulation_plays_the_blended_contacts_and_a_reset_restores_its_clip(walk, run):
+    import gymnasium as gym
+
+    import srb_env  # noqa: F401
+
+    env = gym.make(
+        "SRBTrack-Walk-v0",
+        reference_anchor="body",
+        phase_params={"beta": 0.0, "late_scale": 1.0, "early_scale": 1.0},
+    )
+    env.reset(seed=1)
+    reference = [env.unwrapped.snapshot().com_pos_m]
+    for _ in range(20):
+        env.step(np.zeros(10, dtype=np.float32))
+        reference.append(env.unwrapped.snapshot().com_pos_m)
+    env.reset(seed=1)
+    sim = env.unwrapped.simulation
+    tau = sim.reference_time_s
+    start_b = aligned_start_s(tau, walk.duration_s, run.duration_s)
+    placed = place_reference(run, Placement.aligning(env.unwrapped.ref, tau, run, start_b))
+    timing = Transition(walk.duration_s, run.duration_s, tau, start_b, 0.3)
+    clip = transition_reference(env.unwrapped.ref, placed, timing)
+    env.unwrapped.play_reference(clip, 0.1)
+    env.unwrapped.set_gains(200.0, 20.0)
+    dt = sim.config.dt_s
+    for _ in range(40):
+        before = sim.reference_time_s
+        env.step(np.zeros(10, dtype=np.float32))
+        last_substep = sample_reference(clip, before + dt + 1e-9).contact[0]
+        np.testing.assert_array_equal(sim.feet.stance, last_substep)
+    assert sim.clock.ref is clip
+    env.reset(seed=1)  # the configured clip and gains again: the same trajectory as before
+    again = [env.unwrapped.snapshot().com_pos_m]
+    for _ in range(20):
+        env.step(np.zeros(10, dtype=np.float32))
+        again.append(env.unwrapped.snapshot().com_pos_m)
+    np.testing.assert_array_equal(np.array(again), np.array(reference))
+    with pytest.raises(ValueError, match="kp must be finite and >= 0"):
+        env.unwrapped.set_gains(-1.0, 1.0)
+    with pytest.raises(ValueError, match="reference_time_s must be finite"):
+        env.unwrapped.play_reference(clip, float("nan"))
+
+
+def test_bad_plans_and_mismatched_controllers_are_named(tmp_path):
+    from trainers.blended_policy import Controller, check_shared_settings
+    from trainers.rollout import load_plan, plan_controllers
+
+    head = '[[segment]]\nduration_s = 1\ncontroller = "walk_push"\n'
+    for text, match in [
+        (
+            head + '[[segment]]\nduration_s = 1\ncontroller = "run"\nblend_s = -0.5\n',
+            "blend_s must be >= 0",
+        ),
+        (
+            head + '[[segment]]\nduration_s = 1\ncontroller = "run"\nblend_s = 2\n',
+            "longer than its duration_s",
+        ),
+        (head + "[[segment]]\nduration_s = 1\nblend_s = 0.5\n", "changes no controller"),
+        (
+            head + "[[segment]]\nduration_s = 1\ncontroller = 3\n",
+            "controller must be a policy name",
+        ),
+        ("[[segment]]\nduration_s = 1\nspeed = 2\n", "needs duration_s and may have"),
+    ]:
+        bad = tmp_path / "bad.toml"
+        bad.write_text(text)
+        with pytest.raises(ValueError, match=match):
+            load_plan(bad)
+    good = tmp_path / "plan.toml"
+    good.write_text(head + '[[segment]]\nduration_s = 1\ncontroller = "runn"\n')
+    with pytest.raises(ValueError, match=r"unknown controller 'runn'.*shipped policies"):
+        plan_controllers(load_plan(good), "walk_push")
+    plan = load_plan(tmp_path / "plan.toml")
+    assert plan[1].blend_s == 0.5  # the default blend
+    with pytest.raises(ValueError, match=r"reference_anchor: walk_steer 'root', run 'body'"):
+        check_shared_settings([Controller.load("walk_steer"), Controller.load("run")], set())
+    check_shared_settings(
+        [Controller.load("walk_steer"), Controller.load("run")],
+        {"reference_anchor", "steer_lead_deg", "phase_params"},
+    )
