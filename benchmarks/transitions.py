@@ -97,7 +97,7 @@ def window_jerk(model, q: np.ndarray, dt_s: float, span: tuple[float, float]) ->
 
 def measure_pair(a: str, b: str, args: argparse.Namespace) -> dict:
     env_kwargs = {**DEFAULT_ENV_KWARGS, **json.loads(args.env_kwargs or "{}")}
-    survived, ratios, at_blend, steady_a, steady_b = 0, [], [], [], []
+    survived, ratios, at_blend, steady_a, steady_b, falls = 0, [], [], [], [], []
     for seed in range(args.seed, args.seed + args.episodes):
         plan, controllers = plan_controllers(
             episode_plan(a, b, seed, args.b_seconds, args.blend_s), a
@@ -110,7 +110,12 @@ def measure_pair(a: str, b: str, args: argparse.Namespace) -> dict:
         )
         recorder.close()
         if fell is not None:
-            print(f"  {a}->{b} seed {seed}: fell ({fell}) at {recorder.rollout().time_s[-1]:.2f} s")
+            end = recorder.rollout().time_s[-1]
+            starts = np.cumsum([0.0] + [s.duration_s for s in plan[:-1]])
+            k = int(np.searchsorted(starts, end)) - 1
+            where = f"{end - starts[k]:.2f} s into segment {k} ({plan[k].controller})"
+            print(f"  {a}->{b} seed {seed}: fell ({fell}) at {end:.2f} s, {where}")
+            falls.append(k)
             continue
         survived += 1
         if args.no_jerk:
@@ -129,6 +134,7 @@ def measure_pair(a: str, b: str, args: argparse.Namespace) -> dict:
         "episodes": args.episodes,
         "survival": survived / args.episodes,
     }
+    row["falls_per_segment"] = "/".join(str(falls.count(k)) for k in range(3))
     if ratios:
         row.update(
             transition_jerk=float(np.median(at_blend)),

@@ -271,3 +271,76 @@ def test_bad_plans_and_mismatched_controllers_are_named(tmp_path):
         [Controller.load("walk_steer"), Controller.load("run")],
         {"reference_anchor", "steer_lead_deg", "phase_params"},
     )
+
+
+def test_mmik_blends_the_two_clips_with_the_srb_weight():
+    import dataclasses
+
+    from mmik.deltas import load_deltas
+    from mmik.fullbody_reference import FullBodyReference
+    from mmik.resample import resample_rollout
+    from mmik.targets import ClipTargets, rollout_targets
+    from srb_env.locations import policies_dir
+    from trainers.rollout import PlanSegment
+
+    recorder, fell = _planned(
+        [PlanSegment(None, 1.0, "walk_push"), PlanSegment(None, 1.5, "run", 0.5)], 5
+    )
+    assert fell is None
+    clips = []
+    for name, clip in (("walk_push", "walk"), ("run", "run")):
+        motion = load_motion(clip)
+        ref = load_reference(motion)
+        deltas = load_deltas(policies_dir() / name / "deltas.npz")
+        clips.append(ClipTargets(FullBodyReference(motion, ref), ref, deltas))
+    roll = resample_rollout(recorder.rollout(), clips[0].deltas.dt_s)
+    character = load_motion("walk").character
+    blended = rollout_targets(roll, character, clips)
+    alone_a = rollout_targets(
+        dataclasses.replace(roll, blend_weight=np.zeros(roll.num_steps)), character, clips
+    )
+    b_only = np.ones(roll.num_steps)
+    alone_b = rollout_targets(dataclasses.replace(roll, blend_weight=b_only), character, clips)
+    weight = roll.blend_weight
+    a_rows = weight == 0
+    np.testing.assert_array_equal(blended.pose[a_rows], alone_a.pose[a_rows])
+    mid = (weight > 0.2) & (weight < 0.8)
+    assert mid.any()
+    # a blended pose lies between A's and B's: closer to each than they are to each other
+    gap = np.linalg.norm(alone_a.pose[mid, 7:] - alone_b.pose[mid, 7:], axis=1)
+    to_a = np.linalg.norm(blended.pose[mid, 7:] - alone_a.pose[mid, 7:], axis=1)
+    to_b = np.linalg.norm(blended.pose[mid, 7:] - alone_b.pose[mid, 7:], axis=1)
+    assert (to_a < gap + 1e-9).all()
+    assert (to_b < gap + 1e-9).all()
+    assert np.isfinite(blended.centroidal_vel).all()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [2, 3, 4])
+def test_shipped_walk_run_walk_plan_stands_and_retargets(seed):
+    from pathlib import Path
+
+    from mmik.deltas import load_deltas
+    from mmik.retarget import retarget
+    from srb_env.locations import policies_dir
+    from trainers.rollout import load_plan
+
+    plan = load_plan(Path(__file__).parents[1] / "scripts" / "plans" / "walk_run_walk.toml")
+    recorder, fell = _planned(plan, seed)
+    rollout = recorder.rollout()
+    assert fell is None
+    assert rollout.time_s[-1] == pytest.approx(11.0, abs=0.02)
+    assert rollout.controller[0].tolist() == [0, 0]
+    assert rollout.controller[-1].tolist() == [0, 0]
+    assert ((rollout.controller == [1, 1]).all(axis=1)).any()  # the run alone in between
+    clips = [
+        (
+            load_motion(clip),
+            load_reference(load_motion(clip)),
+            load_deltas(policies_dir() / name / "deltas.npz"),
+        )
+        for name, clip in (("walk_push", "walk"), ("run", "run"))
+    ]
+    result = retarget(rollout, *clips[0], more_clips=(clips[1],))
+    assert np.isfinite(result.q).all()
+    assert result.converged.mean() > 0.95
