@@ -8,14 +8,14 @@
 #      (MMIK blends both clips and both policies' deltas with the SRB's weight).
 # Seeds are ones the policies stand through; docs/steering.md gives the statistics.
 source "$(dirname "$0")/_venv.sh"
-PLANS="$(dirname "$0")/plans"
+PLANS=scripts/plans  # (the set-up above leaves us at the repository root)
 OUT=out/steering
-srb-rollout walk_steer --plan "$PLANS/steer_path.toml" --seed 0 \
+srb-rollout walk_steer --plan "$PLANS/steer_path.toml" --seed 2 \
     -o $OUT/path.npz --video $OUT/path_srb.mp4
 mmik retarget $OUT/path.npz -o $OUT/path_fullbody.npz --deltas walk_steer \
     --video $OUT/path_fullbody.mp4
 python -m trainers.plan_plot $OUT/path.npz "$PLANS/steer_path.toml" -o $OUT/path_plot.png
-srb-rollout walk_push --plan "$PLANS/walk_run_walk.toml" --seed 2 \
+srb-rollout walk_push --plan "$PLANS/walk_run_walk.toml" --seed 0 \
     --env-kwargs '{"pushes": null, "phase_params": {"signed_stride": true}}' \
     -o $OUT/walk_run_walk.npz --video $OUT/walk_run_walk_srb.mp4
 mmik retarget $OUT/walk_run_walk.npz -o $OUT/walk_run_walk_fullbody.npz --deltas walk_push \

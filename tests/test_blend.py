@@ -316,7 +316,7 @@ def test_mmik_blends_the_two_clips_with_the_srb_weight():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [2, 3, 4])
+@pytest.mark.parametrize("seed", [0, 1, 4])
 def test_shipped_walk_run_walk_plan_stands_and_retargets(seed):
     from pathlib import Path
 

@@ -47,6 +47,7 @@ from srb_env.reference.blend import (
 )
 from srb_env.rollout_file import motion_meta
 from srb_env.sim.config import SimConfig
+from srb_env.sim.simulation import Snapshot
 from srb_env.spatial import heading_rad, wrap_angle_one, yaw_of
 from srb_env.task.config import TaskConfig
 from srb_env.task.observation import OBS_NAMES
@@ -211,9 +212,8 @@ class BlendedController:
             self._finish()
         if target == self.active:
             return
-        sim = self.env.simulation
         ref_a, ref_b = self._ref, self.controllers[target].ref
-        start_a = sim.reference_time_s
+        start_a = self.env.snapshot().reference_time_s
         start_b = aligned_start_s(start_a, ref_a.duration_s, ref_b.duration_s)
         placed = place_reference(ref_b, Placement.aligning(ref_a, start_a, ref_b, start_b))
         timing = Transition(ref_a.duration_s, ref_b.duration_s, start_a, start_b, blend_s)
@@ -233,20 +233,24 @@ class BlendedController:
 
     def _finish(self) -> None:
         blend = self._blend
-        _, time_b = blend.timing.clip_times_s(self._progress_s())
+        _, time_b = blend.timing.clip_times_s(self._progress_s(self.env.snapshot()))
         self._enter(blend.target, blend.ref_b, float(time_b))
 
-    def _progress_s(self) -> float:
+    @staticmethod
+    def _progress_s(snap: Snapshot) -> float:
         """u: reference time since the blend started."""
-        return self.env.simulation.reference_time_s - TRANSITION_LEAD_S
+        return snap.reference_time_s - TRANSITION_LEAD_S
 
     def state(self) -> tuple[tuple[int, int], float, tuple[float, float]]:
         """What is in force now: (A, B) controller indices, the weight of B, and each
         clip's own reference time (one controller alone: (i, i), 0, (tau, tau))."""
-        tau = self.env.simulation.reference_time_s
+        return self._state(self.env.snapshot())
+
+    def _state(self, snap: Snapshot) -> tuple[tuple[int, int], float, tuple[float, float]]:
+        tau = snap.reference_time_s
         if self._blend is None:
             return (self.active, self.active), 0.0, (tau, tau)
-        blend, u = self._blend, self._progress_s()
+        blend, u = self._blend, self._progress_s(snap)
         time_a, time_b = blend.timing.clip_times_s(u)
         return (
             (blend.source, blend.target),
@@ -263,11 +267,18 @@ class BlendedController:
         action_dim = self.env.action_space.shape[0]
         if self._blend is None:
             return self.controllers[self.active].policy(obs, action_dim)
-        blend = self._blend
-        (a, b), weight, (time_a, time_b) = self.state()
+        blend, snap = self._blend, self.env.snapshot()
+        (a, b), weight, (time_a, time_b) = self._state(snap)
+        # the env's reference is the transition clip turned by its anchor; each clip's
+        # heading is turned the same way
+        played = sample_reference(blend.table, snap.reference_time_s).rot[0]
+        turn = snap.reference.yaw_rad - float(yaw_of(played))
         actions = []
         for index, ref, time_s in ((a, blend.ref_a, time_a), (b, blend.ref_b, time_b)):
-            own = observation_against(obs, float(ref.phase(time_s)), self._target_rel(ref, time_s))
+            target = self._target_rel(
+                snap, float(yaw_of(sample_reference(ref, time_s).rot[0])) + turn
+            )
+            own = observation_against(obs, float(ref.phase(time_s)), target)
             actions.append(self.controllers[index].policy(own, action_dim))
         first, second = self.controllers[a], self.controllers[b]
         self.env.set_gains(
@@ -276,16 +287,12 @@ class BlendedController:
         )
         return ((1 - weight) * actions[0] + weight * actions[1]).astype(np.float32)
 
-    def _target_rel(self, ref: ReferenceSRB, time_s: float) -> float:
-        """The target heading against ``ref`` at ``time_s``, relative to the SRB's heading:
-        the command, else that clip's heading moved as the env moves its reference."""
-        sim = self.env.simulation
+    def _target_rel(self, snap: Snapshot, clip_heading_rad: float) -> float:
+        """The target heading relative to the SRB's: the command, else the clip's heading
+        (``clip_heading_rad``, moved as the env moves its reference)."""
         command = self.env.task.heading_command_rad
-        if command is None:
-            anchor = sim.anchor
-            yaw = float(yaw_of(sample_reference(ref, time_s).rot[0]))
-            command = yaw + math.atan2(anchor.sin_yaw, anchor.cos_yaw)
-        return wrap_angle_one(command - heading_rad(sim.body.rotation))
+        target = clip_heading_rad if command is None else command
+        return wrap_angle_one(target - heading_rad(snap.rot))
 
     def after_step(self) -> None:
         """After the env's step: hand over to B once the blend is over and the blended
@@ -293,13 +300,13 @@ class BlendedController:
         blend = self._blend
         if blend is None:
             return
-        u = self._progress_s()
+        snap = self.env.snapshot()
+        u = self._progress_s(snap)
         if u < blend.timing.blend_s:
             return
         _, time_b = blend.timing.clip_times_s(u)
         own = sample_reference(blend.ref_b, float(time_b)).contact[0]
-        played = self.env.simulation.feet.stance
-        if np.array_equal(own, played) or u >= blend.timing.blend_s + blend.timing.period_b_s:
+        if np.array_equal(own, snap.contact) or u >= blend.timing.blend_s + blend.timing.period_b_s:
             self._finish()
 
     def controllers_meta(self) -> list[dict[str, Any]]:

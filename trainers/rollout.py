@@ -145,6 +145,16 @@ def segment_starts(plan: list[PlanSegment], policy_hz: float) -> dict[int, PlanS
     return starts
 
 
+def _start_segment(
+    segment: PlanSegment, env: Any, driver: BlendedController | None, start_heading_rad: float
+) -> None:
+    """Command the segment's heading and (with ``driver``) blend in its controller."""
+    heading = segment.heading_deg
+    env.set_command(None if heading is None else start_heading_rad + math.radians(heading))
+    if driver is not None:
+        driver.start(segment.controller, segment.blend_s)
+
+
 def record_rollout(
     policy: Policy,
     env_id: str,
@@ -173,6 +183,8 @@ def record_rollout(
     driver = None if controllers is None else BlendedController(inner.unwrapped, controllers)
     env = RolloutRecorder(inner, policy=policy.name, controllers=driver)
     obs, _ = env.reset(seed=seed)
+    if driver is not None:
+        driver.reset()
     base = env.unwrapped
     action_dim = env.action_space.shape[0]
     steps = round(seconds * base.policy_hz)
@@ -180,11 +192,7 @@ def record_rollout(
     starts = segment_starts(plan or [], base.policy_hz)
     for step in tqdm(range(steps), unit="step", leave=False):
         if step in starts:
-            segment = starts[step]
-            heading = segment.heading_deg
-            base.set_command(None if heading is None else start_heading + math.radians(heading))
-            if driver is not None:
-                driver.start(segment.controller, segment.blend_s)
+            _start_segment(starts[step], base, driver, start_heading)
         action = policy(obs, action_dim) if driver is None else driver(obs)
         obs, _, terminated, truncated, info = env.step(action)
         if driver is not None:
