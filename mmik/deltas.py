@@ -150,10 +150,11 @@ def bin_mean(values: np.ndarray, bins: np.ndarray, num_bins: int) -> tuple[np.nd
 
 def check_baseline(baseline: Rollout, source: str) -> None:
     """Refuse a baseline that eq. 6-8 cannot average: one off flat ground at height 0 or
-    under pushes (its deltas would carry the terrain or the pushes into every frame).
+    under pushes (its deltas would carry the terrain or the pushes into every frame), or
+    one that blends controllers (its reference times are not its clip's).
 
     Raises:
-        ValueError: the terrain or the pushes, named.
+        ValueError: the terrain, the pushes or the blend, named.
     """
     terrain = baseline.terrain_config
     if terrain.get("kind") != "flat" or terrain.get("height_offset_m", 0.0) != 0.0:
@@ -163,6 +164,10 @@ def check_baseline(baseline: Rollout, source: str) -> None:
         )
     if baseline.env_config.get("pushes") is not None or np.any(baseline.push_force_n):
         raise ValueError(f"{source}: a deltas baseline must be recorded without pushes")
+    if np.any(baseline.controller) or np.any(baseline.blend_weight):
+        raise ValueError(
+            f"{source}: a deltas baseline must be one policy alone, this one blends controllers"
+        )
 
 
 def compute_deltas(

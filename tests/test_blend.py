@@ -191,13 +191,17 @@ def test_until_a_blend_starts_the_run_is_a_alone_and_then_b_takes_over():
     )
 
 
-def test_the_simulation_plays_the_blended_contacts_and_a_reset_restores_its_clip(walk, run):
+@pytest.mark.parametrize("qp_solver", ["osqp", "box"])
+def test_the_simulation_plays_the_blended_contacts_and_a_reset_restores_its_clip(
+    walk, run, qp_solver
+):
     import gymnasium as gym
 
     import srb_env  # noqa: F401
 
     env = gym.make(
         "SRBTrack-Walk-v0",
+        qp_solver=qp_solver,
         reference_anchor="body",
         phase_params={"beta": 0.0, "late_scale": 1.0, "early_scale": 1.0},
     )

@@ -76,7 +76,9 @@ def plot_plan(rollout: Rollout, plan: list[PlanSegment], path: Path) -> Path:
         )
         axis.legend(loc="best", fontsize=8)
         axis.grid(alpha=0.3)
-    names = " -> ".join(dict.fromkeys(s.controller or "" for s in plan)) or rollout.meta["policy"]
+    order = [s.controller for s in plan if s.controller]
+    names = " -> ".join(n for i, n in enumerate(order) if i == 0 or n != order[i - 1])
+    names = names or str(rollout.meta["policy"])
     top.set_title(f"{names}: commanded vs actual (blends shaded)")
     fig.tight_layout()
     with atomic_path(path) as tmp:
