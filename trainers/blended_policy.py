@@ -252,14 +252,8 @@ class BlendedController:
             return (self.active, self.active), 0.0, (tau, tau)
         blend, u = self._blend, self._progress_s(snap)
         time_a, time_b = blend.timing.clip_times_s(u)
-        return (
-            (blend.source, blend.target),
-            float(blend.timing.weight(u)),
-            (
-                float(time_a),
-                float(time_b),
-            ),
-        )
+        weight = float(blend.timing.weight(u))
+        return (blend.source, blend.target), weight, (float(time_a), float(time_b))
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """The action for the env's observation ``obs`` (blended during a transition);
