@@ -55,7 +55,14 @@ def resample_rollout(rollout: Rollout, dt_s: float) -> Rollout:
         "hand_point_m": rollout.hand_point_m[at_or_before],
         "hands_on_box": rollout.hands_on_box[at_or_before],
         "box_penetration_m": rollout.box_penetration_m[at_or_before],
+        "controller": rollout.controller[at_or_before],
+        "blend_weight": lerp(rollout.blend_weight),
     }
+    # each clip's time between steps of the same controllers, else the step's at or before
+    same = (rollout.controller[i0] == rollout.controller[i0 + 1]).all(axis=1)
+    fields["clip_time_s"] = np.where(
+        same[:, None], lerp(rollout.clip_time_s), rollout.clip_time_s[at_or_before]
+    )
     for name in (
         "reference_time_s",
         "com_pos_m",
