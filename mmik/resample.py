@@ -15,8 +15,8 @@ def resample_rollout(rollout: Rollout, dt_s: float) -> Rollout:
 
     Vectors and angles (headings and phase unwrapped first) are interpolated linearly,
     orientations along the geodesic; contact flags, the push and the boxes' contacts are
-    those of the step at or before each time (a push acts over its whole step). A rollout already at ``dt_s``
-    is returned as it is.
+    those of the step at or before each time (a push acts over its whole step). A rollout
+    already at ``dt_s`` is returned as it is.
 
     Raises:
         ValueError: ``dt_s`` not positive, or a rollout whose times do not increase.
