@@ -121,6 +121,7 @@ def retarget(
             targets.push_force_n[t],
             push_frame,
             roll.contact[t],
+            targets.hand_points_m[t] if targets.hands_on_box[t] else None,
         )
         x, iterations[t], converged[t] = solver.solve(x, frame, x_prev, dt)
         q[t] = x

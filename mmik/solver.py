@@ -4,6 +4,7 @@ E(x) = sum_jk w_c ||C^jk(x) - c_target^jk||^2                  (contact points)
      + w_g ||I_f^-1 J_m (x - x_bar)||^2                         (momentum-mapped pose)
      + ||I_f^-1 J_m x_dot - v_target||^2_W                      (centroidal velocity)
      + w_p ||v_p - N_p (J_p - J_com) x_dot||_+^2                 (push; one-sided)
+     + w_h sum_h ||H^h(x) - h_target^h||^2                        (hands on a box)
      + w_v ||x_dot - x_bar_dot||^2 + w_r ||x - x_bar||^2         (regularisers)
      + w_s ||S (x - x_bar)||^2                                   (posture prior)
      + sum_i ||h(x_i, y_i) - z_i||_+^2                           (soles above the ground)
@@ -73,6 +74,9 @@ _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 SOLE_MARGIN_M = 0.01
 #: A joint this close to a limit (rad) counts as on it (the projected-Newton hold).
 LIMIT_SLACK_RAD = 1e-6
+#: Frame names of the hands (their wrists), matched case-insensitively; the side from
+#: "left"/"right" or a leading l/r.
+HAND_NAME = re.compile(r"wrist|hand", re.IGNORECASE)
 #: Joint names that make the spine (for the posture prior), matched case-insensitively.
 SPINE_NAME = re.compile(r"spine|chest|torso|back|abdomen|waist|thorax|neck", re.IGNORECASE)
 
@@ -92,6 +96,7 @@ class MMIKWeights:
         pose: w_r, on x - x_bar per coordinate (m, rad).
         posture: w_s, on x - x_bar of the pelvis orientation and spine joints (rad).
         ground: on the depth of a sole point below the terrain (m).
+        hands: w_h, on a hand's distance from its target on a box's face (m).
     """
 
     stance: float = 10.0
@@ -103,6 +108,7 @@ class MMIKWeights:
     pose: float = 1e-3
     posture: float = 0.1
     ground: float = 10.0
+    hands: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -140,6 +146,8 @@ class FrameTargets:
         push_frame: frame id of the pushed point, or None.
         stance: (F,) feet in stance (their points weigh ``MMIKWeights.stance``); None:
             every foot weighs as in swing.
+        hand_points_m: (2, 3) targets of the left and right hand (on a box's face,
+            world), or None: no hand term.
     """
 
     pose: np.ndarray
@@ -149,6 +157,7 @@ class FrameTargets:
     push_force_n: np.ndarray
     push_frame: int | None
     stance: np.ndarray | None = None
+    hand_points_m: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -190,6 +199,21 @@ def foot_points(character: Character, shapes: tuple[Shape, ...]) -> list[FootPoi
 
 
 _POSV = get_lapack_funcs("posv", (np.eye(2),))
+
+
+def hand_frame_ids(model: pin.Model) -> tuple[int, int] | None:
+    """Frame ids of the (left, right) hand: the first frame on each side whose name
+    matches ``HAND_NAME``; None when the model has not both."""
+    sides: dict[str, int] = {}
+    for fid, frame in enumerate(model.frames):
+        name = frame.name.lower()
+        if not HAND_NAME.search(name):
+            continue
+        side = "left" if "left" in name or name.startswith("l") else None
+        side = "right" if "right" in name or name.startswith("r") else side
+        if side is not None:
+            sides.setdefault(side, fid)
+    return (sides["left"], sides["right"]) if len(sides) == 2 else None
 
 
 def _solve_spd(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
@@ -236,6 +260,7 @@ class MMIKSolver:
         self.ground = ground or flat_ground
         self._feet = foot_points(character, body_shapes(character))
         n_points = sum(len(f.contact_ids) + len(f.sole_m) for f in self._feet)
+        self._hands = hand_frame_ids(self.model)
         #: Frames a push can be applied at: every frame but the universe.
         self.push_candidates = list(range(1, len(self.model.frames)))
         nv = self.model.nv
@@ -251,7 +276,8 @@ class MMIKSolver:
         pose_w = np.full(nv, w.pose)
         pose_w[self._posture] += w.posture
         self._pose_w = pose_w
-        rows = 3 * n_points + 6 + 6 + 1
+        self._sqrt_hands = float(np.sqrt(w.hands))
+        rows = 3 * n_points + 6 + 6 + 1 + 6
         self._r, self._jac = np.empty(rows), np.empty((rows, nv))
         self._mapping = np.zeros((6, nv))
         self._pose_map = self._vel_map = self._mapping
@@ -304,6 +330,7 @@ class MMIKSolver:
                 r[row : row + m] = sh * np.maximum(depth[below], 0.0)
                 jac[row : row + m] = -sh * (j[2] + ly * j[3] - lx * j[4])
                 row += m
+        row = self._hand_rows(tg, row)
         dev = pin.difference(model, tg.pose, x)  # x - x_bar
         d_dev = pin.dDifference(model, tg.pose, x, pin.ARG1)
         blocks = [(pose_map @ dev, pose_map @ d_dev)]
@@ -336,6 +363,20 @@ class MMIKSolver:
         hess = js.T @ js
         hess[self._diag] += diag
         return cost + float(rs @ rs), grad + js.T @ rs, hess
+
+    def _hand_rows(self, tg: FrameTargets, row: int) -> int:
+        """Stack the hand term's residuals and Jacobian rows from ``row`` (frame placements
+        and joint Jacobians already computed); returns the next row."""
+        if tg.hand_points_m is None or self._hands is None:
+            return row
+        weight = self._sqrt_hands
+        for fid, target in zip(self._hands, tg.hand_points_m, strict=True):
+            self._jac[row : row + 3] = (
+                weight * pin.getFrameJacobian(self.model, self.data, fid, _LWA)[:3]
+            )
+            self._r[row : row + 3] = weight * (self.data.oMf[fid].translation - target)
+            row += 3
+        return row
 
     def _limited_step(
         self, x: np.ndarray, grad: np.ndarray, damped: np.ndarray

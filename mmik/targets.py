@@ -22,6 +22,9 @@ Per frame t (phase psi_t, reference time tau_t):
   it is compared with the mean of the targets at t - 1 and t (time-aligned: against
   the target at t it lagged by half a frame, 0.1-0.4 m/s on the clips at 30 fps).
 * The push (fourth term): the rollout's force and point of application.
+* The hands (a term of our own, docs/objects.md): where the rollout has the hands on a
+  box, the left and right wrist ``HAND_SPREAD_M`` to either side of the hands' point on
+  the face, across the SRB's heading.
 """
 
 from __future__ import annotations
@@ -42,6 +45,8 @@ from srb_env.spatial import yaw_matrix, yaw_of
 
 #: Height scale (m) of the soft choice of a stance foot's lowest point (its pivot).
 PIVOT_SOFTNESS_M = 0.01
+#: Half the distance between the hands on a box's face (m): about half a shoulder width.
+HAND_SPREAD_M = 0.18
 #: Below this reference stride (m) a swing's progress is its share of the swing's time.
 MIN_STRIDE_M = 0.05
 
@@ -59,6 +64,8 @@ class Targets:
             the two frames'; row 0 frame 0's), what eq. 9's backward difference meets.
         push_force_n: (N, 3) external force (zero when none).
         push_point_m: (N, 3) its point of application.
+        hand_points_m: (N, 2, 3) the left and right hand's targets on a box's face.
+        hands_on_box: (N,) the hands push a box (the hand term is on).
     """
 
     pose: np.ndarray
@@ -68,6 +75,22 @@ class Targets:
     step_centroidal_vel: np.ndarray
     push_force_n: np.ndarray
     push_point_m: np.ndarray
+    hand_points_m: np.ndarray
+    hands_on_box: np.ndarray
+
+
+def hand_targets(roll: Rollout) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 2, 3) left and right hand targets and (N,) whether the hands are on a box: on
+    the first box the hands touch at each step (module docstring)."""
+    n = roll.num_steps
+    if roll.hands_on_box.shape[1] == 0:
+        return np.zeros((n, 2, 3)), np.zeros(n, bool)
+    first = np.argmax(roll.hands_on_box, axis=1)
+    centre = roll.hand_point_m[np.arange(n), first]
+    heading = yaw_of(roll.rot)
+    left = np.stack([-np.sin(heading), np.cos(heading), np.zeros(n)], axis=1)
+    points = np.stack([centre + HAND_SPREAD_M * left, centre - HAND_SPREAD_M * left], axis=1)
+    return points, roll.hands_on_box.any(axis=1)
 
 
 def _runs(flags: np.ndarray) -> list[tuple[int, int, bool]]:
@@ -226,6 +249,7 @@ def rollout_targets(roll: Rollout, character: Character, clips: list[ClipTargets
     heading = yaw_matrix(yaw_of(roll.rot))  # (N, 3, 3)
     velocity = np.concatenate([roll.lin_vel_mps, roll.ang_vel_radps], axis=1)
     velocity += np.einsum("nij,nsj->nsi", heading, dv.reshape(n, 2, 3)).reshape(n, 6)  # Ad_{R_y}
+    hands, hands_on = hand_targets(roll)
     return Targets(
         pose=pose,
         pose_vel=pose_vel,
@@ -234,4 +258,6 @@ def rollout_targets(roll: Rollout, character: Character, clips: list[ClipTargets
         step_centroidal_vel=np.concatenate([velocity[:1], 0.5 * (velocity[1:] + velocity[:-1])]),
         push_force_n=roll.push_force_n,
         push_point_m=roll.push_point_m,
+        hand_points_m=hands,
+        hands_on_box=hands_on,
     )

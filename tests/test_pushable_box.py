@@ -165,3 +165,34 @@ def test_the_walk_pushes_a_box_and_the_rollout_records_it(tmp_path):
     pushed = rollout.hands_on_box[:, 0]
     assert np.all(rollout.box_force_n[pushed, 0, 0] > 0)
     assert not rollout.box_force_n[..., 2].any()
+
+
+def test_mmik_puts_the_hands_on_the_box_face(tmp_path):
+    import pinocchio as pin
+
+    from mmik.deltas import load_deltas
+    from mmik.retarget import retarget
+    from mmik.solver import hand_frame_ids
+    from srb_env.locations import policies_dir
+    from srb_env.motion import load_motion
+    from srb_env.reference import load_reference
+
+    rollout = _walk_into_the_box(tmp_path, 3.0)
+    motion = load_motion("walk")
+    result = retarget(
+        rollout,
+        motion,
+        load_reference(motion),
+        load_deltas(policies_dir() / "walk" / "deltas.npz"),
+    )
+    model = motion.character.model
+    data = model.createData()
+    hands = hand_frame_ids(model)
+    on = result.targets.hands_on_box
+    assert on.sum() > 20
+    errors = []
+    for t in np.flatnonzero(on):
+        pin.framesForwardKinematics(model, data, result.q[t])
+        for fid, target in zip(hands, result.targets.hand_points_m[t], strict=True):
+            errors.append(np.linalg.norm(data.oMf[fid].translation - target))
+    assert np.median(errors) < 0.05
