@@ -11,9 +11,11 @@ midpoint of the two seam poses; the blended frames are kept within the clip's jo
 limits (``mmik.limits``: the ramps would otherwise take a nearly straight knee past
 straight). Velocities are taken by differences of these poses
 where needed (``mmik.deltas``, ``mmik.targets``), so they include the ramps. Heights
-are shifted by the reference's ground (``ReferenceSRB.ground_height_m``) so that the
-poses stand on z = 0 like the SRB, and cycle k is moved by k times
-``ReferenceSRB.cycle_offset_m``.
+are shifted by the reference's ground under the body (``ReferenceSRB.ground_height_m``,
+per frame) so that the poses stand on z = 0 like the SRB, and cycle k is moved by the
+k-th power of the cycle's rigid motion (``ReferenceSRB.cycle_yaw_rad`` and
+``cycle_offset_m``, ``srb_env.reference.playback.cycle_transform``): a turning clip's
+body walks along its arc, and its seam residual is the pose's, not the turn.
 
 Open clips are not blended and hold their first and last frames outside [0, T].
 """
@@ -26,29 +28,46 @@ import pinocchio as pin
 from mmik.limits import limits_from_clip, project
 from srb_env.motion import Motion
 from srb_env.reference import ReferenceSRB
-from srb_env.reference.playback import locate_many
+from srb_env.reference.playback import cycle_transform, locate_many
 
 #: Seam blending window, seconds on each side of the wrap.
 DEFAULT_SEAM_BLEND_S = 0.25
 
 
+def move_roots(
+    q: np.ndarray, cycles: np.ndarray, yaw_rad: float, shift_m: np.ndarray
+) -> np.ndarray:
+    """(N, nq) free-flyer configurations ``q`` moved by ``cycles`` (N,) cycles of the rigid
+    motion x -> Rz(yaw) x + shift: root position turned and shifted, root orientation turned."""
+    out = np.array(q, dtype=float)
+    for n, k in enumerate(np.asarray(cycles, dtype=float)):
+        if k == 0.0:
+            continue
+        c, s, dx, dy, turn = cycle_transform(float(k), float(yaw_rad), shift_m)
+        x, y = out[n, 0], out[n, 1]
+        out[n, 0], out[n, 1] = c * x - s * y + dx, s * x + c * y + dy
+        qx, qy, qz, qw = out[n, 3:7]
+        hs, hc = np.sin(0.5 * turn), np.cos(0.5 * turn)  # (0, 0, hs, hc) times the root's
+        out[n, 3:7] = (hc * qx - hs * qy, hc * qy + hs * qx, hc * qz + hs * qw, hc * qw - hs * qz)
+    return out
+
+
 def blend_seam(
-    model: pin.Model, q: np.ndarray, cycle_offset_m: np.ndarray, frames: int
+    model: pin.Model, q: np.ndarray, cycle: tuple[float, np.ndarray], frames: int
 ) -> np.ndarray:
     """Loop frames ``q`` (T, nq) with the seam residual split (module docstring).
 
     Args:
         model: the character's model.
         q: one cycle of configurations, frame T-1 meant to repeat frame 0 one cycle on.
-        cycle_offset_m: (3,) world displacement of one cycle.
+        cycle: the cycle's rigid motion: its yaw (rad) and (3,) translation.
         frames: blend window w in frames on each side (1 <= w <= (T - 1) / 2).
 
     Returns:
         A blended copy q' with q'[T-1] = q'[0] advanced by the cycle.
     """
     n = len(q)
-    first_shifted = q[0].copy()
-    first_shifted[:3] += cycle_offset_m
+    first_shifted = move_roots(q[:1], np.ones(1), *cycle)[0]
     residual = pin.difference(model, q[-1], first_shifted)  # (nv,), tangent at q[-1]
     out = q.copy()
     for i in range(frames + 1):
@@ -73,12 +92,12 @@ class FullBodyReference:
         self.dt_s = motion.dt_s
         self.loop = motion.loop
         self.period_s = motion.duration_s
-        self.cycle_offset_m = np.asarray(ref.cycle_offset_m, dtype=float)
+        self.cycle = (float(ref.cycle_yaw_rad), np.asarray(ref.cycle_offset_m, dtype=float))
         q = motion.q.copy()
         q[:, 2] -= ref.ground_height_m
         if motion.loop:
             frames = int(np.clip(round(seam_blend_s / motion.dt_s), 1, (len(q) - 1) // 2))
-            q = blend_seam(self.model, q, self.cycle_offset_m, frames)
+            q = blend_seam(self.model, q, self.cycle, frames)
             limits = limits_from_clip(self.model, motion.q)
             q = np.array([project(limits, x) for x in q])
         #: (T, nq) the clip's frames on z = 0, seam blended.
@@ -93,5 +112,4 @@ class FullBodyReference:
             out[n] = pin.interpolate(
                 self.model, self.frames_q[i0[n]], self.frames_q[i0[n] + 1], float(w[n])
             )
-        out[:, :3] += cycle[:, None] * self.cycle_offset_m
-        return out
+        return move_roots(out, cycle, *self.cycle)

@@ -8,7 +8,7 @@ import pytest
 
 from srb_env.motion.motion import Motion
 from srb_env.reference import ContactParams, build_reference, load_reference, sample_reference
-from srb_env.reference.loop_closure import cycle_displacement_m
+from srb_env.reference.loop_closure import cycle_translation_m
 from srb_env.reference.summary import summarize
 
 
@@ -31,7 +31,7 @@ def test_loop_com_differs_from_pinocchio_by_at_most_the_seam_residual(clip):
     ref = build_reference(clip)
     com = _pin_com(clip)
     com[:, 2] -= ref.ground_height_m
-    seam = np.linalg.norm(com[0] + cycle_displacement_m(clip) - com[-1])
+    seam = np.linalg.norm(com[0] + cycle_translation_m(clip, 0.0) - com[-1])
     assert seam < 0.05  # the shipped loops close within 5 cm
     err = np.linalg.norm(ref.com_pos_m - com, axis=1)
     assert err[0] == pytest.approx(0.0, abs=1e-12)

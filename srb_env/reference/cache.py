@@ -10,6 +10,7 @@ from srb_env.atomic import check_writable
 from srb_env.locations import cache_root
 from srb_env.motion.motion import Motion
 from srb_env.npz_file import NpzFormatError, load_npz, save_npz
+from srb_env.reference.clip_settings import ClipSettings
 from srb_env.reference.contacts import ContactParams
 from srb_env.reference.srb_reference import ReferenceSRB, build_reference, reference_key
 
@@ -23,9 +24,13 @@ def cache_dir() -> Path:
 
 
 def load_reference(
-    motion: Motion, params: ContactParams | None = None, use_cache: bool = True
+    motion: Motion,
+    params: ClipSettings | ContactParams | None = None,
+    use_cache: bool = True,
 ) -> ReferenceSRB:
     """The reference SRB motion of ``motion``, from the cache when its inputs are unchanged.
+
+    ``params``: the clip's settings (or fixed contact thresholds; None: the defaults).
 
     A cache file that cannot be read (truncated, from another version) is rebuilt.
 
@@ -34,7 +39,6 @@ def load_reference(
             written (checked before the reference is built).
         ValueError: the reference holds a NaN or infinite value (never cached).
     """
-    params = params or ContactParams()
     path = cache_dir() / f"{motion.name}-{reference_key(motion, params)}.npz"
     if use_cache and path.is_file():
         try:

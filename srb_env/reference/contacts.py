@@ -34,7 +34,7 @@ class ContactParams:
                 raise ValueError(f"ContactParams.{name} = {value} must be a finite value >= 0")
 
 
-def _runs(flags: np.ndarray, circular: bool) -> list[tuple[int, int, bool]]:
+def boolean_runs(flags: np.ndarray, circular: bool) -> list[tuple[int, int, bool]]:
     """Maximal runs (start, length, value) of a boolean sequence; circular runs may wrap."""
     n = len(flags)
     change = np.flatnonzero(flags != np.roll(flags, 1)) if circular else None
@@ -60,7 +60,7 @@ def remove_short_runs(flags: np.ndarray, min_frames: int, circular: bool) -> np.
     flags = np.asarray(flags, dtype=bool).copy()
     n = len(flags)
     while True:
-        runs = _runs(flags, circular)
+        runs = boolean_runs(flags, circular)
         if len(runs) <= 1:
             return flags
         # Leading/trailing runs of an open clip are cut by the clip's ends: keep them.
@@ -96,11 +96,32 @@ def detect_foot_contacts(
     )
     foot = touching.any(axis=2)
     min_frames = max(1, round(params.min_duration_s / dt_s))
+    lowest = point_height_m.min(axis=2)
     if loop:
         # The last frame repeats the first: clean the cycle without it, then copy frame 0.
         cycle = np.stack([remove_short_runs(f, min_frames, True) for f in foot[:-1].T], axis=1)
+        cycle = fill_short_flights(cycle, lowest[:-1], min_frames, True)
         return np.vstack([cycle, cycle[:1]])
-    return np.stack([remove_short_runs(f, min_frames, False) for f in foot.T], axis=1)
+    cleaned = np.stack([remove_short_runs(f, min_frames, False) for f in foot.T], axis=1)
+    return fill_short_flights(cleaned, lowest, min_frames, False)
+
+
+def fill_short_flights(
+    contact: np.ndarray, lowest_m: np.ndarray, min_frames: int, circular: bool
+) -> np.ndarray:
+    """``contact`` (T, F) with every flight (no foot down) shorter than ``min_frames`` given
+    to the foot lowest over it (``lowest_m`` (T, F)): each foot's runs are long enough,
+    but one lifting just before the other lands leaves a blip of flight a walk has not."""
+    out = contact.copy()
+    n = len(out)
+    runs = boolean_runs(out.any(axis=1), circular)
+    inner = runs if circular else runs[1:-1]
+    for start, length, touching in inner:
+        if touching or length >= min_frames or length == n:
+            continue
+        frames = (start + np.arange(length)) % n
+        out[frames, int(np.argmin(lowest_m[frames].min(axis=0)))] = True
+    return out
 
 
 def contact_intervals(contact: np.ndarray, times_s: np.ndarray, loop: bool) -> list[np.ndarray]:
@@ -122,7 +143,7 @@ def contact_intervals(contact: np.ndarray, times_s: np.ndarray, loop: bool) -> l
     out = []
     for flags in contact[:n].T:
         intervals = []
-        for start, length, value in _runs(flags, loop):
+        for start, length, value in boolean_runs(flags, loop):
             if not value:
                 continue
             stop = start + length

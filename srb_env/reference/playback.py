@@ -2,9 +2,11 @@
 
 Time t maps to a cycle index k = floor(t / T) and a phase psi = 2 pi (t - k T) / T
 (T the cycle duration). Within a cycle, signals are interpolated linearly
-between frames (orientations by slerp, ``R_i exp(w log(R_i^T R_{i+1}))``); each cycle is
-shifted by k times the cycle displacement, so positions advance continuously across the
-wrap. Open clips hold their first/last frame outside [0, T].
+between frames (orientations by slerp, ``R_i exp(w log(R_i^T R_{i+1}))``); cycle k is
+moved by the k-th power of the cycle's rigid motion x -> Rz(theta) x + d
+(:func:`cycle_transform`; a translation by k d for a straight clip), so positions,
+headings and velocities go on continuously across the wrap, along the arc of a turning
+clip. Open clips hold their first/last frame outside [0, T].
 
 One compiled kernel, :func:`sample_track`, evaluates one time; :func:`sample_reference`
 runs it over many times (mmik, plots), the simulation's
@@ -63,7 +65,8 @@ class PlaybackTable(NamedTuple):
             (0:3), COM velocity (3:6), angular velocity (6:9), foot positions
             (9:9 + 3F), foot headings (last F).
         rot: (T, 3, 3) orientations; deltas: (T - 1, 3) ``log(R_i^T R_{i+1})``.
-        cycle_offset_m: (3,) displacement of one cycle.
+        cycle_offset_m: (3,) translation d of one cycle.
+        cycle_yaw_rad: turn theta of one cycle about world z.
         contact: (T, F) contact flags per frame.
         foot_pos_m: (T, F, 3) foot ground positions per frame (read at touch-downs).
         foot_yaw_rad: (T, F) foot headings per frame.
@@ -76,6 +79,7 @@ class PlaybackTable(NamedTuple):
     rot: np.ndarray
     deltas: np.ndarray
     cycle_offset_m: np.ndarray
+    cycle_yaw_rad: float
     contact: np.ndarray
     foot_pos_m: np.ndarray
     foot_yaw_rad: np.ndarray
@@ -104,12 +108,14 @@ def playback_table(ref: ReferenceSRB) -> PlaybackTable:
         np.ascontiguousarray(ref.rot, dtype=float),
         deltas,
         np.ascontiguousarray(ref.cycle_offset_m, dtype=float),
+        float(ref.cycle_yaw_rad),
         np.ascontiguousarray(ref.contact, dtype=bool),
         np.ascontiguousarray(ref.foot_pos_m, dtype=float),
         np.ascontiguousarray(ref.foot_yaw_rad, dtype=float),
     )
     for arr in table[3:]:
-        arr.setflags(write=False)
+        if isinstance(arr, np.ndarray):
+            arr.setflags(write=False)
     return table
 
 
@@ -154,24 +160,59 @@ def locate(
 
 
 @njit(cache=True)
+def cycle_transform(
+    cycle: float, yaw_rad: float, translation_m: np.ndarray
+) -> tuple[float, float, float, float, float]:
+    """The k-th power (k = ``cycle``, any integer) of x -> Rz(theta) x + d: (cos, sin) of
+    k theta, the translation d_k (x, y) and k theta.
+
+    d_k = sum_{j<k} Rz(j theta) d = sin(k theta / 2) / sin(theta / 2) Rz((k - 1) theta / 2) d
+    (the geometric sum of the rotations; k d as theta -> 0), for negative k too.
+    """
+    half = 0.5 * yaw_rad
+    scale = cycle if abs(math.sin(half)) < 1e-12 else math.sin(cycle * half) / math.sin(half)
+    c, s = math.cos((cycle - 1.0) * half), math.sin((cycle - 1.0) * half)
+    dx = scale * (c * translation_m[0] - s * translation_m[1])
+    dy = scale * (s * translation_m[0] + c * translation_m[1])
+    yaw = cycle * yaw_rad
+    return math.cos(yaw), math.sin(yaw), dx, dy, yaw
+
+
+@njit(cache=True)
+def _turn(row: np.ndarray, at: int, c: float, s: float, dx: float, dy: float) -> None:
+    """Rotate the (x, y) of ``row[at:at + 2]`` by (c, s) and add (dx, dy), in place."""
+    x, y = row[at], row[at + 1]
+    row[at] = c * x - s * y + dx
+    row[at + 1] = s * x + c * y + dy
+
+
+@njit(cache=True)
 def sample_track(tau_s: float, table: PlaybackTable) -> tuple[np.ndarray, np.ndarray, int, float]:
     """The reference at tau from its :class:`PlaybackTable`.
 
     Returns:
-        row (9 + 4F,) of the table's ``linear`` signals with the cycle shift applied to
-        the COM and foot positions; rotation (3, 3) ``R_i0 exp(w delta_i0)``; the frame
+        row (9 + 4F,) of the table's ``linear`` signals moved by the cycle's rigid motion
+        (positions turned and shifted, velocities turned, headings advanced); rotation
+        (3, 3) ``Rz(k theta) R_i0 exp(w delta_i0)``; the frame
         whose contact flags hold at tau (i0, or i0 + 1 at its end); and psi in [0, 2 pi).
     """
     linear = table.linear
     i0, w, cycle, local = locate(tau_s, table.dt_s, table.period_s, table.loop, linear.shape[0])
     row = (1.0 - w) * linear[i0] + w * linear[i0 + 1]
     n_feet = table.foot_yaw_rad.shape[1]
-    for i in range(3):
-        shift = cycle * table.cycle_offset_m[i]
-        row[i] += shift
-        for j in range(n_feet):
-            row[9 + 3 * j + i] += shift
     rotation = mat3_mul(table.rot[i0], so3_exp_one(w * table.deltas[i0]))
+    if cycle != 0.0:
+        c, s, dx, dy, yaw = cycle_transform(cycle, table.cycle_yaw_rad, table.cycle_offset_m)
+        _turn(row, 0, c, s, dx, dy)
+        _turn(row, 3, c, s, 0.0, 0.0)
+        _turn(row, 6, c, s, 0.0, 0.0)
+        for j in range(n_feet):
+            _turn(row, 9 + 3 * j, c, s, dx, dy)
+            row[9 + 3 * n_feet + j] += yaw
+        for j in range(3):
+            x, y = rotation[0, j], rotation[1, j]
+            rotation[0, j] = c * x - s * y
+            rotation[1, j] = s * x + c * y
     frame = i0 + 1 if w > 1 - 1e-9 else i0
     phase = 2 * math.pi * local / table.period_s % (2 * math.pi)
     return row, rotation, frame, phase

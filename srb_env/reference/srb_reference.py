@@ -18,9 +18,20 @@ the loop: R(t) = exp((t / T) phi) R_int(t), omega(t) = phi / T + exp((t / T) phi
 Open clips (no loop) are not corrected. The drift removed is reported
 (``loop_drift_deg``).
 
-Ground. Heights are measured from the clip's ground, estimated as the 10th
-percentile over frames of the lowest contact point's height; the whole
-reference is shifted so that this ground is z = 0.
+Turn. A loop may turn: one cycle then moves the clip by a rigid motion about the
+vertical (``loop_closure``). Its turn theta is the yaw of R_int(T) (the integrated
+average angular velocity over the cycle: the DeepMimic walk, run and jump give 1.3,
+-8.5 and -6.5 degrees, a walk turned by a known 50 degrees a cycle 51.3); the closing
+rotation is then taken relative to Rz(theta), so only the rest is drift. With
+``turn="auto"`` (the default) a turn under ``min_turn_deg`` (10 degrees) a cycle is
+played straight, as noise; ``"keep"`` keeps any turn, ``"straighten"`` none
+(``ClipSettings``). The measured turn is reported either way (``turn_deg``).
+
+Ground. Heights are measured from the clip's ground under the body and under each
+foot over time (``ground``: a rolling low percentile, so that sloped or rising
+floors and feet that never reach z = 0 are handled); the whole reference is
+shifted so that the ground under the body is z = 0 at every frame. Contact
+thresholds adapt to the clip unless fixed (``adapt_contacts``).
 
 Feet. A foot's ground position is the mean of its contact points projected on
 z = 0; its heading is the yaw of (toe - heel).
@@ -35,13 +46,18 @@ import numpy as np
 import pinocchio as pin
 
 from srb_env.motion.motion import Motion, UniformFrames
+from srb_env.reference.clip_settings import ClipSettings
 from srb_env.reference.contacts import ContactParams, contact_intervals, detect_foot_contacts
-from srb_env.reference.loop_closure import cycle_displacement_m, spread_seam_residual
+from srb_env.reference.ground import contact_issues, ground_heights_m
+from srb_env.reference.loop_closure import (
+    cycle_translation_m,
+    move_points,
+    spread_seam_residual,
+)
 from srb_env.spatial import so3_exp, so3_log, yaw_matrix, yaw_of
 
 #: Bump when the arrays or the method change, so that disk caches are rebuilt.
-REFERENCE_VERSION = 2
-GROUND_PERCENTILE = 10.0
+REFERENCE_VERSION = 3
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,11 +83,19 @@ class ReferenceSRB(UniformFrames):
             recorded frames (not projected, not made periodic).
         contact_offsets_m: (F, K, 3) mean contact-point offsets from the foot position
             in the foot's heading frame, over stance frames (the SRB's foot geometry).
-        cycle_offset_m: (3,) horizontal displacement of one cycle (zero for open
-            clips); a cycle is a pure translation (see ``loop_closure``).
-        loop_drift_deg: orientation drift removed at the loop's closure.
-        ground_height_m: estimated ground height in the source clip (removed).
-        contact_params: the detector's thresholds.
+        cycle_offset_m: (3,) horizontal translation d of one cycle (zero for open
+            clips); a cycle moves the clip by x -> Rz(cycle_yaw_rad) x + d
+            (see ``loop_closure``).
+        cycle_yaw_rad: the turn of one cycle about world z that playback keeps (zero
+            for open and straight clips).
+        turn_deg: the clip's measured turn: per cycle for a loop, over the clip for an
+            open one (deg, positive to the left), kept or not.
+        loop_drift_deg: orientation drift removed at the loop's closure (the rotation
+            left once the kept turn is taken out).
+        ground_height_m: (T,) estimated ground height under the body in the source clip
+            (removed from every height; ``ground``).
+        contact_params: the detector's thresholds in force (adapted to the clip unless
+            fixed by its settings).
     """
 
     name: str
@@ -90,8 +114,10 @@ class ReferenceSRB(UniformFrames):
     contact_points_m: np.ndarray
     contact_offsets_m: np.ndarray
     cycle_offset_m: np.ndarray
+    cycle_yaw_rad: float
+    turn_deg: float
     loop_drift_deg: float
-    ground_height_m: float
+    ground_height_m: np.ndarray
     contact_params: ContactParams = field(default_factory=ContactParams)
 
     @property
@@ -143,17 +169,27 @@ class ReferenceSRB(UniformFrames):
             "loop": bool,
             "mass_kg": float,
             "loop_drift_deg": float,
-            "ground_height_m": float,
+            "cycle_yaw_rad": float,
+            "turn_deg": float,
         }
         kwargs = {k: (scalars[k](v) if k in scalars else np.asarray(v)) for k, v in fields.items()}
         return cls(**kwargs, contact_params=ContactParams(**params))
 
 
-def reference_key(motion: Motion, params: ContactParams) -> str:
+def as_settings(settings: ClipSettings | ContactParams | None) -> ClipSettings:
+    """Clip settings from settings, fixed contact thresholds or None (the defaults)."""
+    if isinstance(settings, ContactParams):
+        return ClipSettings(**asdict(settings))
+    return ClipSettings.from_dict(settings)
+
+
+def reference_key(motion: Motion, settings: ClipSettings | ContactParams | None) -> str:
     """Hash of everything the reference is computed from."""
     model = motion.character.model
+    s = as_settings(settings)
+    what = (s.height_threshold_m, s.speed_threshold_mps, s.min_duration_s, s.turn, s.min_turn_deg)
     h = hashlib.sha256()
-    h.update(f"v{REFERENCE_VERSION}|{motion.name}|{motion.dt_s!r}|{motion.loop}|{params}".encode())
+    h.update(f"v{REFERENCE_VERSION}|{motion.name}|{motion.dt_s!r}|{motion.loop}|{what}".encode())
     h.update(np.ascontiguousarray(motion.q).tobytes())
     for inertia, placement in zip(model.inertias, model.jointPlacements, strict=True):
         h.update(np.asarray(inertia.toDynamicParameters()).tobytes())
@@ -203,27 +239,58 @@ def _upright_body_frame(rel_rot: np.ndarray, root_rot: np.ndarray) -> np.ndarray
     return np.stack([fwd, np.cross(up, fwd), up], axis=1)
 
 
-def _srb_orientation(
-    omega: np.ndarray, root_rot: np.ndarray, dt_s: float, loop: bool
-) -> tuple[np.ndarray, np.ndarray, float]:
-    """Integrate the average angular velocity (midpoint rule) and close the loop."""
-    n = len(omega)
-    rel = np.empty((n, 3, 3))
+def _integrate(omega: np.ndarray, dt_s: float) -> np.ndarray:
+    """(T, 3, 3) rotations R_rel(t) from integrating the angular velocity (midpoint rule)."""
+    rel = np.empty((len(omega), 3, 3))
     rel[0] = np.eye(3)
     steps = so3_exp(0.5 * (omega[1:] + omega[:-1]) * dt_s)
-    for i in range(1, n):
+    for i in range(1, len(omega)):
         rel[i] = steps[i - 1] @ rel[i - 1]
+    return rel
+
+
+def kept_turn_rad(turn_rad: float, loop: bool, settings: ClipSettings) -> float:
+    """The turn a cycle keeps (rad): the measured one, or zero for an open clip, a
+    straightened clip or (``turn="auto"``) one turning less than ``min_turn_deg``."""
+    if not loop or settings.turn == "straighten":
+        return 0.0
+    if settings.turn == "auto" and abs(np.degrees(turn_rad)) < settings.min_turn_deg:
+        return 0.0
+    return float(turn_rad)
+
+
+def _srb_orientation(
+    omega: np.ndarray, root_rot: np.ndarray, dt_s: float, loop: bool, settings: ClipSettings
+) -> tuple[np.ndarray, np.ndarray, float, float, float]:
+    """Integrate the average angular velocity and close the loop under its kept turn.
+
+    Returns:
+        rotations (T, 3, 3), angular velocities (T, 3), the measured turn (rad: the yaw
+        of R_rel(T)), the kept turn theta (rad) and the drift removed (deg).
+    """
+    rel = _integrate(omega, dt_s)
+    turn = float(yaw_of(rel[-1]))
+    kept = kept_turn_rad(turn, loop, settings)
     drift_deg = 0.0
     if loop:
-        # A cycle is a pure translation, so R(T) must equal R(0): E = R_rel(T)^T.
-        phi = so3_log(rel[-1].T)
+        # A cycle turns by theta about z, so R(T) must equal Rz(theta) R(0):
+        # E R_rel(T) = Rz(theta), E = Rz(theta) R_rel(T)^T.
+        phi = so3_log(yaw_matrix(kept) @ rel[-1].T)
         drift_deg = float(np.degrees(np.linalg.norm(phi)))
-        s = np.linspace(0.0, 1.0, n)
+        s = np.linspace(0.0, 1.0, len(omega))
         fix = so3_exp(s[:, None] * phi)
         rel = fix @ rel
-        omega = phi / ((n - 1) * dt_s) + np.einsum("tij,tj->ti", fix, omega)
+        omega = phi / ((len(omega) - 1) * dt_s) + np.einsum("tij,tj->ti", fix, omega)
     rot = rel @ _upright_body_frame(rel, root_rot)
-    return rot, omega, drift_deg
+    return rot, omega, turn, kept, drift_deg
+
+
+def measure_turn_rad(motion: Motion) -> float:
+    """The clip's turn about world z (rad): per cycle for a loop, over the clip otherwise;
+    the yaw of the integrated average angular velocity (module docstring)."""
+    _, _, ang_mom, inertia, _, _ = _centroidal(motion)
+    omega = np.linalg.solve(inertia, ang_mom[..., None])[..., 0]
+    return float(yaw_of(_integrate(omega, motion.dt_s)[-1]))
 
 
 def point_speeds(points: np.ndarray, dt_s: float, loop: bool) -> np.ndarray:
@@ -243,36 +310,78 @@ def point_speeds(points: np.ndarray, dt_s: float, loop: bool) -> np.ndarray:
     return np.minimum(backward, forward)
 
 
-def build_reference(motion: Motion, params: ContactParams | None = None) -> ReferenceSRB:
+#: Threshold candidates of the adaptive contact detector, tried in this order (the
+#: defaults first): heights 0.05-0.12 m at each speed 0.5, 0.75, 1.0 m/s.
+ADAPTIVE_HEIGHTS_M = tuple(np.round(np.arange(0.05, 0.1201, 0.01), 3))
+ADAPTIVE_SPEEDS_MPS = (0.5, 0.75, 1.0)
+
+
+def adapt_contacts(
+    heights_m: np.ndarray,
+    speeds_mps: np.ndarray,
+    com_vel_mps: np.ndarray,
+    motion: Motion,
+    settings: ClipSettings,
+) -> tuple[np.ndarray, ContactParams]:
+    """Contacts (T, F) and the thresholds found: the first candidate (fixed settings kept)
+    whose schedule has no implausible flight or swing (``ground.contact_issues``); the
+    defaults when none has."""
+    heights = (settings.height_threshold_m,) if settings.height_threshold_m else ADAPTIVE_HEIGHTS_M
+    speeds = (
+        (settings.speed_threshold_mps,) if settings.speed_threshold_mps else ADAPTIVE_SPEEDS_MPS
+    )
+    first = None
+    for speed in speeds:
+        for height in heights:
+            params = settings.contact_params(float(height), float(speed))
+            contact = detect_foot_contacts(heights_m, speeds_mps, motion.dt_s, motion.loop, params)
+            first = first or (contact, params)
+            if not contact_issues(motion.name, contact, com_vel_mps, motion.dt_s, motion.loop):
+                return contact, params
+    return first
+
+
+def _seam_targets(
+    motion: Motion, yaw: float, com: np.ndarray, com_vel: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The cycle translation d and the COM position and velocity of frame 0 moved by a
+    cycle (what the last frame must become)."""
+    shift = cycle_translation_m(motion, yaw)
+    return shift, move_points(com[0], yaw, shift), yaw_matrix(yaw) @ com_vel[0]
+
+
+def build_reference(
+    motion: Motion, settings: ClipSettings | ContactParams | None = None
+) -> ReferenceSRB:
     """Compute the reference SRB motion of a clip (no caching; see ``load_reference``).
 
     Args:
         motion: the full-body clip. For a loop, the SRB signals are made periodic
-            (see ``loop_closure``).
-        params: contact detector thresholds (defaults: ``ContactParams()``).
+            under the cycle's rigid motion (see ``loop_closure``).
+        settings: the clip's settings (contact thresholds, turn); fixed ``ContactParams``
+            are taken as settings with those thresholds.
     """
-    params = params or ContactParams()
+    settings = as_settings(settings)
     com, com_vel, ang_mom, inertia_world, root_rot, points = _centroidal(motion)
     omega = np.linalg.solve(inertia_world, ang_mom[..., None])[..., 0]
 
-    lowest = points[..., 2].min(axis=(1, 2))
-    ground = float(np.percentile(lowest, GROUND_PERCENTILE))
+    ground, foot_ground = ground_heights_m(points[..., 2], motion.dt_s, motion.loop)
+    heights = points[..., 2] - foot_ground[:, :, None]
     com[:, 2] -= ground
-    points[..., 2] -= ground
+    points[..., 2] -= ground[:, None, None]
 
-    cycle_offset = cycle_displacement_m(motion) if motion.loop else np.zeros(3)
+    rot, omega, turn, yaw, drift_deg = _srb_orientation(
+        omega, root_rot, motion.dt_s, motion.loop, settings
+    )
+    cycle_offset = np.zeros(3)
     if motion.loop:
-        com = spread_seam_residual(com, com[0] + cycle_offset)
-        com_vel = spread_seam_residual(com_vel, com_vel[0])
-    rot, omega, drift_deg = _srb_orientation(omega, root_rot, motion.dt_s, motion.loop)
+        cycle_offset, com_last, vel_last = _seam_targets(motion, yaw, com, com_vel)
+        com = spread_seam_residual(com, com_last)
+        com_vel = spread_seam_residual(com_vel, vel_last)
     inertia_body = np.einsum("tji,tjk,tkl->til", rot, inertia_world, rot)
 
-    contact = detect_foot_contacts(
-        points[..., 2],
-        point_speeds(points, motion.dt_s, motion.loop),
-        motion.dt_s,
-        motion.loop,
-        params,
+    contact, params = adapt_contacts(
+        heights, point_speeds(points, motion.dt_s, motion.loop), com_vel, motion, settings
     )
 
     foot_pos = points.mean(axis=2)
@@ -280,8 +389,8 @@ def build_reference(motion: Motion, params: ContactParams | None = None) -> Refe
     toe_to_heel = points[:, :, 0] - points[:, :, -1]
     foot_yaw = np.unwrap(np.arctan2(toe_to_heel[..., 1], toe_to_heel[..., 0]), axis=0)
     if motion.loop:
-        foot_pos = spread_seam_residual(foot_pos, foot_pos[0] + cycle_offset)
-        foot_yaw = spread_seam_residual(foot_yaw, foot_yaw[0])
+        foot_pos = spread_seam_residual(foot_pos, move_points(foot_pos[0], yaw, cycle_offset))
+        foot_yaw = spread_seam_residual(foot_yaw, foot_yaw[0] + yaw)
     local = np.einsum("tfji,tfkj->tfki", yaw_matrix(foot_yaw), points - foot_pos[:, :, None])
     stance = contact[:, :, None, None]
     offsets = (local * stance).sum(axis=0) / np.maximum(stance.sum(axis=0), 1)
@@ -290,7 +399,7 @@ def build_reference(motion: Motion, params: ContactParams | None = None) -> Refe
 
     return ReferenceSRB(
         name=motion.name,
-        key=reference_key(motion, params),
+        key=reference_key(motion, settings),
         dt_s=motion.dt_s,
         loop=motion.loop,
         mass_kg=motion.character.mass_kg,
@@ -305,6 +414,8 @@ def build_reference(motion: Motion, params: ContactParams | None = None) -> Refe
         contact_points_m=points,
         contact_offsets_m=offsets,
         cycle_offset_m=cycle_offset,
+        cycle_yaw_rad=yaw,
+        turn_deg=float(np.degrees(turn)),
         loop_drift_deg=drift_deg,
         ground_height_m=ground,
         contact_params=params,

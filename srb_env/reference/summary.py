@@ -49,10 +49,22 @@ def summarize(ref: ReferenceSRB) -> GaitSummary:
     )
 
 
+def turn_line(ref: ReferenceSRB) -> str:
+    """How the clip turns and what playback keeps."""
+    if not ref.loop:
+        rate = ref.turn_deg / ref.duration_s if ref.duration_s > 0 else 0.0
+        return f"turn {ref.turn_deg:+.1f} deg over the clip ({rate:+.1f} deg/s)"
+    kept = np.degrees(ref.cycle_yaw_rad)
+    played = f"played along its arc ({kept:+.1f} deg a cycle)" if kept else "played straight"
+    return f"turn {ref.turn_deg:+.1f} deg per cycle, {played}"
+
+
 def format_summary(ref: ReferenceSRB, summary: GaitSummary) -> str:
     """A few readable lines."""
     stance = ", ".join(f"{s} {v:.0%}" for s, v in summary.stance_fraction.items())
     lo, hi = summary.com_height_range_m
+    ground = np.asarray(ref.ground_height_m) * 100
+    params = ref.contact_params
     return "\n".join(
         [
             f"{ref.name}: {ref.num_frames} frames at {1 / ref.dt_s:.0f} fps, "
@@ -60,8 +72,10 @@ def format_summary(ref: ReferenceSRB, summary: GaitSummary) -> str:
             f"mass {ref.mass_kg:.1f} kg",
             f"  stance {stance}; double stance {summary.double_stance_fraction:.0%}; "
             f"flight {summary.flight_time_s:.3f} s; touch-downs {summary.touchdowns}",
+            f"  contacts below {params.height_threshold_m:.2f} m and "
+            f"{params.speed_threshold_mps:.2f} m/s; ground in the source "
+            f"{ground.min():+.1f} to {ground.max():+.1f} cm",
             f"  mean speed {summary.mean_speed_mps:.2f} m/s; COM height {lo:.3f}-{hi:.3f} m; "
-            f"orientation drift removed {ref.loop_drift_deg:.1f} deg; "
-            f"ground at {ref.ground_height_m * 100:+.1f} cm in the source",
+            f"{turn_line(ref)}; orientation drift removed {ref.loop_drift_deg:.1f} deg",
         ]
     )

@@ -15,7 +15,13 @@ import numpy as np
 from numba import njit
 
 from srb_env.reference import ReferenceSRB
-from srb_env.reference.playback import PlaybackTable, locate, playback_table, sample_track
+from srb_env.reference.playback import (
+    PlaybackTable,
+    cycle_transform,
+    locate,
+    playback_table,
+    sample_track,
+)
 from srb_env.reference.schedule import mean_speed_mps, next_touchdown_s, touchdown_times_s
 from srb_env.spatial import heading_rad
 
@@ -233,10 +239,11 @@ def landing_states(
         t = touchdowns_s[j] if math.isfinite(touchdowns_s[j]) else tau_s
         i0, w, cycle, _ = locate(t, table.dt_s, table.period_s, table.loop, foot_pos_m.shape[0])
         for i in range(3):
-            pos[j, i] = (
-                (1 - w) * foot_pos_m[i0, j, i]
-                + w * foot_pos_m[i0 + 1, j, i]
-                + cycle * table.cycle_offset_m[i]
-            )
+            pos[j, i] = (1 - w) * foot_pos_m[i0, j, i] + w * foot_pos_m[i0 + 1, j, i]
         yaw[j] = (1 - w) * foot_yaw_rad[i0, j] + w * foot_yaw_rad[i0 + 1, j]
+        # Cycle k of a loop: moved by the cycle's rigid motion (along a turning clip's arc).
+        c, s, dx, dy, turn = cycle_transform(cycle, table.cycle_yaw_rad, table.cycle_offset_m)
+        x, y = pos[j, 0], pos[j, 1]
+        pos[j, 0], pos[j, 1] = c * x - s * y + dx, s * x + c * y + dy
+        yaw[j] += turn
     return pos, yaw
