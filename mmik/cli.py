@@ -46,10 +46,12 @@ from mmik.reference_rollout import reference_rollout
 from mmik.retarget import retarget
 from mmik.solver import MMIKWeights, SolverParams
 from srb_env.atomic import NotWritableError, atomic_path, check_writable
+from srb_env.fields import json_object
 from srb_env.locations import policies_dir
-from srb_env.motion import Motion, MotionFormatError, load_motion, write_bvh
+from srb_env.motion import Motion, MotionFormatError, write_bvh
 from srb_env.motion.bvh_writer import BVH_FORWARD_AXES
-from srb_env.reference import ReferenceSRB, load_reference
+from srb_env.reference import ReferenceSRB
+from srb_env.reference.clip import load_clip
 from srb_env.rollout_file import RolloutFormatError, load_rollout, motion_meta, save_rollout
 
 #: Cycles of the reference rollout used as the baseline when no deltas are given.
@@ -88,8 +90,8 @@ def cmd_reference(args: argparse.Namespace) -> int:
     if out.suffix != ".npz":
         raise UsageError(f"{out}: the rollout file must end in .npz")
     _writable_dir(out)
-    motion = load_motion(args.motion)
-    ref = load_reference(motion)
+    clip = load_clip(args.motion, _clip_settings(args))
+    motion, ref = clip.motion, clip.ref
     roll = reference_rollout(
         motion, ref, args.duration, 1.0 / _check_fps(args.rate), hold_stance=args.hold_stance
     )
@@ -238,8 +240,8 @@ def cmd_quality(args: argparse.Namespace) -> int:
     if args.reference is not None:
         if not args.seconds > 0:
             raise UsageError(f"--seconds must be > 0, got {args.seconds}")
-        motion = load_motion(args.reference)
-        ref = load_reference(motion)
+        clip = load_clip(args.reference, _clip_settings(args))
+        motion, ref = clip.motion, clip.ref
         quality = clip_quality(motion, ref, args.seconds, 1.0 / fps, args.rate)
         report = {"clip": motion.name, "rate": args.rate, **quality}
     else:
@@ -271,6 +273,19 @@ def _delta_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _clip_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--clip",
+        type=json_object,
+        default=None,
+        help='clip settings as JSON, e.g. \'{"loop": "open"}\' (its sidecar is read too)',
+    )
+
+
+def _clip_settings(args: argparse.Namespace) -> dict | None:
+    return getattr(args, "clip", None)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mmik", description=__doc__.split("\n")[0].strip(" `:"))
     sub = parser.add_subparsers(dest="command", required=True)
@@ -280,6 +295,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=10.0, help="seconds (default 10)")
     p.add_argument("--rate", type=float, default=60.0, help="steps per second (default 60)")
     p.add_argument("--hold-stance", action="store_true", help="hold stance feet where they land")
+    _clip_option(p)
     p.set_defaults(run=cmd_reference)
 
     p = sub.add_parser("delta", help="eq. 6-8 deltas from a baseline rollout")
@@ -316,6 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reference", help="score this clip itself instead (name or file)")
     p.add_argument("--seconds", type=float, default=15.0, help="clip playback length (15)")
     p.add_argument("--rate", type=float, default=1.0, help="clip playback speed (1)")
+    _clip_option(p)
     _delta_options(p)
     p.add_argument("--fps", type=float, default=DEFAULT_FPS, help="output frame rate (30)")
     p.add_argument("--motion", help="read this clip instead of the one the rollout names")

@@ -42,6 +42,7 @@ from mmik.resample import resample_rollout
 from srb_env.motion import Motion
 from srb_env.npz_file import NpzFormatError, load_npz, save_npz
 from srb_env.reference import ReferenceSRB, sample_reference
+from srb_env.reference.contacts import boolean_runs
 from srb_env.rollout_file import Rollout
 
 DELTAS_KIND = "deltas"
@@ -165,6 +166,36 @@ def check_baseline(baseline: Rollout, source: str) -> None:
         raise ValueError(f"{source}: a deltas baseline must be recorded without pushes")
 
 
+#: A baseline must cover this many cycles of the reference (the issue's one that fell
+#: after 0.8 cycles gave deltas that raised the contact error from 1.1 cm to 23 cm).
+MIN_BASELINE_CYCLES = 2.0
+#: A baseline whose COM ends lower than this share of the reference's lowest COM fell.
+FALLEN_HEIGHT_SHARE = 0.6
+
+
+def check_baseline_covers(baseline: Rollout, ref: ReferenceSRB, source: str) -> None:
+    """Refuse a baseline that fell or is too short to average over the cycle.
+
+    Raises:
+        ValueError: it covers fewer than ``MIN_BASELINE_CYCLES`` cycles, or its COM ends
+            below ``FALLEN_HEIGHT_SHARE`` of the reference's lowest COM (it fell).
+    """
+    tau = baseline.reference_time_s
+    cycles = (tau[-1] - tau[0]) / ref.duration_s
+    if ref.loop and cycles < MIN_BASELINE_CYCLES:
+        raise ValueError(
+            f"{source}: the baseline covers {cycles:.2f} cycles of {ref.name}; deltas need at "
+            f"least {MIN_BASELINE_CYCLES} (did the policy fall? record a longer rollout)"
+        )
+    lowest = float(ref.com_pos_m[:, 2].min())
+    end = float(baseline.com_pos_m[-1, 2])
+    if end < FALLEN_HEIGHT_SHARE * lowest:
+        raise ValueError(
+            f"{source}: the baseline fell: its COM ends at {end:.2f} m, the reference's "
+            f"lowest is {lowest:.2f} m; deltas from a fall would corrupt every frame"
+        )
+
+
 def compute_deltas(
     baseline: Rollout,
     motion: Motion,
@@ -180,12 +211,14 @@ def compute_deltas(
     baseline matches the motion (``mmik.identity``).
 
     Raises:
-        ValueError: fewer than 2 bins or steps, or a baseline off flat ground or under
-            pushes (:func:`check_baseline`).
+        ValueError: fewer than 2 bins or steps, a baseline off flat ground or under
+            pushes (:func:`check_baseline`), one that fell or is short
+            (:func:`check_baseline_covers`), or a phase bin left empty.
     """
     if num_bins < 2:
         raise ValueError(f"need at least 2 phase bins, got {num_bins}")
     check_baseline(baseline, source)
+    check_baseline_covers(baseline, ref, source)
     dt = 1.0 / fps
     roll = resample_rollout(baseline, dt)
     if roll.num_steps < 2:
@@ -206,6 +239,16 @@ def compute_deltas(
     tracked = [srb_frame(roll.tracking_com_pos_m[t], roll.tracking_rot[t]) for t in range(n)]
     logs = np.array([pin.log6(srb[t].actInv(tracked[t])).vector for t in range(n)])
     com_delta, counts = bin_mean(logs, bins, num_bins)
+    gaps = [(s, k) for s, k, full in boolean_runs(counts > 0, True) if not full and k > 1]
+    if gaps:
+        # Neighbouring empty bins are a hole in the phase coverage (a short or fallen
+        # baseline); a lone one between filled bins (frames per cycle fewer than bins)
+        # is interpolated.
+        start, length = max(gaps, key=lambda g: g[1])
+        raise ValueError(
+            f"{source}: phase bins {start}-{(start + length - 1) % num_bins} of {num_bins} "
+            "hold no baseline step; use fewer --bins or a longer baseline"
+        )
 
     # Eq. 7 and 8 on the pose x_bar MMIK tracks.
     partial = Deltas(

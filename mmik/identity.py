@@ -13,8 +13,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from srb_env.motion import Motion, load_motion
-from srb_env.reference import ReferenceSRB, load_reference
+from srb_env.motion import Motion
+from srb_env.reference import ReferenceSRB
+from srb_env.reference.clip import load_clip
 from srb_env.rollout_file import Rollout
 
 #: Entries of ``meta["motion"]`` that MMIK needs.
@@ -78,7 +79,7 @@ def load_rollout_motion(
     """
     meta = rollout_motion_meta(rollout, source)
     where = motion if motion is not None else meta["source"]
-    clip = load_motion(where)
-    ref = load_reference(clip)
-    check_identity(meta, clip, ref, source)
-    return clip, ref
+    # The clip as the rollout used it: its recorded settings (trim, loop, contacts...).
+    clip = load_clip(where, meta.get("clip") or None)
+    check_identity(meta, clip.motion, clip.ref, source)
+    return clip.motion, clip.ref

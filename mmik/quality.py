@@ -137,8 +137,18 @@ def push_response(
     return len(starts), along
 
 
-def _stat(values: np.ndarray, f: Callable[[np.ndarray], Any]) -> float:
-    return float(f(values)) if values.size else float("nan")
+def _figure(
+    report: dict[str, Any],
+    name: str,
+    values: np.ndarray,
+    f: Callable[[np.ndarray], Any],
+    scale: float = 1.0,
+) -> None:
+    """``report[name] = scale * f(values)``; an error naming the figure when there is
+    nothing to measure (a NaN in a report reads as a figure)."""
+    if not values.size:
+        raise ValueError(f"quality figure {name}: nothing to measure (no frame qualifies)")
+    report[name] = scale * float(f(values))
 
 
 def motion_quality(
@@ -183,19 +193,19 @@ def motion_quality(
     for name, want in targets.items():
         lin = np.linalg.norm(cv[:, :3] - want[1:-1, :3], axis=1)
         ang = np.linalg.norm(cv[:, 3:] - want[1:-1, 3:], axis=1)
-        report[f"centroidal_vel_error_vs_{name}_mean_mps"] = _stat(lin, np.mean)
-        report[f"centroidal_vel_error_vs_{name}_max_mps"] = _stat(lin, np.max)
-        report[f"angular_vel_error_vs_{name}_mean_radps"] = _stat(ang, np.mean)
+        _figure(report, f"centroidal_vel_error_vs_{name}_mean_mps", lin, np.mean)
+        _figure(report, f"centroidal_vel_error_vs_{name}_max_mps", lin, np.max)
+        _figure(report, f"angular_vel_error_vs_{name}_mean_radps", ang, np.mean)
     joint_jerk, root_jerk = jerk_rms(model, q, dt_s)
     report["joint_jerk_rms_radps3"] = joint_jerk
     report["root_jerk_rms_mps3"] = root_jerk
     depth = penetration_depths_m(model, body_shapes(character), q, ground)
-    report["penetration_max_cm"] = 100 * _stat(depth, np.max)
+    _figure(report, "penetration_max_cm", depth, np.max, 100.0)
     report["penetration_frames"] = int((depth > 0.0).sum())
     slide = stance_sliding_mps(contact_point_positions(character, q), stance, dt_s)
-    report["stance_sliding_mean_cmps"] = 100 * _stat(slide, np.mean)
-    report["stance_sliding_median_cmps"] = 100 * _stat(slide, np.median)
-    report["stance_sliding_p95_cmps"] = 100 * _stat(slide, lambda v: np.percentile(v, 95))
+    _figure(report, "stance_sliding_mean_cmps", slide, np.mean, 100.0)
+    _figure(report, "stance_sliding_median_cmps", slide, np.median, 100.0)
+    _figure(report, "stance_sliding_p95_cmps", slide, lambda v: np.percentile(v, 95), 100.0)
     report["hyperextended_frames"] = int(hyperextended_frames(limits, q).sum())
     report["frames"] = n
     return report
@@ -225,6 +235,9 @@ def quality_report(
     )
     report["contact_target_error_mean_cm"] = 100 * float(target_err.mean())
     report["contact_target_error_max_cm"] = 100 * float(target_err.max())
+    # Over every stance frame of every foot (not only points judged planted).
+    stance_err = target_err[roll.contact]
+    _figure(report, "contact_target_error_stance_mean_cm", stance_err, np.mean, 100.0)
     report["unconverged_frames"] = int((~result.converged).sum())
     report["iterations_mean"] = float(result.iterations.mean())
     report["iterations_max"] = int(result.iterations.max())

@@ -1,8 +1,11 @@
-"""Building a record or a frozen dataclass from a dict of its fields, unknown keys named."""
+"""Building a record or a frozen dataclass from a dict of its fields, unknown keys named;
+reading a JSON object from a command line."""
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
+import json
 from typing import Any
 
 
@@ -26,3 +29,14 @@ def from_fields(cls: type, values: dict[str, Any], what: str) -> Any:
     if unknown:
         raise ValueError(f"{what}: unknown key(s) {unknown}; valid keys: {valid}")
     return cls(**values)
+
+
+def json_object(text: str) -> dict[str, Any]:
+    """An argparse type: a JSON object (``--env-kwargs``)."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise argparse.ArgumentTypeError(f"not JSON ({err}): {text!r}") from err
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"expected a JSON object {{...}}, got {text!r}")
+    return value

@@ -30,12 +30,15 @@ ROTATION_TOLERANCE = 1e-6
 def motion_meta(motion: Motion, ref: ReferenceSRB) -> dict[str, Any]:
     """The ``meta["motion"]`` entry identifying the clip a rollout tracked: ``name``,
     ``source`` (the file it was read from), ``reference_key`` (``ReferenceSRB.key``) and
-    ``character`` (``Character.name``); ``mmik`` refuses a rollout that does not match."""
+    ``character`` (``Character.name``); ``mmik`` refuses a rollout that does not match.
+    ``clip`` holds the clip settings in force (``Motion.clip_settings``), which ``mmik``
+    reads the clip with again."""
     return {
         "name": motion.name,
         "source": motion.source,
         "reference_key": ref.key,
         "character": motion.character.name,
+        "clip": dict(motion.clip_settings),
     }
 
 

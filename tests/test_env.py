@@ -230,7 +230,9 @@ def test_bad_manual_push_and_reset_options_raise(walk_env):
 @pytest.mark.parametrize(("solver", "status"), [("osqp", "solved"), ("box", "converged")])
 def test_standing_forces_carry_the_weight_inside_the_cones(solver, status):
     # Past its end the open CMU clip holds its last frame: standing in double stance.
-    env = gym.make("SRBTrack-v0", motion=str(CMU_BVH), qp_solver=solver).unwrapped
+    env = gym.make(
+        "SRBTrack-v0", motion=str(CMU_BVH), clip={"loop": "open"}, qp_solver=solver
+    ).unwrapped
     env.reset(seed=0, options={"reference_time_s": 1e3})
     body = env.simulation.body_params
     weight = body.mass_kg * body.gravity_mps2

@@ -19,7 +19,7 @@ from mmik.reference_rollout import reference_rollout
 from mmik.retarget import retarget
 from srb_env.motion import load_bvh_motion
 from srb_env.reference import load_reference
-from srb_env.rollout_file import save_rollout
+from srb_env.rollout_file import load_rollout, save_rollout
 
 #: Tolerances for the walk, with a margin over what it gives (the largest centroidal
 #: velocity error is at the loop seam).
@@ -169,7 +169,7 @@ def test_bad_inputs_raise_clear_errors_and_leave_no_output(walk, tmp_path, capsy
         assert message in capsys.readouterr().err, args
         assert not (tmp_path / "o").exists() or not list((tmp_path / "o").iterdir()), args
     run_rollout = tmp_path / "run.npz"
-    assert main(["reference", "run", "-o", str(run_rollout), "--duration", "1"]) == 0
+    assert main(["reference", "run", "-o", str(run_rollout), "--duration", "2"]) == 0
     assert main(["delta", str(run_rollout), "-o", str(tmp_path / "run_deltas.npz")]) == 0
     good = _cli_rollout(tmp_path, walk)
     out = tmp_path / "o" / "walk.npz"
@@ -235,3 +235,24 @@ def test_a_read_only_output_folder_is_refused_before_the_work(tmp_path, capsys):
     folder.chmod(0o555)
     assert main(["retarget", str(tmp_path / "none.npz"), "-o", str(folder / "full.npz")]) == 2
     assert "cannot create a file there" in capsys.readouterr().err
+
+
+def test_delta_refuses_a_baseline_that_fell_is_short_or_leaves_bins_empty(tmp_path, capsys):
+    """A baseline that fell after 0.8 cycles was accepted with "empty bins 4", and its
+    deltas raised the contact error from 1.1 cm to 23 cm."""
+    short = tmp_path / "short.npz"
+    assert main(["reference", "walk", "-o", str(short), "--duration", "1"]) == 0
+    assert main(["delta", str(short), "-o", str(tmp_path / "d.npz")]) == 2
+    assert "cycles" in capsys.readouterr().err
+    long = tmp_path / "long.npz"
+    assert main(["reference", "walk", "-o", str(long), "--duration", "4"]) == 0
+    assert main(["delta", str(long), "-o", str(tmp_path / "d.npz"), "--bins", "400"]) == 2
+    assert "phase bins" in capsys.readouterr().err
+    roll = load_rollout(long)
+    com = roll.com_pos_m.copy()
+    com[-40:, 2] = 0.15  # lying on the ground at the end
+    fell = tmp_path / "fell.npz"
+    save_rollout(fell, dataclasses.replace(roll, com_pos_m=com))
+    assert main(["delta", str(fell), "-o", str(tmp_path / "d.npz")]) == 2
+    assert "fell" in capsys.readouterr().err
+    assert not (tmp_path / "d.npz").exists()

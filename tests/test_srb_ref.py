@@ -21,8 +21,18 @@ def test_contact_flags_change_the_detection(tmp_path, capsys):
 
 
 def test_reads_bvh(tmp_path, capsys):
-    assert main([str(CMU_BVH), "--out-dir", str(tmp_path)]) == 0
+    assert main([str(CMU_BVH), "--out-dir", str(tmp_path), "--loop", "open"]) == 0
     assert "1247 frames at 120 fps, open" in capsys.readouterr().out
+
+
+def test_open_take_loops_a_stride_by_default_and_says_so(tmp_path, capsys):
+    assert main([str(CMU_BVH), "--out-dir", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "starts and ends at rest: looping the stride of frames" in out
+    assert "loop='open'" in out  # how to override
+    assert "cmu_131_02_start_walk_stop-cycle:" in out
+    assert ", loop," in out
+    assert "flight 0.000 s" in out
 
 
 def test_bad_input_is_reported_with_its_name(tmp_path, capsys):

@@ -3,10 +3,12 @@ the full body's seam, and straightening on request (docs/reference-motion.md).""
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
 from mmik.fullbody_reference import FullBodyReference
+from srb_env.motion import write_bvh
 from srb_env.motion.transform import turn_progressively
 from srb_env.reference import build_reference, sample_reference
 from srb_env.reference.clip_settings import ClipSettings
@@ -121,3 +123,33 @@ def test_small_turns_are_noise_unless_kept(walk):
     assert build_reference(slight).cycle_yaw_rad == 0.0
     kept = build_reference(slight, ClipSettings(turn="keep"))
     assert np.degrees(kept.cycle_yaw_rad) == pytest.approx(4.0 + WALK_OWN_TURN_DEG, abs=0.5)
+
+
+@pytest.mark.parametrize("anchor", ["world", "root"])
+def test_env_reference_follows_the_arc(turning_walk, tmp_path, anchor):
+    """The env's reference (a turning BVH clip) turns cycle after cycle, with every anchor."""
+    path = write_bvh(tmp_path / "walk_turning.bvh", turning_walk)
+    # BVH has no loop flag: the clip settings say this one is a cycle.
+    env = gym.make(
+        "SRBTrack-v0", motion=str(path), clip={"loop": "loop"}, reference_anchor=anchor
+    ).unwrapped
+    ref = env.simulation.ref
+    assert np.degrees(ref.cycle_yaw_rad) == pytest.approx(ADDED_TURN_DEG + WALK_OWN_TURN_DEG, abs=3)
+    period = ref.duration_s
+
+    def heading_at(tau: float) -> float:
+        env.reset(seed=0, options={"reference_time_s": tau})
+        return env.simulation.reference.yaw_rad
+
+    for k in (1, 2):  # continuous across each seam: no swing back
+        assert heading_at(k * period - 1e-6) == pytest.approx(
+            heading_at(k * period + 1e-6), abs=1e-4
+        )
+    turned = np.degrees(heading_at(2.5 * period) - heading_at(0.5 * period))
+    assert turned == pytest.approx(2 * np.degrees(ref.cycle_yaw_rad), abs=1e-6)
+    # A step later the reference is where the clip's playback puts it (same arc).
+    env.reset(seed=0, options={"reference_time_s": 1.9 * period})
+    env.step(np.zeros(env.action_space.shape, np.float32))
+    assert env.simulation.reference.yaw_rad == pytest.approx(
+        env.simulation.clock.at(env.simulation.reference_time_s).yaw_rad, abs=0.05
+    )

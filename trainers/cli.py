@@ -31,6 +31,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from srb_env.atomic import NotWritableError, atomic_path, check_writable
+from srb_env.fields import json_object
 from srb_env.rollout_file import save_rollout
 from trainers import curves, evaluate, export_policy, robustness, rollout, train
 from trainers.config import (
@@ -39,7 +40,6 @@ from trainers.config import (
     ConfigError,
     PpoConfig,
     TrainConfig,
-    json_object,
     load_config_file,
 )
 from trainers.policy import Policy

@@ -10,7 +10,6 @@ docs/training.md).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import tomllib
@@ -48,17 +47,6 @@ def _check_types(obj: Any, prefix: str = "") -> None:
         accepts, what = _TYPE_CHECKS.get(f.type, (None, None))
         if accepts is not None and not accepts(value):
             raise ConfigError(f"{prefix}{f.name} = {value!r} must be {what}")
-
-
-def json_object(text: str) -> dict[str, Any]:
-    """An argparse type: a JSON object (``--env-kwargs``)."""
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise argparse.ArgumentTypeError(f"not JSON ({err}): {text!r}") from err
-    if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError(f"expected a JSON object {{...}}, got {text!r}")
-    return value
 
 
 @dataclass(frozen=True)

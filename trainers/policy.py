@@ -18,6 +18,7 @@ it, and unpickling runs whatever code its author put in.
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +27,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from srb_env.locations import policies_dir
-from trainers.checkpoints import policy_path_for
+from trainers.checkpoints import CHECKPOINT_DIR, policy_path_for
 from trainers.policy_file import ObsNormalizer, PolicyFile, read_policy_file
 
 #: Shipped policies: ``assets/policies/<name>/policy.json`` (package data when installed).
@@ -180,6 +181,17 @@ def shipped_policies() -> list[str]:
     return sorted(p.parent.name for p in POLICY_DIR.glob(f"*/{POLICY_FILE}"))
 
 
+def newest_checkpoint_policy(run_dir: Path) -> Path | None:
+    """The policy file of a run directory's newest checkpoint
+    (``checkpoints/policy_<steps>.json`` with the most steps), or None."""
+    found = []
+    for candidate in (run_dir / CHECKPOINT_DIR).glob("policy_*.json"):
+        steps = candidate.stem.removeprefix("policy_")
+        if steps.isdigit():
+            found.append((int(steps), candidate))
+    return max(found)[1] if found else None
+
+
 def resolve_policy(name_or_path: str | Path) -> Path:
     """The file a policy name or path names: a policy file (``.json``), or an SB3
     ``.zip`` when no policy file lies beside it.
@@ -195,6 +207,14 @@ def resolve_policy(name_or_path: str | Path) -> Path:
         for candidate in (path / POLICY_FILE, path / "model.zip"):
             if candidate.is_file():
                 return candidate
+        newest = newest_checkpoint_policy(path)
+        if newest is not None:
+            print(
+                f"srb-track: {path} has no {POLICY_FILE} or model.zip (stopped early?): using "
+                f"its newest checkpoint {newest} (trained on its run's env)",
+                file=sys.stderr,
+            )
+            return newest
     elif path.is_file():
         if path.suffix == ".npz":
             return path.with_suffix(".json")

@@ -30,7 +30,7 @@ _TASK_FIELDS = frozenset(TaskConfig.__dataclass_fields__)
 RESET_OPTIONS = (
     "reference_time_s",
     "heading_rad",
-    *sorted((_SIM_FIELDS - {"motion"}) | _TASK_FIELDS),
+    *sorted((_SIM_FIELDS - {"motion", "clip"}) | _TASK_FIELDS),
 )
 
 
@@ -62,7 +62,7 @@ class SRBTrackEnv(gym.Env):
     """Gymnasium env: PPO-style tracking of a reference SRB motion.
 
     Args:
-        motion, terrain, friction_mu, gravity_mps2, policy_hz, sim_hz, kp, kd, alpha,
+        motion, clip, terrain, friction_mu, gravity_mps2, policy_hz, sim_hz, kp, kd, alpha,
             reference_anchor, steer_lead_deg, qp_solver: the simulation
             (:class:`srb_env.sim.config.SimConfig`).
         episode_s, phase_params, reward_weights, pushes, heading_commands: the task
@@ -77,6 +77,7 @@ class SRBTrackEnv(gym.Env):
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 60}
 
+    clip = _Setting()
     friction_mu = _Setting()
     gravity_mps2 = _Setting()
     policy_hz = _Setting()
@@ -113,6 +114,7 @@ class SRBTrackEnv(gym.Env):
         heading_commands: Any = None,
         steer_lead_deg: float = 0.0,
         qp_solver: str = "osqp",
+        clip: dict[str, Any] | None = None,
     ):
         valid_modes = [None, *self.metadata["render_modes"]]
         if render_mode not in valid_modes:
@@ -120,6 +122,7 @@ class SRBTrackEnv(gym.Env):
         defaults = SimConfig()
         sim_config = SimConfig(
             motion=str(motion),
+            clip=dict(clip or {}),
             terrain=terrain,
             friction_mu=friction_mu,
             gravity_mps2=gravity_mps2,

@@ -51,6 +51,8 @@ class Motion(UniformFrames):
             on the configuration manifold (one-sided at the ends; wrapped when
             ``loop``). In pinocchio's convention (free flyer twist in the root's
             local frame).
+        clip_settings: the clip settings it was prepared with (``ClipSettings.to_dict``;
+            empty when read directly), recorded in rollouts.
     """
 
     name: str
@@ -60,6 +62,7 @@ class Motion(UniformFrames):
     q: np.ndarray
     loop: bool
     v: np.ndarray = field(init=False)
+    clip_settings: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         model = self.character.model

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from srb_env.reference.clip_settings import resolve_settings
 from srb_env.sim.contact_qp import QP_SOLVERS
 from srb_env.sim.lqr_filter import DEFAULT_ALPHA
 from srb_env.sim.rigid_body import STANDARD_GRAVITY
@@ -58,6 +59,9 @@ class SimConfig:
     Attributes:
         motion: the clip: a DeepMimic clip name ("walk", "run", "jump", ...) or a motion
             file (DeepMimic ``.txt``/``.json`` or ``.bvh``).
+        clip: the clip's settings (:class:`srb_env.reference.clip_settings.ClipSettings`:
+            contact thresholds, scale, trim, loop, turn), given as a dict; the clip's
+            sidecar JSON is merged in, and every setting is stored, as in force.
         terrain: the terrain's config dict (``{"kind": ..., **params}``); a kind name is
             accepted and expanded.
         friction_mu: friction coefficient of the contact pyramids, > 0.
@@ -87,6 +91,7 @@ class SimConfig:
     """
 
     motion: str = "walk"
+    clip: dict[str, Any] = field(default_factory=dict)
     terrain: dict[str, Any] = field(default_factory=lambda: {"kind": "flat"})
     friction_mu: float = 1.0
     gravity_mps2: float = STANDARD_GRAVITY
@@ -105,6 +110,7 @@ class SimConfig:
         if not isinstance(self.motion, str):
             raise TypeError(f"motion must be a clip name or a path, got {self.motion!r}")
         object.__setattr__(self, "terrain", terrain_config(self.terrain))
+        object.__setattr__(self, "clip", resolve_settings(self.motion, self.clip)[0].to_dict())
         self._check_numbers()
         substeps = self.sim_hz / self.policy_hz
         if abs(substeps - round(substeps)) > 1e-9 or round(substeps) < 1:

@@ -29,8 +29,7 @@ from typing import NamedTuple
 import numpy as np
 
 from srb_env.compiled import specialise
-from srb_env.motion import load_motion
-from srb_env.reference import load_reference
+from srb_env.reference.clip import announce, load_clip
 from srb_env.sim.config import SimConfig
 from srb_env.sim.contact_qp import ContactQpSettings, ContactSolution
 from srb_env.sim.feet import ContactGeometry, FootState, place_contact_points
@@ -125,8 +124,9 @@ class Simulation:
     """
 
     def __init__(self, config: SimConfig):
-        self.motion = load_motion(config.motion)
-        self.ref = load_reference(self.motion)
+        self.clip = load_clip(config.motion, config.clip)
+        announce(self.clip)
+        self.motion, self.ref = self.clip.motion, self.clip.ref
         self.clock = ReferenceClock(self.ref)
         offsets = self.ref.contact_offsets_m
         self.contacts = ContactGeometry.empty(offsets.shape[0] * offsets.shape[1])
@@ -150,7 +150,9 @@ class Simulation:
             ValueError: ``config.motion`` differs from the clip this simulation plays
                 (a simulation's reference is fixed; build another for another clip).
         """
-        if self._config is not None and config.motion != self._config.motion:
+        if self._config is not None and (
+            config.motion != self._config.motion or config.clip != self._config.clip
+        ):
             raise ValueError(
                 f"motion {config.motion!r}: this simulation plays {self._config.motion!r}; "
                 "build a new env for another clip"
