@@ -136,3 +136,18 @@ def test_sidecar_settings_are_read_and_overridden(tmp_path):
     assert not over.motion.loop
     env = gym.make("SRBTrack-v0", motion=str(clip_file)).unwrapped
     assert env.config()["clip"]["height_threshold_m"] == 0.1
+
+
+def test_mmik_reads_the_clip_with_the_rollouts_recorded_settings():
+    """A rollout of the open take names its settings; mmik rebuilds that reference (the
+    default settings would loop a stride, another key)."""
+    from types import SimpleNamespace
+
+    from mmik.identity import load_rollout_motion
+    from srb_env.rollout_file import motion_meta
+
+    clip = load_clip(CMU_131_02, {"loop": "open"})
+    rollout = SimpleNamespace(meta={"motion": motion_meta(clip.motion, clip.ref)})
+    motion, ref = load_rollout_motion(rollout, "rollout.npz")
+    assert ref.key == clip.ref.key
+    assert not motion.loop

@@ -63,6 +63,8 @@ def test_stance_points_on_srb_feet_and_velocity_matches(walk_setup):
     walk, _, deltas, _, result = walk_setup
     report = quality_report(result, walk.character)
     assert report["contact_target_error_max_cm"] < CONTACT_CM
+    # Over every stance frame of every foot, not only points judged planted.
+    assert report["contact_target_error_stance_mean_cm"] < CONTACT_CM
     assert report["penetration_max_cm"] < 1.0
     assert report["centroidal_vel_error_vs_target_mean_mps"] < CENTROIDAL_MEAN_MPS
     assert report["centroidal_vel_error_vs_target_max_mps"] < CENTROIDAL_MAX_MPS

@@ -173,3 +173,20 @@ def test_quality_command_scores_the_clip(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["frames"] == 61
     assert main(["quality"]) == 2
     assert "give a rollout or --reference" in capsys.readouterr().err
+
+
+def test_a_figure_with_nothing_to_measure_is_an_error_not_nan(walk):
+    """Feet never in stance leave the sliding figures nothing to measure: they were NaN in
+    the JSON report; now the error names the figure."""
+    limits = limits_from_clip(walk.character.model, walk.q)
+    n = len(walk.q)
+    with pytest.raises(ValueError, match="stance_sliding_mean_cmps: nothing to measure"):
+        motion_quality(
+            walk.character,
+            walk.q,
+            1 / 30,
+            np.zeros((n, 2), bool),
+            np.zeros((n, 6)),
+            flat_ground,
+            limits,
+        )

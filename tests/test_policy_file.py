@@ -203,3 +203,20 @@ def test_shipped_names_are_never_shadowed_by_the_working_directory(tmp_path, mon
     shutil.copy(POLICY_DIR / "run" / "policy.npz", tmp_path / "walk")
     assert resolve_policy("walk") == POLICY_DIR / "walk" / "policy.json"
     assert Policy.load("./walk").trained_on[0] == "SRBTrack-Run-v0"  # a path: the folder
+
+
+def test_run_dir_without_a_final_model_uses_its_newest_checkpoint(tmp_path, capsys):
+    """A run stopped at a time limit leaves no model.zip / policy.json: srb-eval and
+    srb-rollout on its directory take the newest checkpoint (whose policy file names the
+    run's env and keywords), and say so."""
+    from trainers.policy import resolve_policy
+
+    checkpoints = tmp_path / "checkpoints"
+    checkpoints.mkdir()
+    for steps in (900, 12000, 3000):
+        (checkpoints / f"policy_{steps}.json").write_text("{}")
+    (checkpoints / "policy_latest.json").write_text("{}")
+    assert resolve_policy(tmp_path) == checkpoints / "policy_12000.json"
+    assert "newest checkpoint" in capsys.readouterr().err
+    with pytest.raises(FileNotFoundError):
+        resolve_policy(tmp_path / "checkpoints" / "nothing")

@@ -11,6 +11,7 @@ from mmik.fullbody_reference import FullBodyReference
 from srb_env.motion import write_bvh
 from srb_env.motion.transform import turn_progressively
 from srb_env.reference import build_reference, sample_reference
+from srb_env.reference.clip import prepare_clip
 from srb_env.reference.clip_settings import ClipSettings
 from srb_env.sim.reference_clock import ReferenceClock
 from srb_env.spatial import yaw_of
@@ -125,7 +126,7 @@ def test_small_turns_are_noise_unless_kept(walk):
     assert np.degrees(kept.cycle_yaw_rad) == pytest.approx(4.0 + WALK_OWN_TURN_DEG, abs=0.5)
 
 
-@pytest.mark.parametrize("anchor", ["world", "root"])
+@pytest.mark.parametrize("anchor", ["world", "body", "root"])
 def test_env_reference_follows_the_arc(turning_walk, tmp_path, anchor):
     """The env's reference (a turning BVH clip) turns cycle after cycle, with every anchor."""
     path = write_bvh(tmp_path / "walk_turning.bvh", turning_walk)
@@ -153,3 +154,11 @@ def test_env_reference_follows_the_arc(turning_walk, tmp_path, anchor):
     assert env.simulation.reference.yaw_rad == pytest.approx(
         env.simulation.clock.at(env.simulation.reference_time_s).yaw_rad, abs=0.05
     )
+
+
+def test_straighten_setting_undoes_the_turn_of_the_clip(turning_walk):
+    clip = prepare_clip(turning_walk, ClipSettings(turn="straighten"))
+    assert abs(clip.ref.turn_deg) < 1.0
+    assert any("straightened (it turned +51.3 deg)" in m for m in clip.messages)
+    s = sample_reference(clip.ref, [0.5 * clip.ref.duration_s, 4.5 * clip.ref.duration_s])
+    assert abs(np.degrees(yaw_of(s.rot[1]) - yaw_of(s.rot[0]))) < 1e-6

@@ -12,7 +12,8 @@ A contact schedule is implausible where (:func:`contact_issues`):
 
 * no foot is down but the COM is not falling: a true flight is ballistic, its mean
   vertical acceleration near -g; we flag a flight whose mean is above -g / 2;
-* a foot stays in the air longer than ``MAX_SWING_S`` (no stance in a whole stride).
+* a foot stays in the air longer than ``MAX_SWING_S`` (no stance in a whole stride), or
+  through a loop's whole cycle.
 """
 
 from __future__ import annotations
@@ -94,14 +95,15 @@ def implausible_flights(
 
 
 def long_swings(contact: np.ndarray, dt_s: float, loop: bool) -> list[tuple[int, int, int]]:
-    """Swings (foot, first frame, frames) longer than ``MAX_SWING_S``."""
+    """Swings (foot, first frame, frames) longer than ``MAX_SWING_S`` or a whole loop."""
     n = len(contact) - 1 if loop else len(contact)
     limit = MAX_SWING_S / dt_s
+    # A loop's foot without any stance in its cycle swings forever.
     return [
         (foot, start, length)
         for foot in range(contact.shape[1])
         for start, length, touching in boolean_runs(contact[:n, foot], loop)
-        if not touching and length > limit
+        if not touching and (length > limit or (loop and length == n))
     ]
 
 
