@@ -367,6 +367,8 @@ def build_reference(
 
     ground, foot_ground = ground_heights_m(points[..., 2], motion.dt_s, motion.loop)
     heights = points[..., 2] - foot_ground[:, :, None]
+    # Speeds in the clip's own frame: the per-frame ground shift is no motion of the feet.
+    speeds = point_speeds(points, motion.dt_s, motion.loop)
     com[:, 2] -= ground
     points[..., 2] -= ground[:, None, None]
 
@@ -380,9 +382,7 @@ def build_reference(
         com_vel = spread_seam_residual(com_vel, vel_last)
     inertia_body = np.einsum("tji,tjk,tkl->til", rot, inertia_world, rot)
 
-    contact, params = adapt_contacts(
-        heights, point_speeds(points, motion.dt_s, motion.loop), com_vel, motion, settings
-    )
+    contact, params = adapt_contacts(heights, speeds, com_vel, motion, settings)
 
     foot_pos = points.mean(axis=2)
     foot_pos[..., 2] = 0.0
