@@ -162,3 +162,10 @@ def test_straighten_setting_undoes_the_turn_of_the_clip(turning_walk):
     assert any("straightened (it turned +51.3 deg)" in m for m in clip.messages)
     s = sample_reference(clip.ref, [0.5 * clip.ref.duration_s, 4.5 * clip.ref.duration_s])
     assert abs(np.degrees(yaw_of(s.rot[1]) - yaw_of(s.rot[0]))) < 1e-6
+
+
+def test_mean_speed_of_a_turning_loop_is_along_its_arc(walk, turning_ref):
+    from srb_env.reference.schedule import mean_speed_mps
+
+    straight = mean_speed_mps(build_reference(walk))
+    assert mean_speed_mps(turning_ref) == pytest.approx(straight, rel=0.02)

@@ -19,13 +19,15 @@ from srb_env.reference.srb_reference import ReferenceSRB
 def mean_speed_mps(ref: ReferenceSRB) -> float:
     """v_bar of eq. 5: the reference COM's mean horizontal speed (m/s) over the clip.
 
-    A loop's is its cycle displacement over its period; an open clip's, its first-to-last
-    horizontal COM displacement over its duration.
+    A loop's is its cycle displacement over its period (for a loop turning theta a cycle,
+    the circular arc through it: chord x (theta / 2) / sin(theta / 2)); an open clip's,
+    its first-to-last horizontal COM displacement over its duration.
     """
     if ref.loop:
-        shift = ref.cycle_offset_m[:2]
-    else:
-        shift = ref.com_pos_m[-1, :2] - ref.com_pos_m[0, :2]
+        half = 0.5 * abs(float(ref.cycle_yaw_rad))
+        arc = half / math.sin(half) if half > 1e-9 else 1.0
+        return arc * float(np.linalg.norm(ref.cycle_offset_m[:2])) / ref.duration_s
+    shift = ref.com_pos_m[-1, :2] - ref.com_pos_m[0, :2]
     return float(np.linalg.norm(shift)) / ref.duration_s
 
 
