@@ -151,3 +151,14 @@ def test_mmik_reads_the_clip_with_the_rollouts_recorded_settings():
     motion, ref = load_rollout_motion(rollout, "rollout.npz")
     assert ref.key == clip.ref.key
     assert not motion.loop
+
+
+def test_open_take_episodes_start_in_its_moving_part():
+    """Resets into the final standing pose survive without a policy and teach nothing
+    (the open take's one survivor in the issue); an open clip's resets exclude its ends."""
+    env = gym.make("SRBTrack-v0", motion=str(CMU_131_02), clip={"loop": "open"}).unwrapped
+    start, end = env.simulation.clip.reset_window_s
+    assert 1.0 < start < end < env.simulation.ref.duration_s - 0.5
+    taus = [env.reset(seed=seed)[1]["reference_time_s"] for seed in range(12)]
+    assert min(taus) >= start
+    assert max(taus) <= end

@@ -13,7 +13,9 @@ everywhere. In order:
    rest with at least ``MIN_STRIDES`` strides in between (a start-walk-stop take) has
    one stride cut out of its moving part and looped (:func:`pick_cycle`), since the
    open take itself did not learn (issue 15: survival 0-0.4 in 1.55e6 samples); other
-   open clips stay open. "open" trains on the whole take, "cycle" always cuts.
+   open clips stay open. "open" trains on the whole take, "cycle" always cuts. An open
+   clip's episodes start in its moving part (``Clip.reset_window_s``): a reset into
+   the final standing pose survives without a policy and teaches nothing.
 4. **Straighten** (``turn="straighten"``): the measured turn is undone by turning the
    root back progressively (``transform.turn_progressively``).
 5. The **reference** (contacts, ground, loop closure), cached.
@@ -62,6 +64,8 @@ class Clip:
         settings: the settings in force (sidecar and explicit ones merged).
         messages: what was chosen automatically (trim, loop), for the user.
         warnings: implausible contacts, naming frames (``ground.contact_issues``).
+        reset_window_s: (start, end) reference times episodes start between: the whole
+            cycle of a loop; an open clip's moving part, its resting ends excluded.
     """
 
     motion: Motion
@@ -69,6 +73,7 @@ class Clip:
     settings: ClipSettings
     messages: tuple[str, ...]
     warnings: tuple[str, ...]
+    reset_window_s: tuple[float, float]
 
 
 def _com_m(motion: Motion, frames: int) -> np.ndarray:
@@ -111,6 +116,8 @@ def moving_part(ref: ReferenceSRB) -> tuple[int, int]:
     smooth = np.convolve(speed, np.ones(width) / width, mode="same")
     fast = smooth > REST_FRACTION * np.percentile(smooth, 90)
     runs = [r for r in boolean_runs(fast, False) if r[2]]
+    if not runs:  # never moving: all of it
+        return 0, ref.num_frames - 1
     start, length, _ = max(runs, key=lambda r: r[1])
     return start, start + length - 1
 
@@ -204,7 +211,16 @@ def prepare_clip(
     motion = dataclasses.replace(motion, clip_settings=resolved.to_dict())
     ref = load_reference(motion, resolved, use_cache=use_cache)
     warnings = contact_issues(motion.name, ref.contact, ref.com_vel_mps, ref.dt_s, ref.loop)
-    return Clip(motion, ref, resolved, tuple(messages), tuple(warnings))
+    window = (0.0, ref.duration_s)
+    if not ref.loop:
+        first, last = moving_part(ref)
+        window = (first * ref.dt_s, last * ref.dt_s)
+        if first > 0 or last < ref.num_frames - 1:
+            messages.append(
+                f"{motion.name}: open clip: episodes start in its moving part "
+                f"{window[0]:.2f}-{window[1]:.2f} s (its resting ends excluded)"
+            )
+    return Clip(motion, ref, resolved, tuple(messages), tuple(warnings), window)
 
 
 _ANNOUNCED: set[str] = set()

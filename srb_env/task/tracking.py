@@ -95,8 +95,10 @@ class TrackingTask:
         return self._episode_steps
 
     def initial_reference_time_s(self, sim: Simulation, rng: np.random.Generator) -> float:
-        """Where an episode starts: a uniformly random reference time in one clip."""
-        return float(rng.uniform(0.0, sim.ref.duration_s))
+        """Where an episode starts: a uniformly random reference time in the clip's reset
+        window (one cycle of a loop; an open clip's moving part, ``Clip.reset_window_s``)."""
+        start, end = sim.clip.reset_window_s
+        return float(rng.uniform(start, end))
 
     def reset(self, sim: Simulation, heading_rad: float | None = None) -> None:
         """Start an episode (after the simulation's reset): the heading command is
