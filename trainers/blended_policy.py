@@ -35,8 +35,7 @@ from typing import Any
 import numpy as np
 
 from srb_env.envs.registration import REGISTERED
-from srb_env.motion import load_motion
-from srb_env.reference import ReferenceSRB, load_reference, sample_reference
+from srb_env.reference import ReferenceSRB, sample_reference
 from srb_env.reference.blend import (
     TRANSITION_LEAD_S,
     Placement,
@@ -45,6 +44,7 @@ from srb_env.reference.blend import (
     place_reference,
     transition_reference,
 )
+from srb_env.reference.clip import load_clip
 from srb_env.rollout_file import motion_meta
 from srb_env.sim.config import SimConfig
 from srb_env.sim.simulation import Snapshot
@@ -114,7 +114,7 @@ class Controller:
         """
         policy = Policy.load(name, trust_pickle)
         settings = training_settings(policy)
-        ref = load_reference(load_motion(settings["motion"]))
+        ref = load_clip(settings["motion"], settings.get("clip")).ref
         return cls(name, policy, ref, float(settings["kp"]), float(settings["kd"]), settings)
 
 
@@ -307,6 +307,6 @@ class BlendedController:
         """Per controller, what a rollout file records: its policy and its clip."""
         out = []
         for c in self.controllers:
-            motion = load_motion(c.settings["motion"])
+            motion = load_clip(c.settings["motion"], c.settings.get("clip")).motion
             out.append({"policy": c.name, "motion": motion_meta(motion, c.ref)})
         return out

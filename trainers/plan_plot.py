@@ -17,8 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from srb_env.atomic import atomic_path
-from srb_env.motion import load_motion
-from srb_env.reference import load_reference
+from srb_env.reference.clip import load_clip
 from srb_env.reference.schedule import mean_speed_mps
 from srb_env.rollout_file import Rollout, load_rollout
 from srb_env.spatial import yaw_of
@@ -41,7 +40,7 @@ def clip_speed_mps(rollout: Rollout) -> np.ndarray:
     """(N,) the blended mean speed of the clips of the controllers in force (m/s)."""
     speeds = np.array(
         [
-            mean_speed_mps(load_reference(load_motion(c["motion"]["source"])))
+            mean_speed_mps(load_clip(c["motion"]["source"], c["motion"].get("clip")).ref)
             for c in rollout.meta["controllers"]
         ]
     )
