@@ -6,6 +6,7 @@ Frames that do not converge within ``SolverParams.max_iterations`` are flagged i
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from dataclasses import dataclass
 
@@ -55,6 +56,38 @@ class RetargetResult:
         return self.rollout.time_s
 
 
+def solve_frame(
+    solver: MMIKSolver,
+    frame: FrameTargets,
+    push_point_m: np.ndarray,
+    previous: tuple[np.ndarray, np.ndarray] | None,
+    dt_s: float,
+) -> tuple[np.ndarray, int, bool]:
+    """Eq. 9 for one frame (``frame.push_frame`` is chosen here), warm-started.
+
+    Args:
+        solver: the solver of the character.
+        frame: the frame's targets.
+        push_point_m: (3,) where ``frame.push_force_n`` acts (any point when it is zero);
+            the push term acts at the warm start's frame nearest it.
+        previous: (x, x_bar) of the previous frame, or None at the first frame. The warm
+            start is that solution moved as x_bar moved over the frame; x_bar at the first.
+        dt_s: frame time.
+
+    Returns:
+        The pose (nq,), the iterations taken and whether the frame converged.
+    """
+    model = solver.model
+    x_prev = None
+    x = frame.pose
+    if previous is not None:
+        x_prev, last_pose = previous
+        x = pin.integrate(model, x_prev, pin.difference(model, last_pose, frame.pose))
+    if np.linalg.norm(frame.push_force_n) > 0.0:
+        frame = dataclasses.replace(frame, push_frame=solver.nearest_frame(x, push_point_m))
+    return solver.solve(x, frame, x_prev, dt_s)
+
+
 def retarget(
     rollout: Rollout,
     motion: Motion,
@@ -86,27 +119,22 @@ def retarget(
     q = np.empty((n, model.nq))
     iterations = np.zeros(n, dtype=int)
     converged = np.zeros(n, dtype=bool)
-    x_prev = None
-    x = targets.pose[0]
-    pushed = np.linalg.norm(targets.push_force_n, axis=1) > 0.0
     frames = range(n)
     if progress and n > PROGRESS_MIN_FRAMES:
         frames = tqdm(frames, desc="mmik", unit="frame")
     for t in frames:
-        if t > 0:  # warm start: the previous solution moved as x_bar moves over the frame
-            x = pin.integrate(model, x, pin.difference(model, targets.pose[t - 1], targets.pose[t]))
-        push_frame = solver.nearest_frame(x, targets.push_point_m[t]) if pushed[t] else None
         frame = FrameTargets(
             targets.pose[t],
             targets.pose_vel[t],
             targets.contact_points_m[t],
             targets.centroidal_vel[t],
             targets.push_force_n[t],
-            push_frame,
+            None,
         )
-        x, iterations[t], converged[t] = solver.solve(x, frame, x_prev, dt)
-        q[t] = x
-        x_prev = x
+        previous = (q[t - 1], targets.pose[t - 1]) if t > 0 else None
+        q[t], iterations[t], converged[t] = solve_frame(
+            solver, frame, targets.push_point_m[t], previous, dt
+        )
     if not converged.all():
         bad = np.flatnonzero(~converged)
         warnings.warn(

@@ -37,6 +37,16 @@ class RolloutRecorder(gym.Wrapper):
         self._steps = []
         return self.env.reset(**kwargs)
 
+    @property
+    def recorded_steps(self) -> int:
+        """Steps recorded since the last reset or restart."""
+        return len(self._steps)
+
+    def restart(self) -> None:
+        """Forget the steps recorded so far: the recording starts again with the next step
+        (a live session's "record from here"; the env is not reset)."""
+        self._steps = []
+
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         out = self.env.step(action)
         self._steps.append(self._record())

@@ -1,0 +1,303 @@
+"""``LiveSession``: one SRB character driven live (controller, heading, pushes, terrain).
+
+The session is the only owner of the env and is driven from one thread (the app's
+simulation thread): the page's requests are checked here (:class:`LiveInputError` with a
+message for the page) and applied between steps. A controller is a shipped policy on
+its training env (``Policy.env_for``) with the live settings: no scheduled pushes or
+random heading commands, an episode as long as the session, the chosen terrain.
+
+Switching controllers goes through :attr:`LiveSession.transition` (a :class:`Transition`);
+the default :class:`HardSwitch` starts the new controller's clip at phase 0 on its reset
+state. Blended transitions plug in there.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import Any, NamedTuple, Protocol
+
+import numpy as np
+
+from mmik.deltas import Deltas, load_deltas
+from mmik.stream import StreamingRetargeter
+from srb_env.envs.srb_track import SRBTrackEnv
+from srb_env.locations import policies_dir
+from srb_env.sim.simulation import Snapshot
+from srb_env.spatial import heading_rad
+from srb_env.wrappers import RolloutRecorder
+from trainers.envs import make_env
+from trainers.policy import Policy, shipped_policies
+
+#: Controllers offered first (shipped policies; any other shipped one is offered after).
+CONTROLLERS = ("walk_steer", "walk", "run", "jump")
+#: The page's terrains: the env's terrain settings.
+TERRAINS: dict[str, dict[str, Any]] = {
+    "flat": {"kind": "flat"},
+    "heightfield": {"kind": "heightfield", "amplitude_m": 0.15, "feature_size_m": 3.0},
+    "slope": {"kind": "slope", "angle_deg": 5.0},
+    "stairs": {"kind": "stairs", "rise_m": 0.1, "run_m": 0.35, "start_m": 1.5},
+}
+#: A live episode never truncates within a session (s).
+LIVE_EPISODE_S = 1.0e6
+#: Limits of a push from the page.
+MAX_PUSH_N = 1000.0
+PUSH_DURATION_RANGE_S = (0.01, 2.0)
+MAX_PUSH_POINT_M = 0.5
+#: Steps of plot history (10 s at 60 Hz).
+HISTORY_STEPS = 600
+#: The recording restarts past this many steps (10 min at 60 Hz), to bound its memory.
+MAX_RECORDED_STEPS = 36_000
+
+
+class LiveInputError(ValueError):
+    """A request from the page that cannot be applied; the message says why."""
+
+
+def live_controllers() -> list[str]:
+    """Shipped policies the page offers, ``CONTROLLERS`` first."""
+    shipped = [n for n in shipped_policies() if (policies_dir() / n / "deltas.npz").is_file()]
+    return [n for n in CONTROLLERS if n in shipped] + [n for n in shipped if n not in CONTROLLERS]
+
+
+@dataclass(eq=False)
+class Controller:
+    """A shipped policy on its live env (recorded), with its MMIK deltas.
+
+    Attributes:
+        name: the shipped policy's name.
+        policy: its ``obs -> action``.
+        env: its env wrapped in the rollout recorder.
+        deltas: its eq. 6-8 deltas (``assets/policies/<name>/deltas.npz``).
+        steerable: whether heading commands steer it (root anchor with a steer lead,
+            docs/steering.md); the others follow their clip's heading.
+    """
+
+    name: str
+    policy: Policy
+    env: RolloutRecorder
+    deltas: Deltas
+    steerable: bool
+
+    @property
+    def base(self) -> SRBTrackEnv:
+        return self.env.unwrapped
+
+    @property
+    def action_size(self) -> int:
+        return int(self.env.action_space.shape[0])
+
+
+def build_controller(name: str, terrain: dict[str, Any]) -> Controller:
+    """The controller of shipped policy ``name`` on ``terrain``.
+
+    Raises:
+        LiveInputError: not a shipped policy with deltas (the valid names are listed).
+    """
+    if name not in live_controllers():
+        raise LiveInputError(f"controller {name!r}: choose one of {live_controllers()}")
+    policy = Policy.load(name)
+    env_id, kwargs = policy.env_for(None, {})
+    kwargs = {
+        **kwargs,
+        "episode_s": LIVE_EPISODE_S,
+        "terrain": terrain,
+        "pushes": None,
+        "heading_commands": None,
+    }
+    steerable = kwargs.get("reference_anchor") == "root" and kwargs.get("steer_lead_deg", 0) > 0
+    env = RolloutRecorder(make_env(env_id, kwargs), policy=name)
+    deltas = load_deltas(policies_dir() / name / "deltas.npz")
+    return Controller(name, policy, env, deltas, steerable)
+
+
+class Transition(Protocol):
+    """How a controller takes over from another: start ``new`` (its env reset or moved)
+    and return its first observation. ``old`` is None at the session's start."""
+
+    def __call__(
+        self, old: Controller | None, new: Controller, heading_rad: float | None
+    ) -> np.ndarray: ...
+
+
+class HardSwitch:
+    """The new controller starts on its clip at phase 0 (its reset state, at the clip's
+    start position), facing the commanded heading if it is steerable."""
+
+    def __call__(
+        self, old: Controller | None, new: Controller, heading_rad: float | None
+    ) -> np.ndarray:
+        options: dict[str, Any] = {"reference_time_s": 0.0}
+        if new.steerable and heading_rad is not None:
+            options["heading_rad"] = heading_rad
+        obs, _ = new.env.reset(seed=0, options=options)
+        return obs
+
+
+class StepReport(NamedTuple):
+    """What one live step did.
+
+    Attributes:
+        snapshot: the state after the step.
+        info: the env's info.
+        fell: the termination reason when the character fell (it was then restarted).
+    """
+
+    snapshot: Snapshot
+    info: dict[str, Any]
+    fell: str | None
+
+
+class LiveSession:
+    """The live character (module docstring). Drive it from one thread.
+
+    Args:
+        controller: a name of :func:`live_controllers`.
+        terrain: a key of ``TERRAINS``.
+    """
+
+    def __init__(self, controller: str = "walk_steer", terrain: str = "flat"):
+        self.terrain_name = self._check_terrain(terrain)
+        self.transition: Transition = HardSwitch()
+        self.heading_command_rad: float | None = None
+        self.history: deque[tuple[float, float, float, float, float]] = deque(
+            maxlen=HISTORY_STEPS
+        )
+        self._controllers: dict[str, Controller] = {}
+        self._retargeters: dict[tuple[str, str], StreamingRetargeter] = {}
+        self._on_terrain: dict[str, str] = {}
+        self.controller: Controller | None = None
+        self.switches = 0
+        self.switch(controller)
+
+    # ------------------------------------------------------------ requests
+
+    @staticmethod
+    def _check_terrain(name: str) -> str:
+        if name not in TERRAINS:
+            raise LiveInputError(f"terrain {name!r}: choose one of {sorted(TERRAINS)}")
+        return name
+
+    def switch(self, name: str) -> None:
+        """Hand over to controller ``name`` through :attr:`transition`.
+
+        Raises:
+            LiveInputError: an unknown controller.
+        """
+        terrain = TERRAINS[self.terrain_name]
+        new = self._controllers.get(name)
+        if new is None:
+            new = self._controllers[name] = build_controller(name, terrain)
+        elif self._on_terrain[name] != self.terrain_name:
+            new.env.reset(options={"terrain": terrain})
+        self._on_terrain[name] = self.terrain_name
+        old, self.controller = self.controller, new
+        self._obs = self.transition(old, new, self.heading_command_rad)
+        self.switches += 1
+        self.history.clear()
+        self.retargeter.reset()
+
+    def set_terrain(self, name: str) -> None:
+        """Put the character on terrain ``name`` (the controller restarts on it).
+
+        Raises:
+            LiveInputError: an unknown terrain.
+        """
+        self.terrain_name = self._check_terrain(name)
+        self.switch(self.controller.name)
+
+    def set_heading(self, heading_deg: float) -> None:
+        """Command the world heading ``heading_deg`` (degrees about z, any value, wrapped).
+
+        Raises:
+            LiveInputError: not a finite number.
+        """
+        if not _finite_number(heading_deg):
+            raise LiveInputError(f"heading {heading_deg!r}: give a finite number of degrees")
+        self.heading_command_rad = math.remainder(math.radians(heading_deg), 2 * math.pi)
+        if self.controller.steerable:
+            self.controller.base.set_command(self.heading_command_rad)
+
+    def push(
+        self, force_n: float, duration_s: float, yaw_deg: float, point_body_m: Any
+    ) -> np.ndarray:
+        """Push horizontally with ``force_n`` for ``duration_s`` towards world heading
+        ``yaw_deg`` at ``point_body_m`` (3,) in the body frame (m, from the COM), from the
+        next step on; returns the force vector (N).
+
+        Raises:
+            LiveInputError: a value out of range (named, with its range).
+        """
+        if not (_finite_number(force_n) and 0 < force_n <= MAX_PUSH_N):
+            raise LiveInputError(f"push force {force_n!r} N: give 0 < force <= {MAX_PUSH_N:g}")
+        low, high = PUSH_DURATION_RANGE_S
+        if not (_finite_number(duration_s) and low <= duration_s <= high):
+            raise LiveInputError(f"push duration {duration_s!r} s: give {low:g} to {high:g} s")
+        if not _finite_number(yaw_deg):
+            raise LiveInputError(f"push direction {yaw_deg!r}: give a finite number of degrees")
+        point = np.asarray(point_body_m, dtype=float) if _numbers(point_body_m) else None
+        if point is None or point.shape != (3,) or np.abs(point).max() > MAX_PUSH_POINT_M:
+            raise LiveInputError(
+                f"push point {point_body_m!r}: give 3 numbers within "
+                f"+-{MAX_PUSH_POINT_M:g} m of the COM (body frame)"
+            )
+        yaw = math.radians(yaw_deg)
+        force = force_n * np.array([math.cos(yaw), math.sin(yaw), 0.0])
+        self.controller.base.push(force, duration_s, point)
+        return force
+
+    # ------------------------------------------------------------ stepping
+
+    @property
+    def retargeter(self) -> StreamingRetargeter:
+        """The streaming MMIK of the controller's clip on the terrain in force."""
+        key = (self.controller.name, self.terrain_name)
+        found = self._retargeters.get(key)
+        if found is None:
+            base = self.controller.base
+            found = self._retargeters[key] = StreamingRetargeter(
+                base.motion, base.ref, self.controller.deltas, base.terrain.config()
+            )
+        return found
+
+    def step(self) -> StepReport:
+        """One policy step; a fall restarts the controller (reported in ``fell``)."""
+        c = self.controller
+        if c.env.recorded_steps >= MAX_RECORDED_STEPS:
+            c.env.restart()
+        action = c.policy(self._obs, c.action_size)
+        self._obs, _, terminated, truncated, info = c.env.step(action)
+        snap = c.base.snapshot()
+        self._note(snap, info)
+        fell = info.get("termination_reason") if terminated else None
+        if terminated or truncated:
+            self.switch(c.name)
+        return StepReport(snap, info, fell)
+
+    def _note(self, snap: Snapshot, info: dict[str, Any]) -> None:
+        speed = float(np.hypot(snap.lin_vel_mps[0], snap.lin_vel_mps[1]))
+        command = info.get("target_heading_rad", math.nan)
+        self.history.append(
+            (snap.time_s, speed, heading_rad(snap.rot), float(command), snap.phase_rad)
+        )
+
+    def full_body(self, snap: Snapshot) -> np.ndarray:
+        """(nq,) the full-body pose for ``snap`` (MMIK, warm-started from the last one;
+        feed one every ``retargeter.dt_s`` of simulated time)."""
+        q, _ = self.retargeter.step(snap)
+        return q
+
+    def snapshot(self) -> Snapshot:
+        return self.controller.base.snapshot()
+
+
+def _finite_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _numbers(value: Any) -> bool:
+    try:
+        return all(_finite_number(float(v)) for v in value)
+    except (TypeError, ValueError):
+        return False
