@@ -80,6 +80,7 @@ class LiveStats:
     body_fps: float = 0.0
     push_latency_ms: float | None = None
     push_effect_s: float | None = None
+    push_effect_epoch_s: float | None = None
     push_dv_mps: list[float] | None = None
     falls: int = 0
     clients: int = 0
@@ -389,6 +390,7 @@ class LiveApp:
             with self._lock:
                 self._stats.push_latency_ms = 1000.0 * (now - self._push_asked_at)
                 self._stats.push_effect_s = now
+                self._stats.push_effect_epoch_s = time.time()
             self._push_asked_at = None
         elif self._push_asked_at is None and self._push_from_mps is not None and not pushing:
             with self._lock:

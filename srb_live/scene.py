@@ -49,8 +49,10 @@ def height_mesh(
     terrain: Terrain, centre_xy: np.ndarray, half_m: float = PATCH_HALF_M
 ) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (V, 3) and faces (F, 3) of ``terrain`` over the square patch of half size
-    ``half_m`` around ``centre_xy`` (grid step ``PATCH_STEP_M``)."""
-    n = round(2 * half_m / PATCH_STEP_M) + 1
+    ``half_m`` around ``centre_xy`` (grid step ``PATCH_STEP_M``; planes take two
+    triangles, which a software-rendered tab draws much faster)."""
+    planar = terrain.config()["kind"] in ("flat", "slope")
+    n = 2 if planar else round(2 * half_m / PATCH_STEP_M) + 1
     xs = centre_xy[0] + np.linspace(-half_m, half_m, n)
     ys = centre_xy[1] + np.linspace(-half_m, half_m, n)
     grid = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
@@ -169,7 +171,11 @@ class LiveScene:
     def __init__(self, server: viser.ViserServer):
         self.server = server
         server.scene.set_up_direction("+z")
-        server.scene.add_light_hemisphere("/light", intensity=1.2)
+        # Plain lights, no environment map and no shadows: a software-rendered tab (no
+        # GPU) spends most of a frame on the map's image-based lighting (docs/live.md).
+        server.scene.configure_environment_map(None)
+        server.scene.configure_default_lights(True, cast_shadow=False)
+        server.scene.add_light_hemisphere("/light", intensity=1.5)
         self._terrain_node = None
         self._patch_centre = np.zeros(2)
         self._terrain: Terrain | None = None
