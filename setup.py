@@ -6,6 +6,9 @@ pyproject.toml."""
 from setuptools import find_packages, setup
 
 setup(
-    packages=[*find_packages(include=["srb_env*", "trainers*", "mmik*", "srb_live*"]), "srb_track_assets"],
+    packages=[
+        *find_packages(include=["srb_env*", "trainers*", "mmik*", "srb_live*"]),
+        "srb_track_assets",
+    ],
     package_dir={"srb_track_assets": "assets"},
 )

@@ -60,7 +60,8 @@ def measure(app: LiveApp, seconds: float, full_body: bool) -> dict[str, float]:
 
 #: Notes the wall-clock time (ms since the epoch) of each click the page receives.
 _CLICK_CLOCK_JS = """() => { window.__clicks = [];
-  document.addEventListener('click', e => window.__clicks.push(performance.timeOrigin + e.timeStamp), true); }"""
+  document.addEventListener('click',
+    e => window.__clicks.push(performance.timeOrigin + e.timeStamp), true); }"""
 
 
 def click_latency(app: LiveApp, page, clicks: int) -> dict[str, list[float]]:

@@ -42,7 +42,7 @@ STATUS_PERIOD_S = 0.25
 #: Heading keys turn the command by this much (deg).
 HEADING_KEY_STEP_DEG = 15.0
 #: Follow camera's offset from the COM when a tab opens (m).
-CAMERA_OFFSET_M = np.array([-3.0, -3.0, 1.6])
+CAMERA_OFFSET_M = np.array([-2.0, -2.6, 1.0])
 #: Errors of a step that restart the controller instead of stopping the thread.
 STEP_ERRORS = (ValueError, RuntimeError, FloatingPointError, np.linalg.LinAlgError)
 
@@ -128,7 +128,9 @@ class LiveApp:
     @property
     def url(self) -> str:
         host = self.server.get_host()
-        return f"http://{'127.0.0.1' if host in ('0.0.0.0', '::') else host}:{self.server.get_port()}"
+        return (
+            f"http://{'127.0.0.1' if host in ('0.0.0.0', '::') else host}:{self.server.get_port()}"
+        )
 
     def start(self) -> LiveApp:
         self._thread.start()
@@ -151,6 +153,14 @@ class LiveApp:
         :class:`LiveInputError` it raises is shown to ``client`` (all tabs when None)."""
         self._requests.put((action, client))
 
+    def switch(self, controller: str) -> None:
+        """Switch the controller (from any thread: queued for the simulation thread)."""
+        self.request(lambda: self._switch(controller))
+
+    def set_terrain(self, terrain: str) -> None:
+        """Change the terrain (from any thread: queued for the simulation thread)."""
+        self.request(lambda: self._set_terrain(terrain))
+
     # ------------------------------------------------------------ page
 
     def _build_gui(self) -> None:
@@ -162,10 +172,14 @@ class LiveApp:
             )
             self._heading = gui.add_slider("Heading (deg)", -180.0, 180.0, 5.0, 0.0)
         with gui.add_folder("Push"):
-            self._push_force = gui.add_number("Force (N)", 200.0, min=0.0, max=MAX_PUSH_N, step=10.0)
+            self._push_force = gui.add_number(
+                "Force (N)", 200.0, min=0.0, max=MAX_PUSH_N, step=10.0
+            )
             low, high = PUSH_DURATION_RANGE_S
             self._push_duration = gui.add_number("Duration (s)", 0.2, min=low, max=high, step=0.05)
-            self._push_yaw = gui.add_slider("Direction (deg from facing)", -180.0, 180.0, 15.0, 90.0)
+            self._push_yaw = gui.add_slider(
+                "Direction (deg from facing)", -180.0, 180.0, 15.0, 90.0
+            )
             limit = MAX_PUSH_POINT_M
             self._push_point = gui.add_vector3(
                 "Point (body, m)", (0.0, 0.0, 0.0), min=(-limit,) * 3, max=(limit,) * 3, step=0.05
@@ -196,9 +210,7 @@ class LiveApp:
         self._terrain.on_update(lambda e: self._ask(e, self._set_terrain, self._terrain.value))
         self._push_button.on_click(lambda e: self._ask_push(e.client))
         self._step_button.on_click(lambda _e: self._single_step())
-        self._record_restart.on_click(
-            lambda e: self._ask(e, self.session.controller.env.restart)
-        )
+        self._record_restart.on_click(lambda e: self._ask(e, self.session.controller.env.restart))
         self._download_rollout.on_click(lambda e: self.downloads.rollout(e.client))
         self._download_full.on_click(lambda e: self.downloads.full_body(e.client))
         for handle, name in (
@@ -215,7 +227,11 @@ class LiveApp:
             ("Turn left", "arrowleft", lambda: self._turn(HEADING_KEY_STEP_DEG)),
             ("Turn right", "arrowright", lambda: self._turn(-HEADING_KEY_STEP_DEG)),
             ("Push", "P", lambda: self._ask_push(None)),
-            ("Pause / resume", "space", lambda: setattr(self._pause, "value", not self._pause.value)),
+            (
+                "Pause / resume",
+                "space",
+                lambda: setattr(self._pause, "value", not self._pause.value),
+            ),
             ("Single step", "S", self._single_step),
         )
         for label, key, action in keys:
@@ -256,11 +272,17 @@ class LiveApp:
         self.request(push, client)
 
     def _switch(self, name: str) -> None:
+        if name == self.session.controller.name:
+            return  # the menu echoing a switch already made
         self.session.switch(name)
+        self._controller.value = name
         self._show_character()
 
     def _set_terrain(self, name: str) -> None:
+        if name == self.session.terrain_name:
+            return
         self.session.set_terrain(name)
+        self._terrain.value = name
         self._show_character()
 
     def _show_character(self) -> None:

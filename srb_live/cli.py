@@ -1,8 +1,8 @@
 """``srb-live``: serve the live page and run until Ctrl-C.
 
-    srb-live                                  # http://127.0.0.1:8080, walk_steer on flat ground
-    srb-live --controller run --terrain stairs --port 8090
-    srb-live --host 0.0.0.0                   # reachable from other machines (no authentication)
+srb-live                                  # http://127.0.0.1:8080, walk_steer on flat ground
+srb-live --controller run --terrain stairs --port 8090
+srb-live --host 0.0.0.0                   # reachable from other machines (no authentication)
 """
 
 from __future__ import annotations

@@ -21,7 +21,9 @@ BEHIND_SHARE = 0.95
 class RateMeter:
     """Events per second over the last ``window_s`` of wall time (state: event times)."""
 
-    def __init__(self, window_s: float = RATE_WINDOW_S, clock: Callable[[], float] = time.perf_counter):
+    def __init__(
+        self, window_s: float = RATE_WINDOW_S, clock: Callable[[], float] = time.perf_counter
+    ):
         self.window_s, self.clock = window_s, clock
         self._times: deque[float] = deque()
 

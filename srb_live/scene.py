@@ -33,7 +33,7 @@ CAPSULE_RINGS, CAPSULE_SEGMENTS = 4, 12
 
 SRB_COLOUR = (70, 130, 220)
 GHOST_COLOUR = (240, 180, 40)
-BODY_COLOUR = (200, 200, 205)
+BODY_COLOUR = (225, 130, 80)
 TERRAIN_COLOUR = (120, 160, 110)
 CONTACT_COLOUR = (40, 200, 80)
 PUSH_COLOUR = (230, 40, 40)
@@ -208,9 +208,9 @@ class LiveScene:
         for node in (self._srb, self._ghost):
             if node is not None:
                 node.remove()
-        self._srb = self.server.scene.add_box("/srb", SRB_COLOUR, size, opacity=0.55, **FLAT)
+        self._srb = self.server.scene.add_box("/srb", SRB_COLOUR, size, opacity=0.3, **FLAT)
         self._ghost = self.server.scene.add_box(
-            "/ghost", GHOST_COLOUR, size, opacity=0.25, **FLAT
+            "/ghost", GHOST_COLOUR, size, wireframe=True, **FLAT
         )
         if character is not self._character:
             if self._body is not None:

@@ -161,9 +161,7 @@ class LiveSession:
         self.terrain_name = self._check_terrain(terrain)
         self.transition: Transition = HardSwitch()
         self.heading_command_rad: float | None = None
-        self.history: deque[tuple[float, float, float, float, float]] = deque(
-            maxlen=HISTORY_STEPS
-        )
+        self.history: deque[tuple[float, float, float, float, float]] = deque(maxlen=HISTORY_STEPS)
         self._controllers: dict[str, Controller] = {}
         self._retargeters: dict[tuple[str, str], StreamingRetargeter] = {}
         self._on_terrain: dict[str, str] = {}

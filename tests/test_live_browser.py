@@ -28,6 +28,7 @@ if CHROMIUM is None:
     )
 
 from playwright.sync_api import sync_playwright  # noqa: E402
+
 from srb_live.app import LiveApp, LiveStats  # noqa: E402
 
 #: Wall-clock cap of any wait (s); the machine may be shared and slow.
@@ -86,7 +87,8 @@ def test_page_loads_and_draws_the_scene(app, page):
 
 def test_heading_keys_turn_the_srb(app, page):
     start = app.stats()
-    assert start.steerable and start.controller == "walk_steer"
+    assert start.steerable
+    assert start.controller == "walk_steer"
     page.mouse.click(200, 500)  # focus the scene, not an input
     for _ in range(6):
         page.keyboard.press("ArrowLeft")  # +15 degrees each
@@ -118,7 +120,8 @@ def test_controller_menu_switches_the_clip(app, page):
     page.get_by_label("Controller").first.click()
     page.get_by_role("option", name="run", exact=True).click()
     stats = wait_for(app, lambda s: s.clip == "run", sim_s=3)
-    assert stats.clip == "run" and stats.controller == "run"
+    assert stats.clip == "run"
+    assert stats.controller == "run"
     assert stats.switches == before.switches + 1
 
 
@@ -131,7 +134,8 @@ def test_second_tab_is_told_and_closing_it_keeps_the_server_running(app, browser
     steps = stats.steps
     second.close()  # mid-run, mid-step
     stats = wait_for(app, lambda s: s.clients == 1 and s.steps > steps + 30, sim_s=3)
-    assert stats.clients == 1 and stats.steps > steps + 30
+    assert stats.clients == 1
+    assert stats.steps > steps + 30
 
 
 def test_bad_requests_get_a_message_and_the_server_goes_on(app):
@@ -141,5 +145,7 @@ def test_bad_requests_get_a_message_and_the_server_goes_on(app):
     app.request(lambda: app.session.set_heading(float("nan")))
     stats = wait_for(app, lambda s: s.steps > steps + 30, sim_s=2)
     text = " ".join(stats.messages)
-    assert "push force 5000" in text and "no_such_policy" in text and "heading nan" in text
+    assert "push force 5000" in text
+    assert "no_such_policy" in text
+    assert "heading nan" in text
     assert stats.steps > steps + 30

@@ -35,7 +35,8 @@ def test_pacer_keeps_real_time_when_steps_are_quick():
     pacer = Pacer(1 / 60, clock, clock.sleep)
     run_steps(pacer, clock, 120, work_s=0.002)
     assert pacer.realtime_factor() == pytest.approx(1.0, rel=1e-6)
-    assert not pacer.behind(1.0) and pacer.late_steps == 0
+    assert not pacer.behind(1.0)
+    assert pacer.late_steps == 0
 
 
 def test_pacer_slows_down_and_says_so_but_runs_every_step():
@@ -81,7 +82,8 @@ def test_bad_names_are_refused_and_the_session_keeps_its_controller(session):
         session.set_terrain("lava")
     with pytest.raises(LiveInputError, match="heading"):
         session.set_heading(float("nan"))
-    assert session.controller.name == "walk_steer" and session.terrain_name == "flat"
+    assert session.controller.name == "walk_steer"
+    assert session.terrain_name == "flat"
     session.step()
 
 
@@ -98,12 +100,14 @@ def test_switch_and_terrain_restart_the_clip_and_the_command_steers_only_steerab
         session.controller.base.simulation
     ) == pytest.approx(math.pi / 2)
     session.switch("walk")
-    assert session.controller.base.motion.name == "walk" and not session.controller.steerable
+    assert session.controller.base.motion.name == "walk"
+    assert not session.controller.steerable
     session.switch("jump")
     session.set_terrain("stairs")
     snap = session.snapshot()
     assert session.controller.base.motion.name == "jump"
-    assert session.controller.base.terrain.kind == "stairs" and snap.steps == 0
+    assert session.controller.base.terrain.kind == "stairs"
+    assert snap.steps == 0
     report = session.step()
     assert report.snapshot.steps == 1
     q = session.full_body(report.snapshot)
