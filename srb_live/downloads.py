@@ -59,7 +59,7 @@ class Downloads:
         if "error" in out:
             self.app.request(lambda: _refuse(out["error"]), client)
             return
-        client.send_file_download(out["path"].name, out["path"].read_bytes())
+        client.send_file_download(out["path"].name, out["path"].read_bytes(), save_immediately=True)
 
     def full_body(self, client: Any) -> None:
         """Retarget the recording (``mmik retarget``) and send its BVH and MP4 to ``client``."""
@@ -96,7 +96,7 @@ class Downloads:
             self.app.request(lambda: _refuse(f"mmik retarget failed: {why}"), client)
             return
         for path in (full.with_suffix(".bvh"), full.with_suffix(".mp4")):
-            client.send_file_download(path.name, path.read_bytes())
+            client.send_file_download(path.name, path.read_bytes(), save_immediately=True)
 
 
 def _refuse(text: str) -> None:

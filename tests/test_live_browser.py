@@ -1,10 +1,10 @@
 """srb-live driven in a real headless browser (the system's chromium under Playwright).
 
 The page loads and draws; the heading keys turn the SRB; the push button changes its
-velocity; the controller menu switches the clip; a second tab is told it shares the
-character, and closing it mid-run leaves the server stepping. All checks read the
-server's state; every wait is bounded (in simulated time where the machine's speed
-matters, with a wall-clock cap).
+velocity; the recording downloads as a rollout file; the controller menu switches the
+clip; a second tab is told it shares the character, and closing it mid-run leaves the
+server stepping. All checks read the server's state; every wait is bounded (in
+simulated time where the machine's speed matters, with a wall-clock cap).
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ def browser():
 
 @pytest.fixture(scope="module")
 def page(app, browser):
-    tab = browser.new_page(viewport=VIEWPORT)
+    tab = browser.new_page(viewport=VIEWPORT, accept_downloads=True)
     tab.goto(app.url)
     tab.get_by_text("Push (P, or click the body)").wait_for(timeout=60_000)
     yield tab
@@ -92,7 +92,7 @@ def test_heading_keys_turn_the_srb(app, page):
     page.mouse.click(200, 500)  # focus the scene, not an input
     for _ in range(6):
         page.keyboard.press("ArrowLeft")  # +15 degrees each
-    target = math.remainder(start.heading_deg + 90.0, 360.0)
+    target = 90.0  # the slider's world heading, from 0
     stats = wait_for(app, lambda s: s.command_deg is not None, sim_s=3)
     assert stats.command_deg == pytest.approx(90.0)
 
@@ -113,6 +113,17 @@ def test_push_button_changes_the_velocity_on_the_server(app, page):
     facing = math.radians(before.heading_deg)
     left = np.array([-math.sin(facing), math.cos(facing), 0.0])
     assert dv @ left > 0.3, dv
+
+
+def test_the_recording_downloads_as_a_rollout_file(app, page):
+    from srb_env.rollout_file import load_rollout
+
+    with page.expect_download(timeout=60_000) as download:
+        page.get_by_role("button", name="Download rollout (.npz)").click()
+    rollout = load_rollout(download.value.path())
+    assert rollout.meta["policy"] == app.stats().controller
+    assert rollout.num_steps > 30
+    assert np.isfinite(rollout.com_pos_m).all()
 
 
 def test_controller_menu_switches_the_clip(app, page):
