@@ -210,7 +210,7 @@ class LiveApp:
         self._terrain.on_update(lambda e: self._ask(e, self._set_terrain, self._terrain.value))
         self._push_button.on_click(lambda e: self._ask_push(e.client))
         self._step_button.on_click(lambda _e: self._single_step())
-        self._record_restart.on_click(lambda e: self._ask(e, self.session.controller.env.restart))
+        self._record_restart.on_click(lambda e: self._ask(e, self._restart_recording))
         self._download_rollout.on_click(lambda e: self.downloads.rollout(e.client))
         self._download_full.on_click(lambda e: self.downloads.full_body(e.client))
         for handle, name in (
@@ -239,6 +239,9 @@ class LiveApp:
 
     def _ask(self, event: Any, action: Callable[..., Any], *args: Any) -> None:
         self.request(lambda: action(*args), getattr(event, "client", None))
+
+    def _restart_recording(self) -> None:
+        self.session.controller.env.restart()
 
     def _turn(self, delta_deg: float) -> None:
         value = math.remainder(self._heading.value + delta_deg, 360.0)
