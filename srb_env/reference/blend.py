@@ -327,6 +327,8 @@ def transition_reference(
         contact_points_m=points,
         contact_offsets_m=offsets,
         cycle_offset_m=np.zeros(3),
+        cycle_yaw_rad=0.0,  # an open clip: no cycle
+        turn_deg=0.0,
         loop_drift_deg=0.0,
         ground_height_m=0.0,
         contact_params=ref_a.contact_params,
