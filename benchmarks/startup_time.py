@@ -11,7 +11,8 @@ its path unless ``PYTHONPATH`` puts one there) and times ``import srb_env``,
   warm: the same folders again, as every later start finds them (best of ``--repeats``).
 
 Printed with wall and CPU seconds (the machine is shared: CPU time is the steadier
-figure) and the cold start as a ratio of the warm one measured in the same run. With
+figure; the process's own, and with the compile's helper process, which compiles half of
+the kernels beside it) and the cold start as a ratio of the warm one measured in the same run. With
 ``--python`` the cases run under another interpreter, e.g. a fresh venv holding a
 non-editable install of the wheel.
 
@@ -24,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -34,8 +36,11 @@ CHILD = """
 import json, sys, time
 t = [(time.perf_counter(), time.process_time())]
 import gymnasium as gym, numpy as np
+from numba.core import event
 import srb_env
 t.append((time.perf_counter(), time.process_time()))
+recorder = event.install_recorder("numba:compile")  # compiles after the warm-up: none
+late = recorder.__enter__()
 env = gym.make(sys.argv[1])
 t.append((time.perf_counter(), time.process_time()))
 env.reset(seed=0)
@@ -44,7 +49,10 @@ env.step(np.zeros(env.action_space.shape, env.action_space.dtype))
 t.append((time.perf_counter(), time.process_time()))
 wall = [b[0] - a[0] for a, b in zip(t[:-1], t[1:])]
 cpu = [b[1] - a[1] for a, b in zip(t[:-1], t[1:])]
-print(json.dumps({"wall": wall, "cpu": cpu, "start_cpu": t[0][1], "file": srb_env.__file__}))
+recorder.__exit__(None, None, None)
+late = sum(ev.is_end for _, ev in late.buffer)
+print(json.dumps({"wall": wall, "cpu": cpu, "start_cpu": t[0][1], "file": srb_env.__file__,
+                  "late": late}))
 """
 PHASES = ("import srb_env", "gym.make", "reset", "first step")
 
@@ -59,14 +67,19 @@ def run_case(python: str, env_id: str, caches: str, workdir: str) -> dict:
             os.path.abspath(p) for p in env["PYTHONPATH"].split(os.pathsep)
         )
     start = time.perf_counter()
+    cpu_before = resource.getrusage(resource.RUSAGE_CHILDREN)
     proc = subprocess.run(
         [python, "-c", CHILD, env_id], cwd=workdir, env=env, capture_output=True, text=True
     )
     total_s = time.perf_counter() - start
+    cpu_after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
         raise RuntimeError(f"start-up case failed:\n{proc.stderr}")
     result = json.loads(proc.stdout.strip().splitlines()[-1])
     result["total_wall"] = total_s
+    result["all_cpu"] = sum(  # the process and its helper (the compile's second process)
+        getattr(cpu_after, f) - getattr(cpu_before, f) for f in ("ru_utime", "ru_stime")
+    )
     result["compile_message"] = "compiling the simulation kernels" in proc.stderr
     return result
 
@@ -98,9 +111,14 @@ def main() -> None:
         f"{warm['start_cpu'] + sum(warm['cpu']):.2f} |"
     )
     print(
+        f"| the same, with the compile's helper process | | {cold['all_cpu']:.2f} | | "
+        f"{warm['all_cpu']:.2f} |"
+    )
+    print(
         f"\ncold / warm (wall): {cold['total_wall'] / warm['total_wall']:.1f}x; "
         f"compile message shown: cold {cold['compile_message']}, "
-        f"warm {warm['compile_message']}"
+        f"warm {warm['compile_message']}; kernels compiled after `import srb_env`: "
+        f"cold {cold['late']}, warm {warm['late']}"
     )
 
 

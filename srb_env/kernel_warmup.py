@@ -1,14 +1,21 @@
 """The numba kernels compiled once, up front, with a message and a progress line.
 
 srb_env's per-step kernels are numba functions cached on disk (``cache=True``). A fresh
-install (or a new numba, or edited sources) compiles them all at the first reset and
-step: about 30 s of CPU time in which nothing would be printed. :func:`ensure_compiled`,
-run by ``import srb_env``, does that compile at once when the kernels' stamp (the
-sources' sizes and times, numba's version, its cache folder and the CPU: what numba keys
-its cache on) differs from the one recorded after the last compile: it steps one env,
-and if numba compiles anything it says so and a tqdm bar counts the kernels compiled;
-then it records the stamp. Later imports only compare the stamp (a few ``stat`` calls).
-``benchmarks/startup_time.py`` measures both.
+install (or a new numba, or edited sources) compiles them at the first reset and step,
+in which nothing would be printed. :func:`ensure_compiled`, run by ``import srb_env``,
+does the compile of the default path (``qp_solver="osqp"``) at once when the kernels'
+stamp (the sources' sizes and times, numba's version, its cache folder and the CPU: what
+numba keys its cache on) differs from the one recorded after the last compile, and then
+records the stamp; later imports only compare the stamp (a few ``stat`` calls).
+
+The compile runs in two processes at once, which both write numba's cache: this one
+steps one env (compiling the simulation's per-QP-step kernels), while a helper process
+compiles the task's kernels and the contact QP's; this process then loads those from the
+cache. The box solver's kernels (``qp_solver="box"``) compile where that path is first
+bound (:func:`srb_env.compiled.specialise`). Every compile of srb_env's kernels inside
+:func:`announce_compiles` (the warm-up, every ``specialise``) says so and a tqdm bar
+counts the kernels compiled (the helper's too). ``benchmarks/startup_time.py`` measures
+the start-up cold and warm.
 """
 
 from __future__ import annotations
@@ -16,8 +23,12 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import subprocess
 import sys
+import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numba
@@ -29,10 +40,20 @@ from srb_env.atomic import atomic_path
 from srb_env.locations import cache_root
 
 _PACKAGE_DIR = Path(__file__).resolve().parent
-#: The env stepped, with each QP solver, to compile every kernel (other envs and
-#: terrains add none).
+#: The env stepped (with the default QP solver) to compile the default path's kernels
+#: (other envs and terrains add none).
 WARMUP_ENV_ID = "SRBTrack-Walk-v0"
 WARMUP_STEPS = 3
+#: Modules whose kernels only the box QP path uses (not counted in the warm-up's bar).
+BOX_ONLY_MODULES = (
+    "srb_env.sim.box_qp",
+    "srb_env.sim.box_stance_solver",
+    "srb_env.sim.policy_step",
+)
+#: Set in the helper process's environment (it runs no warm-up of its own).
+HELPER_ENV = "SRB_TRACK_KERNEL_HELPER"
+#: How long the warm-up waits for its helper before compiling the rest itself.
+HELPER_TIMEOUT_S = 300.0
 
 
 def stamp_path() -> Path:
@@ -62,23 +83,39 @@ def kernels_stamp() -> str:
 class _KernelBar(event.Listener):
     """On numba's first compile of one of srb_env's kernels, says so and opens a tqdm bar
     that then advances with each kernel compiled (kernels loaded from the cache are not
-    compiled: no event, no message)."""
+    compiled: no event, no message). :meth:`advance` also counts the helper's."""
 
-    def __init__(self):
+    def __init__(self, skip_modules: tuple[str, ...]):
         self.bar: tqdm | None = None
+        self.skip_modules = skip_modules
         self.start_s = time.perf_counter()
+        self._lock = threading.Lock()  # the helper's progress arrives on another thread
 
     def on_start(self, ev: event.Event) -> None:
         if self.bar is None and _is_ours(ev):
-            print(
-                "srb-track: compiling the simulation kernels once (about 30 s of CPU time; "
-                "numba caches them, later starts take about 1 s)",
-                file=sys.stderr,
-            )
-            self.bar = tqdm(total=_num_kernels(), unit="kernel", file=sys.stderr, mininterval=0.5)
+            self.open()
 
     def on_end(self, ev: event.Event) -> None:
         if self.bar is not None and _is_ours(ev):
+            self.advance()
+
+    def open(self) -> None:
+        """Print the message and open the bar, once."""
+        with self._lock:
+            if self.bar is not None:
+                return
+            print(
+                "srb-track: compiling the simulation kernels once (numba caches them; "
+                "later starts load them in about 1 s)",
+                file=sys.stderr,
+            )
+            total = _num_uncompiled(self.skip_modules)
+            self.bar = tqdm(total=total, unit="kernel", file=sys.stderr, mininterval=0.5)
+
+    def advance(self) -> None:
+        """Count one kernel compiled (here or in the helper)."""
+        self.open()
+        with self._lock:
             self.bar.update()
 
     def close(self) -> None:
@@ -89,44 +126,150 @@ class _KernelBar(event.Listener):
             print(f"srb-track: kernels compiled in {elapsed_s:.1f} s", file=sys.stderr)
 
 
+_announcing = False  # a _KernelBar is listening (the calls nest: one bar at a time)
+
+
+@contextmanager
+def announce_compiles(skip_modules: tuple[str, ...] = ()) -> Iterator[_KernelBar | None]:
+    """Within this block, the first compile of one of srb_env's kernels prints a message
+    and opens a progress bar counting the kernels compiled (the bar's total leaves out
+    the kernels of ``skip_modules``); nothing is printed when all load from the cache.
+    Yields the bar's listener, or None in a nested block (it shares the outer bar)."""
+    global _announcing
+    if _announcing or numba.config.DISABLE_JIT:
+        yield None
+        return
+    progress = _KernelBar(skip_modules)
+    _announcing = True
+    try:
+        with event.install_listener("numba:compile", progress):
+            yield progress
+    finally:
+        _announcing = False
+        progress.close()
+
+
 def _is_ours(ev: event.Event) -> bool:
     return ev.data["dispatcher"].py_func.__module__.startswith("srb_env.")
 
 
-def _num_kernels() -> int:
-    """The numba kernels defined in srb_env's modules imported so far (the bar's total:
-    about right, a kernel may compile for two signatures or not at all)."""
+def _num_uncompiled(skip_modules: tuple[str, ...]) -> int:
+    """The numba kernels defined in srb_env's modules imported so far, but for
+    ``skip_modules``, with nothing compiled yet and not inlined into their callers (the
+    bar's total: about right, a kernel may compile for two signatures or not at all)."""
     kernels = {
-        id(value)
+        id(value): value
         for name, module in list(sys.modules.items())
-        if name.startswith("srb_env.")
+        if name.startswith("srb_env.") and name not in skip_modules
         for value in vars(module).values()
         if isinstance(value, numba.core.dispatcher.Dispatcher)
     }
-    return len(kernels)
+    return sum(
+        1
+        for kernel in kernels.values()
+        if not kernel.overloads and kernel.targetoptions.get("inline", "never") == "never"
+    )
 
 
-def _step_once() -> None:
+class _LinePrinter(event.Listener):
+    """(In the helper) one line on stdout per srb_env kernel compiled."""
+
+    def on_start(self, ev: event.Event) -> None:
+        pass
+
+    def on_end(self, ev: event.Event) -> None:
+        if _is_ours(ev):
+            print("compiled", flush=True)
+
+
+def _helper_share() -> None:
+    """The helper process's share of the warm-up: the task's kernels (bound at
+    ``gym.make``, the simulation's own left unbound) and the contact QP's (one OSQP step
+    on four stance points), for the argument types the env passes them."""
     import gymnasium as gym
 
-    from srb_env.sim.contact_qp import QP_SOLVERS
+    from srb_env import compiled
+    from srb_env.sim.reference_clock import anchored_reference, reference_at
+    from srb_env.sim.substep import substep_inputs, tracking_target
 
-    for solver in QP_SOLVERS:  # each solver path has its own kernels
-        env = gym.make(WARMUP_ENV_ID, qp_solver=solver)
-        env.reset(seed=0)
-        for _ in range(WARMUP_STEPS):
-            env.step(np.zeros(env.action_space.shape, env.action_space.dtype))
-        env.close()
+    compiled.DEFERRED.update((substep_inputs, tracking_target, reference_at, anchored_reference))
+    with event.install_listener("numba:compile", _LinePrinter()):
+        sim = gym.make(WARMUP_ENV_ID).unwrapped.simulation
+        contacts = sim.contacts
+        for i in range(len(contacts.active)):  # a rectangle of points under the body
+            contacts.points_m[i] = (
+                0.1 - 0.2 * (i % 2),
+                0.1 - 0.2 * (2 * i // len(contacts.active)),
+                0.0,
+            )
+            contacts.normals[i] = (0.0, 0.0, 1.0)
+            contacts.active[i] = True
+        sim.srb.state.position_m[2] = 0.9
+        sim.srb.step(
+            np.zeros(6), contacts.points_m, contacts.active, contacts.normals, sim.config.dt_s
+        )
+
+
+def _start_helper() -> subprocess.Popen | None:
+    """The helper process (this interpreter, this srb_env), or None if it cannot start."""
+    root = str(_PACKAGE_DIR.parent)
+    code = (
+        f"import sys; root = {root!r}; sys.path[:0] = [] if root in sys.path else [root]; "
+        "from srb_env import kernel_warmup; kernel_warmup._helper_share()"
+    )
+    try:
+        return subprocess.Popen(
+            [sys.executable, "-c", code],
+            env={**os.environ, HELPER_ENV: "1"},
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
+    except OSError:
+        return None
+
+
+def _follow(helper: subprocess.Popen, progress: _KernelBar | None) -> threading.Thread:
+    """A thread advancing ``progress`` with each line the helper prints."""
+
+    def follow() -> None:
+        for _ in helper.stdout:
+            if progress is not None:
+                progress.advance()
+
+    thread = threading.Thread(target=follow, daemon=True)
+    thread.start()
+    return thread
+
+
+def _step_once(progress: _KernelBar | None) -> None:
+    import gymnasium as gym
+
+    helper = _start_helper()
+    follower = None if helper is None else _follow(helper, progress)
+    env = gym.make(WARMUP_ENV_ID)
+    env.reset(seed=0)
+    if helper is not None:  # its kernels load from the cache, unless it failed
+        try:
+            helper.wait(HELPER_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            helper.kill()
+            helper.wait()
+        follower.join()
+    for _ in range(WARMUP_STEPS):
+        env.step(np.zeros(env.action_space.shape, env.action_space.dtype))
+    env.close()
 
 
 def ensure_compiled() -> None:
-    """Compile (or load) every kernel now if the stamp says they may not be cached.
+    """Compile (or load) the default path's kernels now if the stamp says they may not
+    be cached.
 
     A compile that fails is reported on stderr and left to happen (and fail) where the
     kernel is first used; a stamp that cannot be written only means the check runs
     again next time.
     """
-    if numba.config.DISABLE_JIT:
+    if numba.config.DISABLE_JIT or os.environ.get(HELPER_ENV):
         return
     stamp, path = kernels_stamp(), stamp_path()
     try:
@@ -134,15 +277,12 @@ def ensure_compiled() -> None:
             return
     except OSError:
         pass
-    progress = _KernelBar()
     try:
-        with event.install_listener("numba:compile", progress):
-            _step_once()
+        with announce_compiles(skip_modules=BOX_ONLY_MODULES) as progress:
+            _step_once(progress)
     except Exception as err:  # noqa: BLE001  (the real use will raise it again)
         print(f"srb-track: the kernel compile failed: {err!r}", file=sys.stderr)
         return
-    finally:
-        progress.close()
     try:
         with atomic_path(path) as tmp:
             tmp.write_text(stamp)
