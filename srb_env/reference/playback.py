@@ -198,9 +198,14 @@ def sample_track(tau_s: float, table: PlaybackTable) -> tuple[np.ndarray, np.nda
     """
     linear = table.linear
     i0, w, cycle, local = locate(tau_s, table.dt_s, table.period_s, table.loop, linear.shape[0])
-    row = (1.0 - w) * linear[i0] + w * linear[i0 + 1]
+    row = np.empty(linear.shape[1])
+    for k in range(row.shape[0]):  # (element loops compile faster than array expressions)
+        row[k] = (1.0 - w) * linear[i0, k] + w * linear[i0 + 1, k]
     n_feet = table.foot_yaw_rad.shape[1]
-    rotation = mat3_mul(table.rot[i0], so3_exp_one(w * table.deltas[i0]))
+    delta = np.empty(3)
+    for i in range(3):
+        delta[i] = w * table.deltas[i0, i]
+    rotation = mat3_mul(table.rot[i0], so3_exp_one(delta))
     if cycle != 0.0:
         c, s, dx, dy, yaw = cycle_transform(cycle, table.cycle_yaw_rad, table.cycle_offset_m)
         _turn(row, 0, c, s, dx, dy)

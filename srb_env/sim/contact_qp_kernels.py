@@ -111,11 +111,15 @@ def free_acceleration(
     """
     rot, w = state.rotation, state.angular_velocity_radps
     mom = mat3_vec(rot, mat3_vec(body.inertia_body_kgm2, mat3_tvec(rot, w)))
-    tau = wrench[3:] - cross_one(w, mom)
-    for i in range(3):
+    gyroscopic = cross_one(w, mom)
+    tau = np.empty(3)
+    for i in range(3):  # (element loops compile faster than slices and array expressions)
+        tau[i] = wrench[3 + i] - gyroscopic[i]
         out[i] = wrench[i] / body.mass_kg
     out[2] -= body.gravity_mps2
-    out[3:] = mat3_vec(rot, mat3_vec(body.inertia_body_inv, mat3_tvec(rot, tau)))
+    angular = mat3_vec(rot, mat3_vec(body.inertia_body_inv, mat3_tvec(rot, tau)))
+    for i in range(3):
+        out[3 + i] = angular[i]
 
 
 @njit(cache=True)
@@ -244,9 +248,11 @@ def contact_outputs(
     for i in range(maps.shape[0]):
         for j in range(n):
             outputs[i] += maps[i, j] * weights[j]
-    outputs[:6] += free
-    force = outputs[6:9].copy()
-    outputs[9:12] -= cross_one(position_m, force)
+    for i in range(6):  # (element loops compile faster than slices)
+        outputs[i] += free[i]
+    moment = cross_one(position_m, outputs[6:9].copy())
+    for i in range(3):
+        outputs[9 + i] -= moment[i]
     finite = True
     for i in range(6):
         finite &= math.isfinite(outputs[i])

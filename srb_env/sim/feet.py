@@ -109,7 +109,10 @@ def foot_offset_vector(
         ref_landing_pos_m: (F, 3) or (F, 2) reference foot positions f_hat (world frame):
             at the next touch-down for a swing foot.
     """
-    delta = ref_landing_pos_m[:, :2] - ref_com_pos_m[:2]
+    delta = np.empty((ref_landing_pos_m.shape[0], 2))
+    for j in range(delta.shape[0]):  # (element loops compile faster than array expressions)
+        for i in range(2):
+            delta[j, i] = ref_landing_pos_m[j, i] - ref_com_pos_m[i]
     return _yaw_rotate_xy(-ref_yaw_rad, delta)
 
 
@@ -125,7 +128,15 @@ def landing_targets(
         action_xy_m: (F, 2) landing offsets a_s in the heading frame (m).
         offsets_m: (F, 2) foot offset vectors o of eq. 4 (m).
     """
-    return com_pos_m[:2] + _yaw_rotate_xy(yaw_rad, action_xy_m + offsets_m)
+    summed = np.empty((action_xy_m.shape[0], 2))
+    for j in range(summed.shape[0]):
+        for i in range(2):
+            summed[j, i] = action_xy_m[j, i] + offsets_m[j, i]
+    out = _yaw_rotate_xy(yaw_rad, summed)
+    for j in range(out.shape[0]):
+        for i in range(2):
+            out[j, i] = com_pos_m[i] + out[j, i]
+    return out
 
 
 @njit(cache=True)
@@ -157,9 +168,11 @@ def swing_goals(
             and headings at each foot's next touch-down.
     """
     offsets = foot_offset_vector(ref_com_pos_m, ref_yaw_rad, ref_landing_pos_m)
+    targets = landing_targets(com_pos_m, yaw_rad, action_xy_m, offsets)
+    yaws = landing_yaws(yaw_rad, ref_yaw_rad, ref_landing_yaw_rad)
     out = np.empty((len(ref_landing_yaw_rad), 3))
-    out[:, :2] = landing_targets(com_pos_m, yaw_rad, action_xy_m, offsets)
-    out[:, 2] = landing_yaws(yaw_rad, ref_yaw_rad, ref_landing_yaw_rad)
+    for j in range(out.shape[0]):
+        out[j, 0], out[j, 1], out[j, 2] = targets[j, 0], targets[j, 1], yaws[j]
     return out
 
 
@@ -315,4 +328,4 @@ def advance_feet(feet: FeetState, targets: np.ndarray, feet_filter: FeetFilter) 
             if feet.stance[j]:
                 particles[j, d, 1] = 0.0
             else:
-                particles[j, d, :] = moved[3 * j + d]
+                particles[j, d, 0], particles[j, d, 1] = moved[3 * j + d, 0], moved[3 * j + d, 1]

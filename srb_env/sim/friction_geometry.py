@@ -33,12 +33,17 @@ def tangent_basis(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
     t1 = np.empty_like(normals)
     t2 = np.empty_like(normals)
-    for i in range(normals.shape[0]):
+    for i in range(normals.shape[0]):  # (element loops compile faster than array expressions)
         n = normals[i]
-        ref = np.zeros(3)
-        ref[1 if abs(n[0]) > 0.9 else 0] = 1.0
-        t1[i] = ref - (ref @ n) * n
-        t1[i] /= math.sqrt(np.sum(t1[i] * t1[i]))
+        axis = 1 if abs(n[0]) > 0.9 else 0  # the world axis projected: ref = e_axis
+        along = n[axis]  # ref . n
+        norm_sq = 0.0
+        for k in range(3):
+            t1[i, k] = (1.0 if k == axis else 0.0) - along * n[k]
+            norm_sq += t1[i, k] * t1[i, k]
+        norm = math.sqrt(norm_sq)
+        for k in range(3):
+            t1[i, k] /= norm
         t2[i] = cross_one(n, t1[i])
     return t1, t2
 
@@ -58,11 +63,12 @@ def friction_pyramid(normals: np.ndarray, mu: float) -> np.ndarray:
     t1, t2 = tangent_basis(normals)
     norm = math.sqrt(1.0 + mu * mu)
     edges = np.empty((normals.shape[0], EDGES_PER_POINT, 3))
-    for i in range(normals.shape[0]):
-        edges[i, 0] = (normals[i] + mu * t1[i]) / norm
-        edges[i, 1] = (normals[i] - mu * t1[i]) / norm
-        edges[i, 2] = (normals[i] + mu * t2[i]) / norm
-        edges[i, 3] = (normals[i] - mu * t2[i]) / norm
+    for i in range(normals.shape[0]):  # (element loops compile faster than array expressions)
+        for k in range(3):
+            edges[i, 0, k] = (normals[i, k] + mu * t1[i, k]) / norm
+            edges[i, 1, k] = (normals[i, k] - mu * t1[i, k]) / norm
+            edges[i, 2, k] = (normals[i, k] + mu * t2[i, k]) / norm
+            edges[i, 3, k] = (normals[i, k] - mu * t2[i, k]) / norm
     return edges
 
 
@@ -87,9 +93,14 @@ def stance_maps(
     """
     index = np.flatnonzero(active)
     unit = np.empty((len(index), 3))
-    for col in range(len(index)):
+    for col in range(len(index)):  # (element loops compile faster than array expressions)
         n = normals[index[col]]
-        unit[col] = n / math.sqrt(np.sum(n * n))
+        norm_sq = 0.0
+        for k in range(3):
+            norm_sq += n[k] * n[k]
+        norm = math.sqrt(norm_sq)
+        for k in range(3):
+            unit[col, k] = n[k] / norm
     edges = friction_pyramid(unit, mu)
     maps = np.zeros((12 + 3 * len(active), EDGES_PER_POINT * len(index)))
     for col in range(len(index)):
@@ -97,8 +108,10 @@ def stance_maps(
         for k in range(EDGES_PER_POINT):
             j = EDGES_PER_POINT * col + k
             edge = edges[col, k]
-            maps[0:3, j] = edge / mass_kg
-            maps[6:9, j] = edge
-            maps[9:12, j] = cross_one(points_m[point], edge)
-            maps[12 + 3 * point : 15 + 3 * point, j] = edge
+            moment = cross_one(points_m[point], edge)
+            for i in range(3):
+                maps[i, j] = edge[i] / mass_kg
+                maps[6 + i, j] = edge[i]
+                maps[9 + i, j] = moment[i]
+                maps[12 + 3 * point + i, j] = edge[i]
     return maps

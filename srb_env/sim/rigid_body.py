@@ -265,7 +265,8 @@ def integrate_arrays(body: tuple, state: tuple, wrench: np.ndarray, dt_s: float)
     rot = state.rotation.copy()
     inertia, inertia_inv = body.inertia_body_kgm2, body.inertia_body_inv
     ang_mom = mat3_vec(rot, mat3_vec(inertia, mat3_tvec(rot, state.angular_velocity_radps)))
-    ang_mom += dt_s * wrench[3:]
+    for i in range(3):  # (element loops compile faster than slices and array expressions)
+        ang_mom[i] += dt_s * wrench[3 + i]
     omega = _world_inv_inertia_times(rot, inertia_inv, ang_mom)
     half = mat3_mul(so3_exp_one((0.5 * dt_s) * omega), rot)
     omega = _world_inv_inertia_times(half, inertia_inv, ang_mom)
@@ -277,8 +278,13 @@ def integrate_arrays(body: tuple, state: tuple, wrench: np.ndarray, dt_s: float)
             gram[i, j] = (1.5 if i == j else 0.0) - 0.5 * (
                 rot[0, i] * rot[0, j] + rot[1, i] * rot[1, j] + rot[2, i] * rot[2, j]
             )
-    state.rotation[:, :] = mat3_mul(rot, gram)
-    state.angular_velocity_radps[:] = _world_inv_inertia_times(state.rotation, inertia_inv, ang_mom)
+    rot = mat3_mul(rot, gram)
+    for i in range(3):
+        for j in range(3):
+            state.rotation[i, j] = rot[i, j]
+    omega = _world_inv_inertia_times(state.rotation, inertia_inv, ang_mom)
+    for i in range(3):
+        state.angular_velocity_radps[i] = omega[i]
 
 
 @njit(cache=True)
@@ -300,7 +306,11 @@ def wrench_of_point_force(
         force_n: (3,) force, world frame (float64).
         point_m: (3,) point of application, world frame (float64).
     """
+    arm = np.empty(3)
+    for i in range(3):  # (element loops compile faster than slices and array expressions)
+        arm[i] = point_m[i] - position_m[i]
+    torque = cross_one(arm, force_n)
     out = np.empty(6)
-    out[:3] = force_n
-    out[3:] = cross_one(point_m - position_m, force_n)
+    for i in range(3):
+        out[i], out[3 + i] = force_n[i], torque[i]
     return out

@@ -101,8 +101,10 @@ def pd_acceleration(
         gains: kp, kd and the clamp.
     """
     out = np.empty(6)
-    out[:3] = ref_position_m - body.position_m
-    out[3:] = so3_log_one(mat3_mul(ref_rotation, body.rotation.T))
+    rotation_error = so3_log_one(mat3_mul(ref_rotation, body.rotation.T))
+    for i in range(3):  # loops, not array expressions: each of those costs compile time
+        out[i] = ref_position_m[i] - body.position_m[i]
+        out[3 + i] = rotation_error[i]
     limit = gains.acc_limit
     for i in range(6):
         vel = body.linear_velocity_mps[i] if i < 3 else body.angular_velocity_radps[i - 3]

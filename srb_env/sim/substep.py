@@ -136,7 +136,9 @@ def substep_inputs(
     landing_pos = np.empty_like(clip_landing_pos)
     landing_yaw = np.empty_like(clip_landing_yaw)
     for j in range(landing_pos.shape[0]):
-        landing_pos[j] = anchor_point(anchor, clip_landing_pos[j])
+        point = anchor_point(anchor, clip_landing_pos[j])
+        for i in range(landing_pos.shape[1]):  # (element loops compile faster than slices)
+            landing_pos[j, i] = point[i]
         landing_yaw[j] = anchor_yaw(anchor, clip_landing_yaw[j])
     goals = swing_goals(
         body.position_m,
@@ -147,7 +149,8 @@ def substep_inputs(
         landing_pos,
         landing_yaw,
     )
-    feet.stance[:] = table.contact[frame]
+    for j in range(feet.stance.shape[0]):
+        feet.stance[j] = table.contact[frame, j]
     advance_feet(feet, goals, constants.feet_filter)
     offsets = constants.contact_offsets_m
     place_contact_points(
@@ -161,9 +164,11 @@ def substep_inputs(
     per_foot = offsets.shape[1]
     for i in range(contacts.active.shape[0]):
         contacts.active[i] = feet.stance[i // per_foot]
+    linear = anchor_vector(anchor, row[3:6])
+    angular = anchor_vector(anchor, row[6:9])
     target_velocity = np.empty(6)
-    target_velocity[0:3] = anchor_vector(anchor, row[3:6])
-    target_velocity[3:6] = anchor_vector(anchor, row[6:9])
-    target_velocity += control.velocity_offset
+    for i in range(3):
+        target_velocity[i] = linear[i] + control.velocity_offset[i]
+        target_velocity[3 + i] = angular[i] + control.velocity_offset[3 + i]
     target = tracking_target(ref_com, body.position_m, constants.anchor_body, constants.surface)
     return pd_acceleration(body, target, ref_rotation, target_velocity, constants.gains)

@@ -78,8 +78,10 @@ def quat_xyzw_one(rot: np.ndarray) -> np.ndarray:
     """(4,) unit quaternion (x, y, z, w), w >= 0, of one (3, 3) rotation (via its log)."""
     phi = so3_log_one(rot)
     angle = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
+    scale = 0.5 if angle < 1e-12 else math.sin(0.5 * angle) / angle
     out = np.empty(4)
-    out[:3] = phi * (0.5 if angle < 1e-12 else math.sin(0.5 * angle) / angle)
+    for i in range(3):  # (element loops compile faster than array expressions)
+        out[i] = phi[i] * scale
     out[3] = math.cos(0.5 * angle)
     return out
 
@@ -94,8 +96,9 @@ def height_queries(
     c, s = math.cos(yaw), math.sin(yaw)
     n_feet = foot_xy_m.shape[0]
     out = np.empty((1 + n_feet + len(ahead_m), 2))
-    out[0] = position_m[:2]
-    out[1 : 1 + n_feet] = foot_xy_m
+    out[0, 0], out[0, 1] = position_m[0], position_m[1]
+    for j in range(n_feet):  # (element loops compile faster than slices)
+        out[1 + j, 0], out[1 + j, 1] = foot_xy_m[j, 0], foot_xy_m[j, 1]
     for k in range(len(ahead_m)):
         out[1 + n_feet + k, 0] = position_m[0] + ahead_m[k] * c
         out[1 + n_feet + k, 1] = position_m[1] + ahead_m[k] * s
@@ -127,11 +130,16 @@ def observation_vector(
     heights_m, _ = surface_query(surface, query)
     yaw = heading_rad(rotation)
     c, s = math.cos(yaw), math.sin(yaw)
-    to_heading = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # R_H^T
+    to_heading = np.zeros((3, 3))  # R_H^T
+    to_heading[0, 0], to_heading[0, 1] = c, s
+    to_heading[1, 0], to_heading[1, 1] = -s, c
+    to_heading[2, 2] = 1.0
     ground = heights_m[0]
     out = np.empty(OBS_DIM)
     out[0] = position_m[2] - ground
-    out[1:5] = quat_xyzw_one(mat3_mul(to_heading, rotation))
+    quat = quat_xyzw_one(mat3_mul(to_heading, rotation))
+    for i in range(4):  # (element loops compile faster than slices)
+        out[1 + i] = quat[i]
     v, w = body.linear_velocity_mps, body.angular_velocity_radps
     out[5], out[6], out[7] = c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]
     out[8], out[9], out[10] = c * w[0] + s * w[1], -s * w[0] + c * w[1], w[2]
@@ -148,5 +156,6 @@ def observation_vector(
     out[k], out[k + 1] = math.cos(phase_rad), math.sin(phase_rad)
     out[k + 2] = math.cos(target_heading_rad - yaw)
     out[k + 3] = math.sin(target_heading_rad - yaw)
-    out[k + 4 :] = heights_m[1 + n_feet :] - ground
+    for i in range(len(_AHEAD_M)):
+        out[k + 4 + i] = heights_m[1 + n_feet + i] - ground
     return out.astype(np.float32)

@@ -168,13 +168,17 @@ def phase_rate(inputs: PhaseInputs, reference, params: PhaseParams) -> float:
             ``time_s``, ``com_vel_mps``, ``contact`` are read).
         params: the adjustment's parameters.
     """
-    dv = inputs.linear_velocity_mps - reference.com_vel_mps
+    dv = np.empty(3)
+    dv_sq = 0.0
+    for i in range(3):  # (element loops compile faster than array expressions)
+        dv[i] = inputs.linear_velocity_mps[i] - reference.com_vel_mps[i]
+        dv_sq += dv[i] * dv[i]
     if params.signed_stride:
         yaw = math.atan2(reference.rot[1, 0], reference.rot[0, 0])
         forward = dv[0] * math.cos(yaw) + dv[1] * math.sin(yaw)
         rate = signed_stride_scale(forward, inputs.mean_speed_mps, params.beta)
     else:
-        rate = stride_scale(math.sqrt(np.sum(dv * dv)), inputs.mean_speed_mps, params.beta)
+        rate = stride_scale(math.sqrt(dv_sq), inputs.mean_speed_mps, params.beta)
     window_end = reference.time_s + rate * inputs.window_s
     touchdowns_s = inputs.touchdowns_s
     due = awaiting = False

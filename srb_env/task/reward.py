@@ -110,9 +110,16 @@ def reward_terms(
         weights: term weights.
     """
     rot_error = so3_log_one(mat3_mul(reference.rot.T, body.rotation))
-    com_error = body.position_m - tracking_com_pos_m
-    e_rot = np.sum(rot_error * rot_error)
-    e_com = np.sum(com_error * com_error)
+    com_error = np.empty(3)
+    e_rot = e_com = lin_sq = ang_sq = 0.0
+    for i in range(3):  # (element loops compile faster than array expressions)
+        com_error[i] = body.position_m[i] - tracking_com_pos_m[i]
+        e_rot += rot_error[i] * rot_error[i]
+        e_com += com_error[i] * com_error[i]
+        lin_error = body.linear_velocity_mps[i] - reference.com_vel_mps[i]
+        ang_error = body.angular_velocity_radps[i] - reference.ang_vel_radps[i]
+        lin_sq += lin_error * lin_error
+        ang_sq += ang_error * ang_error
     # (c - p) - (c_hat - p_hat) = (c - c_hat) - (p - p_hat), horizontally, over the
     # points of the feet the reference has in stance.
     total, count = 0.0, 0
@@ -125,11 +132,7 @@ def reward_terms(
                 count += 1
     e_feet = total / count if count else 0.0
     e_pose = weights.rotation * e_rot + weights.com * e_com + weights.feet * e_feet
-    lin_error = body.linear_velocity_mps - reference.com_vel_mps
-    ang_error = body.angular_velocity_radps - reference.ang_vel_radps
-    e_vel = weights.linear_velocity * np.sum(lin_error * lin_error) + (
-        weights.angular_velocity * np.sum(ang_error * ang_error)
-    )
+    e_vel = weights.linear_velocity * lin_sq + (weights.angular_velocity * ang_sq)
     dyaw = heading_rad(body.rotation) - target_heading_rad
     heading_term = math.exp(weights.heading * (math.cos(dyaw) - 1.0))
     reward = (
