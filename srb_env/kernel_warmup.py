@@ -183,16 +183,21 @@ class _LinePrinter(event.Listener):
 
 
 def _helper_share() -> None:
-    """The helper process's share of the warm-up: the task's kernels (bound at
-    ``gym.make``, the simulation's own left unbound) and the contact QP's (one OSQP step
-    on four stance points), for the argument types the env passes them."""
+    """The helper process's share of the warm-up: the task's observation and reward
+    (bound at ``gym.make``, the other kernels bound there left unbound) and the contact
+    QP's kernels (one OSQP solve on four stance points), for the argument types the env
+    passes them. About half of the compile (the integrator, the phase rate and the
+    simulation's per-QP-step kernels are the other process's)."""
     import gymnasium as gym
 
     from srb_env import compiled
     from srb_env.sim.reference_clock import anchored_reference, reference_at
     from srb_env.sim.substep import substep_inputs, tracking_target
+    from srb_env.task.phase import phase_rate
 
-    compiled.DEFERRED.update((substep_inputs, tracking_target, reference_at, anchored_reference))
+    compiled.DEFERRED.update(
+        (substep_inputs, tracking_target, reference_at, anchored_reference, phase_rate)
+    )
     with event.install_listener("numba:compile", _LinePrinter()):
         sim = gym.make(WARMUP_ENV_ID).unwrapped.simulation
         contacts = sim.contacts
@@ -205,8 +210,8 @@ def _helper_share() -> None:
             contacts.normals[i] = (0.0, 0.0, 1.0)
             contacts.active[i] = True
         sim.srb.state.position_m[2] = 0.9
-        sim.srb.step(
-            np.zeros(6), contacts.points_m, contacts.active, contacts.normals, sim.config.dt_s
+        sim.srb.qp.solve(
+            sim.srb.state, np.zeros(6), contacts.points_m, contacts.active, contacts.normals
         )
 
 

@@ -44,7 +44,9 @@ def tangent_basis(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         norm = math.sqrt(norm_sq)
         for k in range(3):
             t1[i, k] /= norm
-        t2[i] = cross_one(n, t1[i])
+        cross = cross_one(n, t1[i])
+        for k in range(3):
+            t2[i, k] = cross[k]
     return t1, t2
 
 

@@ -127,7 +127,9 @@ def anchored_reference(tau_s: float, table: PlaybackTable, anchor: Anchor) -> Re
     feet = np.empty((n_feet, 3))
     yaws = np.empty(n_feet)
     for j in range(n_feet):
-        feet[j] = anchor_point(anchor, now.foot_pos_m[j])
+        foot = anchor_point(anchor, now.foot_pos_m[j])
+        for i in range(3):  # (element loops compile faster than slices)
+            feet[j, i] = foot[i]
         yaws[j] = anchor_yaw(anchor, now.foot_yaw_rad[j])
     return ReferenceState(
         now.time_s,
