@@ -4,6 +4,7 @@ compiled once per stamp."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import tomllib
@@ -94,6 +95,30 @@ def test_kernels_compile_once_per_stamp(tmp_path, monkeypatch):
     kernel_warmup.ensure_compiled()
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))  # another numba cache
     assert kernel_warmup.kernels_stamp() != kernel_warmup.stamp_path().read_text()
+
+
+def test_the_compile_helper_compiles_the_argument_types_the_env_passes():
+    """The start-up compile's helper process binds the task's and the contact QP's
+    kernels to example arguments of its own making: they must be the env's types, or the
+    main process would compile those kernels again (from a warm cache here: fast)."""
+    code = """
+import gymnasium as gym, numpy as np
+from srb_env import compiled, kernel_warmup
+from srb_env.sim.contact_qp_kernels import contact_outputs, prepare_qp
+from srb_env.sim.friction_geometry import stance_maps
+from srb_env.task.outputs import step_outputs
+kernels = (step_outputs, prepare_qp, stance_maps, contact_outputs)
+kernel_warmup._helper_share()
+helper = [list(k.signatures) for k in kernels]
+compiled.DEFERRED.clear()
+env = gym.make(kernel_warmup.WARMUP_ENV_ID)
+env.reset(seed=0)
+for _ in range(kernel_warmup.WARMUP_STEPS):
+    env.step(np.zeros(env.action_space.shape, env.action_space.dtype))
+assert all(helper) and [list(k.signatures) for k in kernels] == helper, helper
+"""
+    env = {**os.environ, kernel_warmup.HELPER_ENV: "1", "PYTHONPATH": str(ROOT)}
+    subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, check=True)
 
 
 def test_pushes_add_no_kernel_specialisation():
