@@ -209,7 +209,7 @@ def _helper_share() -> None:
             )
             contacts.normals[i] = (0.0, 0.0, 1.0)
             contacts.active[i] = True
-        sim.srb.state.position_m[2] = 0.9
+        sim.srb.state.position_m[2] = 0.9  # the body above them
         sim.srb.qp.solve(
             sim.srb.state, np.zeros(6), contacts.points_m, contacts.active, contacts.normals
         )
@@ -251,19 +251,23 @@ def _step_once(progress: _KernelBar | None) -> None:
     import gymnasium as gym
 
     helper = _start_helper()
-    follower = None if helper is None else _follow(helper, progress)
-    env = gym.make(WARMUP_ENV_ID)
-    env.reset(seed=0)
-    if helper is not None:  # its kernels load from the cache, unless it failed
-        try:
-            helper.wait(HELPER_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
+    try:
+        follower = None if helper is None else _follow(helper, progress)
+        env = gym.make(WARMUP_ENV_ID)
+        env.reset(seed=0)
+        if helper is not None:  # its kernels load from the cache, unless it failed
+            try:
+                helper.wait(HELPER_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                helper.kill()
+            follower.join()
+        for _ in range(WARMUP_STEPS):
+            env.step(np.zeros(env.action_space.shape, env.action_space.dtype))
+        env.close()
+    finally:  # no helper outlives the warm-up (after an error here it is stopped)
+        if helper is not None:
             helper.kill()
             helper.wait()
-        follower.join()
-    for _ in range(WARMUP_STEPS):
-        env.step(np.zeros(env.action_space.shape, env.action_space.dtype))
-    env.close()
 
 
 def ensure_compiled() -> None:
