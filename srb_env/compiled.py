@@ -37,5 +37,5 @@ def specialise(kernel: Dispatcher, *example_args: Any) -> Callable[..., Any]:
     if kernel in DEFERRED:
         return kernel
     signature = tuple(numba.typeof(arg) for arg in example_args)
-    with announce_compiles():
+    with announce_compiles(kernel):
         return kernel.compile(signature)

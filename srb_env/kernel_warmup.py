@@ -27,13 +27,14 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
 import numba
 import numpy as np
 from numba.core import event
+from numba.core.dispatcher import Dispatcher
 from tqdm import tqdm
 
 from srb_env.atomic import atomic_path
@@ -85,9 +86,9 @@ class _KernelBar(event.Listener):
     that then advances with each kernel compiled (kernels loaded from the cache are not
     compiled: no event, no message). :meth:`advance` also counts the helper's."""
 
-    def __init__(self, skip_modules: tuple[str, ...]):
+    def __init__(self, count_total: Callable[[], int]):
         self.bar: tqdm | None = None
-        self.skip_modules = skip_modules
+        self.count_total = count_total
         self.start_s = time.perf_counter()
         self._lock = threading.Lock()  # the helper's progress arrives on another thread
 
@@ -109,8 +110,9 @@ class _KernelBar(event.Listener):
                 "later starts load them in about 1 s)",
                 file=sys.stderr,
             )
-            total = _num_uncompiled(self.skip_modules)
-            self.bar = tqdm(total=total, unit="kernel", file=sys.stderr, mininterval=0.5)
+            self.bar = tqdm(
+                total=self.count_total(), unit="kernel", file=sys.stderr, mininterval=0.5
+            )
 
     def advance(self) -> None:
         """Count one kernel compiled (here or in the helper)."""
@@ -130,16 +132,22 @@ _announcing = False  # a _KernelBar is listening (the calls nest: one bar at a t
 
 
 @contextmanager
-def announce_compiles(skip_modules: tuple[str, ...] = ()) -> Iterator[_KernelBar | None]:
+def announce_compiles(
+    kernel: Dispatcher | None = None, skip_modules: tuple[str, ...] = ()
+) -> Iterator[_KernelBar | None]:
     """Within this block, the first compile of one of srb_env's kernels prints a message
-    and opens a progress bar counting the kernels compiled (the bar's total leaves out
-    the kernels of ``skip_modules``); nothing is printed when all load from the cache.
-    Yields the bar's listener, or None in a nested block (it shares the outer bar)."""
+    and opens a progress bar counting the kernels compiled; nothing is printed when all
+    load from the cache. The bar's total: the kernels ``kernel`` calls, if given, else
+    those of srb_env's modules but ``skip_modules``, that are not compiled yet. Yields
+    the bar's listener, or None in a nested block (it shares the outer bar)."""
     global _announcing
     if _announcing or numba.config.DISABLE_JIT:
         yield None
         return
-    progress = _KernelBar(skip_modules)
+    if kernel is None:
+        progress = _KernelBar(lambda: _num_uncompiled(_module_kernels(skip_modules)))
+    else:
+        progress = _KernelBar(lambda: _num_uncompiled(_called_kernels(kernel)))
     _announcing = True
     try:
         with event.install_listener("numba:compile", progress):
@@ -153,20 +161,45 @@ def _is_ours(ev: event.Event) -> bool:
     return ev.data["dispatcher"].py_func.__module__.startswith("srb_env.")
 
 
-def _num_uncompiled(skip_modules: tuple[str, ...]) -> int:
+def _module_kernels(skip_modules: tuple[str, ...]) -> list[Dispatcher]:
     """The numba kernels defined in srb_env's modules imported so far, but for
-    ``skip_modules``, with nothing compiled yet and not inlined into their callers (the
-    bar's total: about right, a kernel may compile for two signatures or not at all)."""
+    ``skip_modules``."""
     kernels = {
         id(value): value
         for name, module in list(sys.modules.items())
         if name.startswith("srb_env.") and name not in skip_modules
         for value in vars(module).values()
-        if isinstance(value, numba.core.dispatcher.Dispatcher)
+        if isinstance(value, Dispatcher)
     }
+    return list(kernels.values())
+
+
+def _called_kernels(kernel: Dispatcher) -> list[Dispatcher]:
+    """``kernel`` and the kernels it calls by name, recursively, but for those below a
+    kernel already compiled (numba links their code from its cache)."""
+    found, todo = {}, [kernel]
+    while todo:
+        current = todo.pop()
+        if id(current) in found:
+            continue
+        found[id(current)] = current
+        if not current.overloads:
+            names = current.py_func.__globals__
+            todo += [
+                names[n]
+                for n in current.py_func.__code__.co_names
+                if isinstance(names.get(n), Dispatcher)
+            ]
+    return list(found.values())
+
+
+def _num_uncompiled(kernels: list[Dispatcher]) -> int:
+    """Of ``kernels``, those with nothing compiled yet and not inlined into their callers
+    (the bar's total: about right, a kernel may compile for two signatures or not at
+    all)."""
     return sum(
         1
-        for kernel in kernels.values()
+        for kernel in kernels
         if not kernel.overloads and kernel.targetoptions.get("inline", "never") == "never"
     )
 

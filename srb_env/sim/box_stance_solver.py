@@ -116,11 +116,15 @@ def _rebuild(problem: ContactProblem, mu: float, mass_kg: float, cache: BoxStanc
     """The stance's maps for the problem's active points and normals, into the cache."""
     maps = stance_maps(problem.points_m, problem.normals, problem.active, mu, mass_kg)
     n = maps.shape[1]
-    cache.maps[:, :n] = maps
+    for i in range(maps.shape[0]):  # (element loops compile faster than slices)
+        for j in range(n):
+            cache.maps[i, j] = maps[i, j]
     cache.n_var[0] = n
-    cache.active[:] = problem.active
-    cache.points_m[:] = problem.points_m
-    cache.normals[:] = problem.normals
+    for i in range(len(problem.active)):
+        cache.active[i] = problem.active[i]
+        for k in range(3):
+            cache.points_m[i, k] = problem.points_m[i, k]
+            cache.normals[i, k] = problem.normals[i, k]
 
 
 @njit(cache=True)
@@ -180,7 +184,8 @@ def solve_box_contact(  # noqa: C901 (one QP step: cache, data, solve, outputs)
     outputs, finite = contact_outputs(result.weights, maps, np.ones(n), free, state.position_m)
     status, iterations = result.status, result.iterations
     if status == _CONVERGED and finite:
-        cache.warm[mask, :n] = result.bound_state
+        for j in range(n):  # (element loops compile faster than slices)
+            cache.warm[mask, j] = result.bound_state[j]
         return outputs, SOLVED, status, iterations
     cache.warm[mask, :] = 0  # a fallback: the next solve starts cold
     if finite and (status == _MAX_ITER or status == _STALLED):
@@ -210,5 +215,6 @@ def _stance(cache: BoxStanceCache, scale: np.ndarray, lin: np.ndarray) -> Stance
 def _no_force(free: np.ndarray, n_rows: int, outcome: int) -> tuple[np.ndarray, int, int, int]:
     """The outputs without contact force: the acceleration is the free one."""
     outputs = np.zeros(n_rows)
-    outputs[:6] = free
+    for i in range(6):  # (element loops compile faster than slices)
+        outputs[i] = free[i]
     return outputs, outcome, -1, 0

@@ -143,15 +143,22 @@ def policy_step(
         qdd_des = substep_inputs(
             tau_s, touchdowns, constants.substep, anchor, state, control, feet, contacts
         )
-        buffers.qdd_des[:] = qdd_des
+        for i in range(6):  # (element loops compile faster than slices)
+            buffers.qdd_des[i] = qdd_des[i]
         wrench = buffers.external_wrench
         pushed = steps_left > 0
         if pushed:
             steps_left -= 1
-            point = state.position_m + mat3_vec(state.rotation, push.point_body_m)
-            wrench[:] = wrench_of_point_force(state.position_m, push.force_n, point)
-            buffers.push_now[:3] = push.force_n
-            buffers.push_now[3:] = point
+            arm = mat3_vec(state.rotation, push.point_body_m)
+            point = np.empty(3)
+            for i in range(3):
+                point[i] = state.position_m[i] + arm[i]
+            push_wrench = wrench_of_point_force(state.position_m, push.force_n, point)
+            for i in range(6):
+                wrench[i] = push_wrench[i]
+            for i in range(3):
+                buffers.push_now[i] = push.force_n[i]
+                buffers.push_now[3 + i] = point[i]
         else:
             wrench[:] = 0.0
         problem = ContactProblem(
@@ -164,10 +171,14 @@ def policy_step(
             return tau_s, steps_left, outcome, status, iterations, total, fallback, pushed
         fallback |= outcome == PROJECTED or outcome == BALLISTIC
         total += iterations
-        buffers.outputs[:] = outputs
+        for i in range(outputs.shape[0]):
+            buffers.outputs[i] = outputs[i]
         # The wrench held over the step: the contacts' plus the push (gravity is added by
         # the integrator), so the step's momentum change is exactly its impulse.
-        integrate_arrays(constants.body, state, outputs[6:12] + wrench, constants.dt_s)
+        held = np.empty(6)
+        for i in range(6):
+            held[i] = outputs[6 + i] + wrench[i]
+        integrate_arrays(constants.body, state, held, constants.dt_s)
         tau_s += control.phase_rate * constants.dt_s
     return tau_s, steps_left, outcome, status, iterations, total, fallback, pushed
 
