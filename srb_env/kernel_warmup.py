@@ -118,6 +118,8 @@ class _KernelBar(event.Listener):
         """Count one kernel compiled (here or in the helper)."""
         self.open()
         with self._lock:
+            if self.bar.n >= self.bar.total:  # an estimate passed (a second signature)
+                self.bar.total = self.bar.n + 1
             self.bar.update()
 
     def close(self) -> None:
