@@ -42,9 +42,7 @@ import argparse
 import functools
 import importlib.util
 import os
-import subprocess
 import sys
-import tempfile
 import time
 import types
 from collections.abc import Callable
@@ -52,6 +50,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from git_revisions import ROOT, figures_of, revision_tree
 
 #: Kwon et al. 2023: "about 2000 steps/s" of sample collection.
 PAPER_STEPS_PER_S = 2000.0
@@ -145,13 +144,9 @@ def run_case(case: str, args: argparse.Namespace) -> Rate:
 
 def case_rate_of(source_dir: str, case: str, args: argparse.Namespace) -> Rate:
     """:func:`run_case` for the source tree in ``source_dir``, in a subprocess."""
-    command = [sys.executable, os.path.abspath(__file__), "--case-only", case, "--env", args.env]
-    command += ["--steps", str(args.steps), "--repeats", "1", "--actions", args.actions]
-    env = {**os.environ, "PYTHONPATH": source_dir}
-    out = subprocess.run(command, cwd=source_dir, env=env, capture_output=True, text=True)
-    if out.returncode != 0:
-        raise RuntimeError(f"{case} run in {source_dir} failed:\n{out.stderr[-2000:]}")
-    wall, cpu = map(float, out.stdout.split()[-2:])
+    options = ["--case-only", case, "--env", args.env, "--steps", str(args.steps)]
+    options += ["--repeats", "1", "--actions", args.actions]
+    wall, cpu = figures_of(source_dir, __file__, options)
     return Rate(wall, cpu)
 
 
@@ -159,19 +154,14 @@ def previous_and_current(rev: str, args: argparse.Namespace) -> dict[str, dict[s
     """Best rates of revision ``rev`` and of this tree per compared case (alternating
     subprocesses): ``{case: {"previous": rate, "current": rate}}``; a case the old tree
     cannot run (an API it did not have yet) holds the reason instead of a rate."""
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     best: dict[str, dict[str, Rate | str]] = {
         case: {"previous": Rate(0.0, 0.0), "current": Rate(0.0, 0.0)} for case in COMPARED_CASES
     }
-    with tempfile.TemporaryDirectory() as tmp:
-        archive = subprocess.run(
-            ["git", "-C", root, "archive", rev], capture_output=True, check=True
-        ).stdout
-        subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
+    with revision_tree(rev) as tmp:
         case_rate_of(tmp, "one env", args)  # the old tree's numba compile, not timed
         for _ in range(args.repeats):
             for case in COMPARED_CASES:
-                for name, path in (("previous", tmp), ("current", root)):
+                for name, path in (("previous", tmp), ("current", ROOT)):
                     old = best[case][name]
                     if isinstance(old, str):
                         continue
