@@ -1,12 +1,16 @@
 """Training throughput of ``srb-train --backend rllib`` (samples/s of whole PPO iterations:
 sampling on the env runners plus the update) for 1, 2 and 4 env runners, as ratios
-against 1 env runner measured in the same run, on a local Ray (loopback).
+against 1 env runner and against srb-train's SB3 backend measured in the same run, on a
+local Ray (loopback).
 
 Each case: srb-train's defaults (16 envs shared out among the runners, 16 x 1024
-samples per update, 10 epochs of minibatches of 256), one warm-up iteration, then
-``--iterations`` timed ones.
+samples per update, 10 epochs of minibatches of 256) with the env's ``qp_solver``
+(``--qp-solver``), one warm-up iteration, then ``--iterations`` timed ones. The SB3
+case is ``benchmarks/train_throughput.py``'s (BatchedSubprocVecEnv, 16 envs / one worker
+per core), measured first and last so that a change of load shows.
 
-Usage: python benchmarks/rllib_throughput.py [--runners 1 2 4] [--iterations 2]
+Usage: PYTHONPATH=. python benchmarks/rllib_throughput.py [--runners 1 2 4]
+       [--iterations 2] [--qp-solver osqp]
 """
 
 from __future__ import annotations
@@ -17,14 +21,14 @@ import time
 
 import ray
 from ray.tune.registry import register_env
+from train_throughput import srb_train_rate, walk_config
 
-from trainers.config import TrainConfig
 from trainers.rllib_backend import RAY_ENV_NAME, algorithm_config, ray_env, start_ray
 
 
-def measure(runners: int, iterations: int) -> float:
+def measure(runners: int, iterations: int, qp_solver: str) -> float:
     """Samples per second over ``iterations`` PPO iterations after a warm-up one."""
-    config = TrainConfig(backend="rllib", env_runners=runners)
+    config = walk_config(qp_solver, backend="rllib", env_runners=runners)
     start_ray(config)
     try:
         register_env(RAY_ENV_NAME, ray_env)
@@ -44,13 +48,28 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runners", type=int, nargs="+", default=[1, 2, 4])
     parser.add_argument("--iterations", type=int, default=2)
+    parser.add_argument("--qp-solver", default="osqp", choices=("osqp", "box"))
     args = parser.parse_args()
-    print(f"SRBTrack-Walk-v0, {os.cpu_count()} cores, {args.iterations} x 16384 samples per case")
-    baseline = None
+    print(
+        f"SRBTrack-Walk-v0, qp_solver {args.qp_solver}, {os.cpu_count()} cores, "
+        f"{args.iterations} x 16384 samples per case, load average {os.getloadavg()[0]:.1f}",
+        flush=True,
+    )
+    sb3 = [srb_train_rate(walk_config(args.qp_solver), args.iterations)]
+    print(f"srb-train (SB3 backend):   {sb3[0]:8.0f} samples/s", flush=True)
+    rates = {}
     for runners in args.runners:
-        rate = measure(runners, args.iterations)
-        baseline = baseline or rate
-        print(f"{runners} env runner(s): {rate:8.0f} samples/s  x{rate / baseline:.2f}", flush=True)
+        rates[runners] = measure(runners, args.iterations, args.qp_solver)
+        print(f"{runners} env runner(s): {rates[runners]:8.0f} samples/s", flush=True)
+    sb3.append(srb_train_rate(walk_config(args.qp_solver), args.iterations))
+    print(f"srb-train (SB3 backend), again: {sb3[1]:8.0f} samples/s")
+    base, sb3_mean = rates[args.runners[0]], sum(sb3) / 2
+    print(f"\n| env runners | samples/s | vs {args.runners[0]} runner(s) | vs SB3 backend |")
+    print("| --- | --- | --- | --- |")
+    for runners, rate in rates.items():
+        print(f"| {runners} | {rate:.0f} | {rate / base:.2f} | {rate / sb3_mean:.2f} |")
+    print(f"| SB3 backend (mean of both) | {sb3_mean:.0f} | | 1.00 |")
+    print(f"load average at the end {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":
