@@ -11,8 +11,10 @@ Measured in one run, each case best of ``--repeats`` rounds (the least disturbed
 
 printed as ratios against DeepMimic's pybullet environment measured in the same run on one
 core (its ``PyBulletDeepMimicEnv`` driven exactly as its gym wrapper's ``step`` drives it:
-reward, action, 8 physics steps of 1/240 s, state: a 30 Hz policy), with the paper's figure
-of about 2000 steps/s as a reference line. Simulated seconds per wall second is steps/s
+reward, action, 8 physics steps of 1/240 s, state: a 30 Hz policy) and against Gymnasium's
+MuJoCo ``Humanoid-v5`` (``gym.make``, one env on one core, the same actions and resets; a
+66.7 Hz policy, 5 MuJoCo steps of 3 ms), per CPU second and by wall time, with the paper's
+figure of about 2000 steps/s as a reference line. Simulated seconds per wall second is steps/s
 divided by the policy rate (60 Hz here, 30 Hz for DeepMimic).
 
 Wall-clock figures depend on what else runs on the machine (other training runs share its
@@ -59,6 +61,8 @@ N_VEC_ENVS = 16
 #: The revision before BatchedSubprocVecEnv's step arrays moved to shared memory.
 #: (``--previous bf25de3``: before the env step was composed into compiled kernels.)
 PREVIOUS_REV = "5c45782"
+#: Gymnasium's MuJoCo humanoid, the other baseline.
+HUMANOID = "Humanoid-v5"
 
 
 @dataclass(frozen=True)
@@ -266,7 +270,58 @@ def deepmimic(steps: int, repeats: int) -> Rate | str:
     return best_rate(run, repeats)
 
 
-def main() -> None:  # noqa: C901 (the benchmark cases and their report, in order)
+def humanoid(steps: int, repeats: int, kind: str) -> Rate | str:
+    """Gymnasium's MuJoCo ``Humanoid-v5`` on one core, or why it cannot run here."""
+    import gymnasium as gym
+
+    try:
+        env = gym.make(HUMANOID)
+    except (gym.error.Error, ImportError) as err:
+        return f"{HUMANOID}: {err}"
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    shape = env.action_space.shape
+
+    def run() -> int:
+        for _ in range(steps):
+            action = _actions(kind, rng, shape) * env.action_space.high  # bounds +-0.4
+            _, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                env.reset()
+        return steps
+
+    run()
+    return best_rate(run, repeats)
+
+
+def print_table(rows: list[tuple[str, Rate | str, float]], cores: int) -> None:
+    """The rows with their ratios against the first (DeepMimic) and second
+    (``Humanoid-v5``) row, per CPU second (x cores for vector envs) and by wall time."""
+    bases = [r for _, r, _ in rows[:2]]
+    print(f"\nratios against DeepMimic and {HUMANOID} (one env each, this run)")
+    header = (
+        f"{'case':62s} {'steps/s wall':>12s} {'per CPU s':>10s} {'x cores':>8s} "
+        f"{'sim s/wall s':>12s} {'DM CPU':>7s} {'DM wall':>7s} {'H5 CPU':>7s} {'H5 wall':>7s} "
+        f"{'paper':>6s}"
+    )
+    print(header)
+    print(f"{'paper (Kwon et al. 2023), reference':62s} {PAPER_STEPS_PER_S:12.0f}")
+    for name, rate, hz in rows:
+        if isinstance(rate, str):
+            print(f"{name:62s} not run: {rate}")
+            continue
+        cpu = rate.cpu * (cores if "VecEnv" in name else 1)
+        ratios = ""
+        for base in bases:
+            ok = isinstance(base, Rate)
+            ratios += f" {cpu / base.cpu:6.1f}x {rate.wall / base.wall:6.1f}x" if ok else " " * 16
+        print(
+            f"{name:62s} {rate.wall:12.0f} {rate.cpu:10.0f} {cpu:8.0f} "
+            f"{rate.wall / hz:12.1f}{ratios} {cpu / PAPER_STEPS_PER_S:5.1f}x"
+        )
+
+
+def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", default="SRBTrack-Walk-v0")
     parser.add_argument("--steps", type=int, default=6000, help="policy steps per round")
@@ -310,6 +365,11 @@ def main() -> None:  # noqa: C901 (the benchmark cases and their report, in orde
     workers = min(cores, N_VEC_ENVS)
     rows: list[tuple[str, Rate | str, float]] = [
         ("DeepMimic pybullet env, 1 core (baseline)", deepmimic(args.steps, args.repeats), 30.0),
+        (
+            f"Gymnasium {HUMANOID}, 1 env, 1 core",
+            humanoid(args.steps, args.repeats, args.actions),
+            1 / 0.015,
+        ),
         (f"{args.env}, 1 env, 1 core, {solvers[0]}", single, policy_hz),
         (
             f"BatchedSubprocVecEnv, {N_VEC_ENVS} envs / {workers} workers (training), {solvers[0]}",
@@ -351,26 +411,7 @@ def main() -> None:  # noqa: C901 (the benchmark cases and their report, in orde
             ]
     else:
         compared = {}
-    base = rows[0][1]
-    reference = base.cpu if isinstance(base, Rate) else PAPER_STEPS_PER_S
-    ref_name = "DeepMimic (CPU)" if isinstance(base, Rate) else "the paper"
-    print(f"\nratios against {ref_name}; paper reference line: {PAPER_STEPS_PER_S:.0f} steps/s")
-    header = (
-        f"{'case':62s} {'steps/s wall':>12s} {'per CPU s':>10s} {'x cores':>8s} "
-        f"{'sim s/wall s':>12s} {'vs base':>8s} {'vs paper':>8s}"
-    )
-    print(header)
-    print(f"{'paper (Kwon et al. 2023), reference':62s} {PAPER_STEPS_PER_S:12.0f}")
-    for name, rate, hz in rows:
-        if isinstance(rate, str):
-            print(f"{name:62s} not run: {rate}")
-            continue
-        parallel = cores if "VecEnv" in name else 1
-        print(
-            f"{name:62s} {rate.wall:12.0f} {rate.cpu:10.0f} {rate.cpu * parallel:8.0f} "
-            f"{rate.wall / hz:12.1f} {rate.cpu * parallel / reference:7.1f}x "
-            f"{rate.cpu * parallel / PAPER_STEPS_PER_S:7.1f}x"
-        )
+    print_table(rows, cores)
     for case in COMPARED_CASES:
         for solver in solvers[1:] if by_solver else ():
             new, base_rate = by_solver[case, solver], by_solver[case, solvers[0]]

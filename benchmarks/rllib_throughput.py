@@ -33,11 +33,12 @@ def measure(runners: int, iterations: int, qp_solver: str) -> float:
     try:
         register_env(RAY_ENV_NAME, ray_env)
         algo = algorithm_config(config).build_algo()
-        before = int(algo.train()["num_env_steps_sampled_lifetime"])
-        started = time.perf_counter()
-        for _ in range(iterations):
-            after = int(algo.train()["num_env_steps_sampled_lifetime"])
-        rate = (after - before) / (time.perf_counter() - started)
+        algo.train()
+        started, samples = time.perf_counter(), 0
+        for _ in range(iterations):  # each iteration's own count (not the lifetime one,
+            # which a restarted env runner resets)
+            samples += int(algo.train()["env_runners"]["num_env_steps_sampled"])
+        rate = samples / (time.perf_counter() - started)
         algo.stop()
     finally:
         ray.shutdown()
