@@ -12,8 +12,10 @@ The run directory layout is described in ``trainers.checkpoints``.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import torch
@@ -41,11 +43,40 @@ from trainers.policy_file import PolicyFormatError
 from trainers.run_lock import run_lock
 
 
-def new_model(config: TrainConfig, env: VecEnv, run_dir: Path) -> PPO:
+@contextlib.contextmanager
+def unchecked_distributions() -> Iterator[None]:
+    """``torch.distributions``' argument checks off (restored after): they only test the
+    Gaussian's parameters and the samples scored, computing nothing that is used. NaNs
+    are still refused with their names: by the env, as actions (``SRBTrackEnv.step``)."""
+    Distribution = torch.distributions.Distribution
+    checked = Distribution._validate_args
+    Distribution.set_default_validate_args(False)
+    try:
+        yield
+    finally:
+        Distribution.set_default_validate_args(checked)
+
+
+class LeanPPO(PPO):
+    """SB3's PPO with less overhead per sample and the same numbers (tested bit for bit):
+    the collection under ``torch.inference_mode`` (SB3: ``no_grad``; no tensor of it
+    reaches the update) and ``learn`` without the distributions' argument checks
+    (:func:`unchecked_distributions`). Its files are SB3's, ``PPO.load`` reads them."""
+
+    def collect_rollouts(self, *args, **kwargs) -> bool:
+        with torch.inference_mode():
+            return super().collect_rollouts(*args, **kwargs)
+
+    def learn(self, *args, **kwargs) -> LeanPPO:
+        with unchecked_distributions():
+            return super().learn(*args, **kwargs)
+
+
+def new_model(config: TrainConfig, env: VecEnv, run_dir: Path) -> LeanPPO:
     """An untrained PPO for ``config`` on ``env``, logging to ``run_dir / "tb"``."""
     ppo = config.ppo
     layers = [ppo.hidden_units] * ppo.hidden_layers
-    return PPO(
+    return LeanPPO(
         "MlpPolicy",
         env,
         n_steps=config.n_steps_per_env,
@@ -141,7 +172,7 @@ def _resume(config: TrainConfig, env: VecEnv, run_dir: Path) -> tuple[PPO, VecEn
             venv = env
             if ckpt.vecnormalize_path is not None:
                 venv = VecNormalize.load(str(ckpt.vecnormalize_path), env)
-            model = PPO.load(ckpt.model_path, env=venv, device="cpu")
+            model = LeanPPO.load(ckpt.model_path, env=venv, device="cpu")
         except Exception as err:  # noqa: BLE001  (whatever a damaged file raises)
             aside = ckpt.model_path.with_name(ckpt.model_path.name + ".corrupt")
             ckpt.model_path.rename(aside)
