@@ -32,7 +32,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from train_throughput import walk_config
 
 from trainers.envs import make_training_env
-from trainers.train import new_model
+from trainers.train import new_model, unchecked_distributions
 
 #: Wall seconds per timed call site, summed over the timed updates.
 SPENT_S: dict[str, float] = defaultdict(float)
@@ -86,7 +86,8 @@ def update_s(model, threads: int) -> float:
     optimiser = model.policy.optimizer.state_dict()
     torch.set_num_threads(threads)
     started = time.perf_counter()
-    model.train()
+    with unchecked_distributions():  # as in srb-train's learn
+        model.train()
     spent = time.perf_counter() - started
     torch.set_num_threads(1)
     model.policy.load_state_dict(state)

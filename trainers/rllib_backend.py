@@ -267,6 +267,11 @@ def start_ray(config: TrainConfig) -> None:
     if config.ray_address is not None:
         ray.init(address=config.ray_address)
     else:
+        # Ray runs its workers (the env runners) at nice +15 by default: on a machine
+        # shared with other jobs they then get a few per cent of a core, not their share
+        # (measured here: 10% of a core each at load average 17). Ours run at this
+        # process's priority.
+        os.environ.setdefault("RAY_worker_niceness", "0")
         ray.init(
             num_cpus=max(os.cpu_count() or 1, env_runner_count(config)),
             include_dashboard=False,
