@@ -35,8 +35,8 @@ def measure(runners: int, iterations: int, qp_solver: str) -> float:
         algo = algorithm_config(config).build_algo()
         algo.train()
         started, samples = time.perf_counter(), 0
-        for _ in range(iterations):  # each iteration's own count (not the lifetime one,
-            # which a restarted env runner resets)
+        for _ in range(iterations):  # each iteration's own count: the lifetime one
+            # once stood still over two iterations of 1 runner (cause not found)
             samples += int(algo.train()["env_runners"]["num_env_steps_sampled"])
         rate = samples / (time.perf_counter() - started)
         algo.stop()
