@@ -10,8 +10,9 @@ warm-up update, then ``--updates`` timed ones.
 
 Also measured on their own, on the policy of the run: the collection's forward pass of
 16 observations under ``torch.no_grad`` (what SB3 does), under ``torch.inference_mode``,
-and with ``torch.distributions``' argument validation off (SB3 leaves it on; it only
-checks the Gaussian's parameters and samples, the numbers are the same).
+with ``torch.distributions``' argument validation off (SB3 leaves it on; it only
+checks the Gaussian's parameters and samples, the numbers are the same), and with both
+(what srb-train's ``LeanPPO`` does).
 
 Usage: PYTHONPATH=. python benchmarks/ppo_overhead.py [--updates 2] [--qp-solver osqp]
 """
@@ -112,15 +113,15 @@ def main() -> None:
             started = time.perf_counter()
             model.learn(args.updates * config.ppo.samples_per_update, reset_num_timesteps=False)
             total = time.perf_counter() - started
-            model.train = type(model).train.__get__(model)  # untimed, for update_s
+            del model.train, model.policy.forward  # untimed from here on
             threads = {n: update_s(model, n) for n in (1, os.cpu_count() or 1)}
             obs = VecNormalize.normalize_obs(env, env.get_original_obs())
             policy, obs = model.policy, torch.as_tensor(obs).float()
-            torch.distributions.Distribution.set_default_validate_args(True)
             grad_us = forward_us(policy, obs, torch.no_grad)
             inference_us = forward_us(policy, obs, torch.inference_mode)
-            torch.distributions.Distribution.set_default_validate_args(False)
-            unchecked_us = forward_us(policy, obs, torch.no_grad)
+            with unchecked_distributions():
+                unchecked_us = forward_us(policy, obs, torch.no_grad)
+                lean_us = forward_us(policy, obs, torch.inference_mode)
     finally:
         env.close()
     samples = args.updates * config.ppo.samples_per_update
@@ -144,7 +145,7 @@ def main() -> None:
     print(
         f"forward pass of {config.n_envs} observations: no_grad {grad_us:.0f} us, "
         f"inference_mode {inference_us:.0f} us, no_grad without distribution checks "
-        f"{unchecked_us:.0f} us"
+        f"{unchecked_us:.0f} us, both (srb-train's) {lean_us:.0f} us"
     )
     print(f"load average at the end {os.getloadavg()[0]:.1f}")
 
