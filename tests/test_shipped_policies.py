@@ -42,14 +42,16 @@ def test_shipped_walk_push_survives_pushes_that_fell_the_walk():
     assert survival["walk_push"] >= survival["walk"] + 0.3, survival
 
 
-def test_shipped_walk_steer_turns_to_its_commands():
-    """The steerable walk turns 90 deg either way and settles within 10 deg in 2 s, in
-    most seeded episodes (docs/steering.md: survival 0.8 over 20 s of random commands)."""
+@pytest.mark.parametrize(("name", "turn_deg"), [("walk_steer", 90.0), ("run_steer", 45.0)])
+def test_shipped_steered_policy_turns_to_its_commands(name, turn_deg):
+    """A steered policy turns ``turn_deg`` either way (issue 12: the walk 90 deg, the run
+    and the jump 45 deg) and settles within 10 deg in 2 s, in most seeded episodes
+    (docs/steering.md has the 20-episode figures)."""
     import gymnasium as gym
 
     from srb_env.spatial import heading_rad
 
-    policy = Policy.load("walk_steer")
+    policy = Policy.load(name)
     env_id, kwargs = policy.env_for(None, {"heading_commands": None, "episode_s": 10.0})
     env = gym.make(env_id, **kwargs).unwrapped
     survived = 0
@@ -57,11 +59,11 @@ def test_shipped_walk_steer_turns_to_its_commands():
         obs, _ = env.reset(seed=seed)
         start = heading_rad(env.snapshot().rot)
         fell = False
-        for turn in (np.pi / 2, 0.0, -np.pi / 2):
+        for turn in np.radians([turn_deg, 0.0, -turn_deg]):
             env.set_command(start + turn)
             errors = []
             for _ in range(150):  # 2.5 s
-                obs, _, fell, _, _ = env.step(policy(obs, 10))
+                obs, _, fell, _, _ = env.step(policy(obs, env.action_space.shape[0]))
                 if fell:
                     break
                 yaw = heading_rad(env.snapshot().rot)
@@ -73,7 +75,7 @@ def test_shipped_walk_steer_turns_to_its_commands():
     assert survived >= 3, survived
 
 
-@pytest.mark.parametrize("name", ["walk", "run", "jump", "walk_push", "walk_steer"])
+@pytest.mark.parametrize("name", ["walk", "run", "jump", "walk_push", "walk_steer", "run_steer"])
 def test_shipped_policy_rollouts_retarget_with_their_deltas(name, tmp_path):
     """Each policy's rollout, retargeted with its shipped deltas, keeps the full body's
     contact points on their targets, every frame converged, no knee or elbow bent backwards."""
