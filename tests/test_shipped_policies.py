@@ -42,7 +42,9 @@ def test_shipped_walk_push_survives_pushes_that_fell_the_walk():
     assert survival["walk_push"] >= survival["walk"] + 0.3, survival
 
 
-@pytest.mark.parametrize(("name", "turn_deg"), [("walk_steer", 90.0), ("run_steer", 45.0)])
+@pytest.mark.parametrize(
+    ("name", "turn_deg"), [("walk_steer", 90.0), ("run_steer", 45.0), ("jump_steer", 45.0)]
+)
 def test_shipped_steered_policy_turns_to_its_commands(name, turn_deg):
     """A steered policy turns ``turn_deg`` either way (issue 12: the walk 90 deg, the run
     and the jump 45 deg) and settles within 10 deg in 2 s, in most seeded episodes
@@ -75,7 +77,9 @@ def test_shipped_steered_policy_turns_to_its_commands(name, turn_deg):
     assert survived >= 3, survived
 
 
-@pytest.mark.parametrize("name", ["walk", "run", "jump", "walk_push", "walk_steer", "run_steer"])
+@pytest.mark.parametrize(
+    "name", ["walk", "run", "jump", "walk_push", "walk_steer", "run_steer", "jump_steer"]
+)
 def test_shipped_policy_rollouts_retarget_with_their_deltas(name, tmp_path):
     """Each policy's rollout, retargeted with its shipped deltas, keeps the full body's
     contact points on their targets, every frame converged, no knee or elbow bent backwards."""
