@@ -23,7 +23,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from srb_env.errors import MotionFormatError
 
@@ -122,6 +121,10 @@ def euler_to_matrix(angles_deg: np.ndarray, axes: str) -> np.ndarray:
     Returns:
         (T, 3, 3) rotation matrices.
     """
+    # Imported here: scipy.spatial costs a third of the env's warm start, and only BVH
+    # clips need it (benchmarks/startup_time.py).
+    from scipy.spatial.transform import Rotation
+
     angles_deg = np.asarray(angles_deg, dtype=float)
     if not axes:
         return np.broadcast_to(np.eye(3), (len(angles_deg), 3, 3)).copy()
@@ -138,6 +141,8 @@ def matrix_to_euler(rot: np.ndarray, axes: str) -> np.ndarray:
     Returns:
         (T, 3) angles in degrees; the middle one in [-90, 90].
     """
+    from scipy.spatial.transform import Rotation  # see euler_to_matrix
+
     if len(axes) != 3 or len(set(axes.upper())) != 3:
         raise ValueError(f"rotation order {axes!r} must name X, Y and Z once each")
     with warnings.catch_warnings():
