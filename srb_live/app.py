@@ -28,6 +28,7 @@ from srb_live.downloads import Downloads
 from srb_live.pacing import Pacer, RateMeter
 from srb_live.scene import LiveScene
 from srb_live.session import (
+    BOX_MASSES_KG,
     MAX_PUSH_N,
     MAX_PUSH_POINT_M,
     PUSH_DURATION_RANGE_S,
@@ -45,6 +46,10 @@ HEADING_KEY_STEP_DEG = 15.0
 CAMERA_OFFSET_M = np.array([-2.0, -2.6, 1.0])
 #: Errors of a step that restart the controller instead of stopping the thread.
 STEP_ERRORS = (ValueError, RuntimeError, FloatingPointError, np.linalg.LinAlgError)
+
+
+#: The box menu's entry for no box.
+NO_BOX = "none"
 
 
 @dataclass
@@ -189,6 +194,9 @@ class LiveApp:
             self._terrain = gui.add_dropdown(
                 "Terrain", list(TERRAINS), initial_value=self.session.terrain_name
             )
+            self._box = gui.add_dropdown(
+                "Box ahead (friction 0.5)", [NO_BOX, *(f"{m:g} kg" for m in BOX_MASSES_KG)]
+            )
             self._pause = gui.add_checkbox("Pause (space)", False)
             self._step_button = gui.add_button("Single step (S)")
             self._speed = gui.add_slider("Speed (x real time)", 0.1, 2.0, 0.05, 1.0)
@@ -208,6 +216,7 @@ class LiveApp:
         self._controller.on_update(lambda e: self._ask(e, self._switch, self._controller.value))
         self._heading.on_update(lambda e: self._ask(e, self.session.set_heading, e.target.value))
         self._terrain.on_update(lambda e: self._ask(e, self._set_terrain, self._terrain.value))
+        self._box.on_update(lambda e: self._ask(e, self._set_box, self._box.value))
         self._push_button.on_click(lambda e: self._ask_push(e.client))
         self._step_button.on_click(lambda _e: self._single_step())
         self._record_restart.on_click(lambda e: self._ask(e, self._restart_recording))
@@ -288,6 +297,13 @@ class LiveApp:
         self._terrain.value = name
         self._show_character()
 
+    def _set_box(self, choice: str) -> None:
+        mass = None if choice == NO_BOX else float(choice.removesuffix(" kg"))
+        if mass == self.session.box_mass_kg:
+            return
+        self.session.set_box(mass)
+        self._show_character()
+
     def _show_character(self) -> None:
         base = self.session.controller.base
         body = base.simulation.body_params
@@ -296,6 +312,7 @@ class LiveApp:
         snap = self.session.snapshot()
         self.scene.set_terrain(base.terrain, snap.com_pos_m[:2])
         self.scene.show_srb(snap, self.settings.ghost)
+        self.scene.show_boxes(base.simulation.box_corners_m())
 
     def _clicked_body(self, event: Any) -> None:
         """A click on the SRB: push at the clicked point of its surface, along the view."""
@@ -395,6 +412,8 @@ class LiveApp:
         frame = snap.steps % max(1, round(session.retargeter.dt_s / self.pacer.dt_s)) == 0
         with self.server.atomic():
             self.scene.show_srb(snap, self.settings.ghost)
+            if len(snap.box_center_m):
+                self.scene.show_boxes(session.controller.base.simulation.box_corners_m())
             if self.settings.full_body and frame:
                 self.scene.show_body(session.full_body(snap))
                 self._body_rate.tick()

@@ -37,6 +37,7 @@ BODY_COLOUR = (225, 130, 80)
 TERRAIN_COLOUR = (120, 160, 110)
 CONTACT_COLOUR = (40, 200, 80)
 PUSH_COLOUR = (230, 40, 40)
+BOX_COLOUR = (190, 130, 70)
 
 
 def quaternion_wxyz(rot: np.ndarray) -> np.ndarray:
@@ -177,6 +178,7 @@ class LiveScene:
         server.scene.configure_default_lights(True, cast_shadow=False)
         server.scene.add_light_hemisphere("/light", intensity=1.5)
         self._terrain_node = None
+        self._boxes: list[viser.SceneNodeHandle] = []
         self._patch_centre = np.zeros(2)
         self._terrain: Terrain | None = None
         self._srb = self._ghost = None
@@ -242,6 +244,20 @@ class LiveScene:
         _set_visible(self.push_arrow, pushing)
         if np.abs(snap.com_pos_m[:2] - self._patch_centre).max() > REDRAW_OFFSET_M:
             self.set_terrain(self._terrain, snap.com_pos_m[:2])
+
+    def show_boxes(self, corners_m: list[np.ndarray]) -> None:
+        """The boxes beside the character, each from its (8, 3) corners (bottom four
+        first, ``srb_env.objects.box_corners_m``); nodes are added or removed to match."""
+        while len(self._boxes) > len(corners_m):
+            self._boxes.pop().remove()
+        for k, corners in enumerate(corners_m):
+            edge_x, edge_y = corners[1] - corners[0], corners[3] - corners[0]
+            size = (np.linalg.norm(edge_x), np.linalg.norm(edge_y), corners[4, 2] - corners[0, 2])
+            if k == len(self._boxes):
+                self._boxes.append(self.server.scene.add_box(f"/box{k}", BOX_COLOUR, size, **FLAT))
+            yaw = float(np.arctan2(edge_x[1], edge_x[0]))
+            self._boxes[k].position = corners.mean(axis=0)
+            self._boxes[k].wxyz = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
 
     def show_body(self, q: np.ndarray | None) -> None:
         """The full body at ``q``, hidden when None."""

@@ -39,6 +39,9 @@ TERRAINS: dict[str, dict[str, Any]] = {
     "slope": {"kind": "slope", "angle_deg": 5.0},
     "stairs": {"kind": "stairs", "rise_m": 0.1, "run_m": 0.35, "start_m": 1.5},
 }
+#: The box the page can put ahead of the character: its masses (kg) on friction 0.5
+#: (docs/objects.md); None: no box.
+BOX_MASSES_KG = (5.0, 10.0, 20.0, 40.0)
 #: A live episode never truncates within a session (s).
 LIVE_EPISODE_S = 1.0e6
 #: Limits of a push from the page.
@@ -89,8 +92,14 @@ class Controller:
         return int(self.env.action_space.shape[0])
 
 
-def build_controller(name: str, terrain: dict[str, Any]) -> Controller:
-    """The controller of shipped policy ``name`` on ``terrain``.
+def world_options(terrain: str, box_mass_kg: float | None) -> dict[str, Any]:
+    """The env settings of a page's world: a key of ``TERRAINS`` and an optional box."""
+    box = [] if box_mass_kg is None else [{"kind": "box", "mass_kg": box_mass_kg}]
+    return {"terrain": TERRAINS[terrain], "obstacles": box}
+
+
+def build_controller(name: str, world: dict[str, Any]) -> Controller:
+    """The controller of shipped policy ``name`` in ``world`` (``world_options``).
 
     Raises:
         LiveInputError: not a shipped policy with deltas (the valid names are listed).
@@ -102,7 +111,7 @@ def build_controller(name: str, terrain: dict[str, Any]) -> Controller:
     kwargs = {
         **kwargs,
         "episode_s": LIVE_EPISODE_S,
-        "terrain": terrain,
+        **world,
         "pushes": None,
         "heading_commands": None,
     }
@@ -159,12 +168,13 @@ class LiveSession:
 
     def __init__(self, controller: str = "walk_steer", terrain: str = "flat"):
         self.terrain_name = self._check_terrain(terrain)
+        self.box_mass_kg: float | None = None
         self.transition: Transition = HardSwitch()
         self.heading_command_rad: float | None = None
         self.history: deque[tuple[float, float, float, float, float]] = deque(maxlen=HISTORY_STEPS)
         self._controllers: dict[str, Controller] = {}
         self._retargeters: dict[tuple[str, str], StreamingRetargeter] = {}
-        self._on_terrain: dict[str, str] = {}
+        self._in_world: dict[str, tuple[str, float | None]] = {}
         self.controller: Controller | None = None
         self.switches = 0
         self.switch(controller)
@@ -183,13 +193,13 @@ class LiveSession:
         Raises:
             LiveInputError: an unknown controller.
         """
-        terrain = TERRAINS[self.terrain_name]
+        world = (self.terrain_name, self.box_mass_kg)
         new = self._controllers.get(name)
         if new is None:
-            new = self._controllers[name] = build_controller(name, terrain)
-        elif self._on_terrain[name] != self.terrain_name:
-            new.env.reset(options={"terrain": terrain})
-        self._on_terrain[name] = self.terrain_name
+            new = self._controllers[name] = build_controller(name, world_options(*world))
+        elif self._in_world[name] != world:
+            new.env.reset(options=world_options(*world))
+        self._in_world[name] = world
         old, self.controller = self.controller, new
         self._obs = self.transition(old, new, self.heading_command_rad)
         self.switches += 1
@@ -203,6 +213,18 @@ class LiveSession:
             LiveInputError: an unknown terrain.
         """
         self.terrain_name = self._check_terrain(name)
+        self.switch(self.controller.name)
+
+    def set_box(self, mass_kg: float | None) -> None:
+        """Put a box of ``mass_kg`` (one of ``BOX_MASSES_KG``) ahead of the character, or
+        none (None); the controller restarts with it.
+
+        Raises:
+            LiveInputError: another mass.
+        """
+        if mass_kg is not None and mass_kg not in BOX_MASSES_KG:
+            raise LiveInputError(f"box mass {mass_kg!r} kg: choose one of {BOX_MASSES_KG} or none")
+        self.box_mass_kg = None if mass_kg is None else float(mass_kg)
         self.switch(self.controller.name)
 
     def set_heading(self, heading_deg: float) -> None:

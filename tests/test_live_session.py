@@ -115,3 +115,20 @@ def test_switch_and_terrain_restart_the_clip_and_the_command_steers_only_steerab
     assert np.isfinite(q).all()
     session.switch("walk_steer")
     assert session.controller.base.terrain.kind == "stairs"
+
+
+def test_a_box_goes_ahead_of_the_character_and_stays_with_the_controller(session):
+    with pytest.raises(LiveInputError, match="box mass 7"):
+        session.set_box(7.0)
+    session.set_box(10.0)
+    snap = session.snapshot()
+    assert snap.box_center_m.shape == (1, 3)
+    assert snap.steps == 0
+    ahead = snap.box_center_m[0, :2] - snap.com_pos_m[:2]
+    assert np.linalg.norm(ahead) > 1.0
+    for _ in range(5):
+        session.step()
+    session.switch("walk")  # the world goes with every controller
+    assert session.snapshot().box_center_m.shape == (1, 3)
+    session.set_box(None)
+    assert session.snapshot().box_center_m.shape == (0, 3)
