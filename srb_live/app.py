@@ -87,6 +87,7 @@ class LiveStats:
     push_effect_s: float | None = None
     push_effect_epoch_s: float | None = None
     push_dv_mps: list[float] | None = None
+    push_force_n: list[float] | None = None
     falls: int = 0
     clients: int = 0
     messages: list[str] = field(default_factory=list)
@@ -277,7 +278,9 @@ class LiveApp:
         def push() -> None:
             facing = math.degrees(heading_rad(self.session.snapshot().rot))
             yaw = facing + relative_yaw if _is_number(relative_yaw) else relative_yaw
-            self.session.push(force, duration, yaw, point)
+            applied = self.session.push(force, duration, yaw, point)
+            with self._lock:
+                self._stats.push_force_n = applied.tolist()
             self._push_asked_at = asked_at
             self._push_from_mps = self.session.snapshot().lin_vel_mps
 
