@@ -11,6 +11,7 @@ from srb_env.objects.pushable_box import (
     box_corners_m,
     hand_contact,
     obstacle_spec,
+    over_footprint,
     placed_box,
 )
 
@@ -23,5 +24,6 @@ __all__ = [
     "box_corners_m",
     "hand_contact",
     "obstacle_spec",
+    "over_footprint",
     "placed_box",
 ]

@@ -194,6 +194,13 @@ def _box_coordinates(state: BoxState, point_m: np.ndarray) -> tuple[float, float
     return rel[0] * axis[0] + rel[1] * axis[1], -rel[0] * axis[1] + rel[1] * axis[0]
 
 
+def over_footprint(spec: BoxSpec, state: BoxState, point_m: np.ndarray) -> bool:
+    """Whether the horizontal position of ``point_m`` (2 or 3 values) lies over the box's
+    footprint."""
+    along, across = _box_coordinates(state, np.asarray(point_m, dtype=float))
+    return abs(along) <= 0.5 * spec.size_m[0] and abs(across) <= 0.5 * spec.size_m[1]
+
+
 def _within_height(spec: BoxSpec, point_m: np.ndarray, base_z_m: float) -> bool:
     return base_z_m <= point_m[2] <= base_z_m + spec.size_m[2]
 

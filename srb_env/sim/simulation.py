@@ -31,12 +31,12 @@ import numpy as np
 
 from srb_env.compiled import specialise
 from srb_env.objects import (
-    BoxSpec,
     BoxState,
     HandContact,
     advance_box,
     box_corners_m,
     hand_contact,
+    over_footprint,
     placed_box,
 )
 from srb_env.reference import ReferenceSRB
@@ -455,10 +455,9 @@ class Simulation:
         ]
         self._box_touch = []
         self._reaction_n = np.zeros(2)
-        feet = np.column_stack([self.feet.xy_m, np.zeros(len(self.feet.xy_m))])
         for k, (spec, box) in enumerate(zip(self._config.obstacles, self._boxes, strict=True)):
             touch = self._box_contact(k)
-            inside = [i for i, xy in enumerate(feet) if _over_footprint(spec, box, xy)]
+            inside = [i for i, xy in enumerate(self.feet.xy_m) if over_footprint(spec, box, xy)]
             if touch.penetration_m > 0 or inside:
                 raise ValueError(
                     f"obstacles[{k}]: the box is inside the character at the reset "
@@ -704,14 +703,6 @@ class Simulation:
             box_corners_m(spec, box, self.ground_height_m(*box.center_xy_m))
             for spec, box in zip(self._config.obstacles, self._boxes, strict=True)
         ]
-
-
-def _over_footprint(spec: BoxSpec, box: BoxState, xy: np.ndarray) -> bool:
-    """Whether the horizontal point ``xy`` lies over the box's footprint."""
-    rel = np.asarray(xy[:2], dtype=float) - box.center_xy_m
-    along = rel @ box.axis_xy
-    across = -rel[0] * box.axis_xy[1] + rel[1] * box.axis_xy[0]
-    return abs(along) <= 0.5 * spec.size_m[0] and abs(across) <= 0.5 * spec.size_m[1]
 
 
 def _root_of(position_m: np.ndarray, rotation: np.ndarray) -> tuple[float, float, float]:
