@@ -489,6 +489,8 @@ class Simulation:
             point = body.position_m + body.rotation @ self._push_point_body_m
             self._push_now = (self._push_force_n, point)
             wrench = wrench_of_point_force(body.position_m, self._push_force_n, point)
+        if not self._boxes:
+            return wrench
         for k in range(len(self._boxes)):
             touch = self._box_contact(k)
             self._box_touch[k] = touch
@@ -600,7 +602,8 @@ class Simulation:
                 dt_s,
                 self._external_wrench(),
             )
-            self._advance_boxes(dt_s)
+            if self._boxes:
+                self._advance_boxes(dt_s)
             fallback |= solution.fallback
             iterations += solution.iterations
             self._tau_s += rate * dt_s
