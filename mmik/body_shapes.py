@@ -158,24 +158,38 @@ def shape_world(shape: Shape, data: pin.Data) -> pin.SE3:
     return data.oMi[shape.joint_id] * shape.placement
 
 
-def lowest_points(shapes: tuple[Shape, ...], data: pin.Data) -> np.ndarray:
-    """(P, 3) world points whose heights bound each shape from below, at ``data``'s pose.
+def shape_levers(shape: Shape) -> tuple[np.ndarray, np.ndarray]:
+    """Points fixed to a shape's joint whose heights, each lowered by its drop in world z,
+    bound the shape from below in any pose.
 
-    A sphere's lowest point; ``CAPSULE_SAMPLES`` points along a capsule's axis, each
-    dropped by the radius (so a capsule lying on a bump is sampled along its length);
-    a box's 8 corners.
+    A sphere: its centre, dropped by the radius; a capsule: ``CAPSULE_SAMPLES`` points
+    along its axis, each dropped by the radius (so a capsule lying on a bump is sampled
+    along its length); a box: its 8 corners, not dropped.
+
+    Returns:
+        (S, 3) points in the joint frame (m) and (S,) drops (m).
     """
+    place = shape.placement
+    if shape.kind == "sphere":
+        local = np.zeros((1, 3))
+    elif shape.kind == "capsule":
+        local = np.zeros((CAPSULE_SAMPLES, 3))
+        local[:, 2] = np.linspace(-shape.half_length_m, shape.half_length_m, CAPSULE_SAMPLES)
+    else:
+        signs = np.array([[(c >> i) & 1 for i in range(3)] for c in range(8)]) * 2 - 1
+        local = signs * shape.half_extents_m
+    levers = local @ place.rotation.T + place.translation
+    return levers, np.full(len(levers), shape.radius_m)
+
+
+def lowest_points(shapes: tuple[Shape, ...], data: pin.Data) -> np.ndarray:
+    """(P, 3) world points whose heights bound each shape from below, at ``data``'s pose
+    (``shape_levers`` placed by the joints and dropped)."""
     out = []
-    down = np.array([0.0, 0.0, 1.0])
     for shape in shapes:
-        world = shape_world(shape, data)
-        if shape.kind == "sphere":
-            out.append(world.translation - shape.radius_m * down)
-        elif shape.kind == "capsule":
-            s = np.linspace(-shape.half_length_m, shape.half_length_m, CAPSULE_SAMPLES)
-            axis = world.rotation[:, 2]
-            out.extend(world.translation + si * axis - shape.radius_m * down for si in s)
-        else:
-            signs = np.array([[(c >> i) & 1 for i in range(3)] for c in range(8)]) * 2 - 1
-            out.extend(world.act(sign * shape.half_extents_m) for sign in signs)
-    return np.array(out)
+        levers, drops = shape_levers(shape)
+        joint = data.oMi[shape.joint_id]
+        world = levers @ joint.rotation.T + joint.translation
+        world[:, 2] -= drops
+        out.append(world)
+    return np.concatenate(out) if out else np.zeros((0, 3))

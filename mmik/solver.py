@@ -7,7 +7,7 @@ E(x) = sum_jk w_c ||C^jk(x) - c_target^jk||^2                  (contact points)
      + w_h sum_h ||H^h(x) - h_target^h||^2                        (hands on a box)
      + w_v ||x_dot - x_bar_dot||^2 + w_r ||x - x_bar||^2         (regularisers)
      + w_s ||S (x - x_bar)||^2                                   (posture prior)
-     + sum_i ||h(x_i, y_i) - z_i||_+^2                           (soles above the ground)
+     + sum_i ||h(x_i, y_i) - z_i||_+^2                           (bodies above the ground)
 subject to the joint limits of ``mmik.limits`` (hinges one-sided, spherical joints in
 cones). x - x_bar = ``pin.difference(x_bar, x)`` (tangent at x_bar), x_dot the backward
 difference ``pin.difference(x_prev, x) / dt``, ||r||_+ = max(r, 0).
@@ -31,16 +31,20 @@ force N_p, at least v_p = ``push_speed_mps_per_n`` times the force's magnitude (
 supplement's threshold in proportion to the force). S selects the posture coordinates
 (the pelvis' orientation and the spine joints, ``posture_coordinates``): without it
 the trunk is the cheapest way to meet the momentum terms and sways at several times
-the clip's angular speed. The last term (not in the supplement) keeps the feet's
-collision shapes (``mmik.body_shapes``: the lowest points of each foot body's shapes,
-e.g. the DeepMimic foot box's corners) above the terrain h: the contact points are the
+the clip's angular speed. The last term (not in the supplement) keeps every body's
+collision shapes (``mmik.body_shapes.shape_levers``: e.g. the DeepMimic foot box's
+corners, points along a shin's capsule) above the terrain h: the contact points are the
 sole's centre line only, and a foot rolled about it puts a box edge 5 cm into the
-ground.
+ground; when the SRB sinks low (a stumble) a knee otherwise goes into it. Its weight
+(``MMIKWeights.ground``) makes it nearly hard: at 10 the run_steer's feet went 3.3 cm
+into flat ground in a stumble, at 100 0.2 cm. A body takes part in a frame when its
+shapes can come within ``GROUND_ACTIVE_M`` of the terrain at the frame's starting pose
+(the feet always).
 
 Each iteration stacks the weighted residuals r and their Jacobian J at x (I_f^-1 J_m
 taken once per frame at its starting pose; the difference Jacobians from
 ``pin.dDifference``; contact and push points' from ``getFrameJacobian`` in
-LOCAL_WORLD_ALIGNED, sole points' from their foot joint's) and solves
+LOCAL_WORLD_ALIGNED, ground points' from their body joint's) and solves
 (J^T J + lambda diag) delta = -J^T r (Levenberg-Marquardt). Hinges at a bound that the
 gradient pushes further out are held fixed for the step (projected Newton); the step
 is taken with ``pin.integrate`` and projected into the limits; it is kept only if E
@@ -61,17 +65,22 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import get_lapack_funcs
 
-from mmik.body_shapes import Shape, body_shapes, lowest_points
+from mmik.body_shapes import Shape, body_shapes, shape_levers
 from mmik.centroidal import centroidal_map
 from mmik.ground import GroundFn, flat_ground
 from mmik.limits import JointLimits, past_limits, project
 from srb_env.character import Character
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-#: Sole points less than this above the ground enter the linearisation with a zero
+#: Ground points less than this above the ground enter the linearisation with a zero
 #: residual: the step's model then keeps them from going through (without it, steps
 #: that push a point just above the ground below it are rejected one after another).
 SOLE_MARGIN_M = 0.01
+#: A body whose shapes can come this close to the terrain at a frame's starting pose
+#: (joint height minus its reach above the terrain under the joint) takes part in the
+#: ground term for that frame: the iterations move a body by centimetres, and bumps
+#: between the joint and its farthest point are covered by the slack.
+GROUND_ACTIVE_M = 0.3
 #: A joint this close to a limit (rad) counts as on it (the projected-Newton hold).
 LIMIT_SLACK_RAD = 1e-6
 #: Frame names of the hands (their wrists), matched case-insensitively; the side from
@@ -95,7 +104,7 @@ class MMIKWeights:
         velocity: w_v, on x_dot - x_bar_dot per coordinate (m/s, rad/s).
         pose: w_r, on x - x_bar per coordinate (m, rad).
         posture: w_s, on x - x_bar of the pelvis orientation and spine joints (rad).
-        ground: on the depth of a sole point below the terrain (m).
+        ground: on the depth of a body's point below the terrain (m).
         hands: w_h, on a hand's distance from its target on a box's face (m).
     """
 
@@ -107,7 +116,7 @@ class MMIKWeights:
     velocity: float = 1e-5
     pose: float = 1e-3
     posture: float = 0.1
-    ground: float = 10.0
+    ground: float = 100.0
     hands: float = 3.0
 
 
@@ -162,39 +171,58 @@ class FrameTargets:
 
 @dataclass(frozen=True)
 class FootPoints:
-    """The points of one foot that eq. 9 reads, fixed to the foot's joint.
+    """The contact points of one foot that eq. 9 reads.
 
     Attributes:
         joint_id: the foot's joint (its contact frames' parent joint).
         contact_ids: (K,) frame ids of its contact points (the C^jk).
-        sole_m: (S, 3) lowest points of the foot body's collision shapes, joint frame.
     """
 
     joint_id: int
     contact_ids: tuple[int, ...]
-    sole_m: np.ndarray
 
 
-def foot_points(character: Character, shapes: tuple[Shape, ...]) -> list[FootPoints]:
-    """Per foot: its contact frames and the lowest points of its shapes (``lowest_points``
-    at the joint's own frame), in the frame of the joint the contact frames hang from.
+@dataclass(frozen=True)
+class GroundPoints:
+    """The points of one body that the ground term keeps above the terrain.
+
+    Attributes:
+        joint_id: the body's joint.
+        lever_m: (S, 3) points in the joint frame (``mmik.body_shapes.shape_levers``).
+        drop_m: (S,) how far each point's shape reaches below it in world z (m).
+        reach_m: the farthest any shape reaches from the joint (m).
+    """
+
+    joint_id: int
+    lever_m: np.ndarray
+    drop_m: np.ndarray
+    reach_m: float
+
+
+def foot_points(character: Character) -> list[FootPoints]:
+    """Per foot: its contact frames and the joint they hang from.
 
     Raises:
         ValueError: a foot whose contact frames hang from different joints.
     """
     model = character.model
-    data = model.createData()
-    for j in range(model.njoints):
-        data.oMi[j] = pin.SE3.Identity()
     out = []
     for foot, ids in zip(character.feet, character.contact_frame_ids(), strict=True):
         joints = {int(model.frames[int(f)].parentJoint) for f in ids}
         if len(joints) != 1:
             raise ValueError(f"foot {foot.side!r}: contact frames on several joints {joints}")
-        joint = joints.pop()
-        mine = tuple(s for s in shapes if s.joint_id == joint)
-        sole = lowest_points(mine, data) if mine else np.zeros((0, 3))
-        out.append(FootPoints(joint, tuple(int(f) for f in ids), sole))
+        out.append(FootPoints(joints.pop(), tuple(int(f) for f in ids)))
+    return out
+
+
+def ground_points(shapes: tuple[Shape, ...]) -> list[GroundPoints]:
+    """The shapes' lower-bound points grouped by joint (in joint order)."""
+    out = []
+    for joint in sorted({s.joint_id for s in shapes}):
+        levers, drops = zip(*(shape_levers(s) for s in shapes if s.joint_id == joint), strict=True)
+        lever, drop = np.concatenate(levers), np.concatenate(drops)
+        reach = float(np.max(np.linalg.norm(lever, axis=1) + drop))
+        out.append(GroundPoints(joint, lever, drop, reach))
     return out
 
 
@@ -239,7 +267,7 @@ class MMIKSolver:
     Args:
         character: the full-body character; its feet's contact frames are the C^jk.
         limits: joint limits (``mmik.limits.limits_from_clip``).
-        ground: the terrain's height (the sole term); None for z = 0.
+        ground: the terrain's height (the ground term); None for z = 0.
         weights: eq. 9 weights.
         params: iteration settings.
     """
@@ -258,8 +286,13 @@ class MMIKSolver:
         self.weights = weights or MMIKWeights()
         self.params = params or SolverParams()
         self.ground = ground or flat_ground
-        self._feet = foot_points(character, body_shapes(character))
-        n_points = sum(len(f.contact_ids) + len(f.sole_m) for f in self._feet)
+        self._feet = foot_points(character)
+        self._bodies = ground_points(body_shapes(character))
+        feet = {f.joint_id for f in self._feet}
+        self._is_foot = np.array([b.joint_id in feet for b in self._bodies])
+        self._near_ground = self._bodies  # the bodies of this frame's ground term
+        n_points = sum(len(f.contact_ids) for f in self._feet)
+        n_points += sum(len(b.lever_m) for b in self._bodies)
         self._hands = hand_frame_ids(self.model)
         #: Frames a push can be applied at: every frame but the universe.
         self.push_candidates = list(range(1, len(self.model.frames)))
@@ -296,7 +329,7 @@ class MMIKSolver:
     ) -> tuple[float, np.ndarray, np.ndarray]:
         """E at ``x``, its gradient (nv,) and the Gauss-Newton normal matrix (nv, nv).
 
-        The contact, momentum, sole and push residuals are stacked with their Jacobian;
+        The contact, momentum, ground and push residuals are stacked with their Jacobian;
         the two regularisers (one weight per coordinate) enter the gradient exactly
         (through ``dDifference``) but the normal matrix as their weights on the
         diagonal: their difference Jacobians are the identity up to the deviation's
@@ -308,7 +341,7 @@ class MMIKSolver:
         pin.computeJointJacobians(model, data, x)
         pin.updateFramePlacements(model, data)
         r, jac = self._r, self._jac
-        _, sm, _, sp, sh = self._sqrt_w
+        _, sm, _, sp, _ = self._sqrt_w
         frames = data.oMf
         row = 0
         stance = np.zeros(len(self._feet), bool) if tg.stance is None else tg.stance
@@ -318,18 +351,7 @@ class MMIKSolver:
                 jac[row : row + 3] = sc * pin.getFrameJacobian(model, data, fid, _LWA)[:3]
                 r[row : row + 3] = sc * (frames[fid].translation - target)
                 row += 3
-            place = data.oMi[foot.joint_id]  # soles above the ground: one-sided
-            lever = foot.sole_m @ place.rotation.T
-            world = lever + place.translation
-            depth = self.ground(world[:, :2]) - world[:, 2]
-            below = depth > -SOLE_MARGIN_M
-            if below.any():
-                j = pin.getJointJacobian(model, data, foot.joint_id, _LWA)
-                lx, ly = lever[below, 0:1], lever[below, 1:2]  # z row of J_lin - [l]x J_ang
-                m = len(lx)
-                r[row : row + m] = sh * np.maximum(depth[below], 0.0)
-                jac[row : row + m] = -sh * (j[2] + ly * j[3] - lx * j[4])
-                row += m
+        row = self._ground_rows(row)
         row = self._hand_rows(tg, row)
         dev = pin.difference(model, tg.pose, x)  # x - x_bar
         d_dev = pin.dDifference(model, tg.pose, x, pin.ARG1)
@@ -363,6 +385,36 @@ class MMIKSolver:
         hess = js.T @ js
         hess[self._diag] += diag
         return cost + float(rs @ rs), grad + js.T @ rs, hess
+
+    def _ground_rows(self, row: int) -> int:
+        """Stack the ground term's one-sided residuals and Jacobian rows from ``row``
+        (joint placements and Jacobians already computed); returns the next row."""
+        model, data, r, jac = self.model, self.data, self._r, self._jac
+        sh = self._sqrt_w[4]
+        for body in self._near_ground:
+            place = data.oMi[body.joint_id]
+            lever = body.lever_m @ place.rotation.T
+            world = lever + place.translation
+            depth = self.ground(world[:, :2]) - (world[:, 2] - body.drop_m)
+            below = depth > -SOLE_MARGIN_M
+            if below.any():
+                j = pin.getJointJacobian(model, data, body.joint_id, _LWA)
+                lx, ly = lever[below, 0:1], lever[below, 1:2]  # z row of J_lin - [l]x J_ang
+                m = len(lx)
+                r[row : row + m] = sh * np.maximum(depth[below], 0.0)
+                jac[row : row + m] = -sh * (j[2] + ly * j[3] - lx * j[4])
+                row += m
+        return row
+
+    def _select_near_ground(self, x: np.ndarray) -> None:
+        """The bodies of this frame's ground term: the feet, and those whose shapes can
+        come within ``GROUND_ACTIVE_M`` of the terrain at pose ``x``."""
+        pin.forwardKinematics(self.model, self.data, x)
+        origins = np.array([self.data.oMi[b.joint_id].translation for b in self._bodies])
+        reach = np.array([b.reach_m for b in self._bodies])
+        clearance = origins[:, 2] - reach - self.ground(origins[:, :2])
+        near = self._is_foot | (clearance < GROUND_ACTIVE_M)
+        self._near_ground = [b for b, n in zip(self._bodies, near, strict=True) if n]
 
     def _hand_rows(self, tg: FrameTargets, row: int) -> int:
         """Stack the hand term's residuals and Jacobian rows from ``row`` (frame placements
@@ -443,6 +495,7 @@ class MMIKSolver:
         """
         p = self.params
         x = project(self.limits, x_init)
+        self._select_near_ground(x)
         self._mapping = centroidal_map(self.model, self.data, x, self._zero_v)
         self._pose_map = self._sqrt_w[0] * self._mapping
         self._vel_map = self._sqrt_w[1][:, None] * self._mapping

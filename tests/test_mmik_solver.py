@@ -10,6 +10,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+import mmik.solver as solver_module
+from mmik.body_shapes import body_shapes, lowest_points
 from mmik.deltas import compute_deltas
 from mmik.frames import contact_point_positions
 from mmik.limits import limits_from_clip, project
@@ -258,3 +260,43 @@ def test_shaded_render_draws_the_body_on_the_terrain(setup, tmp_path):
     assert renderer.filmstrip([0, 5]).shape == (480, 1280, 3)
     full = result_motion(result, walk.character, "x", "x")
     assert full.num_frames == renderer.num_frames
+
+
+def test_every_body_stays_above_the_ground_not_only_the_feet(walk, monkeypatch):
+    """An 8 cm block in the left shin of the clip's first pose (feet on the floor): the
+    ground term moves the shin out of it; with the term on the feet only (how it was),
+    the shin stays in."""
+    model = walk.character.model
+    data = model.createData()
+    pose = walk.q[0]
+    pin.forwardKinematics(model, data, pose)
+    shin = next(s for s in body_shapes(walk.character) if s.body == "left_knee")
+    lowest = lowest_points((shin,), data)
+    block_xy = lowest[np.argmin(lowest[:, 2]), :2]
+    block_z = float(lowest[:, 2].min()) + 0.08
+
+    def ground(xy: np.ndarray) -> np.ndarray:
+        return np.where(np.linalg.norm(xy - block_xy, axis=1) < 0.06, block_z, 0.0)
+
+    targets = FrameTargets(
+        pose,
+        np.zeros(model.nv),
+        contact_point_positions(walk.character, pose[None])[0],
+        np.zeros(6),
+        np.zeros(3),
+        None,
+        np.ones(2, dtype=bool),
+    )
+    limits = limits_from_clip(model, walk.q)
+
+    def shin_depth_cm() -> float:
+        solver = MMIKSolver(walk.character, limits, ground)
+        x, _, converged = solver.solve(pose, targets, None, 1 / 30)
+        assert converged
+        pin.forwardKinematics(model, data, x)
+        points = lowest_points((shin,), data)
+        return 100 * float(np.max(ground(points[:, :2]) - points[:, 2]))
+
+    assert shin_depth_cm() < 1.0
+    monkeypatch.setattr(solver_module, "GROUND_ACTIVE_M", -np.inf)  # the feet only
+    assert shin_depth_cm() > 5.0
