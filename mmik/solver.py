@@ -36,10 +36,13 @@ collision shapes (``mmik.body_shapes.shape_levers``: e.g. the DeepMimic foot box
 corners, points along a shin's capsule) above the terrain h: the contact points are the
 sole's centre line only, and a foot rolled about it puts a box edge 5 cm into the
 ground; when the SRB sinks low (a stumble) a knee otherwise goes into it. Its weight
-(``MMIKWeights.ground``) makes it nearly hard: at 10 the run_steer's feet went 3.3 cm
-into flat ground in a stumble, at 100 0.2 cm. A body takes part in a frame when its
-shapes can come within ``GROUND_ACTIVE_M`` of the terrain at the frame's starting pose
-(the feet always).
+grows with the depth: ``MMIKWeights.ground`` (10) on the depth, ``ground_deep`` (100)
+on what lies beyond ``ground_slack_m`` (3 mm, less than the clips' own toe dips). At
+10 throughout, run_steer's feet went 3.3 cm into flat ground in a stumble; at 100
+throughout, 0.2 cm, but the feet's small dips at heel strike and toe-off were pushed
+out frame by frame, raising walk_push's joint jerk from 1.2x the clip's to 1.6x. A body
+takes part in a frame when its shapes can come within ``GROUND_ACTIVE_M`` of the
+terrain at the frame's starting pose (the feet always).
 
 Each iteration stacks the weighted residuals r and their Jacobian J at x (I_f^-1 J_m
 taken once per frame at its starting pose; the difference Jacobians from
@@ -105,6 +108,8 @@ class MMIKWeights:
         pose: w_r, on x - x_bar per coordinate (m, rad).
         posture: w_s, on x - x_bar of the pelvis orientation and spine joints (rad).
         ground: on the depth of a body's point below the terrain (m).
+        ground_deep: on the depth beyond ``ground_slack_m`` (m), in place of ``ground``.
+        ground_slack_m: the depth from which ``ground_deep`` applies (m).
         hands: w_h, on a hand's distance from its target on a box's face (m).
     """
 
@@ -116,7 +121,9 @@ class MMIKWeights:
     velocity: float = 1e-5
     pose: float = 1e-3
     posture: float = 0.1
-    ground: float = 100.0
+    ground: float = 10.0
+    ground_deep: float = 100.0
+    ground_slack_m: float = 0.003
     hands: float = 3.0
 
 
@@ -391,6 +398,8 @@ class MMIKSolver:
         (joint placements and Jacobians already computed); returns the next row."""
         model, data, r, jac = self.model, self.data, self._r, self._jac
         sh = self._sqrt_w[4]
+        deep = float(np.sqrt(self.weights.ground_deep)) - sh  # the slope added past slack
+        slack = self.weights.ground_slack_m
         for body in self._near_ground:
             place = data.oMi[body.joint_id]
             lever = body.lever_m @ place.rotation.T
@@ -401,8 +410,11 @@ class MMIKSolver:
                 j = pin.getJointJacobian(model, data, body.joint_id, _LWA)
                 lx, ly = lever[below, 0:1], lever[below, 1:2]  # z row of J_lin - [l]x J_ang
                 m = len(lx)
-                r[row : row + m] = sh * np.maximum(depth[below], 0.0)
-                jac[row : row + m] = -sh * (j[2] + ly * j[3] - lx * j[4])
+                d = depth[below]
+                past = d > slack
+                r[row : row + m] = sh * np.maximum(d, 0.0) + deep * np.maximum(d - slack, 0.0)
+                slope = sh + deep * past[:, None]  # d r / d depth
+                jac[row : row + m] = -slope * (j[2] + ly * j[3] - lx * j[4])
                 row += m
         return row
 

@@ -58,9 +58,7 @@ def test_reference_rollout_gives_back_the_reference(walk_setup):
     assert gap.mean() < 0.025
     assert gap.max() < 0.05
     assert result.converged.all()
-    # 3 with the stance weight at 1, 4 with the ground weight at 10: at 100 the solver
-    # also lifts the clip's own toe dips (up to 0.7 cm) out of the ground
-    assert np.median(result.iterations) <= 5
+    assert np.median(result.iterations) <= 4  # 3 with the stance weight at 1
 
 
 def test_stance_points_on_srb_feet_and_velocity_matches(walk_setup):
