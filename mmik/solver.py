@@ -206,6 +206,31 @@ class GroundPoints:
     reach_m: float
 
 
+@dataclass(frozen=True)
+class _NearGround:
+    """The ground term's bodies of one frame, their points stacked.
+
+    Attributes:
+        joint_ids: (B,) the bodies' joints.
+        lever_m: (P, 3) their points, each in its joint's frame; drop_m: (P,) drops.
+        body: (P,) which of the B bodies each point belongs to.
+    """
+
+    joint_ids: tuple[int, ...]
+    lever_m: np.ndarray
+    drop_m: np.ndarray
+    body: np.ndarray
+
+    @staticmethod
+    def of(bodies: list[GroundPoints]) -> _NearGround:
+        return _NearGround(
+            tuple(b.joint_id for b in bodies),
+            np.concatenate([b.lever_m for b in bodies]),
+            np.concatenate([b.drop_m for b in bodies]),
+            np.repeat(np.arange(len(bodies)), [len(b.lever_m) for b in bodies]),
+        )
+
+
 def foot_points(character: Character) -> list[FootPoints]:
     """Per foot: its contact frames and the joint they hang from.
 
@@ -297,7 +322,8 @@ class MMIKSolver:
         self._bodies = ground_points(body_shapes(character))
         feet = {f.joint_id for f in self._feet}
         self._is_foot = np.array([b.joint_id in feet for b in self._bodies])
-        self._near_ground = self._bodies  # the bodies of this frame's ground term
+        self._reach_m = np.array([b.reach_m for b in self._bodies])
+        self._near = _NearGround.of(self._bodies)  # the bodies of this frame's ground term
         n_points = sum(len(f.contact_ids) for f in self._feet)
         n_points += sum(len(b.lever_m) for b in self._bodies)
         self._hands = hand_frame_ids(self.model)
@@ -397,25 +423,27 @@ class MMIKSolver:
         """Stack the ground term's one-sided residuals and Jacobian rows from ``row``
         (joint placements and Jacobians already computed); returns the next row."""
         model, data, r, jac = self.model, self.data, self._r, self._jac
+        near = self._near
+        rot = np.array([data.oMi[j].rotation for j in near.joint_ids])
+        pos = np.array([data.oMi[j].translation for j in near.joint_ids])
+        lever = np.einsum("pij,pj->pi", rot[near.body], near.lever_m)
+        world = lever + pos[near.body]
+        depth = self.ground(world[:, :2]) - (world[:, 2] - near.drop_m)
+        below = depth > -SOLE_MARGIN_M
+        if not below.any():
+            return row
         sh = self._sqrt_w[4]
         deep = float(np.sqrt(self.weights.ground_deep)) - sh  # the slope added past slack
         slack = self.weights.ground_slack_m
-        for body in self._near_ground:
-            place = data.oMi[body.joint_id]
-            lever = body.lever_m @ place.rotation.T
-            world = lever + place.translation
-            depth = self.ground(world[:, :2]) - (world[:, 2] - body.drop_m)
-            below = depth > -SOLE_MARGIN_M
-            if below.any():
-                j = pin.getJointJacobian(model, data, body.joint_id, _LWA)
-                lx, ly = lever[below, 0:1], lever[below, 1:2]  # z row of J_lin - [l]x J_ang
-                m = len(lx)
-                d = depth[below]
-                past = d > slack
-                r[row : row + m] = sh * np.maximum(d, 0.0) + deep * np.maximum(d - slack, 0.0)
-                slope = sh + deep * past[:, None]  # d r / d depth
-                jac[row : row + m] = -slope * (j[2] + ly * j[3] - lx * j[4])
-                row += m
+        for b in np.flatnonzero(np.bincount(near.body[below], minlength=len(rot))):
+            mine = below & (near.body == b)
+            j = pin.getJointJacobian(model, data, near.joint_ids[b], _LWA)
+            lx, ly = lever[mine, 0:1], lever[mine, 1:2]  # z row of J_lin - [l]x J_ang
+            m, d = len(lx), depth[mine]
+            r[row : row + m] = sh * np.maximum(d, 0.0) + deep * np.maximum(d - slack, 0.0)
+            slope = sh + deep * (d > slack)[:, None]  # d r / d depth
+            jac[row : row + m] = -slope * (j[2] + ly * j[3] - lx * j[4])
+            row += m
         return row
 
     def _select_near_ground(self, x: np.ndarray) -> None:
@@ -423,10 +451,9 @@ class MMIKSolver:
         come within ``GROUND_ACTIVE_M`` of the terrain at pose ``x``."""
         pin.forwardKinematics(self.model, self.data, x)
         origins = np.array([self.data.oMi[b.joint_id].translation for b in self._bodies])
-        reach = np.array([b.reach_m for b in self._bodies])
-        clearance = origins[:, 2] - reach - self.ground(origins[:, :2])
+        clearance = origins[:, 2] - self._reach_m - self.ground(origins[:, :2])
         near = self._is_foot | (clearance < GROUND_ACTIVE_M)
-        self._near_ground = [b for b, n in zip(self._bodies, near, strict=True) if n]
+        self._near = _NearGround.of([b for b, n in zip(self._bodies, near, strict=True) if n])
 
     def _hand_rows(self, tg: FrameTargets, row: int) -> int:
         """Stack the hand term's residuals and Jacobian rows from ``row`` (frame placements
