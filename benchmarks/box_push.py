@@ -3,8 +3,9 @@ friction (docs/objects.md).
 
 Each case runs seeded episodes of a shipped policy (no pushes, no heading commands) with
 one box placed ahead on its path, and reports survival, the fraction of time the hands
-push, the box's travel and mean speed against the character's, the mean force on the box
-and the worst chest penetration::
+push, the box's travel and mean speed against the character's (over the episode, and from
+the hands' first touch, when the box can first move), the mean force on the box and the
+worst chest penetration::
 
     PYTHONPATH=. .venv/bin/python benchmarks/box_push.py --policy walk --episodes 20 \
         --masses 5,10,20,40 --frictions 0.3,0.5,0.8 --json out/box_push.json
@@ -34,23 +35,29 @@ def run_case(policy: Policy, box: dict, episodes: int, episode_s: float) -> dict
         None, {"obstacles": [box], "pushes": None, "heading_commands": None, "episode_s": episode_s}
     )
     env = gym.make(env_id, **kwargs)
-    survived, touching, box_speed, body_speed, force, penetration = 0, [], [], [], [], 0.0
+    survived, touching, force, penetration = 0, [], [], 0.0
+    box_speed, body_speed, box_pushed, body_pushed = [], [], [], []
     for seed in range(episodes):
         obs, _ = env.reset(seed=seed)
-        start = env.unwrapped.snapshot()
-        steps, terminated, truncated = 0, False, False
+        start = contact = env.unwrapped.snapshot()
+        terminated = truncated = False
         while not (terminated or truncated):
             obs, _, terminated, truncated, _ = env.step(policy(obs, env.action_space.shape[0]))
             snap = env.unwrapped.snapshot()
-            steps += 1
             touching.append(bool(snap.hands_on_box[0]))
+            if contact is start and snap.hands_on_box[0]:
+                contact = snap  # the hands' first touch
             force.append(float(np.linalg.norm(snap.box_force_n[0])))
             penetration = max(penetration, float(snap.box_penetration_m[0]))
         survived += not terminated
-        seconds = snap.time_s
-        box_travel = snap.box_center_m[0, :2] - start.box_center_m[0, :2]
-        box_speed.append(np.linalg.norm(box_travel) / seconds)
-        body_speed.append(np.linalg.norm(snap.com_pos_m[:2] - start.com_pos_m[:2]) / seconds)
+        for since, box_out, body_out in (
+            (start, box_speed, body_speed),
+            (contact, box_pushed, body_pushed),
+        ):
+            seconds = max(snap.time_s - since.time_s, 1e-9)
+            box_travel = snap.box_center_m[0, :2] - since.box_center_m[0, :2]
+            box_out.append(np.linalg.norm(box_travel) / seconds)
+            body_out.append(np.linalg.norm(snap.com_pos_m[:2] - since.com_pos_m[:2]) / seconds)
     env.close()
     return {
         "box": box,
@@ -59,6 +66,7 @@ def run_case(policy: Policy, box: dict, episodes: int, episode_s: float) -> dict
         "box_speed_mps": float(np.mean(box_speed)),
         "body_speed_mps": float(np.mean(body_speed)),
         "box_over_body_speed": float(np.mean(box_speed) / np.mean(body_speed)),
+        "box_over_body_speed_pushed": float(np.mean(box_pushed) / np.mean(body_pushed)),
         "mean_force_n": float(np.mean(force)),
         "max_penetration_m": penetration,
     }
@@ -92,6 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         "box speed (m/s)",
         "body speed (m/s)",
         "box / body",
+        "box / body from the first touch",
         "mean force (N)",
         "max penetration (cm)",
     )
@@ -103,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
             f"| {box['mass_kg']:g} | {box['friction_mu']:g} | {row['survival']:.2f} | "
             f"{row['hands_on_box']:.2f} | {row['box_speed_mps']:.2f} | "
             f"{row['body_speed_mps']:.2f} | "
-            f"{row['box_over_body_speed']:.2f} | {row['mean_force_n']:.0f} | "
+            f"{row['box_over_body_speed']:.2f} | {row['box_over_body_speed_pushed']:.2f} | "
+            f"{row['mean_force_n']:.0f} | "
             f"{100 * row['max_penetration_m']:.2f} |"
         )
     if args.json:

@@ -1,7 +1,8 @@
 """MMIK quality against the mocap floor: issue 11's targets for every shipped policy.
 
 For each shipped policy (``assets/policies/*``): a rollout of ``--seconds`` (seed fixed)
-on flat ground and on a 0.15 m height field (``srb-rollout``, pushes off), retargeted
+on flat ground and on a 0.15 m height field (``srb-rollout``, pushes and the steered
+policies' heading commands off: the floor is the clip as it was captured), retargeted
 at 30 fps with the policy's own deltas, scored by ``mmik.quality`` (``mmik quality``);
 beside it, the floor: the policy's clip itself scored the same way (``mmik quality
 --reference``), at the clip's pace and at the rollout's (eq. 5 lets a policy play the
@@ -92,7 +93,9 @@ def main() -> None:
     floors: dict[tuple[str, float], dict] = {}
     for policy in args.policies:
         for ground, terrain in TERRAINS.items():
-            kwargs = {"pushes": None, **({"terrain": terrain} if terrain else {})}
+            # pushes and heading commands off: the floor is the clip, straight and unpushed
+            kwargs = {"pushes": None, "heading_commands": None}
+            kwargs.update({"terrain": terrain} if terrain else {})
             name = out / f"{policy}_{'flat' if terrain is None else 'hf'}.npz"
             path = rollout(name, policy, seconds, args.seed, kwargs)
             rep, motion, ref = score(path, policy, set())
