@@ -65,6 +65,7 @@ class JointLimits:
     cone_idx_q: np.ndarray = field(init=False, repr=False)
     cone_idx_v: np.ndarray = field(init=False, repr=False)
     cone_mean_quat: np.ndarray = field(init=False, repr=False)
+    cone_half_angle_rad: np.ndarray = field(init=False, repr=False)
     cone_cos_half_angle: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -79,11 +80,8 @@ class JointLimits:
         put(self, "cone_idx_v", np.array(idx_v, dtype=int).reshape(-1, 3))
         means = [pin.Quaternion(c.mean_rot).coeffs() for c in self.cones]
         put(self, "cone_mean_quat", np.array(means).reshape(-1, 4))
-        put(
-            self,
-            "cone_cos_half_angle",
-            np.cos(0.5 * np.array([c.half_angle_rad for c in self.cones])),
-        )
+        put(self, "cone_half_angle_rad", np.array([c.half_angle_rad for c in self.cones]))
+        put(self, "cone_cos_half_angle", np.cos(0.5 * self.cone_half_angle_rad))
 
 
 def _mean_rotation(rots: np.ndarray) -> np.ndarray:
@@ -163,8 +161,7 @@ def cones_past(limits: JointLimits, q: np.ndarray, slack_rad: float = 0.0) -> np
     cos_half = np.abs(np.einsum("ci,ci->c", q[limits.cone_idx_q], limits.cone_mean_quat))
     if slack_rad == 0.0:
         return cos_half <= limits.cone_cos_half_angle
-    half = np.array([c.half_angle_rad for c in limits.cones])
-    return cos_half <= np.cos(0.5 * np.maximum(half - slack_rad, 0.0))
+    return cos_half <= np.cos(0.5 * np.maximum(limits.cone_half_angle_rad - slack_rad, 0.0))
 
 
 def hyperextended_frames(limits: JointLimits, q: np.ndarray) -> np.ndarray:

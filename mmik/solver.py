@@ -446,10 +446,10 @@ class MMIKSolver:
             row += m
         return row
 
-    def _select_near_ground(self, x: np.ndarray) -> None:
+    def _select_near_ground(self) -> None:
         """The bodies of this frame's ground term: the feet, and those whose shapes can
-        come within ``GROUND_ACTIVE_M`` of the terrain at pose ``x``."""
-        pin.forwardKinematics(self.model, self.data, x)
+        come within ``GROUND_ACTIVE_M`` of the terrain at the pose of ``data``'s forward
+        kinematics."""
         origins = np.array([self.data.oMi[b.joint_id].translation for b in self._bodies])
         clearance = origins[:, 2] - self._reach_m - self.ground(origins[:, :2])
         near = self._is_foot | (clearance < GROUND_ACTIVE_M)
@@ -534,8 +534,8 @@ class MMIKSolver:
         """
         p = self.params
         x = project(self.limits, x_init)
-        self._select_near_ground(x)
-        self._mapping = centroidal_map(self.model, self.data, x, self._zero_v)
+        self._mapping = centroidal_map(self.model, self.data, x, self._zero_v)  # and FK at x
+        self._select_near_ground()
         self._pose_map = self._sqrt_w[0] * self._mapping
         self._vel_map = self._sqrt_w[1][:, None] * self._mapping
         cost, grad, hess = self._linearise(x, tg, x_prev, dt_s)
