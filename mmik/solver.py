@@ -339,6 +339,12 @@ class MMIKSolver:
             *np.sqrt([w.velocity, w.push, w.ground]),
         ]
         self._sqrt_stance = float(np.sqrt(w.stance))
+        sqrt_ground = float(np.sqrt(w.ground))  # (slope, slope added past slack, slack)
+        self._ground_slopes = (
+            sqrt_ground,
+            float(np.sqrt(w.ground_deep)) - sqrt_ground,
+            w.ground_slack_m,
+        )
         pose_w = np.full(nv, w.pose)
         pose_w[self._posture] += w.posture
         self._pose_w = pose_w
@@ -423,34 +429,37 @@ class MMIKSolver:
         """Stack the ground term's one-sided residuals and Jacobian rows from ``row``
         (joint placements and Jacobians already computed); returns the next row."""
         model, data, r, jac = self.model, self.data, self._r, self._jac
-        near = self._near
-        rot = np.array([data.oMi[j].rotation for j in near.joint_ids])
-        pos = np.array([data.oMi[j].translation for j in near.joint_ids])
-        lever = np.einsum("pij,pj->pi", rot[near.body], near.lever_m)
-        world = lever + pos[near.body]
+        near, placements = self._near, data.oMi
+        # one 4 x 4 per joint: a third of the cost of reading rotation and translation
+        pose = np.array([placements[j].homogeneous for j in near.joint_ids])[near.body]
+        lever = np.einsum("pij,pj->pi", pose[:, :3, :3], near.lever_m)
+        world = lever + pose[:, :3, 3]
         depth = self.ground(world[:, :2]) - (world[:, 2] - near.drop_m)
         below = depth > -SOLE_MARGIN_M
         if not below.any():
             return row
-        sh = self._sqrt_w[4]
-        deep = float(np.sqrt(self.weights.ground_deep)) - sh  # the slope added past slack
-        slack = self.weights.ground_slack_m
-        for b in np.flatnonzero(np.bincount(near.body[below], minlength=len(rot))):
-            mine = below & (near.body == b)
-            j = pin.getJointJacobian(model, data, near.joint_ids[b], _LWA)
-            lx, ly = lever[mine, 0:1], lever[mine, 1:2]  # z row of J_lin - [l]x J_ang
-            m, d = len(lx), depth[mine]
-            r[row : row + m] = sh * np.maximum(d, 0.0) + deep * np.maximum(d - slack, 0.0)
-            slope = sh + deep * (d > slack)[:, None]  # d r / d depth
-            jac[row : row + m] = -slope * (j[2] + ly * j[3] - lx * j[4])
-            row += m
-        return row
+        points = np.flatnonzero(below)
+        bodies = near.body[points]
+        # each touching body's rows z, x and y of its angular-velocity-sensitive Jacobian
+        jz = np.empty((len(near.joint_ids), 3, model.nv))
+        for b in np.unique(bodies):
+            jz[b] = pin.getJointJacobian(model, data, near.joint_ids[b], _LWA)[2:5]
+        jz = jz[bodies]
+        lx, ly, d = lever[points, 0:1], lever[points, 1:2], depth[points]
+        m = len(points)
+        sh, deep, slack = self._ground_slopes
+        r[row : row + m] = sh * np.maximum(d, 0.0) + deep * np.maximum(d - slack, 0.0)
+        slope = sh + deep * (d > slack)  # d r / d depth
+        # the z row of J_lin - [l]x J_ang at each point
+        jac[row : row + m] = -slope[:, None] * (jz[:, 0] + ly * jz[:, 1] - lx * jz[:, 2])
+        return row + m
 
     def _select_near_ground(self) -> None:
         """The bodies of this frame's ground term: the feet, and those whose shapes can
         come within ``GROUND_ACTIVE_M`` of the terrain at the pose of ``data``'s forward
         kinematics."""
-        origins = np.array([self.data.oMi[b.joint_id].translation for b in self._bodies])
+        placements = self.data.oMi
+        origins = np.array([placements[b.joint_id].homogeneous for b in self._bodies])[:, :3, 3]
         clearance = origins[:, 2] - self._reach_m - self.ground(origins[:, :2])
         near = self._is_foot | (clearance < GROUND_ACTIVE_M)
         self._near = _NearGround.of([b for b, n in zip(self._bodies, near, strict=True) if n])
