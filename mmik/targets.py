@@ -192,19 +192,45 @@ class ClipTargets:
     deltas: Deltas
 
 
-def _clip_poses(
-    roll: Rollout, clip: ClipTargets, rows: np.ndarray, tau: np.ndarray
+def clip_poses(
+    clip: ClipTargets, com_pos_m: np.ndarray, rot: np.ndarray, tau_s: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """x_bar at ``rows`` (M,) of ``roll`` from ``clip`` at its own times ``tau`` (M,), and
-    its centroidal-velocity deltas (M, 6) (module docstring; eq. 6, 8, 9)."""
+    """x_bar of M SRB states from ``clip`` at its own times, and its centroidal-velocity
+    deltas (module docstring; eq. 6, 8, 9).
+
+    Args:
+        clip: the controller's clip.
+        com_pos_m: (M, 3) SRB positions; ``rot`` (M, 3, 3) its orientations.
+        tau_s: (M,) the clip's own reference times.
+
+    Returns:
+        (M, nq) poses and (M, 6) Delta v (heading frame).
+    """
+    tau = np.asarray(tau_s, dtype=float)
     delta = clip.deltas.at(clip.ref.phase(tau))
     ref_now = sample_reference(clip.ref, tau)
     q_ref = clip.reference.poses(tau)
     pose = np.empty_like(q_ref)
-    for k, t in enumerate(rows):
-        target = srb_frame(roll.com_pos_m[t], roll.rot[t]) * pin.exp6(delta.com_frame[k])
+    for k in range(len(tau)):
+        target = srb_frame(com_pos_m[k], rot[k]) * pin.exp6(delta.com_frame[k])
         pose[k] = align_pose(q_ref[k], srb_frame(ref_now.com_pos_m[k], ref_now.rot[k]), target)
     return pose, delta.centroidal_vel
+
+
+def blend_poses(
+    model: pin.Model,
+    a: tuple[np.ndarray, np.ndarray],
+    b: tuple[np.ndarray, np.ndarray],
+    weight: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The x_bar and Delta v of two controllers' clips blended with the SRB's weight
+    (0: ``a``'s exactly): poses interpolated on the configuration's group, Delta v
+    linearly. ``a`` and ``b`` are (M, nq) poses and (M, 6) deltas, ``weight`` (M,)."""
+    w = np.asarray(weight, dtype=float)
+    pose = np.array(a[0], dtype=float)
+    for k in np.flatnonzero(w > 0):
+        pose[k] = pin.interpolate(model, a[0][k], b[0][k], float(w[k]))
+    return pose, (1 - w)[:, None] * a[1] + w[:, None] * b[1]
 
 
 def _side_poses(
@@ -217,8 +243,9 @@ def _side_poses(
     owners = roll.controller[rows, side]
     for index in np.unique(owners):
         mine = owners == index
-        pose[mine], dv[mine] = _clip_poses(
-            roll, clips[index], rows[mine], roll.clip_time_s[rows[mine], side]
+        at = rows[mine]
+        pose[mine], dv[mine] = clip_poses(
+            clips[index], roll.com_pos_m[at], roll.rot[at], roll.clip_time_s[at, side]
         )
     return pose, dv
 
@@ -238,11 +265,12 @@ def rollout_targets(roll: Rollout, character: Character, clips: list[ClipTargets
     pose, dv = _side_poses(roll, clips, 0, every)
     blended = np.flatnonzero(roll.blend_weight > 0)
     if len(blended):
-        pose_b, dv_b = _side_poses(roll, clips, 1, blended)
-        weight = roll.blend_weight[blended]
-        for k, t in enumerate(blended):
-            pose[t] = pin.interpolate(model, pose[t], pose_b[k], float(weight[k]))
-        dv[blended] = (1 - weight)[:, None] * dv[blended] + weight[:, None] * dv_b
+        pose[blended], dv[blended] = blend_poses(
+            model,
+            (pose[blended], dv[blended]),
+            _side_poses(roll, clips, 1, blended),
+            roll.blend_weight[blended],
+        )
     pose_vel = np.zeros((n, model.nv))
     for t in range(1, n):
         pose_vel[t] = pin.difference(model, pose[t - 1], pose[t]) / dt
