@@ -118,6 +118,17 @@ class Controller:
         return cls(name, policy, ref, float(settings["kp"]), float(settings["kd"]), settings)
 
 
+def differing_settings(controllers: list[Controller], given: set[str] = frozenset()) -> list[str]:
+    """The :data:`SHARED_SETTINGS` not in ``given`` on which the controllers differ, each as
+    ``"key: name value, name value"``."""
+    differ = []
+    for key in SHARED_SETTINGS:
+        values = {c.name: c.settings.get(key) for c in controllers}
+        if key not in given and len({repr(v) for v in values.values()}) > 1:
+            differ.append(f"{key}: " + ", ".join(f"{n} {v!r}" for n, v in values.items()))
+    return differ
+
+
 def check_shared_settings(controllers: list[Controller], given: set[str]) -> None:
     """Raise unless the controllers agree on :data:`SHARED_SETTINGS` not in ``given``.
 
@@ -125,11 +136,7 @@ def check_shared_settings(controllers: list[Controller], given: set[str]) -> Non
         ValueError: names each differing setting with every controller's value and how
             to run them together anyway.
     """
-    differ = []
-    for key in SHARED_SETTINGS:
-        values = {c.name: c.settings.get(key) for c in controllers}
-        if key not in given and len({repr(v) for v in values.values()}) > 1:
-            differ.append(f"{key}: " + ", ".join(f"{n} {v!r}" for n, v in values.items()))
+    differ = differing_settings(controllers, given)
     if differ:
         raise ValueError(
             "the controllers were trained with different settings ("
@@ -172,7 +179,7 @@ class BlendedController:
                 f"{controllers[0].name!r} was trained on {controllers[0].ref.name!r}"
             )
         self.env = env
-        self.controllers = controllers
+        self.controllers = list(controllers)
         self.reset()
 
     def index(self, name: str) -> int:
@@ -185,6 +192,18 @@ class BlendedController:
         if name not in names:
             raise ValueError(f"controller {name!r} is not one of {names}")
         return names.index(name)
+
+    def add(self, controller: Controller) -> int:
+        """Offer one more controller to blend into; returns its index (the others keep
+        theirs, so a recording's ``controller`` indices stay valid).
+
+        Raises:
+            ValueError: a controller of that name is there already.
+        """
+        if any(c.name == controller.name for c in self.controllers):
+            raise ValueError(f"controller {controller.name!r} is already offered")
+        self.controllers.append(controller)
+        return len(self.controllers) - 1
 
     def reset(self) -> None:
         """After the env's reset: the first controller on the env's own clip."""
