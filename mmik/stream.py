@@ -183,7 +183,7 @@ class StreamingRetargeter:
             out[j, k] = self._data.oMf[int(fid)].translation
         return out
 
-    def _pose_target(self, state: SrbState, mix: Mix) -> tuple[np.ndarray, np.ndarray]:
+    def reference_pose(self, state: SrbState, mix: Mix) -> tuple[np.ndarray, np.ndarray]:
         """x_bar: each clip's reference pose at its time moved onto the SRB frame times
         its Delta T (eq. 6), blended with the weight; and Delta v (6,) likewise."""
         (a, b), weight, (time_a, time_b) = mix
@@ -240,7 +240,7 @@ class StreamingRetargeter:
         if mix is None:
             tau = float(state.reference_time_s)
             mix = ((0, 0), 0.0, (tau, tau))
-        pose, dv = self._pose_target(state, mix)
+        pose, dv = self.reference_pose(state, mix)
         if self._previous is None:
             pose_vel = np.zeros(self.model.nv)
         else:

@@ -29,6 +29,7 @@ from srb_live.pacing import Pacer, RateMeter
 from srb_live.scene import LiveScene
 from srb_live.session import (
     BOX_MASSES_KG,
+    MAX_BLEND_S,
     MAX_PUSH_N,
     MAX_PUSH_POINT_M,
     PUSH_DURATION_RANGE_S,
@@ -72,6 +73,9 @@ class LiveStats:
     steps: int = 0
     controller: str = ""
     clip: str = ""
+    blend_weight: float | None = None
+    blend_s: float = 0.0
+    pending: str | None = None
     switches: int = 0
     terrain: str = ""
     com_pos_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
@@ -176,6 +180,9 @@ class LiveApp:
             self._controller = gui.add_dropdown(
                 "Controller", live_controllers(), initial_value=self.session.controller.name
             )
+            self._blend = gui.add_number(
+                "Blend (s)", self.session.blend_s, min=0.0, max=MAX_BLEND_S, step=0.1
+            )
             self._heading = gui.add_slider("Heading (deg)", -180.0, 180.0, 5.0, 0.0)
         with gui.add_folder("Push"):
             self._push_force = gui.add_number(
@@ -215,6 +222,7 @@ class LiveApp:
 
     def _wire_gui(self) -> None:
         self._controller.on_update(lambda e: self._ask(e, self._switch, self._controller.value))
+        self._blend.on_update(lambda e: self._ask(e, self.session.set_blend, e.target.value))
         self._heading.on_update(lambda e: self._ask(e, self.session.set_heading, e.target.value))
         self._terrain.on_update(lambda e: self._ask(e, self._set_terrain, self._terrain.value))
         self._box.on_update(lambda e: self._ask(e, self._set_box, self._box.value))
@@ -287,11 +295,14 @@ class LiveApp:
         self.request(push, client)
 
     def _switch(self, name: str) -> None:
-        if name == self.session.controller.name:
-            return  # the menu echoing a switch already made
-        self.session.switch(name)
+        # the menu echoing a switch already made is a no-op in the session
+        restarts = self.session.restarts
+        note = self.session.switch(name)
+        if note is not None:
+            self._notify(note, None)
         self._controller.value = name
-        self._show_character()
+        if self.session.restarts != restarts:
+            self._show_character()
 
     def _set_terrain(self, name: str) -> None:
         if name == self.session.terrain_name:
@@ -368,7 +379,7 @@ class LiveApp:
                 self._step_once()
             except Exception as err:  # noqa: BLE001 (the server outlives any failed step)
                 self._notify(f"internal error in a step ({err!r}); the controller restarts", None)
-                self.session.switch(self.session.controller.name)
+                self.session.restart()
             now = time.perf_counter()
             if now - last_status > STATUS_PERIOD_S:
                 self._publish_status()
@@ -403,12 +414,14 @@ class LiveApp:
         try:
             report = session.step()
         except STEP_ERRORS as err:
-            self._notify(f"the step failed ({err}); {session.controller.name} restarts", None)
-            session.switch(session.controller.name)
+            self._notify(f"the step failed ({err}); {session.active} restarts", None)
+            session.restart()
             return
         snap = report.snapshot
+        if report.note is not None:
+            self._notify(report.note, None)
         if report.fell is not None:
-            self._notify(f"fell ({report.fell}): {session.controller.name} restarts", None)
+            self._notify(f"fell ({report.fell}): {session.active} restarts", None)
             with self._lock:
                 self._stats.falls += 1
         # the full body and the cameras at the deltas' frame rate (30 fps), the SRB every step
@@ -465,7 +478,12 @@ class LiveApp:
         with self._lock:
             s = self._stats
             s.time_s, s.steps = snap.time_s, snap.steps
-            s.controller, s.clip, s.switches = c.name, c.base.motion.name, session.switches
+            s.controller, s.clip, s.switches = session.active, session.clip_name, session.switches
+            s.blend_weight, s.blend_s, s.pending = (
+                session.blend_weight,
+                session.blend_s,
+                session.pending,
+            )
             s.terrain, s.steerable = session.terrain_name, c.steerable
             s.com_pos_m, s.lin_vel_mps = snap.com_pos_m.tolist(), snap.lin_vel_mps.tolist()
             s.heading_deg = math.degrees(heading_rad(snap.rot))
@@ -492,9 +510,15 @@ def status_markdown(s: LiveStats, settings: LiveSettings) -> str:
         timing = f"{s.realtime_factor:.2f}x real time"
     latency = "-" if s.push_latency_ms is None else f"{s.push_latency_ms:.0f} ms"
     steer = "" if s.steerable else " (follows its clip's heading; walk_steer steers)"
+    blend = f"blend {s.blend_s:g} s" if s.blend_s > 0 else "hard switch"
+    if s.blend_weight is not None:
+        blend = f"**blending: weight {s.blend_weight:.2f}**"
+    if s.pending is not None:
+        blend += f"; {s.pending} next"
     return "\n\n".join(
         [
             f"**{s.controller}** ({s.clip}) on {s.terrain}{steer}; t = {s.time_s:.1f} s",
+            f"switch: {blend}",
             f"{timing}; SRB {s.srb_fps:.0f} fps, full body {s.body_fps:.0f} fps",
             f"push: click to effect {latency}; falls {s.falls}; tabs {s.clients}",
         ]
@@ -510,6 +534,7 @@ def _add_plots(gui: Any) -> list[Any]:
         ("speed (m/s)", ["speed"]),
         ("heading vs command (deg)", ["heading", "command"]),
         ("phase (rad)", ["phase"]),
+        ("blend weight (during a blend)", ["weight"]),
     ):
         series = [uplot.Series(label="t (s)")]
         colours = ["#1f77b4", "#d62728"]
@@ -528,6 +553,7 @@ def _update_plots(plots: list[Any], history: Any) -> None:
     plots[0].data = (t, h[:, 1])
     plots[1].data = (t, np.degrees(h[:, 2]), np.where(np.isfinite(command), command, np.nan))
     plots[2].data = (t, h[:, 4])
+    plots[3].data = (t, h[:, 5])
 
 
 def _is_number(value: Any) -> bool:

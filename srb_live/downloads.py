@@ -1,11 +1,14 @@
 """The page's downloads: the recording as a rollout file, and its full body as BVH and MP4.
 
 The rollout is the recorder's (``srb_env.wrappers.RolloutRecorder``: the steps of the
-running controller since it started, its last restart or "Record from now"; a rollout
-file holds one clip, so a controller switch, a terrain change or a fall starts a new
-recording). The full body comes from the project's own command, ``mmik retarget`` with
-the controller's shipped deltas, run in a subprocess at low priority so that it does not
-hold the simulation thread's interpreter.
+env in force since it started, its last restart or "Record from now"). A blended switch
+goes on in the same recording (format 4: the controllers in force, the blend weight and
+each clip's own time per step, every controller in ``meta["controllers"]``); a hard
+switch, a terrain change or a fall starts a new one. The full body comes from the
+project's own command, ``mmik retarget`` with the shipped deltas of the env's own
+controller (controller 0; ``mmik`` takes every other controller's shipped deltas), run
+in a subprocess at low priority so that it does not hold the simulation thread's
+interpreter.
 """
 
 from __future__ import annotations
