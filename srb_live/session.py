@@ -413,16 +413,17 @@ class LiveSession:
             c.env.restart()
         action = c.driver(self._obs)
         self._obs, _, terminated, truncated, info = c.env.step(action)
-        c.driver.after_step()
         snap = c.base.snapshot()
-        self._note(snap, info)
+        self._note(snap, info)  # the step as recorded: before a handover
+        c.driver.after_step()
         fell = info.get("termination_reason") if terminated else None
         note = None
         if terminated or truncated:
             self.restart()
         elif self.pending is not None and not c.driver.blending:
             name, self.pending = self.pending, None
-            note = self.switch(name) or f"the blend into {name} began"
+            extra = self.switch(name)
+            note = f"{name} takes over (asked during the blend)" + (f"; {extra}" if extra else "")
         return StepReport(snap, info, fell, note)
 
     def _note(self, snap: Snapshot, info: dict[str, Any]) -> None:
