@@ -2,8 +2,8 @@
 
 The page loads and draws; the heading keys turn the SRB; the push button changes its
 velocity; the recording downloads as a rollout file; the controller menu switches the
-clip; a second tab is told it shares the character, and closing it mid-run leaves the
-server stepping. All checks read the server's state; every wait is bounded (in
+clip (blended, in the same recording); a second tab is told it shares the character,
+and closing it mid-run leaves the server stepping. All checks read the server's state; every wait is bounded (in
 simulated time where the machine's speed matters, with a wall-clock cap).
 """
 
@@ -12,6 +12,7 @@ from __future__ import annotations
 import io
 import math
 import shutil
+import threading
 import time
 from collections.abc import Callable
 
@@ -139,6 +140,17 @@ def test_controller_menu_switches_the_clip(app, page):
     assert stats.clip == "run"
     assert stats.controller == "run"
     assert stats.switches > before.switches  # (a fall restart also counts)
+    # a blended switch (the page's default blend): the character went on in the same
+    # recording, the weight rising to 1 (unless the run fell and restarted, said so)
+    done, out = threading.Event(), {}
+
+    def read() -> None:
+        out["weight"] = app.session.controller.env.rollout().blend_weight
+        done.set()
+
+    app.request(read)
+    assert done.wait(10.0)
+    assert out["weight"].max() == 1.0 or stats.falls > before.falls
 
 
 def test_second_tab_is_told_and_closing_it_keeps_the_server_running(app, browser):
@@ -159,8 +171,12 @@ def test_bad_requests_get_a_message_and_the_server_goes_on(app):
     app.request(lambda: app.session.push(5000.0, 0.2, 0.0, (0, 0, 0)))
     app.request(lambda: app.session.switch("no_such_policy"))
     app.request(lambda: app.session.set_heading(float("nan")))
+    app.request(lambda: app.session.set_blend(-1.0))
+    app.request(lambda: app.session.set_blend(float("nan")))
     stats = wait_for(app, lambda s: s.steps > steps + 30, sim_s=2)
     text = " ".join(stats.messages)
+    assert "blend -1.0 s" in text
+    assert "blend nan s" in text
     assert "push force 5000" in text
     assert "no_such_policy" in text
     assert "heading nan" in text

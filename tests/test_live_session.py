@@ -94,7 +94,10 @@ def test_a_push_acts_on_the_next_step(session):
     np.testing.assert_allclose(report.snapshot.push_force_n, [0.0, 300.0, 0.0], atol=1e-9)
 
 
-def test_switch_and_terrain_restart_the_clip_and_the_command_steers_only_steerable(session):
+def test_hard_switch_and_terrain_restart_the_clip_and_the_command_steers_only_steerable(
+    session,
+):
+    session.set_blend(0.0)  # a hard switch (blended ones: tests/test_live_blend.py)
     session.set_heading(90.0)
     assert session.controller.base.task.target_heading_rad(
         session.controller.base.simulation
