@@ -3,8 +3,9 @@
 The page loads and draws; the heading keys turn the SRB; the push button changes its
 velocity; the recording downloads as a rollout file; the controller menu switches the
 clip (blended, in the same recording); a second tab is told it shares the character,
-and closing it mid-run leaves the server stepping. All checks read the server's state; every wait is bounded (in
-simulated time where the machine's speed matters, with a wall-clock cap).
+and closing it mid-run leaves the server stepping. All checks read the server's state;
+every wait is bounded (in simulated time where the machine's speed matters, with a
+wall-clock cap).
 """
 
 from __future__ import annotations
