@@ -167,6 +167,11 @@ class LiveApp:
         """Switch the controller (from any thread: queued for the simulation thread)."""
         self.request(lambda: self._switch(controller))
 
+    def set_blend(self, blend_s: float) -> None:
+        """Set the page's blend of the next switches (from any thread: the control's
+        update queues it for the simulation thread)."""
+        self._blend.value = blend_s
+
     def set_terrain(self, terrain: str) -> None:
         """Change the terrain (from any thread: queued for the simulation thread)."""
         self.request(lambda: self._set_terrain(terrain))
@@ -373,6 +378,10 @@ class LiveApp:
         last_status = 0.0
         while not self._stop.is_set():
             self._apply_requests()
+            now = time.perf_counter()
+            if now - last_status > STATUS_PERIOD_S:  # paused too: the page says so
+                self._publish_status()
+                last_status = now
             if self._hold():
                 continue
             try:
@@ -380,10 +389,6 @@ class LiveApp:
             except Exception as err:  # noqa: BLE001 (the server outlives any failed step)
                 self._notify(f"internal error in a step ({err!r}); the controller restarts", None)
                 self.session.restart()
-            now = time.perf_counter()
-            if now - last_status > STATUS_PERIOD_S:
-                self._publish_status()
-                last_status = now
             if not self.settings.paused:
                 self.pacer.wait(self.settings.speed)
 
