@@ -16,6 +16,7 @@ from mmik.resample import resample_rollout
 from mmik.targets import ClipTargets, rollout_targets
 from srb_env.reference.blend import TRANSITION_LEAD_S
 from srb_env.rollout_file import load_rollout
+from srb_env.spatial import heading_rad
 from srb_live.session import (
     MAX_BLEND_S,
     LiveInputError,
@@ -247,11 +248,15 @@ def _clip_triples(stream):
     return out
 
 
-def test_heading_is_kept_through_a_blend():
-    """The command steers the env in force through the blend (both root-anchored)."""
+def test_the_command_steers_through_a_blend_and_the_controller_after_it():
+    """walk_steer holds a 45 deg command through the blend into run_steer (both
+    root-anchored), which then turns to a new command of -45 deg within 2 s."""
     session = LiveSession(A, "flat")
     session.set_heading(45.0)
     _run(session, 60)
     session.switch(B)
     _steps_of_blend(session, 200)
-    assert session.heading_command_rad == pytest.approx(math.radians(45.0))
+    assert abs(math.degrees(heading_rad(session.snapshot().rot)) - 45.0) < 15.0
+    session.set_heading(-45.0)
+    headings = [math.degrees(heading_rad(r.snapshot.rot)) for r in _run(session, 120)]
+    assert min(abs(h + 45.0) for h in headings) < 10.0
