@@ -429,7 +429,7 @@ class LiveSession:
     def _note(self, snap: Snapshot, info: dict[str, Any]) -> None:
         speed = float(np.hypot(snap.lin_vel_mps[0], snap.lin_vel_mps[1]))
         command = info.get("target_heading_rad", math.nan)
-        (_, b), weight, (_, time_b) = self.mix
+        (_, b), weight, (_, time_b) = self.controller.driver.state_at(snap)
         # the shared phase (the clips are aligned by phase), not the blend clip's own
         phase = float(self.controller.driver.controllers[b].ref.phase(time_b))
         blend = weight if self.controller.driver.blending else math.nan
@@ -441,6 +441,7 @@ class LiveSession:
         """(nq,) the full-body pose for ``snap``, the state after the last step (MMIK,
         warm-started from the last one, following a blend; feed one every
         ``retargeter.dt_s`` of simulated time)."""
+        # the mix now (after a handover the clip time is B's, not the blend clip's)
         q, _ = self.retargeter.step(snap, self.mix)
         return q
 

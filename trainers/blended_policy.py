@@ -263,9 +263,10 @@ class BlendedController:
     def state(self) -> tuple[tuple[int, int], float, tuple[float, float]]:
         """What is in force now: (A, B) controller indices, the weight of B, and each
         clip's own reference time (one controller alone: (i, i), 0, (tau, tau))."""
-        return self._state(self.env.snapshot())
+        return self.state_at(self.env.snapshot())
 
-    def _state(self, snap: Snapshot) -> tuple[tuple[int, int], float, tuple[float, float]]:
+    def state_at(self, snap: Snapshot) -> tuple[tuple[int, int], float, tuple[float, float]]:
+        """:meth:`state` at the env's snapshot ``snap`` (taken since the last step)."""
         tau = snap.reference_time_s
         if self._blend is None:
             return (self.active, self.active), 0.0, (tau, tau)
@@ -281,7 +282,7 @@ class BlendedController:
         if self._blend is None:
             return self.controllers[self.active].policy(obs, action_dim)
         blend, snap = self._blend, self.env.snapshot()
-        (a, b), weight, (time_a, time_b) = self._state(snap)
+        (a, b), weight, (time_a, time_b) = self.state_at(snap)
         # the env's reference is the transition clip turned by its anchor; each clip's
         # heading is turned the same way
         played = sample_reference(blend.table, snap.reference_time_s).rot[0]
