@@ -5,6 +5,7 @@ blend values, the stream's targets against the batch's, and the recording throug
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -33,11 +34,14 @@ RATE_RANGE = (0.5, 2.0)
 _FIELDS = ("com_pos_m", "rot", "lin_vel_mps", "contact", "foot_pos_m", "reference_time_s")
 
 
-def _run(session: LiveSession, steps: int) -> list:
+def _run(session: LiveSession, steps: int, poses: list | None = None) -> list:
+    """``steps`` steps; with ``poses``, the full body of every second step appended."""
     reports = []
     for _ in range(steps):
         reports.append(session.step())
         assert reports[-1].fell is None
+        if poses is not None and reports[-1].snapshot.steps % 2 == 0:
+            poses.append(session.full_body(reports[-1].snapshot))
     return reports
 
 
@@ -51,12 +55,14 @@ def _plain(name: str, steps: int) -> dict[str, np.ndarray]:
     return {k: getattr(rollout, k) for k in _FIELDS}
 
 
-def _steps_of_blend(session: LiveSession, limit: int) -> tuple[np.ndarray, np.ndarray]:
-    """Step until the blend hands over; the recorded weight and reference time of its
-    steps."""
+def _steps_of_blend(
+    session: LiveSession, limit: int, poses: list | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Step until the blend hands over (``poses`` as ``_run``'s); the recorded weight and
+    reference time of its steps."""
     steps = 0
     while session.controller.driver.blending:
-        assert session.step().fell is None
+        _run(session, 1, poses)
         steps += 1
         assert steps < limit
     rollout = session.controller.env.rollout()
@@ -66,7 +72,8 @@ def _steps_of_blend(session: LiveSession, limit: int) -> tuple[np.ndarray, np.nd
 @pytest.fixture(scope="module")
 def blended(tmp_path_factory):
     """A session: 40 steps of walk_steer, a 0.5 s blend into run_steer, 40 steps after
-    it has handed over; its weights over the blend and its recording."""
+    it has handed over; its weights over the blend, the steps after and the full body
+    of every second step (the recording is the session's)."""
     with pytest.MonkeyPatch.context() as patch:  # the tests' reference cache (conftest)
         patch.setenv("SRB_TRACK_CACHE", str(tmp_path_factory.getbasetemp() / "cache"))
         return _blended()
@@ -75,17 +82,18 @@ def blended(tmp_path_factory):
 def _blended():
     session = LiveSession(A, "flat")
     session.set_blend(BLEND_S)
-    _run(session, 40)
+    poses = []
+    _run(session, 40, poses)
     assert session.switch(B) is None  # trained alike: nothing to warn about
     assert session.active == B
     assert session.clip_name == "walk->run"
-    weights, taus = _steps_of_blend(session, 200)
-    after = _run(session, 40)
-    return session, weights, taus, after
+    weights, taus = _steps_of_blend(session, 200, poses)
+    after = _run(session, 40, poses)
+    return session, weights, taus, after, np.array(poses)
 
 
 def test_the_weight_rises_from_0_to_1_over_blend_s_of_reference_time(blended):
-    session, weights, taus, _ = blended
+    session, weights, taus, *_ = blended
     assert 0 < weights[0] < 0.05
     assert (np.diff(weights) >= 0).all()
     assert weights[-1] == 1.0
@@ -116,7 +124,7 @@ def test_before_the_blend_the_session_is_walk_steer_alone_bit_for_bit(blended):
 
 
 def test_after_the_handover_run_steer_acts_alone_on_its_own_clip(blended):
-    session, _, _, after = blended
+    session, _, _, after, _ = blended
     driver = session.controller.driver
     b = driver.index(B)
     rollout = session.controller.env.rollout()
@@ -135,6 +143,17 @@ def test_after_the_handover_run_steer_acts_alone_on_its_own_clip(blended):
     np.testing.assert_array_equal(driver(obs), policy(obs, session.controller.action_size))
     gains = session.controller.base.simulation._constants.gains
     assert (gains.kp, gains.kd) == (driver.controllers[b].kp, driver.controllers[b].kd)
+
+
+def test_the_full_body_goes_through_the_blend_and_the_handover_without_a_jump(blended):
+    session, *_, poses = blended
+    model = session.retargeter.model
+    assert np.isfinite(poses).all()
+    step = np.array([pin.difference(model, a, b) for a, b in itertools.pairwise(poses)])
+    assert np.abs(step[:, :3]).max() < 0.15  # the root, m per frame at 30 fps
+    # the joints within the run's own change per frame (under 0.9 rad); reading B's clip
+    # at the blend clip's time at the handover jumps 1.5 rad
+    assert np.abs(step[:, 6:]).max() < 1.2
 
 
 def test_a_blend_of_0_is_a_hard_switch_to_the_controller_alone_bit_for_bit():
