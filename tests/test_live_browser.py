@@ -137,7 +137,8 @@ def test_controller_menu_switches_the_clip(app, page):
     before = app.stats()
     page.get_by_label("Controller").first.click()
     page.get_by_role("option", name="run", exact=True).click()
-    stats = wait_for(app, lambda s: s.clip == "run", sim_s=3)
+    # the blend (0.5 s of reference time) and its handover (up to a cycle of the run)
+    stats = wait_for(app, lambda s: s.clip == "run", sim_s=5)
     assert stats.clip == "run"
     assert stats.controller == "run"
     assert stats.switches > before.switches  # (a fall restart also counts)
