@@ -72,7 +72,9 @@ class Rollout:
             ``source``, ``reference_key``, ``character``; the env's clip, that of
             controller 0), ``policy`` (name or path, or None), ``dt_s`` (time between
             recorded steps), ``controllers`` (per controller index, its ``policy`` and
-            ``motion``; one entry for a single policy).
+            ``motion``; one entry for a single policy), ``randomization`` (the
+            episode's draw with ``randomize``: ``SRBTrackEnv.randomization``; None or
+            absent without).
         time_s: (N,) simulation time.
         reference_time_s: (N,) reference time tau (grows across cycles; phase-adjusted).
         phase_rad: (N,) phase psi in [0, 2 pi).

@@ -17,6 +17,7 @@ kernels read the same ground as the Python API, without a Python call per query.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any, ClassVar, NamedTuple, Protocol
@@ -320,30 +321,71 @@ class HeightFieldTerrain(_SurfaceQueries):
         """(resolution, resolution) heights (m), indexed [ix, iy]; read-only."""
         return self.surface.grid_m
 
-    def _axes(self) -> tuple[np.ndarray, np.ndarray]:
-        (ex, ey), (cx, cy), n = self.extent_m, self.center_xy, self.resolution
-        return np.linspace(cx - ex / 2, cx + ex / 2, n), np.linspace(cy - ey / 2, cy + ey / 2, n)
 
     def _sample_grid(self) -> np.ndarray:
-        rng = np.random.default_rng(self.seed)
-        yaw = rng.uniform(0.0, 2 * np.pi, self.n_modes)
-        wavelength = rng.uniform(self.feature_size_m, 2 * self.feature_size_m, self.n_modes)
-        phase = rng.uniform(0.0, 2 * np.pi, self.n_modes)
-        wavevec = (2 * np.pi / wavelength)[:, None] * np.stack([np.cos(yaw), np.sin(yaw)], 1)
-        xs, ys = self._axes()
-        grid = np.zeros((xs.size, ys.size))
-        for (kx, ky), ph in zip(wavevec, phase, strict=True):
-            grid += np.cos(kx * xs[:, None] + ky * ys[None, :] + ph)
-        peak = np.abs(grid).max()
-        grid *= self.amplitude_m / peak if peak > 0 else 0.0
+        waves, peak = _wave_sum(
+            self.seed,
+            self.feature_size_m,
+            self.extent_m,
+            self.resolution,
+            self.center_xy,
+            self.n_modes,
+        )
+        grid = waves * (self.amplitude_m / peak if peak > 0 else 0.0)
         if self.flat_radius_m > 0:
-            dist = np.hypot(
-                xs[:, None] - self.flat_center_xy[0], ys[None, :] - self.flat_center_xy[1]
-            )
-            t = np.clip((dist - self.flat_radius_m) / self.feature_size_m, 0.0, 1.0)
-            grid *= t * t * (3 - 2 * t)  # smoothstep: C1 blend from level to rough
+            # The blend is exactly 1 from flat_radius_m + feature_size_m on: only the
+            # samples within that square of the level disc's centre are blended.
+            xs, ys = _grid_axes(self.extent_m, self.resolution, self.center_xy)
+            (fx, fy), reach = self.flat_center_xy, self.flat_radius_m + self.feature_size_m
+            ix, iy = np.flatnonzero(np.abs(xs - fx) < reach), np.flatnonzero(np.abs(ys - fy) < reach)
+            if ix.size and iy.size:
+                dist = np.hypot(xs[ix, None] - fx, ys[None, iy] - fy)
+                t = np.clip((dist - self.flat_radius_m) / self.feature_size_m, 0.0, 1.0)
+                # smoothstep: C1 blend from level to rough
+                grid[ix[0] : ix[-1] + 1, iy[0] : iy[-1] + 1] *= t * t * (3 - 2 * t)
         grid.setflags(write=False)
         return grid
+
+
+def _grid_axes(
+    extent_m: tuple[float, float], resolution: int, center_xy: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The x and y sample coordinates (m) of a height field's grid."""
+    (ex, ey), (cx, cy) = extent_m, center_xy
+    return (
+        np.linspace(cx - ex / 2, cx + ex / 2, resolution),
+        np.linspace(cy - ey / 2, cy + ey / 2, resolution),
+    )
+
+
+#: Height-field wave sums kept per process (each 8 resolution^2 bytes: 0.5 MB at 256);
+#: episode randomisation draws its height fields from a pool of seeds, so that a reset
+#: rescales a kept sum instead of summing the waves again (docs/robustness.md).
+WAVE_SUM_CACHE_SIZE = 64
+
+
+@functools.lru_cache(maxsize=WAVE_SUM_CACHE_SIZE)
+def _wave_sum(
+    seed: int,
+    feature_size_m: float,
+    extent_m: tuple[float, float],
+    resolution: int,
+    center_xy: tuple[float, float],
+    n_modes: int,
+) -> tuple[np.ndarray, float]:
+    """A height field's (resolution, resolution) sum of ``n_modes`` seeded unit plane
+    waves (read-only) and its largest |value|: the grid before scaling and blending."""
+    rng = np.random.default_rng(seed)
+    yaw = rng.uniform(0.0, 2 * np.pi, n_modes)
+    wavelength = rng.uniform(feature_size_m, 2 * feature_size_m, n_modes)
+    phase = rng.uniform(0.0, 2 * np.pi, n_modes)
+    wavevec = (2 * np.pi / wavelength)[:, None] * np.stack([np.cos(yaw), np.sin(yaw)], 1)
+    xs, ys = _grid_axes(extent_m, resolution, center_xy)
+    grid = np.zeros((xs.size, ys.size))
+    for (kx, ky), ph in zip(wavevec, phase, strict=True):
+        grid += np.cos(kx * xs[:, None] + ky * ys[None, :] + ph)
+    grid.setflags(write=False)
+    return grid, float(np.abs(grid).max())
 
 
 @njit(cache=True)

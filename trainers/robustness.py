@@ -18,6 +18,7 @@ from typing import Any
 from matplotlib.figure import Figure
 
 from srb_env.atomic import atomic_path
+from srb_env.task.push import PUSH_POINTS_M
 
 
 @dataclass(frozen=True)
@@ -36,16 +37,6 @@ def _condition(
     terrain: str | dict[str, Any] = "flat", pushes: dict | None = None, friction_mu: float = 1.0
 ) -> dict:
     return {"terrain": terrain, "pushes": pushes, "friction_mu": friction_mu}
-
-
-#: Where the pushes act, body frame, relative to the COM (m): the authors' demo pushes
-#: at the body, head, arm or leg.
-PUSH_POINTS_M: dict[str, tuple[float, float, float]] = {
-    "body": (0.0, 0.0, 0.0),
-    "head": (0.0, 0.0, 0.45),
-    "arm": (0.0, -0.2, 0.25),
-    "leg": (0.0, 0.1, -0.45),
-}
 
 
 def _pushes(force_n: float, point: str) -> dict[str, Any]:

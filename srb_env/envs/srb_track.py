@@ -21,17 +21,25 @@ from srb_env.sim.config import SimConfig
 from srb_env.sim.rigid_body import STANDARD_GRAVITY
 from srb_env.sim.simulation import Simulation, Snapshot, StepResult
 from srb_env.task.config import DEFAULT_EPISODE_S, TaskConfig
+from srb_env.task.randomize import EpisodeSample, sample_episode
 from srb_env.task.tracking import TaskOutputs, TrackingTask
 
 _SIM_FIELDS = frozenset(SimConfig.__dataclass_fields__)
 _TASK_FIELDS = frozenset(TaskConfig.__dataclass_fields__)
-#: What ``reset(options=...)`` takes: a start time, a heading command, and any setting
-#: but the clip.
+#: What ``reset(options=...)`` takes: a start time, a heading command, the randomisation's
+#: curriculum level, and any setting but the clip.
 RESET_OPTIONS = (
     "reference_time_s",
     "heading_rad",
+    "randomize_level",
     *sorted((_SIM_FIELDS - {"motion", "clip"}) | _TASK_FIELDS),
 )
+
+
+#: The task settings its kernels are bound to (a change builds a new ``TrackingTask``;
+#: so does any change of the simulation's but a new terrain, whose compiled surface has
+#: the same record type).
+_TASK_BOUND = ("episode_s", "phase_params", "reward_weights")
 
 
 def _refuse_setting(name: str) -> AttributeError:
@@ -65,8 +73,9 @@ class SRBTrackEnv(gym.Env):
         motion, clip, terrain, friction_mu, gravity_mps2, policy_hz, sim_hz, kp, kd, alpha,
             reference_anchor, steer_lead_deg, qp_solver, obstacles: the simulation
             (:class:`srb_env.sim.config.SimConfig`).
-        episode_s, phase_params, reward_weights, pushes, heading_commands: the task
-            (:class:`srb_env.task.config.TaskConfig`).
+        episode_s, phase_params, reward_weights, pushes, heading_commands, randomize: the
+            task (:class:`srb_env.task.config.TaskConfig`); ``randomize`` draws a terrain,
+            pushes and reset noise at each reset (:mod:`srb_env.task.randomize`).
         render_mode: None, or "rgb_array" for ``render()`` to return RGB frames
             (see :mod:`srb_env.envs.rendering`).
 
@@ -94,6 +103,7 @@ class SRBTrackEnv(gym.Env):
     reward_weights = _Setting()
     pushes = _Setting()
     heading_commands = _Setting()
+    randomize = _Setting()
 
     def __init__(  # noqa: PLR0913 (the keywords are the env's public configuration)
         self,
@@ -117,6 +127,7 @@ class SRBTrackEnv(gym.Env):
         qp_solver: str = "osqp",
         obstacles: Any = (),
         clip: dict[str, Any] | None = None,
+        randomize: Any = None,
     ):
         valid_modes = [None, *self.metadata["render_modes"]]
         if render_mode not in valid_modes:
@@ -138,13 +149,16 @@ class SRBTrackEnv(gym.Env):
             qp_solver=qp_solver,
             obstacles=obstacles,
         )
-        task_config = TaskConfig(episode_s, phase_params, reward_weights, pushes, heading_commands)
+        task_config = TaskConfig(
+            episode_s, phase_params, reward_weights, pushes, heading_commands, randomize
+        )
         self.simulation = Simulation(sim_config)
         self.task = TrackingTask(task_config, self.simulation)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": sim_config.policy_hz}
         self._renderer: SrbRenderer | None = None
         self._last: StepResult | None = None
+        self._episode: EpisodeSample | None = None
         self.action_space = gym.spaces.Box(-1.0, 1.0, (self.task.action_size,), np.float32)
         self.observation_space = gym.spaces.Box(
             -np.inf, np.inf, (self.task.observation_size,), np.float32
@@ -194,13 +208,18 @@ class SRBTrackEnv(gym.Env):
             return
         sim_config = self.sim_config.replace(**sim_changes)
         task_config = self.task_config.replace(**task_changes)
+        rebind = any(getattr(task_config, k) != getattr(self.task_config, k) for k in _TASK_BOUND)
         if sim_config != self.sim_config:
+            rebind = rebind or set(sim_changes) != {"terrain"}
             self.simulation.configure(sim_config)
             self.metadata = {**self.metadata, "render_fps": sim_config.policy_hz}
             if self._renderer is not None:
                 self._renderer.close()
                 self._renderer = None
-        self.task = TrackingTask(task_config, self.simulation)
+        if rebind:
+            self.task = TrackingTask(task_config, self.simulation)
+        else:  # what changed is read per step or at resets (a new terrain, pushes, ...)
+            self.task.config = task_config
 
     # ------------------------------------------------------------ Gymnasium API
 
@@ -213,7 +232,12 @@ class SRBTrackEnv(gym.Env):
         is still made, so the generator's stream does not depend on it), ``heading_rad``
         (a heading command from the start, rad about world z) and any setting of the
         simulation or the task but the clip (``terrain``, ``kp``, ``pushes``,
-        ``friction_mu``, ...), which stays in force for later episodes: a curriculum.
+        ``friction_mu``, ``randomize``, ...), which stays in force for later episodes: a
+        curriculum; ``randomize_level`` changes only the randomisation's level.
+
+        With ``randomize`` set, the episode's terrain, pushes and reset noise are then
+        drawn from ``np_random`` (after tau) and applied; ``info["randomization"]``
+        holds the draw (:meth:`srb_env.task.randomize.EpisodeSample.to_dict`).
 
         Raises:
             ValueError: an unknown option (the valid ones are listed) or a bad value.
@@ -226,12 +250,54 @@ class SRBTrackEnv(gym.Env):
             raise ValueError(f"unknown reset option(s) {unknown}; valid: {list(RESET_OPTIONS)}")
         tau = options.pop("reference_time_s", tau)
         heading = options.pop("heading_rad", None)
+        if "randomize_level" in options:
+            options["randomize"] = self._at_level(options.pop("randomize_level"), options)
         self._configure(options)
-        self.simulation.reset(tau)
+        self._episode = None
+        perturbation = None
+        spec = self.task_config.randomize
+        if spec is not None:
+            start_xy = self.simulation.start_position_m(tau)[:2]
+            self._episode = sample_episode(spec, self.np_random, start_xy)
+            self._configure(self._episode.settings())
+            perturbation = self._episode.perturbation
+        self.simulation.reset(tau, perturbation)
         self.task.reset(self.simulation, heading)
         self._last = None
         out = self.task.after_step(self.simulation)
-        return out.observation, self._info(out)
+        info = self._info(out)
+        if self._episode is not None:
+            info["randomization"] = self._episode.to_dict()
+        return out.observation, info
+
+    def _at_level(self, level: float, options: dict[str, Any]) -> Any:
+        """The randomisation in force (or given among ``options``) at ``level``.
+
+        Raises:
+            ValueError: no randomisation to set the level of, or a bad level.
+        """
+        spec = options.get("randomize", self.task_config.randomize)
+        spec = TaskConfig(randomize=spec).randomize
+        if spec is None:
+            raise ValueError("randomize_level: the env has no randomize setting to scale")
+        return spec.at_level(level)
+
+    def set_randomize_level(self, level: float) -> None:
+        """The randomisation's curriculum level from the next reset on (auto-resets
+        included; what a training curriculum calls through ``VecEnv.env_method``). The
+        running episode is not changed: the randomisation is read at resets only.
+
+        Raises:
+            ValueError: no ``randomize`` setting, or a level outside [0, 1].
+        """
+        spec = self._at_level(level, {})
+        self.task.config = self.task_config.replace(randomize=spec)
+
+    @property
+    def randomization(self) -> dict[str, Any] | None:
+        """This episode's draw (JSON values; ``info["randomization"]`` at its reset), or
+        None without ``randomize``."""
+        return None if self._episode is None else self._episode.to_dict()
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Advance one policy step.

@@ -23,6 +23,7 @@ callers, the rollout recorder, the evaluation loop and the renderer.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from typing import NamedTuple
@@ -61,7 +62,7 @@ from srb_env.sim.rigid_body import (
 )
 from srb_env.sim.srb_sim import DEFAULT_ACC_LIMIT, PdGains, SrbSimulator
 from srb_env.sim.substep import Control, SubstepConstants, substep_inputs, tracking_target
-from srb_env.spatial import heading_rad
+from srb_env.spatial import heading_rad, so3_exp
 from srb_env.terrain import Terrain, make_terrain, surface_point
 
 #: Time constant (s) of the low-pass of the boxes' reaction that the landings lean into.
@@ -87,6 +88,20 @@ class StepResult(NamedTuple):
     contact: ContactSolution
     fallback: bool
     qp_iterations: int
+
+
+class StatePerturbation(NamedTuple):
+    """A change of the SRB's state at a reset (reset noise), world frame.
+
+    Attributes:
+        rotation_rad: (3,) rotation vector turning the reference orientation (rad).
+        linear_velocity_mps: (3,) added to the COM velocity (m/s).
+        angular_velocity_radps: (3,) added to the angular velocity (rad/s).
+    """
+
+    rotation_rad: np.ndarray
+    linear_velocity_mps: np.ndarray
+    angular_velocity_radps: np.ndarray
 
 
 class Snapshot(NamedTuple):
@@ -195,6 +210,10 @@ class Simulation:
                 f"motion {config.motion!r}: this simulation plays {self._config.motion!r}; "
                 "build a new env for another clip"
             )
+        if self._config is not None and _same_but_terrain(config, self._config):
+            self._config = config
+            self._set_terrain(make_terrain(**config.terrain))
+            return
         self._config = config
         self.clock = self._own_clock
         self.terrain: Terrain = make_terrain(**config.terrain)
@@ -233,6 +252,15 @@ class Simulation:
             maxlen=self._root_steps_back + 1
         )
         self._bind_kernels()
+
+    def _set_terrain(self, terrain: Terrain) -> None:
+        """Another ground under the same simulation: its compiled surface has the record
+        type the kernels were bound to, so nothing is rebuilt but the box solver's
+        binding (a new terrain each episode costs no QP or kernel set-up)."""
+        self.terrain = terrain
+        self._constants = self._constants._replace(surface=terrain.surface)
+        self._now = None
+        self._bind_policy_step()
 
     def _bind_kernels(self) -> None:
         """Bind the per-step kernels to this configuration's record types."""
@@ -392,12 +420,20 @@ class Simulation:
 
     # ------------------------------------------------------------ dynamics
 
-    def reset(self, reference_time_s: float) -> None:
+    def start_position_m(self, reference_time_s: float) -> np.ndarray:
+        """(3,) where :meth:`reset` at ``reference_time_s`` puts the COM before the terrain
+        lifts it: the configured clip's reference COM there (a new array)."""
+        return np.array(self._own_clock.at(float(reference_time_s)).com_pos_m)
+
+    def reset(
+        self, reference_time_s: float, perturbation: StatePerturbation | None = None
+    ) -> None:
         """Put the SRB on the reference state at tau = ``reference_time_s``, its feet where
-        the reference has them, at rest (no push, zero contact forces).
+        the reference has them, at rest (no push, zero contact forces); a
+        ``perturbation`` (reset noise) turns the body and changes its velocities.
 
         Raises:
-            ValueError: a non-finite time.
+            ValueError: a non-finite time or perturbation.
         """
         tau = float(reference_time_s)
         if not math.isfinite(tau):
@@ -410,7 +446,8 @@ class Simulation:
         self._anchor = NO_ANCHOR
         # The QP's solvers restart cold (zero warm start), so a seeded reset does not
         # depend on history (tested).
-        self.srb.reset(RigidBodyState(com, now.rot, now.com_vel_mps, now.ang_vel_radps))
+        state = RigidBodyState(com, now.rot, now.com_vel_mps, now.ang_vel_radps)
+        self.srb.reset(state if perturbation is None else _perturbed(state, perturbation))
         self._body = self.srb.state.record
         self.feet.reset(now.foot_pos_m[:, :2], now.foot_yaw_rad, now.contact)
         offsets = self._constants.contact_offsets_m
@@ -711,3 +748,31 @@ class Simulation:
 def _root_of(position_m: np.ndarray, rotation: np.ndarray) -> tuple[float, float, float]:
     """(x, y, heading) of an SRB frame: what the "root" anchor aligns."""
     return float(position_m[0]), float(position_m[1]), heading_rad(rotation)
+
+
+def _same_but_terrain(config: SimConfig, other: SimConfig) -> bool:
+    """Whether two configurations differ at most in their terrain."""
+    return all(
+        getattr(config, f.name) == getattr(other, f.name)
+        for f in dataclasses.fields(SimConfig)
+        if f.name != "terrain"
+    )
+
+
+def _perturbed(state: RigidBodyState, change: StatePerturbation) -> RigidBodyState:
+    """``state`` turned by ``change.rotation_rad`` (world frame) with its velocities
+    changed; the COM stays where it is.
+
+    Raises:
+        ValueError: a non-finite or mis-shaped entry (named).
+    """
+    for name, value in change._asdict().items():
+        array = np.asarray(value, dtype=float)
+        if array.shape != (3,) or not np.all(np.isfinite(array)):
+            raise ValueError(f"reset perturbation {name} must be a finite 3-vector, got {value!r}")
+    return RigidBodyState(
+        state.position_m,
+        so3_exp(np.asarray(change.rotation_rad, dtype=float)) @ state.rotation,
+        state.linear_velocity_mps + change.linear_velocity_mps,
+        state.angular_velocity_radps + change.angular_velocity_radps,
+    )

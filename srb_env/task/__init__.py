@@ -14,6 +14,8 @@ One concept per module, pure functions for the maths:
 * :mod:`~srb_env.task.outputs`: observation and reward in one compiled call.
 * :mod:`~srb_env.task.termination`: the supplement's termination rules.
 * :mod:`~srb_env.task.push`: push schedules (when the world pushes the body).
+* :mod:`~srb_env.task.randomize`: episode randomisation (terrain, pushes and reset noise
+  drawn at each reset, scaled by a curriculum level).
 
 See docs/architecture.md and docs/environment.md.
 """

@@ -12,6 +12,7 @@ from srb_env.fields import from_fields
 from srb_env.task.commands import HeadingSchedule
 from srb_env.task.phase import PhaseParams
 from srb_env.task.push import PushSchedule
+from srb_env.task.randomize import EpisodeRandomization
 from srb_env.task.reward import RewardWeights
 
 #: Supplement: "episodes were set to terminate when they exceeded 3 seconds".
@@ -44,6 +45,10 @@ class TaskConfig:
         heading_commands: random heading commands (a ``HeadingSchedule`` or a dict of
             its fields, e.g. ``{"interval_s": 2, "max_turn_deg": 90}``), or None for none
             (commands can still be set by hand).
+        randomize: episode randomisation (an ``EpisodeRandomization`` or a dict of its
+            fields, e.g. ``{"level": 0.5, "pushes": null}``): at each reset a terrain,
+            a push schedule and reset noise drawn from the env's seeded generator
+            (``srb_env.task.randomize``); None: none.
 
     Raises:
         ValueError, TypeError: a bad value or key (named).
@@ -54,6 +59,7 @@ class TaskConfig:
     reward_weights: RewardWeights = field(default_factory=RewardWeights)
     pushes: PushSchedule | None = None
     heading_commands: HeadingSchedule | None = None
+    randomize: EpisodeRandomization | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.episode_s, bool) or not isinstance(self.episode_s, int | float):
@@ -65,7 +71,11 @@ class TaskConfig:
         weights = _record(self.reward_weights, RewardWeights, "reward_weights").checked()
         object.__setattr__(self, "phase_params", phase)
         object.__setattr__(self, "reward_weights", weights)
-        for name, schedule in (("pushes", PushSchedule), ("heading_commands", HeadingSchedule)):
+        for name, schedule in (
+            ("pushes", PushSchedule),
+            ("heading_commands", HeadingSchedule),
+            ("randomize", EpisodeRandomization),
+        ):
             value = getattr(self, name)
             if isinstance(value, dict):
                 object.__setattr__(self, name, schedule.from_config(value))
@@ -85,6 +95,7 @@ class TaskConfig:
             "heading_commands": (
                 None if self.heading_commands is None else self.heading_commands.to_dict()
             ),
+            "randomize": None if self.randomize is None else self.randomize.to_dict(),
         }
 
     def replace(self, **changes: Any) -> TaskConfig:

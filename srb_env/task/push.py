@@ -22,6 +22,15 @@ import numpy as np
 
 from srb_env.fields import from_fields
 
+#: Where the pushes act, body frame, relative to the COM (m): the authors' demo pushes
+#: at the body, head, arm or leg.
+PUSH_POINTS_M: dict[str, tuple[float, float, float]] = {
+    "body": (0.0, 0.0, 0.0),
+    "head": (0.0, 0.0, 0.45),
+    "arm": (0.0, -0.2, 0.25),
+    "leg": (0.0, 0.1, -0.45),
+}
+
 
 @dataclass(frozen=True)
 class PushSchedule:

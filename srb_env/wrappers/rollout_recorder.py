@@ -88,6 +88,7 @@ class RolloutRecorder(gym.Wrapper):
             "policy": self.policy,
             "dt_s": env.simulation.policy_dt_s,
             "controllers": controllers,
+            "randomization": env.randomization,
         }
 
     def rollout(self) -> Rollout:
