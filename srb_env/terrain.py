@@ -321,7 +321,6 @@ class HeightFieldTerrain(_SurfaceQueries):
         """(resolution, resolution) heights (m), indexed [ix, iy]; read-only."""
         return self.surface.grid_m
 
-
     def _sample_grid(self) -> np.ndarray:
         waves, peak = _wave_sum(
             self.seed,
@@ -337,7 +336,10 @@ class HeightFieldTerrain(_SurfaceQueries):
             # samples within that square of the level disc's centre are blended.
             xs, ys = _grid_axes(self.extent_m, self.resolution, self.center_xy)
             (fx, fy), reach = self.flat_center_xy, self.flat_radius_m + self.feature_size_m
-            ix, iy = np.flatnonzero(np.abs(xs - fx) < reach), np.flatnonzero(np.abs(ys - fy) < reach)
+            ix, iy = (
+                np.flatnonzero(np.abs(xs - fx) < reach),
+                np.flatnonzero(np.abs(ys - fy) < reach),
+            )
             if ix.size and iy.size:
                 dist = np.hypot(xs[ix, None] - fx, ys[None, iy] - fy)
                 t = np.clip((dist - self.flat_radius_m) / self.feature_size_m, 0.0, 1.0)

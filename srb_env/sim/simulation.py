@@ -425,9 +425,7 @@ class Simulation:
         lifts it: the configured clip's reference COM there (a new array)."""
         return np.array(self._own_clock.at(float(reference_time_s)).com_pos_m)
 
-    def reset(
-        self, reference_time_s: float, perturbation: StatePerturbation | None = None
-    ) -> None:
+    def reset(self, reference_time_s: float, perturbation: StatePerturbation | None = None) -> None:
         """Put the SRB on the reference state at tau = ``reference_time_s``, its feet where
         the reference has them, at rest (no push, zero contact forces); a
         ``perturbation`` (reset noise) turns the body and changes its velocities.

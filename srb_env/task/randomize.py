@@ -133,8 +133,7 @@ class TerrainRandomization:
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ValueError(f"{owner}.{name} must be an integer >= {low}, got {value!r}")
         if not (
-            isinstance(self.down_probability, int | float)
-            and 0.0 <= self.down_probability <= 1.0
+            isinstance(self.down_probability, int | float) and 0.0 <= self.down_probability <= 1.0
         ):
             raise ValueError(
                 f"{owner}.down_probability must be in [0, 1], got {self.down_probability!r}"
@@ -144,7 +143,9 @@ class TerrainRandomization:
             raise ValueError(f"{owner}.feature_sizes_m must be a non-empty list, got {sizes!r}")
         object.__setattr__(self, "feature_sizes_m", tuple(float(s) for s in sizes))
         for size in self.feature_sizes_m:
-            _check_terrain(f"{owner}.feature_sizes_m", "heightfield", feature_size_m=size, n_modes=1)
+            _check_terrain(
+                f"{owner}.feature_sizes_m", "heightfield", feature_size_m=size, n_modes=1
+            )
 
     def _check_weights(self, owner: str) -> None:
         weights = self.weights
@@ -192,8 +193,10 @@ class PushRandomization:
         ):
             object.__setattr__(self, name, _pair(owner, name, getattr(self, name), low, high))
         points = self.points
-        if not isinstance(points, list | tuple) or not points or not set(points) <= set(
-            PUSH_POINTS_M
+        if (
+            not isinstance(points, list | tuple)
+            or not points
+            or not set(points) <= set(PUSH_POINTS_M)
         ):
             raise ValueError(
                 f"{owner}.points must be a non-empty list of {list(PUSH_POINTS_M)}, got {points!r}"
@@ -206,7 +209,9 @@ class PushRandomization:
 
 
 def _json(record: Any) -> dict[str, Any]:
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(record).items()}
+    return {
+        k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(record).items()
+    }
 
 
 @dataclass(frozen=True)
@@ -379,9 +384,7 @@ def sample_pushes(
 
 def sample_perturbation(scale: float, rng: np.random.Generator) -> StatePerturbation:
     """Reset noise at ``scale``: each entry uniform within +-scale times its unit."""
-    units = np.array(
-        [NOISE_ROTATION_RAD, NOISE_LINEAR_VELOCITY_MPS, NOISE_ANGULAR_VELOCITY_RADPS]
-    )
+    units = np.array([NOISE_ROTATION_RAD, NOISE_LINEAR_VELOCITY_MPS, NOISE_ANGULAR_VELOCITY_RADPS])
     values = scale * units * rng.uniform(-1.0, 1.0, units.shape)
     return StatePerturbation(*values)
 
