@@ -1,9 +1,11 @@
-"""Training callbacks: a progress bar with rate and ETA, periodic checkpoints and evaluations."""
+"""Training callbacks: a progress bar with rate and ETA, periodic checkpoints and
+evaluations, and a curriculum over the env's episode randomisation."""
 
 from __future__ import annotations
 
 import csv
 import time
+from collections import deque
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +15,7 @@ from tqdm import tqdm
 
 from srb_env.atomic import atomic_path
 from trainers.checkpoints import save_checkpoint
+from trainers.config import CurriculumConfig
 from trainers.eval_csv import read_eval_rows
 
 
@@ -91,6 +94,76 @@ class PeriodicCheckpoint(BaseCallback):
         return True
 
 
+class CurriculumLevel:
+    """The curriculum's state: the level and the window of the latest episodes' outcomes
+    (a thin class over :class:`trainers.config.CurriculumConfig`'s rule).
+
+    Args:
+        config: the rule (window, survival rate, step).
+        level: the level to start at, in [0, 1].
+    """
+
+    def __init__(self, config: CurriculumConfig, level: float):
+        self.config = config
+        self.level = float(level)
+        self.window: deque[bool] = deque(maxlen=config.window_episodes)
+
+    @property
+    def survival(self) -> float | None:
+        """The rolling survival of the window (None while it is empty)."""
+        return sum(self.window) / len(self.window) if self.window else None
+
+    def record(self, survived: bool) -> bool:
+        """Count one finished episode; returns whether the level rose (the window is full
+        and survived at least ``config.survival``; below level 1). The window starts
+        afresh after a rise, so each level is judged on its own episodes."""
+        self.window.append(bool(survived))
+        full = len(self.window) == self.window.maxlen
+        if not (full and self.level < 1.0 and self.survival >= self.config.survival):
+            return False
+        self.level = min(1.0, round(self.level + self.config.level_step, 9))
+        self.window.clear()
+        return True
+
+
+class Curriculum(BaseCallback):
+    """Raise the training envs' randomisation level (``SRBTrackEnv.set_randomize_level``,
+    from their next reset on) by :class:`CurriculumLevel`'s rule, over the episodes the
+    envs finish (survived: ended by the time limit). Logs ``curriculum/level`` and
+    ``curriculum/survival`` to TensorBoard; :class:`PeriodicEvaluation` writes the level
+    to ``eval.csv`` (``curriculum_level``), from which a resumed run starts again.
+    """
+
+    def __init__(self, run_dir: Path, config: CurriculumConfig, level: float):
+        super().__init__()
+        self.path = run_dir / "eval.csv"
+        self.state = CurriculumLevel(config, level)
+
+    @property
+    def level(self) -> float:
+        return self.state.level
+
+    def _on_training_start(self) -> None:
+        steps = self.model.num_timesteps
+        if self.path.is_file():
+            rows = [r for r in read_eval_rows(self.path) if int(r["samples"]) <= steps]
+            if rows and rows[-1].get("curriculum_level"):
+                self.state.level = float(rows[-1]["curriculum_level"])
+        self.training_env.env_method("set_randomize_level", self.state.level)
+
+    def _on_step(self) -> bool:
+        rose = False
+        for info in self.locals["infos"]:
+            if "episode" in info:  # Monitor's record: this env's episode ended
+                rose |= self.state.record(bool(info.get("TimeLimit.truncated")))
+        if rose:
+            self.training_env.env_method("set_randomize_level", self.state.level)
+        self.logger.record("curriculum/level", self.state.level)
+        if self.state.survival is not None:
+            self.logger.record("curriculum/survival", self.state.survival)
+        return True
+
+
 class PeriodicEvaluation(BaseCallback):
     """Every ``every_steps`` samples, run seeded evaluation episodes and log them.
 
@@ -101,7 +174,9 @@ class PeriodicEvaluation(BaseCallback):
     every step). The episodes use the deterministic policy with the current observation
     normalisation, seeds 10_000 + i (disjoint from the training seeds). A run resumed from
     a checkpoint on the evaluation grid whose row is missing (killed while evaluating)
-    evaluates it first.
+    evaluates it first. With a ``curriculum``, each row also holds its level
+    (``curriculum_level``); the evaluation episodes use the run's env keywords as
+    configured (the randomisation at its configured level), so rows stay comparable.
     """
 
     def __init__(
@@ -112,8 +187,10 @@ class PeriodicEvaluation(BaseCallback):
         every_steps: int,
         episodes: int,
         episode_s: float,
+        curriculum: Curriculum | None = None,
     ):
         super().__init__()
+        self.curriculum = curriculum
         self.path = run_dir / "eval.csv"
         self.every_steps, self.episodes = every_steps, episodes
         self.env_id, self.env_kwargs = env_id, {**env_kwargs, "episode_s": episode_s}
@@ -156,6 +233,8 @@ class PeriodicEvaluation(BaseCallback):
             **evaluation_summary(policy, self.env_id, self.env_kwargs, self.episodes),
             "train_qp_fallbacks": self.train_qp_fallbacks,
         }
+        if self.curriculum is not None:
+            row["curriculum_level"] = self.curriculum.level
         self.rows.append(row)
         self._clock_origin += time.monotonic() - started  # evaluation is not training time
         write_eval_csv(self.path, self.rows)

@@ -39,6 +39,7 @@ from trainers.config import (
     BACKENDS,
     VEC_ENV_KINDS,
     ConfigError,
+    CurriculumConfig,
     PpoConfig,
     TrainConfig,
     load_config_file,
@@ -379,6 +380,21 @@ def _train_parser() -> argparse.ArgumentParser:
             type=type(f.default),
             help=f"PPO {f.name} (default {f.default})",
         )
+    parser.add_argument(
+        "--curriculum",
+        dest="curriculum.enabled",
+        action="store_const",
+        const=True,
+        help="raise env_kwargs.randomize's level as the training episodes survive",
+    )
+    for f in dataclasses.fields(CurriculumConfig):
+        if f.name != "enabled":
+            parser.add_argument(
+                _flag(f"curriculum_{f.name}"),
+                dest=f"curriculum.{f.name}",
+                type=float if f.name != "window_episodes" else int,
+                help=f"curriculum {f.name} (default {f.default})",
+            )
     return parser
 
 

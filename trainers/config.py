@@ -37,6 +37,10 @@ _TYPE_CHECKS = {
     "float": (lambda v: isinstance(v, int | float) and not isinstance(v, bool), "a number"),
     "str": (lambda v: isinstance(v, str), "a string"),
     "str | None": (lambda v: v is None or isinstance(v, str), "a string or null"),
+    "float | None": (
+        lambda v: v is None or (isinstance(v, int | float) and not isinstance(v, bool)),
+        "a number or null",
+    ),
     "dict[str, Any]": (lambda v: isinstance(v, dict), "a table (JSON object)"),
 }
 
@@ -90,6 +94,40 @@ class PpoConfig:
 
 
 @dataclass(frozen=True)
+class CurriculumConfig:
+    """A curriculum over the env's episode randomisation (``env_kwargs["randomize"]``,
+    docs/robustness.md): its level rises by ``level_step`` whenever the last
+    ``window_episodes`` training episodes survived (reached the time limit) at a rate of
+    at least ``survival``; the window then starts afresh at the new level.
+
+    Attributes:
+        enabled: whether the run has a curriculum.
+        window_episodes: training episodes the rolling survival is taken over, >= 1.
+        survival: the rate that raises the level, in [0, 1].
+        level_step: how much the level rises, in (0, 1].
+        start_level: the first level, in [0, 1]; None: the env's ``randomize.level``.
+    """
+
+    enabled: bool = False
+    window_episodes: int = 200
+    survival: float = 0.8
+    level_step: float = 0.1
+    start_level: float | None = None
+
+    def check(self) -> None:
+        """Raises ConfigError naming a bad field."""
+        _check_types(self, "curriculum.")
+        if self.window_episodes < 1:
+            raise ConfigError(f"curriculum.window_episodes = {self.window_episodes} must be >= 1")
+        if not 0 <= self.survival <= 1:
+            raise ConfigError(f"curriculum.survival = {self.survival} must be in [0, 1]")
+        if not 0 < self.level_step <= 1:
+            raise ConfigError(f"curriculum.level_step = {self.level_step} must be in (0, 1]")
+        if self.start_level is not None and not 0 <= self.start_level <= 1:
+            raise ConfigError(f"curriculum.start_level = {self.start_level} must be in [0, 1]")
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """One training run.
 
@@ -120,6 +158,8 @@ class TrainConfig:
         ray_address: the Ray cluster to join ("auto": the one ``ray start`` began on
             this machine), or None for a Ray of this process's own on this machine.
         ppo: PPO hyperparameters.
+        curriculum: a curriculum over the env's ``randomize`` level
+            (:class:`CurriculumConfig`; off by default).
     """
 
     env_id: str = "SRBTrack-Walk-v0"
@@ -139,15 +179,31 @@ class TrainConfig:
     env_runners: int = 0
     ray_address: str | None = None
     ppo: PpoConfig = field(default_factory=PpoConfig)
+    curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
 
     def __post_init__(self) -> None:
         if not isinstance(self.ppo, PpoConfig):
             raise ConfigError(f"ppo = {self.ppo!r} must be a table of PPO settings")
+        if not isinstance(self.curriculum, CurriculumConfig):
+            raise ConfigError(f"curriculum = {self.curriculum!r} must be a table of its settings")
         _check_types(self)
         _check_types(self.ppo, "ppo.")
+        self.curriculum.check()
+        self._check_curriculum()
         self._check_choices()
         self._check_ranges()
         self._check_multiples()
+
+    def _check_curriculum(self) -> None:
+        if not self.curriculum.enabled:
+            return
+        if self.env_kwargs.get("randomize") is None:
+            raise ConfigError(
+                "curriculum.enabled needs env_kwargs.randomize (the episode randomisation "
+                'whose level it raises), e.g. --env-kwargs \'{"randomize": {"level": 0}}\''
+            )
+        if self.backend != "sb3":
+            raise ConfigError("curriculum.enabled is supported with backend = 'sb3' only (yet)")
 
     def _check_choices(self) -> None:
         if self.ppo.lr_schedule not in LR_SCHEDULES:
@@ -214,26 +270,47 @@ class TrainConfig:
         return dataclasses.asdict(self)
 
     def replace(self, **changes: Any) -> TrainConfig:
-        """A copy with top-level fields and ``ppo.<name>`` keys changed."""
-        ppo_changes = {k.split(".", 1)[1]: v for k, v in changes.items() if k.startswith("ppo.")}
-        top = {k: v for k, v in changes.items() if not k.startswith("ppo.")}
-        return dataclasses.replace(self, **top, ppo=dataclasses.replace(self.ppo, **ppo_changes))
+        """A copy with top-level fields and ``ppo.<name>`` / ``curriculum.<name>`` keys
+        changed."""
+        nested = {"ppo": {}, "curriculum": {}}
+        top = {}
+        for key, value in changes.items():
+            table, _, name = key.partition(".")
+            if name and table in nested:
+                nested[table][name] = value
+            else:
+                top[key] = value
+        return dataclasses.replace(
+            self,
+            **top,
+            ppo=dataclasses.replace(self.ppo, **nested["ppo"]),
+            curriculum=dataclasses.replace(self.curriculum, **nested["curriculum"]),
+        )
 
 
 def config_from_dict(data: dict[str, Any], source: str) -> TrainConfig:
     """Build a config from a nested dict (a TOML or JSON document), naming unknown keys."""
     data = dict(data)
-    ppo = data.pop("ppo", {})
-    known = {f.name for f in dataclasses.fields(TrainConfig)} - {"ppo"}
-    known_ppo = {f.name for f in dataclasses.fields(PpoConfig)}
-    unknown = [k for k in data if k not in known] + [f"ppo.{k}" for k in ppo if k not in known_ppo]
+    tables = {"ppo": PpoConfig, "curriculum": CurriculumConfig}
+    nested = {name: data.pop(name, {}) for name in tables}
+    for name, value in nested.items():
+        if not isinstance(value, dict):
+            raise ConfigError(f"{source}: {name} = {value!r} must be a table")
+    known = {f.name for f in dataclasses.fields(TrainConfig)} - set(tables)
+    unknown = [k for k in data if k not in known]
+    valid = [f"{sorted(known)}"]
+    for name, record in tables.items():
+        fields = {f.name for f in dataclasses.fields(record)}
+        unknown += [f"{name}.{k}" for k in nested[name] if k not in fields]
+        valid.append(f"{name}.{{{', '.join(sorted(fields))}}}")
     if unknown:
-        raise ConfigError(
-            f"{source}: unknown key(s) {unknown}; valid: {sorted(known)} and "
-            f"ppo.{{{', '.join(sorted(known_ppo))}}}"
-        )
+        raise ConfigError(f"{source}: unknown key(s) {unknown}; valid: {' and '.join(valid)}")
     try:
-        return TrainConfig(**data, ppo=PpoConfig(**ppo))
+        return TrainConfig(
+            **data,
+            ppo=PpoConfig(**nested["ppo"]),
+            curriculum=CurriculumConfig(**nested["curriculum"]),
+        )
     except TypeError as err:
         raise ConfigError(f"{source}: {err}") from err
 

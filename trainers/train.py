@@ -25,7 +25,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from srb_env.atomic import atomic_path, check_writable, remove_partial_files
 from trainers import rllib_backend
-from trainers.callbacks import PeriodicCheckpoint, PeriodicEvaluation, ProgressBar
+from trainers.callbacks import Curriculum, PeriodicCheckpoint, PeriodicEvaluation, ProgressBar
 from trainers.checkpoints import (
     CHECKPOINT_DIR,
     checkpoints_newest_first,
@@ -243,6 +243,19 @@ def train(
     return policy_path_for(run_dir / "model.zip")
 
 
+def _curriculum(config: TrainConfig, run_dir: Path) -> Curriculum | None:
+    """The run's curriculum callback, starting at ``curriculum.start_level`` or the env's
+    ``randomize.level`` (None without a curriculum)."""
+    if not config.curriculum.enabled:
+        return None
+    from srb_env.task.randomize import EpisodeRandomization
+
+    level = config.curriculum.start_level
+    if level is None:
+        level = EpisodeRandomization.from_config(config.env_kwargs["randomize"]).level
+    return Curriculum(run_dir, config.curriculum, level)
+
+
 def _train_in(config: TrainConfig, run_dir: Path, resume: bool, trust_pickle: bool) -> None:
     torch.set_num_threads(1)  # 2 x 64 MLPs: one thread is fastest, and the envs need the cores
     trained_on = (config.env_id, config.env_kwargs)
@@ -254,11 +267,13 @@ def _train_in(config: TrainConfig, run_dir: Path, resume: bool, trust_pickle: bo
             model, env = _new_model(config, env, run_dir, trust_pickle)
         remaining = config.total_steps - model.num_timesteps
         if remaining > 0:
+            curriculum = _curriculum(config, run_dir)
             model.learn(
                 remaining,
                 callback=[
                     ProgressBar(config.total_steps),
                     PeriodicCheckpoint(run_dir, config.checkpoint_every, trained_on),
+                    *([] if curriculum is None else [curriculum]),
                     PeriodicEvaluation(
                         run_dir,
                         config.env_id,
@@ -266,6 +281,7 @@ def _train_in(config: TrainConfig, run_dir: Path, resume: bool, trust_pickle: bo
                         config.eval_every,
                         config.eval_episodes,
                         config.eval_episode_s,
+                        curriculum,
                     ),
                 ],
                 reset_num_timesteps=False,
