@@ -24,8 +24,10 @@ from srb_env.task.push import PUSH_POINTS_M
 @dataclass(frozen=True)
 class Case:
     """One evaluation condition: a category, the swept parameter's value and the env
-    keywords that set it (always both ``terrain`` and ``pushes``, so that a policy trained
-    under pushes or on a terrain is not also pushed, or on that terrain, in other rows)."""
+    keywords that set it (always ``terrain`` and ``pushes``, so that a policy trained
+    under pushes or on a terrain is not also pushed, or on that terrain, in other rows,
+    and ``randomize`` off, so that a policy trained with episode randomisation meets
+    the case's condition, not a draw)."""
 
     category: str
     parameter: str
@@ -36,7 +38,7 @@ class Case:
 def _condition(
     terrain: str | dict[str, Any] = "flat", pushes: dict | None = None, friction_mu: float = 1.0
 ) -> dict:
-    return {"terrain": terrain, "pushes": pushes, "friction_mu": friction_mu}
+    return {"terrain": terrain, "pushes": pushes, "friction_mu": friction_mu, "randomize": None}
 
 
 def _pushes(force_n: float, point: str) -> dict[str, Any]:
