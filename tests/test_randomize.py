@@ -26,6 +26,7 @@ from srb_env.wrappers import RolloutRecorder
 from trainers.callbacks import CurriculumLevel
 from trainers.cli import train_main
 from trainers.config import ConfigError, CurriculumConfig, TrainConfig, config_from_dict
+from trainers.envs import make_training_env
 
 ZERO = np.zeros(10, dtype=np.float32)
 
@@ -245,6 +246,18 @@ def test_curriculum_config_errors_name_the_field():
     )
     assert loaded.curriculum.survival == 0.5
     assert config_from_dict(loaded.to_dict(), "config.json") == loaded
+
+
+def test_the_level_reaches_the_batched_training_envs():
+    config = TrainConfig(n_envs=2, n_workers=1, env_kwargs={"randomize": {"level": 0.0}})
+    venv = make_training_env(config)
+    try:
+        venv.env_method("set_randomize_level", 0.6)  # what the curriculum calls
+        assert [spec.level for spec in venv.get_attr("randomize")] == [0.6, 0.6]
+        venv.reset()
+        assert [info["randomization"]["level"] for info in venv.reset_infos] == [0.6, 0.6]
+    finally:
+        venv.close()
 
 
 def test_a_short_run_raises_the_level_and_logs_it(tmp_path):

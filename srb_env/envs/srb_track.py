@@ -21,7 +21,7 @@ from srb_env.sim.config import SimConfig
 from srb_env.sim.rigid_body import STANDARD_GRAVITY
 from srb_env.sim.simulation import Simulation, Snapshot, StepResult
 from srb_env.task.config import DEFAULT_EPISODE_S, TaskConfig
-from srb_env.task.randomize import EpisodeSample, sample_episode
+from srb_env.task.randomize import EpisodeRandomization, EpisodeSample, sample_episode
 from srb_env.task.tracking import TaskOutputs, TrackingTask
 
 _SIM_FIELDS = frozenset(SimConfig.__dataclass_fields__)
@@ -277,7 +277,8 @@ class SRBTrackEnv(gym.Env):
             ValueError: no randomisation to set the level of, or a bad level.
         """
         spec = options.get("randomize", self.task_config.randomize)
-        spec = TaskConfig(randomize=spec).randomize
+        if isinstance(spec, dict):
+            spec = EpisodeRandomization.from_config(spec)
         if spec is None:
             raise ValueError("randomize_level: the env has no randomize setting to scale")
         return spec.at_level(level)

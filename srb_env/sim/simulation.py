@@ -197,7 +197,9 @@ class Simulation:
 
     def configure(self, config: SimConfig) -> None:
         """Rebuild everything derived from the configuration (terrain, body, QP, feet,
-        gains); the next :meth:`step` needs a :meth:`reset` first.
+        gains); the next :meth:`step` needs a :meth:`reset` first. A configuration that
+        differs only in its terrain swaps the terrain alone (a new terrain each episode:
+        episode randomisation), with the same trajectories after the reset.
 
         Raises:
             ValueError: ``config.motion`` differs from the clip this simulation plays
