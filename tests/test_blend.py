@@ -12,9 +12,10 @@ from srb_env.reference.blend import (
     Transition,
     aligned_start_s,
     blend_samples,
-    blended_contact,
+    blended_counter,
+    counter_contact,
+    gait_counter,
     place_reference,
-    signed_contact_times_s,
     transition_reference,
 )
 from srb_env.spatial import yaw_of
@@ -59,36 +60,71 @@ def test_weights_0_and_1_give_each_reference_exactly(walk, run):
 
 
 @pytest.mark.parametrize("clip", ["walk", "run", "jump"])
-def test_signed_times_agree_with_the_clips_contacts(clip):
+def test_the_gait_counter_agrees_with_the_clips_contacts(clip):
     ref = load_reference(load_motion(clip))
     times = ref.times_s[:-1] + 1e-9  # on the frames (a loop's last repeats the first)
-    down, off = signed_contact_times_s(ref, times)
-    stance = ref.contact[:-1]
-    assert ((down <= 0) & (off > 0) == stance).all()
-    assert ((down > 0) & (off <= 0) == ~stance).all()
-    # they count down at the clip's pace between events
-    later_down, later_off = signed_contact_times_s(ref, times + 0.001)
-    same = (later_down - down < 0) & (later_off - off < 0)
-    np.testing.assert_allclose((later_down - down)[same], -0.001, atol=1e-9)
+    counter = gait_counter(ref, times)
+    np.testing.assert_array_equal(counter_contact(counter), ref.contact[:-1])
+    # it rises monotonically, by 2 per cycle and foot (one stance, one swing)
+    later = gait_counter(ref, np.linspace(0, 3 * ref.duration_s, 2000))
+    assert (np.diff(later, axis=0) >= 0).all()
+    np.testing.assert_allclose(
+        gait_counter(ref, times + ref.duration_s) - counter, 2 * len(ref.intervals()[0])
+    )
 
 
-def test_contact_changes_exactly_where_the_blended_time_crosses_zero(walk, run):
+def _runs_s(flags: np.ndarray, value: bool, dt_s: float) -> np.ndarray:
+    """Lengths (s) of the runs of ``value`` in one foot's flags that start and end inside."""
+    edges = np.flatnonzero(np.diff(flags.astype(int)))
+    starts, stops = edges[:-1], edges[1:]
+    return (stops - starts)[flags[starts + 1] == value] * dt_s
+
+
+@pytest.mark.parametrize("order", ["walk->run", "run->walk"])
+def test_blended_stances_and_swings_stay_within_the_clips_own(walk, run, order):
+    # the event-paired counters give no stance, swing, double stance or flight much
+    # longer than the longer of the two clips' own, at any starting phase (the signed
+    # times to each clip's nearest event gave stances of 1.3 s against the walk's 0.8 s
+    # and double stances of 0.7 s against its 0.17 s); a swing can stretch a little
+    # while B's counter, behind A's, gains weight
+    a, b = (walk, run) if order == "walk->run" else (run, walk)
+    dt = 1 / 240
+
+    def longest(flags):
+        both, none = flags.all(axis=1), ~flags.any(axis=1)
+        out = [_runs_s(flags[:, j], v, dt) for j in range(flags.shape[1]) for v in (True, False)]
+        out += [_runs_s(both, True, dt), _runs_s(none, True, dt)]
+        return np.array([x.max(initial=0.0) for x in out])
+
+    own = np.maximum(
+        longest(sample_reference(walk, np.arange(0, 4, dt)).contact),
+        longest(sample_reference(run, np.arange(0, 4, dt)).contact),
+    )
+    for phase in np.linspace(0, 1, 20, endpoint=False):
+        start_a = (2 + phase) * a.duration_s
+        start_b = aligned_start_s(start_a, a.duration_s, b.duration_s)
+        timing = Transition(a.duration_s, b.duration_s, start_a, start_b, 1.0)
+        clip = transition_reference(a, b, timing, frame_s=dt)
+        assert (longest(clip.contact) <= 1.15 * own + 2 * dt).all(), phase
+
+
+def test_contact_changes_exactly_where_the_blended_counter_crosses_an_integer(walk, run):
     u = np.arange(0, 1.5, 1 / 240)
     weight = np.clip(u / 1.0, 0, 1)
-    down_a, off_a = signed_contact_times_s(walk, 0.4 + u)
-    down_b, off_b = signed_contact_times_s(run, 0.1 + u)
-    w = weight[:, None]
-    down, off = (1 - w) * down_a + w * down_b, (1 - w) * off_a + w * off_b
-    flags = blended_contact(sample_reference(walk, 0.4).contact[0], down, off)
-    landed = (down[:-1] > 0) & (down[1:] <= 0)
-    lifted = (off[:-1] > 0) & (off[1:] <= 0)
+    counter_a, counter_b = gait_counter(walk, 0.4 + u), gait_counter(run, 0.1 + u)
+    counter = blended_counter(counter_a, counter_b, weight)
+    assert (np.abs(counter[0] - counter_a[0]) < 1e-12).all()
+    assert (np.diff(counter, axis=0) >= 0).all()
+    flags = counter_contact(counter)
     changed = flags[1:] != flags[:-1]
+    crossed = np.floor(counter[1:]) != np.floor(counter[:-1])
     assert changed.any()
-    np.testing.assert_array_equal(changed & flags[1:], landed & ~flags[:-1])
-    np.testing.assert_array_equal(changed & ~flags[1:], lifted & flags[:-1])
-    # with A alone the rule gives A's own contacts
-    alone = blended_contact(sample_reference(walk, 0.4).contact[0], down_a, off_a)
+    np.testing.assert_array_equal(changed, crossed)
+    # with A alone (weight 0) the rule gives A's own contacts, with B alone B's
+    alone = counter_contact(blended_counter(counter_a, counter_b, np.zeros_like(u)))
     np.testing.assert_array_equal(alone, sample_reference(walk, 0.4 + u + 1e-9).contact)
+    ended = counter_contact(blended_counter(counter_a, counter_b, np.r_[0.0, np.ones(len(u) - 1)]))
+    np.testing.assert_array_equal(ended[1:], sample_reference(run, 0.1 + u[1:] + 1e-9).contact)
 
 
 def test_placement_puts_b_on_a(walk, run):

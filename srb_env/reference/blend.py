@@ -155,89 +155,73 @@ def _key(*parts: object) -> str:
     return hashlib.sha256(repr(parts).encode()).hexdigest()[:16]
 
 
-def signed_contact_times_s(ref: ReferenceSRB, time_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Signed remaining times to touch-down and to touch-off per foot (s).
-
-    In stance the time to touch-off is positive (what is left of the stance) and the time
-    to touch-down is minus the time since it; in swing the other way round. A foot that
-    never touches down has (+T, -T), one always in stance (-T, +T), T the clip's duration.
-    A stance lasts from its touch-down to (not including) its touch-off, as the clip's
-    contact flags.
+def gait_counter(ref: ReferenceSRB, time_s: np.ndarray) -> np.ndarray:
+    """Per foot, the clip's contact events counted with their fractions (cycles of
+    stance and swing): 2 k + s in the k-th stance, s in [0, 1) its elapsed fraction,
+    2 k + 1 + s in the swing after it. The counter rises monotonically, by 1 at each
+    phase's end, so ``floor`` of it is even exactly in stance; ``n - counter`` is the
+    signed distance to event n (touch-down for even n, touch-off for odd n) in units
+    of the phase it ends. A loop's counter is absolute (k counts across cycles); an open
+    clip's holds its state before its first event and after its last, and a foot without
+    events holds one value (swing, or stance when it never lifts).
 
     Args:
-        ref: the clip (a loop, or an open clip read within [0, T]).
-        time_s: (N,) reference times.
+        ref: the clip.
+        time_s: (N,) reference times (s).
 
     Returns:
-        (N, F) to touch-down, (N, F) to touch-off.
+        (N, F) counters.
     """
     tau = np.atleast_1d(np.asarray(time_s, dtype=float))
     period = ref.duration_s
-    n_feet = ref.contact.shape[1]
-    down = np.empty((len(tau), n_feet))
-    off = np.empty((len(tau), n_feet))
+    out = np.empty((len(tau), ref.contact.shape[1]))
     for j, intervals in enumerate(ref.intervals()):
         if len(intervals) == 0:
-            down[:, j], off[:, j] = period, -period
-            continue
-        if ref.loop and np.isclose(intervals[:, 1] - intervals[:, 0], period).all():
-            down[:, j], off[:, j] = -period, period
-            continue
-        down[:, j], off[:, j] = _signed_times(intervals, tau, period if ref.loop else 0.0)
-    return down, off
+            out[:, j] = -0.5  # always in swing
+        elif ref.loop and np.isclose(intervals[:, 1] - intervals[:, 0], period).all():
+            out[:, j] = 0.5  # always in stance
+        elif ref.loop:
+            first = math.floor(tau.min() / period) - 1
+            cycles = np.arange(first, math.floor(tau.max() / period) + 2)
+            events = (intervals[None] + cycles[:, None, None] * period).reshape(-1)
+            counts = 2 * len(intervals) * first + np.arange(len(events), dtype=float)
+            out[:, j] = np.interp(tau, events, counts)
+        else:
+            events = intervals.reshape(-1)
+            counts = np.arange(len(events), dtype=float)
+            out[:, j] = np.interp(tau, events, counts, left=-0.5, right=counts[-1] + 0.5)
+    return out
 
 
-def _signed_times(
-    intervals: np.ndarray, tau: np.ndarray, period_s: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """One foot's signed times at (N,) ``tau`` from its (M, 2) [touch-down, touch-off]
-    intervals, repeated every ``period_s`` (0: an open clip)."""
-    if period_s > 0:
-        cycles = np.floor(tau / period_s)
-        base = np.stack([cycles - 1, cycles, cycles + 1], axis=1)[:, :, None] * period_s
-        starts = (intervals[None, None, :, 0] + base).reshape(len(tau), -1)
-        stops = (intervals[None, None, :, 1] + base).reshape(len(tau), -1)
-    else:
-        starts = np.broadcast_to(intervals[:, 0], (len(tau), len(intervals)))
-        stops = np.broadcast_to(intervals[:, 1], (len(tau), len(intervals)))
-    t = tau[:, None]
-    stance = ((starts <= t) & (t < stops)).any(axis=1)
-    inf = np.inf
-    last_down = np.where(starts <= t, starts, -inf).max(axis=1)
-    next_down = np.where(starts > t, starts, inf).min(axis=1)
-    last_off = np.where(stops <= t, stops, -inf).max(axis=1)
-    next_off = np.where(stops > t, stops, inf).min(axis=1)
-    down = np.where(stance, last_down, next_down) - tau
-    off = np.where(stance, next_off, last_off) - tau
-    # open clips: no event on one side of the clip's ends; a finite stand-in keeps the
-    # interpolation finite (the foot's state does not change there)
-    down = np.where(np.isfinite(down), down, np.where(stance, -1.0, 1.0))
-    off = np.where(np.isfinite(off), off, np.where(stance, 1.0, -1.0))
-    return down, off
+def counter_contact(counter: np.ndarray) -> np.ndarray:
+    """Stance flags of (N, F) gait counters (:func:`gait_counter`): ``floor`` even."""
+    return np.floor(counter).astype(np.int64) % 2 == 0
 
 
-def blended_contact(initial: np.ndarray, down_s: np.ndarray, off_s: np.ndarray) -> np.ndarray:
-    """Contact flags of the blended motion from its interpolated signed times.
+def blended_counter(counter_a: np.ndarray, counter_b: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """The blended motion's gait counters (supplement, "Foot touch down / off time in the
+    blending experiments").
 
-    A swing foot touches down at the first sample where the time to touch-down has
-    crossed 0 from above (> 0 at the previous sample, <= 0 now); a stance foot lifts off
-    where the time to touch-off has. Jumps of the signed times (a clip's own events
-    reset them upwards) never cause a change.
+    The two clips' counters are paired event by event: B's is shifted by an even number
+    (whole stance-swing cycles, so its flags do not change) to within 1 of A's at the
+    first sample. Then the signed distance to each event, ``n - counter``, is
+    interpolated with the weight, and the blended foot changes state where the
+    interpolated distance crosses 0, i.e. where the interpolated counter crosses n. The
+    counters interpolated are those of the *same* event in both clips, so every blended
+    stance and swing lies between the clips' own; a running maximum keeps events from
+    un-happening while the weight rises. At weight 0 the result is A's counter, at
+    weight 1 B's (shifted): the flags are each clip's own there.
 
     Args:
-        initial: (F,) the flags at the first sample.
-        down_s, off_s: (N, F) interpolated signed times to touch-down and touch-off.
+        counter_a, counter_b: (N, F) counters of the two clips at their own times.
+        weight: (N,) weights of B, 0 at the first sample.
 
     Returns:
-        (N, F) flags, ``initial`` in row 0.
+        (N, F) blended counters.
     """
-    out = np.empty(down_s.shape, dtype=bool)
-    out[0] = initial
-    for k in range(1, len(down_s)):
-        landed = (down_s[k - 1] > 0) & (down_s[k] <= 0)
-        lifted = (off_s[k - 1] > 0) & (off_s[k] <= 0)
-        out[k] = np.where(out[k - 1], ~lifted, landed)
-    return out
+    shift = 2.0 * np.round((counter_a[0] - counter_b[0]) / 2.0)
+    w = np.asarray(weight, dtype=float)[:, None]
+    return np.maximum.accumulate((1 - w) * counter_a + w * (counter_b + shift), axis=0)
 
 
 def blend_samples(
@@ -298,12 +282,8 @@ def transition_reference(
     time_a, time_b = transition.clip_times_s(u)
     a, b = sample_reference(ref_a, time_a), sample_reference(ref_b, time_b)
     blended = blend_samples(a, b, weight)
-    down_a, off_a = signed_contact_times_s(ref_a, time_a)
-    down_b, off_b = signed_contact_times_s(ref_b, time_b)
-    w = weight[:, None]
-    contact = blended_contact(
-        a.contact[0], (1 - w) * down_a + w * down_b, (1 - w) * off_a + w * off_b
-    )
+    counter = blended_counter(gait_counter(ref_a, time_a), gait_counter(ref_b, time_b), weight)
+    contact = counter_contact(counter)
     inertia = (1 - weight)[:, None, None] * ref_a.mean_inertia_body_kgm2 + weight[
         :, None, None
     ] * ref_b.mean_inertia_body_kgm2
