@@ -9,7 +9,7 @@ into another (B) from the current phase over ``blend_s`` seconds of reference ti
 * the env plays the blended reference (:func:`srb_env.reference.blend.transition_reference`,
   through the env's public :meth:`~srb_env.envs.srb_track.SRBTrackEnv.play_reference`):
   A's and B's reference SRB motions aligned by phase, their contact timing blended as
-  signed remaining times;
+  event-paired gait counters;
 * each policy sees its own observation: the env's, with the phase and the target heading
   taken against its own clip (:func:`observation_against`), through its own normaliser;
   the actions are blended with the weight, and so are the PD gains (``set_gains``);

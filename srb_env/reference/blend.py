@@ -13,12 +13,19 @@ either end.
   slerp ``R_A exp(w log(R_A^T R_B))``, foot headings along the shorter arc. Clip B is
   first placed (:class:`Placement`: a turn about world z and a horizontal shift) so that
   its SRB at tau_B0 lies on A's at tau_A0.
-* Contacts (supplement, "Foot touch down / off time in the blending experiments"): per
-  foot the remaining time to touch-down and to touch-off of each clip are signed
-  (:func:`signed_contact_times_s`: positive while the event lies ahead in the current
-  swing or stance, minus the time since it when it has passed), interpolated with w,
-  and the blended foot touches down (lifts off) where the interpolated time to
-  touch-down (touch-off) crosses 0 from above (:func:`blended_contact`).
+* Contacts (supplement, "Foot touch down / off time in the blending experiments": the
+  signed distances to each foot's touch-down and touch-off are interpolated, and the
+  state changes where the interpolated distance becomes 0): per foot each clip's events
+  are counted by a gait counter (:func:`gait_counter`: 2 k + s in the k-th stance, s
+  its elapsed fraction, 2 k + 1 + s in the swing after), so ``n - counter`` is the
+  signed distance to event n in units of the phase it ends. The two clips' counters
+  are paired event by event (B's shifted by whole cycles to within 1 of A's at the
+  start), interpolated with w (:func:`blended_counter`), and the blended foot changes
+  state where the interpolated counter crosses an integer (:func:`counter_contact`).
+  Pairing the *same* event in both clips keeps every blended stance and swing near the
+  clips' own lengths; signed seconds to each clip's *nearest* event, which reset at the
+  clip's own events, missed lift-offs (stances of 1.3 s and double stances of 0.7 s
+  from the run into the walk, whose own are 0.8 and 0.17 s; docs/steering.md).
 
 :func:`transition_reference` samples the blended motion into a :class:`ReferenceSRB`
 (an open clip) that the simulation plays like any clip
