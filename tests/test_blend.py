@@ -384,3 +384,19 @@ def test_shipped_walk_run_walk_plan_stands_and_retargets(seed):
     result = retarget(rollout, *clips[0], more_clips=(clips[1],))
     assert np.isfinite(result.q).all()
     assert result.converged.mean() > 0.95
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 4, 7])
+def test_walk_run_walk_stands_where_the_nearest_event_contacts_fell(seed):
+    # seeds 1, 4 and 7 of benchmarks/transitions.py fell in the run -> walk blend with
+    # the signed seconds to each clip's nearest event (a 0.6-0.7 s double stance at
+    # 3.9 m/s); with the event-paired counters they stand, and the double stances stay
+    # near the walk's own (0.17 s of its clip; the phase clock plays it at 0.85-2x)
+    from benchmarks.transitions import episode_plan
+
+    recorder, fell = _planned(episode_plan("walk_push", "run", seed, 4.0, 1.0), seed)
+    assert fell is None
+    rollout = recorder.rollout()
+    both = rollout.contact.all(axis=1)
+    assert _runs_s(both, True, rollout.meta["dt_s"]).max(initial=0.0) <= 0.25
