@@ -10,8 +10,9 @@ phases. Reported per pair:
 * survival: the share of episodes that stand to the end;
 * full-body jerk (``mmik.quality.jerk_rms``, joint RMS in rad/s^3, on the episodes that
   survived, retargeted at 30 fps with each controller's shipped deltas): over the 1 s
-  centred on each blend, against the steady state of the policies on either side, each
-  over its segment's steady part (from 1 s after its blend to 0.25 s before the next),
+  centred on each transition (which starts at a gait event after its segment's start:
+  the times are read off the rollout), against the steady state of the policies on
+  either side, each from 1 s after a transition ends to 0.25 s before the next starts,
   and the ratio of the transition's to the larger steady figure of the two sides.
 
     .venv/bin/python benchmarks/transitions.py [--episodes 20] [--blend-s 0.5]
@@ -65,17 +66,28 @@ def episode_plan(a: str, b: str, seed: int, b_seconds: float, blend_s: float) ->
     ]
 
 
-def windows(plan: list[PlanSegment], blend_s: float) -> tuple[list, list]:
-    """The 1 s windows centred on each blend, and each segment's steady part (s)."""
-    starts = np.cumsum([0.0] + [s.duration_s for s in plan])
-    blends = [
-        (t + blend_s / 2 - WINDOW_S / 2, t + blend_s / 2 + WINDOW_S / 2) for t in starts[1:-1]
-    ]
-    steady = [
-        (starts[i] + (SETTLE_S + blend_s if i else SETTLE_S), starts[i + 1] - MARGIN_S)
-        for i in range(len(plan))
-    ]
-    return blends, steady
+def transition_spans(controller: np.ndarray, time_s: np.ndarray) -> list[tuple[float, float]]:
+    """(start, end) times (s) of each transition in a rollout's (N, 2) ``controller``
+    pairs: from the first step off the controller before alone to the first step under
+    the next alone (a switch: one step). Transitions start at a gait event after their
+    segment's start (``BlendedController.start``), so they are read off the rollout."""
+    spans, begin = [], None
+    for k in range(1, len(controller)):
+        if (controller[k] == controller[k - 1]).all():
+            continue
+        if controller[k - 1, 0] == controller[k - 1, 1]:
+            begin = time_s[k]
+        if controller[k, 0] == controller[k, 1]:
+            spans.append((begin, time_s[k]))
+    return spans
+
+
+def windows(spans: list[tuple[float, float]], end_s: float) -> tuple[list, list]:
+    """The 1 s windows centred on each transition, and the steady part between them (s)."""
+    blends = [((a + b) / 2 - WINDOW_S / 2, (a + b) / 2 + WINDOW_S / 2) for a, b in spans]
+    starts = [0.0] + [b + SETTLE_S for _, b in spans]
+    stops = [a - MARGIN_S for a, _ in spans] + [end_s - MARGIN_S]
+    return blends, list(zip(starts, stops, strict=True))
 
 
 def full_body(recorder, controllers) -> tuple[np.ndarray, float, object]:
@@ -121,7 +133,12 @@ def measure_pair(a: str, b: str, args: argparse.Namespace) -> dict:
         if args.no_jerk:
             continue
         q, dt_s, model = full_body(recorder, controllers)
-        blends, steady = windows(plan, args.blend_s)
+        rollout = recorder.rollout()
+        spans = transition_spans(rollout.controller, rollout.time_s)
+        if len(spans) != len(plan) - 1:
+            print(f"  {a}->{b} seed {seed}: {len(spans)} transitions done, no jerk")
+            continue
+        blends, steady = windows(spans, float(rollout.time_s[-1]))
         side = [window_jerk(model, q, dt_s, span) for span in steady]
         for k, span in enumerate(blends):
             jerk = window_jerk(model, q, dt_s, span)

@@ -10,12 +10,13 @@ from srb_env.reference import load_reference, sample_reference
 from srb_env.reference.blend import (
     Placement,
     Transition,
-    aligned_start_s,
     blend_samples,
     blended_counter,
     counter_contact,
+    event_matched_start_s,
     gait_counter,
     place_reference,
+    time_to_lift_off_s,
     transition_reference,
 )
 from srb_env.spatial import yaw_of
@@ -32,8 +33,7 @@ def run():
 
 
 def test_the_shared_phase_advances_at_the_blended_rate():
-    timing = Transition(1.2, 0.8, 0.3, aligned_start_s(0.3, 1.2, 0.8), 0.5)
-    assert timing.start_b_s == pytest.approx(0.2)  # the same quarter of its cycle
+    timing = Transition(1.2, 0.8, 0.3, 0.2, 0.5)  # both a quarter into their cycles
     u = np.linspace(-0.2, 1.0, 1201)
     w, cycles = timing.weight(u), timing.cycles(u)
     assert w[u <= 0].max() == 0.0
@@ -102,7 +102,7 @@ def test_blended_stances_and_swings_stay_within_the_clips_own(walk, run, order):
     )
     for phase in np.linspace(0, 1, 20, endpoint=False):
         start_a = (2 + phase) * a.duration_s
-        start_b = aligned_start_s(start_a, a.duration_s, b.duration_s)
+        start_a, start_b = event_matched_start_s(a, b, start_a)
         timing = Transition(a.duration_s, b.duration_s, start_a, start_b, 1.0)
         clip = transition_reference(a, b, timing, frame_s=dt)
         assert (longest(clip.contact) <= 1.15 * own + 2 * dt).all(), phase
@@ -128,7 +128,7 @@ def test_contact_changes_exactly_where_the_blended_counter_crosses_an_integer(wa
 
 
 def test_placement_puts_b_on_a(walk, run):
-    start_b = aligned_start_s(0.5, walk.duration_s, run.duration_s)
+    start_b = 0.3
     placed = place_reference(run, Placement.aligning(walk, 0.5, run, start_b))
     a, b = sample_reference(walk, 0.5), sample_reference(placed, start_b)
     np.testing.assert_allclose(b.com_pos_m[0, :2], a.com_pos_m[0, :2], atol=1e-12)
@@ -137,7 +137,7 @@ def test_placement_puts_b_on_a(walk, run):
 
 
 def test_transition_clip_starts_as_a_and_ends_as_b(walk, run):
-    start_b = aligned_start_s(0.5, walk.duration_s, run.duration_s)
+    start_b = 0.3
     placed = place_reference(run, Placement.aligning(walk, 0.5, run, start_b))
     timing = Transition(walk.duration_s, run.duration_s, 0.5, start_b, 0.5)
     clip = transition_reference(walk, placed, timing, lead_s=0.1)
@@ -202,29 +202,72 @@ def test_a_controller_at_weight_0_or_1_is_the_plain_policy_bit_for_bit(name):
 def test_until_a_blend_starts_the_run_is_a_alone_and_then_b_takes_over():
     from trainers.rollout import PlanSegment
 
-    plain = _plain("walk_push", 2.0, 5)
+    plain = _plain("walk_push", 3.5, 5)
     recorder, fell = _planned(
-        [PlanSegment(None, 1.0, "walk_push"), PlanSegment(None, 1.5, "run", 0.5)], 5
+        [PlanSegment(None, 1.0, "walk_push"), PlanSegment(None, 2.5, "run", 0.5)], 5
     )
     rollout = recorder.rollout()
     assert fell is None
-    before = 60  # the first segment's steps: weight 0, bit-equal to walk_push alone
-    for key, value in _arrays(recorder).items():
-        np.testing.assert_array_equal(value[:before], plain[key][:before], err_msg=key)
-    weight = rollout.blend_weight[before:]
-    blending = (rollout.controller[before:] == [0, 1]).all(axis=1)
-    assert blending[0]
-    assert (np.diff(weight[blending]) > 0).all()
-    assert weight[blending][-1] > 0.9
+    blending = (rollout.controller == [0, 1]).all(axis=1)
+    # the blend waits for the walk's next touch-down, at most a cycle after its segment
+    start = int(np.flatnonzero(blending)[0])
+    assert 60 <= start <= 60 + 1.27 * 60 + 1
+    landed = rollout.contact[start - 2 : start + 1]
+    assert (landed[-1] & ~landed[0]).any()
+    for key, value in _arrays(recorder).items():  # walk_push alone until then, bit for bit
+        np.testing.assert_array_equal(value[:start], plain[key][:start], err_msg=key)
+    weight = rollout.blend_weight[blending]
+    assert (np.diff(weight) > 0).all()
+    assert weight[-1] > 0.9
     assert (rollout.controller[-1] == [1, 1]).all()  # B alone at the end
     assert [c["policy"] for c in rollout.meta["controllers"]] == ["walk_push", "run"]
-    # each clip's time follows the shared phase
-    times = rollout.clip_time_s[before:][blending]
-    np.testing.assert_allclose(
-        np.sin(2 * np.pi * times[:, 0] / 1.266616),
-        np.sin(2 * np.pi * times[:, 1] / 0.799968),
-        atol=1e-3,
-    )
+    # each clip's time follows the shared phase: their phases keep one offset
+    times = rollout.clip_time_s[blending]
+    offset = times[:, 0] / 1.266616 - times[:, 1] / 0.799968
+    np.testing.assert_allclose(np.sin(2 * np.pi * offset), np.sin(2 * np.pi * offset[0]), atol=1e-3)
+    np.testing.assert_allclose(np.cos(2 * np.pi * offset), np.cos(2 * np.pi * offset[0]), atol=1e-3)
+
+
+def test_lift_off_times_agree_with_the_clips_contacts(walk, run):
+    times = np.arange(0, 2 * run.duration_s, 1 / 240)
+    left = time_to_lift_off_s(run, times)
+    flight = ~sample_reference(run, times + 1e-9).contact.any(axis=1)
+    assert np.isinf(left[flight]).all()
+    assert np.isfinite(left[~flight]).all()
+    # at a touch-down, a whole stance (the run's 0.17 s) lies ahead
+    start = run.intervals()[0][0]
+    assert time_to_lift_off_s(run, start[0] + 1e-9)[0] == pytest.approx(start[1] - start[0])
+    # it counts down at the clip's pace
+    np.testing.assert_allclose(np.diff(time_to_lift_off_s(walk, [0.1, 0.2])), -0.1, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("a_name", "b_name"), [("walk", "jump"), ("jump", "walk"), ("walk", "run"), ("run", "walk")]
+)
+def test_transitions_start_at_a_touch_down_matched_in_b(a_name, b_name):
+    a, b = (load_reference(load_motion(n)) for n in (a_name, b_name))
+    dt = 1 / 240
+    for phase in np.linspace(0, 1, 8, endpoint=False):
+        asked = (3 + phase) * a.duration_s
+        start_a, start_b = event_matched_start_s(a, b, asked)
+        assert asked <= start_a <= asked + a.duration_s + dt
+        assert 0 <= start_b < b.duration_s
+        # A: a foot has just touched down (feet landing together: all of them)
+        before = sample_reference(a, start_a - 0.06).contact[0]
+        now = sample_reference(a, start_a + 1e-9).contact[0]
+        assert (now & ~before).any()
+        # B: the same feet in stance where it can (the run never has both), and its
+        # next lift-off as far ahead as A's
+        b_now = sample_reference(b, start_b + 1e-9).contact[0]
+        gap = abs(time_to_lift_off_s(b, start_b)[0] - time_to_lift_off_s(a, start_a)[0])
+        if "run" in (a_name, b_name):
+            assert (b_now & now).any()  # the foot that landed is down in B too
+        else:
+            np.testing.assert_array_equal(b_now, now)
+        # (a jump's landing has 1.3 s of stance ahead, a walk at most 0.8 s)
+        assert gap <= 0.01 or a_name == "jump"
+    if (a_name, b_name) == ("walk", "jump"):  # into the crouch 0.16 s before take-off
+        assert time_to_lift_off_s(b, start_b)[0] == pytest.approx(0.167, abs=0.01)
 
 
 @pytest.mark.parametrize("qp_solver", ["osqp", "box"])
@@ -249,7 +292,7 @@ def test_the_simulation_plays_the_blended_contacts_and_a_reset_restores_its_clip
     env.reset(seed=1)
     sim = env.unwrapped.simulation
     tau = sim.reference_time_s
-    start_b = aligned_start_s(tau, walk.duration_s, run.duration_s)
+    _, start_b = event_matched_start_s(walk, run, tau)
     placed = place_reference(run, Placement.aligning(env.unwrapped.ref, tau, run, start_b))
     timing = Transition(walk.duration_s, run.duration_s, tau, start_b, 0.3)
     clip = transition_reference(env.unwrapped.ref, placed, timing)

@@ -40,7 +40,7 @@ from srb_env.reference.blend import (
     TRANSITION_LEAD_S,
     Placement,
     Transition,
-    aligned_start_s,
+    event_matched_start_s,
     place_reference,
     transition_reference,
 )
@@ -191,6 +191,7 @@ class BlendedController:
         self.active = 0
         self._ref = self.env.ref  # the clip in force, placed where the env plays it
         self._blend: _Blend | None = None
+        self._pending: tuple[int, float, float, float] | None = None  # B, blend, tau_A0, tau_B0
 
     @property
     def blending(self) -> bool:
@@ -199,8 +200,10 @@ class BlendedController:
 
     def start(self, name: str, blend_s: float) -> None:
         """Blend from the controller in force into ``name`` over ``blend_s`` seconds of
-        reference time (0: switch now); a blend in progress is finished first (its
-        target takes over as it stands).
+        reference time (0: switch), from the next matched gait event
+        (:func:`~srb_env.reference.blend.event_matched_start_s`: A's next touch-down, at
+        most a cycle of A later); a blend in progress is finished first (its target takes
+        over as it stands), one still waiting for its event is replaced.
 
         Raises:
             ValueError: an unknown controller, or a negative or non-finite ``blend_s``.
@@ -208,15 +211,27 @@ class BlendedController:
         target = self.index(name)
         if not (math.isfinite(blend_s) and blend_s >= 0):
             raise ValueError(f"blend_s must be finite and >= 0, got {blend_s}")
+        self._pending = None
         if self._blend is not None:
             self._finish()
         if target == self.active:
             return
+        now = self.env.snapshot().reference_time_s
+        start_a, start_b = event_matched_start_s(self._ref, self.controllers[target].ref, now)
+        self._pending = (target, blend_s, start_a, start_b)
+        self._start_when_due(now)
+
+    def _start_when_due(self, time_a_s: float) -> None:
+        """Start the waiting transition once A's reference time ``time_a_s`` has reached
+        its start (half a policy step early at most); B's start moves with any overshoot."""
+        target, blend_s, start_a, start_b = self._pending
+        if time_a_s < start_a - 0.5 / self.env.policy_hz:
+            return
+        self._pending = None
         ref_a, ref_b = self._ref, self.controllers[target].ref
-        start_a = self.env.snapshot().reference_time_s
-        start_b = aligned_start_s(start_a, ref_a.duration_s, ref_b.duration_s)
-        placed = place_reference(ref_b, Placement.aligning(ref_a, start_a, ref_b, start_b))
-        timing = Transition(ref_a.duration_s, ref_b.duration_s, start_a, start_b, blend_s)
+        start_b += (time_a_s - start_a) * ref_b.duration_s / ref_a.duration_s
+        placed = place_reference(ref_b, Placement.aligning(ref_a, time_a_s, ref_b, start_b))
+        timing = Transition(ref_a.duration_s, ref_b.duration_s, time_a_s, start_b, blend_s)
         if blend_s == 0:
             self._enter(target, placed, start_b)
             return
@@ -289,8 +304,12 @@ class BlendedController:
         return wrap_angle_one(target - heading_rad(snap.rot))
 
     def after_step(self) -> None:
-        """After the env's step: hand over to B once the blend is over and the blended
-        contacts agree with B's (or the transition clip ends)."""
+        """After the env's step: start a waiting transition at its gait event; hand over
+        to B once the blend is over and the blended contacts agree with B's (or the
+        transition clip ends)."""
+        if self._pending is not None:
+            self._start_when_due(self.env.snapshot().reference_time_s)
+            return
         blend = self._blend
         if blend is None:
             return

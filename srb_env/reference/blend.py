@@ -2,8 +2,9 @@
 
 A transition from controller A (clip A, period T_A) to controller B (clip B, period T_B)
 starts at A's reference time tau_A0 and lasts ``blend_s`` seconds of reference time u
-(wall time at phase rate 1). Both clips share one phase phi, in cycles: B starts at
-tau_B0 = frac(tau_A0 / T_A) T_B, the same point of its own cycle, and phi advances at the
+(wall time at phase rate 1). It starts at a matched gait event
+(:func:`event_matched_start_s`: A's next touch-down, B where its next lift-off is as far
+ahead). Both clips share one phase phi, in cycles, from there, and phi advances at the
 blended rate ``dphi/du = (1 - w) / T_A + w / T_B``; each clip is read at its own time
 tau_X = tau_X0 + (phi - phi_0) T_X. The weight w(u) rises from 0 to 1 over the blend as a
 smoothstep (3 x^2 - 2 x^3, x = u / blend_s), so the blended reference has no kink at
@@ -57,12 +58,6 @@ def smoothstep(x: np.ndarray | float) -> np.ndarray:
     return x * x * (3.0 - 2.0 * x)
 
 
-def aligned_start_s(clip_time_a_s: float, period_a_s: float, period_b_s: float) -> float:
-    """tau_B0: clip B's time at the phase of clip A at ``clip_time_a_s`` (first cycle)."""
-    phase = clip_time_a_s / period_a_s
-    return (phase - math.floor(phase)) * period_b_s
-
-
 @dataclass(frozen=True)
 class Transition:
     """The timing of one blend from clip A into clip B (module docstring).
@@ -70,7 +65,7 @@ class Transition:
     Attributes:
         period_a_s, period_b_s: T_A, T_B (s), > 0.
         start_a_s: tau_A0, clip A's time where the blend starts (s).
-        start_b_s: tau_B0, clip B's time there (s), :func:`aligned_start_s`.
+        start_b_s: tau_B0, clip B's time there (s), :func:`event_matched_start_s`.
         blend_s: the blend's length in reference time u (s), >= 0 (0: a switch).
 
     Raises:
@@ -229,6 +224,78 @@ def blended_counter(counter_a: np.ndarray, counter_b: np.ndarray, weight: np.nda
     shift = 2.0 * np.round((counter_a[0] - counter_b[0]) / 2.0)
     w = np.asarray(weight, dtype=float)[:, None]
     return np.maximum.accumulate((1 - w) * counter_a + w * (counter_b + shift), axis=0)
+
+
+#: Touch-downs this close (s) count as one in :func:`event_matched_start_s`.
+TOGETHER_S = 0.05
+#: Step of the search over start times of :func:`event_matched_start_s` (s).
+START_SEARCH_STEP_S = 1.0 / 240.0
+
+
+def time_to_lift_off_s(ref: ReferenceSRB, time_s: np.ndarray) -> np.ndarray:
+    """(N,) the time (s) from each of ``time_s`` until the clip's next lift-off of a foot
+    in stance (inf in a flight, and where no stance foot lifts off again)."""
+    period = ref.duration_s if ref.loop else 0.0
+    tau = np.atleast_1d(np.asarray(time_s, dtype=float))
+    tau = tau % period if period else tau
+    out = np.full(len(tau), np.inf)
+    for intervals in ref.intervals():
+        for shift in (-period, 0.0, period) if period else (0.0,):
+            start, stop = intervals[:, 0] + shift, intervals[:, 1] + shift
+            inside = (start[None] <= tau[:, None]) & (tau[:, None] < stop[None])
+            left = np.where(inside, stop[None] - tau[:, None], np.inf).min(axis=1)
+            out = np.minimum(out, left)
+    return out
+
+
+def event_matched_start_s(
+    ref_a: ReferenceSRB, ref_b: ReferenceSRB, time_a_s: float, step_s: float = START_SEARCH_STEP_S
+) -> tuple[float, float]:
+    """(tau_A0, tau_B0): where a transition asked for at A's time ``time_a_s`` starts.
+
+    A starts it at its next touch-down (within its next cycle; now when none comes;
+    feet landing within ``TOGETHER_S`` of each other land as one), when a new stance
+    begins. B starts at the
+    time of its cycle with the same feet in stance (else the fewest differing) whose next
+    lift-off is as far ahead as A's there (the signed time to touch-off of the
+    supplement's blending rule, matched at the start): a walk's touch-down (0.17 s of
+    double stance ahead) meets a jump's crouch 0.16 s before its take-off, where the
+    walking body's momentum goes into the jump rather than into the jump's standing
+    stance, which cannot absorb it; a jump's landing meets a walk's touch-down; a walk's
+    touch-down meets a run's on the same side. Ties go to the pairing of the feet's gait
+    counters (:func:`gait_counter`, modulo a stance-swing cycle) that differs least.
+
+    Args:
+        ref_a, ref_b: the clips.
+        time_a_s: A's reference time when the transition is asked for (s).
+        step_s: the search's step (s), > 0.
+
+    Returns:
+        (tau_A0 >= ``time_a_s``, tau_B0 in [0, T_B)).
+    """
+    horizon = ref_a.duration_s if ref_a.loop else max(ref_a.duration_s - time_a_s, 0.0)
+    tau = time_a_s + np.arange(0.0, horizon + step_s, step_s)
+    stance = counter_contact(gait_counter(ref_a, tau))
+    down = np.flatnonzero((stance[1:] & ~stance[:-1]).any(axis=1))
+    if len(down):  # feet landing together (a jump's, 16 ms apart) land as one
+        down = down[tau[down] <= tau[down[0]] + TOGETHER_S]
+    start_a = float(tau[down[-1] + 1]) if len(down) else float(time_a_s)
+    tau_b = np.arange(0.0, ref_b.duration_s, step_s)
+    with np.errstate(invalid="ignore"):  # inf - inf: neither lifts a foot off
+        gap = np.abs(time_to_lift_off_s(ref_b, tau_b) - time_to_lift_off_s(ref_a, start_a)[0])
+    gap = np.where(np.isnan(gap), 0.0, gap)
+    counter_a, counter_b = gait_counter(ref_a, start_a), gait_counter(ref_b, tau_b)
+    unlike = (counter_contact(counter_b) != counter_contact(counter_a)).sum(axis=1)
+    lead = counter_b - counter_a
+    lead -= 2.0 * np.round(lead / 2.0)
+    # the feet in stance first, the lift-off gap next (to the search's step), the
+    # counters last
+    cost = (
+        unlike * 1e6
+        + np.round(np.minimum(gap, 1e3) / step_s)
+        + (lead**2).sum(axis=1) / (2.0 * ref_b.contact.shape[1])
+    )
+    return start_a, float(tau_b[int(np.argmin(cost))])
 
 
 def blend_samples(
