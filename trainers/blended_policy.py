@@ -3,8 +3,8 @@
 A *controller* is a shipped (or trained) policy with the clip and the PD gains it was
 trained with (:class:`Controller`). :class:`BlendedController` drives one env with a
 sequence of them: :meth:`BlendedController.start` blends the controller in force (A)
-into another (B) from the current phase over ``blend_s`` seconds of reference time
-(0: a switch). During the blend
+into another (B) from the next matched gait event (A's touch-down, at most a cycle
+later) over ``blend_s`` seconds of reference time (0: a switch). During the blend
 
 * the env plays the blended reference (:func:`srb_env.reference.blend.transition_reference`,
   through the env's public :meth:`~srb_env.envs.srb_track.SRBTrackEnv.play_reference`):
