@@ -19,7 +19,7 @@ srb-rollout walk_push --plan "$PLANS/walk_run_walk.toml" --seed 0 \
     --env-kwargs '{"pushes": null, "phase_params": {"signed_stride": true}}' \
     -o $OUT/walk_run_walk.npz --video $OUT/walk_run_walk_srb.mp4
 mmik retarget $OUT/walk_run_walk.npz -o $OUT/walk_run_walk_fullbody.npz --deltas walk_push \
-    --video $OUT/walk_run_walk_fullbody.mp4 --still $OUT/walk_run_walk_still.png --still-start 2.6
+    --video $OUT/walk_run_walk_fullbody.mp4 --still $OUT/walk_run_walk_still.png --still-start 3.2
 python -m trainers.plan_plot $OUT/walk_run_walk.npz "$PLANS/walk_run_walk.toml" \
     -o $OUT/walk_run_walk_plot.png
 echo "outputs: $OUT/{path,walk_run_walk}_{srb,fullbody}.mp4, $OUT/*_plot.png, $OUT/walk_run_walk_still.png"
