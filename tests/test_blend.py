@@ -10,11 +10,13 @@ from srb_env.reference import load_reference, sample_reference
 from srb_env.reference.blend import (
     Placement,
     Transition,
-    aligned_start_s,
     blend_samples,
-    blended_contact,
+    blended_counter,
+    counter_contact,
+    event_matched_start_s,
+    gait_counter,
     place_reference,
-    signed_contact_times_s,
+    time_to_lift_off_s,
     transition_reference,
 )
 from srb_env.spatial import yaw_of
@@ -31,8 +33,7 @@ def run():
 
 
 def test_the_shared_phase_advances_at_the_blended_rate():
-    timing = Transition(1.2, 0.8, 0.3, aligned_start_s(0.3, 1.2, 0.8), 0.5)
-    assert timing.start_b_s == pytest.approx(0.2)  # the same quarter of its cycle
+    timing = Transition(1.2, 0.8, 0.3, 0.2, 0.5)  # both a quarter into their cycles
     u = np.linspace(-0.2, 1.0, 1201)
     w, cycles = timing.weight(u), timing.cycles(u)
     assert w[u <= 0].max() == 0.0
@@ -59,40 +60,75 @@ def test_weights_0_and_1_give_each_reference_exactly(walk, run):
 
 
 @pytest.mark.parametrize("clip", ["walk", "run", "jump"])
-def test_signed_times_agree_with_the_clips_contacts(clip):
+def test_the_gait_counter_agrees_with_the_clips_contacts(clip):
     ref = load_reference(load_motion(clip))
     times = ref.times_s[:-1] + 1e-9  # on the frames (a loop's last repeats the first)
-    down, off = signed_contact_times_s(ref, times)
-    stance = ref.contact[:-1]
-    assert ((down <= 0) & (off > 0) == stance).all()
-    assert ((down > 0) & (off <= 0) == ~stance).all()
-    # they count down at the clip's pace between events
-    later_down, later_off = signed_contact_times_s(ref, times + 0.001)
-    same = (later_down - down < 0) & (later_off - off < 0)
-    np.testing.assert_allclose((later_down - down)[same], -0.001, atol=1e-9)
+    counter = gait_counter(ref, times)
+    np.testing.assert_array_equal(counter_contact(counter), ref.contact[:-1])
+    # it rises monotonically, by 2 per cycle and foot (one stance, one swing)
+    later = gait_counter(ref, np.linspace(0, 3 * ref.duration_s, 2000))
+    assert (np.diff(later, axis=0) >= 0).all()
+    np.testing.assert_allclose(
+        gait_counter(ref, times + ref.duration_s) - counter, 2 * len(ref.intervals()[0])
+    )
 
 
-def test_contact_changes_exactly_where_the_blended_time_crosses_zero(walk, run):
+def _runs_s(flags: np.ndarray, value: bool, dt_s: float) -> np.ndarray:
+    """Lengths (s) of the runs of ``value`` in one foot's flags that start and end inside."""
+    edges = np.flatnonzero(np.diff(flags.astype(int)))
+    starts, stops = edges[:-1], edges[1:]
+    return (stops - starts)[flags[starts + 1] == value] * dt_s
+
+
+@pytest.mark.parametrize("order", ["walk->run", "run->walk"])
+def test_blended_stances_and_swings_stay_within_the_clips_own(walk, run, order):
+    # the event-paired counters give no stance, swing, double stance or flight much
+    # longer than the longer of the two clips' own, at any starting phase (the signed
+    # times to each clip's nearest event gave stances of 1.3 s against the walk's 0.8 s
+    # and double stances of 0.7 s against its 0.17 s); a swing can stretch a little
+    # while B's counter, behind A's, gains weight
+    a, b = (walk, run) if order == "walk->run" else (run, walk)
+    dt = 1 / 240
+
+    def longest(flags):
+        both, none = flags.all(axis=1), ~flags.any(axis=1)
+        out = [_runs_s(flags[:, j], v, dt) for j in range(flags.shape[1]) for v in (True, False)]
+        out += [_runs_s(both, True, dt), _runs_s(none, True, dt)]
+        return np.array([x.max(initial=0.0) for x in out])
+
+    own = np.maximum(
+        longest(sample_reference(walk, np.arange(0, 4, dt)).contact),
+        longest(sample_reference(run, np.arange(0, 4, dt)).contact),
+    )
+    for phase in np.linspace(0, 1, 20, endpoint=False):
+        start_a = (2 + phase) * a.duration_s
+        start_a, start_b = event_matched_start_s(a, b, start_a)
+        timing = Transition(a.duration_s, b.duration_s, start_a, start_b, 1.0)
+        clip = transition_reference(a, b, timing, frame_s=dt)
+        assert (longest(clip.contact) <= 1.15 * own + 2 * dt).all(), phase
+
+
+def test_contact_changes_exactly_where_the_blended_counter_crosses_an_integer(walk, run):
     u = np.arange(0, 1.5, 1 / 240)
     weight = np.clip(u / 1.0, 0, 1)
-    down_a, off_a = signed_contact_times_s(walk, 0.4 + u)
-    down_b, off_b = signed_contact_times_s(run, 0.1 + u)
-    w = weight[:, None]
-    down, off = (1 - w) * down_a + w * down_b, (1 - w) * off_a + w * off_b
-    flags = blended_contact(sample_reference(walk, 0.4).contact[0], down, off)
-    landed = (down[:-1] > 0) & (down[1:] <= 0)
-    lifted = (off[:-1] > 0) & (off[1:] <= 0)
+    counter_a, counter_b = gait_counter(walk, 0.4 + u), gait_counter(run, 0.1 + u)
+    counter = blended_counter(counter_a, counter_b, weight)
+    assert (np.abs(counter[0] - counter_a[0]) < 1e-12).all()
+    assert (np.diff(counter, axis=0) >= 0).all()
+    flags = counter_contact(counter)
     changed = flags[1:] != flags[:-1]
+    crossed = np.floor(counter[1:]) != np.floor(counter[:-1])
     assert changed.any()
-    np.testing.assert_array_equal(changed & flags[1:], landed & ~flags[:-1])
-    np.testing.assert_array_equal(changed & ~flags[1:], lifted & flags[:-1])
-    # with A alone the rule gives A's own contacts
-    alone = blended_contact(sample_reference(walk, 0.4).contact[0], down_a, off_a)
+    np.testing.assert_array_equal(changed, crossed)
+    # with A alone (weight 0) the rule gives A's own contacts, with B alone B's
+    alone = counter_contact(blended_counter(counter_a, counter_b, np.zeros_like(u)))
     np.testing.assert_array_equal(alone, sample_reference(walk, 0.4 + u + 1e-9).contact)
+    ended = counter_contact(blended_counter(counter_a, counter_b, np.r_[0.0, np.ones(len(u) - 1)]))
+    np.testing.assert_array_equal(ended[1:], sample_reference(run, 0.1 + u[1:] + 1e-9).contact)
 
 
 def test_placement_puts_b_on_a(walk, run):
-    start_b = aligned_start_s(0.5, walk.duration_s, run.duration_s)
+    start_b = 0.3
     placed = place_reference(run, Placement.aligning(walk, 0.5, run, start_b))
     a, b = sample_reference(walk, 0.5), sample_reference(placed, start_b)
     np.testing.assert_allclose(b.com_pos_m[0, :2], a.com_pos_m[0, :2], atol=1e-12)
@@ -101,7 +137,7 @@ def test_placement_puts_b_on_a(walk, run):
 
 
 def test_transition_clip_starts_as_a_and_ends_as_b(walk, run):
-    start_b = aligned_start_s(0.5, walk.duration_s, run.duration_s)
+    start_b = 0.3
     placed = place_reference(run, Placement.aligning(walk, 0.5, run, start_b))
     timing = Transition(walk.duration_s, run.duration_s, 0.5, start_b, 0.5)
     clip = transition_reference(walk, placed, timing, lead_s=0.1)
@@ -166,29 +202,72 @@ def test_a_controller_at_weight_0_or_1_is_the_plain_policy_bit_for_bit(name):
 def test_until_a_blend_starts_the_run_is_a_alone_and_then_b_takes_over():
     from trainers.rollout import PlanSegment
 
-    plain = _plain("walk_push", 2.0, 5)
+    plain = _plain("walk_push", 3.5, 5)
     recorder, fell = _planned(
-        [PlanSegment(None, 1.0, "walk_push"), PlanSegment(None, 1.5, "run", 0.5)], 5
+        [PlanSegment(None, 1.0, "walk_push"), PlanSegment(None, 2.5, "run", 0.5)], 5
     )
     rollout = recorder.rollout()
     assert fell is None
-    before = 60  # the first segment's steps: weight 0, bit-equal to walk_push alone
-    for key, value in _arrays(recorder).items():
-        np.testing.assert_array_equal(value[:before], plain[key][:before], err_msg=key)
-    weight = rollout.blend_weight[before:]
-    blending = (rollout.controller[before:] == [0, 1]).all(axis=1)
-    assert blending[0]
-    assert (np.diff(weight[blending]) > 0).all()
-    assert weight[blending][-1] > 0.9
+    blending = (rollout.controller == [0, 1]).all(axis=1)
+    # the blend waits for the walk's next touch-down, at most a cycle after its segment
+    start = int(np.flatnonzero(blending)[0])
+    assert 60 <= start <= 60 + 1.27 * 60 + 1
+    landed = rollout.contact[start - 2 : start + 1]
+    assert (landed[-1] & ~landed[0]).any()
+    for key, value in _arrays(recorder).items():  # walk_push alone until then, bit for bit
+        np.testing.assert_array_equal(value[:start], plain[key][:start], err_msg=key)
+    weight = rollout.blend_weight[blending]
+    assert (np.diff(weight) > 0).all()
+    assert weight[-1] > 0.9
     assert (rollout.controller[-1] == [1, 1]).all()  # B alone at the end
     assert [c["policy"] for c in rollout.meta["controllers"]] == ["walk_push", "run"]
-    # each clip's time follows the shared phase
-    times = rollout.clip_time_s[before:][blending]
-    np.testing.assert_allclose(
-        np.sin(2 * np.pi * times[:, 0] / 1.266616),
-        np.sin(2 * np.pi * times[:, 1] / 0.799968),
-        atol=1e-3,
-    )
+    # each clip's time follows the shared phase: their phases keep one offset
+    times = rollout.clip_time_s[blending]
+    offset = times[:, 0] / 1.266616 - times[:, 1] / 0.799968
+    np.testing.assert_allclose(np.sin(2 * np.pi * offset), np.sin(2 * np.pi * offset[0]), atol=1e-3)
+    np.testing.assert_allclose(np.cos(2 * np.pi * offset), np.cos(2 * np.pi * offset[0]), atol=1e-3)
+
+
+def test_lift_off_times_agree_with_the_clips_contacts(walk, run):
+    times = np.arange(0, 2 * run.duration_s, 1 / 240)
+    left = time_to_lift_off_s(run, times)
+    flight = ~sample_reference(run, times + 1e-9).contact.any(axis=1)
+    assert np.isinf(left[flight]).all()
+    assert np.isfinite(left[~flight]).all()
+    # at a touch-down, a whole stance (the run's 0.17 s) lies ahead
+    start = run.intervals()[0][0]
+    assert time_to_lift_off_s(run, start[0] + 1e-9)[0] == pytest.approx(start[1] - start[0])
+    # it counts down at the clip's pace
+    np.testing.assert_allclose(np.diff(time_to_lift_off_s(walk, [0.1, 0.2])), -0.1, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("a_name", "b_name"), [("walk", "jump"), ("jump", "walk"), ("walk", "run"), ("run", "walk")]
+)
+def test_transitions_start_at_a_touch_down_matched_in_b(a_name, b_name):
+    a, b = (load_reference(load_motion(n)) for n in (a_name, b_name))
+    dt = 1 / 240
+    for phase in np.linspace(0, 1, 8, endpoint=False):
+        asked = (3 + phase) * a.duration_s
+        start_a, start_b = event_matched_start_s(a, b, asked)
+        assert asked <= start_a <= asked + a.duration_s + dt
+        assert 0 <= start_b < b.duration_s
+        # A: a foot has just touched down (feet landing together: all of them)
+        before = sample_reference(a, start_a - 0.06).contact[0]
+        now = sample_reference(a, start_a + 1e-9).contact[0]
+        assert (now & ~before).any()
+        # B: the same feet in stance where it can (the run never has both), and its
+        # next lift-off as far ahead as A's
+        b_now = sample_reference(b, start_b + 1e-9).contact[0]
+        gap = abs(time_to_lift_off_s(b, start_b)[0] - time_to_lift_off_s(a, start_a)[0])
+        if "run" in (a_name, b_name):
+            assert (b_now & now).any()  # the foot that landed is down in B too
+        else:
+            np.testing.assert_array_equal(b_now, now)
+        # (a jump's landing has 1.3 s of stance ahead, a walk at most 0.8 s)
+        assert gap <= 0.01 or a_name == "jump"
+    if (a_name, b_name) == ("walk", "jump"):  # into the crouch 0.16 s before take-off
+        assert time_to_lift_off_s(b, start_b)[0] == pytest.approx(0.167, abs=0.01)
 
 
 @pytest.mark.parametrize("qp_solver", ["osqp", "box"])
@@ -213,7 +292,7 @@ def test_the_simulation_plays_the_blended_contacts_and_a_reset_restores_its_clip
     env.reset(seed=1)
     sim = env.unwrapped.simulation
     tau = sim.reference_time_s
-    start_b = aligned_start_s(tau, walk.duration_s, run.duration_s)
+    _, start_b = event_matched_start_s(walk, run, tau)
     placed = place_reference(run, Placement.aligning(env.unwrapped.ref, tau, run, start_b))
     timing = Transition(walk.duration_s, run.duration_s, tau, start_b, 0.3)
     clip = transition_reference(env.unwrapped.ref, placed, timing)
@@ -348,3 +427,19 @@ def test_shipped_walk_run_walk_plan_stands_and_retargets(seed):
     result = retarget(rollout, *clips[0], more_clips=(clips[1],))
     assert np.isfinite(result.q).all()
     assert result.converged.mean() > 0.95
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 4, 7])
+def test_walk_run_walk_stands_where_the_nearest_event_contacts_fell(seed):
+    # seeds 1, 4 and 7 of benchmarks/transitions.py fell in the run -> walk blend with
+    # the signed seconds to each clip's nearest event (a 0.6-0.7 s double stance at
+    # 3.9 m/s); with the event-paired counters they stand, and the double stances stay
+    # near the walk's own (0.17 s of its clip; the phase clock plays it at 0.85-2x)
+    from benchmarks.transitions import episode_plan
+
+    recorder, fell = _planned(episode_plan("walk_push", "run", seed, 4.0, 1.0), seed)
+    assert fell is None
+    rollout = recorder.rollout()
+    both = rollout.contact.all(axis=1)
+    assert _runs_s(both, True, rollout.meta["dt_s"]).max(initial=0.0) <= 0.25

@@ -2,8 +2,9 @@
 
 A transition from controller A (clip A, period T_A) to controller B (clip B, period T_B)
 starts at A's reference time tau_A0 and lasts ``blend_s`` seconds of reference time u
-(wall time at phase rate 1). Both clips share one phase phi, in cycles: B starts at
-tau_B0 = frac(tau_A0 / T_A) T_B, the same point of its own cycle, and phi advances at the
+(wall time at phase rate 1). It starts at a matched gait event
+(:func:`event_matched_start_s`: A's next touch-down, B where its next lift-off is as far
+ahead). Both clips share one phase phi, in cycles, from there, and phi advances at the
 blended rate ``dphi/du = (1 - w) / T_A + w / T_B``; each clip is read at its own time
 tau_X = tau_X0 + (phi - phi_0) T_X. The weight w(u) rises from 0 to 1 over the blend as a
 smoothstep (3 x^2 - 2 x^3, x = u / blend_s), so the blended reference has no kink at
@@ -13,12 +14,19 @@ either end.
   slerp ``R_A exp(w log(R_A^T R_B))``, foot headings along the shorter arc. Clip B is
   first placed (:class:`Placement`: a turn about world z and a horizontal shift) so that
   its SRB at tau_B0 lies on A's at tau_A0.
-* Contacts (supplement, "Foot touch down / off time in the blending experiments"): per
-  foot the remaining time to touch-down and to touch-off of each clip are signed
-  (:func:`signed_contact_times_s`: positive while the event lies ahead in the current
-  swing or stance, minus the time since it when it has passed), interpolated with w,
-  and the blended foot touches down (lifts off) where the interpolated time to
-  touch-down (touch-off) crosses 0 from above (:func:`blended_contact`).
+* Contacts (supplement, "Foot touch down / off time in the blending experiments": the
+  signed distances to each foot's touch-down and touch-off are interpolated, and the
+  state changes where the interpolated distance becomes 0): per foot each clip's events
+  are counted by a gait counter (:func:`gait_counter`: 2 k + s in the k-th stance, s
+  its elapsed fraction, 2 k + 1 + s in the swing after), so ``n - counter`` is the
+  signed distance to event n in units of the phase it ends. The two clips' counters
+  are paired event by event (B's shifted by whole cycles to within 1 of A's at the
+  start), interpolated with w (:func:`blended_counter`), and the blended foot changes
+  state where the interpolated counter crosses an integer (:func:`counter_contact`).
+  Pairing the *same* event in both clips keeps every blended stance and swing near the
+  clips' own lengths; signed seconds to each clip's *nearest* event, which reset at the
+  clip's own events, missed lift-offs (stances of 1.3 s and double stances of 0.7 s
+  from the run into the walk, whose own are 0.8 and 0.17 s; docs/steering.md).
 
 :func:`transition_reference` samples the blended motion into a :class:`ReferenceSRB`
 (an open clip) that the simulation plays like any clip
@@ -50,12 +58,6 @@ def smoothstep(x: np.ndarray | float) -> np.ndarray:
     return x * x * (3.0 - 2.0 * x)
 
 
-def aligned_start_s(clip_time_a_s: float, period_a_s: float, period_b_s: float) -> float:
-    """tau_B0: clip B's time at the phase of clip A at ``clip_time_a_s`` (first cycle)."""
-    phase = clip_time_a_s / period_a_s
-    return (phase - math.floor(phase)) * period_b_s
-
-
 @dataclass(frozen=True)
 class Transition:
     """The timing of one blend from clip A into clip B (module docstring).
@@ -63,7 +65,7 @@ class Transition:
     Attributes:
         period_a_s, period_b_s: T_A, T_B (s), > 0.
         start_a_s: tau_A0, clip A's time where the blend starts (s).
-        start_b_s: tau_B0, clip B's time there (s), :func:`aligned_start_s`.
+        start_b_s: tau_B0, clip B's time there (s), :func:`event_matched_start_s`.
         blend_s: the blend's length in reference time u (s), >= 0 (0: a switch).
 
     Raises:
@@ -155,89 +157,145 @@ def _key(*parts: object) -> str:
     return hashlib.sha256(repr(parts).encode()).hexdigest()[:16]
 
 
-def signed_contact_times_s(ref: ReferenceSRB, time_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Signed remaining times to touch-down and to touch-off per foot (s).
-
-    In stance the time to touch-off is positive (what is left of the stance) and the time
-    to touch-down is minus the time since it; in swing the other way round. A foot that
-    never touches down has (+T, -T), one always in stance (-T, +T), T the clip's duration.
-    A stance lasts from its touch-down to (not including) its touch-off, as the clip's
-    contact flags.
+def gait_counter(ref: ReferenceSRB, time_s: np.ndarray) -> np.ndarray:
+    """Per foot, the clip's contact events counted with their fractions (cycles of
+    stance and swing): 2 k + s in the k-th stance, s in [0, 1) its elapsed fraction,
+    2 k + 1 + s in the swing after it. The counter rises monotonically, by 1 at each
+    phase's end, so ``floor`` of it is even exactly in stance; ``n - counter`` is the
+    signed distance to event n (touch-down for even n, touch-off for odd n) in units
+    of the phase it ends. A loop's counter is absolute (k counts across cycles); an open
+    clip's holds its state before its first event and after its last, and a foot without
+    events holds one value (swing, or stance when it never lifts).
 
     Args:
-        ref: the clip (a loop, or an open clip read within [0, T]).
-        time_s: (N,) reference times.
+        ref: the clip.
+        time_s: (N,) reference times (s).
 
     Returns:
-        (N, F) to touch-down, (N, F) to touch-off.
+        (N, F) counters.
     """
     tau = np.atleast_1d(np.asarray(time_s, dtype=float))
     period = ref.duration_s
-    n_feet = ref.contact.shape[1]
-    down = np.empty((len(tau), n_feet))
-    off = np.empty((len(tau), n_feet))
+    out = np.empty((len(tau), ref.contact.shape[1]))
     for j, intervals in enumerate(ref.intervals()):
         if len(intervals) == 0:
-            down[:, j], off[:, j] = period, -period
-            continue
-        if ref.loop and np.isclose(intervals[:, 1] - intervals[:, 0], period).all():
-            down[:, j], off[:, j] = -period, period
-            continue
-        down[:, j], off[:, j] = _signed_times(intervals, tau, period if ref.loop else 0.0)
-    return down, off
+            out[:, j] = -0.5  # always in swing
+        elif ref.loop and np.isclose(intervals[:, 1] - intervals[:, 0], period).all():
+            out[:, j] = 0.5  # always in stance
+        elif ref.loop:
+            first = math.floor(tau.min() / period) - 1
+            cycles = np.arange(first, math.floor(tau.max() / period) + 2)
+            events = (intervals[None] + cycles[:, None, None] * period).reshape(-1)
+            counts = 2 * len(intervals) * first + np.arange(len(events), dtype=float)
+            out[:, j] = np.interp(tau, events, counts)
+        else:
+            events = intervals.reshape(-1)
+            counts = np.arange(len(events), dtype=float)
+            out[:, j] = np.interp(tau, events, counts, left=-0.5, right=counts[-1] + 0.5)
+    return out
 
 
-def _signed_times(
-    intervals: np.ndarray, tau: np.ndarray, period_s: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """One foot's signed times at (N,) ``tau`` from its (M, 2) [touch-down, touch-off]
-    intervals, repeated every ``period_s`` (0: an open clip)."""
-    if period_s > 0:
-        cycles = np.floor(tau / period_s)
-        base = np.stack([cycles - 1, cycles, cycles + 1], axis=1)[:, :, None] * period_s
-        starts = (intervals[None, None, :, 0] + base).reshape(len(tau), -1)
-        stops = (intervals[None, None, :, 1] + base).reshape(len(tau), -1)
-    else:
-        starts = np.broadcast_to(intervals[:, 0], (len(tau), len(intervals)))
-        stops = np.broadcast_to(intervals[:, 1], (len(tau), len(intervals)))
-    t = tau[:, None]
-    stance = ((starts <= t) & (t < stops)).any(axis=1)
-    inf = np.inf
-    last_down = np.where(starts <= t, starts, -inf).max(axis=1)
-    next_down = np.where(starts > t, starts, inf).min(axis=1)
-    last_off = np.where(stops <= t, stops, -inf).max(axis=1)
-    next_off = np.where(stops > t, stops, inf).min(axis=1)
-    down = np.where(stance, last_down, next_down) - tau
-    off = np.where(stance, next_off, last_off) - tau
-    # open clips: no event on one side of the clip's ends; a finite stand-in keeps the
-    # interpolation finite (the foot's state does not change there)
-    down = np.where(np.isfinite(down), down, np.where(stance, -1.0, 1.0))
-    off = np.where(np.isfinite(off), off, np.where(stance, 1.0, -1.0))
-    return down, off
+def counter_contact(counter: np.ndarray) -> np.ndarray:
+    """Stance flags of (N, F) gait counters (:func:`gait_counter`): ``floor`` even."""
+    return np.floor(counter).astype(np.int64) % 2 == 0
 
 
-def blended_contact(initial: np.ndarray, down_s: np.ndarray, off_s: np.ndarray) -> np.ndarray:
-    """Contact flags of the blended motion from its interpolated signed times.
+def blended_counter(counter_a: np.ndarray, counter_b: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """The blended motion's gait counters (supplement, "Foot touch down / off time in the
+    blending experiments").
 
-    A swing foot touches down at the first sample where the time to touch-down has
-    crossed 0 from above (> 0 at the previous sample, <= 0 now); a stance foot lifts off
-    where the time to touch-off has. Jumps of the signed times (a clip's own events
-    reset them upwards) never cause a change.
+    The two clips' counters are paired event by event: B's is shifted by an even number
+    (whole stance-swing cycles, so its flags do not change) to within 1 of A's at the
+    first sample. Then the signed distance to each event, ``n - counter``, is
+    interpolated with the weight, and the blended foot changes state where the
+    interpolated distance crosses 0, i.e. where the interpolated counter crosses n. The
+    counters interpolated are those of the *same* event in both clips, so every blended
+    stance and swing lies between the clips' own; a running maximum keeps events from
+    un-happening while the weight rises. At weight 0 the result is A's counter, at
+    weight 1 B's (shifted): the flags are each clip's own there.
 
     Args:
-        initial: (F,) the flags at the first sample.
-        down_s, off_s: (N, F) interpolated signed times to touch-down and touch-off.
+        counter_a, counter_b: (N, F) counters of the two clips at their own times.
+        weight: (N,) weights of B, 0 at the first sample.
 
     Returns:
-        (N, F) flags, ``initial`` in row 0.
+        (N, F) blended counters.
     """
-    out = np.empty(down_s.shape, dtype=bool)
-    out[0] = initial
-    for k in range(1, len(down_s)):
-        landed = (down_s[k - 1] > 0) & (down_s[k] <= 0)
-        lifted = (off_s[k - 1] > 0) & (off_s[k] <= 0)
-        out[k] = np.where(out[k - 1], ~lifted, landed)
+    shift = 2.0 * np.round((counter_a[0] - counter_b[0]) / 2.0)
+    w = np.asarray(weight, dtype=float)[:, None]
+    return np.maximum.accumulate((1 - w) * counter_a + w * (counter_b + shift), axis=0)
+
+
+#: Touch-downs this close (s) count as one in :func:`event_matched_start_s`.
+TOGETHER_S = 0.05
+#: Step of the search over start times of :func:`event_matched_start_s` (s).
+START_SEARCH_STEP_S = 1.0 / 240.0
+
+
+def time_to_lift_off_s(ref: ReferenceSRB, time_s: np.ndarray) -> np.ndarray:
+    """(N,) the time (s) from each of ``time_s`` until the clip's next lift-off of a foot
+    in stance (inf in a flight, and where no stance foot lifts off again)."""
+    period = ref.duration_s if ref.loop else 0.0
+    tau = np.atleast_1d(np.asarray(time_s, dtype=float))
+    tau = tau % period if period else tau
+    out = np.full(len(tau), np.inf)
+    for intervals in ref.intervals():
+        for shift in (-period, 0.0, period) if period else (0.0,):
+            start, stop = intervals[:, 0] + shift, intervals[:, 1] + shift
+            inside = (start[None] <= tau[:, None]) & (tau[:, None] < stop[None])
+            left = np.where(inside, stop[None] - tau[:, None], np.inf).min(axis=1)
+            out = np.minimum(out, left)
     return out
+
+
+def event_matched_start_s(
+    ref_a: ReferenceSRB, ref_b: ReferenceSRB, time_a_s: float, step_s: float = START_SEARCH_STEP_S
+) -> tuple[float, float]:
+    """(tau_A0, tau_B0): where a transition asked for at A's time ``time_a_s`` starts.
+
+    A starts it at its next touch-down (within its next cycle; now when none comes;
+    feet landing within ``TOGETHER_S`` of each other land as one), when a new stance
+    begins. B starts at the
+    time of its cycle with the same feet in stance (else the fewest differing) whose next
+    lift-off is as far ahead as A's there (the signed time to touch-off of the
+    supplement's blending rule, matched at the start): a walk's touch-down (0.17 s of
+    double stance ahead) meets a jump's crouch 0.16 s before its take-off, where the
+    walking body's momentum goes into the jump rather than into the jump's standing
+    stance, which cannot absorb it; a jump's landing meets a walk's touch-down; a walk's
+    touch-down meets a run's on the same side. Ties go to the pairing of the feet's gait
+    counters (:func:`gait_counter`, modulo a stance-swing cycle) that differs least.
+
+    Args:
+        ref_a, ref_b: the clips.
+        time_a_s: A's reference time when the transition is asked for (s).
+        step_s: the search's step (s), > 0.
+
+    Returns:
+        (tau_A0 >= ``time_a_s``, tau_B0 in [0, T_B)).
+    """
+    horizon = ref_a.duration_s if ref_a.loop else max(ref_a.duration_s - time_a_s, 0.0)
+    tau = time_a_s + np.arange(0.0, horizon + step_s, step_s)
+    stance = counter_contact(gait_counter(ref_a, tau))
+    down = np.flatnonzero((stance[1:] & ~stance[:-1]).any(axis=1))
+    if len(down):  # feet landing together (a jump's, 16 ms apart) land as one
+        down = down[tau[down] <= tau[down[0]] + TOGETHER_S]
+    start_a = float(tau[down[-1] + 1]) if len(down) else float(time_a_s)
+    tau_b = np.arange(0.0, ref_b.duration_s, step_s)
+    with np.errstate(invalid="ignore"):  # inf - inf: neither lifts a foot off
+        gap = np.abs(time_to_lift_off_s(ref_b, tau_b) - time_to_lift_off_s(ref_a, start_a)[0])
+    gap = np.where(np.isnan(gap), 0.0, gap)
+    counter_a, counter_b = gait_counter(ref_a, start_a), gait_counter(ref_b, tau_b)
+    unlike = (counter_contact(counter_b) != counter_contact(counter_a)).sum(axis=1)
+    lead = counter_b - counter_a
+    lead -= 2.0 * np.round(lead / 2.0)
+    # the feet in stance first, the lift-off gap next (to the search's step), the
+    # counters last
+    cost = (
+        unlike * 1e6
+        + np.round(np.minimum(gap, 1e3) / step_s)
+        + (lead**2).sum(axis=1) / (2.0 * ref_b.contact.shape[1])
+    )
+    return start_a, float(tau_b[int(np.argmin(cost))])
 
 
 def blend_samples(
@@ -298,12 +356,8 @@ def transition_reference(
     time_a, time_b = transition.clip_times_s(u)
     a, b = sample_reference(ref_a, time_a), sample_reference(ref_b, time_b)
     blended = blend_samples(a, b, weight)
-    down_a, off_a = signed_contact_times_s(ref_a, time_a)
-    down_b, off_b = signed_contact_times_s(ref_b, time_b)
-    w = weight[:, None]
-    contact = blended_contact(
-        a.contact[0], (1 - w) * down_a + w * down_b, (1 - w) * off_a + w * off_b
-    )
+    counter = blended_counter(gait_counter(ref_a, time_a), gait_counter(ref_b, time_b), weight)
+    contact = counter_contact(counter)
     inertia = (1 - weight)[:, None, None] * ref_a.mean_inertia_body_kgm2 + weight[
         :, None, None
     ] * ref_b.mean_inertia_body_kgm2
