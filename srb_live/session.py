@@ -240,20 +240,21 @@ class LiveSession:
     def active(self) -> str:
         """The controller in force; during a blend the one blended into."""
         driver = self.controller.driver
-        return driver.controllers[self.mix[0][1]].name
+        return driver.controllers[driver.target].name
 
     @property
     def blend_weight(self) -> float | None:
         """The weight of the controller blended into (0 to 1), None with no blend."""
-        return self.mix[1] if self.controller.driver.blending else None
+        return self.mix[1] if self.controller.driver.in_transition else None
 
     @property
     def clip_name(self) -> str:
-        """The clip played: ``"A->B"`` during a blend."""
+        """The clip played: ``"A->B"`` during a transition (waiting for its gait event,
+        then blending)."""
         driver = self.controller.driver
-        (a, b), _, _ = self.mix
-        names = [driver.controllers[i].ref.name for i in (a, b)]
-        return f"{names[0]}->{names[1]}" if driver.blending else names[1]
+        (a, _), _, _ = self.mix
+        names = [driver.controllers[i].ref.name for i in (a, driver.target)]
+        return f"{names[0]}->{names[1]}" if driver.in_transition else names[1]
 
     def switch(self, name: str) -> str | None:
         """Hand over to controller ``name``: a blend over :attr:`blend_s` from where the
@@ -269,10 +270,10 @@ class LiveSession:
             raise LiveInputError(f"controller {name!r}: choose one of {live_controllers()}")
         if self.blend_s == 0:
             self.pending = None
-            if name != self.active or self.controller.driver.blending:
+            if name != self.active or self.controller.driver.in_transition:
                 self._restart_as(name)
             return None
-        if self.controller.driver.blending:
+        if self.controller.driver.in_transition:
             target = self.active
             self.pending = None if name == target else name
             if self.pending is None:
@@ -420,7 +421,7 @@ class LiveSession:
         note = None
         if terminated or truncated:
             self.restart()
-        elif self.pending is not None and not c.driver.blending:
+        elif self.pending is not None and not c.driver.in_transition:
             name, self.pending = self.pending, None
             extra = self.switch(name)
             note = f"{name} takes over (asked during the blend)" + (f"; {extra}" if extra else "")
@@ -432,7 +433,7 @@ class LiveSession:
         (_, b), weight, (_, time_b) = self.controller.driver.state_at(snap)
         # the shared phase (the clips are aligned by phase), not the blend clip's own
         phase = float(self.controller.driver.controllers[b].ref.phase(time_b))
-        blend = weight if self.controller.driver.blending else math.nan
+        blend = weight if self.controller.driver.in_transition else math.nan
         self.history.append(
             (snap.time_s, speed, heading_rad(snap.rot), float(command), phase, blend)
         )

@@ -214,8 +214,21 @@ class BlendedController:
 
     @property
     def blending(self) -> bool:
-        """A transition is in progress."""
+        """A blend is in progress."""
         return self._blend is not None
+
+    @property
+    def in_transition(self) -> bool:
+        """A transition waits for its gait event or is blending."""
+        return self._pending is not None or self._blend is not None
+
+    @property
+    def target(self) -> int:
+        """The controller in force once the transition under way hands over (the active
+        one when there is none)."""
+        if self._pending is not None:
+            return self._pending[0]
+        return self._blend.target if self._blend is not None else self.active
 
     def start(self, name: str, blend_s: float) -> None:
         """Blend from the controller in force into ``name`` over ``blend_s`` seconds of
