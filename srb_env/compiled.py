@@ -6,15 +6,23 @@ to run. The simulation calls its kernels with records whose types never change b
 configurations, so it binds each kernel once to those types with :func:`specialise` and
 calls the machine code directly. A kernel not in numba's cache compiles here, announced
 with a message and a progress bar (:func:`srb_env.kernel_warmup.announce_compiles`).
+
+Kernels that only other kernels call are declared with :func:`inner_kernel`: numba then
+compiles them without the Python wrapper it otherwise builds for every kernel (the
+unboxing of each argument and boxing of the result, lowered, optimised and compiled to
+machine code each time: about a sixth of a cold start's compile). Called from Python
+(tests, tools), such a kernel runs a twin of itself compiled with the wrapper.
 """
 
 from __future__ import annotations
 
+import types
 from collections.abc import Callable
-from typing import Any
+from typing import Any, TypeVar
 
 import numba
 from numba.core.dispatcher import Dispatcher
+from numba.core.registry import CPUDispatcher
 
 from srb_env.kernel_warmup import announce_compiles
 
@@ -34,8 +42,62 @@ def specialise(kernel: Dispatcher, *example_args: Any) -> Callable[..., Any]:
     """
     if not isinstance(kernel, Dispatcher):
         raise TypeError(f"specialise needs a numba @njit function, got {kernel!r}")
+    if isinstance(kernel, _InnerDispatcher):
+        raise TypeError(
+            f"specialise needs a kernel compiled with its Python wrapper; "
+            f"{kernel.py_func.__qualname__} is an inner_kernel (called from kernels only)"
+        )
     if kernel in DEFERRED:
         return kernel
     signature = tuple(numba.typeof(arg) for arg in example_args)
     with announce_compiles(kernel):
         return kernel.compile(signature)
+
+
+_Function = TypeVar("_Function", bound=Callable[..., Any])
+
+#: The twin's name suffix: its own files in numba's cache (named by the qualified name).
+_TWIN_SUFFIX = "__from_python"
+
+
+class _InnerDispatcher(CPUDispatcher):
+    """numba's dispatcher for a kernel compiled without its Python (and C) wrapper; a
+    call from Python goes to :attr:`twin`."""
+
+    _twin: Dispatcher | None = None
+
+    @property
+    def twin(self) -> Dispatcher:
+        """The same function as an ordinary cached kernel (with its wrapper), made at the
+        first call from Python."""
+        if self._twin is None:
+            fn = self.py_func
+            copy = types.FunctionType(
+                fn.__code__, fn.__globals__, fn.__name__, fn.__defaults__, fn.__closure__
+            )
+            copy.__qualname__ = fn.__qualname__ + _TWIN_SUFFIX
+            copy.__module__, copy.__doc__ = fn.__module__, fn.__doc__
+            self._twin = numba.njit(cache=True)(copy)
+        return self._twin
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        # numba's own call would run the missing wrapper (a crash); compiled callers
+        # never come here (they are typed against the dispatcher and link its code).
+        return self.twin(*args, **kwargs)
+
+
+def inner_kernel(fn: _Function) -> _Function:
+    """``numba.njit(cache=True)`` for a kernel that other kernels call: compiled without
+    the Python wrapper where a kernel calls it; a call from Python compiles (once, cached)
+    and runs a twin with the wrapper. Not for :func:`specialise`."""
+    if numba.config.DISABLE_JIT:
+        return fn
+    options = {
+        "nopython": True,
+        "boundscheck": None,
+        "no_cpython_wrapper": True,
+        "no_cfunc_wrapper": True,
+    }
+    kernel = _InnerDispatcher(py_func=fn, locals={}, targetoptions=options)
+    kernel.enable_caching()
+    return kernel

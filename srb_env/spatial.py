@@ -13,6 +13,8 @@ import math
 import numpy as np
 from numba import njit
 
+from srb_env.compiled import inner_kernel
+
 #: Rotation taking y-up coordinates to the project's z-up world (Rx(+90 deg)).
 Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
@@ -138,7 +140,7 @@ def so3_log(rot: np.ndarray) -> np.ndarray:
 # (``__pycache__``), so only the first import after a change pays the compilation.
 
 
-@njit(cache=True)
+@inner_kernel
 def wrap_angle_one(angle_rad: float) -> float:
     """One angle wrapped to [-pi, pi) (the scalar form of :func:`wrap_angle`)."""
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
@@ -151,7 +153,7 @@ def heading_rad(rot: np.ndarray) -> float:
     return math.atan2(rot[1, 0], rot[0, 0])
 
 
-@njit(cache=True)
+@inner_kernel
 def so3_exp_one(omega: np.ndarray) -> np.ndarray:
     """Rodrigues' formula for one rotation vector: (3,) rad -> (3, 3) rotation matrix."""
     x, y, z = omega[0], omega[1], omega[2]
@@ -170,7 +172,7 @@ def so3_exp_one(omega: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@inner_kernel
 def so3_log_one(rot: np.ndarray) -> np.ndarray:
     """Rotation vector (3,) rad, angle in [0, pi], of one (3, 3) rotation matrix.
 
@@ -204,7 +206,7 @@ def so3_log_one(rot: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@inner_kernel
 def cross_one(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product a x b of two (3,) vectors (np.cross's overhead dominates on one pair)."""
     out = np.empty(3)
@@ -214,7 +216,7 @@ def cross_one(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@inner_kernel
 def mat3_vec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
     """(3,) M v for a (3, 3) matrix and a (3,) vector."""
     out = np.empty(3)
@@ -223,7 +225,7 @@ def mat3_vec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@inner_kernel
 def mat3_tvec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
     """(3,) M^T v for a (3, 3) matrix and a (3,) vector."""
     out = np.empty(3)
@@ -232,7 +234,7 @@ def mat3_tvec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@inner_kernel
 def mat3_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(3, 3) A B for (3, 3) matrices."""
     out = np.empty((3, 3))

@@ -24,6 +24,8 @@ from typing import Any, ClassVar, NamedTuple, Protocol
 import numpy as np
 from numba import njit
 
+from srb_env.compiled import inner_kernel
+
 #: Kind codes of :class:`Surface`.
 FLAT, SLOPE, STAIRS, HEIGHTFIELD = range(4)
 
@@ -388,7 +390,7 @@ def surface_point(surface: Surface, x: float, y: float) -> tuple[float, float, f
     return height, -dh_dx / norm, -dh_dy / norm, 1.0 / norm
 
 
-@njit(cache=True)
+@inner_kernel
 def _catmull_rom(t: float) -> tuple[tuple[float, float, float, float], tuple[float, ...]]:
     """Catmull-Rom weights of samples -1, 0, 1, 2 at fraction t in [0, 1], and d/dt."""
     t2, t3 = t * t, t * t * t
@@ -407,7 +409,7 @@ def _catmull_rom(t: float) -> tuple[tuple[float, float, float, float], tuple[flo
     return weights, slopes
 
 
-@njit(cache=True)
+@inner_kernel
 def surface_query(surface: Surface, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Heights (K,) in m and unit normals (K, 3) of a :class:`Surface` at (K, 2) points."""
     heights = np.empty(xy.shape[0])

@@ -25,6 +25,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from srb_env.compiled import inner_kernel
 from srb_env.reference.srb_reference import ReferenceSRB
 from srb_env.spatial import mat3_mul, so3_exp_one, so3_log
 
@@ -139,7 +140,7 @@ def sample_reference(ref: ReferenceSRB, time_s: np.ndarray | float) -> Reference
     )
 
 
-@njit(cache=True)
+@inner_kernel
 def locate(
     tau_s: float, dt_s: float, period_s: float, loop: bool, n_frames: int
 ) -> tuple[int, float, float, float]:
@@ -159,7 +160,7 @@ def locate(
     return i0, u - i0, float(cycle), local
 
 
-@njit(cache=True)
+@inner_kernel
 def cycle_transform(
     cycle: float, yaw_rad: float, translation_m: np.ndarray
 ) -> tuple[float, float, float, float, float]:
@@ -178,7 +179,7 @@ def cycle_transform(
     return math.cos(yaw), math.sin(yaw), dx, dy, yaw
 
 
-@njit(cache=True)
+@inner_kernel
 def _turn(row: np.ndarray, at: int, c: float, s: float, dx: float, dy: float) -> None:
     """Rotate the (x, y) of ``row[at:at + 2]`` by (c, s) and add (dx, dy), in place."""
     x, y = row[at], row[at + 1]
@@ -186,7 +187,7 @@ def _turn(row: np.ndarray, at: int, c: float, s: float, dx: float, dy: float) ->
     row[at + 1] = s * x + c * y + dy
 
 
-@njit(cache=True)
+@inner_kernel
 def sample_track(tau_s: float, table: PlaybackTable) -> tuple[np.ndarray, np.ndarray, int, float]:
     """The reference at tau from its :class:`PlaybackTable`.
 

@@ -30,6 +30,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from srb_env.compiled import inner_kernel
 from srb_env.sim.rigid_body import BodyRecord, StateRecord
 from srb_env.spatial import cross_one, mat3_mul, mat3_tvec, mat3_vec
 
@@ -95,7 +96,7 @@ class StanceData(NamedTuple):
     lin: np.ndarray
 
 
-@njit(cache=True)
+@inner_kernel
 def free_acceleration(
     body: BodyRecord, state: StateRecord, wrench: np.ndarray, out: np.ndarray
 ) -> None:
@@ -151,7 +152,7 @@ def prepare_qp(
     return READY
 
 
-@njit(cache=True)
+@inner_kernel
 def qp_data(
     body: BodyRecord,
     state: StateRecord,
@@ -259,7 +260,7 @@ def contact_outputs(
     return outputs, finite
 
 
-@njit(cache=True)
+@inner_kernel
 def same_active_geometry(problem: ContactProblem, stance: StanceData) -> bool:
     """Whether the problem's active flags and its active points' positions and normals
     equal those the stance data were built for, exactly (inactive points may differ)."""

@@ -35,6 +35,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from srb_env.compiled import inner_kernel
 from srb_env.sim.lqr_filter import DEFAULT_ALPHA, LqrParticleFilter, filter_step
 from srb_env.spatial import wrap_angle, wrap_angle_one
 from srb_env.terrain import Surface, Terrain, surface_point
@@ -86,7 +87,7 @@ class ContactGeometry(NamedTuple):
         return cls(np.zeros((n_points, 3)), np.zeros((n_points, 3)), np.zeros(n_points, bool))
 
 
-@njit(cache=True)
+@inner_kernel
 def _yaw_rotate_xy(yaw_rad: float, xy: np.ndarray) -> np.ndarray:
     """(F, 2) horizontal vectors rotated by ``yaw_rad`` about z."""
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
@@ -97,7 +98,7 @@ def _yaw_rotate_xy(yaw_rad: float, xy: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@inner_kernel
 def foot_offset_vector(
     ref_com_pos_m: np.ndarray, ref_yaw_rad: float, ref_landing_pos_m: np.ndarray
 ) -> np.ndarray:
@@ -116,7 +117,7 @@ def foot_offset_vector(
     return _yaw_rotate_xy(-ref_yaw_rad, delta)
 
 
-@njit(cache=True)
+@inner_kernel
 def landing_targets(
     com_pos_m: np.ndarray, yaw_rad: float, action_xy_m: np.ndarray, offsets_m: np.ndarray
 ) -> np.ndarray:
@@ -139,7 +140,7 @@ def landing_targets(
     return out
 
 
-@njit(cache=True)
+@inner_kernel
 def landing_yaws(yaw_rad: float, ref_yaw_rad: float, ref_landing_yaw_rad: np.ndarray) -> np.ndarray:
     """(F,) desired landing headings: ``yaw + wrap(yaw_hat_foot - yaw_hat)`` (rad)."""
     out = np.empty(len(ref_landing_yaw_rad))
@@ -148,7 +149,7 @@ def landing_yaws(yaw_rad: float, ref_yaw_rad: float, ref_landing_yaw_rad: np.nda
     return out
 
 
-@njit(cache=True)
+@inner_kernel
 def swing_goals(
     com_pos_m: np.ndarray,
     yaw_rad: float,
@@ -176,7 +177,7 @@ def swing_goals(
     return out
 
 
-@njit(cache=True)
+@inner_kernel
 def foot_points_xy(
     foot_xy_m: np.ndarray, foot_yaw_rad: np.ndarray, offsets_m: np.ndarray
 ) -> np.ndarray:
@@ -306,7 +307,7 @@ class FootState:
         self.record.stance[:] = np.reshape(stance, N_FEET)
 
 
-@njit(cache=True)
+@inner_kernel
 def advance_feet(feet: FeetState, targets: np.ndarray, feet_filter: FeetFilter) -> None:
     """One step of the feet, in place: swing feet filter (eq. 2-3), stance feet hold still.
 

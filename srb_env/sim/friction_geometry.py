@@ -15,13 +15,14 @@ import math
 import numpy as np
 from numba import njit
 
+from srb_env.compiled import inner_kernel
 from srb_env.spatial import cross_one
 
 #: Edges per friction pyramid.
 EDGES_PER_POINT = 4
 
 
-@njit(cache=True)
+@inner_kernel
 def tangent_basis(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit tangents (t1, t2), each (N, 3), with (t1, t2, n) right-handed orthonormal.
 
@@ -50,7 +51,7 @@ def tangent_basis(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t1, t2
 
 
-@njit(cache=True)
+@inner_kernel
 def friction_pyramid(normals: np.ndarray, mu: float) -> np.ndarray:
     """Unit edge directions of the 4-edge friction pyramid at each point, (N, 4, 3).
 

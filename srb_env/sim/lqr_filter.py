@@ -36,8 +36,8 @@ import math
 
 import numpy as np
 import scipy.linalg
-from numba import njit
 
+from srb_env.compiled import inner_kernel
 from srb_env.spatial import wrap_angle_one
 
 #: Supplement section 1: "alpha ... is experimentally set to 8".
@@ -83,7 +83,7 @@ def closed_loop_transition(gain: np.ndarray, dt_s: float) -> np.ndarray:
     return scipy.linalg.expm((_A - _B @ np.asarray(gain).reshape(1, 2)) * dt_s)
 
 
-@njit(cache=True)
+@inner_kernel
 def filter_step(
     state: np.ndarray, target: np.ndarray, transition: np.ndarray, periodic: np.ndarray
 ) -> np.ndarray:

@@ -14,6 +14,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from srb_env.compiled import inner_kernel
 from srb_env.reference import ReferenceSRB
 from srb_env.reference.playback import (
     PlaybackTable,
@@ -81,7 +82,7 @@ class Anchor(NamedTuple):
 NO_ANCHOR = Anchor(1.0, 0.0, np.zeros(2))
 
 
-@njit(cache=True)
+@inner_kernel
 def anchor_point(anchor: Anchor, point_m: np.ndarray) -> np.ndarray:
     """(3,) a world point of the reference moved by ``anchor`` (z unchanged)."""
     c, s = anchor.cos_yaw, anchor.sin_yaw
@@ -91,7 +92,7 @@ def anchor_point(anchor: Anchor, point_m: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@inner_kernel
 def anchor_vector(anchor: Anchor, vector: np.ndarray) -> np.ndarray:
     """(3,) a world vector of the reference (a velocity) rotated by ``anchor``."""
     c, s = anchor.cos_yaw, anchor.sin_yaw
@@ -101,7 +102,7 @@ def anchor_vector(anchor: Anchor, vector: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@inner_kernel
 def anchor_rotation(anchor: Anchor, rotation: np.ndarray) -> np.ndarray:
     """(3, 3) a reference orientation rotated by ``anchor``'s yaw (left product)."""
     c, s = anchor.cos_yaw, anchor.sin_yaw
@@ -112,7 +113,7 @@ def anchor_rotation(anchor: Anchor, rotation: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@inner_kernel
 def anchor_yaw(anchor: Anchor, yaw_rad: float) -> float:
     """A heading (rad about world z) of the reference turned by ``anchor``'s yaw."""
     return yaw_rad + math.atan2(anchor.sin_yaw, anchor.cos_yaw)
@@ -222,7 +223,7 @@ class ReferenceClock:
         return landing_states(np.asarray(touchdowns_s, dtype=float), float(tau_s), self.table)
 
 
-@njit(cache=True)
+@inner_kernel
 def landing_states(
     touchdowns_s: np.ndarray, tau_s: float, table: PlaybackTable
 ) -> tuple[np.ndarray, np.ndarray]:

@@ -30,6 +30,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from srb_env.compiled import inner_kernel
 from srb_env.spatial import cross_one, mat3_mul, mat3_tvec, mat3_vec, so3_exp_one
 
 #: Standard gravity (m/s^2).
@@ -287,7 +288,7 @@ def integrate_arrays(body: tuple, state: tuple, wrench: np.ndarray, dt_s: float)
         state.angular_velocity_radps[i] = omega[i]
 
 
-@njit(cache=True)
+@inner_kernel
 def _world_inv_inertia_times(
     rot: np.ndarray, inertia_body_inv: np.ndarray, vec: np.ndarray
 ) -> np.ndarray:

@@ -12,8 +12,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from srb_env.compiled import inner_kernel
 from srb_env.sim.contact_qp import ContactQp, ContactQpSettings, ContactSolution
 from srb_env.sim.rigid_body import (
     RigidBodyParams,
@@ -84,7 +84,7 @@ def desired_acceleration(
     )
 
 
-@njit(cache=True)
+@inner_kernel
 def pd_acceleration(
     body: StateRecord,
     ref_position_m: np.ndarray,

@@ -32,8 +32,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from srb_env.compiled import inner_kernel
 from srb_env.sim.feet import FeetState
 from srb_env.sim.rigid_body import StateRecord
 from srb_env.spatial import heading_rad, mat3_mul, so3_log_one, wrap_angle_one
@@ -73,7 +73,7 @@ OBS_DIM = len(OBS_NAMES)
 _AHEAD_M = np.array(AHEAD_DISTANCES_M)
 
 
-@njit(cache=True)
+@inner_kernel
 def quat_xyzw_one(rot: np.ndarray) -> np.ndarray:
     """(4,) unit quaternion (x, y, z, w), w >= 0, of one (3, 3) rotation (via its log)."""
     phi = so3_log_one(rot)
@@ -86,7 +86,7 @@ def quat_xyzw_one(rot: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@inner_kernel
 def height_queries(
     position_m: np.ndarray, rotation: np.ndarray, foot_xy_m: np.ndarray, ahead_m: np.ndarray
 ) -> np.ndarray:
@@ -105,7 +105,7 @@ def height_queries(
     return out
 
 
-@njit(cache=True)
+@inner_kernel
 def observation_vector(
     body: StateRecord,
     feet: FeetState,

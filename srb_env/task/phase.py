@@ -26,6 +26,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from srb_env.compiled import inner_kernel
+
 #: Supplement eq. 5: "beta ... is experimentally set to 0.4".
 DEFAULT_BETA = 0.4
 #: Supplement section 2: late-contact threshold (m) on the COM height above the reference.
@@ -81,7 +83,7 @@ class PhaseParams(NamedTuple):
         return values
 
 
-@njit(cache=True)
+@inner_kernel
 def stride_scale(speed_error_mps: float, mean_speed: float, beta: float = DEFAULT_BETA) -> float:
     """Eq. 5: the phase-rate factor ``1 + beta * dv * v_bar`` (dimensionless, >= 1).
 
@@ -101,7 +103,7 @@ MIN_STRIDE_SPEED_MPS = 0.7
 STRIDE_SCALE_BOUNDS = (0.5, 2.0)
 
 
-@njit(cache=True)
+@inner_kernel
 def signed_stride_scale(
     forward_error_mps: float, mean_speed: float, beta: float = DEFAULT_BETA
 ) -> float:
@@ -116,7 +118,7 @@ def signed_stride_scale(
     return min(max(scale, STRIDE_SCALE_BOUNDS[0]), STRIDE_SCALE_BOUNDS[1])
 
 
-@njit(cache=True)
+@inner_kernel
 def contact_timing_scale(
     height_error_m: float, touchdown_due: bool, awaiting_touchdown: bool, params: PhaseParams
 ) -> float:

@@ -26,8 +26,8 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from srb_env.compiled import inner_kernel
 from srb_env.sim.reference_clock import ReferenceState
 from srb_env.sim.rigid_body import StateRecord
 from srb_env.spatial import heading_rad, mat3_mul, so3_log_one
@@ -86,7 +86,7 @@ class RewardTerms(NamedTuple):
         return self._asdict()
 
 
-@njit(cache=True)
+@inner_kernel
 def reward_terms(
     body: StateRecord,
     points_xy_m: np.ndarray,
