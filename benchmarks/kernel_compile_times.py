@@ -7,8 +7,9 @@ process, where the env first needs it), makes ``--env``, resets and steps it
 episode does), and records numba's ``numba:compile`` events. A kernel's time is
 exclusive: its own compile (typing, lowering, LLVM optimisation and code generation of
 its module, which links the kernels it calls) less the compiles of the kernels it
-triggered. Printed: the total, then one row per kernel (its specialisations and their
-argument layouts), longest first.
+triggered. Printed: the total, the compiles started from Python (a kernel bound or
+called by the env, inclusive of the kernels compiled for it), then one row per kernel
+(its specialisations and their argument layouts), longest first.
 
 Usage: PYTHONPATH=. .venv/bin/python benchmarks/kernel_compile_times.py [--qp-solver osqp]
        [--env SRBTrack-Walk-v0] [--terrain '{"kind": "heightfield"}'] [--steps 3] [--push]
@@ -24,7 +25,7 @@ import subprocess
 import sys
 import tempfile
 
-#: Run in the child: compile events as (name, signature, inclusive s, exclusive s).
+#: Run in the child: compile events as (name, signature, inclusive s, exclusive s, depth).
 CHILD = """
 import json, sys, time
 import numpy as np
@@ -46,7 +47,8 @@ class Timer(event.Listener):
             stack[-1][1] += took
         d = ev.data["dispatcher"]
         rows.append((d.py_func.__module__ + "." + d.py_func.__qualname__,
-                     ", ".join(str(a) for a in ev.data["args"]), took, took - children))
+                     ", ".join(str(a) for a in ev.data["args"]), took, took - children,
+                     len(stack)))
 
 with event.install_listener("numba:compile", Timer()):
     env = gym.make(env_id, **kwargs)
@@ -85,7 +87,7 @@ def main() -> None:
         raise RuntimeError(f"compile-time case failed:\n{proc.stderr}")
     result = json.loads(proc.stdout.strip().splitlines()[-1])
     by_kernel: dict[str, list] = {}
-    for name, signature, _, exclusive_s in result["rows"]:
+    for name, signature, _, exclusive_s, _ in result["rows"]:
         by_kernel.setdefault(name, []).append((exclusive_s, signature))
     total_s = sum(e for rows in by_kernel.values() for e, _ in rows)
     print(
@@ -94,7 +96,12 @@ def main() -> None:
         f"{len(result['rows'])} compiles of {len(by_kernel)} kernels, {total_s:.2f} s "
         f"compiling; process CPU from import to the last step {result['cpu']:.2f} s\n"
     )
-    print("| kernel | compiles | exclusive s | argument types of each compile |")
+    print("| compile started from Python | inclusive s |")
+    print("| --- | --- |")
+    for name, _, inclusive_s, _, depth in result["rows"]:
+        if depth == 0:
+            print(f"| {name} | {inclusive_s:.2f} |")
+    print("\n| kernel | compiles | exclusive s | argument types of each compile |")
     print("| --- | --- | --- | --- |")
     ranked = sorted(by_kernel.items(), key=lambda kv: -sum(e for e, _ in kv[1]))
     for name, rows in ranked[: args.top]:

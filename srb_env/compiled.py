@@ -23,6 +23,7 @@ from typing import Any, TypeVar
 import numba
 from numba.core.dispatcher import Dispatcher
 from numba.core.registry import CPUDispatcher
+from numba.core.typing import Signature
 
 from srb_env.kernel_warmup import announce_compiles
 
@@ -65,6 +66,8 @@ class _InnerDispatcher(CPUDispatcher):
     call from Python goes to :attr:`twin`."""
 
     _twin: Dispatcher | None = None
+    #: The one signature compiled (every call converts to it), or None: one per call's types.
+    signature: Signature | None = None
 
     @property
     def twin(self) -> Dispatcher:
@@ -80,16 +83,34 @@ class _InnerDispatcher(CPUDispatcher):
             self._twin = numba.njit(cache=True)(copy)
         return self._twin
 
+    def get_call_template(self, args: tuple, kws: dict) -> tuple:
+        # (numba asks this when typing a call from a kernel.) With a signature, compile
+        # that one and no other: numba then converts each call's arguments to it.
+        if self.signature is not None and self._can_compile:
+            self.compile(self.signature)
+            self.disable_compile()
+        return super().get_call_template(args, kws)
+
     def __call__(self, *args: Any, **kwargs: Any) -> Any:
         # numba's own call would run the missing wrapper (a crash); compiled callers
         # never come here (they are typed against the dispatcher and link its code).
         return self.twin(*args, **kwargs)
 
 
-def inner_kernel(fn: _Function) -> _Function:
+def inner_kernel(
+    fn: _Function | None = None, *, signature: Signature | None = None
+) -> _Function | Callable[[_Function], _Function]:
     """``numba.njit(cache=True)`` for a kernel that other kernels call: compiled without
     the Python wrapper where a kernel calls it; a call from Python compiles (once, cached)
-    and runs a twin with the wrapper. Not for :func:`specialise`."""
+    and runs a twin with the wrapper. Not for :func:`specialise`.
+
+    ``signature`` (numba types, e.g. ``float64[:, ::1](readonly 2-d A arrays)``): compile
+    only that, at the first call from a kernel, where numba would compile one version per
+    argument layout, mutability or literal it is called with (each a compile of its own).
+    Use it with "A" layouts and read-only inputs, which every array converts to.
+    """
+    if fn is None:
+        return lambda f: inner_kernel(f, signature=signature)
     if numba.config.DISABLE_JIT:
         return fn
     options = {
@@ -100,4 +121,5 @@ def inner_kernel(fn: _Function) -> _Function:
     }
     kernel = _InnerDispatcher(py_func=fn, locals={}, targetoptions=options)
     kernel.enable_caching()
+    kernel.signature = signature
     return kernel

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 
 from srb_env.compiled import inner_kernel
 
@@ -216,7 +216,15 @@ def cross_one(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-@inner_kernel
+#: The types :func:`mat3_vec`, :func:`mat3_mul` compile for, once: any float64 array
+#: (C, F or strided, read-only or not) converts to them.
+_ANY_MATRIX = types.Array(types.float64, 2, "A", readonly=True)
+_ANY_VECTOR = types.Array(types.float64, 1, "A", readonly=True)
+_MATRIX = types.Array(types.float64, 2, "C")
+_VECTOR = types.Array(types.float64, 1, "C")
+
+
+@inner_kernel(signature=_VECTOR(_ANY_MATRIX, _ANY_VECTOR))
 def mat3_vec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
     """(3,) M v for a (3, 3) matrix and a (3,) vector."""
     out = np.empty(3)
@@ -234,7 +242,7 @@ def mat3_tvec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
     return out
 
 
-@inner_kernel
+@inner_kernel(signature=_MATRIX(_ANY_MATRIX, _ANY_MATRIX))
 def mat3_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(3, 3) A B for (3, 3) matrices."""
     out = np.empty((3, 3))

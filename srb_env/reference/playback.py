@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 
 from srb_env.compiled import inner_kernel
 from srb_env.reference.srb_reference import ReferenceSRB
@@ -179,7 +179,9 @@ def cycle_transform(
     return math.cos(yaw), math.sin(yaw), dx, dy, yaw
 
 
-@inner_kernel
+@inner_kernel(  # one compile, not one per literal offset
+    signature=types.none(types.Array(types.float64, 1, "C"), types.int64, *(types.float64,) * 4)
+)
 def _turn(row: np.ndarray, at: int, c: float, s: float, dx: float, dy: float) -> None:
     """Rotate the (x, y) of ``row[at:at + 2]`` by (c, s) and add (dx, dy), in place."""
     x, y = row[at], row[at + 1]

@@ -33,7 +33,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 
 from srb_env.compiled import inner_kernel
 from srb_env.sim.lqr_filter import DEFAULT_ALPHA, LqrParticleFilter, filter_step
@@ -177,7 +177,13 @@ def swing_goals(
     return out
 
 
-@inner_kernel
+@inner_kernel(
+    signature=types.Array(types.float64, 3, "C")(
+        types.Array(types.float64, 2, "A", readonly=True),
+        types.Array(types.float64, 1, "A", readonly=True),
+        types.Array(types.float64, 3, "A", readonly=True),
+    )
+)
 def foot_points_xy(
     foot_xy_m: np.ndarray, foot_yaw_rad: np.ndarray, offsets_m: np.ndarray
 ) -> np.ndarray:

@@ -416,8 +416,9 @@ class Simulation:
         offsets = self._constants.contact_offsets_m
         per_foot = offsets.shape[1]
         points, normals = self.contacts.points_m, self.contacts.normals
+        particles = self.feet.record.particles  # the types substep_inputs passes: one compile
         place_contact_points(
-            self.feet.xy_m, self.feet.yaw_rad, offsets, self.terrain.surface, points, normals
+            particles[:, :2, 0], particles[:, 2, 0], offsets, self.terrain.surface, points, normals
         )
         self.contacts.active[:] = np.repeat(self.feet.stance, per_foot)
         self._forces_n[:] = 0.0
