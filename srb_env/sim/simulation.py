@@ -238,6 +238,9 @@ class Simulation:
         """Bind the per-step kernels to this configuration's record types."""
         body = self._body
         control = Control(np.zeros((2, 2)), np.zeros(6), 1.0)
+        # First: at a cold start the compile's helper process needs it soon after
+        # (kernel_warmup), and then loads it from numba's cache instead of compiling it too.
+        self._reference_at = specialise(reference_at, 0.0, self.clock.table)
         self._substep = specialise(
             substep_inputs,
             0.0,
@@ -249,7 +252,6 @@ class Simulation:
             self.feet.record,
             self.contacts,
         )
-        self._reference_at = specialise(reference_at, 0.0, self.clock.table)
         self._anchored_reference = specialise(anchored_reference, 0.0, self.clock.table, NO_ANCHOR)
         self._tracking_target = specialise(
             tracking_target, np.zeros(3), np.zeros(3), True, self.terrain.surface
