@@ -10,7 +10,7 @@ with a message and a progress bar (:func:`srb_env.kernel_warmup.announce_compile
 Kernels that only other kernels call are declared with :func:`inner_kernel`: numba then
 compiles them without the Python wrapper it otherwise builds for every kernel (the
 unboxing of each argument and boxing of the result, lowered, optimised and compiled to
-machine code each time: about a sixth of a cold start's compile). Called from Python
+machine code each time: about a fifth of a cold start's compile). Called from Python
 (tests, tools), such a kernel runs a twin of itself compiled with the wrapper.
 """
 
