@@ -145,6 +145,7 @@ class SRBTrackEnv(gym.Env):
         self.metadata = {**self.metadata, "render_fps": sim_config.policy_hz}
         self._renderer: SrbRenderer | None = None
         self._last: StepResult | None = None
+        self._compiled: Any = None  # the compiled env step, bound at the first step_into
         self.action_space = gym.spaces.Box(-1.0, 1.0, (self.task.action_size,), np.float32)
         self.observation_space = gym.spaces.Box(
             -np.inf, np.inf, (self.task.observation_size,), np.float32
@@ -247,6 +248,47 @@ class SRBTrackEnv(gym.Env):
         terminated = out.termination is not None
         truncated = not terminated and sim.steps >= self.task.episode_steps
         return out.observation, out.terms.reward, terminated, truncated, self._info(out)
+
+    def step_into(
+        self, action: np.ndarray, observation_out: np.ndarray, full_info: bool = False
+    ) -> tuple[float, bool, bool, dict[str, Any]]:
+        """:meth:`step` for a batched consumer: the observation is written into
+        ``observation_out`` ((OBS_DIM,) float32, e.g. a row of a shared block) and the info
+        is built only when needed.
+
+        With ``qp_solver="box"`` the step is one compiled call
+        (:mod:`srb_env.envs.compiled_step`, which lists what it supports; anything else
+        takes :meth:`step`), the same trajectory as :meth:`step`'s bit for bit.
+
+        Returns:
+            (reward, terminated, truncated, info): the info is :meth:`step`'s when
+            ``full_info``, at the episode's end or on the Python step; otherwise only
+            ``qp_fallback``.
+
+        Raises:
+            As :meth:`step`.
+        """
+        compiled = self._compiled_step()
+        if compiled is None:
+            obs, reward, terminated, truncated, info = self.step(action)
+            observation_out[:] = obs
+            return reward, terminated, truncated, info
+        reward, terminated, truncated = compiled.step(action, observation_out)
+        if full_info or terminated or truncated:
+            self._last = compiled.step_result()
+            return reward, terminated, truncated, self._info(self.task.after_step(self.simulation))
+        return reward, terminated, truncated, {"qp_fallback": compiled.qp_fallback}
+
+    def _compiled_step(self) -> Any:
+        """The compiled env step when the configuration in force supports it, else None
+        (the module is imported, and its kernel compiled, on the box path only)."""
+        if self.simulation.policy_step is None:
+            return None
+        if self._compiled is None:
+            from srb_env.envs.compiled_step import CompiledEnvStep
+
+            self._compiled = CompiledEnvStep(self)
+        return self._compiled if self._compiled.supported() else None
 
     def _info(self, out: TaskOutputs) -> dict[str, Any]:
         sim = self.simulation

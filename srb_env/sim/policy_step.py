@@ -269,26 +269,55 @@ class PolicyStep:
             self._constants, state, buffers, control, anchor, tau_s, push
         )
         if outcome == BAD_INPUT:
-            contacts = buffers.contacts
-            raise_non_finite(
-                state,
-                ContactProblem(
-                    buffers.qdd_des,
-                    contacts.points_m,
-                    contacts.active,
-                    contacts.normals,
-                    buffers.external_wrench,
-                ),
-            )
-            raise ValueError("a QP step's inputs are not finite")  # (not reached)
-        push_now = None
-        if pushed:
-            push_now = (push.force_n, buffers.push_now[3:].copy())
+            self.raise_bad_input(state)
         return PolicyStepResult(
-            box_solution(buffers.outputs.copy(), outcome, status, iterations),
+            self.solution(outcome, status, iterations),
             bool(fallback),
             int(total),
             float(tau_s),
             int(steps_left),
-            push_now,
+            (push.force_n, self.last_push_point_m()) if pushed else None,
         )
+
+    @property
+    def constants(self) -> PolicyStepConstants:
+        """What the kernel reads (for a kernel that composes :func:`policy_step`)."""
+        return self._constants
+
+    @property
+    def buffers(self) -> PolicyStepBuffers:
+        """What the kernel writes (for a kernel that composes :func:`policy_step`)."""
+        return self._buffers
+
+    def solution(self, outcome: int, status: int, iterations: int) -> ContactSolution:
+        """The last QP step's solution (new arrays) from the kernel's codes."""
+        return box_solution(self._buffers.outputs.copy(), outcome, status, iterations)
+
+    def last_forces_n(self) -> np.ndarray:
+        """(N, 3) the last QP step's point forces (a view of the outputs buffer)."""
+        return self._buffers.outputs[12:].reshape(-1, 3)
+
+    def last_push_point_m(self) -> np.ndarray:
+        """(3,) the world point of the last QP step's push (a new array)."""
+        return self._buffers.push_now[3:].copy()
+
+    def raise_bad_input(self, state: StateRecord) -> None:
+        """The error of a kernel call that stopped on ``BAD_INPUT``: the non-finite inputs
+        of that QP step, named (as ``ContactQp.solve``).
+
+        Raises:
+            ValueError: always.
+        """
+        buffers = self._buffers
+        contacts = buffers.contacts
+        raise_non_finite(
+            state,
+            ContactProblem(
+                buffers.qdd_des,
+                contacts.points_m,
+                contacts.active,
+                contacts.normals,
+                buffers.external_wrench,
+            ),
+        )
+        raise ValueError("a QP step's inputs are not finite")  # (not reached)

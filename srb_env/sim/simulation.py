@@ -89,6 +89,25 @@ class StepResult(NamedTuple):
     qp_iterations: int
 
 
+class CompiledAdvance(NamedTuple):
+    """What a compiled env step changed besides the arrays it advanced in place
+    (:meth:`Simulation.commit_compiled_step`).
+
+    Attributes:
+        tau_s: the reference time after the step (s).
+        push_steps_left: QP steps the push still acts.
+        pushed: the last QP step was pushed.
+        phase_rate: the step's phase rate.
+        tracking_com_pos_m: (3,) the tracking target after the step (a new array).
+    """
+
+    tau_s: float
+    push_steps_left: int
+    pushed: bool
+    phase_rate: float
+    tracking_com_pos_m: np.ndarray
+
+
 class Snapshot(NamedTuple):
     """The simulation's state after the last step (or the reset), as copies; world frame,
     z up, SI units, F = 2 feet [left, right], K contact points per foot.
@@ -171,6 +190,7 @@ class Simulation:
         self._forces_n = np.zeros_like(self.contacts.points_m)
         self._config: SimConfig | None = None
         self._now: ReferenceState | None = None
+        self._now_stale = False
         self.configure(config)
 
     # ------------------------------------------------------------ configuration
@@ -332,6 +352,8 @@ class Simulation:
         clip's, z = 0; with ``reference_anchor="root"`` moved by :attr:`anchor`)."""
         if self._now is None:
             raise RuntimeError("call reset() first")
+        if self._now_stale:  # after a compiled env step: read where it left tau
+            self._set_reference()
         return self._now
 
     @property
@@ -577,8 +599,7 @@ class Simulation:
         fallback, iterations = False, 0
         substeps = config.substeps
         if self._policy_step is not None and not self._boxes:  # one compiled call
-            push = PushInput(self._push_force_n, self._push_point_body_m, self._push_steps_left)
-            done = self._policy_step(body, control, self._anchor, self._tau_s, push)
+            done = self._policy_step(body, control, self._anchor, self._tau_s, self.push_input())
             solution, fallback, iterations = done.contact, done.fallback, done.qp_iterations
             self._tau_s, self._push_steps_left = done.tau_s, done.push_steps_left
             self._push_now = done.push_now
@@ -614,6 +635,44 @@ class Simulation:
         self._set_reference()
         return StepResult(solution, fallback, iterations)
 
+    @property
+    def plays_configured_controller(self) -> bool:
+        """Whether the configured clip is played with the configured gains (no
+        :meth:`play` or :meth:`set_gains` since the reset)."""
+        configured = PdGains(self._config.kp, self._config.kd, DEFAULT_ACC_LIMIT)
+        return self.clock is self._own_clock and self._constants.gains == configured
+
+    @property
+    def policy_step(self) -> PolicyStep | None:
+        """The compiled policy step bound to the clip played and the gains in force
+        (``qp_solver="box"``; None for OSQP); a new object after every rebinding."""
+        return self._policy_step
+
+    def push_input(self) -> PushInput:
+        """The push in progress, as the compiled policy step takes it."""
+        return PushInput(self._push_force_n, self._push_point_body_m, self._push_steps_left)
+
+    def commit_compiled_step(self, advanced: CompiledAdvance) -> None:
+        """Take over the state a compiled env step (:mod:`srb_env.envs.compiled_step`) left
+        after running :attr:`policy_step`'s kernel itself: what :meth:`step` does after
+        its compiled call, for the "world" and "body" anchors without boxes (the anchor
+        stays :data:`NO_ANCHOR`). The reference at the new tau is read when asked for.
+
+        Raises:
+            ValueError: the "root" anchor or boxes (their steps run in Python).
+        """
+        if self._config.reference_anchor == "root" or self._boxes:
+            raise ValueError("a compiled env step supports neither the root anchor nor boxes")
+        self._tau_s, self._push_steps_left = advanced.tau_s, advanced.push_steps_left
+        self._push_now = None
+        if advanced.pushed:
+            self._push_now = (self._push_force_n, self._policy_step.last_push_point_m())
+        self._forces_n[:] = self._policy_step.last_forces_n()
+        self._steps += 1
+        self._rate = advanced.phase_rate
+        self._tracking_com_m = advanced.tracking_com_pos_m
+        self._now_stale = True
+
     def _record_root(self, command_rad: float = math.nan) -> None:
         """With the "root" anchor: note the SRB's root and re-anchor the reference so that
         its SRB two clip frames back lies (yaw, x, y) on the SRB then; with a heading
@@ -640,7 +699,7 @@ class Simulation:
 
     def _set_reference(self) -> None:
         now = self._anchored_reference(self._tau_s, self.clock.table, self._anchor)
-        self._now = now
+        self._now, self._now_stale = now, False
         self._tracking_com_m = self._tracking_target(
             now.com_pos_m,
             self._body.position_m,

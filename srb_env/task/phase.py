@@ -25,6 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+from numba.extending import register_jitable
 
 #: Supplement eq. 5: "beta ... is experimentally set to 0.4".
 DEFAULT_BETA = 0.4
@@ -155,6 +156,39 @@ class PhaseInputs(NamedTuple):
     touchdowns_s: np.ndarray
     window_s: float
     mean_speed_mps: float
+
+
+@register_jitable
+def phase_inputs(
+    body,
+    reference,
+    touchdowns_s: np.ndarray,
+    ground_height_m: float,
+    window_s: float,
+    mean_speed_mps: float,
+) -> PhaseInputs:
+    """The :class:`PhaseInputs` of the coming policy step.
+
+    Plain Python that numba compiles inside a kernel that calls it (``register_jitable``):
+    the task's Python step and the compiled env step (:mod:`srb_env.envs.compiled_step`)
+    build the inputs with this one function.
+
+    Args:
+        body: the SRB state (a :class:`srb_env.sim.rigid_body.StateRecord`).
+        reference: the reference now (``com_pos_m`` is read: y_hat is its z).
+        touchdowns_s: (F,) each foot's next touch-down time (inf: none ahead).
+        ground_height_m: the terrain's height under the COM (m).
+        window_s: the policy step (s).
+        mean_speed_mps: v_bar (m/s).
+    """
+    height_m = body.position_m[2] - ground_height_m  # y, above the terrain under the COM
+    return PhaseInputs(
+        body.linear_velocity_mps,
+        height_m - reference.com_pos_m[2],
+        touchdowns_s,
+        window_s,
+        mean_speed_mps,
+    )
 
 
 @njit(cache=True)

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import math
 
+from numba.extending import register_jitable
+
 #: Supplement: fraction of the reference COM height in the lower bound's ``min``.
 REFERENCE_HEIGHT_FRACTION = 0.7
 #: Supplement: the second argument of the lower bound's ``min`` (m).
@@ -29,27 +31,42 @@ MAX_HEIGHT_M = 2.0
 MAX_TILT_DEG = 70.0
 
 
+#: What :func:`termination_code` returns, by code (0: the episode goes on).
+TERMINATION_REASONS = (None, "com_too_low", "com_too_high", "tilted")
+
+
+@register_jitable
 def height_bounds_m(ref_height_m: float) -> tuple[float, float]:
     """(low, high) open interval of valid COM heights (m) for reference height y_hat (m)."""
     return min(REFERENCE_HEIGHT_FRACTION * ref_height_m, MIN_HEIGHT_M), MAX_HEIGHT_M
 
 
-def termination_reason(height_m: float, ref_height_m: float, up_z: float) -> str | None:
-    """Why the episode ends now, or None.
+@register_jitable
+def termination_code(height_m: float, ref_height_m: float, up_z: float) -> int:
+    """Why the episode ends now, as an index into :data:`TERMINATION_REASONS` (0: it
+    does not).
+
+    Plain Python that numba compiles inside a kernel that calls it (``register_jitable``):
+    the env's Python step runs it interpreted (nothing to compile on the default path),
+    the compiled env step (:mod:`srb_env.envs.compiled_step`) compiles it in, so both
+    use this one rule.
 
     Args:
         height_m: y, COM height above the terrain under it (m).
         ref_height_m: y_hat, reference COM height (m).
         up_z: world z component of the SRB's body z axis (cosine of its tilt), R[2, 2].
-
-    Returns:
-        "com_too_low", "com_too_high", "tilted" or None.
     """
     low, high = height_bounds_m(ref_height_m)
     if not height_m > low:  # also catches NaN
-        return "com_too_low"
+        return 1
     if not height_m < high:
-        return "com_too_high"
+        return 2
     if not up_z > math.cos(math.radians(MAX_TILT_DEG)):
-        return "tilted"
-    return None
+        return 3
+    return 0
+
+
+def termination_reason(height_m: float, ref_height_m: float, up_z: float) -> str | None:
+    """Why the episode ends now ("com_too_low", "com_too_high", "tilted"), or None
+    (:func:`termination_code`'s arguments)."""
+    return TERMINATION_REASONS[termination_code(height_m, ref_height_m, up_z)]

@@ -30,7 +30,7 @@ from srb_env.task.action import ACTION_DIM, scale_action, velocity_offset_world
 from srb_env.task.config import TaskConfig
 from srb_env.task.observation import OBS_DIM
 from srb_env.task.outputs import step_outputs
-from srb_env.task.phase import PhaseInputs, phase_rate
+from srb_env.task.phase import PhaseInputs, phase_inputs, phase_rate
 from srb_env.task.reward import RewardTerms
 from srb_env.task.termination import termination_reason
 
@@ -143,11 +143,13 @@ class TrackingTask:
         if headings is not None and headings.due(sim.steps, policy_hz):
             self.set_command(headings.draw(heading_rad_of(sim.body.rotation), rng))
         now, body = sim.reference, sim.body
+        position = body.position_m
         rate = self._phase_rate(
-            PhaseInputs(
-                body.linear_velocity_mps,
-                sim.com_height_m() - float(now.com_pos_m[2]),
+            phase_inputs(
+                body,
+                now,
                 sim.next_touchdowns_s(),
+                sim.ground_height_m(position[0], position[1]),
                 sim.policy_dt_s,
                 sim.clock.mean_speed_mps,
             ),

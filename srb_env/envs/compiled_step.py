@@ -1,0 +1,370 @@
+"""A whole env step as one compiled call, for batched training on the box-QP path.
+
+``SRBTrackEnv.step`` is, on ``qp_solver="box"``, one compiled call for the simulation
+(:mod:`srb_env.sim.policy_step`) wrapped in Python for the rest: the task's control, the
+re-anchoring of the reference, the observation, reward and termination, and the info.
+:func:`env_step` composes all of it into one call from the same kernels:
+
+1. the control (``TrackingTask.before_step``): the action clipped and scaled
+   (:func:`srb_env.task.action.clip_and_scale`), the phase rate of eq. 5 and the contact
+   timing (:func:`srb_env.task.phase.phase_inputs`, :func:`~srb_env.task.phase.phase_rate`),
+   the velocity offsets in world axes (:func:`srb_env.task.action.velocity_offset_world`);
+2. the simulation's QP steps (:func:`srb_env.sim.policy_step.policy_step`);
+3. the reference at the new tau and the tracking target
+   (:func:`srb_env.sim.reference_clock.anchored_reference`,
+   :func:`srb_env.sim.substep.tracking_target`), as ``Simulation`` re-reads them;
+4. the observation and the reward (:func:`srb_env.task.outputs.step_outputs`), written
+   straight into the caller's observation row, and the termination rule
+   (:func:`srb_env.task.termination.termination_code`).
+
+What stays in Python is what is rare: a scheduled push is started (and its direction
+drawn from the env's generator) before the call when one is due; the full info is built
+from the state only when asked for (:meth:`CompiledEnvStep.info`), which training does at
+an episode's end. The trajectory is the one of ``SRBTrackEnv.step`` bit for bit (tested,
+flat and height field, with pushes, over terminations and resets).
+
+Supported: ``qp_solver="box"``, the "world" and "body" reference anchors, any terrain,
+push schedules, a heading command set by ``set_command``. Not supported (``SRBTrackEnv.
+step_into`` then takes the Python step, :func:`unsupported_reason` says why): the OSQP
+solver, the "root" anchor, boxes (``obstacles``), heading schedules (``heading_commands``),
+another clip played (``play_reference``) or other gains (``set_gains``).
+
+The kernel compiles where it is first bound (the box path's first ``step_into``), never
+on the default OSQP path.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any, NamedTuple
+
+import numpy as np
+from numba import njit
+
+from srb_env.compiled import specialise
+from srb_env.reference.schedule import next_touchdowns
+from srb_env.sim.box_stance_solver import BAD_INPUT
+from srb_env.sim.policy_step import PolicyStepBuffers, PolicyStepConstants, PushInput, policy_step
+from srb_env.sim.reference_clock import NO_ANCHOR, Anchor, anchored_reference
+from srb_env.sim.rigid_body import StateRecord
+from srb_env.sim.simulation import CompiledAdvance, StepResult
+from srb_env.sim.substep import Control, tracking_target
+from srb_env.spatial import heading_rad
+from srb_env.task.action import ACTION_DIM, ACTION_SCALE, clip_and_scale, velocity_offset_world
+from srb_env.task.observation import OBS_DIM
+from srb_env.task.outputs import step_outputs
+from srb_env.task.phase import PhaseParams, phase_inputs, phase_rate
+from srb_env.task.reward import RewardWeights
+from srb_env.task.termination import termination_code
+from srb_env.terrain import surface_point
+
+if TYPE_CHECKING:
+    from srb_env.envs.srb_track import SRBTrackEnv
+
+#: :func:`env_step`'s status codes: the step ran; it stopped before changing anything on
+#: a non-finite action, or on a phase rate that is not finite and > 0; the simulation
+#: stopped on a non-finite QP input (``policy_step``'s ``BAD_INPUT``); the observation
+#: is not finite (the state was advanced).
+OK, BAD_ACTION, BAD_RATE, BAD_QP_INPUT, BAD_OBSERVATION = range(5)
+
+
+class TaskConstants(NamedTuple):
+    """What :func:`env_step` reads of the task, fixed between configurations.
+
+    Attributes:
+        phase_params: the phase adjustment.
+        weights: the reward weights.
+        window_s: one policy step (s).
+        mean_speed_mps: v_bar of eq. 5 (m/s), the played clip's.
+        action_scale: the action's multiplier after clipping.
+    """
+
+    phase_params: PhaseParams
+    weights: RewardWeights
+    window_s: float
+    mean_speed_mps: float
+    action_scale: float
+
+
+class EnvStepConstants(NamedTuple):
+    """:func:`env_step`'s constants: the simulation's compiled step's and the task's."""
+
+    policy: PolicyStepConstants
+    task: TaskConstants
+
+
+class EnvStepInput(NamedTuple):
+    """One call's inputs besides the state.
+
+    Attributes:
+        action: (ACTION_DIM,) the raw action, float64.
+        tau_s: the reference time tau at the start (s).
+        anchor: where the reference is moved (``NO_ANCHOR`` for the supported anchors).
+        heading_command_rad: the commanded heading (rad), NaN for none (the reference's).
+        push: the push in progress.
+    """
+
+    action: np.ndarray
+    tau_s: float
+    anchor: Anchor
+    heading_command_rad: float
+    push: PushInput
+
+
+class EnvStepOutput(NamedTuple):
+    """What :func:`env_step` writes besides the state: the observation row and the
+    tracking target."""
+
+    observation: np.ndarray
+    tracking_com_pos_m: np.ndarray
+
+
+@njit(cache=True)
+def env_step(
+    constants: EnvStepConstants,
+    state: StateRecord,
+    buffers: PolicyStepBuffers,
+    inputs: EnvStepInput,
+    out: EnvStepOutput,
+) -> tuple[int, float, int, int, int, int, int, bool, bool, float, float, int]:
+    """One env step (module docstring): the state and ``buffers`` advanced in place, the
+    observation (float32) and the tracking target written to ``out``.
+
+    Returns:
+        (status, tau_s, push_steps_left, outcome, box_status, iterations,
+        total_iterations, fallback, pushed, phase_rate, reward, termination): a status
+        code of this module, then what ``policy_step`` returns, the step's phase rate, the
+        reward and the termination code (an index of ``TERMINATION_REASONS``).
+    """
+    policy, task = constants.policy, constants.task
+    substep = policy.substep
+    table, surface = substep.reference, substep.surface
+    tau_s, anchor = inputs.tau_s, inputs.anchor
+    scaled, finite = clip_and_scale(inputs.action, task.action_scale)
+    if not finite:
+        return BAD_ACTION, tau_s, 0, 0, -1, 0, 0, False, False, 0.0, 0.0, 0
+    now = anchored_reference(tau_s, table, anchor)
+    position = state.position_m
+    rate = phase_rate(
+        phase_inputs(
+            state,
+            now,
+            next_touchdowns(tau_s, policy.touchdowns),
+            surface_point(surface, position[0], position[1])[0],
+            task.window_s,
+            task.mean_speed_mps,
+        ),
+        now,
+        task.phase_params,
+    )
+    if not (math.isfinite(rate) and rate > 0):
+        return BAD_RATE, tau_s, 0, 0, -1, 0, 0, False, False, rate, 0.0, 0
+    control = Control(
+        scaled[:4].copy().reshape(2, 2),
+        velocity_offset_world(heading_rad(state.rotation), scaled[4:7], scaled[7:10]),
+        rate,
+        inputs.heading_command_rad,
+    )
+    tau_s, steps_left, outcome, status, iterations, total, fallback, pushed = policy_step(
+        policy, state, buffers, control, anchor, tau_s, inputs.push
+    )
+    if outcome == BAD_INPUT:
+        code = BAD_QP_INPUT
+        return (
+            code,
+            tau_s,
+            steps_left,
+            outcome,
+            status,
+            iterations,
+            total,
+            fallback,
+            pushed,
+            rate,
+            0.0,
+            0,
+        )
+    now = anchored_reference(tau_s, table, anchor)
+    target = tracking_target(now.com_pos_m, state.position_m, substep.anchor_body, surface)
+    heading = inputs.heading_command_rad
+    if math.isnan(heading):
+        heading = heading_rad(now.rot)
+    obs, terms = step_outputs(
+        state, buffers.feet, now, target, heading, substep.contact_offsets_m, surface, task.weights
+    )
+    code = OK
+    for i in range(obs.shape[0]):
+        out.observation[i] = obs[i]
+        if not math.isfinite(obs[i]):
+            code = BAD_OBSERVATION
+    for i in range(3):
+        out.tracking_com_pos_m[i] = target[i]
+    height_m = position[2] - surface_point(surface, position[0], position[1])[0]
+    reason = termination_code(height_m, now.com_pos_m[2], state.rotation[2, 2])
+    return (
+        code,
+        tau_s,
+        steps_left,
+        outcome,
+        status,
+        iterations,
+        total,
+        fallback,
+        pushed,
+        rate,
+        terms.reward,
+        reason,
+    )
+
+
+def unsupported_reason(env: SRBTrackEnv) -> str | None:
+    """Why ``env``'s configuration and state cannot take :func:`env_step`, or None."""
+    sim, config = env.simulation, env.sim_config
+    if config.qp_solver != "box":
+        return f'qp_solver is {config.qp_solver!r} (the compiled step needs "box")'
+    if config.reference_anchor == "root":
+        return 'reference_anchor "root" re-anchors the reference in Python'
+    if config.obstacles:
+        return "boxes (obstacles) are stepped in Python"
+    if env.task_config.heading_commands is not None:
+        return "a heading schedule (heading_commands) draws its commands in Python"
+    if not sim.plays_configured_controller:
+        return "another clip or other gains are played (play_reference / set_gains)"
+    return None
+
+
+class CompiledEnvStep:
+    """:func:`env_step` bound to one env (its simulation's records and its task).
+
+    Args:
+        env: an env whose :func:`unsupported_reason` is None; the binding follows its
+            rebindings (a new configuration, task or compiled policy step).
+    """
+
+    def __init__(self, env: SRBTrackEnv):
+        self._env = env
+        self._bound_to: tuple[Any, Any] | None = None
+        self._kernel = None
+        self._last: tuple[int, int, int, bool, int] | None = None
+
+    def supported(self) -> bool:
+        """Whether the env can take the compiled step now (rebinding when it changed)."""
+        env = self._env
+        key = (env.simulation.policy_step, env.task)
+        if key != self._bound_to:
+            self._bound_to = key
+            self._kernel = None if unsupported_reason(env) else self._bind()
+        return self._kernel is not None
+
+    def _bind(self) -> Any:
+        env = self._env
+        sim, task = env.simulation, env.task
+        policy = sim.policy_step
+        self._constants = EnvStepConstants(
+            policy.constants,
+            TaskConstants(
+                task.config.phase_params,
+                task.config.reward_weights,
+                sim.policy_dt_s,
+                sim.clock.mean_speed_mps,
+                ACTION_SCALE,
+            ),
+        )
+        self._buffers = policy.buffers
+        self._tracking = np.zeros(3)
+        pushes = task.config.pushes
+        hz = sim.config.policy_hz
+        self._pushes = pushes is not None  # (past the time limit: asked each step)
+        self._push_steps = (
+            frozenset()
+            if pushes is None
+            else frozenset(k for k in range(task.episode_steps) if pushes.starts_at_step(k, hz))
+        )
+        example = EnvStepInput(np.zeros(ACTION_DIM), 0.0, NO_ANCHOR, math.nan, sim.push_input())
+        return specialise(
+            env_step,
+            self._constants,
+            sim.body,
+            self._buffers,
+            example,
+            EnvStepOutput(np.zeros(OBS_DIM, np.float32), self._tracking),
+        )
+
+    def step(self, action: np.ndarray, observation_out: np.ndarray) -> tuple[float, bool, bool]:
+        """One step of the env (:meth:`supported` must be True): the observation written
+        to ``observation_out`` ((OBS_DIM,) float32), (reward, terminated, truncated)
+        returned; :meth:`info` builds the info.
+
+        Raises:
+            ValueError: a mis-shaped action, a NaN or infinite entry (named), a phase
+                rate that is not finite and > 0, non-finite QP inputs (named).
+            FloatingPointError: a non-finite observation (the simulation diverged).
+        """
+        env = self._env
+        sim, task = env.simulation, env.task
+        action = np.asarray(action, dtype=float)
+        if action.shape != (ACTION_DIM,):
+            raise ValueError(f"action must have shape ({ACTION_DIM},), got {action.shape}")
+        steps = sim.steps
+        if steps in self._push_steps or (steps >= task.episode_steps and self._pushes):
+            self._start_push(action)
+        command = task.heading_command_rad
+        inputs = EnvStepInput(
+            action,
+            sim.reference_time_s,
+            NO_ANCHOR,
+            math.nan if command is None else command,
+            sim.push_input(),
+        )
+        tracking = np.empty(3)
+        done = self._kernel(
+            self._constants,
+            sim.body,
+            self._buffers,
+            inputs,
+            EnvStepOutput(observation_out, tracking),
+        )
+        code, tau_s, steps_left, outcome, status, iterations, total, fallback, pushed = done[:9]
+        if code in (BAD_ACTION, BAD_RATE):
+            self._raise_before(action, done[9])
+        if code == BAD_QP_INPUT:
+            sim.policy_step.raise_bad_input(sim.body)
+        sim.commit_compiled_step(CompiledAdvance(tau_s, steps_left, pushed, done[9], tracking))
+        self._last = (outcome, status, iterations, bool(fallback), total)
+        if code == BAD_OBSERVATION:
+            task.after_step(sim)  # raises FloatingPointError, naming the state
+        terminated = done[11] != 0
+        truncated = not terminated and sim.steps >= task.episode_steps
+        return done[10], terminated, truncated
+
+    def _start_push(self, action: np.ndarray) -> None:
+        """A scheduled push due now, as ``TrackingTask.before_step`` starts it (the action
+        checked first, so that a bad action raises before the generator is drawn)."""
+        env = self._env
+        task, sim = env.task, env.simulation
+        pushes = task.config.pushes
+        if not pushes.starts_at_step(sim.steps, sim.config.policy_hz):
+            return
+        if not np.isfinite(action).all():
+            self._raise_before(action, 1.0)
+        sim.push(pushes.force_vector_n(env.np_random), pushes.duration_s, pushes.point_body_m)
+
+    @staticmethod
+    def _raise_before(action: np.ndarray, rate: float) -> None:
+        """The error of a step refused before it changed anything (as the Python step's)."""
+        from srb_env.task.action import scale_action
+
+        scale_action(action)  # raises on a non-finite entry, naming it
+        raise ValueError(f"phase_rate must be finite and > 0, got {rate}")
+
+    @property
+    def qp_fallback(self) -> bool:
+        """Whether any QP step of the last step fell back (the info's ``qp_fallback``)."""
+        return self._last[3]
+
+    def step_result(self) -> StepResult:
+        """The simulation's :class:`StepResult` of the last step (built now; valid until
+        the next step)."""
+        outcome, status, iterations, fallback, total = self._last
+        solution = self._env.simulation.policy_step.solution(outcome, status, iterations)
+        return StepResult(solution, fallback, total)
