@@ -50,6 +50,7 @@ BOX_ONLY_MODULES = (
     "srb_env.sim.box_qp",
     "srb_env.sim.box_stance_solver",
     "srb_env.sim.policy_step",
+    "srb_env.envs.compiled_step",
 )
 #: Set in the helper process's environment (it runs no warm-up of its own).
 HELPER_ENV = "SRB_TRACK_KERNEL_HELPER"

@@ -18,6 +18,13 @@ What crosses the process boundary each step is kept small:
 - with ``info_keys`` only the keys the consumer reads cross the pipe (for PPO:
   :data:`SB3_INFO_KEYS`). An SRBTrack info holds ~10 small arrays: deep-copying and
   pickling them cost more than the env's step.
+
+An env with a ``step_into(action, observation_out, full_info)`` method (``SRBTrackEnv``
+with ``qp_solver="box"``: the whole step one compiled call, :mod:`srb_env.envs.compiled_step`)
+is stepped through it, alone or under SB3's ``Monitor``: its observation is written
+straight into its shared row, and when ``info_keys`` are among :data:`CHEAP_INFO_KEYS`
+its info is built in full only at an episode's end (the other steps carry
+``qp_fallback`` alone). Other wrappers keep the plain ``step``.
 """
 
 from __future__ import annotations
@@ -31,12 +38,17 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper
 
 #: The info keys Stable-Baselines3's on-policy algorithms read (Monitor's episode record,
 #: success flag, and the auto-reset's terminal observation and truncation flag).
 SB3_INFO_KEYS = ("episode", "is_success", "terminal_observation", "TimeLimit.truncated")
+
+#: The info keys a ``step_into`` env gives without building its full info: SB3's (the
+#: auto-reset's and Monitor's, or at an episode's end) and the QP's fallback flag.
+CHEAP_INFO_KEYS = frozenset((*SB3_INFO_KEYS, "qp_fallback"))
 
 #: Byte alignment of each array in the shared block.
 _ALIGN = 64
@@ -93,6 +105,26 @@ def _check_space(space: gym.Space, what: str) -> None:
         )
 
 
+class _IntoRow(gym.Wrapper):
+    """``step`` through the env's ``step_into``: the observation into ``row`` (a view of
+    the env's shared row, returned as the observation), the full info only when
+    ``full_info`` or at an episode's end."""
+
+    def __init__(self, env: gym.Env, row: np.ndarray, full_info: bool):
+        super().__init__(env)
+        self.row, self.full_info = row, full_info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        reward, terminated, truncated, info = self.env.step_into(action, self.row, self.full_info)
+        return self.row, reward, terminated, truncated, info
+
+
+def _steps_into(env: gym.Env) -> bool:
+    """Whether ``env`` has ``step_into`` and a compiled step (the box QP path)."""
+    config = getattr(env, "sim_config", None)
+    return hasattr(env, "step_into") and getattr(config, "qp_solver", None) == "box"
+
+
 class _WorkerVecEnv(DummyVecEnv):
     """A worker's envs: ``DummyVecEnv`` stepping from and into shared arrays, returning
     only its infos, without a deep copy, optionally reduced to ``info_keys``."""
@@ -112,6 +144,13 @@ class _WorkerVecEnv(DummyVecEnv):
         self.buf_obs[None] = arrays["observations"][rows]
         self.buf_rews = arrays["rewards"][rows]
         self.buf_dones = arrays["dones"][rows]
+        full_info = self.info_keys is None or not CHEAP_INFO_KEYS.issuperset(self.info_keys)
+        for i, env in enumerate(self.envs):  # alone or under one Monitor
+            row = self.buf_obs[None][i]
+            if type(env) is Monitor and _steps_into(env.env):
+                env.env = _IntoRow(env.env, row, full_info)
+            elif _steps_into(env):
+                self.envs[i] = _IntoRow(env, row, full_info)
 
     def step_shared(self) -> tuple[list[dict], dict[int, dict]]:
         """Step every env on its shared action row; results go to the shared rows.
@@ -127,7 +166,7 @@ class _WorkerVecEnv(DummyVecEnv):
             self.buf_dones[i] = terminated or truncated
             info["TimeLimit.truncated"] = truncated and not terminated
             if self.buf_dones[i]:
-                info["terminal_observation"] = obs
+                info["terminal_observation"] = obs.copy()  # (obs may be the shared row)
                 obs, reset_infos[i] = env.reset()
                 self.reset_infos[i] = reset_infos[i]
             self._save_obs(i, obs)
