@@ -72,7 +72,8 @@ def test_step_into_is_the_python_step_bit_for_bit(case):
             np.testing.assert_array_equal(obs, obs_c)
         else:
             assert small.keys() == {"qp_fallback"}
-    assert ends["terminated"] >= 1 and ends["truncated"] >= 1, ends
+    assert ends["terminated"] >= 1, ends
+    assert ends["truncated"] >= 1, ends
     _assert_same_info(_flat(python.snapshot()), _flat(compiled.snapshot()))
 
 
@@ -136,7 +137,8 @@ def test_bad_actions_are_refused_before_the_state_changes():
     with pytest.raises(ValueError, match=r"shape \(10,\)"):
         env.step_into(np.zeros(9), row)
     after = env.unwrapped.snapshot()
-    assert after.steps == 0 and after.reference_time_s == before.reference_time_s
+    assert after.steps == 0
+    assert after.reference_time_s == before.reference_time_s
     np.testing.assert_array_equal(after.com_pos_m, before.com_pos_m)
 
 
@@ -144,7 +146,8 @@ def test_the_default_osqp_path_does_not_import_the_compiled_step():
     code = (
         "import sys, gymnasium as gym, numpy as np, srb_env\n"
         "env = gym.make('SRBTrack-Walk-v0'); env.reset(seed=0)\n"
-        "env.step_into(np.zeros(10, np.float32), np.zeros(env.observation_space.shape, np.float32))\n"
+        "row = np.zeros(env.observation_space.shape, np.float32)\n"
+        "env.step_into(np.zeros(10, np.float32), row)\n"
         "assert 'srb_env.envs.compiled_step' not in sys.modules\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
