@@ -31,7 +31,8 @@ the other cases run with the first solver.
 With ``--previous REV`` (default: the revision before the batched vector env moved its
 step arrays to shared memory) the one-env case and the batched vector env (training) are
 also measured for that git revision, in subprocesses alternating with the current tree's,
-so each speed-up is a ratio measured under the same load.
+so each speed-up is a ratio measured under the same load (both with the first of
+``--qp-solvers``).
 
 Usage: PYTHONPATH=. .venv/bin/python benchmarks/env_throughput.py
        [--env SRBTrack-Walk-v0] [--steps 6000] [--repeats 3] [--actions zero|random]
@@ -140,16 +141,18 @@ COMPARED_CASES = ("one env", "batched vector env")
 
 
 def run_case(case: str, args: argparse.Namespace) -> Rate:
-    """The rate of one of :data:`COMPARED_CASES` for the source tree on ``sys.path``."""
+    """The rate of one of :data:`COMPARED_CASES` for the source tree on ``sys.path``, with
+    the first of ``--qp-solvers``."""
+    kwargs = {"qp_solver": args.qp_solvers.split(",")[0]}
     if case == "one env":
-        return single_env(args.env, args.steps, args.repeats, args.actions)[0]
-    return vector_env(_batched_training, args.env, args.steps, args.repeats, args.actions)
+        return single_env(args.env, args.steps, args.repeats, args.actions, kwargs)[0]
+    return vector_env(_batched_training, args.env, args.steps, args.repeats, args.actions, kwargs)
 
 
 def case_rate_of(source_dir: str, case: str, args: argparse.Namespace) -> Rate:
     """:func:`run_case` for the source tree in ``source_dir``, in a subprocess."""
     options = ["--case-only", case, "--env", args.env, "--steps", str(args.steps)]
-    options += ["--repeats", "1", "--actions", args.actions]
+    options += ["--repeats", "1", "--actions", args.actions, "--qp-solvers", args.qp_solvers]
     wall, cpu = figures_of(source_dir, __file__, options)
     return Rate(wall, cpu)
 
