@@ -15,10 +15,12 @@ policy and value MLPs. Only the env (and its vector env) differs:
 Each case: one warm-up update, then ``--updates`` timed ones; the cases alternate over
 ``--repeats`` rounds and the best round counts, so ratios are taken under the same load.
 With ``--previous REV`` srb-train's walk is also measured at that git revision (its own
-default solver) and at this tree, in subprocesses alternating with each other.
+default solver, or ``--previous-qp-solver``) and at this tree, in subprocesses
+alternating with each other.
 
 Usage: PYTHONPATH=. python benchmarks/train_throughput.py [--updates 2] [--repeats 2]
-       [--qp-solvers osqp,box] [--previous 076724d] [--no-humanoid]
+       [--qp-solvers osqp,box] [--previous 076724d] [--previous-qp-solver box]
+       [--no-humanoid]
 """
 
 from __future__ import annotations
@@ -75,7 +77,8 @@ def previous_rates(rev: str, solvers: list[str], args: argparse.Namespace) -> di
     best: dict[str, float] = {}
     options = ["--updates", str(args.updates)]
     with revision_tree(rev) as tmp:
-        runs = [(f"{rev} (its default solver)", tmp, "")]
+        solver = args.previous_qp_solver
+        runs = [(f"{rev} ({solver or 'its default solver'})", tmp, solver)]
         runs += [(f"this tree, {s}", ROOT, s) for s in solvers]
         for _ in range(args.repeats):
             for name, tree, solver in runs:
@@ -90,6 +93,9 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=2, help="alternating rounds")
     parser.add_argument("--qp-solvers", default="osqp,box")
     parser.add_argument("--previous", default="", help="git revision compared ('' to skip)")
+    parser.add_argument(
+        "--previous-qp-solver", default="", help="qp_solver at --previous ('': its default)"
+    )
     parser.add_argument("--no-humanoid", action="store_true", help="skip the Humanoid-v5 cases")
     parser.add_argument("--case-only", help=argparse.SUPPRESS)  # a --previous subprocess
     args = parser.parse_args()
@@ -121,7 +127,7 @@ def main() -> None:
         print(f"{name:50s} {rate:8.0f} samples/s{ratio}")
     if args.previous:
         rates = previous_rates(args.previous, solvers, args)
-        base = rates[f"{args.previous} (its default solver)"]
+        base = next(iter(rates.values()))  # the previous revision's
         for name, rate in rates.items():
             print(f"srb-train, {name:36s} {rate:8.0f} samples/s  x{rate / base:.2f}")
     print(f"load average at the end {os.getloadavg()[0]:.1f}")
