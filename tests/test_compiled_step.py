@@ -80,12 +80,14 @@ def test_step_into_is_the_python_step_bit_for_bit(case):
 def test_full_info_on_every_step_when_asked():
     python, compiled = _pair(CASES["heightfield_pushed"], seed=3)
     row = np.zeros(python.observation_space.shape, np.float32)
-    for _ in range(40):  # the pushes at 0.5 s start inside: push_force_n in the info
+    for step in range(40):  # the pushes at 0.5 s start inside: push_force_n in the info
+        if step == 20:  # a heading command: the observation's and reward's target heading
+            python.unwrapped.set_command(0.7), compiled.unwrapped.set_command(0.7)
         action = python.action_space.sample()
         *_, info = python.step(action)
         *_, info_c = compiled.step_into(action, row, full_info=True)
         _assert_same_info(info_c, info)
-    assert np.any(info["push_force_n"]) or python.unwrapped.simulation.steps == 40
+    assert np.any(info["push_force_n"])  # the push of 0.5-0.7 s acts at step 40
 
 
 @pytest.mark.parametrize(
