@@ -138,6 +138,8 @@ def test_bad_actions_are_refused_before_the_state_changes():
         env.step_into(bad, row)
     with pytest.raises(ValueError, match=r"shape \(10,\)"):
         env.step_into(np.zeros(9), row)
+    with pytest.raises(ValueError, match=r"observation_out must be a contiguous \(31,\) float32"):
+        env.step_into(np.zeros(10), np.zeros(31))
     after = env.unwrapped.snapshot()
     assert after.steps == 0
     assert after.reference_time_s == before.reference_time_s

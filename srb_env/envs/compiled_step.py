@@ -302,9 +302,15 @@ class CompiledEnvStep:
         """
         env = self._env
         sim, task = env.simulation, env.task
-        action = np.asarray(action, dtype=float)
+        action = np.ascontiguousarray(action, dtype=float)
         if action.shape != (ACTION_DIM,):
             raise ValueError(f"action must have shape ({ACTION_DIM},), got {action.shape}")
+        out = observation_out
+        if out.dtype != np.float32 or out.shape != (OBS_DIM,) or not out.flags.c_contiguous:
+            raise ValueError(
+                f"observation_out must be a contiguous ({OBS_DIM},) float32 array, got "
+                f"{out.shape} {out.dtype}"
+            )
         steps = sim.steps
         if steps in self._push_steps or (steps >= task.episode_steps and self._pushes):
             self._start_push(action)
