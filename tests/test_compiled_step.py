@@ -24,6 +24,8 @@ PUSHED = {"pushes": {"interval_s": 0.5, "force_n": 300.0}}
 CASES = {
     "flat": {"episode_s": 2.0},
     "heightfield_pushed": {"terrain": "heightfield", "episode_s": 2.0, **PUSHED},
+    # every reset draws a terrain (a swap of the compiled surface), pushes and noise
+    "randomized": {"episode_s": 2.0, "randomize": {"level": 1.0}},
 }
 
 
