@@ -27,6 +27,7 @@ from srb_env.sim.simulation import Simulation
 from srb_env.sim.substep import Control
 from srb_env.spatial import heading_rad as heading_rad_of
 from srb_env.task.action import ACTION_DIM, scale_action, velocity_offset_world
+from srb_env.task.commands import HeadingSchedule
 from srb_env.task.config import TaskConfig
 from srb_env.task.observation import OBS_DIM
 from srb_env.task.outputs import step_outputs
@@ -64,6 +65,7 @@ class TrackingTask:
     def __init__(self, config: TaskConfig, sim: Simulation):
         self.config = config
         self._heading_command_rad: float | None = None
+        self._next_command_step: int | None = None  # drawn at the episode's first step
         self.bind(sim)
 
     def bind(self, sim: Simulation) -> None:
@@ -106,6 +108,7 @@ class TrackingTask:
         if heading_rad is None and self.config.heading_commands is not None:
             heading_rad = heading_rad_of(sim.body.rotation)
         self.set_command(heading_rad)
+        self._next_command_step = None
 
     @property
     def heading_command_rad(self) -> float | None:
@@ -140,8 +143,8 @@ class TrackingTask:
         policy_hz = sim.config.policy_hz
         if pushes is not None and pushes.starts_at_step(sim.steps, policy_hz):
             sim.push(pushes.force_vector_n(rng), pushes.duration_s, pushes.point_body_m)
-        if headings is not None and headings.due(sim.steps, policy_hz):
-            self.set_command(headings.draw(heading_rad_of(sim.body.rotation), rng))
+        if headings is not None:
+            self._command_if_due(headings, sim, rng)
         now, body = sim.reference, sim.body
         rate = self._phase_rate(
             PhaseInputs(
@@ -159,6 +162,18 @@ class TrackingTask:
         )
         command = self._heading_command_rad
         return Control(act.landing_xy_m, offset, rate, math.nan if command is None else command)
+
+    def _command_if_due(
+        self, headings: HeadingSchedule, sim: Simulation, rng: np.random.Generator
+    ) -> None:
+        """A new random command when the schedule has one due at this step."""
+        hz = sim.config.policy_hz
+        if self._next_command_step is None:
+            self._next_command_step = headings.next_step(0, hz, rng)
+        if sim.steps >= self._next_command_step:
+            yaw = heading_rad_of(sim.body.rotation)
+            self.set_command(headings.draw(yaw, self._heading_command_rad, rng))
+            self._next_command_step = headings.next_step(sim.steps, hz, rng)
 
     def after_step(self, sim: Simulation) -> TaskOutputs:
         """Observation, reward and termination at the simulation's current state.
