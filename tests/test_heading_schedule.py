@@ -25,7 +25,8 @@ def test_random_intervals_lie_in_their_range_and_steps_from_the_command():
     )
     rng = np.random.default_rng(3)
     gaps = [schedule.next_step(0, 60.0, rng) for _ in range(500)]
-    assert min(gaps) >= 120 and max(gaps) <= 240
+    assert min(gaps) >= 120
+    assert max(gaps) <= 240
     assert max(gaps) - min(gaps) > 100  # spread over the range, not one value
     steps = [schedule.draw(5.0, 1.0, rng) - 1.0 for _ in range(500)]
     assert max(abs(s) for s in steps) <= math.radians(90.0)
@@ -66,5 +67,6 @@ def test_env_commands_come_at_random_intervals_and_steps():
     changes = np.flatnonzero(np.diff(targets)) + 1
     gaps = np.diff(np.concatenate([[0], changes]))
     assert len(changes) >= 3
-    assert gaps.min() >= 12 and gaps.max() <= 24  # 0.2-0.4 s at 60 Hz
+    assert gaps.min() >= 12
+    assert gaps.max() <= 24
     assert np.abs(np.diff(targets)).max() <= math.radians(30.0) + 1e-12
