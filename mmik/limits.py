@@ -67,6 +67,7 @@ class JointLimits:
     cone_mean_quat: np.ndarray = field(init=False, repr=False)
     cone_half_angle_rad: np.ndarray = field(init=False, repr=False)
     cone_cos_half_angle: np.ndarray = field(init=False, repr=False)
+    _cos_within: dict[float, np.ndarray] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         put = object.__setattr__  # frozen: the derived arrays are set once, here
@@ -82,6 +83,16 @@ class JointLimits:
         put(self, "cone_mean_quat", np.array(means).reshape(-1, 4))
         put(self, "cone_half_angle_rad", np.array([c.half_angle_rad for c in self.cones]))
         put(self, "cone_cos_half_angle", np.cos(0.5 * self.cone_half_angle_rad))
+        put(self, "_cos_within", {})
+
+    def cone_cos_half_angle_within(self, slack_rad: float) -> np.ndarray:
+        """(C,) cosines of half the cones' half angles less ``slack_rad`` (rad), kept per
+        slack (the solver asks for one slack, every iteration)."""
+        cached = self._cos_within.get(slack_rad)
+        if cached is None:
+            half = np.maximum(self.cone_half_angle_rad - slack_rad, 0.0)
+            cached = self._cos_within[slack_rad] = np.cos(0.5 * half)
+        return cached
 
 
 def _mean_rotation(rots: np.ndarray) -> np.ndarray:
@@ -161,7 +172,7 @@ def cones_past(limits: JointLimits, q: np.ndarray, slack_rad: float = 0.0) -> np
     cos_half = np.abs(np.einsum("ci,ci->c", q[limits.cone_idx_q], limits.cone_mean_quat))
     if slack_rad == 0.0:
         return cos_half <= limits.cone_cos_half_angle
-    return cos_half <= np.cos(0.5 * np.maximum(limits.cone_half_angle_rad - slack_rad, 0.0))
+    return cos_half <= limits.cone_cos_half_angle_within(slack_rad)
 
 
 def hyperextended_frames(limits: JointLimits, q: np.ndarray) -> np.ndarray:

@@ -377,8 +377,8 @@ class MMIKSolver:
         model, data = self.model, self.data
         mapping = self._mapping  # I_f^-1 J_m at the frame's starting pose
         pose_map, vel_map = self._pose_map, self._vel_map  # weighted copies of it
+        # getFrameJacobian places its frame (data.oMf) itself: no pass over every frame
         pin.computeJointJacobians(model, data, x)
-        pin.updateFramePlacements(model, data)
         r, jac = self._r, self._jac
         _, sm, _, sp, _ = self._sqrt_w
         frames = data.oMf
@@ -388,7 +388,7 @@ class MMIKSolver:
             sc = self._sqrt_stance if held else 1.0
             for fid, target in zip(foot.contact_ids, targets, strict=True):  # contact term
                 jac[row : row + 3] = sc * pin.getFrameJacobian(model, data, fid, _LWA)[:3]
-                r[row : row + 3] = sc * (frames[fid].translation - target)
+                r[row : row + 3] = sc * (frames[fid].homogeneous[:3, 3] - target)
                 row += 3
         row = self._ground_rows(row)
         row = self._hand_rows(tg, row)
@@ -438,15 +438,12 @@ class MMIKSolver:
         below = depth > -SOLE_MARGIN_M
         if not below.any():
             return row
-        points = np.flatnonzero(below)
-        bodies = near.body[points]
-        # each touching body's rows z, x and y of its angular-velocity-sensitive Jacobian
-        jz = np.empty((len(near.joint_ids), 3, model.nv))
-        for b in np.unique(bodies):
-            jz[b] = pin.getJointJacobian(model, data, near.joint_ids[b], _LWA)[2:5]
-        jz = jz[bodies]
-        lx, ly, d = lever[points, 0:1], lever[points, 1:2], depth[points]
-        m = len(points)
+        # rows z, x and y of each body's joint Jacobian (a few bodies: cheaper to take
+        # them all than to find the touching ones), then those of each point below
+        jz = np.array([pin.getJointJacobian(model, data, j, _LWA)[2:5] for j in near.joint_ids])
+        jz = jz[near.body[below]]
+        lx, ly, d = lever[below, 0:1], lever[below, 1:2], depth[below]
+        m = len(d)
         sh, deep, slack = self._ground_slopes
         r[row : row + m] = sh * np.maximum(d, 0.0) + deep * np.maximum(d - slack, 0.0)
         slope = sh + deep * (d > slack)  # d r / d depth
