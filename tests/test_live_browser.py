@@ -107,19 +107,27 @@ def test_heading_keys_turn_the_srb(app, page):
 
 
 def test_push_button_changes_the_velocity_on_the_server(app, page):
-    before = app.stats()
-    page.get_by_role("button", name="Push (P, or click the body)").click()
-    stats = wait_for(app, lambda s: s.push_dv_mps is not None, sim_s=2)
-    assert stats.push_latency_ms is not None
-    dv, force = np.array(stats.push_dv_mps), np.array(stats.push_force_n)
     # 200 N for 0.2 s to the left of the facing at the push (the character may still be
     # turning from an earlier command): 40 N s, 0.9 m/s over the SRB's mass along the
     # force, less what the contact QP takes back towards the target velocity, on top of
-    # the gait's own change of velocity over the push
-    facing = math.radians(before.heading_deg)
-    left = np.array([-math.sin(facing), math.cos(facing), 0.0])
-    assert force @ left > 0.0, force  # to the left, within 90 degrees of the turn
-    assert dv @ force / np.linalg.norm(force) > 0.2, (dv, force)
+    # the gait's own change of velocity over the push, which at some gait phases is about
+    # as large (the click lands at whatever phase the page is at): the median of three
+    along = []
+    for _ in range(3):
+        before = app.stats()
+        page.get_by_role("button", name="Push (P, or click the body)").click()
+        stats = wait_for(
+            app,
+            lambda s, last=before.push_dv_mps: s.push_dv_mps not in (None, last),
+            sim_s=2,
+        )
+        assert stats.push_latency_ms is not None
+        dv, force = np.array(stats.push_dv_mps), np.array(stats.push_force_n)
+        facing = math.radians(before.heading_deg)
+        left = np.array([-math.sin(facing), math.cos(facing), 0.0])
+        assert force @ left > 0.0, force  # to the left, within 90 degrees of the turn
+        along.append(float(dv @ force / np.linalg.norm(force)))
+    assert np.median(along) > 0.2, along
 
 
 def test_the_recording_downloads_as_a_rollout_file(app, page):
