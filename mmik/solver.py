@@ -324,6 +324,7 @@ class MMIKSolver:
         self._is_foot = np.array([b.joint_id in feet for b in self._bodies])
         self._reach_m = np.array([b.reach_m for b in self._bodies])
         self._near = _NearGround.of(self._bodies)  # the bodies of this frame's ground term
+        self._near_sets: dict[bytes, _NearGround] = {}
         n_points = sum(len(f.contact_ids) for f in self._feet)
         n_points += sum(len(b.lever_m) for b in self._bodies)
         self._hands = hand_frame_ids(self.model)
@@ -459,7 +460,11 @@ class MMIKSolver:
         origins = np.array([placements[b.joint_id].homogeneous for b in self._bodies])[:, :3, 3]
         clearance = origins[:, 2] - self._reach_m - self.ground(origins[:, :2])
         near = self._is_foot | (clearance < GROUND_ACTIVE_M)
-        self._near = _NearGround.of([b for b, n in zip(self._bodies, near, strict=True) if n])
+        key = near.tobytes()  # the same few sets of bodies frame after frame
+        if key not in self._near_sets:
+            chosen = [b for b, n in zip(self._bodies, near, strict=True) if n]
+            self._near_sets[key] = _NearGround.of(chosen)
+        self._near = self._near_sets[key]
 
     def _hand_rows(self, tg: FrameTargets, row: int) -> int:
         """Stack the hand term's residuals and Jacobian rows from ``row`` (frame placements
