@@ -337,7 +337,7 @@ class MMIKSolver:
         self._sqrt_w = [
             np.sqrt(w.momentum_pose),
             np.sqrt(np.repeat([w.centroidal_velocity, w.centroidal_angular_velocity], 3)),
-            *np.sqrt([w.velocity, w.push, w.ground]),
+            *np.sqrt([w.velocity, w.push]),
         ]
         self._sqrt_stance = float(np.sqrt(w.stance))
         sqrt_ground = float(np.sqrt(w.ground))  # (slope, slope added past slack, slack)
@@ -381,7 +381,7 @@ class MMIKSolver:
         # getFrameJacobian places its frame (data.oMf) itself: no pass over every frame
         pin.computeJointJacobians(model, data, x)
         r, jac = self._r, self._jac
-        _, sm, _, sp, _ = self._sqrt_w
+        _, sm, _, sp = self._sqrt_w
         frames = data.oMf
         row = 0
         stance = np.zeros(len(self._feet), bool) if tg.stance is None else tg.stance
