@@ -46,8 +46,9 @@ terrain at the frame's starting pose (the feet always).
 
 Each iteration stacks the weighted residuals r and their Jacobian J at x (I_f^-1 J_m
 taken once per frame at its starting pose; the difference Jacobians from
-``pin.dDifference``; contact and push points' from ``getFrameJacobian`` in
-LOCAL_WORLD_ALIGNED, ground points' from their body joint's) and solves
+``pin.dDifference``; the contact and ground points', LOCAL_WORLD_ALIGNED, all in one
+product off ``data.J`` (``point_map``), the pushed and hand points' from
+``getFrameJacobian``) and solves
 (J^T J + lambda diag) delta = -J^T r (Levenberg-Marquardt). Hinges at a bound that the
 gradient pushes further out are held fixed for the step (projected Newton); the step
 is taken with ``pin.integrate`` and projected into the limits; it is kept only if E
@@ -208,27 +209,81 @@ class GroundPoints:
 
 @dataclass(frozen=True)
 class _NearGround:
-    """The ground term's bodies of one frame, their points stacked.
+    """The bodies of one frame's ground term (every foot's among them), with the points
+    read off them: the C contact points first, then the bodies' ground points.
 
     Attributes:
         joint_ids: (B,) the bodies' joints.
-        lever_m: (P, 3) their points, each in its joint's frame; drop_m: (P,) drops.
-        body: (P,) which of the B bodies each point belongs to.
+        lever_h: (C + P, 4) the points in their joint's frame, homogeneous (m).
+        body: (C + P,) which of the B bodies each point belongs to.
+        support: (C + P, nv) 1 on the velocity coordinates that move each point's body.
+        drop_m: (P,) how far each ground point's shape reaches below it (m).
+        n_contacts: C.
     """
 
     joint_ids: tuple[int, ...]
-    lever_m: np.ndarray
-    drop_m: np.ndarray
+    lever_h: np.ndarray
     body: np.ndarray
+    support: np.ndarray
+    drop_m: np.ndarray
+    n_contacts: int
 
     @staticmethod
-    def of(bodies: list[GroundPoints]) -> _NearGround:
+    def of(
+        bodies: list[GroundPoints],
+        support: np.ndarray,
+        contact_joints: np.ndarray,
+        contact_lever_m: np.ndarray,
+    ) -> _NearGround:
+        """Stacked from ``bodies``, with the ``support`` rows (njoints, nv) of their joints
+        and the contact points at ``contact_lever_m`` (C, 3) on ``contact_joints`` (C,)."""
+        joint_ids = tuple(b.joint_id for b in bodies)
+        ground_body = np.repeat(np.arange(len(bodies)), [len(b.lever_m) for b in bodies])
+        contact_body = np.array([joint_ids.index(int(j)) for j in contact_joints], dtype=int)
+        body = np.concatenate([contact_body, ground_body])
+        lever = np.concatenate([contact_lever_m, *(b.lever_m for b in bodies)])
         return _NearGround(
-            tuple(b.joint_id for b in bodies),
-            np.concatenate([b.lever_m for b in bodies]),
+            joint_ids,
+            np.hstack([lever, np.ones((len(lever), 1))]),
+            body,
+            support[np.array(joint_ids)[body]],
             np.concatenate([b.drop_m for b in bodies]),
-            np.repeat(np.arange(len(bodies)), [len(b.lever_m) for b in bodies]),
+            len(contact_body),
         )
+
+
+def support_mask(model: pin.Model) -> np.ndarray:
+    """(njoints, nv): 1.0 on the velocity coordinates of each joint's supporting chain
+    (the columns of ``data.J`` that move that joint's body), else 0.0."""
+    mask = np.zeros((model.njoints, model.nv))
+    for j in range(1, model.njoints):
+        for k in model.supports[j][1:]:  # the universe has no coordinates
+            joint = model.joints[k]
+            mask[j, joint.idx_v : joint.idx_v + joint.nv] = 1.0
+    return mask
+
+
+def _point_map_basis() -> np.ndarray:
+    """(12, 6) B with ``B @ data.J`` the rows of ``point_map``: for k = x, y, z the rows
+    -[e_k]x J_ang (the part of -[p]x J_ang linear in p_k), then J_lin."""
+    basis = np.zeros((4, 3, 6))
+    for k in range(3):
+        e_k = np.eye(3)[k]
+        basis[k, :, 3:] = -np.cross(e_k, np.eye(3), axisb=0, axisc=0)  # (e_k x w) = C w
+    basis[3, :, :3] = np.eye(3)
+    return basis.reshape(12, 6)
+
+
+_POINT_MAP_BASIS = _point_map_basis()
+
+
+def point_map(jac_world: np.ndarray) -> np.ndarray:
+    """(4, 3 nv) M such that ``[p, 1] @ M``, reshaped (3, nv) and restricted to the
+    body's chain, is the LOCAL_WORLD_ALIGNED Jacobian of a body-fixed point at p (world,
+    m), from ``data.J`` (6, nv) after ``computeJointJacobians`` (world-frame spatial
+    Jacobians): J_p = J_lin - [p]x J_ang is linear in p, so one product gives every
+    point's Jacobian (what ``getFrameJacobian`` gives for one frame)."""
+    return (_POINT_MAP_BASIS @ jac_world).reshape(4, -1)
 
 
 def foot_points(character: Character) -> list[FootPoints]:
@@ -247,11 +302,17 @@ def foot_points(character: Character) -> list[FootPoints]:
     return out
 
 
-def ground_points(shapes: tuple[Shape, ...]) -> list[GroundPoints]:
-    """The shapes' lower-bound points grouped by joint (in joint order)."""
+def ground_points(shapes: tuple[Shape, ...], feet: set[int]) -> list[GroundPoints]:
+    """The shapes' lower-bound points grouped by joint (in joint order); every foot joint
+    of ``feet`` among them, without points if it has no shape (its contact points hang
+    from it)."""
     out = []
-    for joint in sorted({s.joint_id for s in shapes}):
-        levers, drops = zip(*(shape_levers(s) for s in shapes if s.joint_id == joint), strict=True)
+    for joint in sorted({s.joint_id for s in shapes} | feet):
+        own = [shape_levers(s) for s in shapes if s.joint_id == joint]
+        if not own:
+            out.append(GroundPoints(joint, np.zeros((0, 3)), np.zeros(0), 0.0))
+            continue
+        levers, drops = zip(*own, strict=True)
         lever, drop = np.concatenate(levers), np.concatenate(drops)
         reach = float(np.max(np.linalg.norm(lever, axis=1) + drop))
         out.append(GroundPoints(joint, lever, drop, reach))
@@ -259,6 +320,8 @@ def ground_points(shapes: tuple[Shape, ...]) -> list[GroundPoints]:
 
 
 _POSV = get_lapack_funcs("posv", (np.eye(2),))
+#: (hinges, cones) on a limit: ``mmik.limits.past_limits``'s pair.
+_AtLimits = tuple[np.ndarray, np.ndarray]
 
 
 def hand_frame_ids(model: pin.Model) -> tuple[int, int] | None:
@@ -319,13 +382,21 @@ class MMIKSolver:
         self.params = params or SolverParams()
         self.ground = ground or flat_ground
         self._feet = foot_points(character)
-        self._bodies = ground_points(body_shapes(character))
         feet = {f.joint_id for f in self._feet}
+        self._bodies = ground_points(body_shapes(character), feet)
         self._is_foot = np.array([b.joint_id in feet for b in self._bodies])
         self._reach_m = np.array([b.reach_m for b in self._bodies])
-        self._near = _NearGround.of(self._bodies)  # the bodies of this frame's ground term
+        self._support = support_mask(self.model)
+        # the contact points C^jk as levers on their foot's joint (frame placements)
+        contacts = [(f.joint_id, i, fid) for i, f in enumerate(self._feet) for fid in f.contact_ids]
+        self._contact_joint = np.array([j for j, _, _ in contacts], dtype=int)
+        self._contact_foot = np.array([i for _, i, _ in contacts], dtype=int)
+        self._contact_lever_m = np.array(
+            [self.model.frames[fid].placement.translation for _, _, fid in contacts]
+        ).reshape(-1, 3)
+        self._near = self._near_ground(self._bodies)  # the bodies of this frame's ground term
         self._near_sets: dict[bytes, _NearGround] = {}
-        n_points = sum(len(f.contact_ids) for f in self._feet)
+        n_points = len(contacts)
         n_points += sum(len(b.lever_m) for b in self._bodies)
         self._hands = hand_frame_ids(self.model)
         #: Frames a push can be applied at: every frame but the universe.
@@ -355,6 +426,8 @@ class MMIKSolver:
         self._mapping = np.zeros((6, nv))
         self._pose_map = self._vel_map = self._mapping
         self._diag = np.diag_indices(nv)
+        lower, _ = self.limits.hinge_bounds_rad
+        self._hinge_out_sign = np.where(lower == 0.0, 1.0, -1.0)  # +1: the limit is below
 
     def nearest_frame(self, q: np.ndarray, point_m: np.ndarray) -> int:
         """Id of the frame of pose ``q`` nearest ``point_m`` (3,) (the pushed point)."""
@@ -378,20 +451,17 @@ class MMIKSolver:
         model, data = self.model, self.data
         mapping = self._mapping  # I_f^-1 J_m at the frame's starting pose
         pose_map, vel_map = self._pose_map, self._vel_map  # weighted copies of it
-        # getFrameJacobian places its frame (data.oMf) itself: no pass over every frame
         pin.computeJointJacobians(model, data, x)
         r, jac = self._r, self._jac
         _, sm, _, sp = self._sqrt_w
-        frames = data.oMf
-        row = 0
-        stance = np.zeros(len(self._feet), bool) if tg.stance is None else tg.stance
-        for foot, targets, held in zip(self._feet, tg.contact_points_m, stance, strict=True):
-            sc = self._sqrt_stance if held else 1.0
-            for fid, target in zip(foot.contact_ids, targets, strict=True):  # contact term
-                jac[row : row + 3] = sc * pin.getFrameJacobian(model, data, fid, _LWA)[:3]
-                r[row : row + 3] = sc * (frames[fid].homogeneous[:3, 3] - target)
-                row += 3
-        row = self._ground_rows(row)
+        # one 4 x 4 per body of the ground term (the feet among them), read once: the
+        # contact and ground points are levers on them, their Jacobians one product
+        near = self._near
+        poses = np.array([data.oMi[j].homogeneous for j in near.joint_ids])
+        points = np.einsum("pij,pj->pi", poses[near.body], near.lever_h)  # (C + P, 4)
+        jac_map = point_map(data.J)
+        row = self._contact_rows(tg, points[: near.n_contacts], jac_map)
+        row = self._ground_rows(row, points[near.n_contacts :], jac_map)
         row = self._hand_rows(tg, row)
         dev = pin.difference(model, tg.pose, x)  # x - x_bar
         d_dev = pin.dDifference(model, tg.pose, x, pin.ARG1)
@@ -426,30 +496,39 @@ class MMIKSolver:
         hess[self._diag] += diag
         return cost + float(rs @ rs), grad + js.T @ rs, hess
 
-    def _ground_rows(self, row: int) -> int:
-        """Stack the ground term's one-sided residuals and Jacobian rows from ``row``
-        (joint placements and Jacobians already computed); returns the next row."""
-        model, data, r, jac = self.model, self.data, self._r, self._jac
-        near, placements = self._near, data.oMi
-        # one 4 x 4 per joint: a third of the cost of reading rotation and translation
-        pose = np.array([placements[j].homogeneous for j in near.joint_ids])[near.body]
-        lever = np.einsum("pij,pj->pi", pose[:, :3, :3], near.lever_m)
-        world = lever + pose[:, :3, 3]
-        depth = self.ground(world[:, :2]) - (world[:, 2] - near.drop_m)
+    def _contact_rows(self, tg: FrameTargets, points: np.ndarray, jac_map: np.ndarray) -> int:
+        """Stack the contact term's residuals and Jacobian rows from row 0, the contact
+        points at ``points`` (C, 4) (world, homogeneous) and ``jac_map`` (``point_map``);
+        returns the next row."""
+        if tg.stance is None:  # every foot weighs as in swing
+            weight = np.ones(len(points))
+        else:
+            weight = np.where(tg.stance[self._contact_foot], self._sqrt_stance, 1.0)
+        n, nv = 3 * len(points), self.model.nv
+        target = tg.contact_points_m.reshape(-1, 3)
+        self._r[:n] = (weight[:, None] * (points[:, :3] - target)).ravel()
+        scale = weight[:, None] * self._near.support[: len(points)]  # (C, nv)
+        rows = (points @ jac_map).reshape(-1, 3, nv) * scale[:, None]
+        self._jac[:n] = rows.reshape(n, nv)
+        return n
+
+    def _ground_rows(self, row: int, points: np.ndarray, jac_map: np.ndarray) -> int:
+        """Stack the ground term's one-sided residuals and Jacobian rows from ``row``, the
+        near bodies' ground points at ``points`` (P, 4) (world, homogeneous) and
+        ``jac_map`` (``point_map``); returns the next row."""
+        r, jac, near, nv = self._r, self._jac, self._near, self.model.nv
+        depth = self.ground(points[:, :2]) - (points[:, 2] - near.drop_m)
         below = depth > -SOLE_MARGIN_M
         if not below.any():
             return row
-        # rows z, x and y of each body's joint Jacobian (a few bodies: cheaper to take
-        # them all than to find the touching ones), then those of each point below
-        jz = np.array([pin.getJointJacobian(model, data, j, _LWA)[2:5] for j in near.joint_ids])
-        jz = jz[near.body[below]]
-        lx, ly, d = lever[below, 0:1], lever[below, 1:2], depth[below]
+        d = depth[below]
         m = len(d)
         sh, deep, slack = self._ground_slopes
         r[row : row + m] = sh * np.maximum(d, 0.0) + deep * np.maximum(d - slack, 0.0)
         slope = sh + deep * (d > slack)  # d r / d depth
-        # the z row of J_lin - [l]x J_ang at each point
-        jac[row : row + m] = -slope[:, None] * (jz[:, 0] + ly * jz[:, 1] - lx * jz[:, 2])
+        support = near.support[near.n_contacts :][below]
+        z_rows = points[below] @ jac_map[:, 2 * nv :]  # row z of each point's Jacobian
+        jac[row : row + m] = (-slope[:, None] * support) * z_rows
         return row + m
 
     def _select_near_ground(self) -> None:
@@ -463,8 +542,12 @@ class MMIKSolver:
         key = near.tobytes()  # the same few sets of bodies frame after frame
         if key not in self._near_sets:
             chosen = [b for b, n in zip(self._bodies, near, strict=True) if n]
-            self._near_sets[key] = _NearGround.of(chosen)
+            self._near_sets[key] = self._near_ground(chosen)
         self._near = self._near_sets[key]
+
+    def _near_ground(self, bodies: list[GroundPoints]) -> _NearGround:
+        """``bodies`` (the feet among them) stacked for the ground and contact terms."""
+        return _NearGround.of(bodies, self._support, self._contact_joint, self._contact_lever_m)
 
     def _hand_rows(self, tg: FrameTargets, row: int) -> int:
         """Stack the hand term's residuals and Jacobian rows from ``row`` (frame placements
@@ -481,49 +564,61 @@ class MMIKSolver:
         return row
 
     def _limited_step(
-        self, x: np.ndarray, grad: np.ndarray, damped: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """The damped step within the joint limits, and the pose it leads to.
+        self, x: np.ndarray, grad: np.ndarray, damped: np.ndarray, at_limits: _AtLimits
+    ) -> tuple[np.ndarray, np.ndarray, _AtLimits]:
+        """The damped step within the joint limits, the pose it leads to and that pose's
+        joints on a limit (``x``'s are ``at_limits``: ``past_limits`` within
+        ``LIMIT_SLACK_RAD``).
 
         Projected Newton: a hinge or spherical joint at its limit that the step would
         take further out is held fixed and the step solved again without it; a joint
         that only reaches its limit in this step is projected onto it.
         """
         limits, model = self.limits, self.model
-        at_hinge, at_cone = past_limits(limits, x, LIMIT_SLACK_RAD)
+        at_hinge, at_cone = at_limits
         free = np.ones(model.nv, dtype=bool)
         # a joint on its limit that the gradient pushes out is held from the start: a
         # hinge by the gradient's sign, a spherical joint by its gradient against the
         # direction away from the cone's axis (the log of its rotation from the mean)
-        lower, _ = limits.hinge_bounds_rad
-        pushed_out = np.where(lower == 0.0, 1.0, -1.0) * grad[limits.hinge_idx_v] > 0.0
-        free[limits.hinge_idx_v[at_hinge & pushed_out]] = False
-        for c in np.flatnonzero(at_cone):
+        if at_hinge.any():
+            pushed_out = self._hinge_out_sign * grad[limits.hinge_idx_v] > 0.0
+            free[limits.hinge_idx_v[at_hinge & pushed_out]] = False
+        for c in np.flatnonzero(at_cone) if at_cone.any() else ():
             cone = limits.cones[c]
             rot = pin.Quaternion(x[cone.idx_q : cone.idx_q + 4]).toRotationMatrix()
             away = pin.log3(cone.mean_rot.T @ rot)
             if grad[cone.idx_v : cone.idx_v + 3] @ away < 0.0:  # descent goes further out
                 free[cone.idx_v : cone.idx_v + 3] = False
-        if free.all():
-            step = -_solve_spd(damped, grad)
-        else:
-            step = np.zeros(model.nv)
-            step[free] = -_solve_spd(damped[np.ix_(free, free)], grad[free])
+        step = self._free_step(damped, grad, free)
         raw = pin.integrate(model, x, step)
+        near_hinge, near_cone = past_limits(limits, raw, LIMIT_SLACK_RAD)
+        if not (near_hinge.any() or near_cone.any()):
+            return step, raw, (near_hinge, near_cone)  # the usual case: clear of every limit
         for _ in range(3):  # a held joint changes the others' step; a few passes at most
             past_hinge, past_cone = past_limits(limits, raw)
             if not (past_hinge.any() or past_cone.any()):
-                return step, raw  # the usual case: within every limit
+                break  # within every limit
             out_hinge = at_hinge & past_hinge & free[limits.hinge_idx_v]
             out_cone = at_cone & past_cone & free[limits.cone_idx_v[:, 0]]
             if not (out_hinge.any() or out_cone.any()):
+                raw = project(limits, raw)
                 break
             free[limits.hinge_idx_v[out_hinge]] = False
             free[limits.cone_idx_v[out_cone].ravel()] = False
-            step = np.zeros(model.nv)
-            step[free] = -_solve_spd(damped[np.ix_(free, free)], grad[free])
+            step = self._free_step(damped, grad, free)
             raw = pin.integrate(model, x, step)
-        return step, project(limits, raw)
+        else:
+            raw = project(limits, raw)
+        return step, raw, past_limits(limits, raw, LIMIT_SLACK_RAD)
+
+    @staticmethod
+    def _free_step(damped: np.ndarray, grad: np.ndarray, free: np.ndarray) -> np.ndarray:
+        """The damped Newton step on the ``free`` coordinates (the others held at 0)."""
+        if free.all():
+            return -_solve_spd(damped, grad)
+        step = np.zeros(len(grad))
+        step[free] = -_solve_spd(damped[np.ix_(free, free)], grad[free])
+        return step
 
     def solve(
         self,
@@ -550,11 +645,12 @@ class MMIKSolver:
         self._pose_map = self._sqrt_w[0] * self._mapping
         self._vel_map = self._sqrt_w[1][:, None] * self._mapping
         cost, grad, hess = self._linearise(x, tg, x_prev, dt_s)
+        at_limits = past_limits(self.limits, x, LIMIT_SLACK_RAD)
         lam, growth = p.damping, 2.0
         for iteration in range(1, p.max_iterations + 1):
             damped = hess.copy()
             damped[self._diag] += lam * (hess[self._diag] + 1e-9)
-            step, trial = self._limited_step(x, grad, damped)
+            step, trial, trial_at_limits = self._limited_step(x, grad, damped, at_limits)
             predicted = -(2.0 * grad @ step + step @ hess @ step)  # the model's decrease of E
             if predicted < p.cost_tolerance * cost or np.abs(step).max() < p.step_tolerance:
                 return x, iteration, True  # the model promises too little to go on
@@ -562,6 +658,7 @@ class MMIKSolver:
             if trial_cost < cost:
                 gain = (cost - trial_cost) / predicted
                 x, cost, grad, hess = trial, trial_cost, trial_grad, trial_hess
+                at_limits = trial_at_limits
                 # Nielsen's update: damping follows how well the model predicted the step
                 lam *= max(1.0 / 3.0, 1.0 - (2.0 * min(gain, 1.0) - 1.0) ** 3)
                 lam, growth = max(lam, 1e-9), 2.0

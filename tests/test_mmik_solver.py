@@ -300,3 +300,21 @@ def test_every_body_stays_above_the_ground_not_only_the_feet(walk, monkeypatch):
     assert shin_depth_cm() < 1.0
     monkeypatch.setattr(solver_module, "GROUND_ACTIVE_M", -np.inf)  # the feet only
     assert shin_depth_cm() > 5.0
+
+
+def test_point_jacobians_from_data_j_equal_pinocchio_frame_jacobians(walk):
+    """eq. 9's contact and ground rows read every point's Jacobian off ``data.J`` in one
+    product (``point_map``, ``support_mask``): it must be pinocchio's own
+    LOCAL_WORLD_ALIGNED frame Jacobian, for every frame of the character at a random pose."""
+    model = walk.character.model
+    data = model.createData()
+    rng = np.random.default_rng(3)
+    q = pin.integrate(model, pin.neutral(model), 0.7 * rng.standard_normal(model.nv))
+    pin.computeJointJacobians(model, data, q)
+    jac_map, support = solver_module.point_map(data.J), solver_module.support_mask(model)
+    for fid in range(1, len(model.frames)):
+        frame = model.frames[fid]
+        point = (data.oMi[frame.parentJoint] * frame.placement).translation
+        ours = (np.append(point, 1.0) @ jac_map).reshape(3, model.nv) * support[frame.parentJoint]
+        theirs = pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        np.testing.assert_allclose(ours, theirs[:3], atol=1e-12, err_msg=frame.name)
