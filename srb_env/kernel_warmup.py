@@ -228,11 +228,19 @@ def _helper_share() -> None:
 
     from srb_env import compiled
     from srb_env.sim.reference_clock import anchored_reference, reference_at
+    from srb_env.sim.rigid_body import integrate_arrays
     from srb_env.sim.substep import substep_inputs, tracking_target
     from srb_env.task.phase import phase_rate
 
     compiled.DEFERRED.update(
-        (substep_inputs, tracking_target, reference_at, anchored_reference, phase_rate)
+        (
+            substep_inputs,
+            tracking_target,
+            reference_at,
+            anchored_reference,
+            phase_rate,
+            integrate_arrays,
+        )
     )
     with event.install_listener("numba:compile", _LinePrinter()):
         sim = gym.make(WARMUP_ENV_ID).unwrapped.simulation
@@ -283,6 +291,16 @@ def _follow(helper: subprocess.Popen, progress: _KernelBar | None) -> threading.
     return thread
 
 
+def _step_kernels_called_from_python() -> None:
+    """Compile the action's kernels, which an env step calls from Python (with the
+    argument types of that call), so that the first step after the helper's share has
+    only cached kernels to load."""
+    from srb_env.task.action import ACTION_DIM, scale_action, velocity_offset_world
+
+    scale_action(np.zeros(ACTION_DIM))
+    velocity_offset_world(0.0, np.zeros(3), np.zeros(3))
+
+
 def _step_once(progress: _KernelBar | None) -> None:
     import gymnasium as gym
 
@@ -291,6 +309,7 @@ def _step_once(progress: _KernelBar | None) -> None:
         follower = None if helper is None else _follow(helper, progress)
         env = gym.make(WARMUP_ENV_ID)
         env.reset(seed=0)
+        _step_kernels_called_from_python()  # here, while the helper compiles its share
         if helper is not None:  # its kernels load from the cache, unless it failed
             try:
                 helper.wait(HELPER_TIMEOUT_S)

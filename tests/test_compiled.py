@@ -56,3 +56,15 @@ def test_the_env_compiles_one_version_of_each_signature_kernel():
 def test_specialise_refuses_an_inner_kernel():
     with pytest.raises(TypeError, match="mat3_mul is an inner_kernel"):
         compiled.specialise(spatial.mat3_mul, np.eye(3), np.eye(3))
+
+
+def test_the_reference_state_template_has_the_types_of_a_played_state():
+    """The task's kernels are bound against ``ReferenceClock.state_template`` (so that
+    binding compiles none of the reference's kernels): its numba type must be that of
+    every state ``at`` plays, or the bound kernels would refuse the real ones."""
+    import numba
+
+    clock = gym.make("SRBTrack-Walk-v0").unwrapped.simulation.clock
+    template = numba.typeof(clock.state_template())
+    for tau_s in (0.0, 0.37, 5.3 * clock.period_s):
+        assert numba.typeof(clock.at(tau_s)) == template

@@ -191,6 +191,26 @@ class ReferenceClock:
         """The reference at reference time ``tau_s`` (any real for a loop)."""
         return reference_at(float(tau_s), self.table)
 
+    def state_template(self) -> ReferenceState:
+        """A :class:`ReferenceState` of exactly the types :meth:`at` returns (zeros, and
+        frame 0's read-only contact row), built without running ``reference_at``: kernels
+        bound against it (:func:`srb_env.compiled.specialise`) leave the reference's own
+        kernels uncompiled, which the start-up compile's two processes would otherwise
+        both compile (:mod:`srb_env.kernel_warmup`)."""
+        n_feet = self.table.foot_yaw_rad.shape[1]
+        zeros3 = np.zeros(3)
+        return ReferenceState(
+            0.0,
+            0.0,
+            zeros3,
+            zeros3,
+            np.zeros((3, 3)),
+            zeros3,
+            self.table.contact[0],
+            np.zeros((n_feet, 3)),
+            np.zeros(n_feet),
+        )
+
     def next_touchdowns_s(self, tau_s: float) -> np.ndarray:
         """(F,) each foot's first touch-down time >= ``tau_s`` (inf: none ahead); read-only.
 

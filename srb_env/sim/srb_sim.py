@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from srb_env.compiled import inner_kernel
+from srb_env.compiled import inner_kernel, specialise
 from srb_env.sim.contact_qp import ContactQp, ContactQpSettings, ContactSolution
 from srb_env.sim.rigid_body import (
     RigidBodyParams,
@@ -137,6 +137,9 @@ class SrbSimulator:
         self.state = state.copy()
         self.qp = ContactQp(params, qp_settings)
         self._body = tuple(params.record)  # the integrator's record (rigid_body.integrate)
+        self._integrate = specialise(
+            integrate_arrays, self._body, tuple(self.state.record), np.zeros(6), 0.0
+        )
 
     def reset(self, state: RigidBodyState) -> None:
         """Replace the state (copied); the QP's next solve starts cold."""
@@ -179,5 +182,5 @@ class SrbSimulator:
         total = sol.contact_wrench
         if external_wrench is not None:
             total = total + external_wrench
-        integrate_arrays(self._body, tuple(state.record), total, float(dt_s))
+        self._integrate(self._body, tuple(state.record), total, float(dt_s))
         return sol

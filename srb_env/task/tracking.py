@@ -77,7 +77,7 @@ class TrackingTask:
             step_outputs,
             sim.body,
             sim.feet.record,
-            sim.clock.at(0.0),
+            sim.clock.state_template(),
             np.zeros(3),
             0.0,
             self._offsets_m,
@@ -87,7 +87,7 @@ class TrackingTask:
         self._phase_rate = specialise(
             phase_rate,
             PhaseInputs(np.zeros(3), 0.0, np.zeros(2), 0.0, 0.0),
-            sim.clock.at(0.0),
+            sim.clock.state_template(),
             self.config.phase_params,
         )
 
