@@ -40,6 +40,7 @@ from mmik.frames import align_pose, contact_point_positions, srb_frame
 from mmik.fullbody_reference import FullBodyReference
 from srb_env.character import Character
 from srb_env.reference import ReferenceSRB, sample_reference
+from srb_env.reference.blend import smoothstep
 from srb_env.rollout_file import Rollout
 from srb_env.spatial import yaw_matrix, yaw_of
 
@@ -49,6 +50,11 @@ PIVOT_SOFTNESS_M = 0.01
 HAND_SPREAD_M = 0.18
 #: Below this reference stride (m) a swing's progress is its share of the swing's time.
 MIN_STRIDE_M = 0.05
+#: A switch of controllers from one step to the next (a blend of 0 s) is cross-faded in
+#: x_bar over this long (s): the SRB may change its gait at once, a full body cannot
+#: change its pose in a frame (walk -> jump switched at a gait event: a pose jump that
+#: put the full body's jerk at the switch at 3.7x the steady state's).
+SWITCH_FADE_S = 0.4
 
 
 @dataclass(frozen=True, eq=False)
@@ -250,14 +256,49 @@ def _side_poses(
     return pose, dv
 
 
-def rollout_targets(roll: Rollout, character: Character, clips: list[ClipTargets]) -> Targets:
+def switch_fades(
+    roll: Rollout, fade_s: float
+) -> list[tuple[np.ndarray, int, np.ndarray, np.ndarray]]:
+    """Where ``roll`` switches controller A to B from one step to the next: the rows of
+    the ``fade_s`` after the switch (up to the next change of controllers), A's index,
+    A's clip time there (its clock run on at its last rate) and the weight of B's x_bar
+    (a smoothstep from 0 at the last row under A to 1 ``fade_s`` later)."""
+    acting, alone = roll.controller[:, 0], roll.controller[:, 0] == roll.controller[:, 1]
+    fades = []
+    for k in np.flatnonzero(alone[1:] & alone[:-1] & (acting[1:] != acting[:-1])) + 1:
+        start_s = roll.time_s[k - 1]
+        end = k
+        while end < roll.num_steps and (roll.controller[end] == roll.controller[k]).all():
+            end += 1
+        rows = np.arange(k, end)[roll.time_s[k:end] < start_s + fade_s]
+        tau_a = roll.clip_time_s[k - 1, 0]
+        rate = 1.0
+        if k >= 2 and acting[k - 2] == acting[k - 1]:
+            rate = (tau_a - roll.clip_time_s[k - 2, 0]) / (start_s - roll.time_s[k - 2])
+        if not len(rows):
+            continue
+        elapsed = roll.time_s[rows] - start_s
+        fades.append(
+            (rows, int(acting[k - 1]), tau_a + rate * elapsed, smoothstep(elapsed / fade_s))
+        )
+    return fades
+
+
+def rollout_targets(
+    roll: Rollout,
+    character: Character,
+    clips: list[ClipTargets],
+    switch_fade_s: float = SWITCH_FADE_S,
+) -> Targets:
     """Targets for every step of ``roll`` (already at the output frame time of the deltas).
 
     ``clips`` holds one :class:`ClipTargets` per controller of ``meta["controllers"]``.
     Where a step blends controllers A and B with weight w, x_bar is the interpolation
     (on the configuration's group) of A's and B's x_bar, each aligned on the SRB with its
     own COM-frame delta, and Delta v is interpolated with the same w: the deltas of A and
-    B blended with the weight of the SRB's blend.
+    B blended with the weight of the SRB's blend. Where A switches to B from one step to
+    the next, x_bar and Delta v fade from A's (its clock run on) to B's over
+    ``switch_fade_s`` (``switch_fades``; 0: x_bar switches with the SRB).
     """
     model = character.model
     n, dt = roll.num_steps, clips[0].deltas.dt_s
@@ -271,6 +312,9 @@ def rollout_targets(roll: Rollout, character: Character, clips: list[ClipTargets
             _side_poses(roll, clips, 1, blended),
             roll.blend_weight[blended],
         )
+    for rows, previous, tau_s, weight in switch_fades(roll, switch_fade_s):
+        before = clip_poses(clips[previous], roll.com_pos_m[rows], roll.rot[rows], tau_s)
+        pose[rows], dv[rows] = blend_poses(model, before, (pose[rows], dv[rows]), weight)
     pose_vel = np.zeros((n, model.nv))
     for t in range(1, n):
         pose_vel[t] = pin.difference(model, pose[t - 1], pose[t]) / dt

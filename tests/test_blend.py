@@ -443,3 +443,49 @@ def test_walk_run_walk_stands_where_the_nearest_event_contacts_fell(seed):
     rollout = recorder.rollout()
     both = rollout.contact.all(axis=1)
     assert _runs_s(both, True, rollout.meta["dt_s"]).max(initial=0.0) <= 0.25
+
+
+def test_mmik_fades_a_switch_of_controllers_in_the_full_body():
+    """A switch (a blend of 0 s) changes the SRB's controller from one step to the next;
+    x_bar must fade from A's pose (its clock run on) to B's over ``SWITCH_FADE_S``,
+    with no pose jump at the switch, and be B's own after the fade."""
+    import pinocchio as pin
+
+    from mmik.deltas import load_deltas
+    from mmik.fullbody_reference import FullBodyReference
+    from mmik.resample import resample_rollout
+    from mmik.targets import SWITCH_FADE_S, ClipTargets, rollout_targets, switch_fades
+    from srb_env.locations import policies_dir
+    from trainers.rollout import PlanSegment
+
+    recorder, fell = _planned(
+        [PlanSegment(None, 1.0, "walk_push"), PlanSegment(None, 1.2, "jump", 0.0)], 3
+    )
+    assert fell is None
+    clips = []
+    for name in ("walk_push", "jump"):
+        motion = load_motion("walk" if name == "walk_push" else name)
+        ref = load_reference(motion)
+        deltas = load_deltas(policies_dir() / name / "deltas.npz")
+        clips.append(ClipTargets(FullBodyReference(motion, ref), ref, deltas))
+    roll = resample_rollout(recorder.rollout(), clips[0].deltas.dt_s)
+    character = load_motion("walk").character
+    faded = rollout_targets(roll, character, clips)
+    (rows, previous, _, weight), *more = switch_fades(roll, SWITCH_FADE_S)
+    assert not more
+    assert previous == 0
+    assert np.all(np.diff(weight) > 0)
+    assert 0 < weight[0] < 0.2
+    assert weight[-1] > 0.8
+    hard = rollout_targets(roll, character, clips, switch_fade_s=0.0)
+    model = character.model
+
+    def step_norm(pose: np.ndarray, t: int) -> float:
+        return float(np.linalg.norm(pin.difference(model, pose[t - 1], pose[t])[6:]))
+
+    k = rows[0]
+    typical = np.median([step_norm(faded.pose, t) for t in range(1, k)])
+    assert step_norm(hard.pose, k) > 5 * typical  # the switch's pose jump without the fade
+    assert max(step_norm(faded.pose, t) for t in rows) < 3 * typical
+    after = np.arange(rows[-1] + 1, roll.num_steps)
+    np.testing.assert_array_equal(faded.pose[after], hard.pose[after])
