@@ -169,3 +169,20 @@ def test_mean_speed_of_a_turning_loop_is_along_its_arc(walk, turning_ref):
 
     straight = mean_speed_mps(build_reference(walk))
     assert mean_speed_mps(turning_ref) == pytest.approx(straight, rel=0.02)
+
+
+def test_the_gait_sway_of_heading_is_the_clip_s_own_not_its_turn(walk, turning_ref):
+    """srb-eval's gait-aligned heading error subtracts the clip's yaw sway: periodic,
+    of zero mean over a cycle, the straight walk's own deviation from its mean heading,
+    and the same for the walk turned 50 degrees a cycle (a steady turn is not sway)."""
+    from trainers.episodes import gait_sway_rad
+
+    straight = ReferenceClock(build_reference(walk))
+    times, sway = gait_sway_rad(straight)
+    assert times[0] == pytest.approx(0.0)
+    assert abs(np.mean(sway)) < np.radians(0.3)
+    yaw = np.unwrap(yaw_of(sample_reference(straight.ref, times).rot))
+    np.testing.assert_allclose(sway, yaw - yaw.mean(), atol=np.radians(0.5))
+    assert np.degrees(np.abs(sway).mean()) == pytest.approx(4.2, abs=0.3)
+    _, turned = gait_sway_rad(ReferenceClock(turning_ref))
+    np.testing.assert_allclose(turned, sway, atol=np.radians(1.5))

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass
 import gymnasium as gym
 import numpy as np
 
+from srb_env.sim.reference_clock import ReferenceClock
 from srb_env.spatial import heading_rad
 from trainers.policy import Policy
 from trainers.video import FrameGrabber
@@ -32,6 +33,10 @@ class EpisodeStats:
         qp_fallbacks: steps whose contact forces were a QP fallback (info ``qp_fallback``).
         heading_error_deg: mean |yaw - yaw_hat| over the steps, yaw_hat the target heading
             (the command, or the reference's heading without one), wrapped, degrees.
+        gait_heading_error_deg: the same against the command plus the clip's own yaw
+            sway at the step's reference time (``gait_sway_rad``): a character that
+            turned to every command at once, with the clip's gait, would score 0 here
+            and the clip's mean |sway| (the walk's 4.3 degrees) in ``heading_error_deg``.
         turns_settled: of the target's changes by more than ``SETTLED_DEG``, the fraction
             after which the heading came within ``SETTLED_DEG`` of it within
             ``SETTLE_WINDOW_S`` (changes with less than that time left are not counted);
@@ -48,10 +53,29 @@ class EpisodeStats:
     termination: str | None
     qp_fallbacks: int
     heading_error_deg: float
+    gait_heading_error_deg: float
     turns_settled: float | None
 
     def as_row(self) -> dict:
         return asdict(self)
+
+
+#: Samples per clip cycle of the yaw sway's table.
+SWAY_SAMPLES = 64
+
+
+def gait_sway_rad(clock: ReferenceClock) -> tuple[np.ndarray, np.ndarray]:
+    """The clip's own yaw sway over one cycle: its heading less the mean heading of the
+    cycle centred on each instant (a moving average over one period, so a turning
+    clip's steady turn is not sway), as (SWAY_SAMPLES,) reference times in [0, T) and
+    sways (rad); periodic in the reference time."""
+    period = clock.period_s
+    grid = np.arange(2 * SWAY_SAMPLES) * (period / SWAY_SAMPLES) - period / 2
+    yaw = np.unwrap([heading_rad(clock.at(t).rot) for t in grid])
+    window = np.convolve(yaw, np.ones(SWAY_SAMPLES) / SWAY_SAMPLES, mode="valid")
+    centre = SWAY_SAMPLES // 2  # window j spans samples j .. j + SWAY_SAMPLES - 1
+    times = grid[centre : centre + SWAY_SAMPLES]
+    return times, _wrap(yaw[centre : centre + SWAY_SAMPLES] - window[:SWAY_SAMPLES])
 
 
 #: A heading within this of its target counts as settled (issue 12's target, degrees).
@@ -103,7 +127,9 @@ def run_episode(
     com_errors, velocity_errors, foot_errors, rewards = [], [], [], []
     terminated = truncated = False
     fallbacks = 0
-    times, headings, targets = [], [], []
+    times, headings, targets, gait_targets = [], [], [], []
+    sway_t, sway = gait_sway_rad(base.simulation.clock)
+    period = base.simulation.clock.period_s
     while not (terminated or truncated):
         obs, reward, terminated, truncated, info = env.step(policy(obs, action_dim))
         fallbacks += bool(info["qp_fallback"])
@@ -115,6 +141,10 @@ def run_episode(
         times.append(snap.time_s)
         headings.append(heading_rad(snap.rot))
         targets.append(info["target_heading_rad"])
+        commanded = base.task.heading_command_rad is not None  # else the target sways
+        gait_targets.append(
+            targets[-1] + commanded * np.interp(now.time_s % period, sway_t, sway, period=period)
+        )
         com_errors.append(np.linalg.norm(snap.com_pos_m - snap.reference_com_pos_m))
         velocity_errors.append(np.linalg.norm(snap.lin_vel_mps - now.com_vel_mps))
         landed = snap.contact & ~stance
@@ -136,6 +166,9 @@ def run_episode(
         qp_fallbacks=fallbacks,
         heading_error_deg=float(
             np.degrees(np.mean(np.abs(_wrap(np.array(headings) - np.array(targets)))))
+        ),
+        gait_heading_error_deg=float(
+            np.degrees(np.mean(np.abs(_wrap(np.array(headings) - np.array(gait_targets)))))
         ),
         turns_settled=turns_settled(np.array(times), np.array(headings), np.array(targets)),
     )

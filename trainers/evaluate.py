@@ -36,6 +36,7 @@ class EvalSummary:
     mean_reward: float
     qp_fallbacks: int
     heading_error_deg: float
+    gait_heading_error_deg: float
     turns_settled: float | None
 
     @classmethod
@@ -56,6 +57,7 @@ class EvalSummary:
             mean_reward=float(np.mean([s.mean_reward for s in stats])),
             qp_fallbacks=sum(s.qp_fallbacks for s in stats),
             heading_error_deg=float(np.mean([s.heading_error_deg for s in stats])),
+            gait_heading_error_deg=float(np.mean([s.gait_heading_error_deg for s in stats])),
             turns_settled=float(np.mean(turns)) if turns else None,
         )
 
