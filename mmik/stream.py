@@ -25,7 +25,10 @@ each aligned on the SRB with its own deltas, blended with the weight; the joint 
 span every clip's. A swing is timed by the clip of the controller with the larger weight
 at its lift-off, read at that clip's own time; when that controller leaves the mix (the
 blend hands over, or a new one starts), the swing goes on from where its target is,
-timed by the clip then in force.
+timed by the clip then in force. A switch of controllers from one state to the next
+(a blend of 0 s) fades x_bar and Delta v from the previous controller's (its clock run
+on) to the new one's over ``SWITCH_FADE_S``, as the batch retarget does
+(``mmik.targets.switch_fades``).
 
 Poses are solved at the deltas' frame time ``deltas.dt_s`` (the caller feeds a state
 every ``dt_s`` of simulated time).
@@ -44,9 +47,10 @@ from mmik.ground import ground_height_fn
 from mmik.limits import limits_from_clip
 from mmik.retarget import solve_frame
 from mmik.solver import FrameTargets, MMIKSolver, MMIKWeights, SolverParams
-from mmik.targets import ClipTargets, blend_poses, clip_poses, stance_points
+from mmik.targets import SWITCH_FADE_S, ClipTargets, blend_poses, clip_poses, stance_points
 from srb_env.motion import Motion
 from srb_env.reference import ReferenceSRB
+from srb_env.reference.blend import smoothstep
 from srb_env.sim.reference_clock import ReferenceClock
 from srb_env.spatial import yaw_matrix, yaw_of
 
@@ -170,10 +174,39 @@ class StreamingRetargeter:
         """Forget the past: the next state starts a new motion (after a jump in time or
         place, such as an env reset)."""
         self._previous: tuple[np.ndarray, np.ndarray] | None = None
+        self._elapsed_s = 0.0
         self._last_velocity: np.ndarray | None = None
         n_feet = self._contact_ids.shape[0]
         self._last_stance: list[np.ndarray | None] = [None] * n_feet
         self._swing: list[_Swing | None] = [None] * n_feet
+        self._last_mix: Mix | None = None
+        self._clip_rate = 1.0  # the clip time's rate of the controller acting alone
+        self._fade: tuple[int, float, float, float] | None = None  # clip, tau, rate, start
+
+    def _switch_fade(self, mix: Mix) -> tuple[int, float, float] | None:
+        """The clip, clip time and weight of the new controller's x_bar while ``mix``
+        follows a switch within ``SWITCH_FADE_S`` (module docstring); None otherwise."""
+        last, self._last_mix = self._last_mix, mix
+        (a, b), _, (tau_a, _) = mix
+        alone = a == b
+        if last is None or not alone:
+            self._fade = None
+            return None
+        (last_a, last_b), _, (last_tau, _) = last
+        if last_a == last_b == a:
+            self._clip_rate = (tau_a - last_tau) / self.dt_s
+        elif last_a == last_b:  # switched from one step to the next
+            self._fade = (last_a, last_tau, self._clip_rate, self._elapsed_s)
+        else:  # a blend handed over
+            self._fade = None
+        if self._fade is None:
+            return None
+        clip, tau_s, rate, start_s = self._fade
+        elapsed_s = self._elapsed_s - start_s + self.dt_s
+        if elapsed_s >= SWITCH_FADE_S:
+            self._fade = None
+            return None
+        return clip, tau_s + rate * elapsed_s, float(smoothstep(elapsed_s / SWITCH_FADE_S))
 
     def _contact_points(self, q: np.ndarray) -> np.ndarray:
         """(F, K, 3) world contact-frame positions of pose ``q``."""
@@ -241,6 +274,14 @@ class StreamingRetargeter:
             tau = float(state.reference_time_s)
             mix = ((0, 0), 0.0, (tau, tau))
         pose, dv = self.reference_pose(state, mix)
+        fade = self._switch_fade(mix)
+        if fade is not None:
+            clip, tau_s, weight = fade
+            com, rot = np.asarray(state.com_pos_m)[None], np.asarray(state.rot)[None]
+            before = clip_poses(self.clips[clip], com, rot, np.array([tau_s]))
+            faded = blend_poses(self.model, before, (pose[None], dv[None]), np.array([weight]))
+            pose, dv = faded[0][0], faded[1][0]
+        self._elapsed_s += self.dt_s
         if self._previous is None:
             pose_vel = np.zeros(self.model.nv)
         else:

@@ -445,16 +445,13 @@ def test_walk_run_walk_stands_where_the_nearest_event_contacts_fell(seed):
     assert _runs_s(both, True, rollout.meta["dt_s"]).max(initial=0.0) <= 0.25
 
 
-def test_mmik_fades_a_switch_of_controllers_in_the_full_body():
-    """A switch (a blend of 0 s) changes the SRB's controller from one step to the next;
-    x_bar must fade from A's pose (its clock run on) to B's over ``SWITCH_FADE_S``,
-    with no pose jump at the switch, and be B's own after the fade."""
-    import pinocchio as pin
-
+@pytest.fixture(scope="module")
+def switched():
+    """walk_push switched to jump (a blend of 0 s), at 30 fps, with both clips' targets."""
     from mmik.deltas import load_deltas
     from mmik.fullbody_reference import FullBodyReference
     from mmik.resample import resample_rollout
-    from mmik.targets import SWITCH_FADE_S, ClipTargets, rollout_targets, switch_fades
+    from mmik.targets import ClipTargets
     from srb_env.locations import policies_dir
     from trainers.rollout import PlanSegment
 
@@ -462,13 +459,33 @@ def test_mmik_fades_a_switch_of_controllers_in_the_full_body():
         [PlanSegment(None, 1.0, "walk_push"), PlanSegment(None, 1.2, "jump", 0.0)], 3
     )
     assert fell is None
-    clips = []
+    clips, triples = [], []
     for name in ("walk_push", "jump"):
         motion = load_motion("walk" if name == "walk_push" else name)
         ref = load_reference(motion)
         deltas = load_deltas(policies_dir() / name / "deltas.npz")
         clips.append(ClipTargets(FullBodyReference(motion, ref), ref, deltas))
-    roll = resample_rollout(recorder.rollout(), clips[0].deltas.dt_s)
+        triples.append((motion, ref, deltas))
+    return recorder.rollout(), resample_rollout(recorder.rollout(), 1 / 30), clips, triples
+
+
+def _pose_steps(model, poses: np.ndarray) -> np.ndarray:
+    """(N - 1,) size of each frame's change of the joints (rad, tangent norm)."""
+    import itertools
+
+    import pinocchio as pin
+
+    pairs = itertools.pairwise(poses)
+    return np.array([np.linalg.norm(pin.difference(model, p, q)[6:]) for p, q in pairs])
+
+
+def test_mmik_fades_a_switch_of_controllers_in_the_full_body(switched):
+    """A switch (a blend of 0 s) changes the SRB's controller from one step to the next;
+    x_bar must fade from A's pose (its clock run on) to B's over ``SWITCH_FADE_S``,
+    with no pose jump at the switch, and be B's own after the fade."""
+    from mmik.targets import SWITCH_FADE_S, rollout_targets, switch_fades
+
+    _, roll, clips, _ = switched
     character = load_motion("walk").character
     faded = rollout_targets(roll, character, clips)
     (rows, previous, _, weight), *more = switch_fades(roll, SWITCH_FADE_S)
@@ -478,14 +495,44 @@ def test_mmik_fades_a_switch_of_controllers_in_the_full_body():
     assert 0 < weight[0] < 0.2
     assert weight[-1] > 0.8
     hard = rollout_targets(roll, character, clips, switch_fade_s=0.0)
-    model = character.model
-
-    def step_norm(pose: np.ndarray, t: int) -> float:
-        return float(np.linalg.norm(pin.difference(model, pose[t - 1], pose[t])[6:]))
-
     k = rows[0]
-    typical = np.median([step_norm(faded.pose, t) for t in range(1, k)])
-    assert step_norm(hard.pose, k) > 5 * typical  # the switch's pose jump without the fade
-    assert max(step_norm(faded.pose, t) for t in rows) < 3 * typical
+    steps_faded = _pose_steps(character.model, faded.pose)
+    typical = np.median(steps_faded[: k - 1])
+    assert _pose_steps(character.model, hard.pose)[k - 1] > 5 * typical  # the pose jump
+    assert steps_faded[k - 1 : rows[-1]].max() < 3 * typical
     after = np.arange(rows[-1] + 1, roll.num_steps)
     np.testing.assert_array_equal(faded.pose[after], hard.pose[after])
+
+
+def test_the_streaming_mmik_fades_a_switch_as_the_batch_does(switched, monkeypatch):
+    """srb-live's MMIK (``mmik.stream``) fed the switched rollout state by state: no
+    jump of the solved pose at the switch with the fade, one without it."""
+    import mmik.stream as stream_module
+    from mmik.stream import StreamingRetargeter
+    from srb_env.sim.simulation import Snapshot
+
+    raw, roll, _, triples = switched
+    names = [n for n in Snapshot._fields if hasattr(roll, n) and n != "reference"]
+
+    def solved() -> np.ndarray:
+        stream = StreamingRetargeter(*triples[0], raw.terrain_config)
+        stream.add_clip(*triples[1])
+        out = []
+        for t in range(roll.num_steps):
+            row = type("Row", (), {n: getattr(roll, n)[t] for n in names})()
+            mix = (
+                tuple(roll.controller[t]),
+                float(roll.blend_weight[t]),
+                tuple(roll.clip_time_s[t]),
+            )
+            out.append(stream.step(row, mix)[0])
+        return np.array(out)
+
+    model = triples[0][0].character.model
+    k = int(np.flatnonzero(roll.controller[1:, 0] != roll.controller[:-1, 0])[0]) + 1
+    steps = _pose_steps(model, solved())
+    typical = np.median(steps[: k - 1])
+    monkeypatch.setattr(stream_module, "SWITCH_FADE_S", 1e-9)
+    hard = _pose_steps(model, solved())
+    assert hard[k - 1] > 3 * typical
+    assert steps[k - 1 : k + 12].max() < 0.6 * hard[k - 1]
