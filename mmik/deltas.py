@@ -19,7 +19,7 @@ Per phase bin (B bins over [0, 2 pi), bin b centred at 2 pi b / B):
   baseline's heading frame R_y, x_dot_t the velocity of the reference as the baseline's
   env tracked it (the clip's pose moved rigidly onto the tracked COM frame, as eq. 6
   takes it), by central difference at frame t, so time-aligned with v_bar_t. Departure
-  (measured on the shipped run, body anchor, 1.66x the clip's pace): the clip's own
+  (measured on the run as first shipped, body anchor, 1.66x the clip's pace): the clip's own
   velocity at the baseline's reference times goes at pace x clip speed (5.9 m/s) where
   the SRB goes at its own (3.6 m/s), so Delta v carried 2.5 m/s (up to 5.4) that no
   full body standing on the SRB's feet can follow; and a backward difference against
