@@ -1,17 +1,17 @@
 """MMIK quality against the mocap floor: issue 11's targets for every shipped policy.
 
 For each shipped policy (``assets/policies/*``): a rollout of ``--seconds`` (seed fixed)
-on flat ground and on a 0.15 m height field (``srb-rollout``, pushes and the steered
-policies' heading commands off: the floor is the clip as it was captured), retargeted
-at 30 fps with the policy's own deltas, scored by ``mmik.quality`` (``mmik quality``);
-beside it, the floor: the policy's clip itself scored the same way (``mmik quality
---reference``), at the clip's pace and at the rollout's (eq. 5 lets a policy play the
-clip faster; jerk scales with the pace cubed; the verdicts are against the clip's own
-pace, the floors at the rollout's pace are shown beside them). Then the deltas
-ablation term by term (flat: all deltas, Delta T off, Delta v off, both off), and
-pushes of 200 N every 2 s at the head, an arm and a leg (walk_push), scored by the share
-of pushes whose pushed point moves along the force relative to the COM. Prints markdown
-tables (docs/mmik.md).
+on flat ground and on a 0.15 m height field (``srb-rollout``, pushes, the steered
+policies' heading commands and walk_env's randomisation off: the floor is the clip as it
+was captured), retargeted at 30 fps with the policy's own deltas, scored by
+``mmik.quality`` (``mmik quality``); beside it, the floor: the policy's clip itself
+scored the same way (``mmik quality --reference``), at the clip's pace and at the
+rollout's (eq. 5 lets a policy play the clip faster; jerk scales with the pace cubed;
+the verdicts are against the clip's own pace, the floors at the rollout's pace are shown
+beside them). Then the deltas ablation term by term (flat: all deltas, Delta T off,
+Delta v off, both off), and pushes of 200 N every 2 s at the head, an arm and a leg
+(walk_push), scored by the share of pushes whose pushed point moves along the force
+relative to the COM. Prints markdown tables (docs/mmik.md).
 
     .venv/bin/python benchmarks/mmik_quality.py [--seconds 15] [--seed 2] [--out DIR]
 
@@ -93,8 +93,9 @@ def main() -> None:
     floors: dict[tuple[str, float], dict] = {}
     for policy in args.policies:
         for ground, terrain in TERRAINS.items():
-            # pushes and heading commands off: the floor is the clip, straight and unpushed
-            kwargs = {"pushes": None, "heading_commands": None}
+            # pushes, heading commands and training draws (walk_env) off: the floor is the
+            # clip, straight and unpushed
+            kwargs = {"pushes": None, "heading_commands": None, "randomize": None}
             kwargs.update({"terrain": terrain} if terrain else {})
             name = out / f"{policy}_{'flat' if terrain is None else 'hf'}.npz"
             path = rollout(name, policy, seconds, args.seed, kwargs)

@@ -134,6 +134,7 @@ def build_controller(name: str, world: dict[str, Any]) -> Controller:
         **world,
         "pushes": None,
         "heading_commands": None,
+        "randomize": None,  # the page's world, not a training draw (walk_env)
     }
     steerable = kwargs.get("reference_anchor") == "root" and kwargs.get("steer_lead_deg", 0) > 0
     inner = make_env(env_id, kwargs)

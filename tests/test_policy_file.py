@@ -22,7 +22,7 @@ from trainers.config import ConfigError
 from trainers.policy import POLICY_DIR, Policy, UntrustedPickleError, resolve_policy
 from trainers.policy_file import PolicyFormatError, read_policy_file, write_policy_file
 
-SHIPPED = ("walk", "run", "jump", "walk_push")
+SHIPPED = ("walk", "run", "jump", "walk_push", "walk_env")
 TERRAIN = [i for i, name in enumerate(OBS_NAMES) if name.startswith("terrain_ahead")]
 
 
@@ -89,7 +89,8 @@ def _terrain_observations(policy: Policy, n_steps: int) -> np.ndarray:
         {"kind": "heightfield", "amplitude_m": 0.2},
         {"kind": "slope", "angle_deg": -5.0},
     ):
-        env_id, kwargs = policy.env_for(None, {"terrain": terrain, "pushes": None})
+        kwargs = {"terrain": terrain, "pushes": None, "randomize": None}
+        env_id, kwargs = policy.env_for(None, kwargs)
         env = gym.make(env_id, **kwargs)
         obs, _ = env.reset(seed=3)
         for _ in range(n_steps):
@@ -104,7 +105,8 @@ def _terrain_observations(policy: Policy, n_steps: int) -> np.ndarray:
 @pytest.mark.parametrize("name", SHIPPED)
 def test_shipped_policy_gives_the_actions_of_its_plain_sb3_export(name):
     """PPO.load + VecNormalize.load of the shipped SB3 files and Policy.load of the policy
-    file: the same normalised inputs and actions, on terrain the policy never saw."""
+    file: the same normalised inputs and actions, on terrain (which only walk_env, trained
+    with ``randomize``, saw: the others' terrain inputs never varied and are held at 0)."""
     policy = Policy.load(name)
     observations = _terrain_observations(policy, 300)
     assert np.ptp(observations[:, TERRAIN], axis=0).min() > 0.01  # the terrain samples vary
@@ -114,7 +116,10 @@ def test_shipped_policy_gives_the_actions_of_its_plain_sb3_export(name):
     normalizer.training = False
     model = PPO.load(POLICY_DIR / name / "model.zip", device="cpu")
     sb3_inputs = normalizer.normalize_obs(observations)
-    np.testing.assert_array_equal(sb3_inputs[:, TERRAIN], 0.0)  # never varied in training
+    if "randomize" in kwargs:
+        assert np.ptp(sb3_inputs[:, TERRAIN], axis=0).min() > 0.1  # read, not held
+    else:
+        np.testing.assert_array_equal(sb3_inputs[:, TERRAIN], 0.0)  # never varied in training
     np.testing.assert_allclose(
         np.array([policy.normalizer(o) for o in observations]), sb3_inputs, atol=1e-5
     )

@@ -7,9 +7,10 @@ import pytest
 
 from mmik.cli import main as mmik_main
 from mmik.output import load_npz
+from srb_env.locations import policies_dir
 from trainers.cli import rollout_main
 from trainers.evaluate import EvalSummary, evaluate
-from trainers.policy import POLICY_DIR, Policy, shipped_policies
+from trainers.policy import POLICY_DIR, Policy, resolve_policy, shipped_policies
 
 
 def test_shipped_walk_survives_seeded_flat_episodes():
@@ -40,6 +41,25 @@ def test_shipped_walk_push_survives_pushes_that_fell_the_walk():
         survival[name] = EvalSummary.of(stats).survival
     assert survival["walk_push"] >= 0.8, survival  # figures: docs/robustness.md
     assert survival["walk_push"] >= survival["walk"] + 0.3, survival
+
+
+def test_shipped_walk_env_climbs_stairs_that_fell_walk_push():
+    """walk_env, trained on randomised terrains, loads from the packaged assets with its
+    training env (randomisation on) and climbs 20 cm stairs, which walk_push, trained on
+    flat ground, never does (docs/robustness.md: 1.0 against 0 over 20 episodes)."""
+    assert "walk_env" in shipped_policies()
+    assert resolve_policy("walk_env") == policies_dir() / "walk_env" / "policy.json"
+    policy = Policy.load("walk_env")
+    assert policy.trained_on[1]["randomize"] == {"level": 1.0}
+    stairs = {"kind": "stairs", "rise_m": 0.2, "run_m": 0.3}
+    survival = {}
+    for name in ("walk_env", "walk_push"):
+        policy = Policy.load(name)
+        conditions = {"episode_s": 8.0, "terrain": stairs, "pushes": None, "randomize": None}
+        env_id, env_kwargs = policy.env_for(None, conditions)
+        survival[name] = EvalSummary.of(evaluate(policy, env_id, env_kwargs, 4, seed=0)).survival
+    assert survival["walk_env"] >= 0.75, survival
+    assert survival["walk_push"] <= 0.25, survival
 
 
 @pytest.mark.parametrize(
@@ -78,13 +98,15 @@ def test_shipped_steered_policy_turns_to_its_commands(name, turn_deg):
 
 
 @pytest.mark.parametrize(
-    "name", ["walk", "run", "jump", "walk_push", "walk_steer", "run_steer", "jump_steer"]
+    "name",
+    ["walk", "run", "jump", "walk_push", "walk_env", "walk_steer", "run_steer", "jump_steer"],
 )
 def test_shipped_policy_rollouts_retarget_with_their_deltas(name, tmp_path):
     """Each policy's rollout, retargeted with its shipped deltas, keeps the full body's
     contact points on their targets, every frame converged, no knee or elbow bent backwards."""
     rollout, out = tmp_path / "r.npz", tmp_path / "full.npz"
-    no_pushes = ["--env-kwargs", '{"pushes": null, "heading_commands": null}']
+    plain = '{"pushes": null, "heading_commands": null, "randomize": null}'
+    no_pushes = ["--env-kwargs", plain]
     assert (
         rollout_main([name, "--seconds", "3", "--seed", "2", *no_pushes, "-o", str(rollout)]) == 0
     )
