@@ -97,10 +97,15 @@ def test_shipped_steered_policy_turns_to_its_commands(name, turn_deg):
     assert survived >= 3, survived
 
 
-@pytest.mark.parametrize(
-    "name",
-    ["walk", "run", "jump", "walk_push", "walk_env", "walk_steer", "run_steer", "jump_steer"],
-)
+#: Every shipped policy, each with its MMIK deltas (issue 11's targets for each).
+SHIPPED = ["walk", "run", "jump", "walk_push", "walk_env", "walk_steer", "run_steer", "jump_steer"]
+
+
+def test_every_shipped_policy_is_checked_here():
+    assert sorted(SHIPPED) == shipped_policies()
+
+
+@pytest.mark.parametrize("name", SHIPPED)
 def test_shipped_policy_rollouts_retarget_with_their_deltas(name, tmp_path):
     """Each policy's rollout, retargeted with its shipped deltas, keeps the full body's
     contact points on their targets, every frame converged, no knee or elbow bent backwards."""
