@@ -108,15 +108,26 @@ def _check_space(space: gym.Space, what: str) -> None:
 class _IntoRow(gym.Wrapper):
     """``step`` through the env's ``step_into``: the observation into ``row`` (a view of
     the env's shared row, returned as the observation), the full info only when
-    ``full_info`` or at an episode's end."""
+    ``full_info`` or at an episode's end. :meth:`replay` hands a step the block took to
+    the wrappers outside (SB3's ``Monitor`` at an episode's end)."""
 
     def __init__(self, env: gym.Env, row: np.ndarray, full_info: bool):
         super().__init__(env)
         self.row, self.full_info = row, full_info
+        self._taken: tuple[float, bool, bool, dict] | None = None
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
-        reward, terminated, truncated, info = self.env.step_into(action, self.row, self.full_info)
+        if self._taken is not None:
+            (reward, terminated, truncated, info), self._taken = self._taken, None
+        else:
+            reward, terminated, truncated, info = self.env.step_into(action, self.row, self.full_info)
         return self.row, reward, terminated, truncated, info
+
+    def replay(self, outer: gym.Env, action: np.ndarray, taken: tuple) -> tuple:
+        """``outer.step(action)`` (a wrapper of this one) returning ``taken``, the
+        (reward, terminated, truncated, info) of a step already taken."""
+        self._taken = taken
+        return outer.step(action)
 
 
 def _steps_into(env: gym.Env) -> bool:
@@ -127,13 +138,16 @@ def _steps_into(env: gym.Env) -> bool:
 
 class _WorkerVecEnv(DummyVecEnv):
     """A worker's envs: ``DummyVecEnv`` stepping from and into shared arrays, returning
-    only its infos, without a deep copy, optionally reduced to ``info_keys``."""
+    only its infos, without a deep copy, optionally reduced to ``info_keys``; its box
+    envs stepped as one block (:class:`srb_env.envs.block_step.BlockStep`)."""
 
     def __init__(self, env_fns: list[Callable[[], gym.Env]], info_keys: tuple[str, ...] | None):
         super().__init__(env_fns)
         self.info_keys = info_keys
         self.shared: SharedStepBuffers | None = None
         self.rows = slice(0, self.num_envs)
+        self.block: Any = None
+        self._into: list[_IntoRow | None] = [None] * self.num_envs
 
     def attach(self, name: str, n_envs: int, rows: slice) -> None:
         """Step from and into rows ``rows`` of the shared block ``name``."""
@@ -144,13 +158,24 @@ class _WorkerVecEnv(DummyVecEnv):
         self.buf_obs[None] = arrays["observations"][rows]
         self.buf_rews = arrays["rewards"][rows]
         self.buf_dones = arrays["dones"][rows]
-        full_info = self.info_keys is None or not CHEAP_INFO_KEYS.issuperset(self.info_keys)
+        self.full_info = self.info_keys is None or not CHEAP_INFO_KEYS.issuperset(self.info_keys)
         for i, env in enumerate(self.envs):  # alone or under one Monitor
             row = self.buf_obs[None][i]
             if type(env) is Monitor and _steps_into(env.env):
-                env.env = _IntoRow(env.env, row, full_info)
+                env.env = self._into[i] = _IntoRow(env.env, row, self.full_info)
             elif _steps_into(env):
-                self.envs[i] = _IntoRow(env, row, full_info)
+                self.envs[i] = self._into[i] = _IntoRow(env, row, self.full_info)
+        if any(self._into):
+            from srb_env.envs.block_step import BlockStep
+
+            envs = [None if into is None else into.env for into in self._into]
+            self.block = BlockStep(envs, self.buf_obs[None])
+
+    def touched(self) -> None:
+        """Something but a step reached the envs (a reset, a setting, a method): the block
+        re-reads them before its next step."""
+        if self.block is not None:
+            self.block.invalidate()
 
     def step_shared(self) -> tuple[list[dict], dict[int, dict]]:
         """Step every env on its shared action row; results go to the shared rows.
@@ -160,20 +185,42 @@ class _WorkerVecEnv(DummyVecEnv):
             index; the others' are unchanged, so they do not cross the pipe).
         """
         actions = self.shared.arrays["actions"][self.rows].copy()
+        taken = {} if self.block is None else self.block.step(actions, self.full_info)
         reset_infos = {}
         for i, env in enumerate(self.envs):
-            obs, self.buf_rews[i], terminated, truncated, info = env.step(actions[i])
-            self.buf_dones[i] = terminated or truncated
+            if i in taken:
+                obs, reward, terminated, truncated, info = self._after_block(i, actions[i], taken[i])
+            else:
+                obs, reward, terminated, truncated, info = env.step(actions[i])
+            self.buf_rews[i] = reward
+            self.buf_dones[i] = done = terminated or truncated
             info["TimeLimit.truncated"] = truncated and not terminated
-            if self.buf_dones[i]:
+            if done:
                 info["terminal_observation"] = obs.copy()  # (obs may be the shared row)
                 obs, reset_infos[i] = env.reset()
                 self.reset_infos[i] = reset_infos[i]
-            self._save_obs(i, obs)
+                if self.block is not None:
+                    self.block.invalidate(i)
+            into = self._into[i]
+            if into is None or obs is not into.row:  # (the block wrote into the row)
+                self._save_obs(i, obs)
             if self.info_keys is not None:
                 info = {k: info[k] for k in self.info_keys if k in info}
             self.buf_infos[i] = info
         return self.buf_infos, reset_infos
+
+    def _after_block(self, i: int, action: np.ndarray, taken: tuple) -> tuple:
+        """Env ``i``'s step taken by the block, as its wrappers would return it: SB3's
+        ``Monitor`` books the reward (and at an episode's end makes its record)."""
+        reward, terminated, truncated, info = taken
+        into, env = self._into[i], self.envs[i]
+        if info is None:
+            info = {"qp_fallback": self.block.qp_fallback(i)}
+        if env is into or terminated or truncated:
+            return into.replay(env, action, (reward, terminated, truncated, info))
+        env.rewards.append(float(reward))  # Monitor.step's bookkeeping of an ongoing episode
+        env.total_steps += 1
+        return into.row, reward, terminated, truncated, info
 
     def close(self) -> None:
         super().close()
@@ -209,6 +256,8 @@ def _worker(
                 envs.close()
                 remote.close()
                 return
+            if cmd != "step":
+                envs.touched()
             remote.send(handlers[cmd](data))
     except (EOFError, KeyboardInterrupt):
         return

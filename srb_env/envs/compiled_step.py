@@ -36,6 +36,7 @@ on the default OSQP path.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
@@ -117,6 +118,27 @@ class EnvStepOutput(NamedTuple):
 
     observation: np.ndarray
     tracking_com_pos_m: np.ndarray
+
+
+class EnvSlot(NamedTuple):
+    """One env's records as a block of envs is stepped (:mod:`srb_env.envs.block_step`):
+    :func:`env_step`'s arguments but the per-step scalars (tau, the heading command, the
+    push's steps left, which the block keeps in an array).
+
+    Attributes:
+        constants, state, buffers: :func:`env_step`'s.
+        anchor: ``NO_ANCHOR`` (the supported anchors).
+        push_force_n, push_point_body_m: the push's (``PushInput``'s arrays).
+        out: where the observation and the tracking target go.
+    """
+
+    constants: EnvStepConstants
+    state: StateRecord
+    buffers: PolicyStepBuffers
+    anchor: Anchor
+    push_force_n: np.ndarray
+    push_point_body_m: np.ndarray
+    out: EnvStepOutput
 
 
 @njit(cache=True)
@@ -301,7 +323,7 @@ class CompiledEnvStep:
             FloatingPointError: a non-finite observation (the simulation diverged).
         """
         env = self._env
-        sim, task = env.simulation, env.task
+        sim = env.simulation
         action = np.ascontiguousarray(action, dtype=float)
         if action.shape != (ACTION_DIM,):
             raise ValueError(f"action must have shape ({ACTION_DIM},), got {action.shape}")
@@ -311,17 +333,11 @@ class CompiledEnvStep:
                 f"observation_out must be a contiguous ({OBS_DIM},) float32 array, got "
                 f"{out.shape} {out.dtype}"
             )
-        steps = sim.steps
-        if steps in self._push_steps or (steps >= task.episode_steps and self._pushes):
-            self._start_push(action)
-        command = task.heading_command_rad
-        inputs = EnvStepInput(
-            action,
-            sim.reference_time_s,
-            NO_ANCHOR,
-            math.nan if command is None else command,
-            sim.push_input(),
-        )
+        if self.push_due():
+            self.start_push(action)
+        push = sim.push_input()
+        command = self.heading_command_rad()
+        inputs = EnvStepInput(action, sim.reference_time_s, NO_ANCHOR, command, push)
         tracking = np.empty(3)
         done = self._kernel(
             self._constants,
@@ -330,20 +346,71 @@ class CompiledEnvStep:
             inputs,
             EnvStepOutput(observation_out, tracking),
         )
+        return self.finish(done, action, tracking)
+
+    def push_due(self) -> bool:
+        """Whether a scheduled push may start at this step (:meth:`start_push` decides)."""
+        steps = self._env.simulation.steps
+        return steps in self._push_steps or (steps >= self._env.task.episode_steps and self._pushes)
+
+    def next_push_step(self, from_step: int | None = None) -> float:
+        """The first step from ``from_step`` (None: now) on at which :meth:`push_due`
+        holds (inf: none)."""
+        steps = self._env.simulation.steps if from_step is None else from_step
+        limit = self._env.task.episode_steps
+        if not self._pushes:
+            return math.inf
+        return min((k for k in self._push_steps if k >= steps), default=max(steps, limit))
+
+    def heading_command_rad(self) -> float:
+        """The task's heading command as :func:`env_step` takes it (NaN for none)."""
+        command = self._env.task.heading_command_rad
+        return math.nan if command is None else command
+
+    def finish(
+        self, done: Sequence[Any], action: np.ndarray, tracking_com_pos_m: np.ndarray
+    ) -> tuple[float, bool, bool]:
+        """Take over :func:`env_step`'s result ``done`` (its tuple, or the same values as
+        floats): the errors raised as the Python step raises them, the simulation's state
+        committed; (reward, terminated, truncated) returned.
+
+        Args:
+            done: what :func:`env_step` returned.
+            action: the step's action (named in an error).
+            tracking_com_pos_m: (3,) the tracking target it wrote (kept: a new array).
+        """
+        sim = self._env.simulation
         code, tau_s, steps_left, outcome, status, iterations, total, fallback, pushed = done[:9]
         if code in (BAD_ACTION, BAD_RATE):
             self._raise_before(action, done[9])
         if code == BAD_QP_INPUT:
             sim.policy_step.raise_bad_input(sim.body)
-        sim.commit_compiled_step(CompiledAdvance(tau_s, steps_left, pushed, done[9], tracking))
-        self._last = (outcome, status, iterations, bool(fallback), total)
+        advance = CompiledAdvance(tau_s, int(steps_left), bool(pushed), done[9], tracking_com_pos_m)
+        sim.commit_compiled_step(advance)
+        self._last = (outcome, status, iterations, fallback, total)
         if code == BAD_OBSERVATION:
-            task.after_step(sim)  # raises FloatingPointError, naming the state
+            self._env.task.after_step(sim)  # raises FloatingPointError, naming the state
         terminated = done[11] != 0
-        truncated = not terminated and sim.steps >= task.episode_steps
+        truncated = not terminated and sim.steps >= self._env.task.episode_steps
         return done[10], terminated, truncated
 
-    def _start_push(self, action: np.ndarray) -> None:
+    def slot(self, observation_row: np.ndarray, tracking_com_pos_m: np.ndarray) -> EnvSlot:
+        """What :func:`srb_env.envs.block_step.block_step` reads and writes of this env
+        (:meth:`supported` must be True; valid until the next reset, push or rebinding):
+        the observation goes to ``observation_row`` ((OBS_DIM,) float32) and the tracking
+        target to ``tracking_com_pos_m`` ((3,))."""
+        push = self._env.simulation.push_input()
+        return EnvSlot(
+            self._constants,
+            self._env.simulation.body,
+            self._buffers,
+            NO_ANCHOR,
+            push.force_n,
+            push.point_body_m,
+            EnvStepOutput(observation_row, tracking_com_pos_m),
+        )
+
+    def start_push(self, action: np.ndarray) -> None:
         """A scheduled push due now, as ``TrackingTask.before_step`` starts it (the action
         checked first, so that a bad action raises before the generator is drawn)."""
         env = self._env
@@ -366,11 +433,11 @@ class CompiledEnvStep:
     @property
     def qp_fallback(self) -> bool:
         """Whether any QP step of the last step fell back (the info's ``qp_fallback``)."""
-        return self._last[3]
+        return bool(self._last[3])
 
     def step_result(self) -> StepResult:
         """The simulation's :class:`StepResult` of the last step (built now; valid until
         the next step)."""
-        outcome, status, iterations, fallback, total = self._last
+        outcome, status, iterations, fallback, total = (int(v) for v in self._last)
         solution = self._env.simulation.policy_step.solution(outcome, status, iterations)
-        return StepResult(solution, fallback, total)
+        return StepResult(solution, bool(fallback), total)

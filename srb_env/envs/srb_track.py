@@ -335,20 +335,25 @@ class SRBTrackEnv(gym.Env):
         Raises:
             As :meth:`step`.
         """
-        compiled = self._compiled_step()
+        compiled = self.compiled_step()
         if compiled is None:
             obs, reward, terminated, truncated, info = self.step(action)
             observation_out[:] = obs
             return reward, terminated, truncated, info
         reward, terminated, truncated = compiled.step(action, observation_out)
         if full_info or terminated or truncated:
-            self._last = compiled.step_result()
-            return reward, terminated, truncated, self._info(self.task.after_step(self.simulation))
+            return reward, terminated, truncated, self.info_after_compiled_step()
         return reward, terminated, truncated, {"qp_fallback": compiled.qp_fallback}
 
-    def _compiled_step(self) -> Any:
-        """The compiled env step when the configuration in force supports it, else None
-        (the module is imported, and its kernel compiled, on the box path only)."""
+    def info_after_compiled_step(self) -> dict[str, Any]:
+        """:meth:`step`'s full info after a step of the compiled env step (built now)."""
+        self._last = self._compiled.step_result()
+        return self._info(self.task.after_step(self.simulation))
+
+    def compiled_step(self) -> Any:
+        """The compiled env step (:class:`srb_env.envs.compiled_step.CompiledEnvStep`)
+        when the configuration in force supports it, else None (the module is imported,
+        and its kernel compiled, on the box path only)."""
         if self.simulation.policy_step is None:
             return None
         if self._compiled is None:
