@@ -120,7 +120,8 @@ class _IntoRow(gym.Wrapper):
         if self._taken is not None:
             (reward, terminated, truncated, info), self._taken = self._taken, None
         else:
-            reward, terminated, truncated, info = self.env.step_into(action, self.row, self.full_info)
+            step = self.env.step_into(action, self.row, self.full_info)
+            reward, terminated, truncated, info = step
         return self.row, reward, terminated, truncated, info
 
     def replay(self, outer: gym.Env, action: np.ndarray, taken: tuple) -> tuple:
@@ -169,12 +170,14 @@ class _WorkerVecEnv(DummyVecEnv):
             from srb_env.envs.block_step import BlockStep
 
             envs = [None if into is None else into.env for into in self._into]
-            self.block = BlockStep(envs, self.buf_obs[None])
+            self.block = BlockStep(envs, self.buf_obs[None], self.buf_rews, self.buf_dones)
 
     def touched(self) -> None:
-        """Something but a step reached the envs (a reset, a setting, a method): the block
-        re-reads them before its next step."""
+        """Something but a step is about to reach the envs (a reset, a setting, a method,
+        an attribute read): the block commits its state to them and re-reads them before
+        its next step."""
         if self.block is not None:
+            self.block.flush()
             self.block.invalidate()
 
     def step_shared(self) -> tuple[list[dict], dict[int, dict]]:
@@ -185,11 +188,22 @@ class _WorkerVecEnv(DummyVecEnv):
             index; the others' are unchanged, so they do not cross the pipe).
         """
         actions = self.shared.arrays["actions"][self.rows].copy()
-        taken = {} if self.block is None else self.block.step(actions, self.full_info)
+        stepped = set()
+        ended = {}
+        if self.block is not None:
+            taken = self.block.step(actions, self.full_info)
+            ended = taken.ended
+            stepped = self._book_block(taken)
         reset_infos = {}
         for i, env in enumerate(self.envs):
-            if i in taken:
-                obs, reward, terminated, truncated, info = self._after_block(i, actions[i], taken[i])
+            if i in stepped:
+                continue
+            if i in ended:  # the block took the step: the wrappers outside see it now
+                terminated, truncated, info = ended[i]
+                taken_step = (float(self.block_rewards[i]), terminated, truncated, info)
+                obs, reward, terminated, truncated, info = self._into[i].replay(
+                    env, actions[i], taken_step
+                )
             else:
                 obs, reward, terminated, truncated, info = env.step(actions[i])
             self.buf_rews[i] = reward
@@ -201,26 +215,32 @@ class _WorkerVecEnv(DummyVecEnv):
                 self.reset_infos[i] = reset_infos[i]
                 if self.block is not None:
                     self.block.invalidate(i)
-            into = self._into[i]
-            if into is None or obs is not into.row:  # (the block wrote into the row)
-                self._save_obs(i, obs)
-            if self.info_keys is not None:
-                info = {k: info[k] for k in self.info_keys if k in info}
-            self.buf_infos[i] = info
+            self._save_obs(i, obs)
+            self.buf_infos[i] = self._kept(info)
         return self.buf_infos, reset_infos
 
-    def _after_block(self, i: int, action: np.ndarray, taken: tuple) -> tuple:
-        """Env ``i``'s step taken by the block, as its wrappers would return it: SB3's
-        ``Monitor`` books the reward (and at an episode's end makes its record)."""
-        reward, terminated, truncated, info = taken
-        into, env = self._into[i], self.envs[i]
-        if info is None:
-            info = {"qp_fallback": self.block.qp_fallback(i)}
-        if env is into or terminated or truncated:
-            return into.replay(env, action, (reward, terminated, truncated, info))
-        env.rewards.append(float(reward))  # Monitor.step's bookkeeping of an ongoing episode
-        env.total_steps += 1
-        return into.row, reward, terminated, truncated, info
+    def _book_block(self, taken: Any) -> set[int]:
+        """The infos of the block's ongoing episodes (SB3's ``Monitor`` books their
+        rewards, as its ``step`` does); returns those envs. The block already wrote their
+        observations, rewards and dones."""
+        stepped = set()
+        self.block_rewards = dict(zip(taken.members, taken.rewards, strict=True))
+        for i, reward, fallback in zip(taken.members, taken.rewards, taken.fallbacks, strict=True):
+            if i in taken.ended:
+                continue
+            env = self.envs[i]
+            if env is not self._into[i]:  # a Monitor
+                env.rewards.append(reward)
+                env.total_steps += 1
+            self.buf_infos[i] = self._kept({"qp_fallback": fallback, "TimeLimit.truncated": False})
+            stepped.add(i)
+        return stepped
+
+    def _kept(self, info: dict) -> dict:
+        """``info`` reduced to ``info_keys``."""
+        if self.info_keys is None:
+            return info
+        return {k: info[k] for k in self.info_keys if k in info}
 
     def close(self) -> None:
         super().close()

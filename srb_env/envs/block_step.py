@@ -24,7 +24,7 @@ hence ``SRBTrackEnv.step``'s, bit for bit (tests/test_block_step.py).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numba
 import numpy as np
@@ -32,39 +32,75 @@ from numba import njit
 from numba.typed import List
 
 from srb_env.compiled import specialise
-from srb_env.envs.compiled_step import OK, EnvSlot, EnvStepInput, env_step, unsupported_reason
+from srb_env.envs.compiled_step import (
+    BAD_ACTION,
+    BAD_QP_INPUT,
+    BAD_RATE,
+    OK,
+    EnvSlot,
+    EnvStepInput,
+    env_step,
+    unsupported_reason,
+)
 from srb_env.sim.policy_step import PushInput
 from srb_env.task.action import ACTION_DIM
+from srb_env.task.observation import OBS_DIM
 
 if TYPE_CHECKING:
     from srb_env.envs.srb_track import SRBTrackEnv
 
 #: Columns of the block's per-step scalars: tau (s), the push's QP steps left, the heading
-#: command (rad, NaN for none), policy steps since the reset, the next step a push may
-#: start at (inf: none).
-TAU, PUSH_STEPS_LEFT, HEADING, STEPS, NEXT_PUSH = range(5)
-CLOCK_FIELDS = 5
-#: Columns of the block's results: :func:`~srb_env.envs.compiled_step.env_step`'s tuple.
-RESULT_FIELDS = 12
+#: command (rad, NaN for none), policy steps since the reset, the episode's length in
+#: policy steps, the next step a push may start at (inf: none).
+TAU, PUSH_STEPS_LEFT, HEADING, STEPS, EPISODE_STEPS, NEXT_PUSH = range(6)
+CLOCK_FIELDS = 6
+#: Columns of the block's results: :func:`~srb_env.envs.compiled_step.env_step`'s tuple
+#: (the reward at ``REWARD``, the QP's fallback flag at ``FALLBACK``), then the
+#: terminated and truncated flags.
+FALLBACK, REWARD, TERMINATED, TRUNCATED = 7, 10, 12, 13
+RESULT_FIELDS = 14
+
+
+class BlockOutputs(NamedTuple):
+    """Where :func:`block_step` writes, one row per env.
+
+    Attributes:
+        observations: (N, OBS_DIM) float32.
+        rewards: (N,) float32 (as a vector env keeps them).
+        dones: (N,) bool, terminated or truncated.
+        results: (N, RESULT_FIELDS) float64, of each env's last step that changed it.
+        advanced: (N,) bool, set for each env whose state a step changed.
+        refused: (2,) the status code and phase rate of a step refused before it
+            changed anything (``OK`` when none was).
+    """
+
+    observations: np.ndarray
+    rewards: np.ndarray
+    dones: np.ndarray
+    results: np.ndarray
+    advanced: np.ndarray
+    refused: np.ndarray
 
 
 @njit(cache=True)
 def block_step(
-    slots: Any, members: np.ndarray, actions: np.ndarray, clock: np.ndarray, results: np.ndarray
+    slots: Any, members: np.ndarray, actions: np.ndarray, clock: np.ndarray, out: BlockOutputs
 ) -> int:
-    """:func:`env_step` for each env ``members[k]`` in turn (``slots[k]`` its records),
-    stopping after the first that does not return ``OK``.
+    """:func:`env_step` for each env ``members[k]`` in turn (``slots[k]`` its records;
+    the observation goes where its slot says, a row of ``out.observations``), stopping
+    after the first that does not return ``OK``.
 
     Args:
         slots: typed list of :class:`EnvSlot`, one per member.
-        members: (K,) int64, the members' rows in ``actions``, ``clock``, ``results``.
-        actions: (N, ACTION_DIM) the raw actions (float32 or float64).
+        members: (K,) int64, the members' rows in ``actions``, ``clock`` and ``out``.
+        actions: (N, ACTION_DIM) the raw actions (float32).
         clock: (N, CLOCK_FIELDS) the per-step scalars, advanced in place.
-        results: (N, RESULT_FIELDS) ``env_step``'s tuple per member, written.
+        out: rewards, dones and results written.
 
     Returns:
         The position in ``members`` of the env that stopped the loop, or -1.
     """
+    out.refused[0] = OK
     for k in range(members.shape[0]):
         i, slot = members[k], slots[k]
         action = np.empty(ACTION_DIM)
@@ -73,13 +109,25 @@ def block_step(
         push = PushInput(slot.push_force_n, slot.push_point_body_m, int(clock[i, PUSH_STEPS_LEFT]))
         inputs = EnvStepInput(action, clock[i, TAU], slot.anchor, clock[i, HEADING], push)
         done = env_step(slot.constants, slot.state, slot.buffers, inputs, slot.out)
-        row = results[i]
+        code = done[0]
+        if code == BAD_ACTION or code == BAD_RATE:
+            out.refused[0], out.refused[1] = code, done[9]
+            return k
+        row = out.results[i]
         row[0], row[1], row[2], row[3] = done[0], done[1], done[2], done[3]
         row[4], row[5], row[6], row[7] = done[4], done[5], done[6], done[7]
         row[8], row[9], row[10], row[11] = done[8], done[9], done[10], done[11]
+        if code == BAD_QP_INPUT:
+            return k
         clock[i, TAU], clock[i, PUSH_STEPS_LEFT] = done[1], done[2]
         clock[i, STEPS] += 1
-        if done[0] != OK:
+        out.advanced[i] = True
+        terminated = done[11] != 0
+        truncated = not terminated and clock[i, STEPS] >= clock[i, EPISODE_STEPS]
+        row[TERMINATED], row[TRUNCATED] = terminated, truncated
+        out.rewards[i] = done[10]
+        out.dones[i] = terminated or truncated
+        if code != OK:
             return k
     return -1
 
@@ -98,25 +146,52 @@ def _put_slot(slots: Any, k: int, slot: EnvSlot) -> None:
     slots[k] = slot
 
 
+class BlockTaken(NamedTuple):
+    """What one :meth:`BlockStep.step` did.
+
+    Attributes:
+        members: the env indices stepped (the others are :attr:`BlockStep.outside`).
+        rewards: their rewards (float64, as ``step`` returns them).
+        fallbacks: whether a QP step of theirs fell back (``info["qp_fallback"]``).
+        ended: {env index: (terminated, truncated, full info)} of the envs whose episode
+            ended (all members with ``full_info``: the info of every step).
+    """
+
+    members: list[int]
+    rewards: list[float]
+    fallbacks: list[bool]
+    ended: dict[int, tuple[bool, bool, dict]]
+
+
 class BlockStep:
-    """:func:`block_step` bound to a worker's envs and their observation rows.
+    """:func:`block_step` bound to a worker's envs and the arrays it writes.
+
+    The block keeps the members' per-step scalars and last results itself and commits
+    them to the envs' simulations (:meth:`flush`) only when something reads them: at an
+    episode's end, before an error is raised, and when the caller calls :meth:`flush`,
+    which it must before anything but :meth:`step` reads or changes an env (a reset, a
+    setting, a snapshot); then :meth:`invalidate`, and the block re-reads the env.
 
     Args:
         envs: the envs (``SRBTrackEnv``, unwrapped; None: an env the caller steps).
-        observations: (len(envs), OBS_DIM) float32, C-contiguous: env i's observation is
-            written to row i (a vector env's shared block).
-
-    Call :meth:`invalidate` after anything but :meth:`step` touched an env (a reset, a
-    setting, a command): the block re-reads it before the next step.
+        observations, rewards, dones: where the block writes, row i for env i, as
+            :class:`BlockOutputs` (a vector env's shared rows).
     """
 
-    def __init__(self, envs: Sequence[SRBTrackEnv | None], observations: np.ndarray):
+    def __init__(
+        self,
+        envs: Sequence[SRBTrackEnv | None],
+        observations: np.ndarray,
+        rewards: np.ndarray,
+        dones: np.ndarray,
+    ):
         n = len(envs)
         self._envs = list(envs)
-        self._rows = observations
+        self._dirty = np.zeros(n, bool)  # stepped since the last commit
+        results = np.zeros((n, RESULT_FIELDS))
+        self._out = BlockOutputs(observations, rewards, dones, results, self._dirty, np.zeros(2))
         self._tracking = np.zeros((n, 3))
         self._clock = np.zeros((n, CLOCK_FIELDS))
-        self._results = np.zeros((n, RESULT_FIELDS))
         self._stale = set(range(n))
         self._compiled: list[Any] = [None] * n
         #: Env index -> why it is not in the block (steps through the caller's path).
@@ -129,19 +204,18 @@ class BlockStep:
         self._kernels: tuple[Any, Any, Any] | None = None
 
     def invalidate(self, index: int | None = None) -> None:
-        """Env ``index`` (None: every env) changed outside :meth:`step`."""
+        """Env ``index`` (None: every env) changed outside :meth:`step` (after
+        :meth:`flush`): re-read before the next step."""
         self._stale.update(range(len(self._envs)) if index is None else (index,))
 
-    def step(
-        self, actions: np.ndarray, full_info: bool = False
-    ) -> dict[int, tuple[float, bool, bool, dict | None]]:
-        """Step every env in the block on its row of ``actions`` ((N, ACTION_DIM)).
+    def flush(self) -> None:
+        """Commit every member's state to its simulation."""
+        for i in np.flatnonzero(self._dirty).tolist():
+            self._commit(i)
 
-        Returns:
-            {env index: (reward, terminated, truncated, info)} for the envs stepped: the
-            info is ``step``'s full info when ``full_info`` or at an episode's end, else
-            None (its ``qp_fallback`` is :meth:`qp_fallback`). The envs of
-            :attr:`outside` are not stepped.
+    def step(self, actions: np.ndarray, full_info: bool = False) -> BlockTaken:
+        """Step every env in the block on its row of ``actions`` ((N, ACTION_DIM)
+        float32): observations, rewards and dones written to the outputs' rows.
 
         Raises:
             As ``SRBTrackEnv.step``, for the first env that fails (the envs before it
@@ -150,34 +224,55 @@ class BlockStep:
         if self._stale:
             self._refresh()
         members, clock = self._members, self._clock
-        for k in np.flatnonzero(clock[members, STEPS] >= clock[members, NEXT_PUSH]):
-            self._start_push(members[k], actions[members[k]])
+        for k in np.flatnonzero(clock[members, STEPS] >= clock[members, NEXT_PUSH]).tolist():
+            self._start_push(int(members[k]), actions[members[k]])
         stopped = -1
         if members.shape[0]:
-            stopped = self._kernels[0](self._slots, members, actions, clock, self._results)
-        last = members.shape[0] if stopped < 0 else stopped + 1
-        out = {}
-        for i in members[:last].tolist():
-            compiled = self._compiled[i]
-            done = self._results[i].tolist()
-            reward, terminated, truncated = compiled.finish(
-                done, actions[i], self._tracking[i].copy()
-            )
-            info = None
-            if full_info or terminated or truncated:
-                info = self._envs[i].info_after_compiled_step()
-            if terminated or truncated:
-                self._stale.add(i)  # the caller resets it
-            out[i] = (reward, terminated, truncated, info)
-        return out
+            stopped = self._kernels[0](self._slots, members, actions, clock, self._out)
+        if stopped >= 0:
+            self._raise(int(members[stopped]), actions)
+        results = self._out.results
+        ended = {}
+        for i in np.flatnonzero(self._out.dones[members] | full_info).tolist():
+            index = int(members[i])
+            self._commit(index)
+            terminated, truncated = results[index, TERMINATED:].tolist()
+            info = self._envs[index].info_after_compiled_step()
+            ended[index] = (bool(terminated), bool(truncated), info)
+        return BlockTaken(
+            members.tolist(),
+            results[members, REWARD].tolist(),
+            (results[members, FALLBACK] != 0).tolist(),
+            ended,
+        )
 
-    def qp_fallback(self, index: int) -> bool:
-        """Whether a QP step of env ``index``'s last step fell back."""
-        return bool(self._results[index, 7])
+    def _raise(self, index: int, actions: np.ndarray) -> None:
+        """The error of env ``index``'s step, which stopped the block: the other members
+        committed first (a refused step leaves its env as it was; after any other error
+        the env needs a reset, as after the per-env path's)."""
+        code, rate = self._out.refused.tolist()
+        if code != OK:
+            self.flush()
+            self._compiled[index].raise_refused(int(code), actions[index], rate)
+        self._dirty[index] = False
+        self.flush()
+        self._commit(index)  # raises (a non-finite QP input or observation)
+        raise RuntimeError(f"block_step stopped at env {index} without an error")  # unreachable
+
+    def _commit(self, index: int) -> None:
+        """Env ``index``'s last step committed (:meth:`CompiledEnvStep.finish`)."""
+        self._dirty[index] = False
+        done = self._out.results[index].tolist()
+        self._compiled[index].finish(
+            done, self._tracking[index].copy(), int(self._clock[index, STEPS])
+        )
 
     def _start_push(self, index: int, action: np.ndarray) -> None:
-        """Env ``index``'s due push started (as its per-env step starts it), its records
-        re-read, and its next due step set past the step about to be taken."""
+        """Env ``index``'s due push started (as its per-env step starts it, from its
+        committed state), its records re-read, and its next due step set past the step
+        about to be taken."""
+        if self._dirty[index]:
+            self._commit(index)
         compiled = self._compiled[index]
         compiled.start_push(action)
         self._put(index)
@@ -203,12 +298,13 @@ class BlockStep:
         """Env ``index``'s records and scalars into the block (joining it if new)."""
         compiled = self._compiled[index]
         sim = self._envs[index].simulation
-        slot = compiled.slot(self._rows[index], self._tracking[index])
+        slot = compiled.slot(self._out.observations[index], self._tracking[index])
         clock = self._clock[index]
         clock[TAU] = sim.reference_time_s
         clock[PUSH_STEPS_LEFT] = sim.push_input().steps_left
         clock[HEADING] = compiled.heading_command_rad()
         clock[STEPS] = sim.steps
+        clock[EPISODE_STEPS] = self._envs[index].task.episode_steps
         clock[NEXT_PUSH] = compiled.next_push_step()
         if index in self._slot_of:
             try:  # (a mismatched record type is refused as the slot is unboxed)
@@ -249,12 +345,20 @@ def _bind(slot: EnvSlot) -> tuple[Any, Any, Any]:
     """The block's kernels (step, new slot list, replace a slot) bound to ``slot``'s types."""
     new_list = specialise(_slot_list, slot, 1)
     slots = new_list(slot, 1)
+    outputs = BlockOutputs(
+        np.zeros((1, OBS_DIM), np.float32),
+        np.zeros(1, np.float32),
+        np.zeros(1, bool),
+        np.zeros((1, RESULT_FIELDS)),
+        np.zeros(1, bool),
+        np.zeros(2),
+    )
     step = specialise(
         block_step,
         slots,
         np.zeros(1, np.int64),
         np.zeros((1, ACTION_DIM), np.float32),
         np.zeros((1, CLOCK_FIELDS)),
-        np.zeros((1, RESULT_FIELDS)),
+        outputs,
     )
     return step, new_list, specialise(_put_slot, slots, 0, slot)

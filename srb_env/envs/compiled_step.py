@@ -346,7 +346,8 @@ class CompiledEnvStep:
             inputs,
             EnvStepOutput(observation_out, tracking),
         )
-        return self.finish(done, action, tracking)
+        self.raise_refused(done[0], action, done[9])
+        return self.finish(done, tracking, sim.steps + 1)
 
     def push_due(self) -> bool:
         """Whether a scheduled push may start at this step (:meth:`start_push` decides)."""
@@ -367,25 +368,32 @@ class CompiledEnvStep:
         command = self._env.task.heading_command_rad
         return math.nan if command is None else command
 
+    def raise_refused(self, code: int, action: np.ndarray, rate: float) -> None:
+        """The error of a step :func:`env_step` refused before it changed anything (its
+        status ``code`` and phase ``rate``), as the Python step raises it; nothing else."""
+        if code in (BAD_ACTION, BAD_RATE):
+            self._raise_before(action, rate)
+
     def finish(
-        self, done: Sequence[Any], action: np.ndarray, tracking_com_pos_m: np.ndarray
+        self, done: Sequence[Any], tracking_com_pos_m: np.ndarray, steps: int
     ) -> tuple[float, bool, bool]:
         """Take over :func:`env_step`'s result ``done`` (its tuple, or the same values as
-        floats): the errors raised as the Python step raises them, the simulation's state
+        floats) of the last step taken, which changed the state (:meth:`raise_refused`
+        passed): its errors raised as the Python step raises them, the simulation's state
         committed; (reward, terminated, truncated) returned.
 
         Args:
             done: what :func:`env_step` returned.
-            action: the step's action (named in an error).
             tracking_com_pos_m: (3,) the tracking target it wrote (kept: a new array).
+            steps: policy steps since the reset, that step included.
         """
         sim = self._env.simulation
         code, tau_s, steps_left, outcome, status, iterations, total, fallback, pushed = done[:9]
-        if code in (BAD_ACTION, BAD_RATE):
-            self._raise_before(action, done[9])
         if code == BAD_QP_INPUT:
             sim.policy_step.raise_bad_input(sim.body)
-        advance = CompiledAdvance(tau_s, int(steps_left), bool(pushed), done[9], tracking_com_pos_m)
+        advance = CompiledAdvance(
+            steps, tau_s, int(steps_left), bool(pushed), done[9], tracking_com_pos_m
+        )
         sim.commit_compiled_step(advance)
         self._last = (outcome, status, iterations, fallback, total)
         if code == BAD_OBSERVATION:

@@ -105,17 +105,19 @@ class StatePerturbation(NamedTuple):
 
 
 class CompiledAdvance(NamedTuple):
-    """What a compiled env step changed besides the arrays it advanced in place
-    (:meth:`Simulation.commit_compiled_step`).
+    """What compiled env steps changed besides the arrays they advanced in place
+    (:meth:`Simulation.commit_compiled_step`), after the last of them.
 
     Attributes:
-        tau_s: the reference time after the step (s).
+        steps: policy steps since the reset.
+        tau_s: the reference time (s).
         push_steps_left: QP steps the push still acts.
         pushed: the last QP step was pushed.
-        phase_rate: the step's phase rate.
-        tracking_com_pos_m: (3,) the tracking target after the step (a new array).
+        phase_rate: the last step's phase rate.
+        tracking_com_pos_m: (3,) the tracking target (a new array).
     """
 
+    steps: int
     tau_s: float
     push_steps_left: int
     pushed: bool
@@ -693,10 +695,11 @@ class Simulation:
         return PushInput(self._push_force_n, self._push_point_body_m, self._push_steps_left)
 
     def commit_compiled_step(self, advanced: CompiledAdvance) -> None:
-        """Take over the state a compiled env step (:mod:`srb_env.envs.compiled_step`) left
-        after running :attr:`policy_step`'s kernel itself: what :meth:`step` does after
-        its compiled call, for the "world" and "body" anchors without boxes (the anchor
-        stays :data:`NO_ANCHOR`). The reference at the new tau is read when asked for.
+        """Take over the state compiled env steps (:mod:`srb_env.envs.compiled_step`, one
+        or a block's run of them) left after running :attr:`policy_step`'s kernel
+        themselves: what :meth:`step` does after its compiled call, for the "world" and
+        "body" anchors without boxes (the anchor stays :data:`NO_ANCHOR`). The reference
+        at the new tau is read when asked for.
 
         Raises:
             ValueError: the "root" anchor or boxes (their steps run in Python).
@@ -708,7 +711,7 @@ class Simulation:
         if advanced.pushed:
             self._push_now = (self._push_force_n, self._policy_step.last_push_point_m())
         self._forces_n[:] = self._policy_step.last_forces_n()
-        self._steps += 1
+        self._steps = advanced.steps
         self._rate = advanced.phase_rate
         self._tracking_com_m = advanced.tracking_com_pos_m
         self._now_stale = True
