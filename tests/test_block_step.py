@@ -71,8 +71,8 @@ def test_block_is_the_per_env_step_bit_for_bit(case):
             assert pair.dones[i] == (terminated or truncated)
             assert taken.fallbacks[i] == info["qp_fallback"]
             if terminated or truncated:
-                assert taken.ended[i][:2] == (terminated, truncated)
-                _assert_same_info(taken.ended[i][2], info)
+                assert taken.ended[i][:3] == (reward, terminated, truncated)
+                _assert_same_info(taken.ended[i][3], info)
                 ends["terminated" if terminated else "truncated"] += 1
                 obs, _ = pair.single[i].reset()
                 np.testing.assert_array_equal(pair.blocked[i].reset()[0], obs)
@@ -98,9 +98,9 @@ def test_full_infos_and_commands_mid_episode():
         taken = pair.block.step(actions, full_info=True)
         for i, env in enumerate(pair.single):
             *_, info = env.step_into(actions[i], pair.single_rows[i], full_info=True)
-            _assert_same_info(taken.ended[i][2], info)
+            _assert_same_info(taken.ended[i][3], info)
         np.testing.assert_array_equal(pair.rows, pair.single_rows)
-    assert any(np.any(info[2]["push_force_n"]) for info in taken.ended.values())
+    assert any(np.any(info[3]["push_force_n"]) for info in taken.ended.values())
 
 
 def test_unsupported_envs_stay_outside_named():

@@ -199,11 +199,8 @@ class _WorkerVecEnv(DummyVecEnv):
             if i in stepped:
                 continue
             if i in ended:  # the block took the step: the wrappers outside see it now
-                terminated, truncated, info = ended[i]
-                taken_step = (float(self.block_rewards[i]), terminated, truncated, info)
-                obs, reward, terminated, truncated, info = self._into[i].replay(
-                    env, actions[i], taken_step
-                )
+                step = self._into[i].replay(env, actions[i], ended[i])
+                obs, reward, terminated, truncated, info = step
             else:
                 obs, reward, terminated, truncated, info = env.step(actions[i])
             self.buf_rews[i] = reward
@@ -224,7 +221,6 @@ class _WorkerVecEnv(DummyVecEnv):
         rewards, as its ``step`` does); returns those envs. The block already wrote their
         observations, rewards and dones."""
         stepped = set()
-        self.block_rewards = dict(zip(taken.members, taken.rewards, strict=True))
         for i, reward, fallback in zip(taken.members, taken.rewards, taken.fallbacks, strict=True):
             if i in taken.ended:
                 continue

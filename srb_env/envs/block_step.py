@@ -153,14 +153,14 @@ class BlockTaken(NamedTuple):
         members: the env indices stepped (the others are :attr:`BlockStep.outside`).
         rewards: their rewards (float64, as ``step`` returns them).
         fallbacks: whether a QP step of theirs fell back (``info["qp_fallback"]``).
-        ended: {env index: (terminated, truncated, full info)} of the envs whose episode
-            ended (all members with ``full_info``: the info of every step).
+        ended: {env index: (reward, terminated, truncated, full info)} of the envs whose
+            episode ended (all members with ``full_info``: every step's info).
     """
 
     members: list[int]
     rewards: list[float]
     fallbacks: list[bool]
-    ended: dict[int, tuple[bool, bool, dict]]
+    ended: dict[int, tuple[float, bool, bool, dict]]
 
 
 class BlockStep:
@@ -225,7 +225,9 @@ class BlockStep:
             self._refresh()
         members, clock = self._members, self._clock
         for k in np.flatnonzero(clock[members, STEPS] >= clock[members, NEXT_PUSH]).tolist():
-            self._start_push(int(members[k]), actions[members[k]])
+            index = int(members[k])
+            if np.isfinite(actions[index]).all():  # (else the kernel refuses it in turn)
+                self._start_push(index, actions[index])
         stopped = -1
         if members.shape[0]:
             stopped = self._kernels[0](self._slots, members, actions, clock, self._out)
@@ -238,7 +240,7 @@ class BlockStep:
             self._commit(index)
             terminated, truncated = results[index, TERMINATED:].tolist()
             info = self._envs[index].info_after_compiled_step()
-            ended[index] = (bool(terminated), bool(truncated), info)
+            ended[index] = (results[index, REWARD], bool(terminated), bool(truncated), info)
         return BlockTaken(
             members.tolist(),
             results[members, REWARD].tolist(),
