@@ -131,20 +131,22 @@ def test_played_gains_leave_the_block_until_the_reset():
 def test_a_bad_action_is_refused_as_the_loop_of_steps_refuses_it():
     pair = _Pair(PUSHED, seed=0)
     zeros = np.zeros((N_ENVS, 10), np.float32)
-    for _ in range(3):
+    for _ in range(30):  # a push is due at step 30 (0.5 s): refused before it is drawn
         pair.step(zeros)
     bad = zeros.copy()
     bad[2, 6] = np.nan
     with pytest.raises(ValueError, match=r"linear_velocity_offset_z\[6\]=nan"):
         pair.block.step(bad)
     steps = [env.unwrapped.snapshot().steps for env in pair.blocked]
-    assert steps == [4, 4, 3, 3]  # the envs before it stepped, it and the ones after not
+    assert steps == [31, 31, 30, 30]  # the envs before it stepped, it and the ones after not
     for i in (0, 1):
         pair.single[i].step_into(zeros[i], pair.single_rows[i])
     pair.assert_same_state()  # the refused env as it was, the others committed
-    _, taken = pair.step(zeros)  # the block goes on
+    for _ in range(5):  # the block goes on (env 2 draws its push now)
+        _, taken = pair.step(zeros)
     assert taken.members == [0, 1, 2, 3]
     pair.assert_same_state()
+    assert np.any(pair.blocked[2].unwrapped.snapshot().push_force_n)
 
 
 def test_a_worker_steps_its_monitored_box_envs_as_one_block():

@@ -224,10 +224,13 @@ class BlockStep:
         if self._stale:
             self._refresh()
         members, clock = self._members, self._clock
-        for k in np.flatnonzero(clock[members, STEPS] >= clock[members, NEXT_PUSH]).tolist():
-            index = int(members[k])
-            if np.isfinite(actions[index]).all():  # (else the kernel refuses it in turn)
-                self._start_push(index, actions[index])
+        # Due pushes start before the call, up to the first non-finite action (which the
+        # call refuses in turn, leaving the envs after it untouched, as a loop of steps).
+        finite = np.isfinite(actions[members]).all(axis=1)
+        first_bad = members.shape[0] if finite.all() else int(np.argmin(finite))
+        due = clock[members[:first_bad], STEPS] >= clock[members[:first_bad], NEXT_PUSH]
+        for k in np.flatnonzero(due).tolist():
+            self._start_push(int(members[k]), actions[members[k]])
         stopped = -1
         if members.shape[0]:
             stopped = self._kernels[0](self._slots, members, actions, clock, self._out)
@@ -250,8 +253,9 @@ class BlockStep:
 
     def _raise(self, index: int, actions: np.ndarray) -> None:
         """The error of env ``index``'s step, which stopped the block: the other members
-        committed first (a refused step leaves its env as it was; after any other error
-        the env needs a reset, as after the per-env path's)."""
+        committed first. A refused step leaves its env as it was; after a non-finite QP
+        input or observation the env needs a reset, as after the per-env path's (and a
+        push due at a later env of the block has been drawn already)."""
         code, rate = self._out.refused.tolist()
         if code != OK:
             self.flush()
