@@ -1,18 +1,20 @@
 """A block of box-path envs stepped in one compiled call: a vector env worker's envs.
 
 :meth:`SRBTrackEnv.step_into` is one compiled call per env (:mod:`srb_env.envs.
-compiled_step`) with about 20 us of Python around it: the checks, the inputs' records,
-the commit of the simulation's state, the wrappers. :class:`BlockStep` steps all of a
-worker's envs with one call of :func:`block_step`, which loops :func:`~srb_env.envs.
-compiled_step.env_step` over the envs' records (:class:`~srb_env.envs.compiled_step.
-EnvSlot`, held in a numba typed list, so a call unboxes one object, not each env's 40
-arrays) and their per-step scalars (tau, the push's steps left, the heading command, the
-step count: one array), writing each observation straight into the env's row of the
-caller's block. What stays in Python per env is the commit of what the simulation holds
-as Python state (:meth:`~srb_env.envs.compiled_step.CompiledEnvStep.finish`, the same
-call as the per-env path's) and what is rare: a due push is started (its direction drawn
-from the env's generator) before the call, the full info is built at an episode's end,
-and the errors are raised as the per-env path raises them.
+compiled_step`), with about 15 us of Python around it in a vector env's worker (the
+wrappers, the checks, the inputs' records, the commit of the simulation's state; the
+kernel itself takes about 28 us). :class:`BlockStep` steps all of a worker's envs with one
+call of :func:`block_step`, which loops :func:`~srb_env.envs.compiled_step.env_step` over
+the envs' records (:class:`~srb_env.envs.compiled_step.EnvSlot`, held in a numba typed
+list, so a call unboxes one object, not each env's 40 arrays) and their per-step scalars
+(tau, the push's steps left, the heading command, the step counts: one array), writing
+observations, rewards and done flags straight into the caller's rows. Python is left for
+what must be Python: a due push is started (its direction drawn from the env's generator)
+before the call, and at an episode's end the env's state is committed to its simulation
+(:meth:`~srb_env.envs.compiled_step.CompiledEnvStep.finish`, the per-env path's own
+commit) and the full info built; otherwise the simulations' Python state is committed
+only when something reads it (:meth:`BlockStep.flush`). Errors are raised as the per-env
+path raises them.
 
 An env takes the block exactly when :func:`~srb_env.envs.compiled_step.
 unsupported_reason` is None for it (and its records have the block's types, which envs
