@@ -20,11 +20,16 @@ What crosses the process boundary each step is kept small:
   pickling them cost more than the env's step.
 
 An env with a ``step_into(action, observation_out, full_info)`` method (``SRBTrackEnv``
-with ``qp_solver="box"``: the whole step one compiled call, :mod:`srb_env.envs.compiled_step`)
-is stepped through it, alone or under SB3's ``Monitor``: its observation is written
-straight into its shared row, and when ``info_keys`` are among :data:`CHEAP_INFO_KEYS`
-its info is built in full only at an episode's end (the other steps carry
-``qp_fallback`` alone). Other wrappers keep the plain ``step``.
+with ``qp_solver="box"``: the whole step one compiled call, :mod:`srb_env.envs.compiled_step`),
+alone or under SB3's ``Monitor``, writes its observation straight into its shared row,
+and when ``info_keys`` are among :data:`CHEAP_INFO_KEYS` its info is built in full only at
+an episode's end (the other steps carry ``qp_fallback`` alone). A worker steps all such
+envs with one compiled call per vector step (:class:`srb_env.envs.block_step.BlockStep`,
+which writes their rewards and done flags too; ``Monitor``'s bookkeeping is done here,
+its episode record by ``Monitor`` itself); the envs the block leaves out (its
+``outside`` names why: ``unsupported_reason``) take ``step_into``. Before any command
+but a step reaches the envs, the block commits its state to them. Other wrappers keep
+the plain ``step``.
 """
 
 from __future__ import annotations
