@@ -9,15 +9,19 @@ import functools
 import gymnasium as gym
 import numpy as np
 import pytest
-from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.vec_env import DummyVecEnv
 
 import srb_env  # noqa: F401  (registers the envs)
 from srb_env.envs.block_step import BlockStep
 from srb_env.envs.compiled_step import unsupported_reason
-from tests.test_compiled_step import CASES, PUSHED, _assert_same_info, _flat
-from trainers.batched_vec_env import BatchedSubprocVecEnv, SharedStepBuffers, _WorkerVecEnv
+from tests.test_compiled_step import (
+    CASES,
+    PUSHED,
+    _assert_same_info,
+    _flat,
+    batched_and_dummy,
+)
+from trainers.batched_vec_env import SharedStepBuffers, _WorkerVecEnv
 from trainers.envs import TRAINING_INFO_KEYS, make_env
 
 N_ENVS = 4
@@ -169,17 +173,7 @@ def test_a_worker_steps_its_monitored_box_envs_as_one_block():
 
 
 def test_commands_reach_the_block_envs_of_a_batched_vec_env_committed():
-    kwargs = {"qp_solver": "box", "episode_s": 1.0, **PUSHED}
-    make = functools.partial(make_env, "SRBTrack-Walk-v0", kwargs)
-    batched = make_vec_env(
-        make,
-        n_envs=4,
-        seed=9,
-        vec_env_cls=functools.partial(
-            BatchedSubprocVecEnv, n_workers=2, info_keys=TRAINING_INFO_KEYS
-        ),
-    )
-    dummy = make_vec_env(make, n_envs=4, seed=9, vec_env_cls=DummyVecEnv)
+    batched, dummy = batched_and_dummy(seed=9)
     try:
         np.testing.assert_array_equal(batched.reset(), dummy.reset())
         rng = np.random.default_rng(3)
