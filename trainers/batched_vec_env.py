@@ -226,14 +226,15 @@ class _WorkerVecEnv(DummyVecEnv):
         rewards, as its ``step`` does); returns those envs. The block already wrote their
         observations, rewards and dones."""
         stepped = set()
-        for i, reward, fallback in zip(taken.members, taken.rewards, taken.fallbacks, strict=True):
+        for i in taken.members:
             if i in taken.ended:
                 continue
             env = self.envs[i]
             if env is not self._into[i]:  # a Monitor
-                env.rewards.append(reward)
+                env.rewards.append(taken.rewards[i])
                 env.total_steps += 1
-            self.buf_infos[i] = self._kept({"qp_fallback": fallback, "TimeLimit.truncated": False})
+            info = {"qp_fallback": taken.fallbacks[i] != 0, "TimeLimit.truncated": False}
+            self.buf_infos[i] = self._kept(info)
             stepped.add(i)
         return stepped
 

@@ -61,6 +61,9 @@ CLOCK_FIELDS = 6
 #: terminated and truncated flags.
 FALLBACK, REWARD, TERMINATED, TRUNCATED = 7, 10, 12, 13
 RESULT_FIELDS = 14
+#: :func:`block_step`'s stop code (besides ``env_step``'s status codes) for an env whose
+#: scheduled push may start now: the caller starts it, then calls again from that env.
+PUSH_DUE = -1
 
 
 class BlockOutputs(NamedTuple):
@@ -72,8 +75,9 @@ class BlockOutputs(NamedTuple):
         dones: (N,) bool, terminated or truncated.
         results: (N, RESULT_FIELDS) float64, of each env's last step that changed it.
         advanced: (N,) bool, set for each env whose state a step changed.
-        refused: (2,) the status code and phase rate of a step refused before it
-            changed anything (``OK`` when none was).
+        stop: (2,) why the call stopped before its last env (``OK``: it did not):
+            ``PUSH_DUE`` (that env was not stepped), or the status code and phase rate of
+            ``env_step`` for that env.
     """
 
     observations: np.ndarray
@@ -81,16 +85,22 @@ class BlockOutputs(NamedTuple):
     dones: np.ndarray
     results: np.ndarray
     advanced: np.ndarray
-    refused: np.ndarray
+    stop: np.ndarray
 
 
 @njit(cache=True)
 def block_step(
-    slots: Any, members: np.ndarray, actions: np.ndarray, clock: np.ndarray, out: BlockOutputs
+    slots: Any,
+    members: np.ndarray,
+    actions: np.ndarray,
+    clock: np.ndarray,
+    out: BlockOutputs,
+    start: int,
 ) -> int:
-    """:func:`env_step` for each env ``members[k]`` in turn (``slots[k]`` its records;
-    the observation goes where its slot says, a row of ``out.observations``), stopping
-    after the first that does not return ``OK``.
+    """:func:`env_step` for each env ``members[k]``, k from ``start`` on, in turn
+    (``slots[k]`` its records; the observation goes where its slot says, a row of
+    ``out.observations``), stopping before an env whose push is due and after one whose
+    step does not return ``OK`` (``out.stop`` says which).
 
     Args:
         slots: typed list of :class:`EnvSlot`, one per member.
@@ -98,13 +108,17 @@ def block_step(
         actions: (N, ACTION_DIM) the raw actions (float32).
         clock: (N, CLOCK_FIELDS) the per-step scalars, advanced in place.
         out: rewards, dones and results written.
+        start: the first position in ``members`` to step.
 
     Returns:
         The position in ``members`` of the env that stopped the loop, or -1.
     """
-    out.refused[0] = OK
-    for k in range(members.shape[0]):
+    out.stop[0] = OK
+    for k in range(start, members.shape[0]):
         i, slot = members[k], slots[k]
+        if clock[i, STEPS] >= clock[i, NEXT_PUSH]:
+            out.stop[0] = PUSH_DUE
+            return k
         action = np.empty(ACTION_DIM)
         for j in range(ACTION_DIM):
             action[j] = actions[i, j]
@@ -113,13 +127,14 @@ def block_step(
         done = env_step(slot.constants, slot.state, slot.buffers, inputs, slot.out)
         code = done[0]
         if code == BAD_ACTION or code == BAD_RATE:
-            out.refused[0], out.refused[1] = code, done[9]
+            out.stop[0], out.stop[1] = code, done[9]
             return k
         row = out.results[i]
         row[0], row[1], row[2], row[3] = done[0], done[1], done[2], done[3]
         row[4], row[5], row[6], row[7] = done[4], done[5], done[6], done[7]
         row[8], row[9], row[10], row[11] = done[8], done[9], done[10], done[11]
         if code == BAD_QP_INPUT:
+            out.stop[0] = code
             return k
         clock[i, TAU], clock[i, PUSH_STEPS_LEFT] = done[1], done[2]
         clock[i, STEPS] += 1
@@ -130,6 +145,7 @@ def block_step(
         out.rewards[i] = done[10]
         out.dones[i] = terminated or truncated
         if code != OK:
+            out.stop[0] = code
             return k
     return -1
 
@@ -153,15 +169,16 @@ class BlockTaken(NamedTuple):
 
     Attributes:
         members: the env indices stepped (the others are :attr:`BlockStep.outside`).
-        rewards: their rewards (float64, as ``step`` returns them).
-        fallbacks: whether a QP step of theirs fell back (``info["qp_fallback"]``).
+        rewards: by env index, the members' rewards (float64, as ``step`` returns them).
+        fallbacks: by env index, whether a QP step of the member's fell back
+            (``info["qp_fallback"]``; nonzero: it did).
         ended: {env index: (reward, terminated, truncated, full info)} of the envs whose
             episode ended (all members with ``full_info``: every step's info).
     """
 
     members: list[int]
     rewards: list[float]
-    fallbacks: list[bool]
+    fallbacks: list[float]
     ended: dict[int, tuple[float, bool, bool, dict]]
 
 
@@ -199,6 +216,7 @@ class BlockStep:
         #: Env index -> why it is not in the block (steps through the caller's path).
         self.outside: dict[int, str] = {i: "not reset yet" for i in range(n)}
         self._members = np.zeros(0, np.int64)
+        self._member_list: list[int] = []
         self._slot_of: dict[int, EnvSlot] = {}  # member -> its slot
         self._position: dict[int, int] = {}  # member -> its index in the typed list
         self._slots: Any = None
@@ -225,41 +243,45 @@ class BlockStep:
         """
         if self._stale:
             self._refresh()
-        members, clock = self._members, self._clock
-        # Due pushes start before the call, up to the first non-finite action (which the
-        # call refuses in turn, leaving the envs after it untouched, as a loop of steps).
-        finite = np.isfinite(actions[members]).all(axis=1)
-        first_bad = members.shape[0] if finite.all() else int(np.argmin(finite))
-        due = clock[members[:first_bad], STEPS] >= clock[members[:first_bad], NEXT_PUSH]
-        for k in np.flatnonzero(due).tolist():
-            self._start_push(int(members[k]), actions[members[k]])
-        stopped = -1
-        if members.shape[0]:
-            stopped = self._kernels[0](self._slots, members, actions, clock, self._out)
-        if stopped >= 0:
-            self._raise(int(members[stopped]), actions)
+        members = self._members
+        stopped, kernel = 0, self._kernels[0]
+        while members.shape[0] and stopped >= 0:
+            stopped = kernel(self._slots, members, actions, self._clock, self._out, stopped)
+            if stopped >= 0:
+                self._handle_stop(int(members[stopped]), actions)
         results = self._out.results
         ended = {}
-        for i in np.flatnonzero(self._out.dones[members] | full_info).tolist():
-            index = int(members[i])
-            self._commit(index)
-            terminated, truncated = results[index, TERMINATED:].tolist()
-            info = self._envs[index].info_after_compiled_step()
-            ended[index] = (results[index, REWARD], bool(terminated), bool(truncated), info)
+        if full_info or self._out.dones[members].any():
+            for i in np.flatnonzero(self._out.dones[members] | full_info).tolist():
+                index = int(members[i])
+                self._commit(index)
+                terminated, truncated = results[index, TERMINATED:].tolist()
+                info = self._envs[index].info_after_compiled_step()
+                ended[index] = (results[index, REWARD], bool(terminated), bool(truncated), info)
         return BlockTaken(
-            members.tolist(),
-            results[members, REWARD].tolist(),
-            (results[members, FALLBACK] != 0).tolist(),
+            self._member_list,
+            results[:, REWARD].tolist(),
+            results[:, FALLBACK].tolist(),
             ended,
         )
+
+    def _handle_stop(self, index: int, actions: np.ndarray) -> None:
+        """Why the call stopped at env ``index``: its due push is started (the call goes
+        on from it), or its error raised."""
+        if self._out.stop[0] == PUSH_DUE:
+            if not np.isfinite(actions[index]).all():
+                self.flush()  # the envs before it stepped; start_push raises, naming it
+            self._start_push(index, actions[index])
+            return
+        self._raise(index, actions)
 
     def _raise(self, index: int, actions: np.ndarray) -> None:
         """The error of env ``index``'s step, which stopped the block: the other members
         committed first. A refused step leaves its env as it was; after a non-finite QP
         input or observation the env needs a reset, as after the per-env path's (and a
         push due at a later env of the block has been drawn already)."""
-        code, rate = self._out.refused.tolist()
-        if code != OK:
+        code, rate = self._out.stop.tolist()
+        if code in (BAD_ACTION, BAD_RATE):
             self.flush()
             self._compiled[index].raise_refused(int(code), actions[index], rate)
         self._dirty[index] = False
@@ -340,7 +362,7 @@ class BlockStep:
     def _rebuild(self) -> None:
         """The typed list of the members' slots, after the membership changed."""
         members = sorted(self._slot_of)
-        self._members = np.array(members, np.int64)
+        self._members, self._member_list = np.array(members, np.int64), members
         self._position = {i: k for k, i in enumerate(members)}
         self._slots = None
         if members:
@@ -368,5 +390,6 @@ def _bind(slot: EnvSlot) -> tuple[Any, Any, Any]:
         np.zeros((1, ACTION_DIM), np.float32),
         np.zeros((1, CLOCK_FIELDS)),
         outputs,
+        0,
     )
     return step, new_list, specialise(_put_slot, slots, 0, slot)
