@@ -278,8 +278,7 @@ class BlockStep:
     def _raise(self, index: int, actions: np.ndarray) -> None:
         """The error of env ``index``'s step, which stopped the block: the other members
         committed first. A refused step leaves its env as it was; after a non-finite QP
-        input or observation the env needs a reset, as after the per-env path's (and a
-        push due at a later env of the block has been drawn already)."""
+        input or observation the env needs a reset, as after the per-env path's."""
         code, rate = self._out.stop.tolist()
         if code in (BAD_ACTION, BAD_RATE):
             self.flush()
