@@ -20,11 +20,16 @@ What crosses the process boundary each step is kept small:
   pickling them cost more than the env's step.
 
 An env with a ``step_into(action, observation_out, full_info)`` method (``SRBTrackEnv``
-with ``qp_solver="box"``: the whole step one compiled call, :mod:`srb_env.envs.compiled_step`)
-is stepped through it, alone or under SB3's ``Monitor``: its observation is written
-straight into its shared row, and when ``info_keys`` are among :data:`CHEAP_INFO_KEYS`
-its info is built in full only at an episode's end (the other steps carry
-``qp_fallback`` alone). Other wrappers keep the plain ``step``.
+with ``qp_solver="box"``: the whole step one compiled call, :mod:`srb_env.envs.compiled_step`),
+alone or under SB3's ``Monitor``, writes its observation straight into its shared row,
+and when ``info_keys`` are among :data:`CHEAP_INFO_KEYS` its info is built in full only at
+an episode's end (the other steps carry ``qp_fallback`` alone). A worker steps all such
+envs with one compiled call per vector step (:class:`srb_env.envs.block_step.BlockStep`,
+which writes their rewards and done flags too; ``Monitor``'s bookkeeping is done here,
+its episode record by ``Monitor`` itself); the envs the block leaves out (its
+``outside`` names why: ``unsupported_reason``) take ``step_into``. Before any command
+but a step reaches the envs, the block commits its state to them. Other wrappers keep
+the plain ``step``.
 """
 
 from __future__ import annotations
@@ -108,15 +113,27 @@ def _check_space(space: gym.Space, what: str) -> None:
 class _IntoRow(gym.Wrapper):
     """``step`` through the env's ``step_into``: the observation into ``row`` (a view of
     the env's shared row, returned as the observation), the full info only when
-    ``full_info`` or at an episode's end."""
+    ``full_info`` or at an episode's end. :meth:`replay` hands a step the block took to
+    the wrappers outside (SB3's ``Monitor`` at an episode's end)."""
 
     def __init__(self, env: gym.Env, row: np.ndarray, full_info: bool):
         super().__init__(env)
         self.row, self.full_info = row, full_info
+        self._taken: tuple[float, bool, bool, dict] | None = None
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
-        reward, terminated, truncated, info = self.env.step_into(action, self.row, self.full_info)
+        if self._taken is not None:
+            (reward, terminated, truncated, info), self._taken = self._taken, None
+        else:
+            step = self.env.step_into(action, self.row, self.full_info)
+            reward, terminated, truncated, info = step
         return self.row, reward, terminated, truncated, info
+
+    def replay(self, outer: gym.Env, action: np.ndarray, taken: tuple) -> tuple:
+        """``outer.step(action)`` (a wrapper of this one) returning ``taken``, the
+        (reward, terminated, truncated, info) of a step already taken."""
+        self._taken = taken
+        return outer.step(action)
 
 
 def _steps_into(env: gym.Env) -> bool:
@@ -127,13 +144,16 @@ def _steps_into(env: gym.Env) -> bool:
 
 class _WorkerVecEnv(DummyVecEnv):
     """A worker's envs: ``DummyVecEnv`` stepping from and into shared arrays, returning
-    only its infos, without a deep copy, optionally reduced to ``info_keys``."""
+    only its infos, without a deep copy, optionally reduced to ``info_keys``; its box
+    envs stepped as one block (:class:`srb_env.envs.block_step.BlockStep`)."""
 
     def __init__(self, env_fns: list[Callable[[], gym.Env]], info_keys: tuple[str, ...] | None):
         super().__init__(env_fns)
         self.info_keys = info_keys
         self.shared: SharedStepBuffers | None = None
         self.rows = slice(0, self.num_envs)
+        self.block: Any = None
+        self._into: list[_IntoRow | None] = [None] * self.num_envs
 
     def attach(self, name: str, n_envs: int, rows: slice) -> None:
         """Step from and into rows ``rows`` of the shared block ``name``."""
@@ -144,13 +164,26 @@ class _WorkerVecEnv(DummyVecEnv):
         self.buf_obs[None] = arrays["observations"][rows]
         self.buf_rews = arrays["rewards"][rows]
         self.buf_dones = arrays["dones"][rows]
-        full_info = self.info_keys is None or not CHEAP_INFO_KEYS.issuperset(self.info_keys)
+        self.full_info = self.info_keys is None or not CHEAP_INFO_KEYS.issuperset(self.info_keys)
         for i, env in enumerate(self.envs):  # alone or under one Monitor
             row = self.buf_obs[None][i]
             if type(env) is Monitor and _steps_into(env.env):
-                env.env = _IntoRow(env.env, row, full_info)
+                env.env = self._into[i] = _IntoRow(env.env, row, self.full_info)
             elif _steps_into(env):
-                self.envs[i] = _IntoRow(env, row, full_info)
+                self.envs[i] = self._into[i] = _IntoRow(env, row, self.full_info)
+        if any(self._into):
+            from srb_env.envs.block_step import BlockStep
+
+            envs = [None if into is None else into.env for into in self._into]
+            self.block = BlockStep(envs, self.buf_obs[None], self.buf_rews, self.buf_dones)
+
+    def touched(self) -> None:
+        """Something but a step is about to reach the envs (a reset, a setting, a method,
+        an attribute read): the block commits its state to them and re-reads them before
+        its next step."""
+        if self.block is not None:
+            self.block.flush()
+            self.block.invalidate()
 
     def step_shared(self) -> tuple[list[dict], dict[int, dict]]:
         """Step every env on its shared action row; results go to the shared rows.
@@ -160,20 +193,56 @@ class _WorkerVecEnv(DummyVecEnv):
             index; the others' are unchanged, so they do not cross the pipe).
         """
         actions = self.shared.arrays["actions"][self.rows].copy()
+        stepped = set()
+        ended = {}
+        if self.block is not None:
+            taken = self.block.step(actions, self.full_info)
+            ended = taken.ended
+            stepped = self._book_block(taken)
         reset_infos = {}
         for i, env in enumerate(self.envs):
-            obs, self.buf_rews[i], terminated, truncated, info = env.step(actions[i])
-            self.buf_dones[i] = terminated or truncated
+            if i in stepped:
+                continue
+            if i in ended:  # the block took the step: the wrappers outside see it now
+                step = self._into[i].replay(env, actions[i], ended[i])
+                obs, reward, terminated, truncated, info = step
+            else:
+                obs, reward, terminated, truncated, info = env.step(actions[i])
+            self.buf_rews[i] = reward
+            self.buf_dones[i] = done = terminated or truncated
             info["TimeLimit.truncated"] = truncated and not terminated
-            if self.buf_dones[i]:
+            if done:
                 info["terminal_observation"] = obs.copy()  # (obs may be the shared row)
                 obs, reset_infos[i] = env.reset()
                 self.reset_infos[i] = reset_infos[i]
+                if self.block is not None:
+                    self.block.invalidate(i)
             self._save_obs(i, obs)
-            if self.info_keys is not None:
-                info = {k: info[k] for k in self.info_keys if k in info}
-            self.buf_infos[i] = info
+            self.buf_infos[i] = self._kept(info)
         return self.buf_infos, reset_infos
+
+    def _book_block(self, taken: Any) -> set[int]:
+        """The infos of the block's ongoing episodes (SB3's ``Monitor`` books their
+        rewards, as its ``step`` does); returns those envs. The block already wrote their
+        observations, rewards and dones."""
+        stepped = set()
+        for i in taken.members:
+            if i in taken.ended:
+                continue
+            env = self.envs[i]
+            if env is not self._into[i]:  # a Monitor
+                env.rewards.append(taken.rewards[i])
+                env.total_steps += 1
+            info = {"qp_fallback": taken.fallbacks[i] != 0, "TimeLimit.truncated": False}
+            self.buf_infos[i] = self._kept(info)
+            stepped.add(i)
+        return stepped
+
+    def _kept(self, info: dict) -> dict:
+        """``info`` reduced to ``info_keys``."""
+        if self.info_keys is None:
+            return info
+        return {k: info[k] for k in self.info_keys if k in info}
 
     def close(self) -> None:
         super().close()
@@ -209,6 +278,8 @@ def _worker(
                 envs.close()
                 remote.close()
                 return
+            if cmd != "step":
+                envs.touched()
             remote.send(handlers[cmd](data))
     except (EOFError, KeyboardInterrupt):
         return
