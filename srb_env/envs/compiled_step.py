@@ -190,39 +190,33 @@ def env_step(
     tau_s, steps_left, outcome, status, iterations, total, fallback, pushed = policy_step(
         policy, state, buffers, control, anchor, tau_s, inputs.push
     )
-    if outcome == BAD_INPUT:
-        code = BAD_QP_INPUT
-        return (
-            code,
-            tau_s,
-            steps_left,
-            outcome,
-            status,
-            iterations,
-            total,
-            fallback,
-            pushed,
-            rate,
-            0.0,
-            0,
+    code, reward, reason = BAD_QP_INPUT, 0.0, 0  # the QP refused its inputs: no outputs
+    if outcome != BAD_INPUT:
+        now = anchored_reference(tau_s, table, anchor)
+        target = tracking_target(now.com_pos_m, state.position_m, substep.anchor_body, surface)
+        heading = inputs.heading_command_rad
+        if math.isnan(heading):
+            heading = heading_rad(now.rot)
+        obs, terms = step_outputs(
+            state,
+            buffers.feet,
+            now,
+            target,
+            heading,
+            substep.contact_offsets_m,
+            surface,
+            task.weights,
         )
-    now = anchored_reference(tau_s, table, anchor)
-    target = tracking_target(now.com_pos_m, state.position_m, substep.anchor_body, surface)
-    heading = inputs.heading_command_rad
-    if math.isnan(heading):
-        heading = heading_rad(now.rot)
-    obs, terms = step_outputs(
-        state, buffers.feet, now, target, heading, substep.contact_offsets_m, surface, task.weights
-    )
-    code = OK
-    for i in range(obs.shape[0]):
-        out.observation[i] = obs[i]
-        if not math.isfinite(obs[i]):
-            code = BAD_OBSERVATION
-    for i in range(3):
-        out.tracking_com_pos_m[i] = target[i]
-    height_m = position[2] - surface_point(surface, position[0], position[1])[0]
-    reason = termination_code(height_m, now.com_pos_m[2], state.rotation[2, 2])
+        code = OK
+        for i in range(obs.shape[0]):
+            out.observation[i] = obs[i]
+            if not math.isfinite(obs[i]):
+                code = BAD_OBSERVATION
+        for i in range(3):
+            out.tracking_com_pos_m[i] = target[i]
+        height_m = position[2] - surface_point(surface, position[0], position[1])[0]
+        reward = terms.reward
+        reason = termination_code(height_m, now.com_pos_m[2], state.rotation[2, 2])
     return (
         code,
         tau_s,
@@ -234,7 +228,7 @@ def env_step(
         fallback,
         pushed,
         rate,
-        terms.reward,
+        reward,
         reason,
     )
 
