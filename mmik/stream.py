@@ -47,10 +47,17 @@ from mmik.ground import ground_height_fn
 from mmik.limits import limits_from_clip
 from mmik.retarget import solve_frame
 from mmik.solver import FrameTargets, MMIKSolver, MMIKWeights, SolverParams
-from mmik.targets import SWITCH_FADE_S, ClipTargets, blend_poses, clip_poses, stance_points
+from mmik.targets import (
+    SWITCH_FADE_S,
+    ClipTargets,
+    blend_poses,
+    clip_poses,
+    fade_from,
+    stance_points,
+    switch_fade_at,
+)
 from srb_env.motion import Motion
 from srb_env.reference import ReferenceSRB
-from srb_env.reference.blend import smoothstep
 from srb_env.sim.reference_clock import ReferenceClock
 from srb_env.spatial import yaw_matrix, yaw_of
 
@@ -174,14 +181,13 @@ class StreamingRetargeter:
         """Forget the past: the next state starts a new motion (after a jump in time or
         place, such as an env reset)."""
         self._previous: tuple[np.ndarray, np.ndarray] | None = None
-        self._elapsed_s = 0.0
         self._last_velocity: np.ndarray | None = None
         n_feet = self._contact_ids.shape[0]
         self._last_stance: list[np.ndarray | None] = [None] * n_feet
         self._swing: list[_Swing | None] = [None] * n_feet
         self._last_mix: Mix | None = None
         self._clip_rate = 1.0  # the clip time's rate of the controller acting alone
-        self._fade: tuple[int, float, float, float] | None = None  # clip, tau, rate, start
+        self._fade: tuple[int, float, float, float] | None = None  # clip, tau, rate, elapsed
 
     def _switch_fade(self, mix: Mix) -> tuple[int, float, float] | None:
         """The clip, clip time and weight of the new controller's x_bar while ``mix``
@@ -196,17 +202,19 @@ class StreamingRetargeter:
         if last_a == last_b == a:
             self._clip_rate = (tau_a - last_tau) / self.dt_s
         elif last_a == last_b:  # switched from one step to the next
-            self._fade = (last_a, last_tau, self._clip_rate, self._elapsed_s)
+            self._fade = (last_a, last_tau, self._clip_rate, 0.0)
         else:  # a blend handed over
             self._fade = None
         if self._fade is None:
             return None
-        clip, tau_s, rate, start_s = self._fade
-        elapsed_s = self._elapsed_s - start_s + self.dt_s
+        clip, tau_s, rate, elapsed_s = self._fade
+        elapsed_s += self.dt_s
         if elapsed_s >= SWITCH_FADE_S:
             self._fade = None
             return None
-        return clip, tau_s + rate * elapsed_s, float(smoothstep(elapsed_s / SWITCH_FADE_S))
+        self._fade = (clip, tau_s, rate, elapsed_s)
+        tau_now, weight = switch_fade_at(tau_s, rate, elapsed_s, SWITCH_FADE_S)
+        return clip, float(tau_now), float(weight)
 
     def _contact_points(self, q: np.ndarray) -> np.ndarray:
         """(F, K, 3) world contact-frame positions of pose ``q``."""
@@ -278,10 +286,16 @@ class StreamingRetargeter:
         if fade is not None:
             clip, tau_s, weight = fade
             com, rot = np.asarray(state.com_pos_m)[None], np.asarray(state.rot)[None]
-            before = clip_poses(self.clips[clip], com, rot, np.array([tau_s]))
-            faded = blend_poses(self.model, before, (pose[None], dv[None]), np.array([weight]))
+            faded = fade_from(
+                self.model,
+                self.clips[clip],
+                com,
+                rot,
+                np.array([tau_s]),
+                np.array([weight]),
+                (pose[None], dv[None]),
+            )
             pose, dv = faded[0][0], faded[1][0]
-        self._elapsed_s += self.dt_s
         if self._previous is None:
             pose_vel = np.zeros(self.model.nv)
         else:

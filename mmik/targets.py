@@ -277,11 +277,38 @@ def switch_fades(
             rate = (tau_a - roll.clip_time_s[k - 2, 0]) / (start_s - roll.time_s[k - 2])
         if not len(rows):
             continue
-        elapsed = roll.time_s[rows] - start_s
         fades.append(
-            (rows, int(acting[k - 1]), tau_a + rate * elapsed, smoothstep(elapsed / fade_s))
+            (
+                rows,
+                int(acting[k - 1]),
+                *switch_fade_at(tau_a, rate, roll.time_s[rows] - start_s, fade_s),
+            )
         )
     return fades
+
+
+def switch_fade_at(
+    tau_s: float, rate: float, elapsed_s: np.ndarray | float, fade_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """``elapsed_s`` after a switch from a controller whose clip time was ``tau_s`` at its
+    last step under it, advancing at ``rate``: that clock run on, and the weight of the
+    new controller's x_bar (a smoothstep from 0 to 1 over ``fade_s``)."""
+    return tau_s + rate * elapsed_s, smoothstep(np.asarray(elapsed_s) / fade_s)
+
+
+def fade_from(
+    model: pin.Model,
+    clip: ClipTargets,
+    com_pos_m: np.ndarray,
+    rot: np.ndarray,
+    tau_s: np.ndarray,
+    weight: np.ndarray,
+    after: tuple[np.ndarray, np.ndarray],
+) -> tuple[np.ndarray, np.ndarray]:
+    """The x_bar and Delta v ``after`` (M, nq), (M, 6) a switch, faded in from those of
+    the previous controller's ``clip`` at its times ``tau_s`` (M,) on the SRB states
+    ``com_pos_m``, ``rot`` with the new one's ``weight`` (M,)."""
+    return blend_poses(model, clip_poses(clip, com_pos_m, rot, tau_s), after, weight)
 
 
 def rollout_targets(
@@ -313,8 +340,15 @@ def rollout_targets(
             roll.blend_weight[blended],
         )
     for rows, previous, tau_s, weight in switch_fades(roll, switch_fade_s):
-        before = clip_poses(clips[previous], roll.com_pos_m[rows], roll.rot[rows], tau_s)
-        pose[rows], dv[rows] = blend_poses(model, before, (pose[rows], dv[rows]), weight)
+        pose[rows], dv[rows] = fade_from(
+            model,
+            clips[previous],
+            roll.com_pos_m[rows],
+            roll.rot[rows],
+            tau_s,
+            weight,
+            (pose[rows], dv[rows]),
+        )
     pose_vel = np.zeros((n, model.nv))
     for t in range(1, n):
         pose_vel[t] = pin.difference(model, pose[t - 1], pose[t]) / dt
