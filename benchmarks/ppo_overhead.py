@@ -33,7 +33,8 @@ from stable_baselines3.common.vec_env import VecNormalize
 from train_throughput import walk_config
 
 from trainers.envs import make_training_env
-from trainers.train import new_model, unchecked_distributions
+from trainers.lean_ppo import unchecked_distributions
+from trainers.train import new_model
 
 #: Wall seconds per timed call site, summed over the timed updates.
 SPENT_S: dict[str, float] = defaultdict(float)

@@ -385,33 +385,3 @@ def test_training_counts_qp_fallbacks_in_eval_csv(tmp_path):
     assert 0 < int(row["train_qp_fallbacks"]) <= 512
     assert int(row["train_qp_fallbacks"]) == evaluation.train_qp_fallbacks
     assert int(row["qp_fallbacks"]) >= 0  # the evaluation's own env is not capped
-
-
-def test_lean_ppo_learns_the_same_numbers_as_sb3s_ppo(tmp_path):
-    """srb-train's LeanPPO (inference mode, no distribution checks) against SB3's PPO from
-    the same seed: two updates with a periodic evaluation inside the collection give the
-    same weights, Adam state and normaliser, bit for bit; the checks are back on after."""
-    from trainers.callbacks import PeriodicEvaluation
-    from trainers.train import LeanPPO
-
-    config = TrainConfig(
-        n_envs=2, vec_env="dummy", ppo=PpoConfig(samples_per_update=256, batch_size=64)
-    )
-    trained = {}
-    for cls in (PPO, LeanPPO):
-        env = VecNormalize(make_training_env(config), norm_obs=True, norm_reward=False)
-        try:
-            model = new_model(config, env, tmp_path / cls.__name__)
-            model.__class__ = cls  # the same construction, the one class under test
-            evaluation = PeriodicEvaluation(tmp_path / cls.__name__, ENV, {}, 256, 1, 0.2)
-            (tmp_path / cls.__name__).mkdir(exist_ok=True)
-            model.learn(512, callback=evaluation)
-            adam = model.policy.optimizer.state_dict()["state"]
-            trained[cls] = (model.policy.state_dict(), adam, env.obs_rms.mean.copy())
-        finally:
-            env.close()
-    (weights, adam, mean), (lean_weights, lean_adam, lean_mean) = trained.values()
-    assert all(torch.equal(weights[k], lean_weights[k]) for k in weights)
-    assert all(torch.equal(adam[i]["exp_avg"], lean_adam[i]["exp_avg"]) for i in adam)
-    np.testing.assert_array_equal(mean, lean_mean)
-    assert torch.distributions.Distribution._validate_args

@@ -12,10 +12,8 @@ The run directory layout is described in ``trainers.checkpoints``.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import sys
-from collections.abc import Iterator
 from pathlib import Path
 
 import torch
@@ -38,38 +36,10 @@ from trainers.config import (
     TrainConfig,
 )
 from trainers.envs import make_training_env
+from trainers.lean_ppo import LeanPPO
 from trainers.policy import read_policy
 from trainers.policy_file import PolicyFormatError
 from trainers.run_lock import run_lock
-
-
-@contextlib.contextmanager
-def unchecked_distributions() -> Iterator[None]:
-    """``torch.distributions``' argument checks off (restored after): they only test the
-    Gaussian's parameters and the samples scored, computing nothing that is used. NaNs
-    are still refused with their names: by the env, as actions (``SRBTrackEnv.step``)."""
-    Distribution = torch.distributions.Distribution
-    checked = Distribution._validate_args
-    Distribution.set_default_validate_args(False)
-    try:
-        yield
-    finally:
-        Distribution.set_default_validate_args(checked)
-
-
-class LeanPPO(PPO):
-    """SB3's PPO with less overhead per sample and the same numbers (tested bit for bit):
-    the collection under ``torch.inference_mode`` (SB3: ``no_grad``; no tensor of it
-    reaches the update) and ``learn`` without the distributions' argument checks
-    (:func:`unchecked_distributions`). Its files are SB3's, ``PPO.load`` reads them."""
-
-    def collect_rollouts(self, *args, **kwargs) -> bool:
-        with torch.inference_mode():
-            return super().collect_rollouts(*args, **kwargs)
-
-    def learn(self, *args, **kwargs) -> LeanPPO:
-        with unchecked_distributions():
-            return super().learn(*args, **kwargs)
 
 
 def new_model(config: TrainConfig, env: VecEnv, run_dir: Path) -> LeanPPO:
