@@ -44,6 +44,7 @@ from __future__ import annotations
 import argparse
 import functools
 import importlib.util
+import inspect
 import os
 import sys
 import time
@@ -129,11 +130,15 @@ def single_env(
 
 
 def _batched_training(fns: list) -> Any:
-    """The vector env as training runs it: one worker per core, SB3's info keys only."""
+    """The vector env as training runs it: one block per core, SB3's info keys only, the
+    first block in this process (in revisions that have ``in_process``)."""
     from trainers.batched_vec_env import SB3_INFO_KEYS, BatchedSubprocVecEnv
 
     workers = min(os.cpu_count() or 1, len(fns))
-    return BatchedSubprocVecEnv(fns, n_workers=workers, info_keys=SB3_INFO_KEYS)
+    kwargs = {"n_workers": workers, "info_keys": SB3_INFO_KEYS}
+    if "in_process" in inspect.signature(BatchedSubprocVecEnv).parameters:
+        kwargs["in_process"] = True
+    return BatchedSubprocVecEnv(fns, **kwargs)
 
 
 #: The cases measured for both revisions with ``--previous``.

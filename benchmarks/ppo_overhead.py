@@ -11,8 +11,9 @@ warm-up update, then ``--updates`` timed ones.
 Also measured on their own, on the policy of the run: the collection's forward pass of
 16 observations under ``torch.no_grad`` (what SB3 does), under ``torch.inference_mode``,
 with ``torch.distributions``' argument validation off (SB3 leaves it on; it only
-checks the Gaussian's parameters and samples, the numbers are the same), and with both
-(what srb-train's ``LeanPPO`` does).
+checks the Gaussian's parameters and samples, the numbers are the same), with both, and
+with both and the closed-form forward pass (what srb-train's ``LeanPPO`` does); and the
+update by SB3's ``PPO.train`` on the same rollout.
 
 Usage: PYTHONPATH=. python benchmarks/ppo_overhead.py [--updates 2] [--qp-solver osqp]
 """
@@ -20,6 +21,7 @@ Usage: PYTHONPATH=. python benchmarks/ppo_overhead.py [--updates 2] [--qp-solver
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import tempfile
 import time
@@ -29,11 +31,14 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecNormalize
 from train_throughput import walk_config
 
+from trainers import lean_ppo
 from trainers.envs import make_training_env
-from trainers.lean_ppo import unchecked_distributions
+from trainers.lean_ppo import LeanPPO, closed_form_forward, unchecked_distributions
+from trainers.ppo_update import sample_actions
 from trainers.train import new_model
 
 #: Wall seconds per timed call site, summed over the timed updates.
@@ -57,7 +62,9 @@ def instrument(model, env: VecNormalize) -> None:
     """Timers on the calls of one PPO iteration (instance attributes: SB3 calls them so)."""
     model.collect_rollouts = timed("collection", model.collect_rollouts)
     model.train = timed("update", model.train)
-    model.policy.forward = timed("  policy forward pass", model.policy.forward)
+    # The collection's forward pass: LeanPPO binds lean_ppo.sample_actions at each
+    # collection (closed_form_forward).
+    lean_ppo.sample_actions = timed("  policy forward pass", lean_ppo.sample_actions)
     env.venv.step_wait = timed("  vector env step (workers, pipes)", env.venv.step_wait)
     env.venv.step_async = timed("  vector env step (workers, pipes)", env.venv.step_async)
     env.obs_rms.update = timed("  normaliser", env.obs_rms.update)
@@ -81,15 +88,16 @@ def forward_us(policy, obs: torch.Tensor, context: Callable, calls: int = 2000) 
     return best
 
 
-def update_s(model, threads: int) -> float:
-    """Seconds of one update (10 epochs over the buffer) on ``threads`` torch threads,
-    from a copy of the weights and optimiser state (the run's are put back)."""
+def update_s(model, threads: int, train: Callable) -> float:
+    """Seconds of one update (10 epochs over the buffer) by ``train(model)`` on
+    ``threads`` torch threads, from a copy of the weights and optimiser state (the run's
+    are put back)."""
     state = {k: v.clone() for k, v in model.policy.state_dict().items()}
-    optimiser = model.policy.optimizer.state_dict()
+    optimiser = copy.deepcopy(model.policy.optimizer.state_dict())  # Adam steps it in place
     torch.set_num_threads(threads)
     started = time.perf_counter()
     with unchecked_distributions():  # as in srb-train's learn
-        model.train()
+        train(model)
     spent = time.perf_counter() - started
     torch.set_num_threads(1)
     model.policy.load_state_dict(state)
@@ -114,15 +122,19 @@ def main() -> None:
             started = time.perf_counter()
             model.learn(args.updates * config.ppo.samples_per_update, reset_num_timesteps=False)
             total = time.perf_counter() - started
-            del model.train, model.policy.forward  # untimed from here on
-            threads = {n: update_s(model, n) for n in (1, os.cpu_count() or 1)}
+            del model.train  # untimed from here on
+            lean_ppo.sample_actions = sample_actions
+            threads = {n: update_s(model, n, LeanPPO.train) for n in (1, os.cpu_count() or 1)}
+            sb3_update_s = update_s(model, 1, PPO.train)
             obs = VecNormalize.normalize_obs(env, env.get_original_obs())
             policy, obs = model.policy, torch.as_tensor(obs).float()
             grad_us = forward_us(policy, obs, torch.no_grad)
             inference_us = forward_us(policy, obs, torch.inference_mode)
             with unchecked_distributions():
                 unchecked_us = forward_us(policy, obs, torch.no_grad)
-                lean_us = forward_us(policy, obs, torch.inference_mode)
+                checked_off_us = forward_us(policy, obs, torch.inference_mode)
+                with closed_form_forward(policy):
+                    lean_us = forward_us(policy, obs, torch.inference_mode)
     finally:
         env.close()
     samples = args.updates * config.ppo.samples_per_update
@@ -141,12 +153,14 @@ def main() -> None:
     )
     print(
         f"\nupdate on 1 torch thread {threads[1]:.3f} s, on {max(threads)} "
-        f"{threads[max(threads)]:.3f} s"
+        f"{threads[max(threads)]:.3f} s; SB3's PPO.train on the same rollout, 1 thread, "
+        f"{sb3_update_s:.3f} s"
     )
     print(
         f"forward pass of {config.n_envs} observations: no_grad {grad_us:.0f} us, "
         f"inference_mode {inference_us:.0f} us, no_grad without distribution checks "
-        f"{unchecked_us:.0f} us, both (srb-train's) {lean_us:.0f} us"
+        f"{unchecked_us:.0f} us, both {checked_off_us:.0f} us, both and the closed-form "
+        f"forward (srb-train's) {lean_us:.0f} us"
     )
     print(f"load average at the end {os.getloadavg()[0]:.1f}")
 

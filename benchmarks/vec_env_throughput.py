@@ -3,9 +3,9 @@
 Compares, on the same env and PPO settings, in the same run:
   - SubprocVecEnv with one process per env (the SB3 default for parallel envs),
   - DummyVecEnv (all envs in the main process),
-  - BatchedSubprocVecEnv (n_envs spread over one process per core, SB3's info keys only,
-    as srb-train runs it), once per contact-QP solver of ``--qp-solvers`` (the env's
-    ``qp_solver``; the other cases run with the first).
+  - BatchedSubprocVecEnv (n_envs in one block per core, the first in the main process,
+    SB3's info keys only, as srb-train runs it), once per contact-QP solver of
+    ``--qp-solvers`` (the env's ``qp_solver``; the other cases run with the first).
 
 Usage: python benchmarks/vec_env_throughput.py [--env SRBTrack-Walk-v0] [--samples 32768]
        [--qp-solvers osqp,box]
@@ -60,7 +60,9 @@ def main() -> None:
     cores = os.cpu_count() or 1
 
     def batched(fns):
-        return BatchedSubprocVecEnv(fns, n_workers=min(cores, len(fns)), info_keys=SB3_INFO_KEYS)
+        return BatchedSubprocVecEnv(
+            fns, n_workers=min(cores, len(fns)), info_keys=SB3_INFO_KEYS, in_process=True
+        )
 
     first = solvers[0]
     cases = {

@@ -20,8 +20,10 @@ def _fns(n: int):
     return [functools.partial(make_env, "Pendulum-v1", {"max_episode_steps": 7}) for _ in range(n)]
 
 
-def test_same_trajectories_as_dummy_vec_env():
-    batched, dummy = BatchedSubprocVecEnv(_fns(5), n_workers=2), DummyVecEnv(_fns(5))
+@pytest.mark.parametrize("in_process", [False, True], ids=["processes", "first-block-in-process"])
+def test_same_trajectories_as_dummy_vec_env(in_process):
+    batched = BatchedSubprocVecEnv(_fns(5), n_workers=2, in_process=in_process)
+    dummy = DummyVecEnv(_fns(5))
     try:
         for venv in (batched, dummy):
             venv.seed(123)
@@ -104,6 +106,21 @@ def test_a_worker_whose_env_raises_is_named_and_close_releases_the_block():
     with pytest.raises(RuntimeError, match=r"worker 0 \(envs 0-1\) exited with code 1"):
         venv.step(np.zeros((3, 1), dtype=np.float32))
     venv.close()  # the dead worker's pipe is broken: close still stops the other one
+    assert not any(proc.is_alive() for proc in venv.processes)
+    with pytest.raises(FileNotFoundError):
+        SharedMemory(name)
+
+
+def test_an_in_process_blocks_error_is_raised_as_it_is_and_close_stops_the_worker():
+    fns = [functools.partial(_FailingStep, make_env("Pendulum-v1", {})) for _ in range(3)]
+    venv = BatchedSubprocVecEnv(fns, n_workers=2, in_process=True)
+    name = venv.shared.shm.name
+    venv.reset()
+    with pytest.raises(RuntimeError, match="env step failed"):
+        venv.step(np.zeros((3, 1), dtype=np.float32))
+    with pytest.raises(RuntimeError, match=r"in-process block \(envs 0-1\) raised"):
+        venv.step(np.zeros((3, 1), dtype=np.float32))  # the worker's reply is still unread
+    venv.close()  # the worker process got its step too: close drains it and stops it
     assert not any(proc.is_alive() for proc in venv.processes)
     with pytest.raises(FileNotFoundError):
         SharedMemory(name)

@@ -159,18 +159,26 @@ def test_the_default_osqp_path_does_not_import_the_compiled_step():
     subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
 
 
-def batched_and_dummy(seed: int) -> tuple[BatchedSubprocVecEnv, DummyVecEnv]:
+def batched_and_dummy(
+    seed: int, in_process: bool = False
+) -> tuple[BatchedSubprocVecEnv, DummyVecEnv]:
     """Four monitored box walks (1 s episodes, pushes) in a ``BatchedSubprocVecEnv`` (two
-    workers, training's info keys) and in a ``DummyVecEnv``, seeded alike."""
+    blocks, the first in this process if ``in_process``, training's info keys) and in a
+    ``DummyVecEnv``, seeded alike."""
     kwargs = {"qp_solver": "box", "episode_s": 1.0, **PUSHED}
     make = functools.partial(make_env, "SRBTrack-Walk-v0", kwargs)
-    batched_cls = functools.partial(BatchedSubprocVecEnv, n_workers=2, info_keys=TRAINING_INFO_KEYS)
+    batched_cls = functools.partial(
+        BatchedSubprocVecEnv, n_workers=2, info_keys=TRAINING_INFO_KEYS, in_process=in_process
+    )
     batched = make_vec_env(make, n_envs=4, seed=seed, vec_env_cls=batched_cls)
     return batched, make_vec_env(make, n_envs=4, seed=seed, vec_env_cls=DummyVecEnv)
 
 
-def test_batched_vec_env_steps_the_compiled_env_as_dummy_vec_env_steps_the_python_one():
-    batched, dummy = batched_and_dummy(seed=5)
+@pytest.mark.parametrize("in_process", [False, True], ids=["processes", "first-block-in-process"])
+def test_batched_vec_env_steps_the_compiled_env_as_dummy_vec_env_steps_the_python_one(
+    in_process,
+):
+    batched, dummy = batched_and_dummy(seed=5, in_process=in_process)
     try:
         np.testing.assert_array_equal(batched.reset(), dummy.reset())
         rng = np.random.default_rng(2)

@@ -3,8 +3,12 @@
 ``SubprocVecEnv`` runs one process per env: with many envs on few cores the pipes
 and context switches cost more than a fast env's step. Here each of ``n_workers``
 processes owns a ``DummyVecEnv`` of its share of the envs, so one round trip per
-worker carries a batch. The env-facing behaviour (auto-reset, ``terminal_observation``,
-``TimeLimit.truncated``, seeding) is ``DummyVecEnv``'s. ``benchmarks/vec_env_throughput.py``
+worker carries a batch. With ``in_process`` (as srb-train runs it) the first block is
+stepped in the calling process while the workers step theirs: on a machine with as many
+blocks as cores the caller would otherwise only wait, and waking a sleeping worker costs
+about as much as stepping a few envs (docs/benchmarks.md). The env-facing behaviour
+(auto-reset, ``terminal_observation``, ``TimeLimit.truncated``, seeding) is
+``DummyVecEnv``'s. ``benchmarks/vec_env_throughput.py``
 and ``benchmarks/env_throughput.py`` measure the difference.
 
 What crosses the process boundary each step is kept small:
@@ -151,13 +155,19 @@ class _WorkerVecEnv(DummyVecEnv):
         super().__init__(env_fns)
         self.info_keys = info_keys
         self.shared: SharedStepBuffers | None = None
+        self.owns_shared = False
         self.rows = slice(0, self.num_envs)
         self.block: Any = None
         self._into: list[_IntoRow | None] = [None] * self.num_envs
 
-    def attach(self, name: str, n_envs: int, rows: slice) -> None:
-        """Step from and into rows ``rows`` of the shared block ``name``."""
-        self.shared = SharedStepBuffers(n_envs, self.observation_space, self.action_space, name)
+    def attach(self, block: str | SharedStepBuffers, n_envs: int, rows: slice) -> None:
+        """Step from and into rows ``rows`` of the shared block: its name (a worker
+        process maps it, and unmaps it at close) or the main process's own buffers (an
+        in-process block; their owner closes them)."""
+        self.owns_shared = isinstance(block, str)
+        if self.owns_shared:
+            block = SharedStepBuffers(n_envs, self.observation_space, self.action_space, block)
+        self.shared = block
         self.rows = rows
         arrays = self.shared.arrays
         # DummyVecEnv's own buffers become the shared rows: _save_obs writes in place.
@@ -248,18 +258,13 @@ class _WorkerVecEnv(DummyVecEnv):
         super().close()
         if self.shared is not None:
             self.buf_obs[None] = self.buf_rews = self.buf_dones = None
-            self.shared.close()
+            if self.owns_shared:
+                self.shared.close()
 
 
-def _worker(
-    remote: Any,
-    parent_remote: Any,
-    env_fns: CloudpickleWrapper,
-    info_keys: tuple[str, ...] | None,
-) -> None:
-    parent_remote.close()
-    envs = _WorkerVecEnv(env_fns.var, info_keys)
-    handlers: dict[str, Callable[[Any], Any]] = {
+def _handlers(envs: _WorkerVecEnv) -> dict[str, Callable[[Any], Any]]:
+    """What a worker does for each command but "close" (the reply is the return value)."""
+    return {
         "step": lambda _: envs.step_shared(),
         "attach": lambda data: envs.attach(*data),
         "reset": lambda data: _reset(envs, *data),
@@ -271,6 +276,17 @@ def _worker(
         "has_attr": lambda name: envs.has_attr(name),  # False, not an AttributeError
         "render": lambda _: envs.get_images(),
     }
+
+
+def _worker(
+    remote: Any,
+    parent_remote: Any,
+    env_fns: CloudpickleWrapper,
+    info_keys: tuple[str, ...] | None,
+) -> None:
+    parent_remote.close()
+    envs = _WorkerVecEnv(env_fns.var, info_keys)
+    handlers = _handlers(envs)
     try:
         while True:
             cmd, data = remote.recv()
@@ -283,6 +299,47 @@ def _worker(
             remote.send(handlers[cmd](data))
     except (EOFError, KeyboardInterrupt):
         return
+
+
+class _InProcessWorker:
+    """A block of envs in the main process behind a worker's pipe end: ``send`` keeps
+    the command, ``recv`` runs it and returns the reply (so that a step sent to every
+    worker runs here while the processes run theirs). Its envs' errors are raised
+    as they are, from ``recv``."""
+
+    #: As a process's: it never exits on its own (for the dead-worker message).
+    exitcode = None
+
+    def __init__(self, env_fns: list[Callable[[], gym.Env]], info_keys: tuple[str, ...] | None):
+        self.envs = _WorkerVecEnv(env_fns, info_keys)
+        self._handlers = _handlers(self.envs)
+        self._sent: tuple[str, Any] | None = None
+
+    def send(self, message: tuple[str, Any]) -> None:
+        if message[0] == "close":
+            self._sent = None
+            self.envs.close()
+        else:
+            self._sent = message
+
+    def recv(self) -> Any:
+        (cmd, data), self._sent = self._sent, None
+        if cmd != "step":
+            self.envs.touched()
+        return self._handlers[cmd](data)
+
+    def poll(self, timeout: float = 0.0) -> bool:
+        """False: no reply waits here (a command runs when it is received)."""
+        return False
+
+    def close(self) -> None:
+        """Nothing to release (``send(("close", None))`` closed the envs)."""
+
+    def join(self, timeout: float | None = None) -> None:
+        """As a process's: there is no process to wait for."""
+
+    def is_alive(self) -> bool:
+        return False
 
 
 def _reset(envs: DummyVecEnv, first_seed: int | None, options: list[dict]) -> list:
@@ -305,6 +362,11 @@ class BatchedSubprocVecEnv(VecEnv):
         start_method: multiprocessing start method (default: forkserver where available).
         info_keys: the step info keys to return (others are dropped in the worker), e.g.
             :data:`SB3_INFO_KEYS`; None for all.
+        in_process: the first block is stepped in the calling process (while the other
+            workers step theirs) instead of a process of its own: one process fewer
+            to wake each step, and the caller's core works instead of waiting; the
+            others' behaviour is the same (an env's error in that block is raised as it
+            is, from ``step_wait``, rather than as a dead worker).
 
     Raises:
         ValueError: on a worker count outside [1, n_envs] or a non-array space.
@@ -316,6 +378,7 @@ class BatchedSubprocVecEnv(VecEnv):
         n_workers: int,
         start_method: str | None = None,
         info_keys: Sequence[str] | None = None,
+        in_process: bool = False,
     ):
         n_envs = len(env_fns)
         if not 1 <= n_workers <= n_envs:
@@ -330,10 +393,15 @@ class BatchedSubprocVecEnv(VecEnv):
         # inherit it rather than start their own (which would unlink the block at exit).
         resource_tracker.ensure_running()
         self.remotes, self.processes = [], []
-        for block in self.blocks:
+        keys = None if info_keys is None else tuple(info_keys)
+        for k, block in enumerate(self.blocks):
+            if in_process and k == 0:
+                local = _InProcessWorker([env_fns[i] for i in block], keys)
+                self.remotes.append(local)
+                self.processes.append(local)
+                continue
             remote, work_remote = ctx.Pipe()
             fns = CloudpickleWrapper([env_fns[i] for i in block])
-            keys = None if info_keys is None else tuple(info_keys)
             proc = ctx.Process(target=_worker, args=(work_remote, remote, fns, keys), daemon=True)
             proc.start()
             work_remote.close()
@@ -349,17 +417,23 @@ class BatchedSubprocVecEnv(VecEnv):
             _check_space(observation_space, "observation")
             _check_space(action_space, "action")
             self.shared = SharedStepBuffers(n_envs, observation_space, action_space)
-            name = self.shared.shm.name
             self._call(
                 [
-                    (worker, ("attach", (name, n_envs, slice(block.start, block.stop))))
-                    for worker, block in enumerate(self.blocks)
+                    (worker, ("attach", (self._block_for(worker), n_envs, slice(*bounds))))
+                    for worker, bounds in enumerate((b.start, b.stop) for b in self.blocks)
                 ]
             )
         except (ValueError, RuntimeError):
             self.close()
             raise
         super().__init__(n_envs, observation_space, action_space)
+
+    def _block_for(self, worker: int) -> str | SharedStepBuffers:
+        """What ``worker`` attaches to: the shared block's name, or for the in-process
+        block the buffers themselves."""
+        if isinstance(self.remotes[worker], _InProcessWorker):
+            return self.shared
+        return self.shared.shm.name
 
     def _by_worker(self, indices: Any) -> list[tuple[int, list[int]]]:
         """(worker, local indices) for each worker holding some of ``indices``."""
@@ -416,6 +490,13 @@ class BatchedSubprocVecEnv(VecEnv):
             return self.remotes[worker].recv()
         except (EOFError, OSError) as err:
             raise self._dead_worker(worker) from err
+        except Exception as err:  # an env of the in-process block: raised as it is
+            block = self.blocks[worker]
+            self.failure = (
+                f"BatchedSubprocVecEnv's in-process block (envs {block.start}-{block.stop - 1}) "
+                f"raised {type(err).__name__}: {err}; close this vector env"
+            )
+            raise
 
     def _dead_worker(self, worker: int) -> RuntimeError:
         proc, block = self.processes[worker], self.blocks[worker]

@@ -41,7 +41,10 @@ def make_training_env(config: TrainConfig) -> VecEnv:
     n_workers = min(config.n_workers or os.cpu_count() or 1, config.n_envs)
     vec_env_cls = {
         "batched": functools.partial(
-            BatchedSubprocVecEnv, n_workers=n_workers, info_keys=TRAINING_INFO_KEYS
+            BatchedSubprocVecEnv,
+            n_workers=n_workers,
+            info_keys=TRAINING_INFO_KEYS,
+            in_process=True,
         ),
         "subproc": SubprocVecEnv,
         "dummy": DummyVecEnv,

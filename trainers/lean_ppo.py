@@ -1,13 +1,15 @@
 """``LeanPPO``: SB3's PPO with less overhead per sample, the same algorithm and settings.
 
 * The collection runs under ``torch.inference_mode`` (SB3: ``no_grad``; no tensor of it
-  reaches the update) and ``learn`` without ``torch.distributions``' argument checks
-  (:func:`unchecked_distributions`): the same numbers, bit for bit.
+  reaches the update), with the policy's forward pass written out
+  (:func:`closed_form_forward`), and ``learn`` without ``torch.distributions``'
+  argument checks (:func:`unchecked_distributions`): the same numbers, bit for bit.
 * The update (``train``) is SB3's ``PPO.train`` (the same minibatch order from numpy's
   global generator, loss, gradient clip, Adam and logged statistics) with the gradients
   in closed form (:mod:`trainers.ppo_update`), the rollout made tensors once, the
   gradient clip and Adam on flat buffers (``FlatAdam``, on the torch optimiser's own
-  state) and the statistics read once per update. The result equals SB3's to float32 rounding (a test compares one update).
+  state), the rollout shuffled once per epoch and the statistics read once per update.
+  The result equals SB3's to float32 rounding (a test compares one update).
 
 Its files are SB3's: ``PPO.load`` reads them, ``LeanPPO.load`` reads SB3's.
 """
@@ -15,11 +17,13 @@ Its files are SB3's: ``PPO.load`` reads them, ``LeanPPO.load`` reads SB3's.
 from __future__ import annotations
 
 import contextlib
+import functools
 from collections.abc import Iterator
 
 import numpy as np
 import torch
 from stable_baselines3 import PPO
+from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.utils import explained_variance
 
 from trainers.ppo_update import (
@@ -27,7 +31,9 @@ from trainers.ppo_update import (
     ActorCriticGradients,
     FlatAdam,
     LossWeights,
+    Mlp,
     RolloutTensors,
+    sample_actions,
 )
 
 
@@ -45,6 +51,20 @@ def unchecked_distributions() -> Iterator[None]:
         Distribution.set_default_validate_args(checked)
 
 
+@contextlib.contextmanager
+def closed_form_forward(policy: ActorCriticPolicy) -> Iterator[None]:
+    """``policy``'s forward pass (what the collection calls) as :func:`sample_actions`
+    on its own tensors while the context lasts: SB3's numbers without its module and
+    distribution objects."""
+    actor = Mlp.of(policy.mlp_extractor.policy_net, policy.action_net)
+    critic = Mlp.of(policy.mlp_extractor.value_net, policy.value_net)
+    policy.forward = functools.partial(sample_actions, actor, critic, policy.log_std)
+    try:
+        yield
+    finally:
+        del policy.forward
+
+
 class LeanPPO(PPO):
     """SB3's PPO with the collection and update of the module docstring.
 
@@ -52,7 +72,7 @@ class LeanPPO(PPO):
     early stop (srb-train's settings); anything else is refused when it trains."""
 
     def collect_rollouts(self, *args, **kwargs) -> bool:
-        with torch.inference_mode():
+        with torch.inference_mode(), closed_form_forward(self.policy):
             return super().collect_rollouts(*args, **kwargs)
 
     def learn(self, *args, **kwargs) -> LeanPPO:
@@ -77,9 +97,9 @@ class LeanPPO(PPO):
             epoch_kl = torch.zeros(())
             # numpy's global generator, as SB3's RolloutBuffer.get: the same order.
             order = np.random.permutation(len(rollout))  # noqa: NPY002
+            shuffled = rollout.take(order)
             for start in range(0, len(rollout), self.batch_size):
-                batch = rollout.take(order[start : start + self.batch_size])
-                stats = gradients.compute(batch, weights)
+                stats = gradients.compute(shuffled.rows(start, start + self.batch_size), weights)
                 stat_sums += stats
                 epoch_kl += stats[STAT_NAMES.index("approx_kl")]
                 adam.clip_grad_norm(self.max_grad_norm)

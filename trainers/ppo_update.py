@@ -31,7 +31,7 @@ networks (docs/benchmarks.md, "PPO's own overhead").
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
@@ -101,6 +101,10 @@ class Minibatch:
     advantages: torch.Tensor
     returns: torch.Tensor
 
+    def rows(self, start: int, stop: int) -> Minibatch:
+        """Samples ``start`` to ``stop`` (views)."""
+        return Minibatch(*(getattr(self, f.name)[start:stop] for f in fields(self)))
+
 
 class RolloutTensors:
     """The rollout buffer as torch tensors, made once per update in SB3's sample order
@@ -123,7 +127,7 @@ class RolloutTensors:
         return len(self.returns)
 
     def take(self, indices: np.ndarray) -> Minibatch:
-        """The samples at ``indices`` (int64 array)."""
+        """The samples at ``indices`` (int64 array), copied in that order."""
         rows = torch.from_numpy(indices)
         return Minibatch(
             self.observations[rows],
@@ -132,6 +136,21 @@ class RolloutTensors:
             self.advantages[rows],
             self.returns[rows],
         )
+
+
+def sample_actions(
+    actor: Mlp, critic: Mlp, log_std: torch.Tensor, obs: torch.Tensor, deterministic: bool = False
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """SB3's ``ActorCriticPolicy.forward`` for the Gaussian MLP policy, op for op (the
+    same numbers and draws from torch's generator, bit for bit, a test): (B, act)
+    actions, (B, 1) values and (B,) log-probabilities for (B, obs) observations."""
+    obs = obs.float()
+    mean = actor.forward(obs)[-1]
+    values = critic.forward(obs)[-1]
+    std = torch.ones_like(mean) * log_std.exp()
+    actions = mean if deterministic else mean + torch.empty_like(mean).normal_() * std
+    log_prob = -((actions - mean) ** 2) / (2 * std**2) - std.log() - HALF_LOG_TWO_PI
+    return actions, values, log_prob.sum(dim=1)
 
 
 @dataclass(frozen=True)
