@@ -45,6 +45,7 @@ import argparse
 import functools
 import importlib.util
 import inspect
+import multiprocessing
 import os
 import sys
 import time
@@ -206,7 +207,9 @@ def vector_env(
 
     run()  # warm-up
     try:
-        return best_rate(run, repeats, [p.pid for p in vec.processes])
+        # Worker processes (an in-process block's CPU time is this process's).
+        pids = [p.pid for p in vec.processes if isinstance(p, multiprocessing.process.BaseProcess)]
+        return best_rate(run, repeats, pids)
     finally:
         vec.close()
 

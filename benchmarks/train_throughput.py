@@ -5,7 +5,8 @@ networks and settings, and against an earlier revision of this project.
 Every case is srb-train's SB3 path as it trains (``trainers.train.new_model`` on
 ``trainers.envs.make_training_env`` under ``VecNormalize``, one torch thread): 16 envs,
 updates of 16 x 1024 samples, 10 epochs of minibatches of 256, separate 2 x 64 tanh
-policy and value MLPs. Only the env (and its vector env) differs:
+policy and value MLPs; the ``Humanoid-v5`` cases run SB3's own ``PPO`` class on it (not
+srb-train's ``LeanPPO``). Only the env (and its vector env) differs:
 
   - ``SRBTrack-Walk-v0`` in ``BatchedSubprocVecEnv`` (16 envs / one worker per core, as
     srb-train runs it), once per contact-QP solver of ``--qp-solvers``;
@@ -41,6 +42,7 @@ def srb_train_rate(config, updates: int) -> float:
     SB3 model and vector env for ``config`` (a ``trainers.config.TrainConfig``), after a
     warm-up update."""
     import torch
+    from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
     from trainers.envs import make_training_env
@@ -53,6 +55,8 @@ def srb_train_rate(config, updates: int) -> float:
     try:
         with tempfile.TemporaryDirectory() as run_dir:
             model = new_model(config, env, Path(run_dir))
+            if config.env_id == HUMANOID:  # the peer: SB3's own PPO, collection and update
+                model.__class__ = PPO
             per_update = config.ppo.samples_per_update
             model.learn(per_update)
             started = time.perf_counter()
