@@ -72,6 +72,8 @@ def test_any_motion_id_needs_a_motion():
         ({"render_mode": "human"}, "valid"),
         ({"episode_s": 0.0}, "episode_s"),
         ({"friction_mu": -1.0}, "friction_mu"),
+        ({"action_scale": 0.0}, r"action_scale must be in \(0, 2\], got 0"),
+        ({"action_scale": float("nan")}, "action_scale"),
     ],
 )
 def test_bad_keywords_raise_with_the_valid_choices(kwargs, match):
@@ -110,6 +112,32 @@ def test_out_of_range_action_is_clipped():
     obs_a = env_a.step(big)[0]
     obs_b = env_b.step(np.clip(big, -1, 1))[0]
     np.testing.assert_array_equal(obs_a, obs_b)
+
+
+def _observations_into(env: SRBTrackEnv, actions: np.ndarray) -> list[np.ndarray]:
+    rows = np.zeros((len(actions), OBS_DIM), np.float32)
+    for action, row in zip(actions, rows, strict=True):
+        env.step_into(action, row)
+    return list(rows)
+
+
+@pytest.mark.parametrize(("solver", "compiled"), [("osqp", False), ("box", False), ("box", True)])
+def test_action_scale_multiplies_the_clipped_action(solver, compiled):
+    """Half the action at twice the scale is the same control: the same trajectory, bit
+    for bit, on the Python paths and the compiled one; the scaled offsets are larger."""
+    rng = np.random.default_rng(4)
+    actions = rng.uniform(-1, 1, (40, 10)).astype(np.float32)
+    runs = {}
+    for scale, factor in ((0.2, 1.0), (0.4, 0.5), (0.4, 1.0)):
+        env = SRBTrackEnv(motion="walk", qp_solver=solver, action_scale=scale)
+        env.reset(seed=2)
+        if compiled:
+            runs[scale, factor] = _observations_into(env, factor * actions)
+        else:
+            runs[scale, factor] = [env.step(factor * a)[0] for a in actions]
+    for x, y in zip(runs[0.2, 1.0], runs[0.4, 0.5], strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert not np.array_equal(runs[0.2, 1.0][-1], runs[0.4, 1.0][-1])
 
 
 def test_time_limit_truncates():

@@ -51,7 +51,7 @@ from srb_env.sim.rigid_body import StateRecord
 from srb_env.sim.simulation import CompiledAdvance, StepResult
 from srb_env.sim.substep import Control, tracking_target
 from srb_env.spatial import heading_rad
-from srb_env.task.action import ACTION_DIM, ACTION_SCALE, clip_and_scale, velocity_offset_world
+from srb_env.task.action import ACTION_DIM, clip_and_scale, velocity_offset_world
 from srb_env.task.observation import OBS_DIM
 from srb_env.task.outputs import step_outputs
 from srb_env.task.phase import PhaseParams, phase_inputs, phase_rate
@@ -283,7 +283,7 @@ class CompiledEnvStep:
                 task.config.reward_weights,
                 sim.policy_dt_s,
                 sim.clock.mean_speed_mps,
-                ACTION_SCALE,
+                task.config.action_scale,
             ),
         )
         self._buffers = policy.buffers

@@ -20,6 +20,7 @@ from srb_env.envs.rendering import FrameData, SrbRenderer
 from srb_env.sim.config import SimConfig
 from srb_env.sim.rigid_body import STANDARD_GRAVITY
 from srb_env.sim.simulation import Simulation, Snapshot, StepResult
+from srb_env.task.action import ACTION_SCALE
 from srb_env.task.config import DEFAULT_EPISODE_S, TaskConfig
 from srb_env.task.randomize import EpisodeRandomization, EpisodeSample, sample_episode
 from srb_env.task.tracking import TaskOutputs, TrackingTask
@@ -39,7 +40,7 @@ RESET_OPTIONS = (
 #: The task settings its kernels are bound to (a change builds a new ``TrackingTask``;
 #: so does any change of the simulation's but a new terrain, whose compiled surface has
 #: the same record type).
-_TASK_BOUND = ("episode_s", "phase_params", "reward_weights")
+_TASK_BOUND = ("episode_s", "phase_params", "reward_weights", "action_scale")
 
 
 def _refuse_setting(name: str) -> AttributeError:
@@ -73,9 +74,11 @@ class SRBTrackEnv(gym.Env):
         motion, clip, terrain, friction_mu, gravity_mps2, policy_hz, sim_hz, kp, kd, alpha,
             reference_anchor, steer_lead_deg, qp_solver, obstacles: the simulation
             (:class:`srb_env.sim.config.SimConfig`).
-        episode_s, phase_params, reward_weights, pushes, heading_commands, randomize: the
-            task (:class:`srb_env.task.config.TaskConfig`); ``randomize`` draws a terrain,
-            pushes and reset noise at each reset (:mod:`srb_env.task.randomize`).
+        episode_s, phase_params, reward_weights, pushes, heading_commands, randomize,
+            action_scale: the task (:class:`srb_env.task.config.TaskConfig`);
+            ``randomize`` draws a terrain, pushes and reset noise at each reset
+            (:mod:`srb_env.task.randomize`), ``action_scale`` (the authors' 0.2) is the
+            action's multiplier after clipping.
         render_mode: None, or "rgb_array" for ``render()`` to return RGB frames
             (see :mod:`srb_env.envs.rendering`).
 
@@ -104,6 +107,7 @@ class SRBTrackEnv(gym.Env):
     pushes = _Setting()
     heading_commands = _Setting()
     randomize = _Setting()
+    action_scale = _Setting()
 
     def __init__(  # noqa: PLR0913 (the keywords are the env's public configuration)
         self,
@@ -128,6 +132,7 @@ class SRBTrackEnv(gym.Env):
         obstacles: Any = (),
         clip: dict[str, Any] | None = None,
         randomize: Any = None,
+        action_scale: float = ACTION_SCALE,
     ):
         valid_modes = [None, *self.metadata["render_modes"]]
         if render_mode not in valid_modes:
@@ -150,7 +155,13 @@ class SRBTrackEnv(gym.Env):
             obstacles=obstacles,
         )
         task_config = TaskConfig(
-            episode_s, phase_params, reward_weights, pushes, heading_commands, randomize
+            episode_s,
+            phase_params,
+            reward_weights,
+            pushes,
+            heading_commands,
+            randomize,
+            action_scale,
         )
         self.simulation = Simulation(sim_config)
         self.task = TrackingTask(task_config, self.simulation)

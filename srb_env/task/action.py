@@ -1,8 +1,9 @@
 """The policy's action: validation, clipping and scaling (docs/environment.md).
 
 The action is a ``Box(-1, 1, (10,))`` vector; after clipping to [-1, 1] it is multiplied by
-``ACTION_SCALE = 0.2`` and read as, all in the simulated SRB's heading frame (x forward,
-y left, z up; rotation about world z by the SRB's heading):
+the task's ``action_scale`` (``ACTION_SCALE = 0.2``, the authors', by default) and read
+as, all in the simulated SRB's heading frame (x forward, y left, z up; rotation about
+world z by the SRB's heading):
 
 ====== ================================================ ==========
 index  meaning                                          unit

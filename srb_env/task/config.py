@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from srb_env.fields import from_fields
+from srb_env.task.action import ACTION_SCALE
 from srb_env.task.commands import HeadingSchedule
 from srb_env.task.phase import PhaseParams
 from srb_env.task.push import PushSchedule
@@ -17,6 +18,8 @@ from srb_env.task.reward import RewardWeights
 
 #: Supplement: "episodes were set to terminate when they exceeded 3 seconds".
 DEFAULT_EPISODE_S = 3.0
+#: Largest ``action_scale`` accepted (landing offsets of 2 m are past any stride).
+MAX_ACTION_SCALE = 2.0
 
 
 def _record(value: Any, record: type, name: str) -> Any:
@@ -49,6 +52,10 @@ class TaskConfig:
             fields, e.g. ``{"level": 0.5, "pushes": null}``): at each reset a terrain,
             a push schedule and reset noise drawn from the env's seeded generator
             (``srb_env.task.randomize``); None: none.
+        action_scale: the action's multiplier after clipping to [-1, 1]
+            (``srb_env.task.action``): the largest landing offset (m) and velocity offsets
+            (m/s, rad/s) the policy can ask for; > 0 and at most 2. The authors' 0.2 by
+            default.
 
     Raises:
         ValueError, TypeError: a bad value or key (named).
@@ -60,6 +67,7 @@ class TaskConfig:
     pushes: PushSchedule | None = None
     heading_commands: HeadingSchedule | None = None
     randomize: EpisodeRandomization | None = None
+    action_scale: float = ACTION_SCALE
 
     def __post_init__(self) -> None:
         if isinstance(self.episode_s, bool) or not isinstance(self.episode_s, int | float):
@@ -67,6 +75,12 @@ class TaskConfig:
         if not (math.isfinite(self.episode_s) and self.episode_s > 0):
             raise ValueError(f"episode_s must be finite and > 0, got {self.episode_s}")
         object.__setattr__(self, "episode_s", float(self.episode_s))
+        scale = self.action_scale
+        if isinstance(scale, bool) or not isinstance(scale, int | float):
+            raise TypeError(f"action_scale must be a number, got {scale!r}")
+        if not (math.isfinite(scale) and 0 < scale <= MAX_ACTION_SCALE):
+            raise ValueError(f"action_scale must be in (0, {MAX_ACTION_SCALE:g}], got {scale}")
+        object.__setattr__(self, "action_scale", float(scale))
         phase = _record(self.phase_params, PhaseParams, "phase_params").checked()
         weights = _record(self.reward_weights, RewardWeights, "reward_weights").checked()
         object.__setattr__(self, "phase_params", phase)
@@ -96,6 +110,7 @@ class TaskConfig:
                 None if self.heading_commands is None else self.heading_commands.to_dict()
             ),
             "randomize": None if self.randomize is None else self.randomize.to_dict(),
+            "action_scale": self.action_scale,
         }
 
     def replace(self, **changes: Any) -> TaskConfig:

@@ -138,7 +138,7 @@ class TrackingTask:
         Raises:
             ValueError: a mis-shaped action or a NaN/inf entry (named).
         """
-        act = scale_action(action)
+        act = scale_action(action, self.config.action_scale)
         pushes, headings = self.config.pushes, self.config.heading_commands
         policy_hz = sim.config.policy_hz
         if pushes is not None and pushes.starts_at_step(sim.steps, policy_hz):
