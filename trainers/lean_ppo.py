@@ -92,7 +92,7 @@ class LeanPPO(PPO):
         gradients = ActorCriticGradients(self.policy)
         adam = FlatAdam(self.policy.optimizer, gradients.parameters)
         rollout = RolloutTensors(self.rollout_buffer)
-        stat_sums = torch.zeros(len(STAT_NAMES) + 1)
+        stat_sums = torch.zeros(len(STAT_NAMES))
         for _ in range(self.n_epochs):
             epoch_kl = torch.zeros(())
             # numpy's global generator, as SB3's RolloutBuffer.get: the same order.
@@ -100,7 +100,7 @@ class LeanPPO(PPO):
             shuffled = rollout.take(order)
             for start in range(0, len(rollout), self.batch_size):
                 stats = gradients.compute(shuffled.rows(start, start + self.batch_size), weights)
-                stat_sums += stats
+                stat_sums += stats[:-1]  # the last entry is the loss
                 epoch_kl += stats[STAT_NAMES.index("approx_kl")]
                 adam.clip_grad_norm(self.max_grad_norm)
                 adam.step()
@@ -120,9 +120,10 @@ class LeanPPO(PPO):
         (the KL's over the last epoch, as SB3 logs it), the last minibatch's loss."""
         per_epoch = -(-samples // self.batch_size)
         means = (stat_sums / (per_epoch * self.n_epochs)).tolist()
-        for name, mean in zip(STAT_NAMES, means, strict=False):
-            self.logger.record(f"train/{name}", mean)
-        self.logger.record("train/approx_kl", last_epoch_kl.item() / per_epoch)
+        logged = dict(zip(STAT_NAMES, means, strict=True))
+        logged["approx_kl"] = last_epoch_kl.item() / per_epoch  # SB3 logs the last epoch's
+        for name, value in logged.items():
+            self.logger.record(f"train/{name}", value)
         self.logger.record("train/loss", last_loss.item())
         buffer = self.rollout_buffer
         self.logger.record(
