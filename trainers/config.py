@@ -135,10 +135,12 @@ class TrainConfig:
         env_id: registered Gymnasium id.
         env_kwargs: keywords for ``gym.make``.
         n_envs: environments stepped in parallel per policy call.
-        vec_env: how they run: "batched" (``n_workers`` processes, each stepping its
-            share in turn; see ``trainers.batched_vec_env``), "subproc" (one process per
-            env) or "dummy" (all in the main process).
-        n_workers: processes for "batched"; 0 means one per core.
+        vec_env: how they run: "batched" (``n_workers`` blocks, each stepping its share
+            in turn: the first in the main process, the others in a process each; see
+            ``trainers.batched_vec_env``), "subproc" (one process per env) or "dummy"
+            (all in the main process).
+        n_workers: blocks for "batched" (the main process steps one); 0 means one per
+            core.
         seed: seeds the policy, the envs (seed + i) and torch.
         total_steps: samples to train for, over all envs.
         checkpoint_every: samples between checkpoints.
