@@ -26,6 +26,16 @@ CASES = {
     "heightfield_pushed": {"terrain": "heightfield", "episode_s": 2.0, **PUSHED},
     # every reset draws a terrain (a swap of the compiled surface), pushes and noise
     "randomized": {"episode_s": 2.0, "randomize": {"level": 1.0}},
+    # a new push schedule at every reset, several pushes an episode: the compiled step
+    # follows each episode's schedule, not its first episode's
+    "randomized_pushes": {
+        "episode_s": 1.0,
+        "randomize": {
+            "level": 1.0,
+            "terrain": {"weights": {"flat": 1}},  # flat: no new surface, no rebinding
+            "pushes": {"force_n": [300, 900], "duration_s": [0.1, 0.2], "interval_s": [0.4, 0.25]},
+        },
+    },
 }
 
 

@@ -262,6 +262,8 @@ class CompiledEnvStep:
         self._bound_to: tuple[Any, Any] | None = None
         self._kernel = None
         self._last: tuple[int, int, int, bool, int] | None = None
+        self._push_key: tuple[Any, int] | None = None
+        self._push_plan: frozenset[int] | None = None
 
     def supported(self) -> bool:
         """Whether the env can take the compiled step now (rebinding when it changed)."""
@@ -288,14 +290,6 @@ class CompiledEnvStep:
         )
         self._buffers = policy.buffers
         self._tracking = np.zeros(3)
-        pushes = task.config.pushes
-        hz = sim.config.policy_hz
-        self._pushes = pushes is not None  # (past the time limit: asked each step)
-        self._push_steps = (
-            frozenset()
-            if pushes is None
-            else frozenset(k for k in range(task.episode_steps) if pushes.starts_at_step(k, hz))
-        )
         example = EnvStepInput(np.zeros(ACTION_DIM), 0.0, NO_ANCHOR, math.nan, sim.push_input())
         return specialise(
             env_step,
@@ -343,19 +337,39 @@ class CompiledEnvStep:
         self.raise_refused(done[0], action, done[9])
         return self.finish(done, tracking, sim.steps + 1)
 
+    def _push_steps(self) -> frozenset[int] | None:
+        """The steps within the episode at which the task's push schedule starts a push,
+        or None without a schedule. Computed again whenever the schedule changes: a
+        randomised env draws a new one at every reset without a new task."""
+        task = self._env.task
+        key = (task.config.pushes, task.episode_steps)
+        if self._push_key is None or key[0] is not self._push_key[0] or key[1] != self._push_key[1]:
+            pushes, hz = key[0], self._env.simulation.config.policy_hz
+            self._push_key = key
+            self._push_plan = (
+                None
+                if pushes is None
+                else frozenset(k for k in range(key[1]) if pushes.starts_at_step(k, hz))
+            )
+        return self._push_plan
+
     def push_due(self) -> bool:
         """Whether a scheduled push may start at this step (:meth:`start_push` decides)."""
+        plan = self._push_steps()
+        if plan is None:
+            return False
         steps = self._env.simulation.steps
-        return steps in self._push_steps or (steps >= self._env.task.episode_steps and self._pushes)
+        return steps in plan or steps >= self._env.task.episode_steps  # (past the limit: asked)
 
     def next_push_step(self, from_step: int | None = None) -> float:
         """The first step from ``from_step`` (None: now) on at which :meth:`push_due`
         holds (inf: none)."""
+        plan = self._push_steps()
+        if plan is None:
+            return math.inf
         steps = self._env.simulation.steps if from_step is None else from_step
         limit = self._env.task.episode_steps
-        if not self._pushes:
-            return math.inf
-        return min((k for k in self._push_steps if k >= steps), default=max(steps, limit))
+        return min((k for k in plan if k >= steps), default=max(steps, limit))
 
     def heading_command_rad(self) -> float:
         """The task's heading command as :func:`env_step` takes it (NaN for none)."""
