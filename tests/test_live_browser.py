@@ -123,9 +123,13 @@ def test_push_button_changes_the_velocity_on_the_server(app, page):
         )
         assert stats.push_latency_ms is not None
         dv, force = np.array(stats.push_dv_mps), np.array(stats.push_force_n)
-        facing = math.radians(before.heading_deg)
-        left = np.array([-math.sin(facing), math.cos(facing), 0.0])
-        assert force @ left > 0.0, force  # to the left, within 90 degrees of the turn
+        # to the left of the facing at the push, which lies between the facings read
+        # before the click and after the push's effect (within 90 degrees of either)
+        lefts = [
+            np.array([-math.sin(math.radians(h)), math.cos(math.radians(h)), 0.0])
+            for h in (before.heading_deg, stats.heading_deg)
+        ]
+        assert max(force @ left for left in lefts) > 0.0, (force, before.heading_deg)
         along.append(float(dv @ force / np.linalg.norm(force)))
     assert np.median(along) > 0.2, along
 
@@ -133,11 +137,22 @@ def test_push_button_changes_the_velocity_on_the_server(app, page):
 def test_the_recording_downloads_as_a_rollout_file(app, page):
     from srb_env.rollout_file import load_rollout
 
-    with page.expect_download(timeout=60_000) as download:
-        page.get_by_role("button", name="Download rollout (.npz)").click()
-    rollout = load_rollout(download.value.path())
+    # The recording starts again with each episode (a fall, the time limit): wait until
+    # the one in progress holds 30 steps, then pause so that it cannot restart or grow
+    # during the download, which must then be exactly that recording.
+    recorder = app.session.controller.env
+    wait_for(app, lambda _: recorder.recorded_steps > 30, sim_s=12)
+    app.settings.paused = True
+    try:
+        wait_for(app, lambda s, seen=[]: seen.append(s.steps) or seen.count(s.steps) > 2, 1)
+        recorded = app.session.controller.env.recorded_steps
+        with page.expect_download(timeout=60_000) as download:
+            page.get_by_role("button", name="Download rollout (.npz)").click()
+        rollout = load_rollout(download.value.path())
+    finally:
+        app.settings.paused = False
     assert rollout.meta["policy"] == app.stats().controller
-    assert rollout.num_steps > 30
+    assert rollout.num_steps == recorded > 30
     assert np.isfinite(rollout.com_pos_m).all()
 
 
