@@ -22,8 +22,8 @@ from trainers.ppo_update import (
     ActorCriticGradients,
     FlatAdam,
     LossWeights,
+    Minibatch,
     Mlp,
-    RolloutTensors,
 )
 from trainers.train import new_model
 
@@ -59,7 +59,7 @@ def _sb3_loss(policy, batch, weights: LossWeights) -> torch.Tensor:
 
 def test_closed_form_gradients_equal_autograds_with_the_clip_engaged(trained):
     policy = trained.policy
-    rollout = RolloutTensors(trained.rollout_buffer)
+    rollout = Minibatch.of_rollout(trained.rollout_buffer)
     batch = rollout.take(np.arange(0, 512, 2))
     # Old log-probabilities spread so that ratios fall on both sides of the clip range.
     rng = np.random.default_rng(0)
@@ -135,7 +135,7 @@ def test_the_collection_is_sb3s_bit_for_bit(tmp_path):
             model.__class__ = cls
             evaluation = PeriodicEvaluation(run_dir, ENV, {}, 256, 1, 0.2)
             model.learn(512, callback=evaluation)
-            rollout = RolloutTensors(model.rollout_buffer)
+            rollout = Minibatch.of_rollout(model.rollout_buffer)
             rollouts[cls] = (rollout, env.obs_rms.mean.copy())
         finally:
             env.close()

@@ -31,8 +31,8 @@ from trainers.ppo_update import (
     ActorCriticGradients,
     FlatAdam,
     LossWeights,
-    Mlp,
-    RolloutTensors,
+    Minibatch,
+    actor_critic,
     sample_actions,
 )
 
@@ -56,8 +56,7 @@ def closed_form_forward(policy: ActorCriticPolicy) -> Iterator[None]:
     """``policy``'s forward pass (what the collection calls) as :func:`sample_actions`
     on its own tensors while the context lasts: SB3's numbers without its module and
     distribution objects."""
-    actor = Mlp.of(policy.mlp_extractor.policy_net, policy.action_net)
-    critic = Mlp.of(policy.mlp_extractor.value_net, policy.value_net)
+    actor, critic = actor_critic(policy)
     policy.forward = functools.partial(sample_actions, actor, critic, policy.log_std)
     try:
         yield
@@ -91,7 +90,7 @@ class LeanPPO(PPO):
         )
         gradients = ActorCriticGradients(self.policy)
         adam = FlatAdam(self.policy.optimizer, gradients.parameters)
-        rollout = RolloutTensors(self.rollout_buffer)
+        rollout = Minibatch.of_rollout(self.rollout_buffer)
         stat_sums = torch.zeros(len(STAT_NAMES))
         for _ in range(self.n_epochs):
             epoch_kl = torch.zeros(())

@@ -92,8 +92,8 @@ class Mlp:
 
 @dataclass(frozen=True)
 class Minibatch:
-    """One minibatch of the rollout, float32 tensors: observations (B, obs), actions
-    (B, act), old log-probabilities, advantages and returns (B,)."""
+    """Samples of the rollout, float32 tensors: observations (B, obs), actions (B, act),
+    old log-probabilities, advantages and returns (B,)."""
 
     observations: torch.Tensor
     actions: torch.Tensor
@@ -101,27 +101,23 @@ class Minibatch:
     advantages: torch.Tensor
     returns: torch.Tensor
 
-    def rows(self, start: int, stop: int) -> Minibatch:
-        """Samples ``start`` to ``stop`` (views)."""
-        return Minibatch(*(getattr(self, f.name)[start:stop] for f in fields(self)))
+    @classmethod
+    def of_rollout(cls, buffer: RolloutBuffer) -> Minibatch:
+        """The whole rollout buffer, made tensors once per update in SB3's sample order
+        (env-major, ``RolloutBuffer.swap_and_flatten``)."""
 
-
-class RolloutTensors:
-    """The rollout buffer as torch tensors, made once per update in SB3's sample order
-    (env-major, ``RolloutBuffer.swap_and_flatten``), sliced into minibatches by index
-    arrays."""
-
-    def __init__(self, buffer: RolloutBuffer):
         def flat(array: np.ndarray) -> torch.Tensor:
             if not buffer.generator_ready:  # SB3's get() flattens its arrays in place
                 array = buffer.swap_and_flatten(array)
             return torch.from_numpy(np.ascontiguousarray(array, np.float32)).reshape(len(array), -1)
 
-        self.observations = flat(buffer.observations)
-        self.actions = flat(buffer.actions)
-        self.old_log_prob = flat(buffer.log_probs)[:, 0]
-        self.advantages = flat(buffer.advantages)[:, 0]
-        self.returns = flat(buffer.returns)[:, 0]
+        return cls(
+            flat(buffer.observations),
+            flat(buffer.actions),
+            flat(buffer.log_probs)[:, 0],
+            flat(buffer.advantages)[:, 0],
+            flat(buffer.returns)[:, 0],
+        )
 
     def __len__(self) -> int:
         return len(self.returns)
@@ -129,13 +125,19 @@ class RolloutTensors:
     def take(self, indices: np.ndarray) -> Minibatch:
         """The samples at ``indices`` (int64 array), copied in that order."""
         rows = torch.from_numpy(indices)
-        return Minibatch(
-            self.observations[rows],
-            self.actions[rows],
-            self.old_log_prob[rows],
-            self.advantages[rows],
-            self.returns[rows],
-        )
+        return Minibatch(*(getattr(self, f.name)[rows] for f in fields(self)))
+
+    def rows(self, start: int, stop: int) -> Minibatch:
+        """Samples ``start`` to ``stop`` (views)."""
+        return Minibatch(*(getattr(self, f.name)[start:stop] for f in fields(self)))
+
+
+def actor_critic(policy: ActorCriticPolicy) -> tuple[Mlp, Mlp]:
+    """(actor, critic): the MLPs of SB3's policy for the Gaussian's mean and the value."""
+    extractor = policy.mlp_extractor
+    return Mlp.of(extractor.policy_net, policy.action_net), Mlp.of(
+        extractor.value_net, policy.value_net
+    )
 
 
 def sample_actions(
@@ -171,9 +173,7 @@ class ActorCriticGradients:
     ``.grad`` tensors (:class:`FlatAdam` allocates them)."""
 
     def __init__(self, policy: ActorCriticPolicy):
-        extractor = policy.mlp_extractor
-        self.actor = Mlp.of(extractor.policy_net, policy.action_net)
-        self.critic = Mlp.of(extractor.value_net, policy.value_net)
+        self.actor, self.critic = actor_critic(policy)
         self.log_std = policy.log_std
         self.parameters = [p for p in policy.parameters() if p.requires_grad]
         listed = {id(p) for p in (*self.actor.weights, *self.actor.biases, self.log_std)}
@@ -188,7 +188,7 @@ class ActorCriticGradients:
             return self._compute(batch, weights)
 
     def _compute(self, batch: Minibatch, weights: LossWeights) -> torch.Tensor:
-        n = len(batch.returns)
+        n = len(batch)
         actor_outputs = self.actor.forward(batch.observations)
         critic_outputs = self.critic.forward(batch.observations)
         values = critic_outputs[-1][:, 0]
@@ -271,12 +271,9 @@ class FlatAdam:
         if len(steps) != 1:
             raise ValueError(f"FlatAdam: the parameters' Adam step counts differ: {steps}")
         (self.steps,) = steps
+        buffers = (self.values, self.grads, self.exp_avg, self.exp_avg_sq)
         for p, state, value, grad, m, v in zip(
-            parameters,
-            states,
-            *map(self._views, (self.values, self.grads)),
-            *map(self._views, (self.exp_avg, self.exp_avg_sq)),
-            strict=True,
+            parameters, states, *map(self._views, buffers), strict=True
         ):
             p.data, p.grad = value, grad
             if state:

@@ -342,14 +342,14 @@ class CompiledEnvStep:
         or None without a schedule. Computed again whenever the schedule changes: a
         randomised env draws a new one at every reset without a new task."""
         task = self._env.task
-        key = (task.config.pushes, task.episode_steps)
-        if self._push_key is None or key[0] is not self._push_key[0] or key[1] != self._push_key[1]:
-            pushes, hz = key[0], self._env.simulation.config.policy_hz
-            self._push_key = key
+        pushes, steps = task.config.pushes, task.episode_steps
+        if self._push_key is None or self._push_key[0] is not pushes or self._push_key[1] != steps:
+            hz = self._env.simulation.config.policy_hz
+            self._push_key = (pushes, steps)
             self._push_plan = (
                 None
                 if pushes is None
-                else frozenset(k for k in range(key[1]) if pushes.starts_at_step(k, hz))
+                else frozenset(k for k in range(steps) if pushes.starts_at_step(k, hz))
             )
         return self._push_plan
 
