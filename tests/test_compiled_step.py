@@ -24,6 +24,12 @@ PUSHED = {"pushes": {"interval_s": 0.5, "force_n": 300.0}}
 CASES = {
     "flat": {"episode_s": 2.0},
     "heightfield_pushed": {"terrain": "heightfield", "episode_s": 2.0, **PUSHED},
+    # the capture term (it stands the 300 N pushes even with wild actions: push harder)
+    "capture_pushed": {
+        "episode_s": 2.0,
+        "capture_gain": 1.0,
+        "pushes": {"interval_s": 0.5, "force_n": 900.0},
+    },
     # every reset draws a terrain (a swap of the compiled surface), pushes and noise
     "randomized": {"episode_s": 2.0, "randomize": {"level": 1.0}},
     # a new push schedule at every reset, several pushes an episode: the compiled step

@@ -74,6 +74,8 @@ def test_any_motion_id_needs_a_motion():
         ({"friction_mu": -1.0}, "friction_mu"),
         ({"action_scale": 0.0}, r"action_scale must be in \(0, 2\], got 0"),
         ({"action_scale": float("nan")}, "action_scale"),
+        ({"capture_gain": -0.5}, "capture_gain must be finite and >= 0, got -0.5"),
+        ({"capture_gain": 1.0, "gravity_mps2": 0.0}, "capture_gain needs gravity"),
     ],
 )
 def test_bad_keywords_raise_with_the_valid_choices(kwargs, match):
@@ -138,6 +140,33 @@ def test_action_scale_multiplies_the_clipped_action(solver, compiled):
     for x, y in zip(runs[0.2, 1.0], runs[0.4, 0.5], strict=True):
         np.testing.assert_array_equal(x, y)
     assert not np.array_equal(runs[0.2, 1.0][-1], runs[0.4, 1.0][-1])
+
+
+def test_capture_term_moves_the_swing_foot_along_the_push():
+    """Pushed backward (-x) while walking (+x), the swing foot aims behind where eq. 1
+    puts it with the capture term on; the body and the stance foot are untouched (a swing
+    foot carries no force), until the swing foot lands."""
+    pushes = {"force_n": 600.0, "duration_s": 0.2, "times_s": [0.0], "direction": [-1, 0, 0]}
+    envs = [SRBTrackEnv(motion="walk", pushes=pushes, capture_gain=k) for k in (0.0, 1.0)]
+    for env in envs:
+        env.reset(seed=0, options={"reference_time_s": 0.0})
+    lags_m = []
+    for _ in range(60):  # to the end of the first swing after the push starts (< 1 s)
+        for env in envs:
+            env.step(np.zeros(10))
+        plain, capture = (env.simulation.snapshot() for env in envs)
+        assert np.array_equal(plain.contact, capture.contact)  # the clip's schedule
+        swing = ~plain.contact
+        if not swing.any():
+            if lags_m:
+                break
+            continue
+        np.testing.assert_array_equal(plain.com_pos_m, capture.com_pos_m)
+        np.testing.assert_array_equal(plain.foot_pos_m[~swing], capture.foot_pos_m[~swing])
+        lags_m.append(float(np.min(plain.foot_pos_m[swing, 0] - capture.foot_pos_m[swing, 0])))
+    assert len(lags_m) >= 5, lags_m
+    assert all(lag > 0 for lag in lags_m[1:]), lags_m
+    assert lags_m[-1] > 0.05, lags_m  # (the velocity error is ~1 m/s by then)
 
 
 def test_time_limit_truncates():

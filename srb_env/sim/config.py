@@ -27,6 +27,7 @@ _NUMERIC_FIELDS = {
     "kd": False,
     "alpha": None,
     "steer_lead_deg": False,
+    "capture_gain": False,
 }
 
 #: Values of ``reference_anchor``.
@@ -83,6 +84,12 @@ class SimConfig:
             turned towards the command by up to this angle ahead of the SRB's heading
             (deg, >= 0), so the PD law itself turns the body along; 0: the command acts
             through the policy and the reward only (docs/steering.md).
+        capture_gain: k of a capture-point term added to every swing foot's landing goal,
+            ``k (v - v_hat)_xy sqrt(h_hat / g)`` (m; v and v_hat the simulated and tracked
+            COM velocities, h_hat the reference COM height): a foot lands further along
+            the direction the body is pushed, where a linear inverted pendulum would
+            come to rest (docs/robustness.md, "Capture-point landing"). >= 0; 0, the
+            default, is eq. 1 as printed.
         qp_solver: the contact QP's solver: "osqp" (the solver of record) or "box" (the
             exact compiled solver, docs/box-qp.md; each policy step then runs as one
             compiled call, docs/simulation.md).
@@ -106,6 +113,7 @@ class SimConfig:
     alpha: float = DEFAULT_ALPHA
     reference_anchor: str = "world"
     steer_lead_deg: float = 0.0
+    capture_gain: float = 0.0
     qp_solver: str = "osqp"
     obstacles: tuple[BoxSpec, ...] = ()
 
@@ -130,6 +138,10 @@ class SimConfig:
             raise ValueError(
                 f"reference_anchor {self.reference_anchor!r}: choose one of {REFERENCE_ANCHORS}"
             )
+        if self.capture_gain > 0 and self.gravity_mps2 == 0:
+            raise ValueError(
+                "capture_gain needs gravity: the capture point is at infinity for gravity_mps2 = 0"
+            )
         if self.qp_solver not in QP_SOLVERS:
             raise ValueError(f"qp_solver {self.qp_solver!r}: choose one of {QP_SOLVERS}")
 
@@ -147,6 +159,14 @@ class SimConfig:
                     f"{name} must be finite and {'>' if positive else '>='} 0, got {value}"
                 )
             object.__setattr__(self, name, value)
+
+    @property
+    def capture_s_per_sqrt_m(self) -> float:
+        """``capture_gain / sqrt(g)`` (s/m^0.5): the capture term's time per square root
+        of the COM height (0 without the term)."""
+        if self.capture_gain == 0.0:
+            return 0.0
+        return self.capture_gain / math.sqrt(self.gravity_mps2)
 
     @property
     def substeps(self) -> int:

@@ -262,6 +262,7 @@ class Simulation:
             gains=PdGains(config.kp, config.kd, DEFAULT_ACC_LIMIT),
             feet_filter=self.feet.filter_record(config.dt_s),
             anchor_body=config.reference_anchor == "body",
+            capture_s_per_sqrt_m=config.capture_s_per_sqrt_m,
         )
         self._body = self.srb.state.record
         self._now = None

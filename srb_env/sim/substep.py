@@ -76,6 +76,9 @@ class SubstepConstants(NamedTuple):
         gains: the PD law's gains.
         feet_filter: the swing-foot filter for one simulation step.
         anchor_body: the reference anchor is "body" (see :func:`tracking_target`).
+        capture_s_per_sqrt_m: ``capture_gain / sqrt(g)`` (s/m^0.5): times the square
+            root of the reference COM height, the capture-point time of
+            :func:`capture_shift` (0: eq. 1 as printed).
     """
 
     reference: PlaybackTable
@@ -84,6 +87,7 @@ class SubstepConstants(NamedTuple):
     gains: PdGains
     feet_filter: FeetFilter
     anchor_body: bool
+    capture_s_per_sqrt_m: float
 
 
 @njit(cache=True)
@@ -101,6 +105,23 @@ def tracking_target(
         out[0], out[1] = position_m[0], position_m[1]
     out[2] += surface_point(surface, out[0], out[1])[0]
     return out
+
+
+@njit(cache=True)
+def capture_shift(
+    goals: np.ndarray, body: StateRecord, ref_velocity_mps: np.ndarray, time_s: float
+) -> None:
+    """Shift the landing goals (F, 3) in place by ``time_s (v - v_hat)_xy`` (m, world).
+
+    A linear inverted pendulum of height h moving at a velocity error dv comes to rest
+    over a foot placed dv sqrt(h / g) beyond its nominal spot (the capture point); with
+    ``time_s = k sqrt(h / g)`` the swing foot aims that far along the error, so a pushed
+    body steps under itself instead of leaving the foot where the clip would put it.
+    """
+    for i in range(2):
+        shift = time_s * (body.linear_velocity_mps[i] - ref_velocity_mps[i])
+        for j in range(goals.shape[0]):
+            goals[j, i] += shift
 
 
 @njit(cache=True)
@@ -149,6 +170,10 @@ def substep_inputs(
         landing_pos,
         landing_yaw,
     )
+    linear = anchor_vector(anchor, row[3:6])
+    if constants.capture_s_per_sqrt_m > 0.0:
+        time_s = constants.capture_s_per_sqrt_m * math.sqrt(max(row[2], 0.0))
+        capture_shift(goals, body, linear, time_s)
     for j in range(feet.stance.shape[0]):
         feet.stance[j] = table.contact[frame, j]
     advance_feet(feet, goals, constants.feet_filter)
@@ -164,7 +189,6 @@ def substep_inputs(
     per_foot = offsets.shape[1]
     for i in range(contacts.active.shape[0]):
         contacts.active[i] = feet.stance[i // per_foot]
-    linear = anchor_vector(anchor, row[3:6])
     angular = anchor_vector(anchor, row[6:9])
     target_velocity = np.empty(6)
     for i in range(3):
