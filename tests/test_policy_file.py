@@ -22,7 +22,7 @@ from trainers.config import ConfigError
 from trainers.policy import POLICY_DIR, Policy, UntrustedPickleError, resolve_policy
 from trainers.policy_file import PolicyFormatError, read_policy_file, write_policy_file
 
-SHIPPED = ("walk", "run", "jump", "walk_push", "walk_env")
+SHIPPED = ("walk", "run", "jump", "walk_push", "walk_env", "run_env")
 TERRAIN = [i for i, name in enumerate(OBS_NAMES) if name.startswith("terrain_ahead")]
 
 
@@ -105,8 +105,9 @@ def _terrain_observations(policy: Policy, n_steps: int) -> np.ndarray:
 @pytest.mark.parametrize("name", SHIPPED)
 def test_shipped_policy_gives_the_actions_of_its_plain_sb3_export(name):
     """PPO.load + VecNormalize.load of the shipped SB3 files and Policy.load of the policy
-    file: the same normalised inputs and actions, on terrain (which only walk_env, trained
-    with ``randomize``, saw: the others' terrain inputs never varied and are held at 0)."""
+    file: the same normalised inputs and actions, on terrain (which only walk_env and
+    run_env, trained with ``randomize``, saw: the others' terrain inputs never varied and
+    are held at 0)."""
     policy = Policy.load(name)
     observations = _terrain_observations(policy, 300)
     assert np.ptp(observations[:, TERRAIN], axis=0).min() > 0.01  # the terrain samples vary

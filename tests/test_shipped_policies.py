@@ -50,7 +50,7 @@ def test_shipped_walk_env_climbs_stairs_that_fell_walk_push():
     assert "walk_env" in shipped_policies()
     assert resolve_policy("walk_env") == policies_dir() / "walk_env" / "policy.json"
     policy = Policy.load("walk_env")
-    assert policy.trained_on[1]["randomize"] == {"level": 1.0}
+    assert policy.trained_on[1]["randomize"]["level"] == 1.0
     stairs = {"kind": "stairs", "rise_m": 0.2, "run_m": 0.3}
     survival = {}
     for name in ("walk_env", "walk_push"):
@@ -60,6 +60,25 @@ def test_shipped_walk_env_climbs_stairs_that_fell_walk_push():
         survival[name] = EvalSummary.of(evaluate(policy, env_id, env_kwargs, 4, seed=0)).survival
     assert survival["walk_env"] >= 0.75, survival
     assert survival["walk_push"] <= 0.25, survival
+
+
+def test_shipped_walk_env_stands_1000_n_pushes_that_fell_walk_push():
+    """walk_env steps with the capture-point landing term (its ``capture_gain``) and stands
+    1000 N body pushes of 0.2 s every 2 s, which fell walk_push every time
+    (docs/robustness.md: 1.0 against 0 over 20 episodes); without the term the same
+    policy falls more often."""
+    pushes = {"force_n": 1000.0, "duration_s": 0.2, "interval_s": 2.0}
+    conditions = {"episode_s": 6.0, "terrain": "flat", "pushes": pushes, "randomize": None}
+    survival = {}
+    for name, extra in (("walk_env", {}), ("walk_push", {}), ("walk_env", {"capture_gain": 0})):
+        policy = Policy.load(name)
+        env_id, env_kwargs = policy.env_for(None, {**conditions, **extra})
+        stats = evaluate(policy, env_id, env_kwargs, 4, seed=0)
+        survival[name, bool(extra)] = EvalSummary.of(stats).survival
+    assert Policy.load("walk_env").trained_on[1]["capture_gain"] > 0
+    assert survival["walk_env", False] == 1.0, survival
+    assert survival["walk_push", False] <= 0.25, survival
+    assert survival["walk_env", True] <= 0.5, survival
 
 
 @pytest.mark.parametrize(
@@ -98,7 +117,17 @@ def test_shipped_steered_policy_turns_to_its_commands(name, turn_deg):
 
 
 #: Every shipped policy, each with its MMIK deltas (issue 11's targets for each).
-SHIPPED = ["walk", "run", "jump", "walk_push", "walk_env", "walk_steer", "run_steer", "jump_steer"]
+SHIPPED = [
+    "walk",
+    "run",
+    "jump",
+    "walk_push",
+    "walk_env",
+    "run_env",
+    "walk_steer",
+    "run_steer",
+    "jump_steer",
+]
 
 
 def test_every_shipped_policy_is_checked_here():
