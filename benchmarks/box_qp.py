@@ -151,7 +151,7 @@ def box_contact_steps(
             problems.normals[i],
             problems.external_wrench[i],
         )
-        constants = BoxContactSettings(bodies.friction_mu[i], bodies.reg[i], settings)
+        constants = BoxContactSettings(bodies.friction_mu[i], bodies.reg[i], settings, np.inf)
         outputs, _, _, used = solve_box_contact(body, state, problem, constants, cache)
         iterations[i] = used
         wrenches[i] = outputs[6:12]

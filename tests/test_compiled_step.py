@@ -24,6 +24,8 @@ PUSHED = {"pushes": {"interval_s": 0.5, "force_n": 300.0}}
 CASES = {
     "flat": {"episode_s": 2.0},
     "heightfield_pushed": {"terrain": "heightfield", "episode_s": 2.0, **PUSHED},
+    # a bounded contact normal force (flat ground: the terrain's normal is vertical)
+    "force_limited": {"episode_s": 2.0, "max_normal_force_n": 700.0, **PUSHED},
     # the capture term (it stands the 300 N pushes even with wild actions: push harder)
     "capture_pushed": {
         "episode_s": 2.0,

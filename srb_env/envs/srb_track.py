@@ -72,8 +72,8 @@ class SRBTrackEnv(gym.Env):
 
     Args:
         motion, clip, terrain, friction_mu, gravity_mps2, policy_hz, sim_hz, kp, kd, alpha,
-            reference_anchor, steer_lead_deg, capture_gain, qp_solver, obstacles: the
-            simulation
+            reference_anchor, steer_lead_deg, capture_gain, max_normal_force_n, qp_solver,
+            obstacles: the simulation
             (:class:`srb_env.sim.config.SimConfig`).
         episode_s, phase_params, reward_weights, pushes, heading_commands, randomize,
             action_scale: the task (:class:`srb_env.task.config.TaskConfig`);
@@ -101,6 +101,7 @@ class SRBTrackEnv(gym.Env):
     reference_anchor = _Setting()
     steer_lead_deg = _Setting()
     capture_gain = _Setting()
+    max_normal_force_n = _Setting()
     qp_solver = _Setting()
     obstacles = _Setting()
     episode_s = _Setting()
@@ -136,6 +137,7 @@ class SRBTrackEnv(gym.Env):
         randomize: Any = None,
         action_scale: float = ACTION_SCALE,
         capture_gain: float = 0.0,
+        max_normal_force_n: float | None = None,
     ):
         valid_modes = [None, *self.metadata["render_modes"]]
         if render_mode not in valid_modes:
@@ -155,6 +157,7 @@ class SRBTrackEnv(gym.Env):
             reference_anchor=reference_anchor,
             steer_lead_deg=steer_lead_deg,
             capture_gain=capture_gain,
+            max_normal_force_n=max_normal_force_n,
             qp_solver=qp_solver,
             obstacles=obstacles,
         )

@@ -54,11 +54,14 @@ class BoxContactSettings(NamedTuple):
         friction_mu: friction coefficient of the pyramids.
         reg: w_l / w_a, the relative weight of ||lambda||^2.
         solver: the box solver's settings.
+        edge_limit_n: the upper bound of every pyramid edge's weight (N; inf: none,
+            ``ContactQpSettings.max_normal_force_n``).
     """
 
     friction_mu: float
     reg: float
     solver: BoxQpSettings
+    edge_limit_n: float
 
 
 class BoxStanceCache(NamedTuple):
@@ -178,7 +181,11 @@ def solve_box_contact(  # noqa: C901 (one QP step: cache, data, solve, outputs)
         return _no_force(free, n_rows, BALLISTIC)  # an overflow of finite data
     maps = cache.maps[:, :n]
     qp = BoxQp(
-        np.ascontiguousarray(maps[:6]), free, problem.qdd_des, np.full(n, np.inf), settings.reg
+        np.ascontiguousarray(maps[:6]),
+        free,
+        problem.qdd_des,
+        np.full(n, settings.edge_limit_n),
+        settings.reg,
     )
     result = solve_box_qp(qp, cache.warm[mask, :n].copy(), settings.solver)
     outputs, finite = contact_outputs(result.weights, maps, np.ones(n), free, state.position_m)

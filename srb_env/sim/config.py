@@ -11,7 +11,7 @@ from typing import Any
 
 from srb_env.objects import BoxSpec, obstacle_spec
 from srb_env.reference.clip_settings import resolve_settings
-from srb_env.sim.contact_qp import QP_SOLVERS
+from srb_env.sim.contact_qp import QP_SOLVERS, check_force_limit
 from srb_env.sim.lqr_filter import DEFAULT_ALPHA
 from srb_env.sim.rigid_body import STANDARD_GRAVITY
 from srb_env.sim.srb_sim import DEFAULT_KD, DEFAULT_KP
@@ -90,6 +90,10 @@ class SimConfig:
             the direction the body is pushed, where a linear inverted pendulum would
             come to rest (docs/robustness.md, "Capture-point landing"). >= 0; 0, the
             default, is eq. 1 as printed.
+        max_normal_force_n: the largest normal force a contact point takes (N; 2 points a
+            foot), or None (the default) for no limit, the supplement's QP: a leg cannot
+            press without bound (docs/robustness.md, "A bounded leg force"). Needs
+            ``qp_solver="box"``.
         qp_solver: the contact QP's solver: "osqp" (the solver of record) or "box" (the
             exact compiled solver, docs/box-qp.md; each policy step then runs as one
             compiled call, docs/simulation.md).
@@ -114,6 +118,7 @@ class SimConfig:
     reference_anchor: str = "world"
     steer_lead_deg: float = 0.0
     capture_gain: float = 0.0
+    max_normal_force_n: float | None = None
     qp_solver: str = "osqp"
     obstacles: tuple[BoxSpec, ...] = ()
 
@@ -144,6 +149,9 @@ class SimConfig:
             )
         if self.qp_solver not in QP_SOLVERS:
             raise ValueError(f"qp_solver {self.qp_solver!r}: choose one of {QP_SOLVERS}")
+        check_force_limit(self.max_normal_force_n, self.qp_solver)
+        if self.max_normal_force_n is not None:
+            object.__setattr__(self, "max_normal_force_n", float(self.max_normal_force_n))
 
     def _check_numbers(self) -> None:
         """Every numeric field a finite float in its range (named when not)."""

@@ -42,6 +42,7 @@ Newton-Euler equation.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -107,6 +108,35 @@ class QpOutcome(enum.Enum):
     BALLISTIC = "ballistic"
 
 
+def check_force_limit(max_normal_force_n: float | None, solver: str) -> None:
+    """Refuse a bad ``max_normal_force_n`` (None, or finite and > 0 with the box solver).
+
+    Raises:
+        ValueError: the value or the solver is wrong (both named).
+    """
+    if max_normal_force_n is None:
+        return
+    value = max_normal_force_n
+    if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
+        raise ValueError(f"max_normal_force_n must be None or a number > 0, got {value!r}")
+    if not np.isfinite(value):
+        raise ValueError(f"max_normal_force_n must be finite (None: no limit), got {value}")
+    if solver != "box":
+        raise ValueError(
+            f"max_normal_force_n needs qp_solver='box' (the {solver!r} solver's bounds are "
+            "fixed when it is set up)"
+        )
+
+
+def edge_limit_n(max_normal_force_n: float | None, friction_mu: float) -> float:
+    """The cap on each pyramid edge's weight (N) that bounds a point's normal force by
+    ``max_normal_force_n``: each of the 4 unit edges carries ``1 / sqrt(1 + mu^2)`` of
+    its weight along the normal (inf: no limit)."""
+    if max_normal_force_n is None:
+        return math.inf
+    return max_normal_force_n * math.sqrt(1.0 + friction_mu**2) / EDGES_PER_POINT
+
+
 @dataclass(frozen=True)
 class ContactQpSettings:
     """Problem weights, the solver and its settings.
@@ -141,6 +171,12 @@ class ContactQpSettings:
             then unused).
         box_max_iter: the box solver's cap on factorisations per solve (corpus: at most
             21 needed).
+        max_normal_force_n: the largest normal force a contact point can take (N), or
+            None for none (the supplement's QP). A leg cannot press without bound: each
+            pyramid edge's weight is capped at ``max_normal_force_n sqrt(1 + mu^2) / 4``,
+            so that a point's normal force stays at most this (reached with no friction
+            force). The box solver only (its bounds are per-step data; OSQP's are fixed
+            at its set-up).
     """
 
     friction_mu: float = 1.0
@@ -158,6 +194,7 @@ class ContactQpSettings:
     rho: float = 0.1
     solver: str = "osqp"
     box_max_iter: int = BoxQpSettings().max_iter
+    max_normal_force_n: float | None = None
 
     def __post_init__(self) -> None:  # noqa: C901 (independent checks, one per setting)
         if self.solver not in QP_SOLVERS:
@@ -166,6 +203,7 @@ class ContactQpSettings:
             raise ValueError(f"friction_mu must be finite and > 0, got {self.friction_mu}")
         if self.max_contacts < 1:
             raise ValueError(f"max_contacts must be >= 1, got {self.max_contacts}")
+        check_force_limit(self.max_normal_force_n, self.solver)
         for name in ("weight_acc", "weight_lambda", "eps_abs", "eps_rel", "rho"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
@@ -284,6 +322,7 @@ class ContactQp:
             settings.friction_mu,
             settings.weight_lambda / settings.weight_acc,
             BoxQpSettings(max_iter=settings.box_max_iter),
+            edge_limit_n(settings.max_normal_force_n, settings.friction_mu),
         )
         self.box_cache = BoxStanceCache.empty(n_pts)
 

@@ -252,6 +252,7 @@ class Simulation:
                 friction_mu=config.friction_mu,
                 max_contacts=len(self._forces_n),
                 solver=config.qp_solver,
+                max_normal_force_n=config.max_normal_force_n,
             ),
         )
         self.feet = FootState(config.alpha)
