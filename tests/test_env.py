@@ -76,7 +76,6 @@ def test_any_motion_id_needs_a_motion():
         ({"action_scale": float("nan")}, "action_scale"),
         ({"capture_gain": -0.5}, "capture_gain must be finite and >= 0, got -0.5"),
         ({"capture_gain": 1.0, "gravity_mps2": 0.0}, "capture_gain needs gravity"),
-        ({"max_normal_force_n": 800.0}, "max_normal_force_n needs qp_solver='box'"),
         ({"max_normal_force_n": -1.0, "qp_solver": "box"}, "must be None or a number > 0"),
         ({"max_normal_force_n": float("inf"), "qp_solver": "box"}, "must be finite"),
     ],
@@ -172,17 +171,21 @@ def test_capture_term_moves_the_swing_foot_along_the_push():
     assert lags_m[-1] > 0.05, lags_m  # (the velocity error is ~1 m/s by then)
 
 
-@pytest.mark.parametrize("compiled", [False, True], ids=["python-step", "compiled-step"])
-def test_bounded_normal_force_holds_and_binds(compiled):
+@pytest.mark.parametrize(
+    ("solver", "compiled"),
+    [("osqp", False), ("box", False), ("box", True)],
+    ids=["osqp", "box-python-step", "box-compiled-step"],
+)
+def test_bounded_normal_force_holds_and_binds(solver, compiled):
     """Under a 1000 N shove at the arm the contact QP presses a foot's points far beyond
     the body's weight; with ``max_normal_force_n`` every point's normal force stays within
-    the bound (and inside its friction cone), on the Python and the compiled step alike.
+    the bound (and inside its friction cone), with either solver and on the compiled step.
     (The bound caps each pyramid edge, so it is reached only without friction force.)"""
     pushes = {"force_n": 1000.0, "duration_s": 0.2, "times_s": [0.3], "direction": [1, 0, 0]}
     pushes["point_body_m"] = [0.0, -0.2, 0.25]
     largest = {}
     for limit in (None, 500.0):
-        env = SRBTrackEnv(motion="walk", qp_solver="box", pushes=pushes, max_normal_force_n=limit)
+        env = SRBTrackEnv(motion="walk", qp_solver=solver, pushes=pushes, max_normal_force_n=limit)
         env.reset(seed=0, options={"reference_time_s": 0.0})
         row = np.zeros(OBS_DIM, np.float32)
         normal = []
@@ -197,7 +200,7 @@ def test_bounded_normal_force_holds_and_binds(compiled):
             normal.append(forces[:, 2].max())
         largest[limit] = max(normal)
     assert largest[None] > 700.0, largest  # the shove needs more than the bound
-    assert largest[500.0] <= 500.0 + 1e-6, largest
+    assert largest[500.0] <= 500.0 * (1 + 1e-3), largest  # (OSQP's tolerance)
     assert largest[500.0] > 0.7 * 500.0, largest  # the points still carry the body
 
 

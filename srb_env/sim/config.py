@@ -92,8 +92,7 @@ class SimConfig:
             default, is eq. 1 as printed.
         max_normal_force_n: the largest normal force a contact point takes (N; 2 points a
             foot), or None (the default) for no limit, the supplement's QP: a leg cannot
-            press without bound (docs/robustness.md, "A bounded leg force"). Needs
-            ``qp_solver="box"``.
+            press without bound (docs/robustness.md, "A bounded leg force").
         qp_solver: the contact QP's solver: "osqp" (the solver of record) or "box" (the
             exact compiled solver, docs/box-qp.md; each policy step then runs as one
             compiled call, docs/simulation.md).
@@ -149,7 +148,7 @@ class SimConfig:
             )
         if self.qp_solver not in QP_SOLVERS:
             raise ValueError(f"qp_solver {self.qp_solver!r}: choose one of {QP_SOLVERS}")
-        check_force_limit(self.max_normal_force_n, self.qp_solver)
+        check_force_limit(self.max_normal_force_n)
         if self.max_normal_force_n is not None:
             object.__setattr__(self, "max_normal_force_n", float(self.max_normal_force_n))
 

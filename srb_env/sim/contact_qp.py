@@ -108,11 +108,11 @@ class QpOutcome(enum.Enum):
     BALLISTIC = "ballistic"
 
 
-def check_force_limit(max_normal_force_n: float | None, solver: str) -> None:
-    """Refuse a bad ``max_normal_force_n`` (None, or finite and > 0 with the box solver).
+def check_force_limit(max_normal_force_n: float | None) -> None:
+    """Refuse a bad ``max_normal_force_n`` (None, or finite and > 0).
 
     Raises:
-        ValueError: the value or the solver is wrong (both named).
+        ValueError: the value (named).
     """
     if max_normal_force_n is None:
         return
@@ -121,11 +121,6 @@ def check_force_limit(max_normal_force_n: float | None, solver: str) -> None:
         raise ValueError(f"max_normal_force_n must be None or a number > 0, got {value!r}")
     if not np.isfinite(value):
         raise ValueError(f"max_normal_force_n must be finite (None: no limit), got {value}")
-    if solver != "box":
-        raise ValueError(
-            f"max_normal_force_n needs qp_solver='box' (the {solver!r} solver's bounds are "
-            "fixed when it is set up)"
-        )
 
 
 def edge_limit_n(max_normal_force_n: float | None, friction_mu: float) -> float:
@@ -175,8 +170,8 @@ class ContactQpSettings:
             None for none (the supplement's QP). A leg cannot press without bound: each
             pyramid edge's weight is capped at ``max_normal_force_n sqrt(1 + mu^2) / 4``,
             so that a point's normal force stays at most this (reached with no friction
-            force). The box solver only (its bounds are per-step data; OSQP's are fixed
-            at its set-up).
+            force). Both solvers (OSQP's bounds, on its scaled variables, are updated
+            with each step's scales).
     """
 
     friction_mu: float = 1.0
@@ -203,7 +198,7 @@ class ContactQpSettings:
             raise ValueError(f"friction_mu must be finite and > 0, got {self.friction_mu}")
         if self.max_contacts < 1:
             raise ValueError(f"max_contacts must be >= 1, got {self.max_contacts}")
-        check_force_limit(self.max_normal_force_n, self.solver)
+        check_force_limit(self.max_normal_force_n)
         for name in ("weight_acc", "weight_lambda", "eps_abs", "eps_rel", "rho"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
@@ -318,11 +313,12 @@ class ContactQp:
         self._free = np.zeros(6)
         #: The box path's constants and its state between steps (stance cache, warm
         #: starts), shared with the compiled policy step (srb_env.sim.policy_step).
+        self._edge_limit_n = edge_limit_n(settings.max_normal_force_n, settings.friction_mu)
         self.box_settings = BoxContactSettings(
             settings.friction_mu,
             settings.weight_lambda / settings.weight_acc,
             BoxQpSettings(max_iter=settings.box_max_iter),
-            edge_limit_n(settings.max_normal_force_n, settings.friction_mu),
+            self._edge_limit_n,
         )
         self.box_cache = BoxStanceCache.empty(n_pts)
 
@@ -398,10 +394,10 @@ class ContactQp:
             raise_non_finite(state, ContactProblem(*problem_values))
             return self._ballistic(free.copy(), "non-finite QP data (overflow)")
 
-        result = self.last_stance_solve = self._solver.solve()
+        stance = self._stance
+        result = self.last_stance_solve = self._solve_stance(stance.scale)
         if result.status is SolveStatus.FAILED:
             return self._ballistic(free.copy(), result.message)
-        stance = self._stance
         outputs, finite = contact_outputs(
             result.z, stance.maps, stance.scale, free, state.position_m
         )
@@ -415,6 +411,13 @@ class ContactQp:
             result.message,
             result.iterations,
         )
+
+    def _solve_stance(self, scale: np.ndarray) -> StanceSolve:
+        """OSQP's solve of the prepared stance, its edge bounds (a bounded normal force)
+        put on the scaled variables z = lambda / d first."""
+        if self._edge_limit_n < math.inf:
+            np.divide(self._edge_limit_n, scale, out=self._solver.upper[: len(scale)])
+        return self._solver.solve()
 
     def _solve_box(self, state: RigidBodyState, problem: ContactProblem) -> ContactSolution:
         """The box path's step (:func:`srb_env.sim.box_stance_solver.solve_box_contact`)."""
@@ -435,7 +438,7 @@ class ContactQp:
             solver = self._solvers.get(mask)
             if solver is None:
                 solver = self._solvers[mask] = OsqpStanceSolver(
-                    EDGES_PER_POINT * n_active, self._schedule
+                    EDGES_PER_POINT * n_active, self._schedule, self._edge_limit_n < math.inf
                 )
         self._solver = solver
         maps = stance_maps(

@@ -172,7 +172,7 @@ class OsqpStanceSolver:
         schedule: the OSQP settings.
     """
 
-    def __init__(self, n_var: int, schedule: AdmmSchedule):
+    def __init__(self, n_var: int, schedule: AdmmSchedule, bounded: bool = False):
         if n_var < 1:
             raise ValueError(f"n_var must be >= 1, got {n_var}")
         # Upper-triangle entries (row, column) of the (n_var, n_var) Hessian in OSQP's
@@ -187,6 +187,10 @@ class OsqpStanceSolver:
         self.lin = np.zeros(n_var + 1)
         upper = np.full(n_var + 1, np.inf)
         upper[n_var] = 0.0
+        #: The scaled variables' upper bounds; with ``bounded`` the caller writes the
+        #: first n_var before each solve (a bounded normal force), else they stay inf.
+        self.upper = upper
+        self._bounded = bounded
         # The initial P only fixes the pattern: every entry must be non-zero.
         p_init = np.eye(n_var + 1)
         p_init[:n_var, :n_var] += np.triu(np.ones((n_var, n_var))) + n_var * np.eye(n_var)
@@ -239,7 +243,8 @@ class OsqpStanceSolver:
     def solve(self) -> StanceSolve:
         """Solve with the current :attr:`p_values` and :attr:`lin` (module docstring)."""
         ext = self._ext
-        ext.update_data_vec(self.lin, None, None)  # positional: cheaper for pybind
+        upper = self.upper if self._bounded else None
+        ext.update_data_vec(self.lin, None, upper)  # positional: cheaper for pybind
         ext.update_data_mat(self.p_values, None, None, None)
         if self.cold_start_next:
             self.cold_start()
