@@ -63,10 +63,10 @@ def test_shipped_walk_env_climbs_stairs_that_fell_walk_push():
 
 
 def test_shipped_walk_env_stands_1000_n_pushes_that_fell_walk_push():
-    """walk_env steps with the capture-point landing term (its ``capture_gain``) and stands
-    1000 N body pushes of 0.2 s every 2 s, which fell walk_push every time
-    (docs/robustness.md: 1.0 against 0 over 20 episodes); without the term the same
-    policy falls more often."""
+    """walk_env steps with the capture-point landing term (its ``capture_gain``; and a
+    bounded contact force) and stands 1000 N body pushes of 0.2 s every 2 s, which fell
+    walk_push every time (docs/robustness.md: 1.0 against 0 over 20 episodes); without
+    the term the same policy falls more often."""
     pushes = {"force_n": 1000.0, "duration_s": 0.2, "interval_s": 2.0}
     conditions = {"episode_s": 6.0, "terrain": "flat", "pushes": pushes, "randomize": None}
     survival = {}
