@@ -122,6 +122,7 @@ class LiveApp:
         self._stop = threading.Event()
         self._push_asked_at: float | None = None
         self._push_from_mps: np.ndarray | None = None
+        self._push_from_steps = 0  # the episode's step count when the push was applied
         self._srb_rate, self._body_rate = RateMeter(), RateMeter()
         self.pacer = Pacer(self.session.controller.base.simulation.policy_dt_s)
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
@@ -295,7 +296,8 @@ class LiveApp:
             with self._lock:
                 self._stats.push_force_n = applied.tolist()
             self._push_asked_at = asked_at
-            self._push_from_mps = self.session.snapshot().lin_vel_mps
+            before = self.session.snapshot()
+            self._push_from_mps, self._push_from_steps = before.lin_vel_mps, before.steps
 
         self.request(push, client)
 
@@ -448,7 +450,9 @@ class LiveApp:
 
     def _after_push(self, snap: Any) -> None:
         """Note the latency from a push's request to the first drawn step it acts in,
-        and the velocity change over the push (from the step before to the first after)."""
+        and the velocity change over the push (from the step before to the first after;
+        none when the episode restarted in between, a fall: its velocities are another
+        episode's)."""
         pushing = bool(np.any(snap.push_force_n))
         if self._push_asked_at is not None and pushing:
             now = time.perf_counter()
@@ -458,8 +462,9 @@ class LiveApp:
                 self._stats.push_effect_epoch_s = time.time()
             self._push_asked_at = None
         elif self._push_asked_at is None and self._push_from_mps is not None and not pushing:
-            with self._lock:
-                self._stats.push_dv_mps = (snap.lin_vel_mps - self._push_from_mps).tolist()
+            if snap.steps > self._push_from_steps:
+                with self._lock:
+                    self._stats.push_dv_mps = (snap.lin_vel_mps - self._push_from_mps).tolist()
             self._push_from_mps = None
 
     def _move_cameras(self, com_m: np.ndarray) -> None:
