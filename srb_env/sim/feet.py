@@ -9,7 +9,8 @@ Per foot j (order [left, right]):
   p_hat, R_hat_yaw its COM and heading, and f_hat the reference foot position *at the
   foot's next touch-down* (so that with a_s = 0 a swing foot aims at the spot where the
   reference lands it, carried along with the simulated COM). projZ drops the vertical
-  component (the paper's projY, y-up).
+  component (the paper's projY, y-up). With ``SimConfig.capture_gain`` > 0 the goal moves
+  further along the COM's velocity error (:func:`srb_env.sim.substep.capture_shift`).
 * Desired landing heading: the reference foot's heading at that touch-down, taken
   relative to the reference SRB heading and applied to the simulated SRB heading
   (``yaw + wrap(yaw_hat_foot - yaw_hat)``). The supplement takes it "directly from the

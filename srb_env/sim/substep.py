@@ -5,8 +5,9 @@ control and the state into the contact QP's inputs:
 
 1. the reference at tau (:func:`srb_env.reference.playback.sample_track`) and each
    foot's reference landing state at its next touch-down (``landing_states``);
-2. the landing goals, eq. 4 and eq. 1 (:func:`srb_env.sim.feet.swing_goals`), and the
-   feet's step, eq. 2-3 (``advance_feet``): the reference's contact flags set the stance;
+2. the landing goals, eq. 4 and eq. 1 (:func:`srb_env.sim.feet.swing_goals`), moved by
+   the capture term with ``capture_gain`` > 0 (:func:`capture_shift`), and the feet's
+   step, eq. 2-3 (``advance_feet``): the reference's contact flags set the stance;
 3. the toe/heel points on the terrain and its normals there (``place_contact_points``),
    and the active (stance) flags per point;
 4. the PD law's desired acceleration towards the tracking target
