@@ -76,8 +76,8 @@ def test_any_motion_id_needs_a_motion():
         ({"action_scale": float("nan")}, "action_scale"),
         ({"capture_gain": -0.5}, "capture_gain must be finite and >= 0, got -0.5"),
         ({"capture_gain": 1.0, "gravity_mps2": 0.0}, "capture_gain needs gravity"),
-        ({"max_normal_force_n": -1.0, "qp_solver": "box"}, "must be None or a number > 0"),
-        ({"max_normal_force_n": float("inf"), "qp_solver": "box"}, "must be finite"),
+        ({"max_normal_force_n": -1.0}, "must be None or a number > 0"),
+        ({"max_normal_force_n": float("inf")}, "must be finite"),
     ],
 )
 def test_bad_keywords_raise_with_the_valid_choices(kwargs, match):

@@ -395,7 +395,7 @@ class ContactQp:
             return self._ballistic(free.copy(), "non-finite QP data (overflow)")
 
         stance = self._stance
-        result = self.last_stance_solve = self._solve_stance(stance.scale)
+        result = self.last_stance_solve = self._solver.solve(stance.scale)
         if result.status is SolveStatus.FAILED:
             return self._ballistic(free.copy(), result.message)
         outputs, finite = contact_outputs(
@@ -411,13 +411,6 @@ class ContactQp:
             result.message,
             result.iterations,
         )
-
-    def _solve_stance(self, scale: np.ndarray) -> StanceSolve:
-        """OSQP's solve of the prepared stance, its edge bounds (a bounded normal force)
-        put on the scaled variables z = lambda / d first."""
-        if self._edge_limit_n < math.inf:
-            np.divide(self._edge_limit_n, scale, out=self._solver.upper[: len(scale)])
-        return self._solver.solve()
 
     def _solve_box(self, state: RigidBodyState, problem: ContactProblem) -> ContactSolution:
         """The box path's step (:func:`srb_env.sim.box_stance_solver.solve_box_contact`)."""
@@ -438,7 +431,7 @@ class ContactQp:
             solver = self._solvers.get(mask)
             if solver is None:
                 solver = self._solvers[mask] = OsqpStanceSolver(
-                    EDGES_PER_POINT * n_active, self._schedule, self._edge_limit_n < math.inf
+                    EDGES_PER_POINT * n_active, self._schedule, self._edge_limit_n
                 )
         self._solver = solver
         maps = stance_maps(

@@ -29,6 +29,7 @@ version (pyproject bounds it to ``osqp>=1.0,<2``).
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -170,9 +171,11 @@ class OsqpStanceSolver:
     Args:
         n_var: number of edge weights (4 x the active points), >= 1.
         schedule: the OSQP settings.
+        edge_limit_n: the upper bound of every edge weight lambda (N; inf: none), put on
+            z = lambda / d with each solve's scales d.
     """
 
-    def __init__(self, n_var: int, schedule: AdmmSchedule, bounded: bool = False):
+    def __init__(self, n_var: int, schedule: AdmmSchedule, edge_limit_n: float = math.inf):
         if n_var < 1:
             raise ValueError(f"n_var must be >= 1, got {n_var}")
         # Upper-triangle entries (row, column) of the (n_var, n_var) Hessian in OSQP's
@@ -187,10 +190,8 @@ class OsqpStanceSolver:
         self.lin = np.zeros(n_var + 1)
         upper = np.full(n_var + 1, np.inf)
         upper[n_var] = 0.0
-        #: The scaled variables' upper bounds; with ``bounded`` the caller writes the
-        #: first n_var before each solve (a bounded normal force), else they stay inf.
-        self.upper = upper
-        self._bounded = bounded
+        self._upper = upper  # with a finite edge_limit_n, rewritten before each solve
+        self._edge_limit_n = edge_limit_n
         # The initial P only fixes the pattern: every entry must be non-zero.
         p_init = np.eye(n_var + 1)
         p_init[:n_var, :n_var] += np.triu(np.ones((n_var, n_var))) + n_var * np.eye(n_var)
@@ -240,10 +241,23 @@ class OsqpStanceSolver:
         self._osqp.update_settings(rho=self._rho)
         self.cold_start_next = False
 
-    def solve(self) -> StanceSolve:
-        """Solve with the current :attr:`p_values` and :attr:`lin` (module docstring)."""
+    def solve(self, scale: np.ndarray | None = None) -> StanceSolve:
+        """Solve with the current :attr:`p_values` and :attr:`lin` (module docstring).
+
+        Args:
+            scale: (n_var,) the Jacobi scales d of this step's variables, which turn the
+                edge bound into bounds on z; needed with a finite ``edge_limit_n`` only.
+
+        Raises:
+            ValueError: a finite ``edge_limit_n`` and no ``scale``.
+        """
         ext = self._ext
-        upper = self.upper if self._bounded else None
+        upper = None
+        if self._edge_limit_n < math.inf:
+            if scale is None:
+                raise ValueError("a bounded stance solve needs the variables' scales")
+            upper = self._upper
+            np.divide(self._edge_limit_n, scale, out=upper[: len(scale)])
         ext.update_data_vec(self.lin, None, upper)  # positional: cheaper for pybind
         ext.update_data_mat(self.p_values, None, None, None)
         if self.cold_start_next:
