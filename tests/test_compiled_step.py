@@ -32,6 +32,14 @@ CASES = {
         "capture_gain": 1.0,
         "pushes": {"interval_s": 0.5, "force_n": 900.0},
     },
+    # the body anchor with a bounded pull back to the clip's path (the pushes move the
+    # body further than the pull's length from the path)
+    "path_pull": {
+        "episode_s": 2.0,
+        "reference_anchor": "body",
+        "path_pull_m": 0.1,
+        **PUSHED,
+    },
     # every reset draws a terrain (a swap of the compiled surface), pushes and noise
     "randomized": {"episode_s": 2.0, "randomize": {"level": 1.0}},
     # a new push schedule at every reset, several pushes an episode: the compiled step

@@ -76,6 +76,9 @@ def test_any_motion_id_needs_a_motion():
         ({"action_scale": float("nan")}, "action_scale"),
         ({"capture_gain": -0.5}, "capture_gain must be finite and >= 0, got -0.5"),
         ({"capture_gain": 1.0, "gravity_mps2": 0.0}, "capture_gain needs gravity"),
+        ({"path_pull_m": -0.1}, "path_pull_m must be finite and >= 0, got -0.1"),
+        ({"path_pull_m": 0.1}, "path_pull_m 0.1 needs reference_anchor 'body' \\(got 'world'\\)"),
+        ({"path_pull_m": 0.1, "reference_anchor": "root"}, "needs reference_anchor 'body'"),
         ({"max_normal_force_n": -1.0}, "must be None or a number > 0"),
         ({"max_normal_force_n": float("inf")}, "must be finite"),
     ],
@@ -363,16 +366,19 @@ def test_reference_anchor_keyword():
         ValueError, match=r"reference_anchor 'x': choose one of \('world', 'body', 'root'\)"
     ):
         SRBTrackEnv(motion="walk", reference_anchor="x")
-    for anchor in ("body", "world"):
-        env = SRBTrackEnv(motion="walk", reference_anchor=anchor)
+    drift = np.array([0.3, 0.4])  # 0.5 m from the clip's path, put there by hand
+    for anchor, pull_m in (("body", 0.0), ("body", 0.2), ("body", 2.0), ("world", 0.0)):
+        env = SRBTrackEnv(motion="walk", reference_anchor=anchor, path_pull_m=pull_m)
         env.reset(seed=0)
-        env.simulation.body.position_m[:2] += 0.5  # a drift from the clip's path, by hand
+        env.simulation.body.position_m[:2] += drift
         env.step(np.zeros(10))
         snap = env.snapshot()
-        if anchor == "body":
-            np.testing.assert_allclose(snap.tracking_com_pos_m[:2], snap.com_pos_m[:2])
-        else:
+        to_path = snap.reference.com_pos_m[:2] - snap.com_pos_m[:2]
+        tracked = snap.tracking_com_pos_m[:2] - snap.com_pos_m[:2]
+        if anchor == "world" or pull_m > np.linalg.norm(to_path):
             np.testing.assert_allclose(snap.tracking_com_pos_m, snap.reference.com_pos_m)
+        else:  # the offset to the path, shortened to the pull's length
+            np.testing.assert_allclose(tracked, pull_m * to_path / np.linalg.norm(to_path))
         # Flat ground: the reference height either way.
         assert snap.tracking_com_pos_m[2] == pytest.approx(snap.reference.com_pos_m[2])
 

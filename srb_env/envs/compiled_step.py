@@ -193,7 +193,7 @@ def env_step(
     code, reward, reason = BAD_QP_INPUT, 0.0, 0  # the QP refused its inputs: no outputs
     if outcome != BAD_INPUT:
         now = anchored_reference(tau_s, table, anchor)
-        target = tracking_target(now.com_pos_m, state.position_m, substep.anchor_body, surface)
+        target = tracking_target(now.com_pos_m, state.position_m, substep.pull_radius_m, surface)
         heading = inputs.heading_command_rad
         if math.isnan(heading):
             heading = heading_rad(now.rot)

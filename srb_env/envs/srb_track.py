@@ -72,9 +72,8 @@ class SRBTrackEnv(gym.Env):
 
     Args:
         motion, clip, terrain, friction_mu, gravity_mps2, policy_hz, sim_hz, kp, kd, alpha,
-            reference_anchor, steer_lead_deg, capture_gain, max_normal_force_n, qp_solver,
-            obstacles: the simulation
-            (:class:`srb_env.sim.config.SimConfig`).
+            reference_anchor, steer_lead_deg, path_pull_m, capture_gain, max_normal_force_n,
+            qp_solver, obstacles: the simulation (:class:`srb_env.sim.config.SimConfig`).
         episode_s, phase_params, reward_weights, pushes, heading_commands, randomize,
             action_scale: the task (:class:`srb_env.task.config.TaskConfig`);
             ``randomize`` draws a terrain, pushes and reset noise at each reset
@@ -100,6 +99,7 @@ class SRBTrackEnv(gym.Env):
     alpha = _Setting()
     reference_anchor = _Setting()
     steer_lead_deg = _Setting()
+    path_pull_m = _Setting()
     capture_gain = _Setting()
     max_normal_force_n = _Setting()
     qp_solver = _Setting()
@@ -138,6 +138,7 @@ class SRBTrackEnv(gym.Env):
         action_scale: float = ACTION_SCALE,
         capture_gain: float = 0.0,
         max_normal_force_n: float | None = None,
+        path_pull_m: float = 0.0,
     ):
         valid_modes = [None, *self.metadata["render_modes"]]
         if render_mode not in valid_modes:
@@ -156,6 +157,7 @@ class SRBTrackEnv(gym.Env):
             alpha=defaults.alpha if alpha is None else alpha,
             reference_anchor=reference_anchor,
             steer_lead_deg=steer_lead_deg,
+            path_pull_m=path_pull_m,
             capture_gain=capture_gain,
             max_normal_force_n=max_normal_force_n,
             qp_solver=qp_solver,

@@ -28,6 +28,7 @@ _NUMERIC_FIELDS = {
     "alpha": None,
     "steer_lead_deg": False,
     "capture_gain": False,
+    "path_pull_m": False,
 }
 
 #: Values of ``reference_anchor``.
@@ -84,6 +85,11 @@ class SimConfig:
             turned towards the command by up to this angle ahead of the SRB's heading
             (deg, >= 0), so the PD law itself turns the body along; 0: the command acts
             through the policy and the reward only (docs/steering.md).
+        path_pull_m: with the "body" anchor, how far the tracked COM may lie horizontally
+            from the SRB's, towards the reference COM (m, >= 0): the PD law pulls a
+            drifted SRB back to the clip's path by at most ``kp * path_pull_m`` (m/s^2),
+            gently enough not to fight a push (docs/robustness.md, "A gentle pull to the
+            path"). 0, the default, is the body anchor as before; only with "body".
         capture_gain: k of a capture-point term added to every swing foot's landing goal,
             ``k (v - v_hat)_xy sqrt(h_hat / g)`` (m; v and v_hat the simulated and tracked
             COM velocities, h_hat the reference COM height): a foot lands further along
@@ -116,6 +122,7 @@ class SimConfig:
     alpha: float = DEFAULT_ALPHA
     reference_anchor: str = "world"
     steer_lead_deg: float = 0.0
+    path_pull_m: float = 0.0
     capture_gain: float = 0.0
     max_normal_force_n: float | None = None
     qp_solver: str = "osqp"
@@ -142,6 +149,12 @@ class SimConfig:
             raise ValueError(
                 f"reference_anchor {self.reference_anchor!r}: choose one of {REFERENCE_ANCHORS}"
             )
+        if self.path_pull_m > 0 and self.reference_anchor != "body":
+            raise ValueError(
+                f"path_pull_m {self.path_pull_m} needs reference_anchor 'body' (got "
+                f"{self.reference_anchor!r}): the 'world' anchor pulls without bound, 'root' "
+                "follows the body"
+            )
         if self.capture_gain > 0 and self.gravity_mps2 == 0:
             raise ValueError(
                 "capture_gain needs gravity: the capture point is at infinity for gravity_mps2 = 0"
@@ -166,6 +179,13 @@ class SimConfig:
                     f"{name} must be finite and {'>' if positive else '>='} 0, got {value}"
                 )
             object.__setattr__(self, name, value)
+
+    @property
+    def pull_radius_m(self) -> float:
+        """How far the tracked COM may lie horizontally from the SRB's (m): inf with the
+        "world" and "root" anchors (the reference COM itself), ``path_pull_m`` with
+        "body"."""
+        return self.path_pull_m if self.reference_anchor == "body" else math.inf
 
     @property
     def capture_s_per_sqrt_m(self) -> float:

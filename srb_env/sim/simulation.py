@@ -262,7 +262,7 @@ class Simulation:
             contact_offsets_m=np.ascontiguousarray(self.ref.contact_offsets_m, dtype=float),
             gains=PdGains(config.kp, config.kd, DEFAULT_ACC_LIMIT),
             feet_filter=self.feet.filter_record(config.dt_s),
-            anchor_body=config.reference_anchor == "body",
+            pull_radius_m=config.pull_radius_m,
             capture_s_per_sqrt_m=config.capture_s_per_sqrt_m,
         )
         self._body = self.srb.state.record
@@ -308,7 +308,7 @@ class Simulation:
         )
         self._anchored_reference = specialise(anchored_reference, 0.0, self.clock.table, NO_ANCHOR)
         self._tracking_target = specialise(
-            tracking_target, np.zeros(3), np.zeros(3), True, self.terrain.surface
+            tracking_target, np.zeros(3), np.zeros(3), math.inf, self.terrain.surface
         )
         self._bind_policy_step()
 
@@ -415,7 +415,7 @@ class Simulation:
     def reference_com_pos_m(self) -> np.ndarray:
         """(3,) the reference COM now, lifted by the terrain under it (a new array)."""
         now = self.reference
-        return self._tracking_target(now.com_pos_m, now.com_pos_m, False, self.terrain.surface)
+        return self._tracking_target(now.com_pos_m, now.com_pos_m, math.inf, self.terrain.surface)
 
     def push_in_last_step(self) -> tuple[np.ndarray, np.ndarray]:
         """The push force (3,) acting in the last QP step and its point (3,), world frame
@@ -470,7 +470,7 @@ class Simulation:
         if self.clock is not self._own_clock or self._constants.gains != configured:
             self._swap(self._own_clock, configured)
         now = self._reference_at(tau, self.clock.table)
-        com = self._tracking_target(now.com_pos_m, now.com_pos_m, False, self.terrain.surface)
+        com = self._tracking_target(now.com_pos_m, now.com_pos_m, math.inf, self.terrain.surface)
         self._anchor = NO_ANCHOR
         # The QP's solvers restart cold (zero warm start), so a seeded reset does not
         # depend on history (tested).
@@ -748,7 +748,7 @@ class Simulation:
         self._tracking_com_m = self._tracking_target(
             now.com_pos_m,
             self._body.position_m,
-            self._constants.anchor_body,
+            self._constants.pull_radius_m,
             self.terrain.surface,
         )
 

@@ -76,7 +76,9 @@ class SubstepConstants(NamedTuple):
         contact_offsets_m: (F, K, 3) toe/heel offsets in each foot's heading frame (m).
         gains: the PD law's gains.
         feet_filter: the swing-foot filter for one simulation step.
-        anchor_body: the reference anchor is "body" (see :func:`tracking_target`).
+        pull_radius_m: how far the tracked COM may lie horizontally from the SRB's
+            (m; see :func:`tracking_target`): inf for the "world" and "root" anchors,
+            ``SimConfig.path_pull_m`` for "body".
         capture_s_per_sqrt_m: ``capture_gain / sqrt(g)`` (s/m^0.5): times the square
             root of the reference COM height, the capture-point time of
             :func:`capture_shift` (0: eq. 1 as printed).
@@ -87,23 +89,29 @@ class SubstepConstants(NamedTuple):
     contact_offsets_m: np.ndarray
     gains: PdGains
     feet_filter: FeetFilter
-    anchor_body: bool
+    pull_radius_m: float
     capture_s_per_sqrt_m: float
 
 
 @njit(cache=True)
 def tracking_target(
-    ref_com_pos_m: np.ndarray, position_m: np.ndarray, anchor_body: bool, surface: Surface
+    ref_com_pos_m: np.ndarray, position_m: np.ndarray, pull_radius_m: float, surface: Surface
 ) -> np.ndarray:
     """(3,) the COM position the PD law and the reward track (world frame, m).
 
-    ``anchor_body`` False ("world"): the reference COM lifted by the terrain under it.
-    True ("body"): the reference COM's height over the terrain at the SRB's own (x, y)
-    (the clip's absolute path is not tracked; see :class:`srb_env.sim.SimConfig`).
+    The reference COM, its horizontal offset from the SRB's COM shortened to at most
+    ``pull_radius_m``, lifted by the terrain under it. inf ("world"): the reference COM
+    itself. 0 ("body"): the SRB's own (x, y), so the clip's absolute path is not tracked.
+    In between, a drifted SRB is pulled back to the clip's path by at most ``kp *
+    pull_radius_m`` (m/s^2) and returns at about ``kp * pull_radius_m / kd`` (m/s), so
+    a push is not fought the way the world anchor fights it (docs/robustness.md).
     """
     out = ref_com_pos_m.copy()
-    if anchor_body:
-        out[0], out[1] = position_m[0], position_m[1]
+    dx, dy = out[0] - position_m[0], out[1] - position_m[1]
+    offset_m = math.hypot(dx, dy)
+    if offset_m > pull_radius_m:
+        scale = pull_radius_m / offset_m
+        out[0], out[1] = position_m[0] + scale * dx, position_m[1] + scale * dy
     out[2] += surface_point(surface, out[0], out[1])[0]
     return out
 
@@ -195,5 +203,5 @@ def substep_inputs(
     for i in range(3):
         target_velocity[i] = linear[i] + control.velocity_offset[i]
         target_velocity[3 + i] = angular[i] + control.velocity_offset[3 + i]
-    target = tracking_target(ref_com, body.position_m, constants.anchor_body, constants.surface)
+    target = tracking_target(ref_com, body.position_m, constants.pull_radius_m, constants.surface)
     return pd_acceleration(body, target, ref_rotation, target_velocity, constants.gains)
