@@ -126,7 +126,9 @@ def test_shipped_policy_gives_the_actions_of_its_plain_sb3_export(name):
     )
     expected, _ = model.predict(sb3_inputs, deterministic=True)
     actual = np.array([policy(o, 10) for o in observations])
-    np.testing.assert_allclose(actual, expected, atol=1e-5)
+    # float32 both ways, summed in other orders (torch's batched matmul, numpy's per
+    # observation): a few 1e-5 apart where the inputs are large
+    np.testing.assert_allclose(actual, expected, atol=5e-5)
     venv.close()
 
 

@@ -81,6 +81,25 @@ def test_shipped_walk_env_stands_1000_n_pushes_that_fell_walk_push():
     assert survival["walk_env", True] <= 0.5, survival
 
 
+def test_shipped_walk_env_keeps_to_the_clip_path():
+    """walk_env steps with the body anchor and a bounded pull to the clip's path
+    (``path_pull_m``): on flat ground its COM stays near the path (docs/robustness.md: 15.6
+    cm over 20 episodes, the world-anchored walk 12.8 cm); without the pull the same
+    policy drifts from it."""
+    assert Policy.load("walk_env").trained_on[1]["path_pull_m"] > 0
+    conditions = {"episode_s": 6.0, "terrain": "flat", "pushes": None, "randomize": None}
+    com_error_cm = {}
+    for pull in (None, 0.0):
+        policy = Policy.load("walk_env")
+        extra = {} if pull is None else {"path_pull_m": pull}
+        env_id, env_kwargs = policy.env_for(None, {**conditions, **extra})
+        summary = EvalSummary.of(evaluate(policy, env_id, env_kwargs, 4, seed=20_000))
+        assert summary.survival == 1.0
+        com_error_cm[pull] = summary.com_error_cm
+    assert com_error_cm[None] < 20, com_error_cm
+    assert com_error_cm[0.0] > 2 * com_error_cm[None], com_error_cm
+
+
 @pytest.mark.parametrize(
     ("name", "turn_deg"), [("walk_steer", 90.0), ("run_steer", 45.0), ("jump_steer", 45.0)]
 )
