@@ -87,8 +87,9 @@ class SimConfig:
             through the policy and the reward only (docs/steering.md).
         path_pull_m: with the "body" anchor, how far the tracked COM may lie horizontally
             from the SRB's, towards the reference COM (m, >= 0): the PD law pulls a
-            drifted SRB back to the clip's path by at most ``kp * path_pull_m`` (m/s^2),
-            gently enough not to fight a push (docs/robustness.md, "A gentle pull to the
+            drifted SRB back to the clip's path as the world anchor does within that
+            length and by at most ``kp * path_pull_m`` (m/s^2) beyond it, where the world
+            anchor's pull grows without bound (docs/robustness.md, "A pull to the clip's
             path"). 0, the default, is the body anchor as before; only with "body".
         capture_gain: k of a capture-point term added to every swing foot's landing goal,
             ``k (v - v_hat)_xy sqrt(h_hat / g)`` (m; v and v_hat the simulated and tracked

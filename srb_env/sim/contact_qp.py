@@ -313,12 +313,11 @@ class ContactQp:
         self._free = np.zeros(6)
         #: The box path's constants and its state between steps (stance cache, warm
         #: starts), shared with the compiled policy step (srb_env.sim.policy_step).
-        self._edge_limit_n = edge_limit_n(settings.max_normal_force_n, settings.friction_mu)
         self.box_settings = BoxContactSettings(
             settings.friction_mu,
             settings.weight_lambda / settings.weight_acc,
             BoxQpSettings(max_iter=settings.box_max_iter),
-            self._edge_limit_n,
+            edge_limit_n(settings.max_normal_force_n, settings.friction_mu),
         )
         self.box_cache = BoxStanceCache.empty(n_pts)
 
@@ -431,7 +430,7 @@ class ContactQp:
             solver = self._solvers.get(mask)
             if solver is None:
                 solver = self._solvers[mask] = OsqpStanceSolver(
-                    EDGES_PER_POINT * n_active, self._schedule, self._edge_limit_n
+                    EDGES_PER_POINT * n_active, self._schedule, self.box_settings.edge_limit_n
                 )
         self._solver = solver
         maps = stance_maps(

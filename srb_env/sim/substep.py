@@ -103,8 +103,9 @@ def tracking_target(
     ``pull_radius_m``, lifted by the terrain under it. inf ("world"): the reference COM
     itself. 0 ("body"): the SRB's own (x, y), so the clip's absolute path is not tracked.
     In between, a drifted SRB is pulled back to the clip's path by at most ``kp *
-    pull_radius_m`` (m/s^2) and returns at about ``kp * pull_radius_m / kd`` (m/s), so
-    a push is not fought the way the world anchor fights it (docs/robustness.md).
+    pull_radius_m`` (m/s^2) and returns at about ``kp * pull_radius_m / kd`` (m/s),
+    where the world anchor's pull grows with the offset (docs/robustness.md, "A pull to
+    the clip's path").
     """
     out = ref_com_pos_m.copy()
     dx, dy = out[0] - position_m[0], out[1] - position_m[1]
