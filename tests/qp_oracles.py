@@ -44,7 +44,8 @@ def bvls_reference(
     settings: ContactQpSettings | None = None,
     external_wrench: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Exact optimum of the same QP by scipy's bounded least squares (BVLS, tol 1e-12).
+    """Exact optimum of the same QP by scipy's bounded least squares (BVLS, tol 1e-12),
+    with ``settings``' yaw weight.
 
     ``external_wrench`` (6,) is an extra wrench (N, N m about the COM), None for none.
 
@@ -62,9 +63,12 @@ def bvls_reference(
     extra = np.zeros(6) if external_wrench is None else np.asarray(external_wrench, float)
     c = minv @ (extra - bias_wrench(body, state))
     n = a.shape[1]
+    # The cost's weights W^1/2: the yaw row (world z angular acceleration) by sqrt(w_yaw).
+    row_weights = np.ones(6)
+    row_weights[5] = np.sqrt(s.yaw_weight)
     ref = scipy.optimize.lsq_linear(
-        np.vstack([a, np.sqrt(s.weight_lambda / s.weight_acc) * np.eye(n)]),
-        np.concatenate([qdd_des - c, np.zeros(n)]),
+        np.vstack([row_weights[:, None] * a, np.sqrt(s.weight_lambda / s.weight_acc) * np.eye(n)]),
+        np.concatenate([row_weights * (qdd_des - c), np.zeros(n)]),
         bounds=(0.0, np.inf),
         method="bvls",
         tol=1e-12,

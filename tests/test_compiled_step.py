@@ -40,6 +40,12 @@ CASES = {
         "path_pull_m": 0.1,
         **PUSHED,
     },
+    # the yaw row of the QP's cost weighed less, under off-centre (arm) shoves
+    "yaw_weighted": {
+        "episode_s": 2.0,
+        "qp_yaw_weight": 0.2,
+        "pushes": {"interval_s": 0.5, "force_n": 300.0, "point_body_m": (0.0, -0.2, 0.25)},
+    },
     # every reset draws a terrain (a swap of the compiled surface), pushes and noise
     "randomized": {"episode_s": 2.0, "randomize": {"level": 1.0}},
     # a new push schedule at every reset, several pushes an episode: the compiled step

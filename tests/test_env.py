@@ -81,6 +81,8 @@ def test_any_motion_id_needs_a_motion():
         ({"path_pull_m": 0.1, "reference_anchor": "root"}, "needs reference_anchor 'body'"),
         ({"max_normal_force_n": -1.0}, "must be None or a number > 0"),
         ({"max_normal_force_n": float("inf")}, "must be finite"),
+        ({"qp_yaw_weight": 0.0}, "qp_yaw_weight must be finite and > 0, got 0"),
+        ({"qp_yaw_weight": float("nan")}, "qp_yaw_weight must be finite, got nan"),
     ],
 )
 def test_bad_keywords_raise_with_the_valid_choices(kwargs, match):

@@ -150,6 +150,41 @@ def test_solution_matches_a_high_accuracy_bounded_least_squares_reference(solver
 
 
 @pytest.mark.parametrize("solver", SOLVERS)
+def test_yaw_weight_matches_the_weighted_reference_and_trades_spin_for_tilt(solver):
+    """With ``yaw_weight`` w the QP is the weighted least squares of the BVLS reference;
+    when the friction cones cannot meet a spin demand and the rest (an off-centre
+    shove), a smaller w leaves more of the spin and less of the rest unmet."""
+    rng = np.random.default_rng(11)
+    weighted = ContactQp(BODY, ContactQpSettings(solver=solver, yaw_weight=0.2))
+    for _ in range(10):
+        state = RigidBodyState(
+            position_m=np.array([0.0, 0.0, 0.9]) + 0.1 * rng.normal(size=3),
+            rotation=so3_exp(0.3 * rng.normal(size=3)),
+            angular_velocity_radps=rng.normal(size=3),
+        )
+        qdd_des = rng.normal(size=6) * [3, 3, 3, 10, 10, 10]
+        sol = weighted.solve(state, qdd_des, FEET, ALL, UP)
+        _, ref_wrench, _ = bvls_reference(
+            BODY, state, qdd_des, FEET, ALL, UP, ContactQpSettings(yaw_weight=0.2)
+        )
+        assert sol.outcome is QpOutcome.SOLVED
+        np.testing.assert_allclose(sol.contact_wrench, ref_wrench, atol=0.01 * BODY.mass_kg * G)
+    # One heel-toe pair under the COM, asked to hold the body and to brake a pitch and a
+    # fast spin at once: more than its cones can give. In a weighted least squares a
+    # smaller weight on one residual can only leave more of it and less of the rest.
+    one_foot = np.array([True, True, False, False])
+    state = RigidBodyState(position_m=np.array([0.0, 0.1, 0.9]))
+    qdd_des = np.array([0.0, 0.0, 0.0, 0.0, -40.0, -150.0])
+    unmet = {}
+    for w in (1.0, 0.2):
+        qp = ContactQp(BODY, ContactQpSettings(solver=solver, yaw_weight=w))
+        error = qp.solve(state, qdd_des, FEET, one_foot, UP).acceleration - qdd_des
+        unmet[w] = (np.linalg.norm(error[:5]), abs(error[5]))
+    assert unmet[0.2][0] < 0.97 * unmet[1.0][0], unmet  # the COM and the tilt: better met
+    assert unmet[0.2][1] > 2 * unmet[1.0][1], unmet  # the spin: less met
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
 def test_no_active_contact_is_ballistic_without_calling_the_solver(solver):
     sol = ContactQp(BODY, ContactQpSettings(solver=solver)).solve(
         _standing(), np.ones(6), FEET, np.zeros(4, bool), UP

@@ -73,7 +73,8 @@ class SRBTrackEnv(gym.Env):
     Args:
         motion, clip, terrain, friction_mu, gravity_mps2, policy_hz, sim_hz, kp, kd, alpha,
             reference_anchor, steer_lead_deg, path_pull_m, capture_gain, max_normal_force_n,
-            qp_solver, obstacles: the simulation (:class:`srb_env.sim.config.SimConfig`).
+            qp_yaw_weight, qp_solver, obstacles: the simulation
+            (:class:`srb_env.sim.config.SimConfig`).
         episode_s, phase_params, reward_weights, pushes, heading_commands, randomize,
             action_scale: the task (:class:`srb_env.task.config.TaskConfig`);
             ``randomize`` draws a terrain, pushes and reset noise at each reset
@@ -102,6 +103,7 @@ class SRBTrackEnv(gym.Env):
     path_pull_m = _Setting()
     capture_gain = _Setting()
     max_normal_force_n = _Setting()
+    qp_yaw_weight = _Setting()
     qp_solver = _Setting()
     obstacles = _Setting()
     episode_s = _Setting()
@@ -139,6 +141,7 @@ class SRBTrackEnv(gym.Env):
         capture_gain: float = 0.0,
         max_normal_force_n: float | None = None,
         path_pull_m: float = 0.0,
+        qp_yaw_weight: float = 1.0,
     ):
         valid_modes = [None, *self.metadata["render_modes"]]
         if render_mode not in valid_modes:
@@ -160,6 +163,7 @@ class SRBTrackEnv(gym.Env):
             path_pull_m=path_pull_m,
             capture_gain=capture_gain,
             max_normal_force_n=max_normal_force_n,
+            qp_yaw_weight=qp_yaw_weight,
             qp_solver=qp_solver,
             obstacles=obstacles,
         )

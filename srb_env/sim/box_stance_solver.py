@@ -56,12 +56,15 @@ class BoxContactSettings(NamedTuple):
         solver: the box solver's settings.
         edge_limit_n: the upper bound of every pyramid edge's weight (N; inf: none,
             ``ContactQpSettings.max_normal_force_n``).
+        yaw_scale: sqrt(w_yaw), the factor on the cost's yaw row
+            (``ContactQpSettings.yaw_weight``; 1: the supplement's cost).
     """
 
     friction_mu: float
     reg: float
     solver: BoxQpSettings
     edge_limit_n: float
+    yaw_scale: float = 1.0
 
 
 class BoxStanceCache(NamedTuple):
@@ -174,19 +177,21 @@ def solve_box_contact(  # noqa: C901 (one QP step: cache, data, solve, outputs)
     # qp_data fills A's angular rows (maps rows 3-5); the scales and q it also writes are
     # OSQP's and unused here (the box solver scales the problem itself).
     stance = _stance(cache, np.empty(n), np.empty(n + 1))
-    if not qp_data(body, state, free, problem.qdd_des, CostScaling(settings.reg, 1.0), stance):
+    cost = CostScaling(settings.reg, 1.0, settings.yaw_scale)
+    if not qp_data(body, state, free, problem.qdd_des, cost, stance):
         cache.warm[mask, :] = 0
         if not _inputs_finite(problem, state):
             return _no_force(free, n_rows, BAD_INPUT)
         return _no_force(free, n_rows, BALLISTIC)  # an overflow of finite data
     maps = cache.maps[:, :n]
-    qp = BoxQp(
-        np.ascontiguousarray(maps[:6]),
-        free,
-        problem.qdd_des,
-        np.full(n, settings.edge_limit_n),
-        settings.reg,
-    )
+    # The cost's weights W^1/2 on A, c and qdd_des (copies: the maps stay unweighted for
+    # contact_outputs).
+    rows, base, goal = maps[:6].copy(), free.copy(), problem.qdd_des.copy()
+    for j in range(n):
+        rows[5, j] *= settings.yaw_scale
+    base[5] *= settings.yaw_scale
+    goal[5] *= settings.yaw_scale
+    qp = BoxQp(rows, base, goal, np.full(n, settings.edge_limit_n), settings.reg)
     result = solve_box_qp(qp, cache.warm[mask, :n].copy(), settings.solver)
     outputs, finite = contact_outputs(result.weights, maps, np.ones(n), free, state.position_m)
     status, iterations = result.status, result.iterations

@@ -29,6 +29,7 @@ _NUMERIC_FIELDS = {
     "steer_lead_deg": False,
     "capture_gain": False,
     "path_pull_m": False,
+    "qp_yaw_weight": True,
 }
 
 #: Values of ``reference_anchor``.
@@ -100,6 +101,11 @@ class SimConfig:
         max_normal_force_n: the largest normal force a contact point takes (N; 2 points a
             foot), or None (the default) for no limit, the supplement's QP: a leg cannot
             press without bound (docs/robustness.md, "A bounded leg force").
+        qp_yaw_weight: the weight of the yaw (world z angular) acceleration error in the
+            contact QP's cost relative to the other five components, > 0; 1, the default,
+            is the supplement's cost. Below 1 the feet spend less friction fighting the
+            spin of an off-centre shove and more holding the body up
+            (docs/robustness.md, "Weighing the spin less").
         qp_solver: the contact QP's solver: "osqp" (the solver of record) or "box" (the
             exact compiled solver, docs/box-qp.md; each policy step then runs as one
             compiled call, docs/simulation.md).
@@ -126,6 +132,7 @@ class SimConfig:
     path_pull_m: float = 0.0
     capture_gain: float = 0.0
     max_normal_force_n: float | None = None
+    qp_yaw_weight: float = 1.0
     qp_solver: str = "osqp"
     obstacles: tuple[BoxSpec, ...] = ()
 

@@ -3,9 +3,11 @@
 The problem (docs/simulation.md, "Contact QP"), for contact points c_i with friction
 pyramids V_i (:mod:`srb_env.sim.friction_geometry`):
 
-    min_{qdd, lambda}  w_a ||qdd - qdd_des||^2 + w_l ||lambda||^2
+    min_{qdd, lambda}  w_a ||W^1/2 (qdd - qdd_des)||^2 + w_l ||lambda||^2
     s.t.               M qdd + b = J^T V lambda + w_ext,    lambda >= 0
 
+(``W = diag(1, 1, 1, 1, 1, w_yaw)``, the identity in the supplement's cost; see
+``ContactQpSettings.yaw_weight``)
 with ``M``, ``b`` from :mod:`srb_env.sim.rigid_body` (world-frame Newton-Euler, gravity in
 ``b``), ``lambda`` (N) the weights of the 4 unit edges of each pyramid, and
 ``J^T = [I_3; [c_i - p]x]`` per point. ``M`` is invertible, so the equality fixes
@@ -15,7 +17,7 @@ with ``M``, ``b`` from :mod:`srb_env.sim.rigid_body` (world-frame Newton-Euler, 
 and substituting gives the *same* problem in ``lambda`` alone, a dense 4N-variable QP with
 box constraints only:
 
-    min_lambda ||A lambda + c - qdd_des||^2 + (w_l / w_a) ||lambda||^2,   0 <= lambda <= u
+    min_lambda ||W^1/2 (A lambda + c - qdd_des)||^2 + (w_l / w_a) ||lambda||^2,   0 <= lambda <= u
 
 Only the ratio ``w_l / w_a`` (1e-8 by default) decides the minimiser. Two exact rewrites
 keep it and make the problem easy for OSQP: the Jacobi-scaled variable
@@ -172,6 +174,12 @@ class ContactQpSettings:
             so that a point's normal force stays at most this (reached with no friction
             force). Both solvers (OSQP's bounds, on its scaled variables, are updated
             with each step's scales).
+        yaw_weight: w_yaw, the weight of the yaw (world z angular) acceleration error
+            relative to the other five components (default 1, the supplement's cost).
+            Friction is what turns the body about the vertical and what holds it up
+            against a tilt, and a spin costs no balance: below 1 the QP spends less of
+            the friction cones on the spin of an off-centre shove and more on the tilt
+            and the COM (docs/robustness.md, "Weighing the spin less").
     """
 
     friction_mu: float = 1.0
@@ -190,6 +198,7 @@ class ContactQpSettings:
     solver: str = "osqp"
     box_max_iter: int = BoxQpSettings().max_iter
     max_normal_force_n: float | None = None
+    yaw_weight: float = 1.0
 
     def __post_init__(self) -> None:  # noqa: C901 (independent checks, one per setting)
         if self.solver not in QP_SOLVERS:
@@ -199,7 +208,7 @@ class ContactQpSettings:
         if self.max_contacts < 1:
             raise ValueError(f"max_contacts must be >= 1, got {self.max_contacts}")
         check_force_limit(self.max_normal_force_n)
-        for name in ("weight_acc", "weight_lambda", "eps_abs", "eps_rel", "rho"):
+        for name in ("weight_acc", "weight_lambda", "eps_abs", "eps_rel", "rho", "yaw_weight"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {value}")
@@ -290,7 +299,11 @@ class ContactQp:
         # The kernels' records, as the plain tuples they receive (contact_qp_kernels).
         self._body = tuple(params.record)
         self._cost = tuple(
-            CostScaling(reg=settings.weight_lambda / settings.weight_acc, cost_scale=COST_SCALE)
+            CostScaling(
+                reg=settings.weight_lambda / settings.weight_acc,
+                cost_scale=COST_SCALE,
+                yaw_scale=math.sqrt(settings.yaw_weight),
+            )
         )
         n_pts = settings.max_contacts
         no_index = np.zeros(0, dtype=np.int64)
@@ -318,6 +331,7 @@ class ContactQp:
             settings.weight_lambda / settings.weight_acc,
             BoxQpSettings(max_iter=settings.box_max_iter),
             edge_limit_n(settings.max_normal_force_n, settings.friction_mu),
+            math.sqrt(settings.yaw_weight),
         )
         self.box_cache = BoxStanceCache.empty(n_pts)
 

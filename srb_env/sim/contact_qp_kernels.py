@@ -7,10 +7,12 @@ The QP (:mod:`srb_env.sim.contact_qp`) is solved in the Jacobi-scaled variables
     P = k D (A^T A + reg I) D  (diagonal exactly k),   q = k D A^T (c - qdd_des)
 
 with ``A = M^-1 G`` (acceleration per unit edge weight), c the free acceleration and
-``k = cost_scale``. One compiled call per QP step, :func:`prepare_qp`, computes c and, if
-the stance geometry is the one the stance data were built for, writes P and q into the
-OSQP solver's buffers; :func:`contact_outputs` turns OSQP's solution into the
-acceleration, the contact wrench and the point forces.
+``k = cost_scale``; A's yaw row and that of ``c - qdd_des`` are multiplied by
+``sqrt(w_yaw)`` (``CostScaling.yaw_scale``, 1 in the supplement's cost). One compiled
+call per QP step, :func:`prepare_qp`, computes c and, if the stance geometry is the one
+the stance data were built for, writes P and q into the OSQP solver's buffers;
+:func:`contact_outputs` turns OSQP's solution into the acceleration, the contact wrench
+and the point forces.
 
 :func:`prepare_qp` reads records (NamedTuples): the body
 (:class:`~srb_env.sim.rigid_body.BodyRecord`), its state
@@ -57,15 +59,19 @@ class ContactProblem(NamedTuple):
 
 
 class CostScaling(NamedTuple):
-    """The two constants of the scaled cost.
+    """The constants of the scaled cost.
 
     Attributes:
         reg: w_l / w_a, the relative weight of ||lambda||^2.
         cost_scale: k, the factor on the scaled cost (P's diagonal).
+        yaw_scale: sqrt(w_yaw), the factor on the yaw row (world z angular acceleration)
+            of A and of the error ``c - qdd_des``: its squared error weighs w_yaw
+            (``ContactQpSettings.yaw_weight``; 1: the supplement's cost).
     """
 
     reg: float
     cost_scale: float
+    yaw_scale: float = 1.0
 
 
 class StanceData(NamedTuple):
@@ -161,7 +167,8 @@ def qp_data(
     cost: CostScaling,
     stance: StanceData,
 ) -> bool:
-    """OSQP's P and q of the Jacobi-scaled problem (module docstring), written in place.
+    """OSQP's P and q of the Jacobi-scaled problem (module docstring), written in place,
+    with A and ``c - qdd_des`` weighted by ``W^1/2 = diag(1, 1, 1, 1, 1, yaw_scale)``.
 
     Fills the per-step rows 3-5 of ``A = maps[:6]`` (the angular acceleration per unit
     edge weight, ``[-I_w^-1 [p]x, I_w^-1] [E; c x e]``: row r of -I_w^-1 [p]x is p x r),
@@ -172,7 +179,7 @@ def qp_data(
         body, state: the body and its state (I_b^-1, COM position p, rotation R).
         free: (6,) free acceleration c.
         qdd_des: (6,) desired acceleration.
-        cost: reg and k.
+        cost: reg, k and the yaw row's factor.
         stance: the stance's maps (rows 3-5 overwritten) and buffers (scale, p_values,
             lin written).
 
@@ -195,17 +202,21 @@ def qp_data(
             for k in range(6):
                 acc += row[k] * maps[6 + k, j]
             maps[3 + r, j] = acc
+    row_scale = np.ones(6)
+    row_scale[5] = cost.yaw_scale
+    weighted = np.empty((6, n))  # W^1/2 A
     scaled = np.empty((6, n))
     total = 0.0
     for j in range(n):
         norm_sq = cost.reg
         for i in range(6):
-            norm_sq += maps[i, j] * maps[i, j]
+            weighted[i, j] = row_scale[i] * maps[i, j]
+            norm_sq += weighted[i, j] * weighted[i, j]
         scale[j] = norm_sq**-0.5
         acc = 0.0
         for i in range(6):
-            scaled[i, j] = maps[i, j] * scale[j]
-            acc += (free[i] - qdd_des[i]) * scaled[i, j]
+            scaled[i, j] = weighted[i, j] * scale[j]
+            acc += row_scale[i] * (free[i] - qdd_des[i]) * scaled[i, j]
         lin[j] = k_cost * acc
         total += lin[j]
     for e in range(len(stance.triu_rows)):

@@ -253,6 +253,7 @@ class Simulation:
                 max_contacts=len(self._forces_n),
                 solver=config.qp_solver,
                 max_normal_force_n=config.max_normal_force_n,
+                yaw_weight=config.qp_yaw_weight,
             ),
         )
         self.feet = FootState(config.alpha)
