@@ -8,6 +8,7 @@ import pytest
 from mmik.cli import main as mmik_main
 from mmik.output import load_npz
 from srb_env.locations import policies_dir
+from srb_env.task.push import PUSH_POINTS_M
 from trainers.cli import rollout_main
 from trainers.evaluate import EvalSummary, evaluate
 from trainers.policy import POLICY_DIR, Policy, resolve_policy, shipped_policies
@@ -81,22 +82,41 @@ def test_shipped_walk_env_stands_1000_n_pushes_that_fell_walk_push():
     assert survival["walk_env", True] <= 0.5, survival
 
 
+def test_shipped_walk_env_stands_1000_n_arm_shoves_with_its_yaw_weight():
+    """walk_env's contact QP weighs the yaw acceleration error less (``qp_yaw_weight``),
+    so an off-centre shove spins it rather than tipping it: 1000 N at the arm for 0.2 s
+    every 2 s on the sweep's seeds, it stands issue 13's 0.6 (docs/robustness.md,
+    "Weighing the spin less": 0.75); with the supplement's cost it stands fewer."""
+    assert Policy.load("walk_env").trained_on[1]["qp_yaw_weight"] < 1
+    pushes = {"force_n": 1000.0, "duration_s": 0.2, "interval_s": 2.0}
+    pushes["point_body_m"] = PUSH_POINTS_M["arm"]
+    conditions = {"episode_s": 10.0, "terrain": "flat", "pushes": pushes, "randomize": None}
+    survival = {}
+    for extra in ({}, {"qp_yaw_weight": 1.0}):
+        policy = Policy.load("walk_env")
+        env_id, env_kwargs = policy.env_for(None, {**conditions, **extra})
+        stats = evaluate(policy, env_id, env_kwargs, 20, seed=0)
+        survival[bool(extra)] = EvalSummary.of(stats).survival
+    assert survival[False] >= 0.7, survival
+    assert survival[True] < survival[False] - 0.1, survival
+
+
 def test_shipped_walk_env_keeps_to_the_clip_path():
     """walk_env steps with the body anchor and a bounded pull to the clip's path
     (``path_pull_m``): on flat ground its COM stays near the path (docs/robustness.md: 15.6
-    cm over 20 episodes, the world-anchored walk 12.8 cm); without the pull the same
-    policy drifts from it."""
+    cm over these 20 episodes, the world-anchored walk 12.8 cm, issue 13's bound 1.25x);
+    without the pull the same policy drifts from it (47.4 cm)."""
     assert Policy.load("walk_env").trained_on[1]["path_pull_m"] > 0
-    conditions = {"episode_s": 6.0, "terrain": "flat", "pushes": None, "randomize": None}
+    conditions = {"episode_s": 10.0, "terrain": "flat", "pushes": None, "randomize": None}
     com_error_cm = {}
     for pull in (None, 0.0):
         policy = Policy.load("walk_env")
         extra = {} if pull is None else {"path_pull_m": pull}
         env_id, env_kwargs = policy.env_for(None, {**conditions, **extra})
-        summary = EvalSummary.of(evaluate(policy, env_id, env_kwargs, 4, seed=20_000))
+        summary = EvalSummary.of(evaluate(policy, env_id, env_kwargs, 20, seed=20_000))
         assert summary.survival == 1.0
         com_error_cm[pull] = summary.com_error_cm
-    assert com_error_cm[None] < 20, com_error_cm
+    assert com_error_cm[None] < 1.25 * 12.8, com_error_cm
     assert com_error_cm[0.0] > 2 * com_error_cm[None], com_error_cm
 
 
