@@ -1,11 +1,11 @@
 """Pushing a box without retraining: survival, box travel and speed against mass and
 friction (docs/objects.md).
 
-Each case runs seeded episodes of a shipped policy (no pushes, no heading commands) with
-one box placed ahead on its path, and reports survival, the fraction of time the hands
-push, the box's travel and mean speed against the character's (over the episode, and from
-the hands' first touch, when the box can first move), the mean force on the box and the
-worst chest penetration::
+Each case runs seeded episodes of a shipped policy (no pushes, no heading commands, no
+randomisation) with one box placed ahead on its path, and reports survival, the fraction
+of time the hands push, the box's travel and mean speed against the character's (over
+the episode, and from the hands' first touch, when the box can first move), the mean
+force on the box and the worst chest penetration::
 
     PYTHONPATH=. .venv/bin/python benchmarks/box_push.py --policy walk --episodes 20 \
         --masses 5,10,20,40 --frictions 0.3,0.5,0.8 --json out/box_push.json
@@ -32,7 +32,14 @@ from trainers.policy import Policy
 def run_case(policy: Policy, box: dict, episodes: int, episode_s: float) -> dict:
     """One case's figures over ``episodes`` seeded episodes (seeds 0 .. episodes-1)."""
     env_id, kwargs = policy.env_for(
-        None, {"obstacles": [box], "pushes": None, "heading_commands": None, "episode_s": episode_s}
+        None,
+        {
+            "obstacles": [box],
+            "pushes": None,
+            "heading_commands": None,
+            "randomize": None,
+            "episode_s": episode_s,
+        },
     )
     env = gym.make(env_id, **kwargs)
     survived, touching, force, penetration = 0, [], [], 0.0
