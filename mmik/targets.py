@@ -39,6 +39,7 @@ from mmik.deltas import Deltas
 from mmik.frames import align_pose, contact_point_positions, srb_frame
 from mmik.fullbody_reference import FullBodyReference
 from srb_env.character import Character
+from srb_env.objects.pushable_box import HAND_SPREAD_M
 from srb_env.reference import ReferenceSRB, sample_reference
 from srb_env.reference.blend import smoothstep
 from srb_env.rollout_file import Rollout
@@ -46,8 +47,6 @@ from srb_env.spatial import yaw_matrix, yaw_of
 
 #: Height scale (m) of the soft choice of a stance foot's lowest point (its pivot).
 PIVOT_SOFTNESS_M = 0.01
-#: Half the distance between the hands on a box's face (m): about half a shoulder width.
-HAND_SPREAD_M = 0.18
 #: Below this reference stride (m) a swing's progress is its share of the swing's time.
 MIN_STRIDE_M = 0.05
 #: A switch of controllers from one step to the next (a blend of 0 s) is cross-faded in

@@ -1,6 +1,7 @@
 """The pushable box (srb_env.objects): its friction, the hands' and chest's contact, the
 exchange of momentum with the SRB, and the env keyword's errors."""
 
+import dataclasses
 import math
 
 import gymnasium as gym
@@ -8,6 +9,7 @@ import numpy as np
 import pytest
 
 from srb_env.objects import BoxSpec, BoxState, advance_box, hand_contact, obstacle_spec
+from srb_env.objects.pushable_box import HAND_SPREAD_M
 from srb_env.rollout_file import load_rollout
 from srb_env.sim.config import SimConfig
 from srb_env.wrappers.rollout_recorder import RolloutRecorder
@@ -83,6 +85,47 @@ def test_the_arms_push_as_a_capped_spring_damper_and_the_body_feels_the_opposite
     # Deep compression: the arms' force stops at max_push_n.
     _, deep = _contact(SPEC, near_face - SPEC.reach_m + 0.4, vel_x=1.0)
     assert deep.force_on_box_n[0] == pytest.approx(SPEC.max_push_n)
+
+
+def test_the_arms_aim_at_the_face_within_their_reach_above_or_below_it():
+    """Hands whose rest point lies above the top edge (a body leaning back) push the face
+    at its top while that is within ``hand_aim_m``; further up they miss it."""
+    near_face = 1.0 - 0.5 * SPEC.size_m[0]
+    com_x = near_face - SPEC.reach_m + 0.05
+    rest_z = 0.9 + SPEC.hand_height_m  # _contact's COM height plus the hands' height
+    for top_below_hands, reaches in ((0.1, True), (SPEC.hand_aim_m + 0.05, False)):
+        low = dataclasses.replace(SPEC, size_m=(*SPEC.size_m[:2], rest_z - top_below_hands))
+        com, touch = _contact(low, com_x)
+        assert touch.hands_on_box == reaches
+        if reaches:
+            assert touch.hand_point_m[2] == pytest.approx(low.size_m[2])
+            np.testing.assert_allclose(
+                touch.wrench_on_body[3:],
+                np.cross(touch.hand_point_m - com, -touch.force_on_box_n),
+                atol=1e-9,
+            )
+        else:
+            assert not touch.force_on_box_n.any()
+
+
+def test_one_hand_on_the_face_pushes_at_its_edge():
+    """The hands are ``HAND_SPREAD_M`` either side of their centre: with the centre beside
+    the face but one hand on it they push, at the face's edge; further out they miss."""
+    near_face = 1.0 - 0.5 * SPEC.size_m[0]
+    half_width = 0.5 * SPEC.size_m[1]
+    for beyond, reaches in ((HAND_SPREAD_M - 0.03, True), (HAND_SPREAD_M + 0.03, False)):
+        com = np.array([near_face - SPEC.reach_m + 0.05, half_width + beyond, 0.9])
+        touch = hand_contact(SPEC, _box(), com, np.eye(3), (np.zeros(3), np.zeros(3)), 0.0)
+        assert touch.hands_on_box == reaches
+        if reaches:
+            assert touch.hand_point_m[1] == pytest.approx(half_width)
+            np.testing.assert_allclose(
+                touch.wrench_on_body[3:],
+                np.cross(touch.hand_point_m - com, -touch.force_on_box_n),
+                atol=1e-9,
+            )
+        else:
+            assert not touch.force_on_box_n.any()
 
 
 def test_the_chest_is_pushed_out_through_the_face_it_came_by():

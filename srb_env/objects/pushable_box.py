@@ -21,8 +21,10 @@ axis, set once at the reset to the character's heading), both in the box's frame
   the body cannot pass into the box (its penetration, the box's interpenetration, stays
   near ``force / torso_stiffness``).
 
-The hands act only while they lie over the near face (within its width and height) and
-the arms are shortened no further than the chest; the chest only within the box's height.
+The hands act only while one of them lies over the near face (their centre within
+``HAND_SPREAD_M`` of its width, and within ``hand_aim_m`` of its height: the arms aim
+down or up at the face, so a body that leans back or bobs keeps its hands on it) and the
+arms are shortened no further than the chest; the chest only within the box's height.
 The SRB feels the opposite force at the contact point, through the contact QP as an
 external wrench (:class:`srb_env.sim.simulation.Simulation`), so momentum is exchanged
 exactly: the box's impulse is minus the SRB's (tested).
@@ -40,6 +42,9 @@ from srb_env.fields import from_fields
 
 #: The kinds of obstacles the ``obstacles`` setting takes.
 OBSTACLE_KINDS = ("box",)
+#: Half the distance between the hands on a box's face (m): about half a shoulder width.
+#: The hands push while one of them is on the face; MMIK puts the wrists there.
+HAND_SPREAD_M = 0.18
 
 #: Fields that must be finite and > 0 (True) or >= 0 (False).
 _POSITIVE = {
@@ -55,6 +60,7 @@ _POSITIVE = {
     "max_push_n": False,
     "hand_mu": False,
     "hand_slip_nspm": False,
+    "hand_aim_m": False,
 }
 
 
@@ -78,6 +84,10 @@ class BoxSpec:
         hand_mu: friction between the hands and the face, >= 0.
         hand_slip_nspm: its viscous regularisation (N s/m): the sideways force is
             ``min(hand_slip * slip speed, hand_mu * push)``.
+        hand_aim_m: how far above the face's top edge or below its bottom the hands'
+            rest point may lie and the arms still reach the face, at its nearest height
+            (m, >= 0): the arms are fixed in the body frame, so a 10 degree lean back
+            lifts the hands by ``reach_m sin(10 deg)``, about 0.1 m.
     """
 
     mass_kg: float = 20.0
@@ -94,6 +104,7 @@ class BoxSpec:
     max_push_n: float = 300.0
     hand_mu: float = 0.3
     hand_slip_nspm: float = 400.0
+    hand_aim_m: float = 0.2
     kind: str = field(default="box", repr=False)
 
     def __post_init__(self) -> None:
@@ -256,15 +267,21 @@ def hand_contact(
     hand_point, hands = body_pos_m + r, False
     along, across = _box_coordinates(state, hand_point)
     gap = -0.5 * spec.size_m[0] - along
+    # The arms aim at the face's nearest height within hand_aim_m.
+    aim = min(max(hand_point[2], base_z_m), base_z_m + spec.size_m[2]) - hand_point[2]
+    # One hand on the face pushes: the force acts at the face's nearest point.
+    half_width = 0.5 * spec.size_m[1]
+    inward = min(max(across, -half_width), half_width) - across
     # The arms shorten at most to the chest: a hand deeper in came in from elsewhere.
     if (
         -(spec.reach_m - spec.torso_depth_m) < gap < 0.0
-        and abs(across) <= 0.5 * spec.size_m[1]
-        and _within_height(spec, hand_point, base_z_m)
+        and abs(across) <= half_width + HAND_SPREAD_M
+        and abs(aim) <= spec.hand_aim_m
     ):
         slip = body_vel[0] + np.cross(body_vel[1], r) - box_vel3
         force = _arms_force(spec, state, slip, gap)
-        r = r + gap * axis3  # the hands rest on the face
+        side3 = np.array([-state.axis_xy[1], state.axis_xy[0], 0.0])
+        r = r + gap * axis3 + inward * side3 + np.array([0.0, 0.0, aim])  # on the face
         hand_point, hands = body_pos_m + r, True
         on_box += force
         wrench[:3] -= force
