@@ -111,11 +111,11 @@ def test_push_button_changes_the_velocity_on_the_server(app, page):
     # turning from an earlier command): 40 N s, 0.9 m/s over the SRB's mass along the
     # force, less what the contact QP takes back towards the target velocity, on top of
     # the gait's own change of velocity over the push, which at some gait phases is about
-    # as large (the click lands at whatever phase the page is at): the median of three.
+    # as large (the click lands at whatever phase the page is at): the median of five.
     # A push the character falls from restarts the episode and reports no change (the
-    # velocities after it are another episode's): it is pushed again, five times at most.
+    # velocities after it are another episode's): it is pushed again, eight times at most.
     along = []
-    for _ in range(5):
+    for _ in range(8):
         before = app.stats()
         page.get_by_role("button", name="Push (P, or click the body)").click()
         stats = wait_for(
@@ -135,9 +135,9 @@ def test_push_button_changes_the_velocity_on_the_server(app, page):
         ]
         assert max(force @ left for left in lefts) > 0.0, (force, before.heading_deg)
         along.append(float(dv @ force / np.linalg.norm(force)))
-        if len(along) == 3:
+        if len(along) == 5:
             break
-    assert len(along) == 3, along
+    assert len(along) == 5, along
     assert np.median(along) > 0.2, along
 
 
