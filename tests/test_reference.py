@@ -7,7 +7,13 @@ import pinocchio as pin
 import pytest
 
 from srb_env.motion.motion import Motion
-from srb_env.reference import ContactParams, build_reference, load_reference, sample_reference
+from srb_env.reference import (
+    ContactParams,
+    build_reference,
+    cache,
+    load_reference,
+    sample_reference,
+)
 from srb_env.reference.loop_closure import cycle_translation_m
 from srb_env.reference.summary import summarize
 
@@ -136,6 +142,23 @@ def test_cache_round_trip_is_exact_and_read_not_rebuilt(walk, monkeypatch):
         np.testing.assert_array_equal(cached.arrays()[name], value, err_msg=name)
     assert cached.contact_params == built.contact_params
     assert cached.loop is True
+
+
+def test_a_cache_file_written_by_other_code_is_rebuilt(walk, tmp_path, monkeypatch):
+    """The cache key does not change with the code (shipped deltas carry it), so each
+    file records a digest of the code that built it; another digest means a rebuild."""
+    monkeypatch.setenv("SRB_TRACK_CACHE", str(tmp_path))
+    load_reference(walk)
+    builds = []
+    real_build = cache.build_reference
+    monkeypatch.setattr(cache, "build_reference", lambda *a: builds.append(1) or real_build(*a))
+    load_reference(walk)
+    assert builds == []  # the same code: read
+    monkeypatch.setattr(cache, "builder_digest", lambda: "another")
+    load_reference(walk)
+    assert builds == [1]  # other code wrote it: rebuilt (and rewritten)
+    load_reference(walk)
+    assert builds == [1]
 
 
 def test_corrupt_cache_file_is_rebuilt(walk, tmp_path, monkeypatch):

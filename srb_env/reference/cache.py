@@ -1,7 +1,16 @@
-"""On-disk cache of reference SRB motions, keyed by a hash of their inputs."""
+"""On-disk cache of reference SRB motions, keyed by a hash of their inputs.
+
+The key (:func:`srb_env.reference.srb_reference.reference_key`) names the inputs and
+``REFERENCE_VERSION``; shipped deltas carry it, so it does not change with the code. A
+cache file also records a digest of the code that built it (:func:`builder_digest`) and
+is rebuilt when that differs: a reference written by other code (an older checkout, a
+branch) is never served under the same key.
+"""
 
 from __future__ import annotations
 
+import functools
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +25,21 @@ from srb_env.reference.srb_reference import ReferenceSRB, build_reference, refer
 
 CACHE_KIND = "reference"
 CACHE_FORMAT_VERSION = 1
+#: The code a reference is built by: these packages and modules of srb_env.
+_BUILDER_SOURCES = ("reference", "character", "motion", "spatial.py")
+_PACKAGE_DIR = Path(__file__).resolve().parents[1]
+
+
+@functools.cache
+def builder_digest() -> str:
+    """sha256 (first 16 hex digits) of the source files that build a reference."""
+    h = hashlib.sha256()
+    for name in _BUILDER_SOURCES:
+        root = _PACKAGE_DIR / name
+        for path in sorted(root.rglob("*.py")) if root.is_dir() else [root]:
+            h.update(str(path.relative_to(_PACKAGE_DIR)).encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def cache_dir() -> Path:
@@ -32,7 +56,8 @@ def load_reference(
 
     ``params``: the clip's settings (or fixed contact thresholds; None: the defaults).
 
-    A cache file that cannot be read (truncated, from another version) is rebuilt.
+    A cache file that cannot be read (truncated, from another version) or that other
+    code wrote (:func:`builder_digest`) is rebuilt.
 
     Raises:
         NotWritableError: the reference is not cached and the cache folder cannot be
@@ -42,8 +67,9 @@ def load_reference(
     path = cache_dir() / f"{motion.name}-{reference_key(motion, params)}.npz"
     if use_cache and path.is_file():
         try:
-            _, arrays = load_npz(path, CACHE_KIND, CACHE_FORMAT_VERSION)
-            return ReferenceSRB.from_arrays(arrays)
+            meta, arrays = load_npz(path, CACHE_KIND, CACHE_FORMAT_VERSION)
+            if meta.get("builder") == builder_digest():
+                return ReferenceSRB.from_arrays(arrays)
         except (NpzFormatError, KeyError, TypeError, ValueError):
             pass  # unreadable or stale: rebuild below
     if use_cache:
@@ -54,5 +80,6 @@ def load_reference(
         if np.asarray(value).dtype.kind == "f" and not np.isfinite(value).all():
             raise ValueError(f"{motion.source}: its reference SRB motion has non-finite {name}")
     if use_cache:
-        save_npz(path, CACHE_KIND, CACHE_FORMAT_VERSION, {}, arrays, compress=False)
+        meta = {"builder": builder_digest()}
+        save_npz(path, CACHE_KIND, CACHE_FORMAT_VERSION, meta, arrays, compress=False)
     return ref
