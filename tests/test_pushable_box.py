@@ -87,6 +87,20 @@ def test_the_arms_push_as_a_capped_spring_damper_and_the_body_feels_the_opposite
     assert deep.force_on_box_n[0] == pytest.approx(SPEC.max_push_n)
 
 
+def _assert_pushes_at_the_hands(touch, com: np.ndarray, reaches: bool) -> None:
+    """The hands push, the body feeling the opposite force at the hands' point, or they
+    touch nothing."""
+    assert touch.hands_on_box == reaches
+    if reaches:
+        np.testing.assert_allclose(
+            touch.wrench_on_body[3:],
+            np.cross(touch.hand_point_m - com, -touch.force_on_box_n),
+            atol=1e-9,
+        )
+    else:
+        assert not touch.force_on_box_n.any()
+
+
 def test_the_arms_aim_at_the_face_within_their_reach_above_or_below_it():
     """Hands whose rest point lies above the top edge (a body leaning back) push the face
     at its top while that is within ``hand_aim_m``; further up they miss it."""
@@ -96,16 +110,9 @@ def test_the_arms_aim_at_the_face_within_their_reach_above_or_below_it():
     for top_below_hands, reaches in ((0.1, True), (SPEC.hand_aim_m + 0.05, False)):
         low = dataclasses.replace(SPEC, size_m=(*SPEC.size_m[:2], rest_z - top_below_hands))
         com, touch = _contact(low, com_x)
-        assert touch.hands_on_box == reaches
+        _assert_pushes_at_the_hands(touch, com, reaches)
         if reaches:
             assert touch.hand_point_m[2] == pytest.approx(low.size_m[2])
-            np.testing.assert_allclose(
-                touch.wrench_on_body[3:],
-                np.cross(touch.hand_point_m - com, -touch.force_on_box_n),
-                atol=1e-9,
-            )
-        else:
-            assert not touch.force_on_box_n.any()
 
 
 def test_one_hand_on_the_face_pushes_at_its_edge():
@@ -116,16 +123,9 @@ def test_one_hand_on_the_face_pushes_at_its_edge():
     for beyond, reaches in ((HAND_SPREAD_M - 0.03, True), (HAND_SPREAD_M + 0.03, False)):
         com = np.array([near_face - SPEC.reach_m + 0.05, half_width + beyond, 0.9])
         touch = hand_contact(SPEC, _box(), com, np.eye(3), (np.zeros(3), np.zeros(3)), 0.0)
-        assert touch.hands_on_box == reaches
+        _assert_pushes_at_the_hands(touch, com, reaches)
         if reaches:
             assert touch.hand_point_m[1] == pytest.approx(half_width)
-            np.testing.assert_allclose(
-                touch.wrench_on_body[3:],
-                np.cross(touch.hand_point_m - com, -touch.force_on_box_n),
-                atol=1e-9,
-            )
-        else:
-            assert not touch.force_on_box_n.any()
 
 
 def test_the_chest_is_pushed_out_through_the_face_it_came_by():

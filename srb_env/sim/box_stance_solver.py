@@ -31,6 +31,7 @@ from srb_env.sim.contact_qp_kernels import (
     CostScaling,
     StanceData,
     contact_outputs,
+    cost_weighted,
     free_acceleration,
     qp_data,
     same_active_geometry,
@@ -184,13 +185,7 @@ def solve_box_contact(  # noqa: C901 (one QP step: cache, data, solve, outputs)
             return _no_force(free, n_rows, BAD_INPUT)
         return _no_force(free, n_rows, BALLISTIC)  # an overflow of finite data
     maps = cache.maps[:, :n]
-    # The cost's weights W^1/2 on A, c and qdd_des (copies: the maps stay unweighted for
-    # contact_outputs).
-    rows, base, goal = maps[:6].copy(), free.copy(), problem.qdd_des.copy()
-    for j in range(n):
-        rows[5, j] *= settings.yaw_scale
-    base[5] *= settings.yaw_scale
-    goal[5] *= settings.yaw_scale
+    rows, base, goal = cost_weighted(maps[:6], free, problem.qdd_des, settings.yaw_scale)
     qp = BoxQp(rows, base, goal, np.full(n, settings.edge_limit_n), settings.reg)
     result = solve_box_qp(qp, cache.warm[mask, :n].copy(), settings.solver)
     outputs, finite = contact_outputs(result.weights, maps, np.ones(n), free, state.position_m)

@@ -159,6 +159,28 @@ def prepare_qp(
 
 
 @inner_kernel
+def cost_weighted(
+    acc_map: np.ndarray, free: np.ndarray, qdd_des: np.ndarray, yaw_scale: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``W^1/2 A``, ``W^1/2 c`` and ``W^1/2 qdd_des`` for ``W^1/2 = diag(1, 1, 1, 1, 1,
+    yaw_scale)``: the cost's weights on the acceleration rows, as new arrays (the maps
+    stay unweighted: the accelerations and wrenches are computed from them).
+
+    Args:
+        acc_map: (6, n) A (``maps[:6]``).
+        free: (6,) free acceleration c.
+        qdd_des: (6,) desired acceleration.
+        yaw_scale: ``CostScaling.yaw_scale``.
+    """
+    rows, base, goal = acc_map.copy(), free.copy(), qdd_des.copy()
+    for j in range(rows.shape[1]):
+        rows[5, j] *= yaw_scale
+    base[5] *= yaw_scale
+    goal[5] *= yaw_scale
+    return rows, base, goal
+
+
+@inner_kernel
 def qp_data(
     body: BodyRecord,
     state: StateRecord,
@@ -202,21 +224,18 @@ def qp_data(
             for k in range(6):
                 acc += row[k] * maps[6 + k, j]
             maps[3 + r, j] = acc
-    row_scale = np.ones(6)
-    row_scale[5] = cost.yaw_scale
-    weighted = np.empty((6, n))  # W^1/2 A
+    weighted, base, goal = cost_weighted(maps[:6], free, qdd_des, cost.yaw_scale)
     scaled = np.empty((6, n))
     total = 0.0
     for j in range(n):
         norm_sq = cost.reg
         for i in range(6):
-            weighted[i, j] = row_scale[i] * maps[i, j]
             norm_sq += weighted[i, j] * weighted[i, j]
         scale[j] = norm_sq**-0.5
         acc = 0.0
         for i in range(6):
             scaled[i, j] = weighted[i, j] * scale[j]
-            acc += row_scale[i] * (free[i] - qdd_des[i]) * scaled[i, j]
+            acc += (base[i] - goal[i]) * scaled[i, j]
         lin[j] = k_cost * acc
         total += lin[j]
     for e in range(len(stance.triu_rows)):
