@@ -120,6 +120,15 @@ def test_unsupported_envs_stay_outside_named():
     assert not pair.rows[[1, 2]].any()  # left to the caller
 
 
+def test_a_block_of_unsupported_envs_only_leaves_them_to_the_caller():
+    # the steered envs (root anchor, heading schedules) all train through the caller's path
+    kinds = [{"reference_anchor": "root"}] * N_ENVS
+    pair = _Pair({"episode_s": 1.0}, seed=0, kinds=kinds)
+    taken = pair.block.step(np.zeros((N_ENVS, 10), np.float32))
+    assert taken.members == [] and sorted(pair.block.outside) == list(range(N_ENVS))
+    assert not pair.rows.any()
+
+
 def test_played_gains_leave_the_block_until_the_reset():
     pair = _Pair({}, seed=0)
     zeros = np.zeros((N_ENVS, 10), np.float32)

@@ -244,9 +244,11 @@ class BlockStep:
         if self._stale:
             self._refresh()
         members = self._members
-        stopped, kernel = 0, self._kernels[0]
-        while members.shape[0] and stopped >= 0:
-            stopped = kernel(self._slots, members, actions, self._clock, self._out, stopped)
+        stopped = 0
+        while members.shape[0] and stopped >= 0:  # (no members: no kernels bound yet)
+            stopped = self._kernels[0](
+                self._slots, members, actions, self._clock, self._out, stopped
+            )
             if stopped >= 0:
                 self._handle_stop(int(members[stopped]), actions)
         results = self._out.results
