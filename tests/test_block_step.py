@@ -125,7 +125,8 @@ def test_a_block_of_unsupported_envs_only_leaves_them_to_the_caller():
     kinds = [{"reference_anchor": "root"}] * N_ENVS
     pair = _Pair({"episode_s": 1.0}, seed=0, kinds=kinds)
     taken = pair.block.step(np.zeros((N_ENVS, 10), np.float32))
-    assert taken.members == [] and sorted(pair.block.outside) == list(range(N_ENVS))
+    assert taken.members == []
+    assert sorted(pair.block.outside) == list(range(N_ENVS))
     assert not pair.rows.any()
 
 
