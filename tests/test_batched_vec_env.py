@@ -241,3 +241,36 @@ def test_a_worker_whose_envs_fail_to_build_is_named_and_the_others_stopped():
     with pytest.raises(RuntimeError, match=r"worker 1 \(envs 2-2\) exited with code 1"):
         BatchedSubprocVecEnv(fns, n_workers=2)
     assert multiprocessing.active_children() == []  # worker 0 was stopped too
+
+
+def test_steered_srb_envs_step_through_the_callers_path_as_in_dummy_vec_env():
+    # root anchor and a heading schedule: no env joins the compiled block (the steered
+    # recipes of docs/steering.md); the block then steps none and every env its own way
+    kwargs = {
+        "qp_solver": "box",
+        "reference_anchor": "root",
+        "steer_lead_deg": 20.0,
+        "episode_s": 0.5,
+        "heading_commands": {"interval_s": 0.2, "max_turn_deg": 90.0},
+    }
+    fns = [functools.partial(make_env, "SRBTrack-Walk-v0", kwargs) for _ in range(3)]
+    batched = BatchedSubprocVecEnv(fns, n_workers=1, in_process=True)
+    dummy = DummyVecEnv(fns)
+    try:
+        for venv in (batched, dummy):
+            venv.seed(5)
+        np.testing.assert_array_equal(batched.reset(), dummy.reset())
+        rng = np.random.default_rng(1)
+        dones = 0
+        for _ in range(40):  # crosses the 30-step time limit: auto-resets on both
+            actions = rng.uniform(-1, 1, size=(3, 10)).astype(np.float32)
+            ob, rb, db, _ = batched.step(actions)
+            od, rd, dd, _ = dummy.step(actions)
+            np.testing.assert_array_equal(ob, od)
+            np.testing.assert_array_equal(rb, rd)
+            np.testing.assert_array_equal(db, dd)
+            dones += int(dd.sum())
+        assert dones >= 3
+    finally:
+        batched.close()
+        dummy.close()
