@@ -46,6 +46,13 @@ CASES = {
         "qp_yaw_weight": 0.2,
         "pushes": {"interval_s": 0.5, "force_n": 300.0, "point_body_m": (0.0, -0.2, 0.25)},
     },
+    # the PD law's yaw row stiffer than the rest, under off-centre (arm) shoves
+    "yaw_gains": {
+        "episode_s": 2.0,
+        "kp_yaw": 300.0,
+        "kd_yaw": 50.0,
+        "pushes": {"interval_s": 0.5, "force_n": 300.0, "point_body_m": (0.0, -0.2, 0.25)},
+    },
     # every reset draws a terrain (a swap of the compiled surface), pushes and noise
     "randomized": {"episode_s": 2.0, "randomize": {"level": 1.0}},
     # a new push schedule at every reset, several pushes an episode: the compiled step

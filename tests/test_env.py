@@ -83,6 +83,8 @@ def test_any_motion_id_needs_a_motion():
         ({"max_normal_force_n": float("inf")}, "must be finite"),
         ({"qp_yaw_weight": 0.0}, "qp_yaw_weight must be finite and > 0, got 0"),
         ({"qp_yaw_weight": float("nan")}, "qp_yaw_weight must be finite, got nan"),
+        ({"kp_yaw": -1.0}, "kp_yaw must be finite and >= 0, got -1"),
+        ({"kd_yaw": float("nan")}, "kd_yaw must be finite, got nan"),
     ],
 )
 def test_bad_keywords_raise_with_the_valid_choices(kwargs, match):
@@ -426,3 +428,26 @@ def test_steer_lead_turns_the_body_towards_the_command():
         turned[lead] = np.degrees(np.remainder(heading_rad(env.snapshot().rot) - start, 2 * np.pi))
     assert turned[25.0] > 30.0  # well on the way to 90 deg
     assert turned[0.0] < 10.0 or turned[0.0] > 350.0  # the clip's own heading changes only
+
+
+def test_a_stiffer_yaw_row_turns_the_body_faster_and_set_gains_keeps_it_apart():
+    turned = {}
+    for kp_yaw in (None, 300.0):
+        env = SRBTrackEnv(
+            motion="walk", reference_anchor="root", steer_lead_deg=20.0, kp_yaw=kp_yaw
+        )
+        env.reset(seed=0, options={"reference_time_s": 0.3})
+        start = heading_rad(env.snapshot().rot)
+        env.set_command(start + np.pi / 2)
+        for _ in range(30):  # 0.5 s, zero action
+            env.step(np.zeros(10))
+        turned[kp_yaw] = np.degrees(heading_rad(env.snapshot().rot) - start)
+    assert turned[300.0] > 2 * turned[None], turned  # 70 deg against 25 in 0.5 s
+    sim = env.simulation
+    assert sim.plays_configured_controller
+    sim.set_gains(120.0, 35.0)  # a controller without yaw gains: its kp, kd on every row
+    assert not sim.plays_configured_controller
+    sim.set_gains(120.0, 35.0, 300.0, 35.0)
+    assert sim.plays_configured_controller
+    with pytest.raises(ValueError, match="kd_yaw must be finite and >= 0, got -2"):
+        sim.set_gains(120.0, 35.0, 300.0, -2.0)

@@ -12,7 +12,7 @@ from srb_env.sim.rigid_body import (
     linear_momentum,
     wrench_of_point_force,
 )
-from srb_env.sim.srb_sim import SrbSimulator, desired_acceleration
+from srb_env.sim.srb_sim import PdGains, SrbSimulator, desired_acceleration
 from srb_env.spatial import so3_exp
 
 G = STANDARD_GRAVITY
@@ -38,15 +38,30 @@ def test_desired_acceleration_terms_and_frames():
         START + np.array([0.01, 0, 0]),
         ref,
         np.array([0, 0, 0, 0.2, 0, 0]),
-        kp=100.0,
-        kd=10.0,
+        PdGains(kp=100.0, kd=10.0, kp_yaw=100.0, kd_yaw=10.0),
     )
     np.testing.assert_allclose(acc, [1.0, 0.0, 0.0, 2.0, 0.0, 10.0], atol=1e-9)
     # Clamp per component at +-limit.
     far = desired_acceleration(
-        state, START + np.array([10.0, 0, 0]), state.rotation, np.zeros(6), limit=400.0
+        state, START + np.array([10.0, 0, 0]), state.rotation, np.zeros(6), PdGains(acc_limit=400)
     )
     assert far[0] == 400.0
+
+
+def test_the_yaw_row_takes_its_own_gains_and_the_others_stay():
+    state = RigidBodyState(
+        position_m=START,
+        rotation=so3_exp(np.array([0.0, 0.0, 0.3])),
+        angular_velocity_radps=np.array([0.1, -0.2, 0.5]),
+    )
+    ref = so3_exp(np.array([0.05, 0.0, 0.4]))  # tilted and yawed further
+    args = (state, START + np.array([0.01, 0.02, 0.0]), ref, np.array([0, 0, 0, 0.2, 0, 1.0]))
+    same = desired_acceleration(*args, PdGains(kp=100.0, kd=10.0, kp_yaw=100.0, kd_yaw=10.0))
+    yaw = desired_acceleration(*args, PdGains(kp=100.0, kd=10.0, kp_yaw=300.0, kd_yaw=35.0))
+    np.testing.assert_array_equal(yaw[:5], same[:5])
+    error_z = (same[5] - 10.0 * (1.0 - 0.5)) / 100.0  # the rotation error's z component
+    assert error_z == pytest.approx(0.1, abs=0.01)
+    assert yaw[5] == pytest.approx(300.0 * error_z + 35.0 * (1.0 - 0.5), rel=1e-12)
 
 
 def test_standing_under_the_pd_law_stays_put_and_carries_the_weight():

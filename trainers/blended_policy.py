@@ -95,6 +95,8 @@ class Controller:
         policy: the policy.
         ref: its clip's reference SRB motion.
         kp, kd: its PD gains.
+        kp_yaw, kd_yaw: its PD law's yaw-row gains (``kp``, ``kd`` unless it was trained
+            with others).
         settings: its training settings (:func:`training_settings`).
     """
 
@@ -103,7 +105,14 @@ class Controller:
     ref: ReferenceSRB
     kp: float
     kd: float
+    kp_yaw: float
+    kd_yaw: float
     settings: dict[str, Any]
+
+    @property
+    def gains(self) -> np.ndarray:
+        """(4,) kp, kd, kp_yaw, kd_yaw, as ``set_gains`` takes them."""
+        return np.array([self.kp, self.kd, self.kp_yaw, self.kd_yaw])
 
     @classmethod
     def load(cls, name: str, trust_pickle: bool = False) -> Controller:
@@ -115,7 +124,11 @@ class Controller:
         policy = Policy.load(name, trust_pickle)
         settings = training_settings(policy)
         ref = load_clip(settings["motion"], settings.get("clip")).ref
-        return cls(name, policy, ref, float(settings["kp"]), float(settings["kd"]), settings)
+        kp, kd = float(settings["kp"]), float(settings["kd"])
+        kp_yaw, kd_yaw = (settings.get(k) for k in ("kp_yaw", "kd_yaw"))
+        kp_yaw = kp if kp_yaw is None else float(kp_yaw)
+        kd_yaw = kd if kd_yaw is None else float(kd_yaw)
+        return cls(name, policy, ref, kp, kd, kp_yaw, kd_yaw, settings)
 
 
 def differing_settings(controllers: list[Controller], given: set[str] = frozenset()) -> list[str]:
@@ -276,7 +289,7 @@ class BlendedController:
         self.active, self._ref, self._blend = target, placed, None
         controller = self.controllers[target]
         self.env.play_reference(placed, time_s)
-        self.env.set_gains(controller.kp, controller.kd)
+        self.env.set_gains(*controller.gains.tolist())
 
     def _finish(self) -> None:
         blend = self._blend
@@ -323,10 +336,7 @@ class BlendedController:
             own = observation_against(obs, float(ref.phase(time_s)), target)
             actions.append(self.controllers[index].policy(own, action_dim))
         first, second = self.controllers[a], self.controllers[b]
-        self.env.set_gains(
-            (1 - weight) * first.kp + weight * second.kp,
-            (1 - weight) * first.kd + weight * second.kd,
-        )
+        self.env.set_gains(*((1 - weight) * first.gains + weight * second.gains).tolist())
         return ((1 - weight) * actions[0] + weight * actions[1]).astype(np.float32)
 
     def _target_rel(self, snap: Snapshot, clip_heading_rad: float) -> float:

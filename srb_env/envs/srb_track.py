@@ -71,9 +71,9 @@ class SRBTrackEnv(gym.Env):
     """Gymnasium env: PPO-style tracking of a reference SRB motion.
 
     Args:
-        motion, clip, terrain, friction_mu, gravity_mps2, policy_hz, sim_hz, kp, kd, alpha,
-            reference_anchor, steer_lead_deg, path_pull_m, capture_gain, max_normal_force_n,
-            qp_yaw_weight, qp_solver, obstacles: the simulation
+        motion, clip, terrain, friction_mu, gravity_mps2, policy_hz, sim_hz, kp, kd, kp_yaw,
+            kd_yaw, alpha, reference_anchor, steer_lead_deg, path_pull_m, capture_gain,
+            max_normal_force_n, qp_yaw_weight, qp_solver, obstacles: the simulation
             (:class:`srb_env.sim.config.SimConfig`).
         episode_s, phase_params, reward_weights, pushes, heading_commands, randomize,
             action_scale: the task (:class:`srb_env.task.config.TaskConfig`);
@@ -97,6 +97,8 @@ class SRBTrackEnv(gym.Env):
     sim_hz = _Setting()
     kp = _Setting()
     kd = _Setting()
+    kp_yaw = _Setting()
+    kd_yaw = _Setting()
     alpha = _Setting()
     reference_anchor = _Setting()
     steer_lead_deg = _Setting()
@@ -142,6 +144,8 @@ class SRBTrackEnv(gym.Env):
         max_normal_force_n: float | None = None,
         path_pull_m: float = 0.0,
         qp_yaw_weight: float = 1.0,
+        kp_yaw: float | None = None,
+        kd_yaw: float | None = None,
     ):
         valid_modes = [None, *self.metadata["render_modes"]]
         if render_mode not in valid_modes:
@@ -157,6 +161,8 @@ class SRBTrackEnv(gym.Env):
             sim_hz=sim_hz,
             kp=defaults.kp if kp is None else kp,
             kd=defaults.kd if kd is None else kd,
+            kp_yaw=kp_yaw,
+            kd_yaw=kd_yaw,
             alpha=defaults.alpha if alpha is None else alpha,
             reference_anchor=reference_anchor,
             steer_lead_deg=steer_lead_deg,
@@ -427,10 +433,13 @@ class SRBTrackEnv(gym.Env):
         controllers (:meth:`srb_env.sim.simulation.Simulation.play`, docs/steering.md)."""
         self.simulation.play(ref, reference_time_s)
 
-    def set_gains(self, kp: float, kd: float) -> None:
-        """The PD law's gains from the next step on, until the next reset (a controller's
-        own gains during a transition; :meth:`srb_env.sim.simulation.Simulation.set_gains`)."""
-        self.simulation.set_gains(kp, kd)
+    def set_gains(
+        self, kp: float, kd: float, kp_yaw: float | None = None, kd_yaw: float | None = None
+    ) -> None:
+        """The PD law's gains (the yaw row's: None is kp, kd) from the next step on, until
+        the next reset (a controller's own gains during a transition;
+        :meth:`srb_env.sim.simulation.Simulation.set_gains`)."""
+        self.simulation.set_gains(kp, kd, kp_yaw, kd_yaw)
 
     def snapshot(self) -> Snapshot:
         """The simulation's state after the last step or reset (copies); what the rollout

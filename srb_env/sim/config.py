@@ -14,7 +14,7 @@ from srb_env.reference.clip_settings import resolve_settings
 from srb_env.sim.contact_qp import QP_SOLVERS, check_force_limit
 from srb_env.sim.lqr_filter import DEFAULT_ALPHA
 from srb_env.sim.rigid_body import STANDARD_GRAVITY
-from srb_env.sim.srb_sim import DEFAULT_KD, DEFAULT_KP
+from srb_env.sim.srb_sim import DEFAULT_ACC_LIMIT, DEFAULT_KD, DEFAULT_KP, PdGains
 from srb_env.terrain import make_terrain
 
 #: The numeric fields: True must be > 0, False >= 0, None any finite value.
@@ -56,6 +56,22 @@ def terrain_config(terrain: str | dict[str, Any]) -> dict[str, Any]:
     )
 
 
+def _checked_number(name: str, value: Any, positive: bool | None) -> float:
+    """``value`` as a finite float, > 0 (``positive`` True), >= 0 (False) or any (None).
+
+    Raises:
+        TypeError, ValueError: not a number, or out of range (named).
+    """
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise TypeError(f"{name} must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value}")
+    if positive is not None and not (value > 0 if positive else value >= 0):
+        raise ValueError(f"{name} must be finite and {'>' if positive else '>='} 0, got {value}")
+    return value
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """Everything the simulation is built from (SI units; see docs/environment.md).
@@ -74,6 +90,11 @@ class SimConfig:
         sim_hz: QP simulation rate (Hz), an integer multiple of ``policy_hz``.
         kp: PD stiffness towards the reference pose (1/s^2), >= 0.
         kd: PD damping towards the target velocity (1/s), >= 0.
+        kp_yaw, kd_yaw: the PD law's stiffness (1/s^2) and damping (1/s) of its yaw row
+            alone (the world z rotation), >= 0, or None (the default): ``kp``, ``kd``.
+            A stiffer yaw turns a steered body towards its command faster and keeps it
+            from swaying about it, while the rows that balance it stay as they were
+            (docs/steering.md, "Stiffer yaw").
         alpha: LQR filter strength of the swing feet (supplement: 8).
         reference_anchor: where the PD law, the feet and the reward put the reference:
             "world" (where the clip puts it: the SRB is pulled back to the clip's path),
@@ -126,6 +147,8 @@ class SimConfig:
     sim_hz: float = 120.0
     kp: float = DEFAULT_KP
     kd: float = DEFAULT_KD
+    kp_yaw: float | None = None
+    kd_yaw: float | None = None
     alpha: float = DEFAULT_ALPHA
     reference_anchor: str = "world"
     steer_lead_deg: float = 0.0
@@ -176,17 +199,22 @@ class SimConfig:
     def _check_numbers(self) -> None:
         """Every numeric field a finite float in its range (named when not)."""
         for name, positive in _NUMERIC_FIELDS.items():
+            object.__setattr__(self, name, _checked_number(name, getattr(self, name), positive))
+        for name in ("kp_yaw", "kd_yaw"):  # optional: None follows kp, kd
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise TypeError(f"{name} must be a number, got {value!r}")
-            value = float(value)
-            if not math.isfinite(value):
-                raise ValueError(f"{name} must be finite, got {value}")
-            if positive is not None and not (value > 0 if positive else value >= 0):
-                raise ValueError(
-                    f"{name} must be finite and {'>' if positive else '>='} 0, got {value}"
-                )
-            object.__setattr__(self, name, value)
+            if value is not None:
+                object.__setattr__(self, name, _checked_number(name, value, False))
+
+    @property
+    def pd_gains(self) -> PdGains:
+        """The PD law's gains: ``kp``, ``kd``, the clamp, and the yaw row's."""
+        return PdGains(
+            self.kp,
+            self.kd,
+            DEFAULT_ACC_LIMIT,
+            self.kp if self.kp_yaw is None else self.kp_yaw,
+            self.kd if self.kd_yaw is None else self.kd_yaw,
+        )
 
     @property
     def pull_radius_m(self) -> float:

@@ -60,7 +60,7 @@ from srb_env.sim.rigid_body import (
     StateRecord,
     wrench_of_point_force,
 )
-from srb_env.sim.srb_sim import DEFAULT_ACC_LIMIT, PdGains, SrbSimulator
+from srb_env.sim.srb_sim import PdGains, SrbSimulator
 from srb_env.sim.substep import Control, SubstepConstants, substep_inputs, tracking_target
 from srb_env.spatial import heading_rad, so3_exp
 from srb_env.terrain import Terrain, make_terrain, surface_point
@@ -261,7 +261,7 @@ class Simulation:
             reference=self.clock.table,
             surface=self.terrain.surface,
             contact_offsets_m=np.ascontiguousarray(self.ref.contact_offsets_m, dtype=float),
-            gains=PdGains(config.kp, config.kd, DEFAULT_ACC_LIMIT),
+            gains=config.pd_gains,
             feet_filter=self.feet.filter_record(config.dt_s),
             pull_radius_m=config.pull_radius_m,
             capture_s_per_sqrt_m=config.capture_s_per_sqrt_m,
@@ -355,18 +355,23 @@ class Simulation:
         self._tau_s = tau
         self._set_reference()
 
-    def set_gains(self, kp: float, kd: float) -> None:
-        """The PD law's stiffness kp (1/s^2) and damping kd (1/s) from the next step on
-        (a controller's own gains during a transition); the next :meth:`reset` restores
-        the configured ones.
+    def set_gains(
+        self, kp: float, kd: float, kp_yaw: float | None = None, kd_yaw: float | None = None
+    ) -> None:
+        """The PD law's stiffness kp (1/s^2) and damping kd (1/s), and its yaw row's
+        (None: kp, kd), from the next step on (a controller's own gains during a
+        transition); the next :meth:`reset` restores the configured ones.
 
         Raises:
             ValueError: a negative or non-finite gain.
         """
-        for name, value in (("kp", kp), ("kd", kd)):
+        kp_yaw = kp if kp_yaw is None else kp_yaw
+        kd_yaw = kd if kd_yaw is None else kd_yaw
+        values = {"kp": kp, "kd": kd, "kp_yaw": kp_yaw, "kd_yaw": kd_yaw}
+        for name, value in values.items():
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"set_gains: {name} must be finite and >= 0, got {value}")
-        gains = self._constants.gains._replace(kp=float(kp), kd=float(kd))
+        gains = self._constants.gains._replace(**{k: float(v) for k, v in values.items()})
         if gains != self._constants.gains:
             self._swap(self.clock, gains)
 
@@ -467,7 +472,7 @@ class Simulation:
         tau = float(reference_time_s)
         if not math.isfinite(tau):
             raise ValueError(f"reference_time_s must be finite, got {tau}")
-        configured = PdGains(self._config.kp, self._config.kd, DEFAULT_ACC_LIMIT)
+        configured = self._config.pd_gains
         if self.clock is not self._own_clock or self._constants.gains != configured:
             self._swap(self._own_clock, configured)
         now = self._reference_at(tau, self.clock.table)
@@ -684,7 +689,7 @@ class Simulation:
     def plays_configured_controller(self) -> bool:
         """Whether the configured clip is played with the configured gains (no
         :meth:`play` or :meth:`set_gains` since the reset)."""
-        configured = PdGains(self._config.kp, self._config.kd, DEFAULT_ACC_LIMIT)
+        configured = self._config.pd_gains
         return self.clock is self._own_clock and self._constants.gains == configured
 
     @property

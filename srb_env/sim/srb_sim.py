@@ -36,11 +36,20 @@ class PdGains(NamedTuple):
         kp: stiffness (1/s^2), >= 0.
         kd: damping (1/s), >= 0.
         acc_limit: per-component clamp of the desired acceleration (m/s^2, rad/s^2).
+        kp_yaw, kd_yaw: the stiffness and damping of the yaw row alone (world z
+            rotation), which turns the body about the vertical where the other five
+            rows balance it (docs/steering.md, "Stiffer yaw").
     """
 
     kp: float = DEFAULT_KP
     kd: float = DEFAULT_KD
     acc_limit: float = DEFAULT_ACC_LIMIT
+    kp_yaw: float = DEFAULT_KP
+    kd_yaw: float = DEFAULT_KD
+
+
+#: The authors' gains on every row.
+DEFAULT_GAINS = PdGains()
 
 
 def desired_acceleration(
@@ -48,11 +57,10 @@ def desired_acceleration(
     ref_position_m: np.ndarray,
     ref_rotation: np.ndarray,
     target_velocity: np.ndarray,
-    kp: float = DEFAULT_KP,
-    kd: float = DEFAULT_KD,
-    limit: float = DEFAULT_ACC_LIMIT,
+    gains: PdGains = DEFAULT_GAINS,
 ) -> np.ndarray:
-    """qdd_des = clamp(kp * e_pose + kd * (v_target - v), +-limit), (6,), world frame.
+    """qdd_des = clamp(kp * e_pose + kd * (v_target - v), +-limit), (6,), world frame,
+    with the yaw-row gains in the world z rotation row.
 
     ``e_pose`` is the pose error of the reference frame T_ref relative to the SRB frame T,
     taken as the rotation-decoupled log: ``(p_ref - p, log(R_ref R^T))``, the position
@@ -68,9 +76,8 @@ def desired_acceleration(
         ref_rotation: (3, 3) reference SRB orientation (body to world).
         target_velocity: (6,) target (linear m/s, angular rad/s), world frame: the
             reference velocity plus the policy's offsets.
-        kp: stiffness (1/s^2).
-        kd: damping (1/s).
-        limit: per-component clamp (m/s^2 and rad/s^2).
+        gains: kp (1/s^2), kd (1/s), the per-component clamp (m/s^2 and rad/s^2) and the
+            yaw row's kp, kd.
 
     Returns:
         (6,) desired (dv/dt, dw/dt), world frame.
@@ -80,7 +87,7 @@ def desired_acceleration(
         np.asarray(ref_position_m, dtype=float),
         np.asarray(ref_rotation, dtype=float),
         np.asarray(target_velocity, dtype=float),
-        PdGains(float(kp), float(kd), float(limit)),
+        PdGains(*(float(g) for g in gains)),
     )
 
 
@@ -98,7 +105,7 @@ def pd_acceleration(
         body: the SRB state.
         ref_position_m, ref_rotation: reference COM (3,) and orientation (3, 3).
         target_velocity: (6,) target velocity (m/s, rad/s).
-        gains: kp, kd and the clamp.
+        gains: kp, kd, the clamp and the yaw row's kp, kd.
     """
     out = np.empty(6)
     rotation_error = so3_log_one(mat3_mul(ref_rotation, body.rotation.T))
@@ -108,7 +115,8 @@ def pd_acceleration(
     limit = gains.acc_limit
     for i in range(6):
         vel = body.linear_velocity_mps[i] if i < 3 else body.angular_velocity_radps[i - 3]
-        acc = gains.kp * out[i] + gains.kd * (target_velocity[i] - vel)
+        kp, kd = (gains.kp_yaw, gains.kd_yaw) if i == 5 else (gains.kp, gains.kd)
+        acc = kp * out[i] + kd * (target_velocity[i] - vel)
         # Explicit comparisons keep a NaN (the QP then rejects it by name), as np.clip.
         if acc > limit:
             acc = limit
