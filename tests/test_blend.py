@@ -536,3 +536,36 @@ def test_the_streaming_mmik_fades_a_switch_as_the_batch_does(switched, monkeypat
     hard = _pose_steps(model, solved())
     assert hard[k - 1] > 3 * typical
     assert steps[k - 1 : k + 12].max() < 0.6 * hard[k - 1]
+
+
+def test_a_blend_mixes_the_controllers_yaw_gains_with_their_weight():
+    import dataclasses
+
+    import gymnasium as gym
+
+    from trainers.blended_policy import BlendedController, Controller
+
+    walk_steer = Controller.load("walk_steer")
+    run_steer = Controller.load("run_steer")  # trained without yaw gains: its kp, kd
+    np.testing.assert_array_equal(run_steer.gains, [run_steer.kp, run_steer.kd] * 2)
+    stiff = dataclasses.replace(run_steer, kp_yaw=900.0, kd_yaw=90.0)
+    env_id, kwargs = walk_steer.policy.env_for(None, {"heading_commands": None})
+    env = gym.make(env_id, **kwargs).unwrapped
+    obs, _ = env.reset(seed=3)
+    driver = BlendedController(env, [walk_steer, stiff])
+    driver.start(stiff.name, 0.5)
+    seen = []
+    for _ in range(120):
+        action = driver(obs)
+        if driver.blending:
+            weight = driver.state()[1]
+            gains = env.simulation._constants.gains
+            expected = (1 - weight) * walk_steer.gains + weight * stiff.gains
+            np.testing.assert_allclose(
+                [gains.kp, gains.kd, gains.kp_yaw, gains.kd_yaw], expected, rtol=1e-12
+            )
+            seen.append(weight)
+        obs, *_ = env.step(action)
+        driver.after_step()
+    assert seen  # checked inside the blend
+    assert 0.0 < max(seen) < 1.0

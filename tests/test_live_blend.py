@@ -152,7 +152,9 @@ def test_after_the_handover_run_steer_acts_alone_on_its_own_clip(blended):
     policy = driver.controllers[b].policy
     np.testing.assert_array_equal(driver(obs), policy(obs, session.controller.action_size))
     gains = session.controller.base.simulation._constants.gains
-    assert (gains.kp, gains.kd) == (driver.controllers[b].kp, driver.controllers[b].kd)
+    np.testing.assert_array_equal(
+        [gains.kp, gains.kd, gains.kp_yaw, gains.kd_yaw], driver.controllers[b].gains
+    )
 
 
 def test_the_full_body_goes_through_the_blend_and_the_handover_without_a_jump(blended):
