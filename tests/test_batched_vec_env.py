@@ -20,6 +20,17 @@ def _fns(n: int):
     return [functools.partial(make_env, "Pendulum-v1", {"max_episode_steps": 7}) for _ in range(n)]
 
 
+def _step_alike(batched, dummy, actions: np.ndarray) -> tuple[np.ndarray, list, list]:
+    """Both vector envs stepped on ``actions``: the same observations, rewards and dones
+    (asserted); the dones and each side's infos."""
+    ob, rb, db, ib = batched.step(actions)
+    od, rd, dd, idd = dummy.step(actions)
+    np.testing.assert_array_equal(ob, od)
+    np.testing.assert_array_equal(rb, rd)
+    np.testing.assert_array_equal(db, dd)
+    return dd, ib, idd
+
+
 @pytest.mark.parametrize("in_process", [False, True], ids=["processes", "first-block-in-process"])
 def test_same_trajectories_as_dummy_vec_env(in_process):
     batched = BatchedSubprocVecEnv(_fns(5), n_workers=2, in_process=in_process)
@@ -32,11 +43,7 @@ def test_same_trajectories_as_dummy_vec_env(in_process):
         rng = np.random.default_rng(0)
         for _ in range(20):  # crosses the 7-step time limit: auto-reset on both
             actions = rng.uniform(-2, 2, size=(5, 1)).astype(np.float32)
-            ob, rb, db, ib = batched.step(actions)
-            od, rd, dd, idd = dummy.step(actions)
-            np.testing.assert_array_equal(ob, od)
-            np.testing.assert_array_equal(rb, rd)
-            np.testing.assert_array_equal(db, dd)
+            _, ib, idd = _step_alike(batched, dummy, actions)
             for a, b in zip(ib, idd, strict=True):
                 assert a.get("TimeLimit.truncated") == b.get("TimeLimit.truncated")
                 if "terminal_observation" in b:
@@ -264,11 +271,7 @@ def test_steered_srb_envs_step_through_the_callers_path_as_in_dummy_vec_env():
         dones = 0
         for _ in range(40):  # crosses the 30-step time limit: auto-resets on both
             actions = rng.uniform(-1, 1, size=(3, 10)).astype(np.float32)
-            ob, rb, db, _ = batched.step(actions)
-            od, rd, dd, _ = dummy.step(actions)
-            np.testing.assert_array_equal(ob, od)
-            np.testing.assert_array_equal(rb, rd)
-            np.testing.assert_array_equal(db, dd)
+            dd, _, _ = _step_alike(batched, dummy, actions)
             dones += int(dd.sum())
         assert dones >= 3
     finally:
