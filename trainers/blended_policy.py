@@ -48,6 +48,7 @@ from srb_env.reference.clip import load_clip
 from srb_env.rollout_file import motion_meta
 from srb_env.sim.config import SimConfig
 from srb_env.sim.simulation import Snapshot
+from srb_env.sim.srb_sim import pd_gains
 from srb_env.spatial import heading_rad, wrap_angle_one, yaw_of
 from srb_env.task.config import TaskConfig
 from srb_env.task.observation import OBS_NAMES
@@ -124,11 +125,10 @@ class Controller:
         policy = Policy.load(name, trust_pickle)
         settings = training_settings(policy)
         ref = load_clip(settings["motion"], settings.get("clip")).ref
-        kp, kd = float(settings["kp"]), float(settings["kd"])
-        kp_yaw, kd_yaw = (settings.get(k) for k in ("kp_yaw", "kd_yaw"))
-        kp_yaw = kp if kp_yaw is None else float(kp_yaw)
-        kd_yaw = kd if kd_yaw is None else float(kd_yaw)
-        return cls(name, policy, ref, kp, kd, kp_yaw, kd_yaw, settings)
+        gains = pd_gains(
+            settings["kp"], settings["kd"], settings.get("kp_yaw"), settings.get("kd_yaw")
+        )
+        return cls(name, policy, ref, gains.kp, gains.kd, gains.kp_yaw, gains.kd_yaw, settings)
 
 
 def differing_settings(controllers: list[Controller], given: set[str] = frozenset()) -> list[str]:

@@ -14,7 +14,7 @@ from srb_env.reference.clip_settings import resolve_settings
 from srb_env.sim.contact_qp import QP_SOLVERS, check_force_limit
 from srb_env.sim.lqr_filter import DEFAULT_ALPHA
 from srb_env.sim.rigid_body import STANDARD_GRAVITY
-from srb_env.sim.srb_sim import DEFAULT_ACC_LIMIT, DEFAULT_KD, DEFAULT_KP, PdGains
+from srb_env.sim.srb_sim import DEFAULT_KD, DEFAULT_KP, PdGains, pd_gains
 from srb_env.terrain import make_terrain
 
 #: The numeric fields: True must be > 0, False >= 0, None any finite value.
@@ -208,13 +208,7 @@ class SimConfig:
     @property
     def pd_gains(self) -> PdGains:
         """The PD law's gains: ``kp``, ``kd``, the clamp, and the yaw row's."""
-        return PdGains(
-            self.kp,
-            self.kd,
-            DEFAULT_ACC_LIMIT,
-            self.kp if self.kp_yaw is None else self.kp_yaw,
-            self.kd if self.kd_yaw is None else self.kd_yaw,
-        )
+        return pd_gains(self.kp, self.kd, self.kp_yaw, self.kd_yaw)
 
     @property
     def pull_radius_m(self) -> float:

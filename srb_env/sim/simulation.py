@@ -60,7 +60,7 @@ from srb_env.sim.rigid_body import (
     StateRecord,
     wrench_of_point_force,
 )
-from srb_env.sim.srb_sim import PdGains, SrbSimulator
+from srb_env.sim.srb_sim import PdGains, SrbSimulator, pd_gains
 from srb_env.sim.substep import Control, SubstepConstants, substep_inputs, tracking_target
 from srb_env.spatial import heading_rad, so3_exp
 from srb_env.terrain import Terrain, make_terrain, surface_point
@@ -365,13 +365,11 @@ class Simulation:
         Raises:
             ValueError: a negative or non-finite gain.
         """
-        kp_yaw = kp if kp_yaw is None else kp_yaw
-        kd_yaw = kd if kd_yaw is None else kd_yaw
-        values = {"kp": kp, "kd": kd, "kp_yaw": kp_yaw, "kd_yaw": kd_yaw}
-        for name, value in values.items():
+        gains = pd_gains(kp, kd, kp_yaw, kd_yaw)
+        for name in ("kp", "kd", "kp_yaw", "kd_yaw"):
+            value = getattr(gains, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"set_gains: {name} must be finite and >= 0, got {value}")
-        gains = self._constants.gains._replace(**{k: float(v) for k, v in values.items()})
         if gains != self._constants.gains:
             self._swap(self.clock, gains)
 

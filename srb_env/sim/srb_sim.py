@@ -52,6 +52,21 @@ class PdGains(NamedTuple):
 DEFAULT_GAINS = PdGains()
 
 
+def pd_gains(
+    kp: float, kd: float, kp_yaw: float | None = None, kd_yaw: float | None = None
+) -> PdGains:
+    """The PD law's gains (floats, the default clamp): the yaw row's ``kp_yaw``,
+    ``kd_yaw``, or ``kp``, ``kd`` where they are None."""
+    kp, kd = float(kp), float(kd)
+    return PdGains(
+        kp,
+        kd,
+        DEFAULT_ACC_LIMIT,
+        kp if kp_yaw is None else float(kp_yaw),
+        kd if kd_yaw is None else float(kd_yaw),
+    )
+
+
 def desired_acceleration(
     state: RigidBodyState,
     ref_position_m: np.ndarray,
