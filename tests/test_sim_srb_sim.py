@@ -12,7 +12,7 @@ from srb_env.sim.rigid_body import (
     linear_momentum,
     wrench_of_point_force,
 )
-from srb_env.sim.srb_sim import PdGains, SrbSimulator, desired_acceleration
+from srb_env.sim.srb_sim import PdGains, SrbSimulator, desired_acceleration, pd_gains
 from srb_env.spatial import so3_exp
 
 G = STANDARD_GRAVITY
@@ -38,7 +38,7 @@ def test_desired_acceleration_terms_and_frames():
         START + np.array([0.01, 0, 0]),
         ref,
         np.array([0, 0, 0, 0.2, 0, 0]),
-        PdGains(kp=100.0, kd=10.0, kp_yaw=100.0, kd_yaw=10.0),
+        pd_gains(100.0, 10.0),
     )
     np.testing.assert_allclose(acc, [1.0, 0.0, 0.0, 2.0, 0.0, 10.0], atol=1e-9)
     # Clamp per component at +-limit.
@@ -56,8 +56,8 @@ def test_the_yaw_row_takes_its_own_gains_and_the_others_stay():
     )
     ref = so3_exp(np.array([0.05, 0.0, 0.4]))  # tilted and yawed further
     args = (state, START + np.array([0.01, 0.02, 0.0]), ref, np.array([0, 0, 0, 0.2, 0, 1.0]))
-    same = desired_acceleration(*args, PdGains(kp=100.0, kd=10.0, kp_yaw=100.0, kd_yaw=10.0))
-    yaw = desired_acceleration(*args, PdGains(kp=100.0, kd=10.0, kp_yaw=300.0, kd_yaw=35.0))
+    same = desired_acceleration(*args, pd_gains(100.0, 10.0))
+    yaw = desired_acceleration(*args, pd_gains(100.0, 10.0, 300.0, 35.0))
     np.testing.assert_array_equal(yaw[:5], same[:5])
     error_z = (same[5] - 10.0 * (1.0 - 0.5)) / 100.0  # the rotation error's z component
     assert error_z == pytest.approx(0.1, abs=0.01)
