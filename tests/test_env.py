@@ -10,7 +10,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import srb_env  # noqa: F401  (registers the ids)
 from srb_env.envs import SRBTrackEnv
-from srb_env.spatial import heading_rad, yaw_matrix
+from srb_env.spatial import heading_rad, wrap_angle, yaw_matrix
 from srb_env.task.observation import OBS_DIM
 from tests.conftest import CMU_BVH, seeded_rollout
 
@@ -85,6 +85,11 @@ def test_any_motion_id_needs_a_motion():
         ({"qp_yaw_weight": float("nan")}, "qp_yaw_weight must be finite, got nan"),
         ({"kp_yaw": -1.0}, "kp_yaw must be finite and >= 0, got -1"),
         ({"kd_yaw": float("nan")}, "kd_yaw must be finite, got nan"),
+        ({"steer_inside_stance": True}, "needs reference_anchor 'root' and steer_lead_deg > 0"),
+        (
+            {"steer_inside_stance": True, "reference_anchor": "root"},
+            r"steer_lead_deg > 0 \(got 'root', 0.0\)",
+        ),
     ],
 )
 def test_bad_keywords_raise_with_the_valid_choices(kwargs, match):
@@ -428,6 +433,37 @@ def test_steer_lead_turns_the_body_towards_the_command():
         turned[lead] = np.degrees(np.remainder(heading_rad(env.snapshot().rot) - start, 2 * np.pi))
     assert turned[25.0] > 30.0  # well on the way to 90 deg
     assert turned[0.0] < 10.0 or turned[0.0] > 350.0  # the clip's own heading changes only
+
+
+@pytest.mark.parametrize("turn_sign", [1.0, -1.0])
+def test_steer_inside_stance_leads_only_while_the_inside_foot_is_planted(turn_sign):
+    """With ``steer_inside_stance`` the reference leads the body by the full 20 deg
+    towards the command while the inside foot (left for a left turn) is planted and
+    by no more than the clip's own yaw change otherwise; the body still turns."""
+    env = SRBTrackEnv(
+        motion="walk", reference_anchor="root", steer_lead_deg=20.0, steer_inside_stance=True
+    )
+    env.reset(seed=0, options={"reference_time_s": 0.3})
+    start = heading_rad(env.snapshot().rot)
+    env.set_command(start + turn_sign * np.pi / 2)
+    inside = 0 if turn_sign > 0 else 1
+    planted = []
+    for _ in range(60):  # 1 s, zero action: a full stride
+        env.step(np.zeros(10))
+        snap = env.snapshot()
+        lead_deg = turn_sign * np.degrees(
+            wrap_angle(heading_rad(snap.reference.rot) - heading_rad(snap.rot))
+        )
+        is_planted = bool(env.simulation.feet.stance[inside])
+        planted.append(is_planted)
+        if is_planted:
+            assert lead_deg > 15.0
+        else:
+            assert abs(lead_deg) < 5.0
+    assert any(planted)
+    assert not all(planted)
+    turned_deg = turn_sign * np.degrees(wrap_angle(heading_rad(env.snapshot().rot) - start))
+    assert turned_deg > 25.0  # 38-43 deg
 
 
 def test_a_stiffer_yaw_row_turns_the_body_faster_and_set_gains_keeps_it_apart():

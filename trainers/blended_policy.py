@@ -58,6 +58,7 @@ from trainers.policy import Policy
 SHARED_SETTINGS = (
     "reference_anchor",
     "steer_lead_deg",
+    "steer_inside_stance",
     "phase_params",
     "policy_hz",
     "sim_hz",

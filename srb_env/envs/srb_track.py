@@ -72,8 +72,9 @@ class SRBTrackEnv(gym.Env):
 
     Args:
         motion, clip, terrain, friction_mu, gravity_mps2, policy_hz, sim_hz, kp, kd, kp_yaw,
-            kd_yaw, alpha, reference_anchor, steer_lead_deg, path_pull_m, capture_gain,
-            max_normal_force_n, qp_yaw_weight, qp_solver, obstacles: the simulation
+            kd_yaw, alpha, reference_anchor, steer_lead_deg, steer_inside_stance,
+            path_pull_m, capture_gain, max_normal_force_n, qp_yaw_weight, qp_solver,
+            obstacles: the simulation
             (:class:`srb_env.sim.config.SimConfig`).
         episode_s, phase_params, reward_weights, pushes, heading_commands, randomize,
             action_scale: the task (:class:`srb_env.task.config.TaskConfig`);
@@ -102,6 +103,7 @@ class SRBTrackEnv(gym.Env):
     alpha = _Setting()
     reference_anchor = _Setting()
     steer_lead_deg = _Setting()
+    steer_inside_stance = _Setting()
     path_pull_m = _Setting()
     capture_gain = _Setting()
     max_normal_force_n = _Setting()
@@ -146,6 +148,7 @@ class SRBTrackEnv(gym.Env):
         qp_yaw_weight: float = 1.0,
         kp_yaw: float | None = None,
         kd_yaw: float | None = None,
+        steer_inside_stance: bool = False,
     ):
         valid_modes = [None, *self.metadata["render_modes"]]
         if render_mode not in valid_modes:
@@ -166,6 +169,7 @@ class SRBTrackEnv(gym.Env):
             alpha=defaults.alpha if alpha is None else alpha,
             reference_anchor=reference_anchor,
             steer_lead_deg=steer_lead_deg,
+            steer_inside_stance=steer_inside_stance,
             path_pull_m=path_pull_m,
             capture_gain=capture_gain,
             max_normal_force_n=max_normal_force_n,

@@ -107,6 +107,12 @@ class SimConfig:
             turned towards the command by up to this angle ahead of the SRB's heading
             (deg, >= 0), so the PD law itself turns the body along; 0: the command acts
             through the policy and the reward only (docs/steering.md).
+        steer_inside_stance: with ``steer_lead_deg``, the lead turns the reference only
+            while the foot on the inside of the turn (the left one for a turn to the left)
+            is planted: the body pivots over that foot, so the trailing stance foot is
+            not left on the far side of the other one as the body turns past it
+            (docs/steering.md, "Turning over the inside foot"). Only with the "root" anchor
+            and a lead > 0.
         path_pull_m: with the "body" anchor, how far the tracked COM may lie horizontally
             from the SRB's, towards the reference COM (m, >= 0): the PD law pulls a
             drifted SRB back to the clip's path as the world anchor does within that
@@ -152,6 +158,7 @@ class SimConfig:
     alpha: float = DEFAULT_ALPHA
     reference_anchor: str = "world"
     steer_lead_deg: float = 0.0
+    steer_inside_stance: bool = False
     path_pull_m: float = 0.0
     capture_gain: float = 0.0
     max_normal_force_n: float | None = None
@@ -176,6 +183,19 @@ class SimConfig:
                 f"sim_hz ({self.sim_hz}) must be an integer multiple of policy_hz "
                 f"({self.policy_hz})"
             )
+        self._check_anchor_settings()
+        if self.capture_gain > 0 and self.gravity_mps2 == 0:
+            raise ValueError(
+                "capture_gain needs gravity: the capture point is at infinity for gravity_mps2 = 0"
+            )
+        if self.qp_solver not in QP_SOLVERS:
+            raise ValueError(f"qp_solver {self.qp_solver!r}: choose one of {QP_SOLVERS}")
+        check_force_limit(self.max_normal_force_n)
+        if self.max_normal_force_n is not None:
+            object.__setattr__(self, "max_normal_force_n", float(self.max_normal_force_n))
+
+    def _check_anchor_settings(self) -> None:
+        """The anchor a valid choice, and the settings that need a given anchor with it."""
         if self.reference_anchor not in REFERENCE_ANCHORS:
             raise ValueError(
                 f"reference_anchor {self.reference_anchor!r}: choose one of {REFERENCE_ANCHORS}"
@@ -186,15 +206,17 @@ class SimConfig:
                 f"{self.reference_anchor!r}): the 'world' anchor pulls without bound, 'root' "
                 "follows the body"
             )
-        if self.capture_gain > 0 and self.gravity_mps2 == 0:
-            raise ValueError(
-                "capture_gain needs gravity: the capture point is at infinity for gravity_mps2 = 0"
+        if not isinstance(self.steer_inside_stance, bool):
+            raise TypeError(
+                f"steer_inside_stance must be true or false, got {self.steer_inside_stance!r}"
             )
-        if self.qp_solver not in QP_SOLVERS:
-            raise ValueError(f"qp_solver {self.qp_solver!r}: choose one of {QP_SOLVERS}")
-        check_force_limit(self.max_normal_force_n)
-        if self.max_normal_force_n is not None:
-            object.__setattr__(self, "max_normal_force_n", float(self.max_normal_force_n))
+        if self.steer_inside_stance and (
+            self.reference_anchor != "root" or self.steer_lead_deg == 0
+        ):
+            raise ValueError(
+                "steer_inside_stance gates the steer lead: it needs reference_anchor 'root' "
+                f"and steer_lead_deg > 0 (got {self.reference_anchor!r}, {self.steer_lead_deg})"
+            )
 
     def _check_numbers(self) -> None:
         """Every numeric field a finite float in its range (named when not)."""

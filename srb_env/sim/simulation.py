@@ -726,7 +726,8 @@ class Simulation:
         """With the "root" anchor: note the SRB's root and re-anchor the reference so that
         its SRB two clip frames back lies (yaw, x, y) on the SRB then; with a heading
         command and ``steer_lead_deg``, turned further towards the command by up to that
-        lead over the SRB's heading now."""
+        lead over the SRB's heading now (with ``steer_inside_stance``, only while the foot
+        on the inside of the turn is planted)."""
         if self._config.reference_anchor != "root":
             return
         self._root_history.append(_root_of(self._body.position_m, self._body.rotation))
@@ -740,6 +741,8 @@ class Simulation:
             ahead = math.remainder(command_rad - now_yaw, 2 * math.pi)
             # The reference turns so that it faces up to ``lead`` beyond the body now.
             behind = math.remainder(now_yaw - yaw, 2 * math.pi)
+            if self._config.steer_inside_stance and not self.feet.stance[inside_foot(ahead)]:
+                lead = 0.0
             turn += behind + min(max(ahead, -lead), lead)
         c, s = math.cos(turn), math.sin(turn)
         ref_x, ref_y = back.com_pos_m[0], back.com_pos_m[1]
@@ -814,6 +817,12 @@ class Simulation:
             box_corners_m(spec, box, self.ground_height_m(*box.center_xy_m))
             for spec, box in zip(self._config.obstacles, self._boxes, strict=True)
         ]
+
+
+def inside_foot(turn_rad: float) -> int:
+    """The index of the foot on the inside of a turn by ``turn_rad`` about world z: 0
+    (left) for a turn to the left (positive), 1 (right) otherwise."""
+    return 0 if turn_rad > 0 else 1
 
 
 def _root_of(position_m: np.ndarray, rotation: np.ndarray) -> tuple[float, float, float]:
