@@ -39,7 +39,7 @@ from mmik.quality import jerk_rms  # noqa: E402
 from mmik.retarget import retarget  # noqa: E402
 from srb_env.locations import policies_dir  # noqa: E402
 from srb_env.motion import load_motion  # noqa: E402
-from trainers.blended_policy import check_shared_settings  # noqa: E402
+from trainers.blended_policy import run_together  # noqa: E402
 from trainers.rollout import PlanSegment, plan_controllers, record_rollout  # noqa: E402
 
 #: The signed stride clock for every controller: eq. 5 as printed runs the run's clock
@@ -114,7 +114,7 @@ def measure_pair(a: str, b: str, args: argparse.Namespace) -> dict:
         plan, controllers = plan_controllers(
             episode_plan(a, b, seed, args.b_seconds, args.blend_s), a
         )
-        check_shared_settings(controllers, set(env_kwargs))
+        controllers = run_together(controllers, env_kwargs)
         policy = controllers[0].policy
         env_id, kwargs = policy.env_for(None, env_kwargs)
         recorder, fell = record_rollout(

@@ -538,17 +538,21 @@ def test_the_streaming_mmik_fades_a_switch_as_the_batch_does(switched, monkeypat
     assert steps[k - 1 : k + 12].max() < 0.6 * hard[k - 1]
 
 
-def test_a_blend_mixes_the_controllers_yaw_gains_with_their_weight():
+def test_a_blend_mixes_the_controllers_yaw_gains_and_steer_leads_with_their_weight():
     import dataclasses
 
     import gymnasium as gym
 
+    from srb_env.sim.config import Steering
     from trainers.blended_policy import BlendedController, Controller
 
     walk_steer = Controller.load("walk_steer")
+    assert walk_steer.steering == (20.0, True)  # as trained
     run_steer = Controller.load("run_steer")  # trained without yaw gains: its kp, kd
     np.testing.assert_array_equal(run_steer.gains, [run_steer.kp, run_steer.kd] * 2)
-    stiff = dataclasses.replace(run_steer, kp_yaw=900.0, kd_yaw=90.0)
+    stiff = dataclasses.replace(
+        run_steer, kp_yaw=900.0, kd_yaw=90.0, steering=Steering(40.0, False)
+    )
     env_id, kwargs = walk_steer.policy.env_for(None, {"heading_commands": None})
     env = gym.make(env_id, **kwargs).unwrapped
     obs, _ = env.reset(seed=3)
@@ -564,8 +568,14 @@ def test_a_blend_mixes_the_controllers_yaw_gains_with_their_weight():
             np.testing.assert_allclose(
                 [gains.kp, gains.kd, gains.kp_yaw, gains.kd_yaw], expected, rtol=1e-12
             )
+            lead_deg, inside_stance = env.simulation.steering
+            assert lead_deg == pytest.approx(20.0 + 20.0 * weight, rel=1e-12)
+            assert inside_stance == (weight < 0.5)  # the gate of the larger weight
             seen.append(weight)
         obs, *_ = env.step(action)
         driver.after_step()
-    assert seen  # checked inside the blend
-    assert 0.0 < max(seen) < 1.0
+    assert any(0.0 < w < 0.5 for w in seen)  # checked inside the blend, on both sides
+    assert any(0.5 < w < 1.0 for w in seen)
+    assert env.simulation.steering == (40.0, False)  # B's own after the handover
+    env.reset(seed=3)
+    assert env.simulation.steering == (20.0, True)  # a reset restores the configured

@@ -205,7 +205,8 @@ def test_a_switch_asked_during_a_blend_starts_when_it_hands_over():
         assert steps < 200
     steps += 1
     assert report.note.startswith("jump_steer takes over (asked during the blend)")
-    assert "steer_lead_deg" in report.note  # jump_steer trained with a 30 deg lead
+    simulation = session.controller.env.unwrapped.simulation
+    assert simulation.steering == (20.0, False)  # run_steer's (walk_steer's: 20, gated)
     weights = session.controller.env.rollout().blend_weight[-steps:]
     assert (np.diff(weights) >= 0).all()
     assert weights[0] > middle
@@ -216,6 +217,7 @@ def test_a_switch_asked_during_a_blend_starts_when_it_hands_over():
     _wait_for_the_gait_event(session)
     assert session.mix[0] == (driver.index(B), driver.index(C))
     _steps_of_blend(session, 300)
+    assert simulation.steering == (30.0, False)  # jump_steer's: it was trained with 30 deg
     rollout = session.controller.env.rollout()
     assert [c["policy"] for c in rollout.meta["controllers"]] == [A, B, C]
     # one recording throughout, the reference tracked without a jump

@@ -12,7 +12,9 @@ later) over ``blend_s`` seconds of reference time (0: a switch). During the blen
   event-paired gait counters;
 * each policy sees its own observation: the env's, with the phase and the target heading
   taken against its own clip (:func:`observation_against`), through its own normaliser;
-  the actions are blended with the weight, and so are the PD gains (``set_gains``);
+  the actions are blended with the weight, and so are the PD gains (``set_gains``) and
+  the steer lead (``set_steering``; its gate on the inside foot is the controller's with
+  the larger weight);
 * once the weight is 1 and the blended contacts agree with B's (at most a cycle of B
   later), the env plays B's clip, placed where the blend left it.
 
@@ -23,11 +25,12 @@ The controllers must share the settings that shape one simulation
 filter); :func:`check_shared_settings` says which differ, and the caller either gives
 those settings explicitly (every controller then runs with them, the others away from
 their training setting) or uses controllers trained alike (walk_steer with root-anchored
-run_steer, jump_steer).
+run_steer, jump_steer). The PD gains and the steering go with each controller.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -46,7 +49,7 @@ from srb_env.reference.blend import (
 )
 from srb_env.reference.clip import load_clip
 from srb_env.rollout_file import motion_meta
-from srb_env.sim.config import SimConfig
+from srb_env.sim.config import SimConfig, Steering, steering
 from srb_env.sim.simulation import Snapshot
 from srb_env.sim.srb_sim import pd_gains
 from srb_env.spatial import heading_rad, wrap_angle_one, yaw_of
@@ -57,8 +60,6 @@ from trainers.policy import Policy
 #: Settings every controller of one run must share (one simulation, one phase clock).
 SHARED_SETTINGS = (
     "reference_anchor",
-    "steer_lead_deg",
-    "steer_inside_stance",
     "phase_params",
     "policy_hz",
     "sim_hz",
@@ -99,6 +100,7 @@ class Controller:
         kp, kd: its PD gains.
         kp_yaw, kd_yaw: its PD law's yaw-row gains (``kp``, ``kd`` unless it was trained
             with others).
+        steering: its steer lead and gate (``steer_lead_deg``, ``steer_inside_stance``).
         settings: its training settings (:func:`training_settings`).
     """
 
@@ -109,6 +111,7 @@ class Controller:
     kd: float
     kp_yaw: float
     kd_yaw: float
+    steering: Steering
     settings: dict[str, Any]
 
     @property
@@ -129,7 +132,19 @@ class Controller:
         gains = pd_gains(
             settings["kp"], settings["kd"], settings.get("kp_yaw"), settings.get("kd_yaw")
         )
-        return cls(name, policy, ref, gains.kp, gains.kd, gains.kp_yaw, gains.kd_yaw, settings)
+        steer = steering(settings["steer_lead_deg"], settings["steer_inside_stance"])
+        yaw = gains.kp_yaw, gains.kd_yaw
+        return cls(name, policy, ref, gains.kp, gains.kd, *yaw, steer, settings)
+
+    def with_settings(self, given: dict[str, Any]) -> Controller:
+        """This controller run with the steer settings of ``given`` (env keywords given
+        for every controller of a plan) in place of its own."""
+        own = self.steering
+        steer = steering(
+            given.get("steer_lead_deg", own.lead_deg),
+            given.get("steer_inside_stance", own.inside_stance),
+        )
+        return dataclasses.replace(self, steering=steer)
 
 
 def differing_settings(controllers: list[Controller], given: set[str] = frozenset()) -> list[str]:
@@ -159,6 +174,18 @@ def check_shared_settings(controllers: list[Controller], given: set[str]) -> Non
             "then run away from their training setting), or blend controllers trained "
             "alike (docs/steering.md)"
         )
+
+
+def run_together(controllers: list[Controller], given: dict[str, Any]) -> list[Controller]:
+    """The controllers of one plan, checked to share :data:`SHARED_SETTINGS` not in
+    ``given`` (the env keywords given for all of them), each with the steer settings of
+    ``given`` in place of its own.
+
+    Raises:
+        ValueError: as :func:`check_shared_settings`.
+    """
+    check_shared_settings(controllers, set(given))
+    return [c.with_settings(given) for c in controllers]
 
 
 @dataclass(frozen=True)
@@ -291,6 +318,7 @@ class BlendedController:
         controller = self.controllers[target]
         self.env.play_reference(placed, time_s)
         self.env.set_gains(*controller.gains.tolist())
+        self.env.set_steering(*controller.steering)
 
     def _finish(self) -> None:
         blend = self._blend
@@ -319,7 +347,7 @@ class BlendedController:
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """The action for the env's observation ``obs`` (blended during a transition);
-        during a blend also sets the blended PD gains for the coming step."""
+        during a blend also sets the blended PD gains and steer lead for the coming step."""
         action_dim = self.env.action_space.shape[0]
         if self._blend is None:
             return self.controllers[self.active].policy(obs, action_dim)
@@ -338,6 +366,8 @@ class BlendedController:
             actions.append(self.controllers[index].policy(own, action_dim))
         first, second = self.controllers[a], self.controllers[b]
         self.env.set_gains(*((1 - weight) * first.gains + weight * second.gains).tolist())
+        lead_deg = (1 - weight) * first.steering.lead_deg + weight * second.steering.lead_deg
+        self.env.set_steering(lead_deg, (first if weight < 0.5 else second).steering.inside_stance)
         return ((1 - weight) * actions[0] + weight * actions[1]).astype(np.float32)
 
     def _target_rel(self, snap: Snapshot, clip_heading_rad: float) -> float:

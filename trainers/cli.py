@@ -34,7 +34,7 @@ from srb_env.atomic import NotWritableError, atomic_path, check_writable
 from srb_env.fields import json_object
 from srb_env.rollout_file import save_rollout
 from trainers import curves, evaluate, export_policy, robustness, rollout, train
-from trainers.blended_policy import check_shared_settings
+from trainers.blended_policy import run_together
 from trainers.config import (
     BACKENDS,
     VEC_ENV_KINDS,
@@ -188,7 +188,7 @@ def rollout_main(argv: list[str] | None = None) -> int:
             plan, controllers = rollout.plan_controllers(
                 rollout.load_plan(args.plan), args.policy, args.trust_pickle
             )
-            check_shared_settings(controllers, set(given))
+            controllers = run_together(controllers, given)
             # the plan's segments command the heading, not the training's random schedule
             given = {"heading_commands": None, **given}
         video = _check_video(args.video)

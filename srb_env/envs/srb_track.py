@@ -445,6 +445,12 @@ class SRBTrackEnv(gym.Env):
         :meth:`srb_env.sim.simulation.Simulation.set_gains`)."""
         self.simulation.set_gains(kp, kd, kp_yaw, kd_yaw)
 
+    def set_steering(self, lead_deg: float, inside_stance: bool = False) -> None:
+        """The steer lead (deg) and its gate on the inside foot from the next step on,
+        until the next reset (a controller's own during a transition;
+        :meth:`srb_env.sim.simulation.Simulation.set_steering`)."""
+        self.simulation.set_steering(lead_deg, inside_stance)
+
     def snapshot(self) -> Snapshot:
         """The simulation's state after the last step or reset (copies); what the rollout
         recorder, the evaluation loop and the renderer read."""

@@ -7,7 +7,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from srb_env.objects import BoxSpec, obstacle_spec
 from srb_env.reference.clip_settings import resolve_settings
@@ -34,6 +34,30 @@ _NUMERIC_FIELDS = {
 
 #: Values of ``reference_anchor``.
 REFERENCE_ANCHORS = ("world", "body", "root")
+
+
+class Steering(NamedTuple):
+    """How the "root"-anchored reference is led towards a heading command: a lead of up
+    to ``lead_deg`` (deg) ahead of the SRB's heading, only while the foot on the inside of
+    the turn is planted if ``inside_stance`` (``SimConfig.steer_lead_deg``,
+    ``steer_inside_stance``; a controller's own during a transition)."""
+
+    lead_deg: float = 0.0
+    inside_stance: bool = False
+
+
+def steering(lead_deg: float, inside_stance: bool = False) -> Steering:
+    """A checked :class:`Steering`.
+
+    Raises:
+        ValueError: a negative or non-finite lead, or ``inside_stance`` not a bool.
+    """
+    lead_deg = float(lead_deg)
+    if not (math.isfinite(lead_deg) and lead_deg >= 0):
+        raise ValueError(f"steer_lead_deg must be finite and >= 0, got {lead_deg}")
+    if not isinstance(inside_stance, bool):
+        raise ValueError(f"steer_inside_stance must be true or false, got {inside_stance!r}")
+    return Steering(lead_deg, inside_stance)
 
 
 def terrain_config(terrain: str | dict[str, Any]) -> dict[str, Any]:
@@ -206,10 +230,7 @@ class SimConfig:
                 f"{self.reference_anchor!r}): the 'world' anchor pulls without bound, 'root' "
                 "follows the body"
             )
-        if not isinstance(self.steer_inside_stance, bool):
-            raise TypeError(
-                f"steer_inside_stance must be true or false, got {self.steer_inside_stance!r}"
-            )
+        steering(self.steer_lead_deg, self.steer_inside_stance)
         if self.steer_inside_stance and (
             self.reference_anchor != "root" or self.steer_lead_deg == 0
         ):
@@ -231,6 +252,11 @@ class SimConfig:
     def pd_gains(self) -> PdGains:
         """The PD law's gains: ``kp``, ``kd``, the clamp, and the yaw row's."""
         return pd_gains(self.kp, self.kd, self.kp_yaw, self.kd_yaw)
+
+    @property
+    def steering(self) -> Steering:
+        """The steer lead and its gate (:class:`Steering`)."""
+        return Steering(self.steer_lead_deg, self.steer_inside_stance)
 
     @property
     def pull_radius_m(self) -> float:

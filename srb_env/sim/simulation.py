@@ -42,7 +42,7 @@ from srb_env.objects import (
 )
 from srb_env.reference import ReferenceSRB
 from srb_env.reference.clip import announce, load_clip
-from srb_env.sim.config import SimConfig
+from srb_env.sim.config import SimConfig, Steering, steering
 from srb_env.sim.contact_qp import ContactQpSettings, ContactSolution
 from srb_env.sim.feet import ContactGeometry, FootState, place_contact_points
 from srb_env.sim.policy_step import PolicyStep, PushInput
@@ -266,6 +266,7 @@ class Simulation:
             pull_radius_m=config.pull_radius_m,
             capture_s_per_sqrt_m=config.capture_s_per_sqrt_m,
         )
+        self._steering = config.steering
         self._body = self.srb.state.record
         self._now = None
         self._anchor = NO_ANCHOR
@@ -373,6 +374,21 @@ class Simulation:
         if gains != self._constants.gains:
             self._swap(self.clock, gains)
 
+    def set_steering(self, lead_deg: float, inside_stance: bool = False) -> None:
+        """With the "root" anchor, the steer lead (deg) and its gate on the inside foot
+        (:class:`srb_env.sim.config.Steering`) from the next step on (a controller's own
+        during a transition); the next :meth:`reset` restores the configured ones.
+
+        Raises:
+            ValueError: a negative or non-finite lead, or a gate that is not a bool.
+        """
+        self._steering = steering(lead_deg, inside_stance)
+
+    @property
+    def steering(self) -> Steering:
+        """The steer lead and its gate in force."""
+        return self._steering
+
     def _swap(self, clock: ReferenceClock, gains: PdGains) -> None:
         """Play ``clock``'s clip with ``gains`` (same record types: no new compilation)."""
         self.clock = clock
@@ -473,6 +489,7 @@ class Simulation:
         configured = self._config.pd_gains
         if self.clock is not self._own_clock or self._constants.gains != configured:
             self._swap(self._own_clock, configured)
+        self._steering = self._config.steering
         now = self._reference_at(tau, self.clock.table)
         com = self._tracking_target(now.com_pos_m, now.com_pos_m, math.inf, self.terrain.surface)
         self._anchor = NO_ANCHOR
@@ -725,9 +742,9 @@ class Simulation:
     def _record_root(self, command_rad: float = math.nan) -> None:
         """With the "root" anchor: note the SRB's root and re-anchor the reference so that
         its SRB two clip frames back lies (yaw, x, y) on the SRB then; with a heading
-        command and ``steer_lead_deg``, turned further towards the command by up to that
-        lead over the SRB's heading now (with ``steer_inside_stance``, only while the foot
-        on the inside of the turn is planted)."""
+        command and a steer lead (:attr:`steering`), turned further towards the command by
+        up to that lead over the SRB's heading now (with its gate, only while the foot on
+        the inside of the turn is planted)."""
         if self._config.reference_anchor != "root":
             return
         self._root_history.append(_root_of(self._body.position_m, self._body.rotation))
@@ -735,13 +752,13 @@ class Simulation:
         back = self._reference_at(self._tau_s - self._anchor_delay_s, self.clock.table)
         _, _, ref_yaw = _root_of(back.com_pos_m, back.rot)
         turn = yaw - ref_yaw
-        lead = math.radians(self._config.steer_lead_deg)
+        lead = math.radians(self._steering.lead_deg)
         if lead > 0 and math.isfinite(command_rad):
             now_yaw = heading_rad(self._body.rotation)
             ahead = math.remainder(command_rad - now_yaw, 2 * math.pi)
             # The reference turns so that it faces up to ``lead`` beyond the body now.
             behind = math.remainder(now_yaw - yaw, 2 * math.pi)
-            if self._config.steer_inside_stance and not self.feet.stance[inside_foot(ahead)]:
+            if self._steering.inside_stance and not self.feet.stance[inside_foot(ahead)]:
                 lead = 0.0
             turn += behind + min(max(ahead, -lead), lead)
         c, s = math.cos(turn), math.sin(turn)
