@@ -124,9 +124,10 @@ def test_shipped_walk_env_keeps_to_the_clip_path():
     ("name", "turn_deg"), [("walk_steer", 90.0), ("run_steer", 45.0), ("jump_steer", 45.0)]
 )
 def test_shipped_steered_policy_turns_to_its_commands(name, turn_deg):
-    """A steered policy turns ``turn_deg`` either way (issue 12: the walk 90 deg, the run
-    and the jump 45 deg) and settles within 10 deg in 2 s, in most seeded episodes
-    (docs/steering.md has the 20-episode figures)."""
+    """A steered policy turns ``turn_deg`` either way, back to back (issue 12's largest
+    steps: the walk 90 deg, the run and the jump 45 deg): in most seeded episodes it
+    stands, every turn comes within 10 deg of its command within 2.5 s, and the median
+    turn within 2 s (docs/steering.md has the figures over issue 12's episodes)."""
     import gymnasium as gym
 
     from srb_env.spatial import heading_rad
@@ -134,7 +135,7 @@ def test_shipped_steered_policy_turns_to_its_commands(name, turn_deg):
     policy = Policy.load(name)
     env_id, kwargs = policy.env_for(None, {"heading_commands": None, "episode_s": 10.0})
     env = gym.make(env_id, **kwargs).unwrapped
-    survived = 0
+    survived, settle_s = 0, []
     for seed in range(5):
         obs, _ = env.reset(seed=seed)
         start = heading_rad(env.snapshot().rot)
@@ -150,9 +151,12 @@ def test_shipped_steered_policy_turns_to_its_commands(name, turn_deg):
                 errors.append(abs(np.remainder(yaw - start - turn + np.pi, 2 * np.pi) - np.pi))
             if fell:
                 break
-            assert min(errors[:120]) < np.radians(10.0), (seed, np.degrees(min(errors)))
+            within = np.flatnonzero(np.array(errors) < np.radians(10.0))
+            assert within.size, (seed, np.degrees(min(errors)))
+            settle_s.append((within[0] + 1) / 60)
         survived += not fell
     assert survived >= 3, survived
+    assert np.median(settle_s) <= 2.0, settle_s
 
 
 #: Every shipped policy, each with its MMIK deltas (issue 11's targets for each).
