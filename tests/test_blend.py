@@ -356,6 +356,22 @@ def test_bad_plans_and_mismatched_controllers_are_named(tmp_path):
     )
 
 
+def test_a_plan_runs_each_controller_with_its_own_steering_unless_given_for_all():
+    from trainers.blended_policy import Controller, run_together
+
+    walk_steer, jump_steer = Controller.load("walk_steer"), Controller.load("jump_steer")
+    own = run_together([walk_steer, jump_steer], {})
+    assert [c.steering for c in own] == [(20.0, True), (30.0, False)]  # as trained
+    given = run_together([walk_steer, jump_steer], {"steer_lead_deg": 25.0})
+    assert [c.steering for c in given] == [(25.0, True), (25.0, False)]
+    both = run_together([walk_steer, jump_steer], {"steer_inside_stance": False})
+    assert [c.steering for c in both] == [(20.0, False), (30.0, False)]
+    with pytest.raises(ValueError, match="steer_lead_deg must be finite and >= 0, got -1"):
+        run_together([walk_steer], {"steer_lead_deg": -1.0})
+    with pytest.raises(ValueError, match=r"reference_anchor: walk_steer 'root', run 'body'"):
+        run_together([walk_steer, Controller.load("run")], {"steer_lead_deg": 20.0})
+
+
 def test_mmik_blends_the_two_clips_with_the_srb_weight():
     import dataclasses
 
