@@ -133,10 +133,19 @@ class Controller:
             settings["kp"], settings["kd"], settings.get("kp_yaw"), settings.get("kd_yaw")
         )
         steer = steering(settings["steer_lead_deg"], settings["steer_inside_stance"])
-        yaw = gains.kp_yaw, gains.kd_yaw
-        return cls(name, policy, ref, gains.kp, gains.kd, *yaw, steer, settings)
+        return cls(
+            name,
+            policy,
+            ref,
+            kp=gains.kp,
+            kd=gains.kd,
+            kp_yaw=gains.kp_yaw,
+            kd_yaw=gains.kd_yaw,
+            steering=steer,
+            settings=settings,
+        )
 
-    def with_settings(self, given: dict[str, Any]) -> Controller:
+    def with_steering_from(self, given: dict[str, Any]) -> Controller:
         """This controller run with the steer settings of ``given`` (env keywords given
         for every controller of a plan) in place of its own."""
         own = self.steering
@@ -185,7 +194,7 @@ def run_together(controllers: list[Controller], given: dict[str, Any]) -> list[C
         ValueError: as :func:`check_shared_settings`.
     """
     check_shared_settings(controllers, set(given))
-    return [c.with_settings(given) for c in controllers]
+    return [c.with_steering_from(given) for c in controllers]
 
 
 @dataclass(frozen=True)

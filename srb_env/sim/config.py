@@ -50,11 +50,10 @@ def steering(lead_deg: float, inside_stance: bool = False) -> Steering:
     """A checked :class:`Steering`.
 
     Raises:
-        ValueError: a negative or non-finite lead, or ``inside_stance`` not a bool.
+        TypeError, ValueError: a lead that is not a finite number >= 0, or
+            ``inside_stance`` not a bool (named).
     """
-    lead_deg = float(lead_deg)
-    if not (math.isfinite(lead_deg) and lead_deg >= 0):
-        raise ValueError(f"steer_lead_deg must be finite and >= 0, got {lead_deg}")
+    lead_deg = _checked_number("steer_lead_deg", lead_deg, False)
     if not isinstance(inside_stance, bool):
         raise ValueError(f"steer_inside_stance must be true or false, got {inside_stance!r}")
     return Steering(lead_deg, inside_stance)

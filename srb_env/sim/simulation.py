@@ -380,7 +380,8 @@ class Simulation:
         during a transition); the next :meth:`reset` restores the configured ones.
 
         Raises:
-            ValueError: a negative or non-finite lead, or a gate that is not a bool.
+            TypeError, ValueError: a lead that is not a finite number >= 0, or a gate that
+                is not a bool (named).
         """
         self._steering = steering(lead_deg, inside_stance)
 
