@@ -168,3 +168,20 @@ def test_corrupt_cache_file_is_rebuilt(walk, tmp_path, monkeypatch):
     path.write_bytes(path.read_bytes()[:100])
     again = load_reference(walk)
     np.testing.assert_array_equal(again.com_pos_m, ref.com_pos_m)
+
+
+def test_the_reference_key_ignores_last_bit_noise_and_names_a_real_change(walk):
+    """Builds of numpy or pinocchio differ in the last bits of a parsed quaternion; the
+    key that shipped deltas and rollouts are checked against must not, and must still
+    change with the clip."""
+    import dataclasses
+
+    from srb_env.reference.srb_reference import reference_key
+
+    key = reference_key(walk, None)
+    noisy = dataclasses.replace(walk, q=np.nextafter(walk.q, np.inf))
+    assert not np.array_equal(noisy.q, walk.q)
+    assert reference_key(noisy, None) == key
+    moved = walk.q.copy()
+    moved[5, 2] += 1e-6  # a root height 1 micron off in one frame
+    assert reference_key(dataclasses.replace(walk, q=moved), None) != key

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -58,6 +59,9 @@ from srb_env.spatial import so3_exp, so3_log, yaw_matrix, yaw_of
 
 #: Bump when the arrays or the method change, so that disk caches are rebuilt.
 REFERENCE_VERSION = 3
+#: Decimals the key's floats are rounded to (m, kg, rad: far below any change that
+#: matters, far above the last bits in which library builds differ).
+KEY_DECIMALS = 9
 
 
 @dataclass(frozen=True, eq=False)
@@ -183,6 +187,13 @@ def as_settings(settings: ClipSettings | ContactParams | None) -> ClipSettings:
     return ClipSettings.from_dict(settings)
 
 
+def _key_bytes(values: Any) -> bytes:
+    """``values`` as float64 bytes rounded to ``KEY_DECIMALS`` (and -0 as 0): the same
+    clip and character give the same key whatever numpy / pinocchio build read them
+    (builds differ in the last bits of a parsed quaternion or a body's inertia)."""
+    return (np.round(np.asarray(values, dtype=float), KEY_DECIMALS) + 0.0).tobytes()
+
+
 def reference_key(motion: Motion, settings: ClipSettings | ContactParams | None) -> str:
     """Hash of everything the reference is computed from."""
     model = motion.character.model
@@ -190,16 +201,14 @@ def reference_key(motion: Motion, settings: ClipSettings | ContactParams | None)
     what = (s.height_threshold_m, s.speed_threshold_mps, s.min_duration_s, s.turn, s.min_turn_deg)
     h = hashlib.sha256()
     h.update(f"v{REFERENCE_VERSION}|{motion.name}|{motion.dt_s!r}|{motion.loop}|{what}".encode())
-    h.update(np.ascontiguousarray(motion.q).tobytes())
+    h.update(_key_bytes(motion.q))
     for inertia, placement in zip(model.inertias, model.jointPlacements, strict=True):
-        h.update(np.asarray(inertia.toDynamicParameters()).tobytes())
-        h.update(np.asarray(placement.homogeneous).tobytes())
+        h.update(_key_bytes(inertia.toDynamicParameters()))
+        h.update(_key_bytes(placement.homogeneous))
     for foot in motion.character.feet:
         h.update(repr(foot).encode())
         for frame in foot.contact_frames:
-            h.update(
-                np.asarray(model.frames[model.getFrameId(frame)].placement.homogeneous).tobytes()
-            )
+            h.update(_key_bytes(model.frames[model.getFrameId(frame)].placement.homogeneous))
     return h.hexdigest()[:16]
 
 
