@@ -175,9 +175,11 @@ def _plain(name: str, seconds: float, seed: int):
 
 
 def _planned(plan, seed: int):
+    from trainers.blended_policy import run_together
     from trainers.rollout import plan_controllers, record_rollout
 
     plan, controllers = plan_controllers(plan, plan[0].controller)
+    controllers = run_together(controllers, BODY)
     policy = controllers[0].policy
     env_id, kwargs = policy.env_for(None, BODY)
     recorder, fell = record_rollout(
@@ -352,16 +354,28 @@ def test_bad_plans_and_mismatched_controllers_are_named(tmp_path):
         check_shared_settings([Controller.load("walk_steer"), Controller.load("run")], set())
     check_shared_settings(
         [Controller.load("walk_steer"), Controller.load("run")],
-        {"reference_anchor", "steer_lead_deg", "phase_params"},
+        {"reference_anchor"},
     )
 
 
-def test_a_plan_runs_each_controller_with_its_own_steering_unless_given_for_all():
+def test_a_plan_runs_each_controller_with_its_own_steering_and_clock_unless_given_for_all():
     from trainers.blended_policy import Controller, run_together
 
     walk_steer, jump_steer = Controller.load("walk_steer"), Controller.load("jump_steer")
     own = run_together([walk_steer, jump_steer], {})
     assert [c.steering for c in own] == [(20.0, True), (30.0, False)]  # as trained
+    walk_push, run = Controller.load("walk_push"), Controller.load("run")
+    eq5, signed = walk_push.phase_params, run.phase_params
+    assert not eq5.signed_stride  # eq. 5
+    assert eq5.early_scale == 2.0  # the timing rules on
+    assert signed.signed_stride  # the run's re-ship
+    assert signed.early_scale == 1.0  # the timing rules off
+    assert [c.phase_params for c in run_together([walk_push, run], {})] == [eq5, signed]
+    given = run_together([walk_push, run], {"phase_params": {"signed_stride": True}})
+    assert [c.phase_params.signed_stride for c in given] == [True, True]
+    assert given[0].phase_params.early_scale == 2.0  # the given dict over the defaults
+    with pytest.raises(ValueError, match=r"phase_params\.beta must be finite and >= 0"):
+        run_together([walk_push], {"phase_params": {"beta": -1.0}})
     given = run_together([walk_steer, jump_steer], {"steer_lead_deg": 25.0})
     assert [c.steering for c in given] == [(25.0, True), (25.0, False)]
     both = run_together([walk_steer, jump_steer], {"steer_inside_stance": False})
@@ -554,20 +568,25 @@ def test_the_streaming_mmik_fades_a_switch_as_the_batch_does(switched, monkeypat
     assert steps[k - 1 : k + 12].max() < 0.6 * hard[k - 1]
 
 
-def test_a_blend_mixes_the_controllers_yaw_gains_and_steer_leads_with_their_weight():
+def test_a_blend_mixes_the_controllers_yaw_gains_and_steer_leads_and_hands_over_the_clock():
     import dataclasses
 
     import gymnasium as gym
 
     from srb_env.sim.config import Steering
+    from srb_env.task.phase import PhaseParams
     from trainers.blended_policy import BlendedController, Controller
 
     walk_steer = Controller.load("walk_steer")
     assert walk_steer.steering == (20.0, True)  # as trained
     run_steer = Controller.load("run_steer")  # trained without yaw gains: its kp, kd
     np.testing.assert_array_equal(run_steer.gains, [run_steer.kp, run_steer.kd] * 2)
+    own_clock = walk_steer.phase_params
+    assert own_clock.signed_stride  # as trained
+    assert own_clock.early_scale == 1.0
+    clock = PhaseParams(beta=0.7, early_scale=1.5, signed_stride=True).checked()
     stiff = dataclasses.replace(
-        run_steer, kp_yaw=900.0, kd_yaw=90.0, steering=Steering(40.0, False)
+        run_steer, kp_yaw=900.0, kd_yaw=90.0, steering=Steering(40.0, False), phase_params=clock
     )
     env_id, kwargs = walk_steer.policy.env_for(None, {"heading_commands": None})
     env = gym.make(env_id, **kwargs).unwrapped
@@ -587,11 +606,14 @@ def test_a_blend_mixes_the_controllers_yaw_gains_and_steer_leads_with_their_weig
             lead_deg, inside_stance = env.simulation.steering
             assert lead_deg == pytest.approx(20.0 + 20.0 * weight, rel=1e-12)
             assert inside_stance == (weight < 0.5)  # the gate of the larger weight
+            assert env.task.phase_params == (own_clock if weight < 0.5 else clock)
             seen.append(weight)
         obs, *_ = env.step(action)
         driver.after_step()
     assert any(0.0 < w < 0.5 for w in seen)  # checked inside the blend, on both sides
     assert any(0.5 < w < 1.0 for w in seen)
     assert env.simulation.steering == (40.0, False)  # B's own after the handover
+    assert env.task.phase_params == clock
     env.reset(seed=3)
     assert env.simulation.steering == (20.0, True)  # a reset restores the configured
+    assert env.task.phase_params == own_clock

@@ -466,6 +466,35 @@ def test_steer_inside_stance_leads_only_while_the_inside_foot_is_planted(turn_si
     assert turned_deg > 25.0  # 38-43 deg
 
 
+def test_a_phase_clock_set_at_run_time_steps_as_configured_and_a_reset_restores_it():
+    """``set_phase_params`` (a controller's own clock in a transition) runs the same
+    trajectory, bit for bit, as an env configured with that clock, off the compiled
+    step; a reset goes back to the configured clock and the compiled step."""
+    clock = {"signed_stride": True, "late_scale": 1.0, "early_scale": 1.0}
+    rng = np.random.default_rng(5)
+    actions = rng.uniform(-1, 1, (60, 10))
+    runs = {}
+    for name, kwargs in (("configured", {"phase_params": clock}), ("set", {}), ("eq5", {})):
+        env = SRBTrackEnv(motion="walk", qp_solver="box", **kwargs)
+        env.reset(seed=2)
+        if name == "set":
+            env.set_phase_params(clock)
+            assert env.compiled_step() is None  # the Python step plays another clock
+        runs[name] = [env.step(a)[0] for a in actions]
+        runs[name].append(np.array([env.snapshot().reference_time_s]))
+        if name == "set":
+            env.reset(seed=2)
+            assert not env.task.phase_params.signed_stride  # the configured eq. 5
+            assert env.compiled_step() is not None
+            with pytest.raises(ValueError, match=r"phase_params\.late_scale must be finite"):
+                env.set_phase_params({"late_scale": 0.0})
+            with pytest.raises(TypeError, match="phase_params must be None, a dict"):
+                env.set_phase_params(1.0)
+    for x, y in zip(runs["configured"], runs["set"], strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert runs["set"][-1][0] != runs["eq5"][-1][0]  # the clocks differ
+
+
 def test_a_stiffer_yaw_row_turns_the_body_faster_and_set_gains_keeps_it_apart():
     turned = {}
     for kp_yaw in (None, 300.0):

@@ -14,18 +14,20 @@ later) over ``blend_s`` seconds of reference time (0: a switch). During the blen
   taken against its own clip (:func:`observation_against`), through its own normaliser;
   the actions are blended with the weight, and so are the PD gains (``set_gains``) and
   the steer lead (``set_steering``; its gate on the inside foot is the controller's with
-  the larger weight);
+  the larger weight); the phase clock (``set_phase_params``) is that of the controller
+  with the larger weight;
 * once the weight is 1 and the blended contacts agree with B's (at most a cycle of B
   later), the env plays B's clip, placed where the blend left it.
 
 The maths is in :mod:`srb_env.reference.blend`; this class holds the run-time state only.
 
 The controllers must share the settings that shape one simulation
-(:data:`SHARED_SETTINGS`: the reference anchor, the phase clock, the rates, the feet's
-filter); :func:`check_shared_settings` says which differ, and the caller either gives
-those settings explicitly (every controller then runs with them, the others away from
-their training setting) or uses controllers trained alike (walk_steer with root-anchored
-run_steer, jump_steer). The PD gains and the steering go with each controller.
+(:data:`SHARED_SETTINGS`: the reference anchor, the rates, the feet's filter);
+:func:`check_shared_settings` says which differ, and the caller either gives those
+settings explicitly (every controller then runs with them, the others away from their
+training setting) or uses controllers trained alike (walk_steer with root-anchored
+run_steer, jump_steer). The PD gains, the steering and the phase clock go with each
+controller, as it was trained (:func:`run_together` applies any given for all).
 """
 
 from __future__ import annotations
@@ -53,14 +55,14 @@ from srb_env.sim.config import SimConfig, Steering, steering
 from srb_env.sim.simulation import Snapshot
 from srb_env.sim.srb_sim import pd_gains
 from srb_env.spatial import heading_rad, wrap_angle_one, yaw_of
-from srb_env.task.config import TaskConfig
+from srb_env.task.config import phase_params
 from srb_env.task.observation import OBS_NAMES
+from srb_env.task.phase import PhaseParams
 from trainers.policy import Policy
 
-#: Settings every controller of one run must share (one simulation, one phase clock).
+#: Settings every controller of one run must share (one simulation).
 SHARED_SETTINGS = (
     "reference_anchor",
-    "phase_params",
     "policy_hz",
     "sim_hz",
     "alpha",
@@ -83,9 +85,7 @@ def training_settings(policy: Policy) -> dict[str, Any]:
     training keywords, and the defaults (``phase_params`` as a full dict)."""
     env_id, kwargs = policy.trained_on or ("SRBTrack-Walk-v0", {})
     merged = {**SimConfig().to_dict(), **REGISTERED.get(env_id, {}), **kwargs}
-    merged["phase_params"] = TaskConfig(phase_params=merged.get("phase_params")).to_dict()[
-        "phase_params"
-    ]
+    merged["phase_params"] = phase_params(merged.get("phase_params"))._asdict()
     return merged
 
 
@@ -101,6 +101,7 @@ class Controller:
         kp_yaw, kd_yaw: its PD law's yaw-row gains (``kp``, ``kd`` unless it was trained
             with others).
         steering: its steer lead and gate (``steer_lead_deg``, ``steer_inside_stance``).
+        phase_params: its phase clock (eq. 5 or the signed stride rule, the timing rules).
         settings: its training settings (:func:`training_settings`).
     """
 
@@ -112,6 +113,7 @@ class Controller:
     kp_yaw: float
     kd_yaw: float
     steering: Steering
+    phase_params: PhaseParams
     settings: dict[str, Any]
 
     @property
@@ -142,18 +144,26 @@ class Controller:
             kp_yaw=gains.kp_yaw,
             kd_yaw=gains.kd_yaw,
             steering=steer,
+            phase_params=phase_params(settings["phase_params"]),
             settings=settings,
         )
 
-    def with_steering_from(self, given: dict[str, Any]) -> Controller:
-        """This controller run with the steer settings of ``given`` (env keywords given
-        for every controller of a plan) in place of its own."""
+    def with_given(self, given: dict[str, Any]) -> Controller:
+        """This controller run with the steer settings and the phase clock of ``given``
+        (env keywords given for every controller of a plan) in place of its own.
+
+        Raises:
+            TypeError, ValueError: a bad steer setting or phase clock (named).
+        """
         own = self.steering
         steer = steering(
             given.get("steer_lead_deg", own.lead_deg),
             given.get("steer_inside_stance", own.inside_stance),
         )
-        return dataclasses.replace(self, steering=steer)
+        clock = self.phase_params
+        if "phase_params" in given:
+            clock = phase_params(given["phase_params"])
+        return dataclasses.replace(self, steering=steer, phase_params=clock)
 
 
 def differing_settings(controllers: list[Controller], given: set[str] = frozenset()) -> list[str]:
@@ -187,14 +197,14 @@ def check_shared_settings(controllers: list[Controller], given: set[str]) -> Non
 
 def run_together(controllers: list[Controller], given: dict[str, Any]) -> list[Controller]:
     """The controllers of one plan, checked to share :data:`SHARED_SETTINGS` not in
-    ``given`` (the env keywords given for all of them), each with the steer settings of
-    ``given`` in place of its own.
+    ``given`` (the env keywords given for all of them), each with the steer settings and
+    the phase clock of ``given`` in place of its own (:meth:`Controller.with_given`).
 
     Raises:
         ValueError: as :func:`check_shared_settings`.
     """
     check_shared_settings(controllers, set(given))
-    return [c.with_steering_from(given) for c in controllers]
+    return [c.with_given(given) for c in controllers]
 
 
 @dataclass(frozen=True)
@@ -328,6 +338,7 @@ class BlendedController:
         self.env.play_reference(placed, time_s)
         self.env.set_gains(*controller.gains.tolist())
         self.env.set_steering(*controller.steering)
+        self.env.set_phase_params(controller.phase_params)
 
     def _finish(self) -> None:
         blend = self._blend
@@ -356,7 +367,8 @@ class BlendedController:
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """The action for the env's observation ``obs`` (blended during a transition);
-        during a blend also sets the blended PD gains and steer lead for the coming step."""
+        during a blend also sets the blended PD gains and steer lead, and the phase clock
+        of the controller with the larger weight, for the coming step."""
         action_dim = self.env.action_space.shape[0]
         if self._blend is None:
             return self.controllers[self.active].policy(obs, action_dim)
@@ -376,7 +388,9 @@ class BlendedController:
         first, second = self.controllers[a], self.controllers[b]
         self.env.set_gains(*((1 - weight) * first.gains + weight * second.gains).tolist())
         lead_deg = (1 - weight) * first.steering.lead_deg + weight * second.steering.lead_deg
-        self.env.set_steering(lead_deg, (first if weight < 0.5 else second).steering.inside_stance)
+        larger = first if weight < 0.5 else second
+        self.env.set_steering(lead_deg, larger.steering.inside_stance)
+        self.env.set_phase_params(larger.phase_params)
         return ((1 - weight) * actions[0] + weight * actions[1]).astype(np.float32)
 
     def _target_rel(self, snap: Snapshot, clip_heading_rad: float) -> float:

@@ -246,6 +246,8 @@ def unsupported_reason(env: SRBTrackEnv) -> str | None:
         return "a heading schedule (heading_commands) draws its commands in Python"
     if not sim.plays_configured_controller:
         return "another clip or other gains are played (play_reference / set_gains)"
+    if not env.task.plays_configured_clock:
+        return "another phase clock is set (set_phase_params)"
     return None
 
 
@@ -259,7 +261,7 @@ class CompiledEnvStep:
 
     def __init__(self, env: SRBTrackEnv):
         self._env = env
-        self._bound_to: tuple[Any, Any] | None = None
+        self._bound_to: tuple[Any, Any, bool] | None = None
         self._kernel = None
         self._last: tuple[int, int, int, bool, int] | None = None
         self._push_key: tuple[Any, int] | None = None
@@ -268,7 +270,7 @@ class CompiledEnvStep:
     def supported(self) -> bool:
         """Whether the env can take the compiled step now (rebinding when it changed)."""
         env = self._env
-        key = (env.simulation.policy_step, env.task)
+        key = (env.simulation.policy_step, env.task, env.task.plays_configured_clock)
         if key != self._bound_to:
             self._bound_to = key
             self._kernel = None if unsupported_reason(env) else self._bind()

@@ -451,6 +451,12 @@ class SRBTrackEnv(gym.Env):
         :meth:`srb_env.sim.simulation.Simulation.set_steering`)."""
         self.simulation.set_steering(lead_deg, inside_stance)
 
+    def set_phase_params(self, params: Any) -> None:
+        """The phase clock's parameters (a ``PhaseParams`` or a dict of its fields) from
+        the next step on, until the next reset (a controller's own clock during a
+        transition; :meth:`srb_env.task.tracking.TrackingTask.set_phase_params`)."""
+        self.task.set_phase_params(params)
+
     def snapshot(self) -> Snapshot:
         """The simulation's state after the last step or reset (copies); what the rollout
         recorder, the evaluation loop and the renderer read."""

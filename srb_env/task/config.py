@@ -33,6 +33,16 @@ def _record(value: Any, record: type, name: str) -> Any:
     raise TypeError(f"{name} must be None, a dict or a {record.__name__}, got {value!r}")
 
 
+def phase_params(value: Any) -> PhaseParams:
+    """The checked phase adjustment of ``value``: a ``PhaseParams``, a dict of its fields
+    or None (the defaults: eq. 5 and the contact-timing rules).
+
+    Raises:
+        TypeError, ValueError: a value of another type or a bad field (named).
+    """
+    return _record(value, PhaseParams, "phase_params").checked()
+
+
 @dataclass(frozen=True)
 class TaskConfig:
     """What the tracking task is (see docs/environment.md).
@@ -81,9 +91,8 @@ class TaskConfig:
         if not (math.isfinite(scale) and 0 < scale <= MAX_ACTION_SCALE):
             raise ValueError(f"action_scale must be in (0, {MAX_ACTION_SCALE:g}], got {scale}")
         object.__setattr__(self, "action_scale", float(scale))
-        phase = _record(self.phase_params, PhaseParams, "phase_params").checked()
         weights = _record(self.reward_weights, RewardWeights, "reward_weights").checked()
-        object.__setattr__(self, "phase_params", phase)
+        object.__setattr__(self, "phase_params", phase_params(self.phase_params))
         object.__setattr__(self, "reward_weights", weights)
         for name, schedule in (
             ("pushes", PushSchedule),

@@ -18,7 +18,7 @@ class with the same hooks; the simulation and the env shell stay as they are.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -28,10 +28,10 @@ from srb_env.sim.substep import Control
 from srb_env.spatial import heading_rad as heading_rad_of
 from srb_env.task.action import ACTION_DIM, scale_action, velocity_offset_world
 from srb_env.task.commands import HeadingSchedule
-from srb_env.task.config import TaskConfig
+from srb_env.task.config import TaskConfig, phase_params
 from srb_env.task.observation import OBS_DIM
 from srb_env.task.outputs import step_outputs
-from srb_env.task.phase import PhaseInputs, phase_inputs, phase_rate
+from srb_env.task.phase import PhaseInputs, PhaseParams, phase_inputs, phase_rate
 from srb_env.task.reward import RewardTerms
 from srb_env.task.termination import termination_reason
 
@@ -64,6 +64,7 @@ class TrackingTask:
 
     def __init__(self, config: TaskConfig, sim: Simulation):
         self.config = config
+        self._phase_params = config.phase_params
         self._heading_command_rad: float | None = None
         self._next_command_step: int | None = None  # drawn at the episode's first step
         self.bind(sim)
@@ -109,6 +110,28 @@ class TrackingTask:
             heading_rad = heading_rad_of(sim.body.rotation)
         self.set_command(heading_rad)
         self._next_command_step = None
+        self._phase_params = self.config.phase_params
+
+    @property
+    def phase_params(self) -> PhaseParams:
+        """The phase adjustment in force (the configured one unless set since the reset)."""
+        return self._phase_params
+
+    def set_phase_params(self, params: Any) -> None:
+        """Run the phase clock (eq. 5 or the signed stride rule, the contact-timing rules)
+        with ``params`` (a ``PhaseParams`` or a dict of its fields) from the next step on:
+        a controller's own clock during a transition. The next :meth:`reset` restores the
+        configured one.
+
+        Raises:
+            TypeError, ValueError: a bad value (the field named).
+        """
+        self._phase_params = phase_params(params)
+
+    @property
+    def plays_configured_clock(self) -> bool:
+        """Whether the phase clock in force is the configured one."""
+        return self._phase_params == self.config.phase_params
 
     @property
     def heading_command_rad(self) -> float | None:
@@ -157,7 +180,7 @@ class TrackingTask:
                 sim.clock.mean_speed_mps,
             ),
             now,
-            self.config.phase_params,
+            self._phase_params,
         )
         offset = velocity_offset_world(
             heading_rad_of(body.rotation), act.linear_velocity_mps, act.angular_velocity_radps
