@@ -42,13 +42,9 @@ from srb_env.motion import load_motion  # noqa: E402
 from trainers.blended_policy import run_together  # noqa: E402
 from trainers.rollout import PlanSegment, plan_controllers, record_rollout  # noqa: E402
 
-#: The signed stride clock for every controller: eq. 5 as printed runs the run's clock
-#: away from a walking start (docs/steering.md).
-DEFAULT_ENV_KWARGS = {
-    "pushes": None,
-    "heading_commands": None,
-    "phase_params": {"signed_stride": True},
-}
+#: Flat ground, no pushes, no commands; each controller on its own phase clock, as
+#: trained (``"phase_params"`` given here would run every controller on it).
+DEFAULT_ENV_KWARGS = {"pushes": None, "heading_commands": None}
 FPS = 30.0
 WINDOW_S = 1.0
 #: The steady part of a segment starts this long after its blend ends (s) and stops this

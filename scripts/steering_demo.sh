@@ -4,7 +4,8 @@
 #      rollout and video, the full body (MMIK with walk_steer's deltas), and the plot of
 #      commanded against actual heading and speed;
 #   2. walk -> run -> walk (scripts/plans/walk_run_walk.toml) with the shipped
-#      body-anchored walk_push and run, blended over 1 s each way: the same outputs
+#      body-anchored walk_push and run, blended over 1 s each way, each on its own
+#      phase clock: the same outputs
 #      (MMIK blends both clips and both policies' deltas with the SRB's weight).
 # Seeds are ones the policies stand through; docs/steering.md gives the statistics.
 source "$(dirname "$0")/_venv.sh"
@@ -16,7 +17,7 @@ mmik retarget $OUT/path.npz -o $OUT/path_fullbody.npz --deltas walk_steer \
     --video $OUT/path_fullbody.mp4
 python -m trainers.plan_plot $OUT/path.npz "$PLANS/steer_path.toml" -o $OUT/path_plot.png
 srb-rollout walk_push --plan "$PLANS/walk_run_walk.toml" --seed 0 \
-    --env-kwargs '{"pushes": null, "phase_params": {"signed_stride": true}}' \
+    --env-kwargs '{"pushes": null}' \
     -o $OUT/walk_run_walk.npz --video $OUT/walk_run_walk_srb.mp4
 mmik retarget $OUT/walk_run_walk.npz -o $OUT/walk_run_walk_fullbody.npz --deltas walk_push \
     --video $OUT/walk_run_walk_fullbody.mp4 --still $OUT/walk_run_walk_still.png --still-start 3.2
