@@ -466,6 +466,16 @@ def test_steer_inside_stance_leads_only_while_the_inside_foot_is_planted(turn_si
     assert turned_deg > 25.0  # 38-43 deg
 
 
+def test_a_steer_gate_that_is_not_a_bool_is_a_type_error():
+    with pytest.raises(TypeError, match="steer_inside_stance must be true or false, got 1"):
+        SRBTrackEnv(
+            motion="walk", reference_anchor="root", steer_lead_deg=20.0, steer_inside_stance=1
+        )
+    env = SRBTrackEnv(motion="walk", reference_anchor="root", steer_lead_deg=20.0)
+    with pytest.raises(TypeError, match="steer_inside_stance must be true or false"):
+        env.set_steering(20.0, "yes")
+
+
 def test_a_phase_clock_set_at_run_time_steps_as_configured_and_a_reset_restores_it():
     """``set_phase_params`` (a controller's own clock in a transition) runs the same
     trajectory, bit for bit, as an env configured with that clock, off the compiled

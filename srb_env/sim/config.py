@@ -55,7 +55,7 @@ def steering(lead_deg: float, inside_stance: bool = False) -> Steering:
     """
     lead_deg = _checked_number("steer_lead_deg", lead_deg, False)
     if not isinstance(inside_stance, bool):
-        raise ValueError(f"steer_inside_stance must be true or false, got {inside_stance!r}")
+        raise TypeError(f"steer_inside_stance must be true or false, got {inside_stance!r}")
     return Steering(lead_deg, inside_stance)
 
 
