@@ -39,12 +39,11 @@ from mmik.quality import jerk_rms  # noqa: E402
 from mmik.retarget import retarget  # noqa: E402
 from srb_env.locations import policies_dir  # noqa: E402
 from srb_env.motion import load_motion  # noqa: E402
-from trainers.blended_policy import run_together  # noqa: E402
-from trainers.rollout import PlanSegment, plan_controllers, record_rollout  # noqa: E402
+from trainers.rollout import PlanSegment, record_plan  # noqa: E402
 
 #: Flat ground, no pushes, no commands; each controller on its own phase clock, as
 #: trained (``"phase_params"`` given here would run every controller on it).
-DEFAULT_ENV_KWARGS = {"pushes": None, "heading_commands": None}
+DEFAULT_ENV_KWARGS = {"pushes": None}
 FPS = 30.0
 WINDOW_S = 1.0
 #: The steady part of a segment starts this long after its blend ends (s) and stops this
@@ -107,14 +106,8 @@ def measure_pair(a: str, b: str, args: argparse.Namespace) -> dict:
     env_kwargs = {**DEFAULT_ENV_KWARGS, **json.loads(args.env_kwargs or "{}")}
     survived, ratios, at_blend, steady_a, steady_b, falls = 0, [], [], [], [], []
     for seed in range(args.seed, args.seed + args.episodes):
-        plan, controllers = plan_controllers(
-            episode_plan(a, b, seed, args.b_seconds, args.blend_s), a
-        )
-        controllers = run_together(controllers, env_kwargs)
-        policy = controllers[0].policy
-        env_id, kwargs = policy.env_for(None, env_kwargs)
-        recorder, fell = record_rollout(
-            policy, env_id, kwargs, 0.0, seed, plan=plan, controllers=controllers
+        recorder, fell, plan, controllers = record_plan(
+            episode_plan(a, b, seed, args.b_seconds, args.blend_s), a, env_kwargs, seed
         )
         recorder.close()
         if fell is not None:

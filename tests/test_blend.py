@@ -175,16 +175,9 @@ def _plain(name: str, seconds: float, seed: int):
 
 
 def _planned(plan, seed: int):
-    from trainers.blended_policy import run_together
-    from trainers.rollout import plan_controllers, record_rollout
+    from trainers.rollout import record_plan
 
-    plan, controllers = plan_controllers(plan, plan[0].controller)
-    controllers = run_together(controllers, BODY)
-    policy = controllers[0].policy
-    env_id, kwargs = policy.env_for(None, BODY)
-    recorder, fell = record_rollout(
-        policy, env_id, kwargs, 0, seed, plan=plan, controllers=controllers
-    )
+    recorder, fell, _, _ = record_plan(plan, plan[0].controller, BODY, seed)
     return recorder, fell
 
 
@@ -347,7 +340,7 @@ def test_bad_plans_and_mismatched_controllers_are_named(tmp_path):
     good = tmp_path / "plan.toml"
     good.write_text(head + '[[segment]]\nduration_s = 1\ncontroller = "runn"\n')
     with pytest.raises(ValueError, match=r"unknown controller 'runn'.*shipped policies"):
-        plan_controllers(load_plan(good), "walk_push")
+        plan_controllers(load_plan(good), "walk_push", {})
     plan = load_plan(tmp_path / "plan.toml")
     assert plan[1].blend_s == 0.5  # the default blend
     with pytest.raises(ValueError, match=r"reference_anchor: walk_steer 'root', run 'body'"):

@@ -34,7 +34,6 @@ from srb_env.atomic import NotWritableError, atomic_path, check_writable
 from srb_env.fields import json_object
 from srb_env.rollout_file import save_rollout
 from trainers import curves, evaluate, export_policy, robustness, rollout, train
-from trainers.blended_policy import run_together
 from trainers.config import (
     BACKENDS,
     VEC_ENV_KINDS,
@@ -182,23 +181,24 @@ def rollout_main(argv: list[str] | None = None) -> int:
     def body() -> int:
         rollout.check_rollout_path(args.out)
         check_writable(args.out.parent, "-o")
-        plan, controllers = None, None
         given = args.env_kwargs or {}
-        if args.plan is not None:
-            plan, controllers = rollout.plan_controllers(
-                rollout.load_plan(args.plan), args.policy, args.trust_pickle
-            )
-            controllers = run_together(controllers, given)
-            # the plan's segments command the heading, not the training's random schedule
-            given = {"heading_commands": None, **given}
         video = _check_video(args.video)
-        policy = (
-            controllers[0].policy if controllers else Policy.load(args.policy, args.trust_pickle)
-        )
-        env_id, env_kwargs = policy.env_for(args.env, given)
-        env, fell = rollout.record_rollout(
-            policy, env_id, env_kwargs, args.seconds, args.seed, video, plan, controllers
-        )
+        if args.plan is not None:
+            env, fell, _, _ = rollout.record_plan(
+                rollout.load_plan(args.plan),
+                args.policy,
+                given,
+                args.seed,
+                args.env,
+                video,
+                args.trust_pickle,
+            )
+        else:
+            policy = Policy.load(args.policy, args.trust_pickle)
+            env_id, env_kwargs = policy.env_for(args.env, given)
+            env, fell = rollout.record_rollout(
+                policy, env_id, env_kwargs, args.seconds, args.seed, video
+            )
         recorded = env.rollout()
         path = save_rollout(args.out, recorded)
         env.close()

@@ -12,13 +12,13 @@ import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from tqdm import tqdm
 
 from srb_env.spatial import heading_rad
 from srb_env.wrappers import RolloutRecorder
-from trainers.blended_policy import BlendedController, Controller
+from trainers.blended_policy import BlendedController, Controller, run_together
 from trainers.envs import make_env
 from trainers.policy import Policy
 from trainers.video import FrameGrabber
@@ -113,13 +113,15 @@ def _segment(table: dict[str, Any], where: str) -> PlanSegment:
 
 
 def plan_controllers(
-    plan: list[PlanSegment], default: str, trust_pickle: bool = False
+    plan: list[PlanSegment], default: str, given: dict[str, Any], trust_pickle: bool = False
 ) -> tuple[list[PlanSegment], list[Controller]]:
     """The plan with every segment's controller named (``default`` up to the first one
-    given), and its controllers in order of appearance.
+    given), and its controllers in order of appearance, run together with the env
+    keywords ``given`` for all of them (:func:`trainers.blended_policy.run_together`).
 
     Raises:
-        ValueError: a controller that is no policy (the message lists the shipped ones).
+        ValueError: a controller that is no policy (the message lists the shipped ones),
+            or controllers that cannot run together.
     """
     segments, names = [], []
     for segment in plan:
@@ -133,7 +135,7 @@ def plan_controllers(
             controllers.append(Controller.load(name, trust_pickle))
         except FileNotFoundError as err:
             raise ValueError(f"--plan: unknown controller {name!r}: {err}") from err
-    return segments, controllers
+    return segments, run_together(controllers, given)
 
 
 def segment_starts(plan: list[PlanSegment], policy_hz: float) -> dict[int, PlanSegment]:
@@ -204,3 +206,40 @@ def record_rollout(
         if truncated:
             break
     return env, None
+
+
+class PlannedRollout(NamedTuple):
+    """One episode run through a plan (:func:`record_plan`)."""
+
+    recorder: RolloutRecorder
+    #: why it ended early, None if it lasted the plan
+    fell: str | None
+    #: the plan with every segment's controller named
+    plan: list[PlanSegment]
+    #: its controllers in order of appearance, as they ran
+    controllers: list[Controller]
+
+
+def record_plan(
+    plan: list[PlanSegment],
+    default: str,
+    given: dict[str, Any],
+    seed: int,
+    env_id: str | None = None,
+    video: FrameGrabber | None = None,
+    trust_pickle: bool = False,
+) -> PlannedRollout:
+    """Run one episode through ``plan``: its controllers (``default`` up to the first
+    one named) run together with the env keywords ``given`` for all of them, in the
+    first one's env (``env_id``: another), and the plan's segments command the heading
+    instead of any training schedule of random commands.
+
+    Raises:
+        ValueError: as :func:`plan_controllers`.
+    """
+    given = {"heading_commands": None, **given}
+    plan, controllers = plan_controllers(plan, default, given, trust_pickle)
+    policy = controllers[0].policy
+    env_id, env_kwargs = policy.env_for(env_id, given)
+    recorder, fell = record_rollout(policy, env_id, env_kwargs, 0.0, seed, video, plan, controllers)
+    return PlannedRollout(recorder, fell, plan, controllers)

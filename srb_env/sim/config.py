@@ -26,7 +26,6 @@ _NUMERIC_FIELDS = {
     "kp": False,
     "kd": False,
     "alpha": None,
-    "steer_lead_deg": False,
     "capture_gain": False,
     "path_pull_m": False,
     "qp_yaw_weight": True,
@@ -229,7 +228,6 @@ class SimConfig:
                 f"{self.reference_anchor!r}): the 'world' anchor pulls without bound, 'root' "
                 "follows the body"
             )
-        steering(self.steer_lead_deg, self.steer_inside_stance)
         if self.steer_inside_stance and (
             self.reference_anchor != "root" or self.steer_lead_deg == 0
         ):
@@ -246,6 +244,9 @@ class SimConfig:
             value = getattr(self, name)
             if value is not None:
                 object.__setattr__(self, name, _checked_number(name, value, False))
+        # the steer lead and its gate, checked as at run time (set_steering)
+        lead = steering(self.steer_lead_deg, self.steer_inside_stance)
+        object.__setattr__(self, "steer_lead_deg", lead.lead_deg)
 
     @property
     def pd_gains(self) -> PdGains:
