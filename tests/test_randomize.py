@@ -69,7 +69,8 @@ def test_draws_stay_in_the_ranges_scaled_by_the_level(level):
         units = np.array(
             [NOISE_ROTATION_RAD, NOISE_LINEAR_VELOCITY_MPS, NOISE_ANGULAR_VELOCITY_RADPS]
         )
-        assert np.all(np.abs(np.array(sample.perturbation)) <= sample.reset_noise * units)
+        assert np.all(np.abs(np.array(sample.perturbation[:3])) <= sample.reset_noise * units)
+        assert sample.perturbation.position_m == (0.0, 0.0, 0.0)  # no reset_shift_m asked
         json.dumps(sample.to_dict())  # JSON values for info and the rollout file
     # Equal weights: every kind drawn, about a quarter each.
     counts = [kinds.count(k) for k in TERRAIN_KINDS]
@@ -117,6 +118,30 @@ def test_same_seed_same_episodes_and_the_draw_is_applied():
     np.testing.assert_allclose(
         snap.lin_vel_mps - snap.reference.com_vel_mps, change["linear_velocity_mps"], atol=1e-12
     )
+
+
+def test_a_reset_shift_starts_the_com_off_its_feet_and_leaves_the_other_draws_alone():
+    plain = {"terrain": {"seeds": 3}, "reset_noise": [0.0, 1.0]}
+    shifted = {**plain, "reset_shift_m": [0.1, 0.3]}
+    for seed in range(50):
+        a = sample_episode(EpisodeRandomization(**plain), np.random.default_rng(seed), np.zeros(2))
+        b = sample_episode(
+            EpisodeRandomization(**shifted), np.random.default_rng(seed), np.zeros(2)
+        )
+        assert (a.terrain, a.pushes, a.reset_noise) == (b.terrain, b.pushes, b.reset_noise)
+        np.testing.assert_array_equal(np.array(a.perturbation[:3]), np.array(b.perturbation[:3]))
+        shift = np.asarray(b.perturbation.position_m)
+        assert shift[2] == 0.0
+        assert 0 < np.abs(shift[:2]).max() <= 0.3
+    env = SRBTrackEnv(randomize={"terrain": None, "pushes": None, "reset_shift_m": [0.2, 0.2]})
+    env.reset(seed=1)
+    snap, shift = env.snapshot(), env.randomization["perturbation"]["position_m"]
+    assert 0 < np.abs(shift[:2]).max() <= 0.2
+    # The COM is moved, the feet stay where the reference has them.
+    np.testing.assert_allclose(snap.com_pos_m - snap.reference.com_pos_m, shift, atol=1e-12)
+    np.testing.assert_allclose(snap.foot_pos_m, snap.reference.foot_pos_m, atol=1e-12)
+    with pytest.raises(ValueError, match=r"randomize.reset_shift_m must be \[easiest, hardest\]"):
+        EpisodeRandomization(reset_shift_m=[0.0, 0.8])
 
 
 @pytest.mark.parametrize("kind", ["heightfield", "stairs"])

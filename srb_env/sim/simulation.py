@@ -97,11 +97,14 @@ class StatePerturbation(NamedTuple):
         rotation_rad: (3,) rotation vector turning the reference orientation (rad).
         linear_velocity_mps: (3,) added to the COM velocity (m/s).
         angular_velocity_radps: (3,) added to the angular velocity (rad/s).
+        position_m: (3,) added to the COM position (m); the feet stay where the
+            reference has them, so a horizontal one starts the body off its support.
     """
 
     rotation_rad: np.ndarray
     linear_velocity_mps: np.ndarray
     angular_velocity_radps: np.ndarray
+    position_m: np.ndarray | tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 class CompiledAdvance(NamedTuple):
@@ -858,8 +861,8 @@ def _same_but_terrain(config: SimConfig, other: SimConfig) -> bool:
 
 
 def _perturbed(state: RigidBodyState, change: StatePerturbation) -> RigidBodyState:
-    """``state`` turned by ``change.rotation_rad`` (world frame) with its velocities
-    changed; the COM stays where it is.
+    """``state`` turned by ``change.rotation_rad`` (world frame), its COM moved by
+    ``change.position_m`` and its velocities changed.
 
     Raises:
         ValueError: a non-finite or mis-shaped entry (named).
@@ -869,7 +872,7 @@ def _perturbed(state: RigidBodyState, change: StatePerturbation) -> RigidBodySta
         if array.shape != (3,) or not np.all(np.isfinite(array)):
             raise ValueError(f"reset perturbation {name} must be a finite 3-vector, got {value!r}")
     return RigidBodyState(
-        state.position_m,
+        state.position_m + np.asarray(change.position_m, dtype=float),
         so3_exp(np.asarray(change.rotation_rad, dtype=float)) @ state.rotation,
         state.linear_velocity_mps + change.linear_velocity_mps,
         state.angular_velocity_radps + change.angular_velocity_radps,

@@ -42,6 +42,8 @@ TERRAIN_KINDS = ("flat", "heightfield", "slope", "stairs")
 NOISE_ROTATION_RAD = (0.1, 0.1, 0.1)
 NOISE_LINEAR_VELOCITY_MPS = (0.5, 0.5, 0.2)
 NOISE_ANGULAR_VELOCITY_RADPS = (1.0, 1.0, 1.0)
+#: The largest ``reset_shift_m`` (m).
+MAX_RESET_SHIFT_M = 0.5
 
 Range = tuple[float, float]
 
@@ -228,6 +230,12 @@ class EpisodeRandomization:
         reset_noise: scale of the start state's noise, ``(easiest, hardest)`` in [0, 2]
             (per axis up to scale x ``NOISE_ROTATION_RAD``, ``NOISE_LINEAR_VELOCITY_MPS``,
             ``NOISE_ANGULAR_VELOCITY_RADPS``); ``[0, 0]``: none.
+        reset_shift_m: how far the start COM is moved horizontally off the reference's
+            while the feet stay where the reference has them, ``(easiest, hardest)`` in
+            [0, 0.5] m: each episode draws a reach in this range and moves the COM by up
+            to it along world x and y (uniform each); ``[0, 0]`` (default): none, and
+            nothing drawn (a body that starts ahead of or behind its feet, as after a
+            landing with speed to spare).
 
     Raises:
         ValueError, TypeError: a bad value or an unknown key, named as
@@ -238,6 +246,7 @@ class EpisodeRandomization:
     terrain: TerrainRandomization | None = field(default_factory=TerrainRandomization)
     pushes: PushRandomization | None = field(default_factory=PushRandomization)
     reset_noise: Range = (0.0, 0.5)
+    reset_shift_m: Range = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         level = self.level
@@ -255,6 +264,8 @@ class EpisodeRandomization:
                 )
         noise = _pair("randomize", "reset_noise", self.reset_noise, 0.0, 2.0)
         object.__setattr__(self, "reset_noise", noise)
+        shift = _pair("randomize", "reset_shift_m", self.reset_shift_m, 0.0, MAX_RESET_SHIFT_M)
+        object.__setattr__(self, "reset_shift_m", shift)
 
     @classmethod
     def from_config(cls, config: dict[str, Any]) -> EpisodeRandomization:
@@ -268,6 +279,7 @@ class EpisodeRandomization:
             "terrain": None if self.terrain is None else self.terrain.to_dict(),
             "pushes": None if self.pushes is None else self.pushes.to_dict(),
             "reset_noise": list(self.reset_noise),
+            "reset_shift_m": list(self.reset_shift_m),
         }
 
     def at_level(self, level: float) -> EpisodeRandomization:
@@ -314,7 +326,9 @@ class EpisodeSample:
             "pushes": None if self.pushes is None else self.pushes.to_dict(),
             "push_point": self.push_point,
             "reset_noise": self.reset_noise,
-            "perturbation": {k: v.tolist() for k, v in self.perturbation._asdict().items()},
+            "perturbation": {
+                k: np.asarray(v).tolist() for k, v in self.perturbation._asdict().items()
+            },
         }
 
 
@@ -399,4 +413,9 @@ def sample_episode(
     terrain = None if spec.terrain is None else sample_terrain(spec.terrain, level, rng, start_xy_m)
     pushes, point = (None, None) if spec.pushes is None else sample_pushes(spec.pushes, level, rng)
     scale = draw(rng, spec.reset_noise, level)
-    return EpisodeSample(level, terrain, pushes, point, scale, sample_perturbation(scale, rng))
+    perturbation = sample_perturbation(scale, rng)
+    if spec.reset_shift_m[1] > 0:  # drawn only when asked for: other draws stay as they were
+        reach_m = draw(rng, spec.reset_shift_m, level)
+        shift_m = np.append(reach_m * rng.uniform(-1.0, 1.0, 2), 0.0)
+        perturbation = perturbation._replace(position_m=shift_m)
+    return EpisodeSample(level, terrain, pushes, point, scale, perturbation)
