@@ -7,7 +7,10 @@ over ``--blend-s`` (``trainers.blended_policy``); the first segment's length is 
 per seed and the episode starts at a random phase, so the transitions fall at random
 phases. Reported per pair:
 
-* survival: the share of episodes that stand to the end;
+* survival: the share of episodes that stand to the end, and the falls per segment,
+  each counted against the segment whose controller was in force or blending in when it
+  fell (read off the rollout: a segment's transition waits for a gait event, up to a
+  cycle of the controller before);
 * full-body jerk (``mmik.quality.jerk_rms``, joint RMS in rad/s^3, on the episodes that
   survived, retargeted at 30 fps with each controller's shipped deltas): over the 1 s
   centred on each transition (which starts at a gait event after its segment's start:
@@ -77,6 +80,19 @@ def transition_spans(controller: np.ndarray, time_s: np.ndarray) -> list[tuple[f
     return spans
 
 
+def transition_starts(controller: np.ndarray, time_s: np.ndarray) -> list[float]:
+    """The times (s) at which each transition of a rollout's (N, 2) ``controller`` pairs
+    began, the last one perhaps unfinished: a fall counts against the segment whose
+    controller was in force or blending in (a segment's transition waits for a gait
+    event, up to a cycle of the controller before, so the plan's times do not say)."""
+    return [
+        float(time_s[k])
+        for k in range(1, len(controller))
+        if controller[k - 1, 0] == controller[k - 1, 1]
+        and (controller[k] != controller[k - 1]).any()
+    ]
+
+
 def windows(spans: list[tuple[float, float]], end_s: float) -> tuple[list, list]:
     """The 1 s windows centred on each transition, and the steady part between them (s)."""
     blends = [((a + b) / 2 - WINDOW_S / 2, (a + b) / 2 + WINDOW_S / 2) for a, b in spans]
@@ -111,10 +127,11 @@ def measure_pair(a: str, b: str, args: argparse.Namespace) -> dict:
         )
         recorder.close()
         if fell is not None:
-            end = recorder.rollout().time_s[-1]
-            starts = np.cumsum([0.0] + [s.duration_s for s in plan[:-1]])
-            k = int(np.searchsorted(starts, end)) - 1
-            where = f"{end - starts[k]:.2f} s into segment {k} ({plan[k].controller})"
+            rollout = recorder.rollout()
+            begun = transition_starts(rollout.controller, rollout.time_s)
+            k, end = len(begun), rollout.time_s[-1]
+            since = end - [0.0, *begun][k]
+            where = f"{since:.2f} s after segment {k}'s controller ({plan[k].controller}) came in"
             print(f"  {a}->{b} seed {seed}: fell ({fell}) at {end:.2f} s, {where}")
             falls.append(k)
             continue
