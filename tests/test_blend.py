@@ -377,6 +377,12 @@ def test_a_plan_runs_each_controller_with_its_own_steering_and_clock_unless_give
         run_together([walk_steer], {"steer_lead_deg": -1.0})
     with pytest.raises(ValueError, match=r"reference_anchor: walk_steer 'root', run 'body'"):
         run_together([walk_steer, Controller.load("run")], {"steer_lead_deg": 20.0})
+    # the capture-point landing gain: each its own (walk_env 1.0, run_env 0.5), or given
+    envs = [Controller.load("walk_env"), Controller.load("run_env")]
+    assert [c.capture_gain for c in run_together(envs, {})] == [1.0, 0.5]
+    assert [c.capture_gain for c in run_together(envs, {"capture_gain": 0.0})] == [0.0, 0.0]
+    with pytest.raises(ValueError, match="capture_gain must be finite and >= 0, got -1"):
+        run_together(envs, {"capture_gain": -1.0})
 
 
 def test_mmik_blends_the_two_clips_with_the_srb_weight():
@@ -561,7 +567,7 @@ def test_the_streaming_mmik_fades_a_switch_as_the_batch_does(switched, monkeypat
     assert steps[k - 1 : k + 12].max() < 0.6 * hard[k - 1]
 
 
-def test_a_blend_mixes_the_controllers_yaw_gains_and_steer_leads_and_hands_over_the_clock():
+def test_a_blend_mixes_the_controllers_gains_steer_leads_and_capture_and_hands_over_the_clock():
     import dataclasses
 
     import gymnasium as gym
@@ -579,8 +585,14 @@ def test_a_blend_mixes_the_controllers_yaw_gains_and_steer_leads_and_hands_over_
     assert own_clock.early_scale == 1.0
     clock = PhaseParams(beta=0.7, early_scale=1.5, signed_stride=True).checked()
     stiff = dataclasses.replace(
-        run_steer, kp_yaw=900.0, kd_yaw=90.0, steering=Steering(40.0, False), phase_params=clock
+        run_steer,
+        kp_yaw=900.0,
+        kd_yaw=90.0,
+        steering=Steering(40.0, False),
+        phase_params=clock,
+        capture_gain=0.8,
     )
+    assert walk_steer.capture_gain == 0.0  # as trained
     env_id, kwargs = walk_steer.policy.env_for(None, {"heading_commands": None})
     env = gym.make(env_id, **kwargs).unwrapped
     obs, _ = env.reset(seed=3)
@@ -600,6 +612,8 @@ def test_a_blend_mixes_the_controllers_yaw_gains_and_steer_leads_and_hands_over_
             assert lead_deg == pytest.approx(20.0 + 20.0 * weight, rel=1e-12)
             assert inside_stance == (weight < 0.5)  # the gate of the larger weight
             assert env.task.phase_params == (own_clock if weight < 0.5 else clock)
+            capture = env.simulation._constants.capture_s_per_sqrt_m * np.sqrt(9.80665)
+            assert capture == pytest.approx(0.8 * weight, rel=1e-9)
             seen.append(weight)
         obs, *_ = env.step(action)
         driver.after_step()
@@ -607,6 +621,7 @@ def test_a_blend_mixes_the_controllers_yaw_gains_and_steer_leads_and_hands_over_
     assert any(0.5 < w < 1.0 for w in seen)
     assert env.simulation.steering == (40.0, False)  # B's own after the handover
     assert env.task.phase_params == clock
+    assert env.simulation._constants.capture_s_per_sqrt_m == pytest.approx(0.8 / np.sqrt(9.80665))
     env.reset(seed=3)
     assert env.simulation.steering == (20.0, True)  # a reset restores the configured
     assert env.task.phase_params == own_clock

@@ -505,6 +505,35 @@ def test_a_phase_clock_set_at_run_time_steps_as_configured_and_a_reset_restores_
     assert runs["set"][-1][0] != runs["eq5"][-1][0]  # the clocks differ
 
 
+def test_a_capture_term_set_at_run_time_steps_as_configured_and_a_reset_restores_it():
+    """``set_capture_gain`` (a controller's own capture term in a transition) runs the
+    same trajectory, bit for bit, as an env configured with that gain, off the compiled
+    step; a reset restores the configured term."""
+    rng = np.random.default_rng(6)
+    actions = rng.uniform(-1, 1, (60, 10))
+    runs = {}
+    for name, kwargs in (("configured", {"capture_gain": 1.0}), ("set", {}), ("none", {})):
+        env = SRBTrackEnv(motion="walk", qp_solver="box", **kwargs)
+        env.reset(seed=2)
+        if name == "set":
+            env.set_capture_gain(1.0)
+            assert env.compiled_step() is None  # the Python step plays another term
+        runs[name] = [env.step(a)[0] for a in actions]
+        if name == "set":
+            env.reset(seed=2)
+            assert env.simulation.plays_configured_controller
+            assert env.compiled_step() is not None
+            with pytest.raises(ValueError, match="capture_gain must be finite and >= 0, got -1"):
+                env.set_capture_gain(-1.0)
+    for x, y in zip(runs["configured"], runs["set"], strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert not np.array_equal(runs["set"][-1], runs["none"][-1])  # the term moves the feet
+    weightless = SRBTrackEnv(motion="walk", gravity_mps2=0.0)
+    weightless.reset(seed=0)
+    with pytest.raises(ValueError, match="capture_gain needs gravity"):
+        weightless.set_capture_gain(0.5)
+
+
 def test_a_stiffer_yaw_row_turns_the_body_faster_and_set_gains_keeps_it_apart():
     turned = {}
     for kp_yaw in (None, 300.0):

@@ -12,10 +12,10 @@ later) over ``blend_s`` seconds of reference time (0: a switch). During the blen
   event-paired gait counters;
 * each policy sees its own observation: the env's, with the phase and the target heading
   taken against its own clip (:func:`observation_against`), through its own normaliser;
-  the actions are blended with the weight, and so are the PD gains (``set_gains``) and
-  the steer lead (``set_steering``; its gate on the inside foot is the controller's with
-  the larger weight); the phase clock (``set_phase_params``) is that of the controller
-  with the larger weight;
+  the actions are blended with the weight, and so are the PD gains (``set_gains``), the
+  steer lead (``set_steering``; its gate on the inside foot is the controller's with
+  the larger weight) and the capture-point landing gain (``set_capture_gain``); the
+  phase clock (``set_phase_params``) is that of the controller with the larger weight;
 * once the weight is 1 and the blended contacts agree with B's (at most a cycle of B
   later), the env plays B's clip, placed where the blend left it.
 
@@ -26,8 +26,9 @@ The controllers must share the settings that shape one simulation
 :func:`check_shared_settings` says which differ, and the caller either gives those
 settings explicitly (every controller then runs with them, the others away from their
 training setting) or uses controllers trained alike (walk_steer with root-anchored
-run_steer, jump_steer). The PD gains, the steering and the phase clock go with each
-controller, as it was trained (:func:`run_together` applies any given for all).
+run_steer, jump_steer). The PD gains, the steering, the phase clock and the capture gain
+go with each controller, as it was trained (:func:`run_together` applies any given for
+all).
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ from srb_env.reference.blend import (
 )
 from srb_env.reference.clip import load_clip
 from srb_env.rollout_file import motion_meta
-from srb_env.sim.config import SimConfig, Steering, steering
+from srb_env.sim.config import SimConfig, Steering, capture_s_per_sqrt_m, steering
 from srb_env.sim.simulation import Snapshot
 from srb_env.sim.srb_sim import pd_gains
 from srb_env.spatial import heading_rad, wrap_angle_one, yaw_of
@@ -102,6 +103,7 @@ class Controller:
             with others).
         steering: its steer lead and gate (``steer_lead_deg``, ``steer_inside_stance``).
         phase_params: its phase clock (eq. 5 or the signed stride rule, the timing rules).
+        capture_gain: its capture-point landing term's k (``capture_gain``).
         settings: its training settings (:func:`training_settings`).
     """
 
@@ -114,6 +116,7 @@ class Controller:
     kd_yaw: float
     steering: Steering
     phase_params: PhaseParams
+    capture_gain: float
     settings: dict[str, Any]
 
     @property
@@ -145,15 +148,17 @@ class Controller:
             kd_yaw=gains.kd_yaw,
             steering=steer,
             phase_params=phase_params(settings["phase_params"]),
+            capture_gain=float(settings["capture_gain"]),
             settings=settings,
         )
 
     def with_given(self, given: dict[str, Any]) -> Controller:
-        """This controller run with the steer settings and the phase clock of ``given``
-        (env keywords given for every controller of a plan) in place of its own.
+        """This controller run with the steer settings, the phase clock and the capture
+        gain of ``given`` (env keywords given for every controller of a plan) in place of
+        its own.
 
         Raises:
-            TypeError, ValueError: a bad steer setting or phase clock (named).
+            TypeError, ValueError: a bad steer setting, phase clock or capture gain (named).
         """
         own = self.steering
         steer = steering(
@@ -163,7 +168,11 @@ class Controller:
         clock = self.phase_params
         if "phase_params" in given:
             clock = phase_params(given["phase_params"])
-        return dataclasses.replace(self, steering=steer, phase_params=clock)
+        capture = given.get("capture_gain", self.capture_gain)
+        capture_s_per_sqrt_m(capture, self.settings["gravity_mps2"])  # checked here
+        return dataclasses.replace(
+            self, steering=steer, phase_params=clock, capture_gain=float(capture)
+        )
 
 
 def differing_settings(controllers: list[Controller], given: set[str] = frozenset()) -> list[str]:
@@ -197,8 +206,9 @@ def check_shared_settings(controllers: list[Controller], given: set[str]) -> Non
 
 def run_together(controllers: list[Controller], given: dict[str, Any]) -> list[Controller]:
     """The controllers of one plan, checked to share :data:`SHARED_SETTINGS` not in
-    ``given`` (the env keywords given for all of them), each with the steer settings and
-    the phase clock of ``given`` in place of its own (:meth:`Controller.with_given`).
+    ``given`` (the env keywords given for all of them), each with the steer settings, the
+    phase clock and the capture gain of ``given`` in place of its own
+    (:meth:`Controller.with_given`).
 
     Raises:
         ValueError: as :func:`check_shared_settings`.
@@ -339,6 +349,7 @@ class BlendedController:
         self.env.set_gains(*controller.gains.tolist())
         self.env.set_steering(*controller.steering)
         self.env.set_phase_params(controller.phase_params)
+        self.env.set_capture_gain(controller.capture_gain)
 
     def _finish(self) -> None:
         blend = self._blend
@@ -367,8 +378,8 @@ class BlendedController:
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """The action for the env's observation ``obs`` (blended during a transition);
-        during a blend also sets the blended PD gains and steer lead, and the phase clock
-        of the controller with the larger weight, for the coming step."""
+        during a blend also sets the blended PD gains, steer lead and capture gain, and
+        the phase clock of the controller with the larger weight, for the coming step."""
         action_dim = self.env.action_space.shape[0]
         if self._blend is None:
             return self.controllers[self.active].policy(obs, action_dim)
@@ -391,6 +402,8 @@ class BlendedController:
         larger = first if weight < 0.5 else second
         self.env.set_steering(lead_deg, larger.steering.inside_stance)
         self.env.set_phase_params(larger.phase_params)
+        capture = (1 - weight) * first.capture_gain + weight * second.capture_gain
+        self.env.set_capture_gain(capture)
         return ((1 - weight) * actions[0] + weight * actions[1]).astype(np.float32)
 
     def _target_rel(self, snap: Snapshot, clip_heading_rad: float) -> float:

@@ -27,7 +27,8 @@ Supported: ``qp_solver="box"``, the "world" and "body" reference anchors, any te
 push schedules, a heading command set by ``set_command``. Not supported (``SRBTrackEnv.
 step_into`` then takes the Python step, :func:`unsupported_reason` says why): the OSQP
 solver, the "root" anchor, boxes (``obstacles``), heading schedules (``heading_commands``),
-another clip played (``play_reference``) or other gains (``set_gains``).
+another clip played (``play_reference``), other gains (``set_gains``) or another
+capture term (``set_capture_gain``).
 
 The kernel compiles where it is first bound (the box path's first ``step_into``), never
 on the default OSQP path.
@@ -245,7 +246,10 @@ def unsupported_reason(env: SRBTrackEnv) -> str | None:
     if env.task_config.heading_commands is not None:
         return "a heading schedule (heading_commands) draws its commands in Python"
     if not sim.plays_configured_controller:
-        return "another clip or other gains are played (play_reference / set_gains)"
+        return (
+            "another clip, other gains or another capture term is played (play_reference / "
+            "set_gains / set_capture_gain)"
+        )
     if not env.task.plays_configured_clock:
         return "another phase clock is set (set_phase_params)"
     return None

@@ -445,6 +445,12 @@ class SRBTrackEnv(gym.Env):
         :meth:`srb_env.sim.simulation.Simulation.set_gains`)."""
         self.simulation.set_gains(kp, kd, kp_yaw, kd_yaw)
 
+    def set_capture_gain(self, capture_gain: float) -> None:
+        """The capture-point landing term's k from the next step on, until the next reset
+        (a controller's own during a transition;
+        :meth:`srb_env.sim.simulation.Simulation.set_capture_gain`)."""
+        self.simulation.set_capture_gain(capture_gain)
+
     def set_steering(self, lead_deg: float, inside_stance: bool = False) -> None:
         """The steer lead (deg) and its gate on the inside foot from the next step on,
         until the next reset (a controller's own during a transition;

@@ -58,6 +58,23 @@ def steering(lead_deg: float, inside_stance: bool = False) -> Steering:
     return Steering(lead_deg, inside_stance)
 
 
+def capture_s_per_sqrt_m(capture_gain: float, gravity_mps2: float) -> float:
+    """The capture-point landing term's ``k / sqrt(g)`` (s/m^0.5) for ``capture_gain`` k
+    (``SimConfig.capture_gain``; a controller's own during a transition), 0 for k = 0.
+
+    Raises:
+        TypeError, ValueError: k not a finite number >= 0, or k > 0 without gravity.
+    """
+    gain = _checked_number("capture_gain", capture_gain, False)
+    if gain == 0.0:
+        return 0.0
+    if gravity_mps2 == 0:
+        raise ValueError(
+            "capture_gain needs gravity: the capture point is at infinity for gravity_mps2 = 0"
+        )
+    return gain / math.sqrt(gravity_mps2)
+
+
 def terrain_config(terrain: str | dict[str, Any]) -> dict[str, Any]:
     """The canonical config dict (``Terrain.config()``) of a terrain given by kind name or
     by a ``{"kind": ..., **params}`` dict; the terrain is built once to validate it.
@@ -206,10 +223,7 @@ class SimConfig:
                 f"({self.policy_hz})"
             )
         self._check_anchor_settings()
-        if self.capture_gain > 0 and self.gravity_mps2 == 0:
-            raise ValueError(
-                "capture_gain needs gravity: the capture point is at infinity for gravity_mps2 = 0"
-            )
+        capture_s_per_sqrt_m(self.capture_gain, self.gravity_mps2)
         if self.qp_solver not in QP_SOLVERS:
             raise ValueError(f"qp_solver {self.qp_solver!r}: choose one of {QP_SOLVERS}")
         check_force_limit(self.max_normal_force_n)
@@ -269,9 +283,7 @@ class SimConfig:
     def capture_s_per_sqrt_m(self) -> float:
         """``capture_gain / sqrt(g)`` (s/m^0.5): the capture term's time per square root
         of the COM height (0 without the term)."""
-        if self.capture_gain == 0.0:
-            return 0.0
-        return self.capture_gain / math.sqrt(self.gravity_mps2)
+        return capture_s_per_sqrt_m(self.capture_gain, self.gravity_mps2)
 
     @property
     def substeps(self) -> int:

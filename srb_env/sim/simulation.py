@@ -42,7 +42,7 @@ from srb_env.objects import (
 )
 from srb_env.reference import ReferenceSRB
 from srb_env.reference.clip import announce, load_clip
-from srb_env.sim.config import SimConfig, Steering, steering
+from srb_env.sim.config import SimConfig, Steering, capture_s_per_sqrt_m, steering
 from srb_env.sim.contact_qp import ContactQpSettings, ContactSolution
 from srb_env.sim.feet import ContactGeometry, FootState, place_contact_points
 from srb_env.sim.policy_step import PolicyStep, PushInput
@@ -355,7 +355,7 @@ class Simulation:
         tau = float(reference_time_s)
         if not math.isfinite(tau):
             raise ValueError(f"play: reference_time_s must be finite, got {tau}")
-        self._swap(ReferenceClock(ref), self._constants.gains)
+        self._swap(ReferenceClock(ref), self._constants.gains, self._constants.capture_s_per_sqrt_m)
         self._tau_s = tau
         self._set_reference()
 
@@ -375,7 +375,19 @@ class Simulation:
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"set_gains: {name} must be finite and >= 0, got {value}")
         if gains != self._constants.gains:
-            self._swap(self.clock, gains)
+            self._swap(self.clock, gains, self._constants.capture_s_per_sqrt_m)
+
+    def set_capture_gain(self, capture_gain: float) -> None:
+        """The capture-point landing term's k (``SimConfig.capture_gain``) from the next
+        step on (a controller's own during a transition); the next :meth:`reset`
+        restores the configured one.
+
+        Raises:
+            TypeError, ValueError: k not a finite number >= 0, or k > 0 without gravity.
+        """
+        time = capture_s_per_sqrt_m(capture_gain, self._config.gravity_mps2)
+        if time != self._constants.capture_s_per_sqrt_m:
+            self._swap(self.clock, self._constants.gains, time)
 
     def set_steering(self, lead_deg: float, inside_stance: bool = False) -> None:
         """With the "root" anchor, the steer lead (deg) and its gate on the inside foot
@@ -393,10 +405,13 @@ class Simulation:
         """The steer lead and its gate in force."""
         return self._steering
 
-    def _swap(self, clock: ReferenceClock, gains: PdGains) -> None:
-        """Play ``clock``'s clip with ``gains`` (same record types: no new compilation)."""
+    def _swap(self, clock: ReferenceClock, gains: PdGains, capture_s_per_sqrt_m: float) -> None:
+        """Play ``clock``'s clip with ``gains`` and the capture term's time per square root
+        of height (same record types: no new compilation)."""
         self.clock = clock
-        self._constants = self._constants._replace(reference=clock.table, gains=gains)
+        self._constants = self._constants._replace(
+            reference=clock.table, gains=gains, capture_s_per_sqrt_m=capture_s_per_sqrt_m
+        )
         self._bind_policy_step()
 
     # ------------------------------------------------------------ state
@@ -490,9 +505,9 @@ class Simulation:
         tau = float(reference_time_s)
         if not math.isfinite(tau):
             raise ValueError(f"reference_time_s must be finite, got {tau}")
-        configured = self._config.pd_gains
-        if self.clock is not self._own_clock or self._constants.gains != configured:
-            self._swap(self._own_clock, configured)
+        if not self.plays_configured_controller:
+            config = self._config
+            self._swap(self._own_clock, config.pd_gains, config.capture_s_per_sqrt_m)
         self._steering = self._config.steering
         now = self._reference_at(tau, self.clock.table)
         com = self._tracking_target(now.com_pos_m, now.com_pos_m, math.inf, self.terrain.surface)
@@ -706,10 +721,15 @@ class Simulation:
 
     @property
     def plays_configured_controller(self) -> bool:
-        """Whether the configured clip is played with the configured gains (no
-        :meth:`play` or :meth:`set_gains` since the reset)."""
-        configured = self._config.pd_gains
-        return self.clock is self._own_clock and self._constants.gains == configured
+        """Whether the configured clip is played with the configured gains and capture
+        term (no :meth:`play`, :meth:`set_gains` or :meth:`set_capture_gain` since the
+        reset)."""
+        config, constants = self._config, self._constants
+        return (
+            self.clock is self._own_clock
+            and constants.gains == config.pd_gains
+            and constants.capture_s_per_sqrt_m == config.capture_s_per_sqrt_m
+        )
 
     @property
     def policy_step(self) -> PolicyStep | None:
