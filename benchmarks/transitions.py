@@ -1,6 +1,6 @@
 """Transitions between controllers without additional training: issue 12's targets.
 
-For each pair (A, B) asked (default: walk_push -> run -> walk_push and walk_push -> jump
+For each pair (A, B) asked (default: walk_push -> run -> walk_push and walk_push -> jump_noise
 -> walk_push, the shipped policies that share the body anchor), ``--episodes`` seeded
 episodes of a plan A for 3-4 s, B for ``--b-seconds``, A for 4 s, each change blended
 over ``--blend-s`` (``trainers.blended_policy``); the first segment's length is drawn
@@ -19,7 +19,7 @@ phases. Reported per pair:
   and the ratio of the transition's to the larger steady figure of the two sides.
 
     .venv/bin/python benchmarks/transitions.py [--episodes 20] [--blend-s 0.5]
-        [--pairs walk_push:run walk_push:jump] [--env-kwargs JSON] [--no-jerk]
+        [--pairs walk_push:run walk_push:jump_noise] [--env-kwargs JSON] [--no-jerk]
 
 Prints a markdown table (docs/steering.md).
 """
@@ -175,7 +175,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--blend-s", type=float, default=0.5)
     parser.add_argument("--b-seconds", type=float, default=4.0)
-    parser.add_argument("--pairs", nargs="+", default=["walk_push:run", "walk_push:jump"])
+    parser.add_argument("--pairs", nargs="+", default=["walk_push:run", "walk_push:jump_noise"])
     parser.add_argument(
         "--env-kwargs", help="JSON, over the defaults " + json.dumps(DEFAULT_ENV_KWARGS)
     )

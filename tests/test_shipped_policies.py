@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -159,6 +162,28 @@ def test_shipped_steered_policy_turns_to_its_commands(name, turn_deg):
     assert np.median(settle_s) <= 2.0, settle_s
 
 
+def test_shipped_jump_noise_takes_in_the_walks_that_fell_the_jump():
+    """walk_push -> jump -> walk_push (scripts/plans/walk_jump_walk.toml, switched at
+    matched events, no training for it): the plan's seeds on which the clip-trained jump
+    falls in its own segment stand with jump_noise (its capture gain going with it)."""
+    from trainers.rollout import load_plan, record_plan
+
+    plan = load_plan(Path(__file__).parents[1] / "scripts" / "plans" / "walk_jump_walk.toml")
+    assert [s.controller for s in plan] == ["walk_push", "jump_noise", "walk_push"]
+    clip_trained = [
+        dataclasses.replace(s, controller="jump") if s.controller == "jump_noise" else s
+        for s in plan
+    ]
+    given = {"pushes": None}
+    for seed in (0, 13, 15):
+        recorder, fell, _, controllers = record_plan(clip_trained, "walk_push", given, seed)
+        assert fell == "com_too_low", seed  # the jump falls: the case is a real one
+        assert recorder.rollout().controller[-1, 0] == 1  # in the jump's segment
+        recorder, fell, _, controllers = record_plan(plan, "walk_push", given, seed)
+        assert fell is None, seed
+        assert [c.capture_gain for c in controllers] == [0.0, 1.0]  # each its own
+
+
 #: Every shipped policy, each with its MMIK deltas (issue 11's targets for each).
 SHIPPED = [
     "walk",
@@ -170,6 +195,7 @@ SHIPPED = [
     "walk_steer",
     "run_steer",
     "jump_steer",
+    "jump_noise",
 ]
 
 
