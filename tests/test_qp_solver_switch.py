@@ -176,6 +176,7 @@ def _trace(env: SRBTrackEnv, actions, seed: int = 5) -> np.ndarray:
 def _python_loop(env: SRBTrackEnv) -> SRBTrackEnv:
     """The same env stepping its QP steps in Python through ContactQp(solver="box")."""
     env.simulation._policy_step = None
+    env.simulation._policy_step_unbound = False  # and not bound again at the next step
     return env
 
 
@@ -189,7 +190,7 @@ def test_compiled_policy_step_gives_the_python_loop_trajectory(name, env_id, ter
             yield policy(obs0, 10) if k < 45 else rng.uniform(-1, 1, 10)
 
     compiled = _make(policy, env_id, terrain, pushes, "box")
-    assert compiled.simulation._policy_step is not None
+    assert compiled.simulation.policy_step is not None
     a = _trace(compiled, actions)
     b = _trace(_python_loop(_make(policy, env_id, terrain, pushes, "box")), actions)
     # Equal to round-off (measured: bit-identical here; the two paths sum a push point

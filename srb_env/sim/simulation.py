@@ -319,18 +319,11 @@ class Simulation:
 
     def _bind_policy_step(self) -> None:
         """qp_solver "box": a policy step's QP steps in one compiled call (policy_step.py),
-        bound to the clip being played and the gains in force."""
+        bound to the clip being played and the gains and capture term in force. It is
+        bound where it is next used (:attr:`policy_step`): binding costs several steps,
+        and a blend changes the gains and the capture gain between two steps."""
         self._policy_step = None
-        if self._config.qp_solver == "box":
-            self._policy_step = PolicyStep(
-                self._constants,
-                self.clock.ref,
-                self.srb.qp,
-                self.feet.record,
-                self.contacts,
-                (self._config.substeps, self._config.dt_s),
-                self._body,
-            )
+        self._policy_step_unbound = self._config.qp_solver == "box"
 
     # ------------------------------------------------------------ what is played
 
@@ -682,8 +675,9 @@ class Simulation:
             control = self._lean_into_boxes(control)
         fallback, iterations = False, 0
         substeps = config.substeps
-        if self._policy_step is not None and not self._boxes:  # one compiled call
-            done = self._policy_step(body, control, self._anchor, self._tau_s, self.push_input())
+        policy_step = self.policy_step
+        if policy_step is not None and not self._boxes:  # one compiled call
+            done = policy_step(body, control, self._anchor, self._tau_s, self.push_input())
             solution, fallback, iterations = done.contact, done.fallback, done.qp_iterations
             self._tau_s, self._push_steps_left = done.tau_s, done.push_steps_left
             self._push_now = done.push_now
@@ -735,6 +729,17 @@ class Simulation:
     def policy_step(self) -> PolicyStep | None:
         """The compiled policy step bound to the clip played and the gains in force
         (``qp_solver="box"``; None for OSQP); a new object after every rebinding."""
+        if self._policy_step_unbound:
+            self._policy_step = PolicyStep(
+                self._constants,
+                self.clock.ref,
+                self.srb.qp,
+                self.feet.record,
+                self.contacts,
+                (self._config.substeps, self._config.dt_s),
+                self._body,
+            )
+            self._policy_step_unbound = False
         return self._policy_step
 
     def push_input(self) -> PushInput:
@@ -756,8 +761,8 @@ class Simulation:
         self._tau_s, self._push_steps_left = advanced.tau_s, advanced.push_steps_left
         self._push_now = None
         if advanced.pushed:
-            self._push_now = (self._push_force_n, self._policy_step.last_push_point_m())
-        self._forces_n[:] = self._policy_step.last_forces_n()
+            self._push_now = (self._push_force_n, self.policy_step.last_push_point_m())
+        self._forces_n[:] = self.policy_step.last_forces_n()
         self._steps = advanced.steps
         self._rate = advanced.phase_rate
         self._tracking_com_m = advanced.tracking_com_pos_m
