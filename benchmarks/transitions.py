@@ -64,33 +64,31 @@ def episode_plan(a: str, b: str, seed: int, b_seconds: float, blend_s: float) ->
     ]
 
 
-def transition_spans(controller: np.ndarray, time_s: np.ndarray) -> list[tuple[float, float]]:
-    """(start, end) times (s) of each transition in a rollout's (N, 2) ``controller``
-    pairs: from the first step off the controller before alone to the first step under
-    the next alone (a switch: one step). Transitions start at a gait event after their
-    segment's start (``BlendedController.start``), so they are read off the rollout."""
-    spans, begin = [], None
-    for k in range(1, len(controller)):
-        if (controller[k] == controller[k - 1]).all():
-            continue
-        if controller[k - 1, 0] == controller[k - 1, 1]:
-            begin = time_s[k]
-        if controller[k, 0] == controller[k, 1]:
-            spans.append((begin, time_s[k]))
-    return spans
-
-
 def transition_starts(controller: np.ndarray, time_s: np.ndarray) -> list[float]:
     """The times (s) at which each transition of a rollout's (N, 2) ``controller`` pairs
-    began, the last one perhaps unfinished: a fall counts against the segment whose
-    controller was in force or blending in (a segment's transition waits for a gait
-    event, up to a cycle of the controller before, so the plan's times do not say)."""
+    began (the first step off the controller before alone), the last one perhaps
+    unfinished: a fall counts against the segment whose controller was in force or
+    blending in (a segment's transition waits for a gait event, up to a cycle of the
+    controller before, so the plan's times do not say)."""
     return [
         float(time_s[k])
         for k in range(1, len(controller))
         if controller[k - 1, 0] == controller[k - 1, 1]
         and (controller[k] != controller[k - 1]).any()
     ]
+
+
+def transition_spans(controller: np.ndarray, time_s: np.ndarray) -> list[tuple[float, float]]:
+    """(start, end) times (s) of each finished transition in a rollout's (N, 2)
+    ``controller`` pairs: from :func:`transition_starts` to the first step under the next
+    controller alone (a switch: one step). Transitions start at a gait event after their
+    segment's start (``BlendedController.start``), so they are read off the rollout."""
+    ends = [
+        float(time_s[k])
+        for k in range(1, len(controller))
+        if controller[k, 0] == controller[k, 1] and (controller[k] != controller[k - 1]).any()
+    ]
+    return list(zip(transition_starts(controller, time_s), ends, strict=False))
 
 
 def windows(spans: list[tuple[float, float]], end_s: float) -> tuple[list, list]:
