@@ -370,6 +370,29 @@ def test_contact_timing_scales_the_phase_rate(walk_env, tau, lift_m, factor):
     assert info["reference_time_s"] == pytest.approx(tau + factor / walk_env.policy_hz)
 
 
+def test_ballistic_flight_lands_the_reference_where_the_body_comes_down():
+    """Zero action from the jump's apex with the body 0.1 m below its reference: the body
+    falls ballistically (no foot in stance), and with ``ballistic_flight`` the clock
+    brings the reference's first touch-down to the step where the body has come down to
+    the reference's height there; on the signed stride clock alone (early contacts
+    doubled) the reference lands with the body still 8 cm below it."""
+    gap_m = {}
+    for ballistic in (False, True):
+        params = {"signed_stride": True, "ballistic_flight": ballistic}
+        env = SRBTrackEnv(motion="jump", phase_params=params)
+        env.reset(seed=0, options={"reference_time_s": 1.0})
+        env.simulation.body.position_m[2] -= 0.1  # the live state, moved by hand
+        for _ in range(30):
+            env.step(np.zeros(10))
+            snap = env.snapshot()
+            if snap.reference.contact.any():
+                break
+        assert snap.reference.contact.any()
+        gap_m[ballistic] = snap.com_pos_m[2] - snap.reference.com_pos_m[2]
+    assert abs(gap_m[True]) < 0.01
+    assert gap_m[False] < -0.05
+
+
 def test_reference_anchor_keyword():
     with pytest.raises(
         ValueError, match=r"reference_anchor 'x': choose one of \('world', 'body', 'root'\)"

@@ -30,7 +30,12 @@ from srb_env.task.observation import (
     observation_vector,
     quat_xyzw_one,
 )
-from srb_env.task.phase import PhaseParams, contact_timing_scale, stride_scale
+from srb_env.task.phase import (
+    PhaseParams,
+    ballistic_flight_scale,
+    contact_timing_scale,
+    stride_scale,
+)
 from srb_env.task.push import PushSchedule
 from srb_env.task.reward import RewardWeights, reward_terms
 from srb_env.task.termination import height_bounds_m, termination_reason
@@ -133,6 +138,25 @@ def test_phase_rate_rules():
         PhaseParams(beta=-1.0).checked()
     with pytest.raises(ValueError, match=r"phase_params.*unknown"):
         TaskConfig(phase_params={"betta": 0.3})
+    with pytest.raises(TypeError, match="ballistic_flight must be a bool"):
+        PhaseParams(ballistic_flight=1).checked()
+
+
+def test_ballistic_flight_rate_lands_the_reference_with_the_body():
+    g, up_mps, left_s = 9.81, 1.0, 0.3  # 0.3 s to the touch-down, past the apex (0.1 s)
+    # on the reference: both land together at the nominal rate
+    assert ballistic_flight_scale(0.0, up_mps, up_mps, left_s, g) == pytest.approx(1.0)
+    # 5 cm low: the body lands t earlier, with e + v t - g t^2 / 2 = landing height
+    fast = ballistic_flight_scale(-0.05, up_mps, up_mps, left_s, g)
+    fall_s = left_s / fast
+    landing_m = up_mps * left_s - g * left_s**2 / 2
+    assert 1.0 < fast < 2.0
+    assert -0.05 + up_mps * fall_s - g * fall_s**2 / 2 == pytest.approx(landing_m)
+    assert 0.5 < ballistic_flight_scale(0.05, up_mps, up_mps, left_s, g) < 1.0
+    # below the landing height and falling, or a body that cannot rise to it: at once
+    assert ballistic_flight_scale(-1.0, -1.0, up_mps, left_s, g) == 2.0
+    assert ballistic_flight_scale(-0.5, 0.5, 3.0, left_s, g) == 2.0
+    assert ballistic_flight_scale(2.0, 0.0, up_mps, left_s, g) == 0.5  # far above: slowest
 
 
 def test_action_is_clipped_scaled_and_nan_is_named():

@@ -79,6 +79,7 @@ class TaskConstants(NamedTuple):
         window_s: one policy step (s).
         mean_speed_mps: v_bar of eq. 5 (m/s), the played clip's.
         action_scale: the action's multiplier after clipping.
+        gravity_mps2: g (m/s^2), for the phase clock's ballistic flight rule.
     """
 
     phase_params: PhaseParams
@@ -86,6 +87,7 @@ class TaskConstants(NamedTuple):
     window_s: float
     mean_speed_mps: float
     action_scale: float
+    gravity_mps2: float
 
 
 class EnvStepConstants(NamedTuple):
@@ -176,6 +178,7 @@ def env_step(
             surface_point(surface, position[0], position[1])[0],
             task.window_s,
             task.mean_speed_mps,
+            task.gravity_mps2,
         ),
         now,
         task.phase_params,
@@ -292,6 +295,7 @@ class CompiledEnvStep:
                 sim.policy_dt_s,
                 sim.clock.mean_speed_mps,
                 task.config.action_scale,
+                sim.config.gravity_mps2,
             ),
         )
         self._buffers = policy.buffers

@@ -16,6 +16,13 @@ the phase rate relative to the reference's, ``(dpsi/dt) / (dpsi_hat/dt)``:
   doubled. Heights are measured above the terrain under the COM. Both rules are
   re-evaluated every policy step, so a late touch-down is approached at half speed for as
   long as the COM stays high (a gradual delay, as the supplement intends).
+* ballistic flight (``ballistic_flight``, ours, off by default): while the reference has
+  no foot in stance, the body flies ballistically whatever the policy does, so the clock
+  is set to bring the reference's next touch-down to the moment the body comes down to
+  the reference's landing height (:func:`ballistic_flight_scale`), in place of the two
+  rules above. Without it a stride rule that reads the body's horizontal speed runs the
+  flight at another rate than gravity does, and a body that lands before its reference
+  finds both feet still in swing.
 """
 
 from __future__ import annotations
@@ -52,6 +59,8 @@ class PhaseParams(NamedTuple):
         signed_stride: False for eq. 5 as printed; True for the signed stride rule of
             :func:`signed_stride_scale` (beta then dimensionless), which lets the clock
             run slower as well as faster, so strides keep the clip's length.
+        ballistic_flight: True: through the reference's flights the clock follows the
+            body's ballistic fall (:func:`ballistic_flight_scale`) instead.
     """
 
     beta: float = DEFAULT_BETA
@@ -60,6 +69,7 @@ class PhaseParams(NamedTuple):
     late_scale: float = 0.5
     early_scale: float = 2.0
     signed_stride: bool = False
+    ballistic_flight: bool = False
 
     def checked(self) -> PhaseParams:
         """The same parameters as floats, validated.
@@ -68,11 +78,12 @@ class PhaseParams(NamedTuple):
             ValueError: a negative or non-finite threshold or weight, or a non-positive
                 factor (the message names it).
         """
-        values = PhaseParams(*(float(v) for v in self[:-1]), bool(self.signed_stride))
-        if not isinstance(self.signed_stride, bool | np.bool_):
-            raise TypeError(
-                f"phase_params.signed_stride must be a bool, got {self.signed_stride!r}"
-            )
+        for name in ("signed_stride", "ballistic_flight"):
+            if not isinstance(getattr(self, name), bool | np.bool_):
+                raise TypeError(f"phase_params.{name} must be a bool, got {getattr(self, name)!r}")
+        values = PhaseParams(
+            *(float(v) for v in self[:-2]), bool(self.signed_stride), bool(self.ballistic_flight)
+        )
         for name in ("beta", "late_threshold_m", "early_threshold_m"):
             value = getattr(values, name)
             if not (math.isfinite(value) and value >= 0):
@@ -142,6 +153,44 @@ def contact_timing_scale(
     return 1.0
 
 
+@inner_kernel
+def ballistic_flight_scale(
+    height_error_m: float,
+    vertical_velocity_mps: float,
+    reference_vertical_velocity_mps: float,
+    time_to_touchdown_s: float,
+    gravity_mps2: float,
+) -> float:
+    """The phase rate through a flight that lands the reference when the body lands.
+
+    The reference's landing height is its COM height now advanced ballistically by the
+    reference time left to its touch-down (``v_hat_z T - g T^2 / 2``); the body reaches
+    it at the later root t of ``e + v_z t - g t^2 / 2 = v_hat_z T - g T^2 / 2`` (e the
+    height error), and the rate is T / t within the stride rule's bounds [0.5, 2]: the
+    upper bound when the body is already below that height and falling, or cannot rise
+    to it.
+
+    Args:
+        height_error_m: e = y - y_hat, the COM height minus the reference's (m).
+        vertical_velocity_mps: the body's COM vertical velocity (m/s).
+        reference_vertical_velocity_mps: the reference's (m/s).
+        time_to_touchdown_s: T, reference time to the reference's next touch-down (s), > 0.
+        gravity_mps2: g (m/s^2), > 0.
+    """
+    left = time_to_touchdown_s
+    rise_m = reference_vertical_velocity_mps * left - 0.5 * gravity_mps2 * left * left
+    above_body_m = rise_m - height_error_m  # the landing height over the body's now
+    v = vertical_velocity_mps
+    disc = v * v - 2.0 * gravity_mps2 * above_body_m
+    low, high = STRIDE_SCALE_BOUNDS
+    if disc <= 0.0:
+        return high
+    fall_s = (v + math.sqrt(disc)) / gravity_mps2
+    if fall_s * high <= left:
+        return high
+    return max(left / fall_s, low)
+
+
 class PhaseInputs(NamedTuple):
     """What the phase rate of one policy step depends on (see :func:`phase_rate`).
 
@@ -151,6 +200,7 @@ class PhaseInputs(NamedTuple):
         touchdowns_s: (F,) each foot's next touch-down time (inf: none ahead).
         window_s: the policy step (s) at reference rate.
         mean_speed_mps: v_bar (m/s).
+        gravity_mps2: g (m/s^2), for the ballistic flight rule.
     """
 
     linear_velocity_mps: np.ndarray
@@ -158,6 +208,7 @@ class PhaseInputs(NamedTuple):
     touchdowns_s: np.ndarray
     window_s: float
     mean_speed_mps: float
+    gravity_mps2: float
 
 
 @register_jitable
@@ -168,6 +219,7 @@ def phase_inputs(
     ground_height_m: float,
     window_s: float,
     mean_speed_mps: float,
+    gravity_mps2: float,
 ) -> PhaseInputs:
     """The :class:`PhaseInputs` of the coming policy step.
 
@@ -182,6 +234,7 @@ def phase_inputs(
         ground_height_m: the terrain's height under the COM (m).
         window_s: the policy step (s).
         mean_speed_mps: v_bar (m/s).
+        gravity_mps2: g (m/s^2).
     """
     height_m = body.position_m[2] - ground_height_m  # y, above the terrain under the COM
     return PhaseInputs(
@@ -190,13 +243,15 @@ def phase_inputs(
         touchdowns_s,
         window_s,
         mean_speed_mps,
+        gravity_mps2,
     )
 
 
 @njit(cache=True)
 def phase_rate(inputs: PhaseInputs, reference, params: PhaseParams) -> float:
     """dpsi/dt over the reference's for the coming policy step: eq. 5 times section 2's
-    contact-timing factor.
+    contact-timing factor (with ``ballistic_flight``, the ballistic rate through the
+    reference's flights instead).
 
     Args:
         inputs: the simulated side (velocity, height error, touch-down schedule).
@@ -204,6 +259,20 @@ def phase_rate(inputs: PhaseInputs, reference, params: PhaseParams) -> float:
             ``time_s``, ``com_vel_mps``, ``contact`` are read).
         params: the adjustment's parameters.
     """
+    touchdowns_s = inputs.touchdowns_s
+    if params.ballistic_flight and inputs.gravity_mps2 > 0.0:
+        in_flight, next_touchdown_s = True, math.inf
+        for j in range(touchdowns_s.shape[0]):
+            in_flight &= not reference.contact[j]
+            next_touchdown_s = min(next_touchdown_s, touchdowns_s[j])
+        if in_flight and math.isfinite(next_touchdown_s):
+            return ballistic_flight_scale(
+                inputs.height_error_m,
+                inputs.linear_velocity_mps[2],
+                reference.com_vel_mps[2],
+                next_touchdown_s - reference.time_s,
+                inputs.gravity_mps2,
+            )
     dv = np.empty(3)
     dv_sq = 0.0
     for i in range(3):  # (element loops compile faster than array expressions)
@@ -216,7 +285,6 @@ def phase_rate(inputs: PhaseInputs, reference, params: PhaseParams) -> float:
     else:
         rate = stride_scale(math.sqrt(dv_sq), inputs.mean_speed_mps, params.beta)
     window_end = reference.time_s + rate * inputs.window_s
-    touchdowns_s = inputs.touchdowns_s
     due = awaiting = False
     for j in range(touchdowns_s.shape[0]):
         due |= touchdowns_s[j] < window_end

@@ -87,7 +87,7 @@ class TrackingTask:
         )
         self._phase_rate = specialise(
             phase_rate,
-            PhaseInputs(np.zeros(3), 0.0, np.zeros(2), 0.0, 0.0),
+            PhaseInputs(np.zeros(3), 0.0, np.zeros(2), 0.0, 0.0, 0.0),
             sim.clock.state_template(),
             self.config.phase_params,
         )
@@ -178,6 +178,7 @@ class TrackingTask:
                 sim.ground_height_m(position[0], position[1]),
                 sim.policy_dt_s,
                 sim.clock.mean_speed_mps,
+                sim.config.gravity_mps2,
             ),
             now,
             self._phase_params,
