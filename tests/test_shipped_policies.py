@@ -184,6 +184,41 @@ def test_shipped_jump_noise_takes_in_the_walks_that_fell_the_jump():
         assert [c.capture_gain for c in controllers] == [0.0, 1.0]  # each its own
 
 
+def test_shipped_jump_steer_lands_the_walk_it_takes_in_on_its_ballistic_clock(tmp_path):
+    """walk_steer -> jump_steer -> walk_steer, switched at matched events with no training
+    for it (the episodes of benchmarks/transitions.py's seeds 13 and 101): the walk hands
+    over above the jump's crouch, so the body leaves slower than the clip. On the signed
+    stride clock alone the jump plays its flight slower than the body falls, and both feet
+    are still in swing when it comes down; with the ballistic flight rule its policy file
+    names, the reference lands with the body and the episode stands."""
+    import json
+    import shutil
+
+    from trainers.rollout import PlanSegment, record_plan
+
+    shipped = policies_dir() / "jump_steer"
+    settings = json.loads((shipped / "policy.json").read_text())
+    assert settings["env_kwargs"]["phase_params"]["ballistic_flight"] is True
+    settings["env_kwargs"]["phase_params"]["ballistic_flight"] = False
+    stride_clock = tmp_path / "jump_steer_stride_clock"
+    stride_clock.mkdir()
+    shutil.copy(shipped / "policy.npz", stride_clock)
+    (stride_clock / "policy.json").write_text(json.dumps(settings))
+    for seed, walk_s in ((13, 3.794), (101, 3.888)):
+        for jump, falls in ((str(stride_clock), True), ("jump_steer", False)):
+            plan = [
+                PlanSegment(None, walk_s, "walk_steer"),
+                PlanSegment(None, 4.0, jump, 0.0),
+                PlanSegment(None, 4.0, "walk_steer", 0.0),
+            ]
+            recorder, fell, _, _ = record_plan(plan, "walk_steer", {"pushes": None}, seed)
+            rollout = recorder.rollout()
+            assert (fell is not None) == falls, (seed, jump)
+            if falls:  # in the first flight, both feet in swing
+                assert rollout.controller[-1, 0] == 1
+                assert not rollout.contact[-1].any()
+
+
 #: Every shipped policy, each with its MMIK deltas (issue 11's targets for each).
 SHIPPED = [
     "walk",
