@@ -557,6 +557,55 @@ def test_a_capture_term_set_at_run_time_steps_as_configured_and_a_reset_restores
         weightless.set_capture_gain(0.5)
 
 
+@pytest.mark.parametrize(
+    ("solver", "base", "given", "set_at_run_time"),
+    [
+        ("box", {}, {"max_normal_force_n": 300.0, "qp_yaw_weight": 0.2},
+         lambda env: env.set_contact_limits(300.0, 0.2)),
+        ("osqp", {}, {"max_normal_force_n": 300.0, "qp_yaw_weight": 0.2},
+         lambda env: env.set_contact_limits(300.0, 0.2)),
+        ("box", {"reference_anchor": "body"}, {"path_pull_m": 0.1},
+         lambda env: env.set_path_pull(0.1)),
+    ],
+)  # fmt: skip
+def test_contact_limits_and_path_pull_set_at_run_time_step_as_configured(
+    solver, base, given, set_at_run_time
+):
+    """``set_contact_limits`` and ``set_path_pull`` (a controller's own in a transition)
+    run the same trajectory, bit for bit, as an env configured with them, off the
+    compiled step; a reset restores the configured ones."""
+    actions = np.random.default_rng(8).uniform(-1, 1, (60, 10))
+    runs = {}
+    for name, kwargs in (("configured", {**base, **given}), ("set", base), ("none", base)):
+        env = SRBTrackEnv(motion="walk", qp_solver=solver, **kwargs)
+        env.reset(seed=2)
+        if name == "set":
+            set_at_run_time(env)
+            assert not env.simulation.plays_configured_controller
+        runs[name] = [env.step(a)[0] for a in actions]
+        if name == "set":
+            env.reset(seed=2)
+            assert env.simulation.plays_configured_controller
+            runs["reset"] = [env.step(a)[0] for a in actions]
+    for x, y in zip(runs["configured"], runs["set"], strict=True):
+        np.testing.assert_array_equal(x, y)
+    for x, y in zip(runs["none"], runs["reset"], strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert not np.array_equal(runs["set"][-1], runs["none"][-1])  # the setting matters
+
+
+def test_contact_limits_and_path_pull_refuse_bad_values():
+    env = SRBTrackEnv(motion="walk")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="max_normal_force_n must be None or a number > 0"):
+        env.set_contact_limits(-1.0, 1.0)
+    with pytest.raises(ValueError, match="yaw_weight must be finite and > 0, got 0"):
+        env.set_contact_limits(None, 0.0)
+    with pytest.raises(ValueError, match=r"path_pull_m 0\.2 needs reference_anchor 'body'"):
+        env.set_path_pull(0.2)
+    assert env.simulation.plays_configured_controller  # nothing was changed
+
+
 def test_a_stiffer_yaw_row_turns_the_body_faster_and_set_gains_keeps_it_apart():
     turned = {}
     for kp_yaw in (None, 300.0):

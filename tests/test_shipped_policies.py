@@ -219,6 +219,30 @@ def test_shipped_jump_steer_lands_the_walk_it_takes_in_on_its_ballistic_clock(tm
                 assert not rollout.contact[-1].any()
 
 
+def test_walk_env_hands_over_to_run_env_with_its_own_contact_limits():
+    """walk_env -> run_env -> walk_env, blended over 1 s (benchmarks/transitions.py's
+    episode of seed 0, training randomisation off): walk_env was trained with a normal
+    force cap of 850 N a point, a 0.5 m path pull and a yaw weight of 0.2; run with
+    them, as it was before each controller's own travelled with it, the run fell in each
+    of the benchmark's 20 episodes. Each controller now steps with its own (run_env: no
+    cap, no pull, yaw weight 1), and the episode stands."""
+    from trainers.rollout import PlanSegment, record_plan
+
+    plan = [
+        PlanSegment(None, 3.521, "walk_env"),
+        PlanSegment(None, 4.0, "run_env", 1.0),
+        PlanSegment(None, 4.0, "walk_env", 1.0),
+    ]
+    given = {"pushes": None, "randomize": None}
+    recorder, fell, _, controllers = record_plan(plan, "walk_env", given, 0)
+    assert fell is None
+    assert [c.max_normal_force_n for c in controllers] == [850.0, None]
+    held = {**given, "max_normal_force_n": 850.0, "path_pull_m": 0.5, "qp_yaw_weight": 0.2}
+    recorder, fell, _, _ = record_plan(plan, "walk_env", held, 0)
+    assert fell is not None
+    assert recorder.rollout().controller[-1, 1] == 1  # with the run in force
+
+
 #: Every shipped policy, each with its MMIK deltas (issue 11's targets for each).
 SHIPPED = [
     "walk",

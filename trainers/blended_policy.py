@@ -14,8 +14,10 @@ later) over ``blend_s`` seconds of reference time (0: a switch). During the blen
   taken against its own clip (:func:`observation_against`), through its own normaliser;
   the actions are blended with the weight, and so are the PD gains (``set_gains``), the
   steer lead (``set_steering``; its gate on the inside foot is the controller's with
-  the larger weight) and the capture-point landing gain (``set_capture_gain``); the
-  phase clock (``set_phase_params``) is that of the controller with the larger weight;
+  the larger weight), the capture-point landing gain (``set_capture_gain``) and the pull
+  to the clip's path (``set_path_pull``); the phase clock (``set_phase_params``) and the
+  contact QP's normal-force cap and yaw weight (``set_contact_limits``) are those of the
+  controller with the larger weight;
 * once the weight is 1 and the blended contacts agree with B's (at most a cycle of B
   later), the env plays B's clip, placed where the blend left it.
 
@@ -26,9 +28,9 @@ The controllers must share the settings that shape one simulation
 :func:`check_shared_settings` says which differ, and the caller either gives those
 settings explicitly (every controller then runs with them, the others away from their
 training setting) or uses controllers trained alike (walk_steer with root-anchored
-run_steer, jump_steer). The PD gains, the steering, the phase clock and the capture gain
-go with each controller, as it was trained (:func:`run_together` applies any given for
-all).
+run_steer, jump_steer). The PD gains, the steering, the phase clock, the capture gain,
+the path pull and the contact limits go with each controller, as it was trained
+(:func:`run_together` applies any given for all).
 """
 
 from __future__ import annotations
@@ -104,6 +106,9 @@ class Controller:
         steering: its steer lead and gate (``steer_lead_deg``, ``steer_inside_stance``).
         phase_params: its phase clock (eq. 5 or the signed stride rule, the timing rules).
         capture_gain: its capture-point landing term's k (``capture_gain``).
+        path_pull_m: its pull to the clip's path (m, ``path_pull_m``; the "body" anchor).
+        max_normal_force_n: its contact QP's cap per point (N; None: none).
+        qp_yaw_weight: its contact QP's yaw weight (``qp_yaw_weight``).
         settings: its training settings (:func:`training_settings`).
     """
 
@@ -117,6 +122,9 @@ class Controller:
     steering: Steering
     phase_params: PhaseParams
     capture_gain: float
+    path_pull_m: float
+    max_normal_force_n: float | None
+    qp_yaw_weight: float
     settings: dict[str, Any]
 
     @property
@@ -149,13 +157,16 @@ class Controller:
             steering=steer,
             phase_params=phase_params(settings["phase_params"]),
             capture_gain=float(settings["capture_gain"]),
+            path_pull_m=float(settings["path_pull_m"]),
+            max_normal_force_n=settings["max_normal_force_n"],
+            qp_yaw_weight=float(settings["qp_yaw_weight"]),
             settings=settings,
         )
 
     def with_given(self, given: dict[str, Any]) -> Controller:
-        """This controller run with the steer settings, the phase clock and the capture
-        gain of ``given`` (env keywords given for every controller of a plan) in place of
-        its own.
+        """This controller run with the steer settings, the phase clock, the capture
+        gain, the path pull and the contact limits of ``given`` (env keywords given for
+        every controller of a plan, checked by the env they build) in place of its own.
 
         Raises:
             TypeError, ValueError: a bad steer setting, phase clock or capture gain (named).
@@ -171,7 +182,13 @@ class Controller:
         capture = given.get("capture_gain", self.capture_gain)
         capture_s_per_sqrt_m(capture, self.settings["gravity_mps2"])  # checked here
         return dataclasses.replace(
-            self, steering=steer, phase_params=clock, capture_gain=float(capture)
+            self,
+            steering=steer,
+            phase_params=clock,
+            capture_gain=float(capture),
+            path_pull_m=given.get("path_pull_m", self.path_pull_m),
+            max_normal_force_n=given.get("max_normal_force_n", self.max_normal_force_n),
+            qp_yaw_weight=given.get("qp_yaw_weight", self.qp_yaw_weight),
         )
 
 
@@ -350,6 +367,8 @@ class BlendedController:
         self.env.set_steering(*controller.steering)
         self.env.set_phase_params(controller.phase_params)
         self.env.set_capture_gain(controller.capture_gain)
+        self.env.set_path_pull(controller.path_pull_m)
+        self.env.set_contact_limits(controller.max_normal_force_n, controller.qp_yaw_weight)
 
     def _finish(self) -> None:
         blend = self._blend
@@ -378,8 +397,9 @@ class BlendedController:
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """The action for the env's observation ``obs`` (blended during a transition);
-        during a blend also sets the blended PD gains, steer lead and capture gain, and
-        the phase clock of the controller with the larger weight, for the coming step."""
+        during a blend also sets the blended PD gains, steer lead, capture gain and path
+        pull, and the phase clock and contact limits of the controller with the larger
+        weight, for the coming step."""
         action_dim = self.env.action_space.shape[0]
         if self._blend is None:
             return self.controllers[self.active].policy(obs, action_dim)
@@ -404,6 +424,8 @@ class BlendedController:
         self.env.set_phase_params(larger.phase_params)
         capture = (1 - weight) * first.capture_gain + weight * second.capture_gain
         self.env.set_capture_gain(capture)
+        self.env.set_path_pull((1 - weight) * first.path_pull_m + weight * second.path_pull_m)
+        self.env.set_contact_limits(larger.max_normal_force_n, larger.qp_yaw_weight)
         return ((1 - weight) * actions[0] + weight * actions[1]).astype(np.float32)
 
     def _target_rel(self, snap: Snapshot, clip_heading_rad: float) -> float:

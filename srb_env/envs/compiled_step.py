@@ -27,8 +27,9 @@ Supported: ``qp_solver="box"``, the "world" and "body" reference anchors, any te
 push schedules, a heading command set by ``set_command``. Not supported (``SRBTrackEnv.
 step_into`` then takes the Python step, :func:`unsupported_reason` says why): the OSQP
 solver, the "root" anchor, boxes (``obstacles``), heading schedules (``heading_commands``),
-another clip played (``play_reference``), other gains (``set_gains``) or another
-capture term (``set_capture_gain``).
+another clip played (``play_reference``), other gains (``set_gains``), another
+capture term (``set_capture_gain``), path pull (``set_path_pull``) or contact limits
+(``set_contact_limits``).
 
 The kernel compiles where it is first bound (the box path's first ``step_into``), never
 on the default OSQP path.
@@ -250,8 +251,9 @@ def unsupported_reason(env: SRBTrackEnv) -> str | None:
         return "a heading schedule (heading_commands) draws its commands in Python"
     if not sim.plays_configured_controller:
         return (
-            "another clip, other gains or another capture term is played (play_reference / "
-            "set_gains / set_capture_gain)"
+            "another clip, other gains, capture term, path pull or contact limits are "
+            "played (play_reference / set_gains / set_capture_gain / set_path_pull / "
+            "set_contact_limits)"
         )
     if not env.task.plays_configured_clock:
         return "another phase clock is set (set_phase_params)"

@@ -451,6 +451,17 @@ class SRBTrackEnv(gym.Env):
         :meth:`srb_env.sim.simulation.Simulation.set_capture_gain`)."""
         self.simulation.set_capture_gain(capture_gain)
 
+    def set_path_pull(self, path_pull_m: float) -> None:
+        """With the "body" anchor, the pull to the clip's path (m) from the next step on,
+        until the next reset (:meth:`srb_env.sim.simulation.Simulation.set_path_pull`)."""
+        self.simulation.set_path_pull(path_pull_m)
+
+    def set_contact_limits(self, max_normal_force_n: float | None, qp_yaw_weight: float) -> None:
+        """The contact QP's normal-force cap (N; None: none) and yaw weight from the next
+        step on, until the next reset
+        (:meth:`srb_env.sim.simulation.Simulation.set_contact_limits`)."""
+        self.simulation.set_contact_limits(max_normal_force_n, qp_yaw_weight)
+
     def set_steering(self, lead_deg: float, inside_stance: bool = False) -> None:
         """The steer lead (deg) and its gate on the inside foot from the next step on,
         until the next reset (a controller's own during a transition;

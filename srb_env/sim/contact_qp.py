@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -298,13 +298,6 @@ class ContactQp:
         self.last_stance_solve: StanceSolve | None = None
         # The kernels' records, as the plain tuples they receive (contact_qp_kernels).
         self._body = tuple(params.record)
-        self._cost = tuple(
-            CostScaling(
-                reg=settings.weight_lambda / settings.weight_acc,
-                cost_scale=COST_SCALE,
-                yaw_scale=math.sqrt(settings.yaw_weight),
-            )
-        )
         n_pts = settings.max_contacts
         no_index = np.zeros(0, dtype=np.int64)
         # OSQP's buffers of a stance without active points (never written).
@@ -324,8 +317,24 @@ class ContactQp:
         )
         self._stance_values = tuple(self._stance)
         self._free = np.zeros(6)
-        #: The box path's constants and its state between steps (stance cache, warm
-        #: starts), shared with the compiled policy step (srb_env.sim.policy_step).
+        #: The box path's state between steps (stance cache, warm starts), shared with
+        #: the compiled policy step (srb_env.sim.policy_step) as its constants
+        #: (``box_settings``) are.
+        self.box_cache = BoxStanceCache.empty(n_pts)
+        self._set_cost_and_bounds()
+
+    def _set_cost_and_bounds(self) -> None:
+        """The records that read the yaw weight and the normal-force cap: OSQP's cost
+        scaling and the box path's constants (its per-stance OSQP solvers carry the cap:
+        they are set up again where next used)."""
+        settings = self.settings
+        self._cost = tuple(
+            CostScaling(
+                reg=settings.weight_lambda / settings.weight_acc,
+                cost_scale=COST_SCALE,
+                yaw_scale=math.sqrt(settings.yaw_weight),
+            )
+        )
         self.box_settings = BoxContactSettings(
             settings.friction_mu,
             settings.weight_lambda / settings.weight_acc,
@@ -333,7 +342,26 @@ class ContactQp:
             edge_limit_n(settings.max_normal_force_n, settings.friction_mu),
             math.sqrt(settings.yaw_weight),
         )
-        self.box_cache = BoxStanceCache.empty(n_pts)
+        self._solvers.clear()
+        self._solver = None
+        self._stance = self._stance._replace(points_m=np.full_like(self._stance.points_m, np.nan))
+        self._stance_values = tuple(self._stance)
+
+    def set_limits(self, max_normal_force_n: float | None, yaw_weight: float) -> None:
+        """Solve with another normal-force cap and yaw weight (``ContactQpSettings``'
+        ``max_normal_force_n`` and ``yaw_weight``) from the next solve on: a controller's
+        own during a transition. The next solves start cold.
+
+        Raises:
+            TypeError, ValueError: a bad cap or weight (named).
+        """
+        settings = replace(
+            self.settings, max_normal_force_n=max_normal_force_n, yaw_weight=yaw_weight
+        )
+        if settings != self.settings:
+            self.settings = settings
+            self._set_cost_and_bounds()
+            self.reset()
 
     def solve(
         self,

@@ -26,7 +26,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import deque
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -60,7 +60,7 @@ from srb_env.sim.rigid_body import (
     StateRecord,
     wrench_of_point_force,
 )
-from srb_env.sim.srb_sim import PdGains, SrbSimulator, pd_gains
+from srb_env.sim.srb_sim import SrbSimulator, pd_gains
 from srb_env.sim.substep import Control, SubstepConstants, substep_inputs, tracking_target
 from srb_env.spatial import heading_rad, so3_exp
 from srb_env.terrain import Terrain, make_terrain, surface_point
@@ -348,7 +348,7 @@ class Simulation:
         tau = float(reference_time_s)
         if not math.isfinite(tau):
             raise ValueError(f"play: reference_time_s must be finite, got {tau}")
-        self._swap(ReferenceClock(ref), self._constants.gains, self._constants.capture_s_per_sqrt_m)
+        self._swap(ReferenceClock(ref))
         self._tau_s = tau
         self._set_reference()
 
@@ -368,7 +368,7 @@ class Simulation:
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"set_gains: {name} must be finite and >= 0, got {value}")
         if gains != self._constants.gains:
-            self._swap(self.clock, gains, self._constants.capture_s_per_sqrt_m)
+            self._swap(self.clock, gains=gains)
 
     def set_capture_gain(self, capture_gain: float) -> None:
         """The capture-point landing term's k (``SimConfig.capture_gain``) from the next
@@ -380,7 +380,35 @@ class Simulation:
         """
         time = capture_s_per_sqrt_m(capture_gain, self._config.gravity_mps2)
         if time != self._constants.capture_s_per_sqrt_m:
-            self._swap(self.clock, self._constants.gains, time)
+            self._swap(self.clock, capture_s_per_sqrt_m=time)
+
+    def set_path_pull(self, path_pull_m: float) -> None:
+        """With the "body" anchor, how far the tracked COM may lie from the SRB's
+        (``SimConfig.path_pull_m``) from the next step on (a controller's own during a
+        transition); the next :meth:`reset` restores the configured one.
+
+        Raises:
+            ValueError: a negative or non-finite length, or one > 0 without the "body"
+                anchor.
+        """
+        config = dataclasses.replace(self._config, path_pull_m=path_pull_m)  # checked so
+        if config.pull_radius_m != self._constants.pull_radius_m:
+            self._swap(self.clock, pull_radius_m=config.pull_radius_m)
+
+    def set_contact_limits(self, max_normal_force_n: float | None, qp_yaw_weight: float) -> None:
+        """The contact QP's normal-force cap per point (N; None: none) and yaw weight
+        (``SimConfig.max_normal_force_n``, ``qp_yaw_weight``) from the next step on (a
+        controller's own during a transition); the next :meth:`reset` restores the
+        configured ones.
+
+        Raises:
+            TypeError, ValueError: a bad cap or weight (named).
+        """
+        qp = self.srb.qp
+        before = qp.settings
+        qp.set_limits(max_normal_force_n, qp_yaw_weight)
+        if qp.settings != before:
+            self._bind_policy_step()
 
     def set_steering(self, lead_deg: float, inside_stance: bool = False) -> None:
         """With the "root" anchor, the steer lead (deg) and its gate on the inside foot
@@ -398,13 +426,12 @@ class Simulation:
         """The steer lead and its gate in force."""
         return self._steering
 
-    def _swap(self, clock: ReferenceClock, gains: PdGains, capture_s_per_sqrt_m: float) -> None:
-        """Play ``clock``'s clip with ``gains`` and the capture term's time per square root
-        of height (same record types: no new compilation)."""
+    def _swap(self, clock: ReferenceClock, **constants: Any) -> None:
+        """Play ``clock``'s clip with the :class:`SubstepConstants` fields ``constants``
+        (``gains``, ``capture_s_per_sqrt_m``, ``pull_radius_m``) in place of those in force
+        (same record types: no new compilation)."""
         self.clock = clock
-        self._constants = self._constants._replace(
-            reference=clock.table, gains=gains, capture_s_per_sqrt_m=capture_s_per_sqrt_m
-        )
+        self._constants = self._constants._replace(reference=clock.table, **constants)
         self._bind_policy_step()
 
     # ------------------------------------------------------------ state
@@ -500,7 +527,13 @@ class Simulation:
             raise ValueError(f"reference_time_s must be finite, got {tau}")
         if not self.plays_configured_controller:
             config = self._config
-            self._swap(self._own_clock, config.pd_gains, config.capture_s_per_sqrt_m)
+            self.srb.qp.set_limits(config.max_normal_force_n, config.qp_yaw_weight)
+            self._swap(
+                self._own_clock,
+                gains=config.pd_gains,
+                capture_s_per_sqrt_m=config.capture_s_per_sqrt_m,
+                pull_radius_m=config.pull_radius_m,
+            )
         self._steering = self._config.steering
         now = self._reference_at(tau, self.clock.table)
         com = self._tracking_target(now.com_pos_m, now.com_pos_m, math.inf, self.terrain.surface)
@@ -715,14 +748,16 @@ class Simulation:
 
     @property
     def plays_configured_controller(self) -> bool:
-        """Whether the configured clip is played with the configured gains and capture
-        term (no :meth:`play`, :meth:`set_gains` or :meth:`set_capture_gain` since the
-        reset)."""
-        config, constants = self._config, self._constants
+        """Whether the configured clip is played with the configured gains, capture term,
+        path pull and contact limits (none set otherwise since the reset)."""
+        config, constants, qp = self._config, self._constants, self.srb.qp.settings
         return (
             self.clock is self._own_clock
             and constants.gains == config.pd_gains
             and constants.capture_s_per_sqrt_m == config.capture_s_per_sqrt_m
+            and constants.pull_radius_m == config.pull_radius_m
+            and qp.max_normal_force_n == config.max_normal_force_n
+            and qp.yaw_weight == config.qp_yaw_weight
         )
 
     @property
