@@ -45,6 +45,25 @@ class Steering(NamedTuple):
     inside_stance: bool = False
 
 
+def pull_radius_m(reference_anchor: str, path_pull_m: float) -> float:
+    """How far the tracked COM may lie horizontally from the SRB's (m) for a path pull
+    of ``path_pull_m`` (``SimConfig.path_pull_m``): inf with the "world" and "root"
+    anchors (the reference COM itself), the pull with "body".
+
+    Raises:
+        TypeError, ValueError: a pull that is not a finite number >= 0, or one > 0
+            without the "body" anchor.
+    """
+    path_pull_m = _checked_number("path_pull_m", path_pull_m, False)
+    if path_pull_m > 0 and reference_anchor != "body":
+        raise ValueError(
+            f"path_pull_m {path_pull_m} needs reference_anchor 'body' (got "
+            f"{reference_anchor!r}): the 'world' anchor pulls without bound, 'root' "
+            "follows the body"
+        )
+    return path_pull_m if reference_anchor == "body" else math.inf
+
+
 def steering(lead_deg: float, inside_stance: bool = False) -> Steering:
     """A checked :class:`Steering`.
 
@@ -236,12 +255,7 @@ class SimConfig:
             raise ValueError(
                 f"reference_anchor {self.reference_anchor!r}: choose one of {REFERENCE_ANCHORS}"
             )
-        if self.path_pull_m > 0 and self.reference_anchor != "body":
-            raise ValueError(
-                f"path_pull_m {self.path_pull_m} needs reference_anchor 'body' (got "
-                f"{self.reference_anchor!r}): the 'world' anchor pulls without bound, 'root' "
-                "follows the body"
-            )
+        pull_radius_m(self.reference_anchor, self.path_pull_m)
         if self.steer_inside_stance and (
             self.reference_anchor != "root" or self.steer_lead_deg == 0
         ):
@@ -274,10 +288,9 @@ class SimConfig:
 
     @property
     def pull_radius_m(self) -> float:
-        """How far the tracked COM may lie horizontally from the SRB's (m): inf with the
-        "world" and "root" anchors (the reference COM itself), ``path_pull_m`` with
-        "body"."""
-        return self.path_pull_m if self.reference_anchor == "body" else math.inf
+        """How far the tracked COM may lie horizontally from the SRB's (m):
+        :func:`pull_radius_m` of the anchor and ``path_pull_m``."""
+        return pull_radius_m(self.reference_anchor, self.path_pull_m)
 
     @property
     def capture_s_per_sqrt_m(self) -> float:

@@ -42,7 +42,13 @@ from srb_env.objects import (
 )
 from srb_env.reference import ReferenceSRB
 from srb_env.reference.clip import announce, load_clip
-from srb_env.sim.config import SimConfig, Steering, capture_s_per_sqrt_m, steering
+from srb_env.sim.config import (
+    SimConfig,
+    Steering,
+    capture_s_per_sqrt_m,
+    pull_radius_m,
+    steering,
+)
 from srb_env.sim.contact_qp import ContactQpSettings, ContactSolution
 from srb_env.sim.feet import ContactGeometry, FootState, place_contact_points
 from srb_env.sim.policy_step import PolicyStep, PushInput
@@ -391,9 +397,9 @@ class Simulation:
             ValueError: a negative or non-finite length, or one > 0 without the "body"
                 anchor.
         """
-        config = dataclasses.replace(self._config, path_pull_m=path_pull_m)  # checked so
-        if config.pull_radius_m != self._constants.pull_radius_m:
-            self._swap(self.clock, pull_radius_m=config.pull_radius_m)
+        radius_m = pull_radius_m(self._config.reference_anchor, path_pull_m)
+        if radius_m != self._constants.pull_radius_m:
+            self._swap(self.clock, pull_radius_m=radius_m)
 
     def set_contact_limits(self, max_normal_force_n: float | None, qp_yaw_weight: float) -> None:
         """The contact QP's normal-force cap per point (N; None: none) and yaw weight
