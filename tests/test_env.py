@@ -528,6 +528,26 @@ def test_a_phase_clock_set_at_run_time_steps_as_configured_and_a_reset_restores_
     assert runs["set"][-1][0] != runs["eq5"][-1][0]  # the clocks differ
 
 
+def test_a_policy_step_rebound_to_new_values_steps_as_one_set_up_for_them():
+    """In a blend the gains and the capture term change at every step and the clip does
+    not: the box solver's compiled policy step is rebound to the new values
+    (``PolicyStep.rebound``, its kernel and touch-down table kept) and steps bit for bit as
+    one set up afresh for them (``_bind_policy_step()``, the path before)."""
+    actions = np.random.default_rng(5).uniform(-1, 1, (40, 10))
+    envs = [SRBTrackEnv(motion="walk", qp_solver="box") for _ in range(2)]
+    for env in envs:
+        env.reset(seed=4)
+    for k, action in enumerate(actions):
+        rows = []
+        for fresh, env in enumerate(envs):
+            env.set_gains(120.0 + 5 * k, 35.0 + k)
+            env.set_capture_gain(0.02 * k)
+            if fresh:
+                env.simulation._bind_policy_step()  # set up afresh
+            rows.append(env.step(action)[0])
+        np.testing.assert_array_equal(rows[0], rows[1], err_msg=f"step {k}")
+
+
 def test_a_capture_term_set_at_run_time_steps_as_configured_and_a_reset_restores_it():
     """``set_capture_gain`` (a controller's own capture term in a transition) runs the
     same trajectory, bit for bit, as an env configured with that gain, off the compiled

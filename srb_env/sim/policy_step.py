@@ -22,6 +22,7 @@ round-off (tested: the two differ only in how a push point ``p + R r`` is summed
 
 from __future__ import annotations
 
+import copy
 from typing import NamedTuple
 
 import numpy as np
@@ -250,6 +251,15 @@ class PolicyStep:
             0.0,
             example_push,
         )
+
+    def rebound(self, constants: SubstepConstants, qp: ContactQp) -> PolicyStep:
+        """This step with other values of the same records: ``constants`` and ``qp``'s
+        box constants (a controller's gains, capture term, path pull or contact limits in
+        a transition, its clip unchanged). The compiled kernel, the touch-down table and
+        the buffers are kept: nothing is dispatched or computed again."""
+        step = copy.copy(self)
+        step._constants = self._constants._replace(substep=constants, qp=qp.box_settings)
+        return step
 
     def __call__(
         self,

@@ -323,12 +323,15 @@ class Simulation:
         )
         self._bind_policy_step()
 
-    def _bind_policy_step(self) -> None:
+    def _bind_policy_step(self, same_clip: bool = False) -> None:
         """qp_solver "box": a policy step's QP steps in one compiled call (policy_step.py),
         bound to the clip being played and the gains and capture term in force. It is
         bound where it is next used (:attr:`policy_step`): binding costs several steps,
-        and a blend changes the gains and the capture gain between two steps."""
-        self._policy_step = None
+        and a blend changes the gains and the capture gain between two steps. With
+        ``same_clip`` only values changed (gains, capture term, path pull, contact
+        limits), and the step in force is rebound to them (``PolicyStep.rebound``)."""
+        if not same_clip:
+            self._policy_step = None
         self._policy_step_unbound = self._config.qp_solver == "box"
 
     # ------------------------------------------------------------ what is played
@@ -414,7 +417,7 @@ class Simulation:
         before = qp.settings
         qp.set_limits(max_normal_force_n, qp_yaw_weight)
         if qp.settings != before:
-            self._bind_policy_step()
+            self._bind_policy_step(same_clip=True)
 
     def set_steering(self, lead_deg: float, inside_stance: bool = False) -> None:
         """With the "root" anchor, the steer lead (deg) and its gate on the inside foot
@@ -436,9 +439,10 @@ class Simulation:
         """Play ``clock``'s clip with the :class:`SubstepConstants` fields ``constants``
         (``gains``, ``capture_s_per_sqrt_m``, ``pull_radius_m``) in place of those in force
         (same record types: no new compilation)."""
+        same_clip = clock is self.clock
         self.clock = clock
         self._constants = self._constants._replace(reference=clock.table, **constants)
-        self._bind_policy_step()
+        self._bind_policy_step(same_clip)
 
     # ------------------------------------------------------------ state
 
@@ -771,15 +775,18 @@ class Simulation:
         """The compiled policy step bound to the clip played and the gains in force
         (``qp_solver="box"``; None for OSQP); a new object after every rebinding."""
         if self._policy_step_unbound:
-            self._policy_step = PolicyStep(
-                self._constants,
-                self.clock.ref,
-                self.srb.qp,
-                self.feet.record,
-                self.contacts,
-                (self._config.substeps, self._config.dt_s),
-                self._body,
-            )
+            if self._policy_step is not None:  # the same clip, other values
+                self._policy_step = self._policy_step.rebound(self._constants, self.srb.qp)
+            else:
+                self._policy_step = PolicyStep(
+                    self._constants,
+                    self.clock.ref,
+                    self.srb.qp,
+                    self.feet.record,
+                    self.contacts,
+                    (self._config.substeps, self._config.dt_s),
+                    self._body,
+                )
             self._policy_step_unbound = False
         return self._policy_step
 
