@@ -27,9 +27,9 @@ import time  # noqa: E402
 import warnings  # noqa: E402
 
 import gymnasium as gym  # noqa: E402
+from git_revisions import ROOT, figures_of, revision_tree  # noqa: E402
 
 import srb_env  # noqa: E402, F401  (registers the envs)
-from git_revisions import ROOT, figures_of, revision_tree  # noqa: E402
 from trainers.blended_policy import BlendedController, Controller  # noqa: E402
 
 #: Steps of A alone before the blend is asked for (the first ones warm up), and after.
