@@ -221,11 +221,35 @@ def check_shared_settings(controllers: list[Controller], given: set[str]) -> Non
         )
 
 
+def blended_settings(first: Controller, second: Controller, weight: float) -> Controller:
+    """The settings ``first`` blended into ``second`` with the weight w of ``second``
+    steps with: the PD gains, the steer lead, the capture gain and the path pull mixed
+    with w; the steer gate, the phase clock and the contact limits of the controller with
+    the larger weight (whose policy and clip the result carries, unused)."""
+
+    def mixed(a: Any, b: Any) -> Any:
+        return (1 - weight) * a + weight * b
+
+    larger = first if weight < 0.5 else second
+    kp, kd, kp_yaw, kd_yaw = mixed(first.gains, second.gains).tolist()
+    lead_deg = mixed(first.steering.lead_deg, second.steering.lead_deg)
+    return dataclasses.replace(
+        larger,
+        kp=kp,
+        kd=kd,
+        kp_yaw=kp_yaw,
+        kd_yaw=kd_yaw,
+        steering=Steering(lead_deg, larger.steering.inside_stance),
+        capture_gain=mixed(first.capture_gain, second.capture_gain),
+        path_pull_m=mixed(first.path_pull_m, second.path_pull_m),
+    )
+
+
 def run_together(controllers: list[Controller], given: dict[str, Any]) -> list[Controller]:
     """The controllers of one plan, checked to share :data:`SHARED_SETTINGS` not in
     ``given`` (the env keywords given for all of them), each with the steer settings, the
-    phase clock and the capture gain of ``given`` in place of its own
-    (:meth:`Controller.with_given`).
+    phase clock, the capture gain, the path pull and the contact limits of ``given`` in
+    place of its own (:meth:`Controller.with_given`).
 
     Raises:
         ValueError: as :func:`check_shared_settings`.
@@ -361,8 +385,12 @@ class BlendedController:
     def _enter(self, target: int, placed: ReferenceSRB, time_s: float) -> None:
         """Controller ``target`` in force alone, its clip ``placed``, from ``time_s``."""
         self.active, self._ref, self._blend = target, placed, None
-        controller = self.controllers[target]
         self.env.play_reference(placed, time_s)
+        self._step_as(self.controllers[target])
+
+    def _step_as(self, controller: Controller) -> None:
+        """The env steps with ``controller``'s settings from the next step on: its PD
+        gains, steering, phase clock, capture gain, path pull and contact limits."""
         self.env.set_gains(*controller.gains.tolist())
         self.env.set_steering(*controller.steering)
         self.env.set_phase_params(controller.phase_params)
@@ -416,16 +444,7 @@ class BlendedController:
             )
             own = observation_against(obs, float(ref.phase(time_s)), target)
             actions.append(self.controllers[index].policy(own, action_dim))
-        first, second = self.controllers[a], self.controllers[b]
-        self.env.set_gains(*((1 - weight) * first.gains + weight * second.gains).tolist())
-        lead_deg = (1 - weight) * first.steering.lead_deg + weight * second.steering.lead_deg
-        larger = first if weight < 0.5 else second
-        self.env.set_steering(lead_deg, larger.steering.inside_stance)
-        self.env.set_phase_params(larger.phase_params)
-        capture = (1 - weight) * first.capture_gain + weight * second.capture_gain
-        self.env.set_capture_gain(capture)
-        self.env.set_path_pull((1 - weight) * first.path_pull_m + weight * second.path_pull_m)
-        self.env.set_contact_limits(larger.max_normal_force_n, larger.qp_yaw_weight)
+        self._step_as(blended_settings(self.controllers[a], self.controllers[b], weight))
         return ((1 - weight) * actions[0] + weight * actions[1]).astype(np.float32)
 
     def _target_rel(self, snap: Snapshot, clip_heading_rad: float) -> float:
