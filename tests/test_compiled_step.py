@@ -53,11 +53,12 @@ CASES = {
         "kd_yaw": 50.0,
         "pushes": {"interval_s": 0.5, "force_n": 300.0, "point_body_m": (0.0, -0.2, 0.25)},
     },
-    # the jump on the signed stride clock with the ballistic flight rule, pushed
+    # the jump on jump_steer's clock (signed stride, ballistic flights, a standing
+    # stance hurried when the body is ahead), pushed
     "jump_ballistic": {
         "episode_s": 2.0,
         "motion": "jump",
-        "phase_params": {"signed_stride": True, "ballistic_flight": True},
+        "phase_params": {"signed_stride": True, "ballistic_flight": True, "stance_ahead_gain": 2.5},
         "pushes": {"interval_s": 0.5, "force_n": 100.0},
     },
     # every reset draws a terrain (a swap of the compiled surface), pushes and noise

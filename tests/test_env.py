@@ -393,6 +393,31 @@ def test_ballistic_flight_lands_the_reference_where_the_body_comes_down():
     assert gap_m[False] < -0.05
 
 
+def test_stance_ahead_gain_hurries_only_a_standing_stance_the_body_is_ahead_in():
+    """With ``stance_ahead_gain`` the signed stride rule's speed-up is that many times
+    larger while every reference foot is planted and the body is ahead of its reference
+    (the jump's standing stance); a body held back there, or one ahead in the walk's
+    single stance, gets the rule as it is."""
+
+    def rate(motion: str, tau: float, forward_mps: float, gain: float) -> float:
+        clock = {"signed_stride": True, "stance_ahead_gain": gain}
+        env = SRBTrackEnv(motion=motion, phase_params=clock)
+        env.reset(seed=0, options={"reference_time_s": tau})
+        reference = env.snapshot().reference
+        heading = reference.rot[:2, 0] / np.linalg.norm(reference.rot[:2, 0])
+        env.simulation.body.linear_velocity_mps[:2] += forward_mps * heading
+        assert reference.contact.all() == (motion == "jump")
+        return env.step(np.zeros(10))[4]["phase_rate_scale"]
+
+    ahead = rate("jump", 1.7, 0.3, 1.0)
+    assert ahead > 1.0
+    assert rate("jump", 1.7, 0.3, 2.5) - 1.0 == pytest.approx(2.5 * (ahead - 1.0))
+    assert rate("jump", 1.7, -0.3, 2.5) == rate("jump", 1.7, -0.3, 1.0) < 1.0
+    assert rate("walk", 0.3, 0.3, 2.5) == rate("walk", 0.3, 0.3, 1.0) > 1.0
+    with pytest.raises(ValueError, match=r"phase_params\.stance_ahead_gain must be finite"):
+        SRBTrackEnv(motion="jump", phase_params={"stance_ahead_gain": -1.0})
+
+
 def test_reference_anchor_keyword():
     with pytest.raises(
         ValueError, match=r"reference_anchor 'x': choose one of \('world', 'body', 'root'\)"

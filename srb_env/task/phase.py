@@ -23,6 +23,11 @@ the phase rate relative to the reference's, ``(dpsi/dt) / (dpsi_hat/dt)``:
   rules above. Without it a stride rule that reads the body's horizontal speed runs the
   flight at another rate than gravity does, and a body that lands before its reference
   finds both feet still in swing.
+* standing stance (``stance_ahead_gain``, ours, 1 by default: the signed stride rule as
+  it is): while every reference foot is planted, a body ahead of its reference has no
+  foot to place in front of it and drifts away from its feet for as long as the stance
+  lasts; the signed stride rule's beta is multiplied by this gain then, so the clip's
+  stance ends sooner, before the feet are left far behind the COM.
 """
 
 from __future__ import annotations
@@ -59,6 +64,9 @@ class PhaseParams(NamedTuple):
         signed_stride: False for eq. 5 as printed; True for the signed stride rule of
             :func:`signed_stride_scale` (beta then dimensionless), which lets the clock
             run slower as well as faster, so strides keep the clip's length.
+        stance_ahead_gain: with ``signed_stride``, the factor on beta while every
+            reference foot is planted and the body is ahead of its reference (dv_f > 0),
+            >= 0; 1 is the rule as it is.
         ballistic_flight: True: through the reference's flights the clock follows the
             body's ballistic fall (:func:`ballistic_flight_scale`) instead.
     """
@@ -68,6 +76,7 @@ class PhaseParams(NamedTuple):
     early_threshold_m: float = EARLY_THRESHOLD_M
     late_scale: float = 0.5
     early_scale: float = 2.0
+    stance_ahead_gain: float = 1.0
     signed_stride: bool = False
     ballistic_flight: bool = False
 
@@ -84,7 +93,7 @@ class PhaseParams(NamedTuple):
         values = PhaseParams(
             *(float(v) for v in self[:-2]), bool(self.signed_stride), bool(self.ballistic_flight)
         )
-        for name in ("beta", "late_threshold_m", "early_threshold_m"):
+        for name in ("beta", "late_threshold_m", "early_threshold_m", "stance_ahead_gain"):
             value = getattr(values, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"phase_params.{name} must be finite and >= 0, got {value}")
@@ -281,7 +290,10 @@ def phase_rate(inputs: PhaseInputs, reference, params: PhaseParams) -> float:
     if params.signed_stride:
         yaw = math.atan2(reference.rot[1, 0], reference.rot[0, 0])
         forward = dv[0] * math.cos(yaw) + dv[1] * math.sin(yaw)
-        rate = signed_stride_scale(forward, inputs.mean_speed_mps, params.beta)
+        beta = params.beta
+        if forward > 0.0 and reference.contact.all():  # ahead in a standing stance
+            beta *= params.stance_ahead_gain
+        rate = signed_stride_scale(forward, inputs.mean_speed_mps, beta)
     else:
         rate = stride_scale(math.sqrt(dv_sq), inputs.mean_speed_mps, params.beta)
     window_end = reference.time_s + rate * inputs.window_s
