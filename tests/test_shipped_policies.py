@@ -184,6 +184,39 @@ def test_shipped_jump_noise_takes_in_the_walks_that_fell_the_jump():
         assert [c.capture_gain for c in controllers] == [0.0, 1.0]  # each its own
 
 
+def _jump_steer_with_clock(tmp_path: Path, **clock: object) -> str:
+    """A copy of the shipped jump_steer whose policy file changes ``phase_params`` by
+    ``clock``, after checking that the shipped file sets each of them otherwise."""
+    import json
+    import shutil
+
+    shipped = policies_dir() / "jump_steer"
+    settings = json.loads((shipped / "policy.json").read_text())
+    phase_params = settings["env_kwargs"]["phase_params"]
+    for name, value in clock.items():
+        assert phase_params[name] != value, name
+        phase_params[name] = value
+    copy = tmp_path / "jump_steer_other_clock"
+    copy.mkdir()
+    shutil.copy(shipped / "policy.npz", copy)
+    (copy / "policy.json").write_text(json.dumps(settings))
+    return str(copy)
+
+
+def _walk_jump_walk(jump: str, walk_s: float, seed: int):
+    """walk_steer -> ``jump`` (4 s) -> walk_steer (4 s), switched at matched events: the
+    episode of benchmarks/transitions.py's ``seed`` (its first segment ``walk_s``)."""
+    from trainers.rollout import PlanSegment, record_plan
+
+    plan = [
+        PlanSegment(None, walk_s, "walk_steer"),
+        PlanSegment(None, 4.0, jump, 0.0),
+        PlanSegment(None, 4.0, "walk_steer", 0.0),
+    ]
+    recorder, fell, _, _ = record_plan(plan, "walk_steer", {"pushes": None}, seed)
+    return fell, recorder.rollout()
+
+
 def test_shipped_jump_steer_lands_the_walk_it_takes_in_on_its_ballistic_clock(tmp_path):
     """walk_steer -> jump_steer -> walk_steer, switched at matched events with no training
     for it (the episodes of benchmarks/transitions.py's seeds 13 and 101): the walk hands
@@ -191,32 +224,30 @@ def test_shipped_jump_steer_lands_the_walk_it_takes_in_on_its_ballistic_clock(tm
     stride clock alone the jump plays its flight slower than the body falls, and both feet
     are still in swing when it comes down; with the ballistic flight rule its policy file
     names, the reference lands with the body and the episode stands."""
-    import json
-    import shutil
-
-    from trainers.rollout import PlanSegment, record_plan
-
-    shipped = policies_dir() / "jump_steer"
-    settings = json.loads((shipped / "policy.json").read_text())
-    assert settings["env_kwargs"]["phase_params"]["ballistic_flight"] is True
-    settings["env_kwargs"]["phase_params"]["ballistic_flight"] = False
-    stride_clock = tmp_path / "jump_steer_stride_clock"
-    stride_clock.mkdir()
-    shutil.copy(shipped / "policy.npz", stride_clock)
-    (stride_clock / "policy.json").write_text(json.dumps(settings))
+    stride_clock = _jump_steer_with_clock(tmp_path, ballistic_flight=False)
     for seed, walk_s in ((13, 3.794), (101, 3.888)):
-        for jump, falls in ((str(stride_clock), True), ("jump_steer", False)):
-            plan = [
-                PlanSegment(None, walk_s, "walk_steer"),
-                PlanSegment(None, 4.0, jump, 0.0),
-                PlanSegment(None, 4.0, "walk_steer", 0.0),
-            ]
-            recorder, fell, _, _ = record_plan(plan, "walk_steer", {"pushes": None}, seed)
-            rollout = recorder.rollout()
+        for jump, falls in ((stride_clock, True), ("jump_steer", False)):
+            fell, rollout = _walk_jump_walk(jump, walk_s, seed)
             assert (fell is not None) == falls, (seed, jump)
             if falls:  # in the first flight, both feet in swing
                 assert rollout.controller[-1, 0] == 1
                 assert not rollout.contact[-1].any()
+
+
+def test_shipped_jump_steer_takes_off_before_the_walk_it_took_in_leaves_its_feet(tmp_path):
+    """The same transitions, the benchmark's seeds 4 and 16: the jump lands the walk, but
+    the body keeps the walk's speed through the standing stance after it. With the signed
+    stride rule as it is, the stance lasts long enough for the feet to be left behind the
+    COM, and a later take-off throws the body down (2.5 s or more after the switch);
+    with the stance hurried by the gain its policy file names, the episodes stand."""
+    plain_stance = _jump_steer_with_clock(tmp_path, stance_ahead_gain=1.0)
+    for seed, walk_s in ((4, 3.001), (16, 3.228)):
+        for jump, falls in ((plain_stance, True), ("jump_steer", False)):
+            fell, rollout = _walk_jump_walk(jump, walk_s, seed)
+            assert (fell is not None) == falls, (seed, jump)
+            if falls:  # the jump's, after its first landing
+                assert rollout.controller[-1, 0] == 1
+                assert rollout.time_s[-1] > walk_s + 2.5
 
 
 def test_walk_env_hands_over_to_run_env_with_its_own_contact_limits():
