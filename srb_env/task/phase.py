@@ -260,7 +260,8 @@ def phase_inputs(
 def phase_rate(inputs: PhaseInputs, reference, params: PhaseParams) -> float:
     """dpsi/dt over the reference's for the coming policy step: eq. 5 times section 2's
     contact-timing factor (with ``ballistic_flight``, the ballistic rate through the
-    reference's flights instead).
+    reference's flights instead; with ``signed_stride``, ``stance_ahead_gain`` on beta
+    while ahead in a standing stance).
 
     Args:
         inputs: the simulated side (velocity, height error, touch-down schedule).
