@@ -19,6 +19,7 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
+from srb_env.task.observation import OBS_DIM, OBS_NAMES
 from trainers.checkpoints import latest_checkpoint
 from trainers.cli import train_main as main
 from trainers.config import ConfigError, PpoConfig, TrainConfig, load_config_file
@@ -26,7 +27,7 @@ from trainers.envs import make_training_env
 from trainers.policy import POLICY_DIR, Policy
 from trainers.policy_file import read_policy_file
 from trainers.run_lock import RunLockedError, run_lock
-from trainers.train import new_model, start_from_policy
+from trainers.train import inputs_to_reestimate, new_model, start_from_policy
 
 #: The walk with short evaluations: a real run, small enough for the default suite.
 ENV = "SRBTrack-Walk-v0"
@@ -139,25 +140,65 @@ def test_config_file_with_unknown_key_is_rejected(tmp_path):
     assert load_config_file(path).ppo.gamma == 0.9
 
 
-def test_init_from_loads_the_policy_weights_and_observation_statistics(tmp_path):
+def _init_from_walk(tmp_path, env_kwargs):
+    """Start a 2-env run from the shipped walk; returns (model state, statistics of the
+    env after loading, re-estimated entries)."""
     config = TrainConfig(
-        n_envs=2, vec_env="dummy", ppo=PpoConfig(samples_per_update=512, batch_size=128)
+        n_envs=2,
+        vec_env="dummy",
+        env_kwargs=env_kwargs,
+        ppo=PpoConfig(samples_per_update=512, batch_size=128),
     )
     env = VecNormalize(make_training_env(config), norm_obs=True, norm_reward=False)
     try:
         model = new_model(config, env, tmp_path)
-        start_from_policy(model, env, "walk", statistics_weight=512)
-        shipped = PPO.load(POLICY_DIR / "walk" / "model.zip", device="cpu").policy.state_dict()
-        assert model.policy.state_dict().keys() == shipped.keys()
-        for name, tensor in model.policy.state_dict().items():
-            torch.testing.assert_close(tensor, shipped[name], rtol=0, atol=0)
-        stats = read_policy_file(POLICY_DIR / "walk" / "policy.json").normalizer
-        np.testing.assert_array_equal(env.obs_rms.mean, stats.mean)
-        np.testing.assert_array_equal(env.obs_rms.var, stats.training_var)  # not inf
-        assert stats.count > 1e6
-        assert env.obs_rms.count == 512
+        wider = start_from_policy(model, env, "walk", calibration_steps=256)
+        return model.policy.state_dict(), env.obs_rms, wider
     finally:
         env.close()
+
+
+def test_init_from_loads_the_policy_weights_and_observation_statistics(tmp_path):
+    state, rms, wider = _init_from_walk(tmp_path, {})
+    shipped = PPO.load(POLICY_DIR / "walk" / "model.zip", device="cpu").policy.state_dict()
+    assert state.keys() == shipped.keys()
+    for name, tensor in state.items():
+        torch.testing.assert_close(tensor, shipped[name], rtol=0, atol=0)
+    # Under the walk's own conditions every input keeps the walk's statistics, with their
+    # own count: a few samples' worth would follow the new rollouts faster than PPO can.
+    stats = read_policy_file(POLICY_DIR / "walk" / "policy.json").normalizer
+    assert wider == []
+    np.testing.assert_array_equal(rms.mean, stats.mean)
+    np.testing.assert_array_equal(rms.var, stats.training_var)  # not inf
+    assert rms.count == stats.count > 1e6
+
+
+def test_init_from_reestimates_the_inputs_the_new_conditions_vary_more_widely(tmp_path):
+    commands = {"heading_commands": {"interval_s": 1.0, "max_turn_deg": 90.0}}
+    _, rms, wider = _init_from_walk(tmp_path, commands)
+    stats = read_policy_file(POLICY_DIR / "walk" / "policy.json").normalizer
+    target = [OBS_NAMES.index("target_heading_cos"), OBS_NAMES.index("target_heading_sin")]
+    assert set(target) <= set(wider)
+    assert (rms.var[target] > 10 * stats.training_var[target]).all()
+    kept = np.setdiff1d(np.arange(OBS_DIM), wider)
+    np.testing.assert_array_equal(rms.mean[kept], stats.mean[kept])
+    np.testing.assert_array_equal(rms.var[kept], stats.training_var[kept])
+
+
+def test_inputs_to_reestimate_flags_a_wider_spread_or_a_shifted_mean():
+    rng = np.random.default_rng(0)
+    mean, var = np.zeros(5), np.array([1.0, 1.0, 1.0, 0.0, 0.0])
+    observations = np.column_stack(
+        [
+            rng.normal(0.0, 1.0, 4000),  # as in training
+            rng.normal(0.0, 3.0, 4000),  # three times as wide
+            rng.normal(3.0, 1.0, 4000),  # shifted by three standard deviations
+            np.zeros(4000),  # never varied, and still constant
+            rng.normal(0.0, 0.01, 4000),  # never varied, and now varied by 1 cm
+        ]
+    )
+    flagged = inputs_to_reestimate(mean, var, observations)
+    np.testing.assert_array_equal(flagged, [False, True, True, False, True])
 
 
 def test_init_from_runs_and_names_what_does_not_fit(tmp_path, capsys):

@@ -16,12 +16,14 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from srb_env.atomic import atomic_path, check_writable, remove_partial_files
+from srb_env.task.observation import OBS_NAMES
 from trainers import rllib_backend
 from trainers.callbacks import Curriculum, PeriodicCheckpoint, PeriodicEvaluation, ProgressBar
 from trainers.checkpoints import (
@@ -38,7 +40,7 @@ from trainers.config import (
 from trainers.envs import make_training_env
 from trainers.lean_ppo import LeanPPO
 from trainers.policy import read_policy
-from trainers.policy_file import PolicyFormatError
+from trainers.policy_file import CONSTANT_INPUT_VAR, PolicyFormatError
 from trainers.run_lock import run_lock
 
 
@@ -77,26 +79,72 @@ def new_model(config: TrainConfig, env: VecEnv, run_dir: Path) -> LeanPPO:
     )
 
 
+#: An input counts as varied differently by a fine-tune's conditions when its values there
+#: spread more than this many of the source's standard deviations about the source's mean
+#: (root mean square of the normalised input).
+WIDER_SPREAD = 2.0
+
+
+def inputs_to_reestimate(
+    source_mean: np.ndarray, source_var: np.ndarray, observations: np.ndarray
+) -> np.ndarray:
+    """(n_obs,) True where ``observations`` (n, n_obs), gathered under new conditions,
+    spread more than ``WIDER_SPREAD`` source standard deviations about ``source_mean``.
+
+    The source's variance is floored at ``CONSTANT_INPUT_VAR``, so an input the source
+    never varied counts as re-estimated only when the new conditions vary it.
+    """
+    scale = np.sqrt(np.maximum(source_var, CONSTANT_INPUT_VAR))
+    rms = np.sqrt(np.mean(np.square((observations - source_mean) / scale), axis=0))
+    return rms > WIDER_SPREAD
+
+
+def _gather_observations(model: PPO, env: VecNormalize, n_steps: int) -> np.ndarray:
+    """(n_steps * n_envs, n_obs) raw observations of ``model``'s stochastic policy on
+    ``env``, its statistics left as they are."""
+    training, env.training = env.training, False
+    try:
+        obs = env.reset()
+        raw = [env.get_original_obs()]
+        for _ in range(n_steps - 1):
+            action, _ = model.predict(obs, deterministic=False)
+            obs, _, _, _ = env.step(action)
+            raw.append(env.get_original_obs())
+    finally:
+        env.training = training
+    return np.concatenate(raw)
+
+
 def start_from_policy(
     model: PPO,
     env: VecEnv,
     name_or_path: str,
-    statistics_weight: float,
+    calibration_steps: int,
     trust_pickle: bool = False,
-) -> None:
+) -> list[int]:
     """Load a trained policy into ``model`` and its observation statistics into ``env``
     (a ``VecNormalize`` when the run normalises). The policy file's whole SB3 policy is
     loaded: the networks, the Gaussian's log std (so ``log_std_init`` does not apply) and
     Adam's state; the learning rate is the run's (PPO sets it before every update).
 
     The statistics are the source's running ones (not the never-varied rule's ``inf``),
-    counted as ``statistics_weight`` samples, not the millions they were averaged over:
-    inputs that the source's training barely varied (on flat ground the body's roll and
-    pitch, std ~2e-3, and the target heading) are then re-estimated within a few updates
-    of the new conditions, instead of sitting at the clip value.
+    with their own sample count, so the inputs keep the scale the policy was trained on
+    and move as slowly as when the source trained on. Counted as a few samples instead,
+    they follow the policy's own rollouts faster than PPO can follow them: a policy
+    fine-tuned under its own conditions fell in every episode of its first evaluation
+    (docs/training.md, "Starting from a policy"). The inputs the new conditions vary
+    more widely (``inputs_to_reestimate``; from the shipped walk: the target heading and
+    the feet's lateral offsets under heading commands, the terrain heights on a height
+    field, none under pushes) take the mean and variance of ``calibration_steps`` steps
+    per env of the loaded policy, run once before training with the statistics frozen
+    (those steps are not trained on).
 
     Args:
+        calibration_steps: steps per env of the rollout that re-estimates inputs.
         trust_pickle: also accept an SB3 ``model.zip`` without a policy file (unpickles).
+
+    Returns:
+        The indices of the observation entries re-estimated (empty without normalisation).
 
     Raises:
         ConfigError: no such policy, an untrusted pickle, networks of other shapes, or
@@ -122,15 +170,21 @@ def start_from_policy(
         contents.load_into(model)
     except PolicyFormatError as err:
         raise ConfigError(f"init_from {name_or_path}: {err}") from err
-    if normalises:
-        if source.mean.shape != env.obs_rms.mean.shape:
-            raise ConfigError(
-                f"init_from {name_or_path}: observation statistics of shape "
-                f"{source.mean.shape}, this env's observations {env.obs_rms.mean.shape}"
-            )
-        env.obs_rms.mean = source.mean.copy()
-        env.obs_rms.var = source.training_var.copy()
-        env.obs_rms.count = min(source.count, statistics_weight)
+    if not normalises:
+        return []
+    if source.mean.shape != env.obs_rms.mean.shape:
+        raise ConfigError(
+            f"init_from {name_or_path}: observation statistics of shape "
+            f"{source.mean.shape}, this env's observations {env.obs_rms.mean.shape}"
+        )
+    env.obs_rms.mean = source.mean.copy()
+    env.obs_rms.var = source.training_var.copy()
+    env.obs_rms.count = source.count
+    observations = _gather_observations(model, env, calibration_steps)
+    wider = inputs_to_reestimate(source.mean, source.training_var, observations)
+    env.obs_rms.mean[wider] = observations.mean(axis=0)[wider]
+    env.obs_rms.var[wider] = observations.var(axis=0)[wider]
+    return np.flatnonzero(wider).tolist()
 
 
 def _resume(config: TrainConfig, env: VecEnv, run_dir: Path) -> tuple[PPO, VecEnv]:
@@ -166,7 +220,18 @@ def _new_model(
         env = VecNormalize(env, norm_obs=True, norm_reward=False, gamma=config.ppo.gamma)
     model = new_model(config, env, run_dir)
     if config.init_from is not None:
-        start_from_policy(model, env, config.init_from, config.ppo.samples_per_update, trust_pickle)
+        wider = start_from_policy(
+            model, env, config.init_from, config.n_steps_per_env, trust_pickle
+        )
+        if wider:
+            srb = config.env_id.startswith("SRBTrack") and len(OBS_NAMES) == env.obs_rms.mean.size
+            names = ", ".join(OBS_NAMES[i] if srb else str(i) for i in wider)
+            print(
+                f"srb-train: --init-from {config.init_from}: this run's conditions vary "
+                f"observations {names} more widely than its training did; their "
+                f"statistics are re-estimated from {config.ppo.samples_per_update} samples",
+                file=sys.stderr,
+            )
     return model, env
 
 
