@@ -129,7 +129,7 @@ def start_from_policy(
 
     The statistics are the source's running ones (not the never-varied rule's ``inf``),
     with their own sample count, so the inputs keep the scale the policy was trained on
-    and move as slowly as when the source trained on. Counted as a few samples instead,
+    and change as slowly as at the end of the source's training. Counted as a few samples,
     they follow the policy's own rollouts faster than PPO can follow them: a policy
     fine-tuned under its own conditions fell in every episode of its first evaluation
     (docs/training.md, "Starting from a policy"). The inputs the new conditions vary
