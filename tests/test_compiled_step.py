@@ -61,6 +61,13 @@ CASES = {
         "phase_params": {"signed_stride": True, "ballistic_flight": True, "stance_ahead_gain": 2.5},
         "pushes": {"interval_s": 0.5, "force_n": 100.0},
     },
+    # the run with the take-off yaw rule, pushed
+    "run_takeoff_yaw": {
+        "episode_s": 2.0,
+        "motion": "run",
+        "takeoff_yaw_gain": 1.5,
+        "pushes": {"interval_s": 0.5, "force_n": 100.0},
+    },
     # every reset draws a terrain (a swap of the compiled surface), pushes and noise
     "randomized": {"episode_s": 2.0, "randomize": {"level": 1.0}},
     # a new push schedule at every reset, several pushes an episode: the compiled step

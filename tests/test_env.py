@@ -10,6 +10,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import srb_env  # noqa: F401  (registers the ids)
 from srb_env.envs import SRBTrackEnv
+from srb_env.sim.substep import takeoff_yaw_rate
 from srb_env.spatial import heading_rad, wrap_angle, yaw_matrix
 from srb_env.task.observation import OBS_DIM
 from tests.conftest import CMU_BVH, seeded_rollout
@@ -649,6 +650,42 @@ def test_contact_limits_and_path_pull_refuse_bad_values():
     with pytest.raises(ValueError, match=r"path_pull_m 0\.2 needs reference_anchor 'body'"):
         env.set_path_pull(0.2)
     assert env.simulation.plays_configured_controller  # nothing was changed
+
+
+def test_takeoff_yaw_rate_aims_at_the_reference_heading_at_the_next_touchdown():
+    # gain 0: the reference's rate; gain 1: the rate that closes the error by touch-down
+    assert takeoff_yaw_rate(0.3, 0.0, 0.2, 0.4, 0.0) == 0.3
+    assert takeoff_yaw_rate(0.3, 0.0, 0.2, 0.4, 1.0) == pytest.approx(0.5)
+    assert takeoff_yaw_rate(0.3, 0.0, 0.2, 0.4, 0.5) == pytest.approx(0.4)
+    # the error is wrapped: 3.0 rad to -3.0 rad is 0.28 rad the short way round
+    assert takeoff_yaw_rate(0.0, 3.0, -3.0, 1.0, 1.0) == pytest.approx(2 * np.pi - 6.0)
+    # a touch-down too near, or none ahead: the reference's rate
+    assert takeoff_yaw_rate(0.3, 0.0, 0.2, 0.01, 1.0) == 0.3
+    assert takeoff_yaw_rate(0.3, 0.0, 0.2, np.inf, 1.0) == 0.3
+
+
+def test_the_takeoff_yaw_rule_lands_the_run_nearer_its_reference_heading():
+    """Zero action, the root-anchored run: the body's heading at each touch-down lies
+    nearer the reference's with the rule (1.5 deg mean against 2.1 without)."""
+    errors = {}
+    for gain in (0.0, 1.0):
+        env = SRBTrackEnv(motion="run", reference_anchor="root", takeoff_yaw_gain=gain)
+        at_touchdown = []
+        for seed in range(2):
+            env.reset(seed=seed)
+            stance = env.snapshot().contact.copy()
+            for _ in range(120):  # 2 s
+                env.step(np.zeros(env.action_space.shape[0]))
+                snap = env.snapshot()
+                if (snap.contact & ~stance).any():
+                    at_touchdown.append(
+                        abs(wrap_angle(heading_rad(snap.rot) - snap.reference.yaw_rad))
+                    )
+                stance = snap.contact.copy()
+        errors[gain] = np.mean(at_touchdown)
+    assert errors[1.0] < 0.8 * errors[0.0], np.degrees([errors[0.0], errors[1.0]])
+    with pytest.raises(ValueError, match="takeoff_yaw_gain"):
+        SRBTrackEnv(motion="run", takeoff_yaw_gain=-1.0)
 
 
 def test_a_stiffer_yaw_row_turns_the_body_faster_and_set_gains_keeps_it_apart():

@@ -73,8 +73,8 @@ class SRBTrackEnv(gym.Env):
     Args:
         motion, clip, terrain, friction_mu, gravity_mps2, policy_hz, sim_hz, kp, kd, kp_yaw,
             kd_yaw, alpha, reference_anchor, steer_lead_deg, steer_inside_stance,
-            path_pull_m, capture_gain, max_normal_force_n, qp_yaw_weight, qp_solver,
-            obstacles: the simulation
+            path_pull_m, capture_gain, max_normal_force_n, qp_yaw_weight,
+            takeoff_yaw_gain, qp_solver, obstacles: the simulation
             (:class:`srb_env.sim.config.SimConfig`).
         episode_s, phase_params, reward_weights, pushes, heading_commands, randomize,
             action_scale: the task (:class:`srb_env.task.config.TaskConfig`);
@@ -108,6 +108,7 @@ class SRBTrackEnv(gym.Env):
     capture_gain = _Setting()
     max_normal_force_n = _Setting()
     qp_yaw_weight = _Setting()
+    takeoff_yaw_gain = _Setting()
     qp_solver = _Setting()
     obstacles = _Setting()
     episode_s = _Setting()
@@ -149,6 +150,7 @@ class SRBTrackEnv(gym.Env):
         kp_yaw: float | None = None,
         kd_yaw: float | None = None,
         steer_inside_stance: bool = False,
+        takeoff_yaw_gain: float = 0.0,
     ):
         valid_modes = [None, *self.metadata["render_modes"]]
         if render_mode not in valid_modes:
@@ -174,6 +176,7 @@ class SRBTrackEnv(gym.Env):
             capture_gain=capture_gain,
             max_normal_force_n=max_normal_force_n,
             qp_yaw_weight=qp_yaw_weight,
+            takeoff_yaw_gain=takeoff_yaw_gain,
             qp_solver=qp_solver,
             obstacles=obstacles,
         )

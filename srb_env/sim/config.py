@@ -29,6 +29,7 @@ _NUMERIC_FIELDS = {
     "capture_gain": False,
     "path_pull_m": False,
     "qp_yaw_weight": True,
+    "takeoff_yaw_gain": False,
 }
 
 #: Values of ``reference_anchor``.
@@ -191,6 +192,12 @@ class SimConfig:
             is the supplement's cost. Below 1 the feet spend less friction fighting the
             spin of an off-centre shove and more holding the body up
             (docs/robustness.md, "Weighing the spin less").
+        takeoff_yaw_gain: c of the take-off yaw rule (ours; docs/steering.md, "Results:
+            the shipped `run_steer`"): while a foot is planted, the PD law's target yaw
+            rate is ``(1 - c) w_ref + c wrap(yaw_ref(t_td) - yaw) / (t_td - tau)``, the
+            rate that brings the SRB's heading to the reference's at the next touch-down
+            t_td, so a stance sends the body into a flight turning the right way. >= 0;
+            0, the default, is the PD law as printed.
         qp_solver: the contact QP's solver: "osqp" (the solver of record) or "box" (the
             exact compiled solver, docs/box-qp.md; each policy step then runs as one
             compiled call, docs/simulation.md).
@@ -221,6 +228,7 @@ class SimConfig:
     capture_gain: float = 0.0
     max_normal_force_n: float | None = None
     qp_yaw_weight: float = 1.0
+    takeoff_yaw_gain: float = 0.0
     qp_solver: str = "osqp"
     obstacles: tuple[BoxSpec, ...] = ()
 

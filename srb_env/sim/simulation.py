@@ -274,6 +274,7 @@ class Simulation:
             feet_filter=self.feet.filter_record(config.dt_s),
             pull_radius_m=config.pull_radius_m,
             capture_s_per_sqrt_m=config.capture_s_per_sqrt_m,
+            takeoff_yaw_gain=config.takeoff_yaw_gain,
         )
         self._steering = config.steering
         self._body = self.srb.state.record

@@ -82,6 +82,7 @@ class SubstepConstants(NamedTuple):
         capture_s_per_sqrt_m: ``capture_gain / sqrt(g)`` (s/m^0.5): times the square
             root of the reference COM height, the capture-point time of
             :func:`capture_shift` (0: eq. 1 as printed).
+        takeoff_yaw_gain: c of :func:`takeoff_yaw_rate` (0: the PD law as printed).
     """
 
     reference: PlaybackTable
@@ -91,6 +92,31 @@ class SubstepConstants(NamedTuple):
     feet_filter: FeetFilter
     pull_radius_m: float
     capture_s_per_sqrt_m: float
+    takeoff_yaw_gain: float
+
+
+#: Touch-downs nearer than this (s of reference time) set no take-off yaw rate: the rate
+#: to reach them would be unbounded.
+TAKEOFF_MIN_AHEAD_S = 0.05
+
+
+@njit(cache=True)
+def takeoff_yaw_rate(
+    ref_rate_radps: float,
+    yaw_rad: float,
+    yaw_at_touchdown_rad: float,
+    time_to_touchdown_s: float,
+    gain: float,
+) -> float:
+    """The PD law's target yaw rate (rad/s) under the take-off yaw rule
+    (``SimConfig.takeoff_yaw_gain``): ``ref_rate_radps`` blended by ``gain`` towards the
+    rate that turns ``yaw_rad`` to ``yaw_at_touchdown_rad`` (the reference's heading at
+    the next touch-down) in ``time_to_touchdown_s``; the reference's rate itself for a
+    touch-down nearer than ``TAKEOFF_MIN_AHEAD_S`` or none ahead (inf)."""
+    if not time_to_touchdown_s > TAKEOFF_MIN_AHEAD_S or math.isinf(time_to_touchdown_s):
+        return ref_rate_radps
+    error = (yaw_at_touchdown_rad - yaw_rad + math.pi) % (2.0 * math.pi) - math.pi
+    return (1.0 - gain) * ref_rate_radps + gain * error / time_to_touchdown_s
 
 
 @njit(cache=True)
@@ -132,6 +158,38 @@ def capture_shift(
         shift = time_s * (body.linear_velocity_mps[i] - ref_velocity_mps[i])
         for j in range(goals.shape[0]):
             goals[j, i] += shift
+
+
+@njit(cache=True)
+def _takeoff_target_yaw_rate(
+    ref_rate_radps: float,
+    tau_s: float,
+    touchdowns_s: np.ndarray,
+    table: PlaybackTable,
+    anchor: Anchor,
+    body: StateRecord,
+    stance: np.ndarray,
+    constants: SubstepConstants,
+) -> float:
+    """:func:`takeoff_yaw_rate` towards the anchored reference's heading at the earliest
+    next touch-down, while a foot is planted; ``ref_rate_radps`` otherwise."""
+    planted = False
+    for j in range(stance.shape[0]):
+        planted = planted or stance[j]
+    next_touchdown_s = np.inf
+    for j in range(touchdowns_s.shape[0]):
+        if tau_s < touchdowns_s[j] < next_touchdown_s:
+            next_touchdown_s = touchdowns_s[j]
+    if not planted or math.isinf(next_touchdown_s):
+        return ref_rate_radps
+    _, touchdown_rotation, _, _ = sample_track(next_touchdown_s, table)
+    return takeoff_yaw_rate(
+        ref_rate_radps,
+        heading_rad(body.rotation),
+        heading_rad(anchor_rotation(anchor, touchdown_rotation)),
+        next_touchdown_s - tau_s,
+        constants.takeoff_yaw_gain,
+    )
 
 
 @njit(cache=True)
@@ -200,6 +258,10 @@ def substep_inputs(
     for i in range(contacts.active.shape[0]):
         contacts.active[i] = feet.stance[i // per_foot]
     angular = anchor_vector(anchor, row[6:9])
+    if constants.takeoff_yaw_gain > 0.0:
+        angular[2] = _takeoff_target_yaw_rate(
+            angular[2], tau_s, touchdowns_s, table, anchor, body, feet.stance, constants
+        )
     target_velocity = np.empty(6)
     for i in range(3):
         target_velocity[i] = linear[i] + control.velocity_offset[i]
