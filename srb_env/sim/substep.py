@@ -45,7 +45,7 @@ from srb_env.sim.reference_clock import (
 )
 from srb_env.sim.rigid_body import StateRecord
 from srb_env.sim.srb_sim import PdGains, pd_acceleration
-from srb_env.spatial import heading_rad
+from srb_env.spatial import heading_rad, wrap_angle_one
 from srb_env.terrain import Surface, surface_point
 
 
@@ -115,7 +115,7 @@ def takeoff_yaw_rate(
     touch-down nearer than ``TAKEOFF_MIN_AHEAD_S`` or none ahead (inf)."""
     if not time_to_touchdown_s > TAKEOFF_MIN_AHEAD_S or math.isinf(time_to_touchdown_s):
         return ref_rate_radps
-    error = (yaw_at_touchdown_rad - yaw_rad + math.pi) % (2.0 * math.pi) - math.pi
+    error = wrap_angle_one(yaw_at_touchdown_rad - yaw_rad)
     return (1.0 - gain) * ref_rate_radps + gain * error / time_to_touchdown_s
 
 
@@ -169,7 +169,7 @@ def _takeoff_target_yaw_rate(
     anchor: Anchor,
     body: StateRecord,
     stance: np.ndarray,
-    constants: SubstepConstants,
+    gain: float,
 ) -> float:
     """:func:`takeoff_yaw_rate` towards the anchored reference's heading at the earliest
     next touch-down, while a foot is planted; ``ref_rate_radps`` otherwise."""
@@ -188,7 +188,7 @@ def _takeoff_target_yaw_rate(
         heading_rad(body.rotation),
         heading_rad(anchor_rotation(anchor, touchdown_rotation)),
         next_touchdown_s - tau_s,
-        constants.takeoff_yaw_gain,
+        gain,
     )
 
 
@@ -260,7 +260,14 @@ def substep_inputs(
     angular = anchor_vector(anchor, row[6:9])
     if constants.takeoff_yaw_gain > 0.0:
         angular[2] = _takeoff_target_yaw_rate(
-            angular[2], tau_s, touchdowns_s, table, anchor, body, feet.stance, constants
+            angular[2],
+            tau_s,
+            touchdowns_s,
+            table,
+            anchor,
+            body,
+            feet.stance,
+            constants.takeoff_yaw_gain,
         )
     target_velocity = np.empty(6)
     for i in range(3):
