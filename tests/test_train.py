@@ -160,13 +160,13 @@ def _init_from_walk(tmp_path, env_kwargs):
 
 def test_init_from_loads_the_policy_weights_and_observation_statistics(tmp_path):
     state, rms, wider = _init_from_walk(tmp_path, {})
-    shipped = PPO.load(POLICY_DIR / "walk" / "model.zip", device="cpu").policy.state_dict()
-    assert state.keys() == shipped.keys()
+    shipped = read_policy_file(POLICY_DIR / "walk" / "policy.json")  # arrays, no pickle
+    assert state.keys() == shipped.params.keys()
     for name, tensor in state.items():
-        torch.testing.assert_close(tensor, shipped[name], rtol=0, atol=0)
+        torch.testing.assert_close(tensor, torch.from_numpy(shipped.params[name]), rtol=0, atol=0)
     # Under the walk's own conditions every input keeps the walk's statistics, with their
     # own count: a few samples' worth would follow the new rollouts faster than PPO can.
-    stats = read_policy_file(POLICY_DIR / "walk" / "policy.json").normalizer
+    stats = shipped.normalizer
     assert wider == []
     np.testing.assert_array_equal(rms.mean, stats.mean)
     np.testing.assert_array_equal(rms.var, stats.training_var)  # not inf
