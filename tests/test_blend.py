@@ -383,6 +383,10 @@ def test_a_plan_runs_each_controller_with_its_own_steering_and_clock_unless_give
     assert [c.capture_gain for c in run_together(envs, {"capture_gain": 0.0})] == [0.0, 0.0]
     with pytest.raises(ValueError, match="capture_gain must be finite and >= 0, got -1"):
         run_together(envs, {"capture_gain": -1.0})
+    # the take-off yaw gain likewise
+    assert [c.takeoff_yaw_gain for c in run_together(envs, {"takeoff_yaw_gain": 1.5})] == [1.5] * 2
+    with pytest.raises(ValueError, match="takeoff_yaw_gain must be finite and >= 0, got -1"):
+        run_together(envs, {"takeoff_yaw_gain": -1.0})
     # the path pull and the contact QP's limits: each its own, or given
     own = [(c.path_pull_m, c.max_normal_force_n, c.qp_yaw_weight) for c in run_together(envs, {})]
     assert own == [(0.5, 850.0, 0.2), (0.0, None, 1.0)]
@@ -572,7 +576,7 @@ def test_the_streaming_mmik_fades_a_switch_as_the_batch_does(switched, monkeypat
     assert steps[k - 1 : k + 12].max() < 0.6 * hard[k - 1]
 
 
-def test_a_blend_mixes_the_controllers_gains_leads_and_capture_and_hands_over_clock_and_limits():
+def test_a_blend_mixes_gains_leads_capture_and_takeoff_and_hands_over_clock_and_limits():
     import dataclasses
 
     import gymnasium as gym
@@ -596,10 +600,12 @@ def test_a_blend_mixes_the_controllers_gains_leads_and_capture_and_hands_over_cl
         steering=Steering(40.0, False),
         phase_params=clock,
         capture_gain=0.8,
+        takeoff_yaw_gain=2.0,
         max_normal_force_n=900.0,
         qp_yaw_weight=0.3,
     )
     assert walk_steer.capture_gain == 0.0  # as trained
+    assert walk_steer.takeoff_yaw_gain == 0.0
     assert (walk_steer.max_normal_force_n, walk_steer.qp_yaw_weight) == (None, 1.0)
     env_id, kwargs = walk_steer.policy.env_for(None, {"heading_commands": None})
     env = gym.make(env_id, **kwargs).unwrapped
@@ -622,6 +628,8 @@ def test_a_blend_mixes_the_controllers_gains_leads_and_capture_and_hands_over_cl
             assert env.task.phase_params == (own_clock if weight < 0.5 else clock)
             capture = env.simulation._constants.capture_s_per_sqrt_m * np.sqrt(9.80665)
             assert capture == pytest.approx(0.8 * weight, rel=1e-9)
+            takeoff = env.simulation._constants.takeoff_yaw_gain
+            assert takeoff == pytest.approx(2.0 * weight, rel=1e-12)
             qp = env.simulation.srb.qp.settings  # the contact limits of the larger weight
             assert (qp.max_normal_force_n, qp.yaw_weight) == (
                 (None, 1.0) if weight < 0.5 else (900.0, 0.3)
@@ -635,7 +643,9 @@ def test_a_blend_mixes_the_controllers_gains_leads_and_capture_and_hands_over_cl
     assert env.task.phase_params == clock
     assert env.simulation._constants.capture_s_per_sqrt_m == pytest.approx(0.8 / np.sqrt(9.80665))
     assert env.simulation.srb.qp.settings.max_normal_force_n == 900.0
+    assert env.simulation._constants.takeoff_yaw_gain == 2.0
     env.reset(seed=3)
+    assert env.simulation._constants.takeoff_yaw_gain == 0.0
     assert env.simulation.srb.qp.settings.max_normal_force_n is None
     assert env.simulation.steering == (20.0, True)  # a reset restores the configured
     assert env.task.phase_params == own_clock

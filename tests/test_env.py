@@ -603,6 +603,31 @@ def test_a_capture_term_set_at_run_time_steps_as_configured_and_a_reset_restores
         weightless.set_capture_gain(0.5)
 
 
+def test_a_takeoff_yaw_rule_set_at_run_time_steps_as_configured_and_a_reset_restores_it():
+    """``set_takeoff_yaw_gain`` (a controller's own take-off yaw rule in a transition)
+    runs the same trajectory, bit for bit, as an env configured with that c, and a reset
+    restores the configured c."""
+    actions = np.random.default_rng(7).uniform(-1, 1, (60, 10))
+    runs = {}
+    for name, kwargs in (("configured", {"takeoff_yaw_gain": 2.0}), ("set", {}), ("none", {})):
+        env = SRBTrackEnv(motion="run", reference_anchor="root", qp_solver="box", **kwargs)
+        env.reset(seed=2)
+        if name == "set":
+            env.set_takeoff_yaw_gain(2.0)
+            assert not env.simulation.plays_configured_controller
+        runs[name] = [env.step(a)[0] for a in actions]
+        if name == "set":
+            env.reset(seed=2)
+            assert env.simulation.plays_configured_controller
+            with pytest.raises(ValueError, match="takeoff_yaw_gain must be finite and >= 0"):
+                env.set_takeoff_yaw_gain(-1.0)
+            with pytest.raises(TypeError, match="takeoff_yaw_gain must be a number"):
+                env.set_takeoff_yaw_gain("2")
+    for x, y in zip(runs["configured"], runs["set"], strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert not np.array_equal(runs["set"][-1], runs["none"][-1])  # the rule turns the body
+
+
 @pytest.mark.parametrize(
     ("solver", "base", "given", "set_at_run_time"),
     [

@@ -14,8 +14,9 @@ later) over ``blend_s`` seconds of reference time (0: a switch). During the blen
   taken against its own clip (:func:`observation_against`), through its own normaliser;
   the actions are blended with the weight, and so are the PD gains (``set_gains``), the
   steer lead (``set_steering``; its gate on the inside foot is the controller's with
-  the larger weight), the capture-point landing gain (``set_capture_gain``) and the pull
-  to the clip's path (``set_path_pull``); the phase clock (``set_phase_params``) and the
+  the larger weight), the capture-point landing gain (``set_capture_gain``), the take-off
+  yaw rule's gain (``set_takeoff_yaw_gain``) and the pull to the clip's path
+  (``set_path_pull``); the phase clock (``set_phase_params``) and the
   contact QP's normal-force cap and yaw weight (``set_contact_limits``) are those of the
   controller with the larger weight;
 * once the weight is 1 and the blended contacts agree with B's (at most a cycle of B
@@ -29,7 +30,8 @@ The controllers must share the settings that shape one simulation
 settings explicitly (every controller then runs with them, the others away from their
 training setting) or uses controllers trained alike (walk_steer with root-anchored
 run_steer, jump_steer). The PD gains, the steering, the phase clock, the capture gain,
-the path pull and the contact limits go with each controller, as it was trained
+the take-off yaw gain, the path pull and the contact limits go with each controller, as
+it was trained
 (:func:`run_together` applies any given for all).
 """
 
@@ -54,7 +56,13 @@ from srb_env.reference.blend import (
 )
 from srb_env.reference.clip import load_clip
 from srb_env.rollout_file import motion_meta
-from srb_env.sim.config import SimConfig, Steering, capture_s_per_sqrt_m, steering
+from srb_env.sim.config import (
+    SimConfig,
+    Steering,
+    capture_s_per_sqrt_m,
+    checked_setting,
+    steering,
+)
 from srb_env.sim.simulation import Snapshot
 from srb_env.sim.srb_sim import pd_gains
 from srb_env.spatial import heading_rad, wrap_angle_one, yaw_of
@@ -106,6 +114,7 @@ class Controller:
         steering: its steer lead and gate (``steer_lead_deg``, ``steer_inside_stance``).
         phase_params: its phase clock (eq. 5 or the signed stride rule, the timing rules).
         capture_gain: its capture-point landing term's k (``capture_gain``).
+        takeoff_yaw_gain: its take-off yaw rule's c (``takeoff_yaw_gain``).
         path_pull_m: its pull to the clip's path (m, ``path_pull_m``; the "body" anchor).
         max_normal_force_n: its contact QP's cap per point (N; None: none).
         qp_yaw_weight: its contact QP's yaw weight (``qp_yaw_weight``).
@@ -122,6 +131,7 @@ class Controller:
     steering: Steering
     phase_params: PhaseParams
     capture_gain: float
+    takeoff_yaw_gain: float
     path_pull_m: float
     max_normal_force_n: float | None
     qp_yaw_weight: float
@@ -157,6 +167,7 @@ class Controller:
             steering=steer,
             phase_params=phase_params(settings["phase_params"]),
             capture_gain=float(settings["capture_gain"]),
+            takeoff_yaw_gain=float(settings["takeoff_yaw_gain"]),
             path_pull_m=float(settings["path_pull_m"]),
             max_normal_force_n=settings["max_normal_force_n"],
             qp_yaw_weight=float(settings["qp_yaw_weight"]),
@@ -165,11 +176,13 @@ class Controller:
 
     def with_given(self, given: dict[str, Any]) -> Controller:
         """This controller run with the steer settings, the phase clock, the capture
-        gain, the path pull and the contact limits of ``given`` (env keywords given for
-        every controller of a plan, checked by the env they build) in place of its own.
+        gain, the take-off yaw gain, the path pull and the contact limits of ``given`` (env
+        keywords given for every controller of a plan, checked by the env they build) in
+        place of its own.
 
         Raises:
-            TypeError, ValueError: a bad steer setting, phase clock or capture gain (named).
+            TypeError, ValueError: a bad steer setting, phase clock, capture gain or
+                take-off yaw gain (named).
         """
         own = self.steering
         steer = steering(
@@ -181,11 +194,13 @@ class Controller:
             clock = phase_params(given["phase_params"])
         capture = given.get("capture_gain", self.capture_gain)
         capture_s_per_sqrt_m(capture, self.settings["gravity_mps2"])  # checked here
+        takeoff = given.get("takeoff_yaw_gain", self.takeoff_yaw_gain)
         return dataclasses.replace(
             self,
             steering=steer,
             phase_params=clock,
             capture_gain=float(capture),
+            takeoff_yaw_gain=checked_setting("takeoff_yaw_gain", takeoff),
             path_pull_m=given.get("path_pull_m", self.path_pull_m),
             max_normal_force_n=given.get("max_normal_force_n", self.max_normal_force_n),
             qp_yaw_weight=given.get("qp_yaw_weight", self.qp_yaw_weight),
@@ -223,9 +238,10 @@ def check_shared_settings(controllers: list[Controller], given: set[str]) -> Non
 
 def blended_settings(first: Controller, second: Controller, weight: float) -> Controller:
     """The settings ``first`` blended into ``second`` with the weight w of ``second``
-    steps with: the PD gains, the steer lead, the capture gain and the path pull mixed
-    with w; the steer gate, the phase clock and the contact limits of the controller with
-    the larger weight (whose policy and clip the result carries, unused)."""
+    steps with: the PD gains, the steer lead, the capture gain, the take-off yaw gain
+    and the path pull mixed with w; the steer gate, the phase clock and the contact
+    limits of the controller with the larger weight (whose policy and clip the result
+    carries, unused)."""
 
     def mixed(a: Any, b: Any) -> Any:
         return (1 - weight) * a + weight * b
@@ -241,6 +257,7 @@ def blended_settings(first: Controller, second: Controller, weight: float) -> Co
         kd_yaw=kd_yaw,
         steering=Steering(lead_deg, larger.steering.inside_stance),
         capture_gain=mixed(first.capture_gain, second.capture_gain),
+        takeoff_yaw_gain=mixed(first.takeoff_yaw_gain, second.takeoff_yaw_gain),
         path_pull_m=mixed(first.path_pull_m, second.path_pull_m),
     )
 
@@ -248,8 +265,8 @@ def blended_settings(first: Controller, second: Controller, weight: float) -> Co
 def run_together(controllers: list[Controller], given: dict[str, Any]) -> list[Controller]:
     """The controllers of one plan, checked to share :data:`SHARED_SETTINGS` not in
     ``given`` (the env keywords given for all of them), each with the steer settings, the
-    phase clock, the capture gain, the path pull and the contact limits of ``given`` in
-    place of its own (:meth:`Controller.with_given`).
+    phase clock, the capture gain, the take-off yaw gain, the path pull and the contact
+    limits of ``given`` in place of its own (:meth:`Controller.with_given`).
 
     Raises:
         ValueError: as :func:`check_shared_settings`.
@@ -390,11 +407,13 @@ class BlendedController:
 
     def _step_as(self, controller: Controller) -> None:
         """The env steps with ``controller``'s settings from the next step on: its PD
-        gains, steering, phase clock, capture gain, path pull and contact limits."""
+        gains, steering, phase clock, capture gain, take-off yaw gain, path pull and
+        contact limits."""
         self.env.set_gains(*controller.gains.tolist())
         self.env.set_steering(*controller.steering)
         self.env.set_phase_params(controller.phase_params)
         self.env.set_capture_gain(controller.capture_gain)
+        self.env.set_takeoff_yaw_gain(controller.takeoff_yaw_gain)
         self.env.set_path_pull(controller.path_pull_m)
         self.env.set_contact_limits(controller.max_normal_force_n, controller.qp_yaw_weight)
 

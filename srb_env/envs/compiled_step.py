@@ -251,9 +251,9 @@ def unsupported_reason(env: SRBTrackEnv) -> str | None:
         return "a heading schedule (heading_commands) draws its commands in Python"
     if not sim.plays_configured_controller:
         return (
-            "another clip, other gains, capture term, path pull or contact limits are "
-            "played (play_reference / set_gains / set_capture_gain / set_path_pull / "
-            "set_contact_limits)"
+            "another clip, other gains, capture term, take-off yaw rule, path pull or "
+            "contact limits are played (play_reference / set_gains / set_capture_gain / "
+            "set_takeoff_yaw_gain / set_path_pull / set_contact_limits)"
         )
     if not env.task.plays_configured_clock:
         return "another phase clock is set (set_phase_params)"

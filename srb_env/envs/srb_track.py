@@ -454,6 +454,12 @@ class SRBTrackEnv(gym.Env):
         :meth:`srb_env.sim.simulation.Simulation.set_capture_gain`)."""
         self.simulation.set_capture_gain(capture_gain)
 
+    def set_takeoff_yaw_gain(self, takeoff_yaw_gain: float) -> None:
+        """The take-off yaw rule's c from the next step on, until the next reset (a
+        controller's own during a transition;
+        :meth:`srb_env.sim.simulation.Simulation.set_takeoff_yaw_gain`)."""
+        self.simulation.set_takeoff_yaw_gain(takeoff_yaw_gain)
+
     def set_path_pull(self, path_pull_m: float) -> None:
         """With the "body" anchor, the pull to the clip's path (m) from the next step on,
         until the next reset (:meth:`srb_env.sim.simulation.Simulation.set_path_pull`)."""

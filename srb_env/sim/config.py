@@ -131,6 +131,16 @@ def _checked_number(name: str, value: Any, positive: bool | None) -> float:
     return value
 
 
+def checked_setting(name: str, value: Any) -> float:
+    """A numeric :class:`SimConfig` field's value, checked as the config checks it (one
+    set at run time: a controller's own during a transition).
+
+    Raises:
+        TypeError, ValueError: not a number, or out of the field's range (named).
+    """
+    return _checked_number(name, value, _NUMERIC_FIELDS[name])
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """Everything the simulation is built from (SI units; see docs/environment.md).

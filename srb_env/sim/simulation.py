@@ -46,6 +46,7 @@ from srb_env.sim.config import (
     SimConfig,
     Steering,
     capture_s_per_sqrt_m,
+    checked_setting,
     pull_radius_m,
     steering,
 )
@@ -392,6 +393,18 @@ class Simulation:
         if time != self._constants.capture_s_per_sqrt_m:
             self._swap(self.clock, capture_s_per_sqrt_m=time)
 
+    def set_takeoff_yaw_gain(self, takeoff_yaw_gain: float) -> None:
+        """The take-off yaw rule's c (``SimConfig.takeoff_yaw_gain``) from the next step
+        on (a controller's own during a transition); the next :meth:`reset` restores the
+        configured one.
+
+        Raises:
+            TypeError, ValueError: c not a finite number >= 0.
+        """
+        gain = checked_setting("takeoff_yaw_gain", takeoff_yaw_gain)
+        if gain != self._constants.takeoff_yaw_gain:
+            self._swap(self.clock, takeoff_yaw_gain=gain)
+
     def set_path_pull(self, path_pull_m: float) -> None:
         """With the "body" anchor, how far the tracked COM may lie from the SRB's
         (``SimConfig.path_pull_m``) from the next step on (a controller's own during a
@@ -438,7 +451,8 @@ class Simulation:
 
     def _swap(self, clock: ReferenceClock, **constants: Any) -> None:
         """Play ``clock``'s clip with the :class:`SubstepConstants` fields ``constants``
-        (``gains``, ``capture_s_per_sqrt_m``, ``pull_radius_m``) in place of those in force
+        (``gains``, ``capture_s_per_sqrt_m``, ``takeoff_yaw_gain``, ``pull_radius_m``) in
+        place of those in force
         (same record types: no new compilation)."""
         same_clip = clock is self.clock
         self.clock = clock
@@ -543,6 +557,7 @@ class Simulation:
                 self._own_clock,
                 gains=config.pd_gains,
                 capture_s_per_sqrt_m=config.capture_s_per_sqrt_m,
+                takeoff_yaw_gain=config.takeoff_yaw_gain,
                 pull_radius_m=config.pull_radius_m,
             )
         self._steering = self._config.steering
@@ -760,12 +775,14 @@ class Simulation:
     @property
     def plays_configured_controller(self) -> bool:
         """Whether the configured clip is played with the configured gains, capture term,
-        path pull and contact limits (none set otherwise since the reset)."""
+        take-off yaw rule, path pull and contact limits (none set otherwise since the
+        reset)."""
         config, constants, qp = self._config, self._constants, self.srb.qp.settings
         return (
             self.clock is self._own_clock
             and constants.gains == config.pd_gains
             and constants.capture_s_per_sqrt_m == config.capture_s_per_sqrt_m
+            and constants.takeoff_yaw_gain == config.takeoff_yaw_gain
             and constants.pull_radius_m == config.pull_radius_m
             and qp.max_normal_force_n == config.max_normal_force_n
             and qp.yaw_weight == config.qp_yaw_weight
