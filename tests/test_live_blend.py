@@ -155,6 +155,10 @@ def test_after_the_handover_run_steer_acts_alone_on_its_own_clip(blended):
     np.testing.assert_array_equal(
         [gains.kp, gains.kd, gains.kp_yaw, gains.kd_yaw], driver.controllers[b].gains
     )
+    # its own take-off yaw rule, which walk_steer (trained without it) did not run under
+    assert driver.controllers[b].takeoff_yaw_gain == 2.0
+    assert driver.controllers[driver.index(A)].takeoff_yaw_gain == 0.0
+    assert session.controller.base.simulation._constants.takeoff_yaw_gain == 2.0
 
 
 def test_the_full_body_goes_through_the_blend_and_the_handover_without_a_jump(blended):
