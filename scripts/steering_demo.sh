@@ -9,6 +9,8 @@
 #      (MMIK blends both clips and both policies' deltas with the SRB's weight);
 #   3. walk_steer -> jump_steer -> walk_steer along headings
 #      (scripts/plans/steer_jump_walk.toml), switched at matched gait events: the same.
+#   4. walk_steer -> run_steer -> walk_steer along headings
+#      (scripts/plans/steer_run_walk.toml), blended over 1 s each way: the same.
 # Seeds are ones the policies stand through; docs/steering.md gives the statistics.
 source "$(dirname "$0")/_venv.sh"
 PLANS=scripts/plans  # (the set-up above leaves us at the repository root)
@@ -32,4 +34,11 @@ mmik retarget $OUT/steer_jump_walk.npz -o $OUT/steer_jump_walk_fullbody.npz \
     --still-start 3.9
 python -m trainers.plan_plot $OUT/steer_jump_walk.npz "$PLANS/steer_jump_walk.toml" \
     -o $OUT/steer_jump_walk_plot.png
-echo "outputs: $OUT/{path,walk_run_walk,steer_jump_walk}_{srb,fullbody}.mp4, $OUT/*_plot.png, $OUT/*_still.png"
+srb-rollout walk_steer --plan "$PLANS/steer_run_walk.toml" --seed 1 \
+    -o $OUT/steer_run_walk.npz --video $OUT/steer_run_walk_srb.mp4
+mmik retarget $OUT/steer_run_walk.npz -o $OUT/steer_run_walk_fullbody.npz \
+    --video $OUT/steer_run_walk_fullbody.mp4 --still $OUT/steer_run_walk_still.png \
+    --still-start 7.6
+python -m trainers.plan_plot $OUT/steer_run_walk.npz "$PLANS/steer_run_walk.toml" \
+    -o $OUT/steer_run_walk_plot.png
+echo "outputs: $OUT/{path,walk_run_walk,steer_jump_walk,steer_run_walk}_{srb,fullbody}.mp4, $OUT/*_plot.png, $OUT/*_still.png"

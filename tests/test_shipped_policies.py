@@ -184,6 +184,28 @@ def test_shipped_jump_noise_takes_in_the_walks_that_fell_the_jump():
         assert [c.capture_gain for c in controllers] == [0.0, 1.0]  # each its own
 
 
+def test_shipped_steer_run_walk_plan_runs_to_its_heading_under_run_steers_own_rule():
+    """walk_steer -> run_steer -> walk_steer along headings (scripts/plans/steer_run_walk.toml,
+    the demo's seed): it stands, run_steer runs under its own take-off yaw rule and
+    walk_steer without it, and the run holds the commanded 40 deg (relative to the start)
+    within a few degrees once it runs alone."""
+    from srb_env.spatial import heading_rad, wrap_angle_one
+    from trainers.rollout import load_plan, record_plan
+
+    plan = load_plan(Path(__file__).parents[1] / "scripts" / "plans" / "steer_run_walk.toml")
+    recorder, fell, _, controllers = record_plan(plan, "walk_steer", {}, 1)
+    assert fell is None
+    assert [c.takeoff_yaw_gain for c in controllers] == [0.0, 2.0]
+    rollout = recorder.rollout()
+    heading = np.array([heading_rad(rot) for rot in rollout.rot])
+    alone = (rollout.time_s > 6.0) & (rollout.time_s < 8.0)
+    assert (rollout.controller[alone, 0] == 1).all()
+    assert (rollout.blend_weight[alone] == 0).all()
+    target = heading[0] + np.radians(plan[1].heading_deg)
+    error_deg = np.degrees([abs(wrap_angle_one(h - target)) for h in heading[alone]])
+    assert error_deg.mean() < 5.0, error_deg.mean()
+
+
 def _jump_steer_with_clock(tmp_path: Path, **clock: object) -> str:
     """A copy of the shipped jump_steer whose policy file changes ``phase_params`` by
     ``clock``, after checking that the shipped file sets each of them otherwise."""
