@@ -16,9 +16,9 @@ later) over ``blend_s`` seconds of reference time (0: a switch). During the blen
   steer lead (``set_steering``; its gate on the inside foot is the controller's with
   the larger weight), the capture-point landing gain (``set_capture_gain``), the take-off
   yaw rule's gain (``set_takeoff_yaw_gain``) and the pull to the clip's path
-  (``set_path_pull``); the phase clock (``set_phase_params``) and the
-  contact QP's normal-force cap and yaw weight (``set_contact_limits``) are those of the
-  controller with the larger weight;
+  (``set_path_pull``); the phase clock (``set_phase_params``) and the contact QP's
+  normal-force cap and yaw weight (``set_contact_limits``) are those of the controller
+  with the larger weight;
 * once the weight is 1 and the blended contacts agree with B's (at most a cycle of B
   later), the env plays B's clip, placed where the blend left it.
 
@@ -31,8 +31,7 @@ settings explicitly (every controller then runs with them, the others away from 
 training setting) or uses controllers trained alike (walk_steer with root-anchored
 run_steer, jump_steer). The PD gains, the steering, the phase clock, the capture gain,
 the take-off yaw gain, the path pull and the contact limits go with each controller, as
-it was trained
-(:func:`run_together` applies any given for all).
+it was trained (:func:`run_together` applies any given for all).
 """
 
 from __future__ import annotations

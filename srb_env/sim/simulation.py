@@ -452,8 +452,7 @@ class Simulation:
     def _swap(self, clock: ReferenceClock, **constants: Any) -> None:
         """Play ``clock``'s clip with the :class:`SubstepConstants` fields ``constants``
         (``gains``, ``capture_s_per_sqrt_m``, ``takeoff_yaw_gain``, ``pull_radius_m``) in
-        place of those in force
-        (same record types: no new compilation)."""
+        place of those in force (same record types: no new compilation)."""
         same_clip = clock is self.clock
         self.clock = clock
         self._constants = self._constants._replace(reference=clock.table, **constants)
