@@ -15,30 +15,26 @@
 source "$(dirname "$0")/_venv.sh"
 PLANS=scripts/plans  # (the set-up above leaves us at the repository root)
 OUT=out/steering
-srb-rollout walk_steer --plan "$PLANS/steer_path.toml" --seed 2 \
-    -o $OUT/path.npz --video $OUT/path_srb.mp4
-mmik retarget $OUT/path.npz -o $OUT/path_fullbody.npz --deltas walk_steer \
-    --video $OUT/path_fullbody.mp4
-python -m trainers.plan_plot $OUT/path.npz "$PLANS/steer_path.toml" -o $OUT/path_plot.png
-srb-rollout walk_push --plan "$PLANS/walk_run_walk.toml" --seed 0 \
-    --env-kwargs '{"pushes": null}' \
-    -o $OUT/walk_run_walk.npz --video $OUT/walk_run_walk_srb.mp4
-mmik retarget $OUT/walk_run_walk.npz -o $OUT/walk_run_walk_fullbody.npz --deltas walk_push \
-    --video $OUT/walk_run_walk_fullbody.mp4 --still $OUT/walk_run_walk_still.png --still-start 3.2
-python -m trainers.plan_plot $OUT/walk_run_walk.npz "$PLANS/walk_run_walk.toml" \
-    -o $OUT/walk_run_walk_plot.png
-srb-rollout walk_steer --plan "$PLANS/steer_jump_walk.toml" --seed 0 \
-    -o $OUT/steer_jump_walk.npz --video $OUT/steer_jump_walk_srb.mp4
-mmik retarget $OUT/steer_jump_walk.npz -o $OUT/steer_jump_walk_fullbody.npz \
-    --video $OUT/steer_jump_walk_fullbody.mp4 --still $OUT/steer_jump_walk_still.png \
-    --still-start 3.9
-python -m trainers.plan_plot $OUT/steer_jump_walk.npz "$PLANS/steer_jump_walk.toml" \
-    -o $OUT/steer_jump_walk_plot.png
-srb-rollout walk_steer --plan "$PLANS/steer_run_walk.toml" --seed 1 \
-    -o $OUT/steer_run_walk.npz --video $OUT/steer_run_walk_srb.mp4
-mmik retarget $OUT/steer_run_walk.npz -o $OUT/steer_run_walk_fullbody.npz \
-    --video $OUT/steer_run_walk_fullbody.mp4 --still $OUT/steer_run_walk_still.png \
-    --still-start 7.6
-python -m trainers.plan_plot $OUT/steer_run_walk.npz "$PLANS/steer_run_walk.toml" \
-    -o $OUT/steer_run_walk_plot.png
-echo "outputs: $OUT/{path,walk_run_walk,steer_jump_walk,steer_run_walk}_{srb,fullbody}.mp4, $OUT/*_plot.png, $OUT/*_still.png"
+mkdir -p "$OUT"
+
+# One plan's demo: plan_demo PLAN FIRST_CONTROLLER SEED STILL_START_S DELTAS [ROLLOUT ARGS]
+# writes $OUT/PLAN_{srb,fullbody}.mp4, PLAN_plot.png and, unless STILL_START_S is "-",
+# PLAN_still.png (five frames from that time). DELTAS "-": each controller's own.
+plan_demo() {
+    local plan=$1 first=$2 seed=$3 still_s=$4 deltas=$5
+    shift 5
+    local base=$OUT/$plan mmik_args=()
+    [ "$still_s" != "-" ] && mmik_args+=(--still "${base}_still.png" --still-start "$still_s")
+    [ "$deltas" != "-" ] && mmik_args+=(--deltas "$deltas")
+    srb-rollout "$first" --plan "$PLANS/$plan.toml" --seed "$seed" "$@" \
+        -o "$base.npz" --video "${base}_srb.mp4"
+    mmik retarget "$base.npz" -o "${base}_fullbody.npz" --video "${base}_fullbody.mp4" \
+        "${mmik_args[@]}"
+    python -m trainers.plan_plot "$base.npz" "$PLANS/$plan.toml" -o "${base}_plot.png"
+}
+
+plan_demo steer_path walk_steer 2 - walk_steer
+plan_demo walk_run_walk walk_push 0 3.2 walk_push --env-kwargs '{"pushes": null}'
+plan_demo steer_jump_walk walk_steer 0 3.9 -
+plan_demo steer_run_walk walk_steer 1 7.6 -
+echo "outputs: $OUT/{steer_path,walk_run_walk,steer_jump_walk,steer_run_walk}_{srb,fullbody}.mp4, $OUT/*_plot.png, $OUT/*_still.png"
