@@ -591,7 +591,7 @@ def test_a_blend_mixes_gains_leads_capture_and_takeoff_and_hands_over_clock_and_
     np.testing.assert_array_equal(run_steer.gains, [run_steer.kp, run_steer.kd] * 2)
     own_clock = walk_steer.phase_params
     assert own_clock.signed_stride  # as trained
-    assert own_clock.early_scale == 1.0
+    assert own_clock.early_scale == 2.0  # its policy file's early-contact rule
     clock = PhaseParams(beta=0.7, early_scale=1.5, signed_stride=True).checked()
     stiff = dataclasses.replace(
         run_steer,
@@ -604,7 +604,7 @@ def test_a_blend_mixes_gains_leads_capture_and_takeoff_and_hands_over_clock_and_
         max_normal_force_n=900.0,
         qp_yaw_weight=0.3,
     )
-    assert walk_steer.capture_gain == 0.0  # as trained
+    assert walk_steer.capture_gain == 0.5  # as trained
     assert walk_steer.takeoff_yaw_gain == 0.0
     assert (walk_steer.max_normal_force_n, walk_steer.qp_yaw_weight) == (None, 1.0)
     env_id, kwargs = walk_steer.policy.env_for(None, {"heading_commands": None})
@@ -627,7 +627,7 @@ def test_a_blend_mixes_gains_leads_capture_and_takeoff_and_hands_over_clock_and_
             assert inside_stance == (weight < 0.5)  # the gate of the larger weight
             assert env.task.phase_params == (own_clock if weight < 0.5 else clock)
             capture = env.simulation._constants.capture_s_per_sqrt_m * np.sqrt(9.80665)
-            assert capture == pytest.approx(0.8 * weight, rel=1e-9)
+            assert capture == pytest.approx(0.5 * (1 - weight) + 0.8 * weight, rel=1e-9)
             takeoff = env.simulation._constants.takeoff_yaw_gain
             assert takeoff == pytest.approx(2.0 * weight, rel=1e-12)
             qp = env.simulation.srb.qp.settings  # the contact limits of the larger weight
