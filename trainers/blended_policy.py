@@ -31,7 +31,9 @@ settings explicitly (every controller then runs with them, the others away from 
 training setting) or uses controllers trained alike (walk_steer with root-anchored
 run_steer, jump_steer). The PD gains, the steering, the phase clock, the capture gain,
 the take-off yaw gain, the path pull and the contact limits go with each controller, as
-it was trained (:func:`run_together` applies any given for all).
+its policy file names them: its training keywords plus any run-time setting a shipped
+file adds, e.g. walk_steer's early-contact rule (:func:`run_together` applies any given
+for all).
 """
 
 from __future__ import annotations
@@ -91,8 +93,9 @@ def observation_against(obs: np.ndarray, phase_rad: float, target_rel_rad: float
 
 
 def training_settings(policy: Policy) -> dict[str, Any]:
-    """The env settings a policy was trained with: its env id's registered keywords, its
-    training keywords, and the defaults (``phase_params`` as a full dict)."""
+    """The env settings a policy plays with: its env id's registered keywords, its policy
+    file's keywords (its training keywords plus any run-time setting the file adds), and
+    the defaults (``phase_params`` as a full dict)."""
     env_id, kwargs = policy.trained_on or ("SRBTrack-Walk-v0", {})
     merged = {**SimConfig().to_dict(), **REGISTERED.get(env_id, {}), **kwargs}
     merged["phase_params"] = phase_params(merged.get("phase_params"))._asdict()
