@@ -17,10 +17,21 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 import srb_env  # noqa: F401  (registers the envs)
 from srb_env.task.observation import OBS_NAMES
-from trainers.cli import eval_main, robustness_main, rollout_main, train_main
+from trainers.cli import (
+    eval_main,
+    policy_settings_main,
+    robustness_main,
+    rollout_main,
+    train_main,
+)
 from trainers.config import ConfigError
 from trainers.policy import POLICY_DIR, Policy, UntrustedPickleError, resolve_policy
-from trainers.policy_file import PolicyFormatError, read_policy_file, write_policy_file
+from trainers.policy_file import (
+    PolicyFormatError,
+    read_policy_file,
+    write_policy_file,
+    write_run_kwargs,
+)
 
 SHIPPED = ("walk", "run", "jump", "walk_push", "walk_env", "run_env")
 TERRAIN = [i for i, name in enumerate(OBS_NAMES) if name.startswith("terrain_ahead")]
@@ -145,7 +156,8 @@ def test_policy_file_round_trip_and_its_errors_are_named(tmp_path):
     doc = json.loads(path.read_text())
     npz = path.with_suffix(".npz")
     cases = {
-        "format_version 2": {**doc, "format_version": 2},
+        "format_version 3": {**doc, "format_version": 3},
+        "field 'run_kwargs' is None": {k: v for k, v in doc.items() if k != "run_kwargs"},
         "field 'observation_size' is True": {**doc, "observation_size": True},
         "field 'env_id' is None": {k: v for k, v in doc.items() if k != "env_id"},
         "expected 'sb3-mlp-policy'": {**doc, "network": {**doc["network"], "activation": "relu"}},
@@ -173,6 +185,59 @@ def test_policy_file_round_trip_and_its_errors_are_named(tmp_path):
     npz.unlink()
     with pytest.raises(PolicyFormatError, match=r"arrays file .* is missing"):
         read_policy_file(path)
+
+
+def _copy_policy(name: str, folder: Path) -> Path:
+    folder.mkdir()
+    for part in ("policy.json", "policy.npz"):
+        shutil.copy(POLICY_DIR / name / part, folder / part)
+    return folder / "policy.json"
+
+
+def test_run_kwargs_play_over_the_training_keywords_and_leave_them_as_trained(tmp_path):
+    path = _copy_policy("walk_steer", tmp_path / "p")
+    trained = json.loads((POLICY_DIR / "walk_steer" / "config.json").read_text())["env_kwargs"]
+    policy = Policy.load(path)
+    assert policy.trained_on == ("SRBTrack-Walk-v0", trained)  # pushes and all, as trained
+    assert trained["pushes"] is not None
+    assert policy.run_kwargs["pushes"] is None
+    _, kwargs = policy.env_for(None, {"episode_s": 3.0})
+    assert kwargs["pushes"] is None
+    assert kwargs["phase_params"]["early_scale"] == 2.0
+    assert kwargs["episode_s"] == 3.0
+    assert kwargs["capture_gain"] == trained["capture_gain"]
+    assert "pushes" not in policy.env_for("SRBTrack-Run-v0", {})[1]  # another env: none
+
+    npz = path.with_suffix(".npz").read_bytes()
+    write_run_kwargs(path, {"capture_gain": 0.2})
+    assert path.with_suffix(".npz").read_bytes() == npz  # only the JSON is rewritten
+    again = read_policy_file(path)
+    assert again.env_kwargs == trained
+    assert again.run_kwargs == {"capture_gain": 0.2}
+    assert json.loads(path.read_text())["format_version"] == 2
+
+    # A version 1 file held one env_kwargs, played as it is.
+    doc = {k: v for k, v in json.loads(path.read_text()).items() if k != "run_kwargs"}
+    path.write_text(json.dumps({**doc, "format_version": 1}))
+    assert read_policy_file(path).run_kwargs == {}
+    assert Policy.load(path).env_for(None, {})[1] == trained
+
+
+def test_srb_policy_settings_shows_and_sets_the_run_kwargs_checking_them_first(tmp_path, capsys):
+    path = _copy_policy("jump_steer", tmp_path / "p")
+    assert policy_settings_main([str(path)]) == 0
+    shown = json.loads(capsys.readouterr().out)
+    assert shown["run_kwargs"]["phase_params"]["stance_ahead_gain"] == 2.5
+    assert "stance_ahead_gain" not in shown["env_kwargs"]["phase_params"]  # not trained with
+    assert shown["plays_with"]["randomize"] is None
+
+    before = path.read_text()
+    assert policy_settings_main([str(path), "--run-kwargs", '{"kp_yaw": -1.0}']) == 2
+    assert "kp_yaw" in capsys.readouterr().err
+    assert path.read_text() == before
+    assert policy_settings_main([str(tmp_path / "p"), "--run-kwargs", "{}"]) == 0
+    assert json.loads(capsys.readouterr().out)["plays_with"] == shown["env_kwargs"]
+    assert read_policy_file(path).run_kwargs == {}
 
 
 def test_an_sb3_model_without_its_normaliser_is_refused(tmp_path):

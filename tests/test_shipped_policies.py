@@ -207,21 +207,21 @@ def test_shipped_steer_run_walk_plan_runs_to_its_heading_under_run_steers_own_ru
 
 
 def _jump_steer_with_clock(tmp_path: Path, **clock: object) -> str:
-    """A copy of the shipped jump_steer whose policy file changes ``phase_params`` by
+    """A copy of the shipped jump_steer whose run-time ``phase_params`` change by
     ``clock``, after checking that the shipped file sets each of them otherwise."""
-    import json
     import shutil
 
-    shipped = policies_dir() / "jump_steer"
-    settings = json.loads((shipped / "policy.json").read_text())
-    phase_params = settings["env_kwargs"]["phase_params"]
-    for name, value in clock.items():
-        assert phase_params[name] != value, name
-        phase_params[name] = value
+    from trainers.policy_file import read_policy_file, write_run_kwargs
+
     copy = tmp_path / "jump_steer_other_clock"
     copy.mkdir()
-    shutil.copy(shipped / "policy.npz", copy)
-    (copy / "policy.json").write_text(json.dumps(settings))
+    for part in ("policy.json", "policy.npz"):
+        shutil.copy(policies_dir() / "jump_steer" / part, copy)
+    run_kwargs = read_policy_file(copy / "policy.json").run_kwargs
+    for name, value in clock.items():
+        assert run_kwargs["phase_params"][name] != value, name
+        run_kwargs["phase_params"][name] = value
+    write_run_kwargs(copy / "policy.json", run_kwargs)
     return str(copy)
 
 

@@ -92,11 +92,11 @@ def observation_against(obs: np.ndarray, phase_rad: float, target_rel_rad: float
     return out
 
 
-def training_settings(policy: Policy) -> dict[str, Any]:
-    """The env settings a policy plays with: its env id's registered keywords, its policy
-    file's keywords (its training keywords plus any run-time setting the file adds), and
-    the defaults (``phase_params`` as a full dict)."""
-    env_id, kwargs = policy.trained_on or ("SRBTrack-Walk-v0", {})
+def run_settings(policy: Policy) -> dict[str, Any]:
+    """The env settings a policy plays with: the defaults, its env id's registered
+    keywords, its training keywords and its run-time keywords, each over the one before
+    (``Policy.env_for``; ``phase_params`` as a full dict)."""
+    env_id, kwargs = policy.env_for(None, {})
     merged = {**SimConfig().to_dict(), **REGISTERED.get(env_id, {}), **kwargs}
     merged["phase_params"] = phase_params(merged.get("phase_params"))._asdict()
     return merged
@@ -120,7 +120,7 @@ class Controller:
         path_pull_m: its pull to the clip's path (m, ``path_pull_m``; the "body" anchor).
         max_normal_force_n: its contact QP's cap per point (N; None: none).
         qp_yaw_weight: its contact QP's yaw weight (``qp_yaw_weight``).
-        settings: its training settings (:func:`training_settings`).
+        settings: the settings it plays with (:func:`run_settings`).
     """
 
     name: str
@@ -152,7 +152,7 @@ class Controller:
             FileNotFoundError: no such policy (the message lists the shipped ones).
         """
         policy = Policy.load(name, trust_pickle)
-        settings = training_settings(policy)
+        settings = run_settings(policy)
         ref = load_clip(settings["motion"], settings.get("clip")).ref
         gains = pd_gains(
             settings["kp"], settings["kd"], settings.get("kp_yaw"), settings.get("kd_yaw")

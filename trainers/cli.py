@@ -16,6 +16,7 @@ command            what                                        logic
 ``srb-robustness`` zero-shot survival on terrains and pushes   :mod:`trainers.robustness`
 ``srb-curves``     learning curves and convergence             :mod:`trainers.curves`
 ``srb-export-policy``  an SB3 model to a policy file           :mod:`trainers.export_policy`
+``srb-policy-settings``  a policy file's env keywords          :mod:`trainers.policy_file`
 =================  ==========================================  ==========================
 """
 
@@ -33,7 +34,7 @@ from tqdm import tqdm
 from srb_env.atomic import NotWritableError, atomic_path, check_writable
 from srb_env.fields import json_object
 from srb_env.rollout_file import save_rollout
-from trainers import curves, evaluate, export_policy, robustness, rollout, train
+from trainers import curves, evaluate, export_policy, policy_file, robustness, rollout, train
 from trainers.config import (
     BACKENDS,
     VEC_ENV_KINDS,
@@ -43,7 +44,8 @@ from trainers.config import (
     TrainConfig,
     load_config_file,
 )
-from trainers.policy import Policy
+from trainers.envs import make_env
+from trainers.policy import Policy, resolve_policy
 from trainers.run_lock import RunLockedError
 from trainers.video import VIDEO_FPS, FrameGrabber, check_video_path
 
@@ -320,6 +322,42 @@ def export_policy_main(argv: list[str] | None = None) -> int:
     return _run("srb-export-policy", body)
 
 
+# ---------------------------------------------------------------------------- srb-policy-settings
+
+
+def policy_settings_main(argv: list[str] | None = None) -> int:
+    parser = _parser("srb-policy-settings", policy_file)
+    parser.add_argument("policy", help="shipped policy name, run directory or policy.json")
+    parser.add_argument(
+        "--run-kwargs",
+        type=json_object,
+        help="replace its run-time keywords (JSON object, {} for none); checked by making "
+        "its env with them first",
+    )
+    args = parser.parse_args(argv)
+
+    def body() -> int:
+        path = resolve_policy(args.policy)
+        if path.suffix != ".json":
+            raise ValueError(f"{path}: not a policy file (convert it with srb-export-policy)")
+        contents = policy_file.read_policy_file(path)
+        if args.run_kwargs is not None:
+            make_env(contents.env_id, {**contents.env_kwargs, **args.run_kwargs}).close()
+            policy_file.write_run_kwargs(path, args.run_kwargs)
+            contents = policy_file.read_policy_file(path)
+        settings = {
+            "policy": str(path),
+            "env_id": contents.env_id,
+            "env_kwargs": contents.env_kwargs,
+            "run_kwargs": contents.run_kwargs,
+            "plays_with": {**contents.env_kwargs, **contents.run_kwargs},
+        }
+        print(json.dumps(settings, indent=2))
+        return 0
+
+    return _run("srb-policy-settings", body)
+
+
 # ---------------------------------------------------------------------------- srb-train
 
 
@@ -437,6 +475,7 @@ COMMANDS: dict[str, Callable[[list[str] | None], int]] = {
     "srb-robustness": robustness_main,
     "srb-curves": curves_main,
     "srb-export-policy": export_policy_main,
+    "srb-policy-settings": policy_settings_main,
 }
 
 

@@ -50,6 +50,8 @@ class Policy:
         actor: the policy MLP, or None for the zero policy.
         normalizer: the observation transform, or None when training did not normalise.
         trained_on: (env id, env keywords) of its training run, when known.
+        run_kwargs: env keywords it plays with over its training keywords (its policy
+            file's ``run_kwargs``: e.g. no training pushes, a clock rule turned on).
     """
 
     def __init__(
@@ -58,6 +60,7 @@ class Policy:
         actor: MlpActor | None = None,
         normalizer: ObsNormalizer | None = None,
         trained_on: tuple[str, dict[str, Any]] | None = None,
+        run_kwargs: dict[str, Any] | None = None,
     ):
         self.name, self.actor, self.normalizer, self.trained_on = (
             name,
@@ -65,6 +68,7 @@ class Policy:
             normalizer,
             trained_on,
         )
+        self.run_kwargs = dict(run_kwargs or {})
 
     @classmethod
     def of_file(cls, name: str, contents: PolicyFile) -> Policy:
@@ -74,6 +78,7 @@ class Policy:
             MlpActor(contents),
             contents.normalizer,
             (contents.env_id, contents.env_kwargs),
+            contents.run_kwargs,
         )
 
     @classmethod
@@ -97,10 +102,11 @@ class Policy:
 
     def env_for(self, env_id: str | None, env_kwargs: dict[str, Any]) -> tuple[str, dict[str, Any]]:
         """The env to run it on: ``env_id`` or the one it was trained on (or the walk), with
-        its training keywords (when the env is its training env) updated by ``env_kwargs``."""
+        (when the env is its training env) its training keywords updated by its run-time
+        keywords, then by ``env_kwargs``."""
         trained_id, trained_kwargs = self.trained_on or (DEFAULT_ENV_ID, {})
         chosen = env_id or trained_id
-        base = trained_kwargs if chosen == trained_id else {}
+        base = {**trained_kwargs, **self.run_kwargs} if chosen == trained_id else {}
         return chosen, {**base, **env_kwargs}
 
     @classmethod

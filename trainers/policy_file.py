@@ -3,8 +3,9 @@
 A policy is two files written by ``write_policy_file``, read back without unpickling
 anything (``np.load(..., allow_pickle=False)``, ``json``)::
 
-    policy.json   format, env, sizes, network layout, normaliser settings,
-                  sha256 of the arrays file (the pair is written npz first, JSON last)
+    policy.json   format, env id, training keywords, run-time keywords, sizes,
+                  network layout, normaliser settings, sha256 of the arrays file
+                  (the pair is written npz first, JSON last)
     policy.npz    params/<name>       the SB3 MlpPolicy's state_dict (float32)
                   adam/<name>/<slot>  Adam's state per parameter, for fine-tuning
                   action/low, action/high
@@ -18,6 +19,13 @@ instead of ``obs / sqrt(epsilon)``, read by weights that never trained. The SB3 
 (``vecnormalize.pkl`` beside ``model.zip``) holds the same ``var``, so SB3's
 ``VecNormalize.normalize_obs`` gives the same inputs. ``normalizer/training_var`` is the
 running variance itself, which fine-tuning (``--init-from``) re-estimates.
+
+``env_kwargs`` are the env keywords the policy was trained under, as trained;
+``run_kwargs`` (format version 2) are the settings it plays with on top of them, where
+those differ: no training pushes or reset noise, a contact-timing rule turned on at run
+time. A policy plays with ``{**env_kwargs, **run_kwargs}`` (one level: a key given
+replaces the trained value whole). Version 1 files, which had one ``env_kwargs`` for
+both, read with no run-time keywords.
 """
 
 from __future__ import annotations
@@ -26,7 +34,7 @@ import copy
 import hashlib
 import json
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +45,9 @@ from stable_baselines3 import PPO
 from srb_env.atomic import atomic_path
 
 POLICY_FORMAT = "srb-track-policy"
-POLICY_FORMAT_VERSION = 1
+POLICY_FORMAT_VERSION = 2
+#: Versions read: 1 is 2 without ``run_kwargs``.
+READ_VERSIONS = (1, 2)
 #: Training variance below which an observation entry counts as never varied:
 #: (1 mm)^2 for a height; VecNormalize starts its variance at 1 and averages it down.
 CONSTANT_INPUT_VAR = 1e-6
@@ -123,7 +133,7 @@ class PolicyFile:
 
     Attributes:
         env_id: the Gymnasium id it was trained on.
-        env_kwargs: that env's keywords.
+        env_kwargs: that env's keywords in training.
         samples: samples it was trained on.
         policy_hidden: hidden layer widths of the policy MLP.
         value_hidden: hidden layer widths of the value MLP.
@@ -132,6 +142,7 @@ class PolicyFile:
         action_high: (n_action,) upper bound.
         normalizer: observation statistics, or None for a run without normalisation.
         adam: per parameter name, Adam's state (``ADAM_SLOTS``), or None.
+        run_kwargs: env keywords it plays with over ``env_kwargs`` (module docs).
     """
 
     env_id: str
@@ -144,6 +155,7 @@ class PolicyFile:
     action_high: np.ndarray
     normalizer: ObsNormalizer | None
     adam: dict[str, dict[str, np.ndarray]] | None
+    run_kwargs: dict[str, Any] = field(default_factory=dict)
 
     @property
     def obs_size(self) -> int:
@@ -257,6 +269,7 @@ def write_policy_file(path: str | Path, policy: PolicyFile) -> Path:
         "arrays_sha256": digest,
         "env_id": policy.env_id,
         "env_kwargs": policy.env_kwargs,
+        "run_kwargs": policy.run_kwargs,
         "samples": policy.samples,
         "observation_size": policy.obs_size,
         "action_size": policy.action_size,
@@ -275,9 +288,13 @@ def write_policy_file(path: str | Path, policy: PolicyFile) -> Path:
             "constant_input_var": CONSTANT_INPUT_VAR,
         },
     }
+    _write_doc(path, doc)
+    return path
+
+
+def _write_doc(path: Path, doc: dict[str, Any]) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(doc, indent=2) + "\n")
-    return path
 
 
 def _get(doc: dict, key: str, kind: type | tuple[type, ...], where: str) -> Any:
@@ -309,9 +326,9 @@ def _read_doc(path: Path) -> dict:
     if not isinstance(doc, dict) or doc.get("format") != POLICY_FORMAT:
         raise PolicyFormatError(f"{where}: not a {POLICY_FORMAT} file (field 'format')")
     version = _get(doc, "format_version", int, where)
-    if version != POLICY_FORMAT_VERSION:
+    if version not in READ_VERSIONS:
         raise PolicyFormatError(
-            f"{where}: format_version {version}; this version reads {POLICY_FORMAT_VERSION}"
+            f"{where}: format_version {version}; this version reads {READ_VERSIONS}"
         )
     return doc
 
@@ -438,4 +455,25 @@ def read_policy_file(path: str | Path) -> PolicyFile:
         action_high=arrays.take("action/high", (action_size,)),
         normalizer=normalizer,
         adam=adam,
+        run_kwargs={} if doc["format_version"] == 1 else _get(doc, "run_kwargs", dict, where),
     )
+
+
+def write_run_kwargs(path: str | Path, run_kwargs: dict[str, Any]) -> Path:
+    """Set the run-time keywords of the policy file ``path`` (atomically, as version 2);
+    its training keywords and arrays stay as they are.
+
+    Raises:
+        FileNotFoundError, PolicyFormatError: as :func:`read_policy_file`.
+    """
+    path = Path(path)
+    read_policy_file(path)  # the pair is checked before anything is rewritten
+    doc: dict[str, Any] = {}
+    for key, value in _read_doc(path).items():  # the arrays file and its hash untouched
+        if key != "run_kwargs":
+            doc[key] = value
+        if key == "env_kwargs":
+            doc["run_kwargs"] = dict(run_kwargs)
+    doc["format_version"] = POLICY_FORMAT_VERSION
+    _write_doc(path, doc)
+    return path
