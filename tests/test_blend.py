@@ -354,9 +354,10 @@ def test_bad_plans_and_mismatched_controllers_are_named(tmp_path):
 def test_a_plan_runs_each_controller_with_its_own_steering_and_clock_unless_given_for_all():
     from trainers.blended_policy import Controller, run_together
 
-    walk_steer, jump_steer = Controller.load("walk_steer"), Controller.load("jump_steer")
-    own = run_together([walk_steer, jump_steer], {})
-    assert [c.steering for c in own] == [(20.0, True), (30.0, False)]  # as trained
+    walk_steer, run_steer = Controller.load("walk_steer"), Controller.load("run_steer")
+    own = run_together([walk_steer, run_steer], {})
+    # walk_steer's run-time lead, ungated; run_steer's as trained
+    assert [c.steering for c in own] == [(30.0, False), (20.0, False)]
     walk_push, run = Controller.load("walk_push"), Controller.load("run")
     eq5, signed = walk_push.phase_params, run.phase_params
     assert not eq5.signed_stride  # eq. 5
@@ -369,10 +370,10 @@ def test_a_plan_runs_each_controller_with_its_own_steering_and_clock_unless_give
     assert given[0].phase_params.early_scale == 2.0  # the given dict over the defaults
     with pytest.raises(ValueError, match=r"phase_params\.beta must be finite and >= 0"):
         run_together([walk_push], {"phase_params": {"beta": -1.0}})
-    given = run_together([walk_steer, jump_steer], {"steer_lead_deg": 25.0})
-    assert [c.steering for c in given] == [(25.0, True), (25.0, False)]
-    both = run_together([walk_steer, jump_steer], {"steer_inside_stance": False})
-    assert [c.steering for c in both] == [(20.0, False), (30.0, False)]
+    given = run_together([walk_steer, run_steer], {"steer_lead_deg": 25.0})
+    assert [c.steering for c in given] == [(25.0, False), (25.0, False)]
+    both = run_together([walk_steer, run_steer], {"steer_inside_stance": True})
+    assert [c.steering for c in both] == [(30.0, True), (20.0, True)]
     with pytest.raises(ValueError, match="steer_lead_deg must be finite and >= 0, got -1"):
         run_together([walk_steer], {"steer_lead_deg": -1.0})
     with pytest.raises(ValueError, match=r"reference_anchor: walk_steer 'root', run 'body'"):
@@ -586,7 +587,7 @@ def test_a_blend_mixes_gains_leads_capture_and_takeoff_and_hands_over_clock_and_
     from trainers.blended_policy import BlendedController, Controller
 
     walk_steer = Controller.load("walk_steer")
-    assert walk_steer.steering == (20.0, True)  # as trained
+    assert walk_steer.steering == (30.0, False)  # its policy file's run-time lead
     run_steer = Controller.load("run_steer")  # trained without yaw gains: its kp, kd
     np.testing.assert_array_equal(run_steer.gains, [run_steer.kp, run_steer.kd] * 2)
     own_clock = walk_steer.phase_params
@@ -597,7 +598,7 @@ def test_a_blend_mixes_gains_leads_capture_and_takeoff_and_hands_over_clock_and_
         run_steer,
         kp_yaw=900.0,
         kd_yaw=90.0,
-        steering=Steering(40.0, False),
+        steering=Steering(40.0, True),
         phase_params=clock,
         capture_gain=0.8,
         takeoff_yaw_gain=2.0,
@@ -623,8 +624,8 @@ def test_a_blend_mixes_gains_leads_capture_and_takeoff_and_hands_over_clock_and_
                 [gains.kp, gains.kd, gains.kp_yaw, gains.kd_yaw], expected, rtol=1e-12
             )
             lead_deg, inside_stance = env.simulation.steering
-            assert lead_deg == pytest.approx(20.0 + 20.0 * weight, rel=1e-12)
-            assert inside_stance == (weight < 0.5)  # the gate of the larger weight
+            assert lead_deg == pytest.approx(30.0 + 10.0 * weight, rel=1e-12)
+            assert inside_stance == (weight >= 0.5)  # the gate of the larger weight
             assert env.task.phase_params == (own_clock if weight < 0.5 else clock)
             capture = env.simulation._constants.capture_s_per_sqrt_m * np.sqrt(9.80665)
             assert capture == pytest.approx(0.5 * (1 - weight) + 0.8 * weight, rel=1e-9)
@@ -639,7 +640,7 @@ def test_a_blend_mixes_gains_leads_capture_and_takeoff_and_hands_over_clock_and_
         driver.after_step()
     assert any(0.0 < w < 0.5 for w in seen)  # checked inside the blend, on both sides
     assert any(0.5 < w < 1.0 for w in seen)
-    assert env.simulation.steering == (40.0, False)  # B's own after the handover
+    assert env.simulation.steering == (40.0, True)  # B's own after the handover
     assert env.task.phase_params == clock
     assert env.simulation._constants.capture_s_per_sqrt_m == pytest.approx(0.8 / np.sqrt(9.80665))
     assert env.simulation.srb.qp.settings.max_normal_force_n == 900.0
@@ -647,5 +648,5 @@ def test_a_blend_mixes_gains_leads_capture_and_takeoff_and_hands_over_clock_and_
     env.reset(seed=3)
     assert env.simulation._constants.takeoff_yaw_gain == 0.0
     assert env.simulation.srb.qp.settings.max_normal_force_n is None
-    assert env.simulation.steering == (20.0, True)  # a reset restores the configured
+    assert env.simulation.steering == (30.0, False)  # a reset restores the configured
     assert env.task.phase_params == own_clock

@@ -210,7 +210,7 @@ def test_a_switch_asked_during_a_blend_starts_when_it_hands_over():
     steps += 1
     assert report.note.startswith("jump_steer takes over (asked during the blend)")
     simulation = session.controller.env.unwrapped.simulation
-    assert simulation.steering == (20.0, False)  # run_steer's (walk_steer's: 20, gated)
+    assert simulation.steering == (20.0, False)  # run_steer's (walk_steer's: 30)
     weights = session.controller.env.rollout().blend_weight[-steps:]
     assert (np.diff(weights) >= 0).all()
     assert weights[0] > middle

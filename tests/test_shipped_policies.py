@@ -241,13 +241,13 @@ def _walk_jump_walk(jump: str, walk_s: float, seed: int):
 
 def test_shipped_jump_steer_lands_the_walk_it_takes_in_on_its_ballistic_clock(tmp_path):
     """walk_steer -> jump_steer -> walk_steer, switched at matched events with no training
-    for it (the episodes of benchmarks/transitions.py's seeds 1 and 100): the walk hands
+    for it (the episodes of benchmarks/transitions.py's seeds 6 and 114): the walk hands
     over above the jump's crouch, so the body leaves slower than the clip. On the signed
     stride clock alone the jump plays its flight slower than the body falls, and both feet
     are still in swing when it comes down; with the ballistic flight rule its policy file
     names, the reference lands with the body and the episode stands."""
     stride_clock = _jump_steer_with_clock(tmp_path, ballistic_flight=False)
-    for seed, walk_s in ((1, 3.613), (100, 3.194)):
+    for seed, walk_s in ((6, 3.337), (114, 3.162)):
         for jump, falls in ((stride_clock, True), ("jump_steer", False)):
             fell, rollout = _walk_jump_walk(jump, walk_s, seed)
             assert (fell is not None) == falls, (seed, jump)
@@ -257,13 +257,13 @@ def test_shipped_jump_steer_lands_the_walk_it_takes_in_on_its_ballistic_clock(tm
 
 
 def test_shipped_jump_steer_takes_off_before_the_walk_it_took_in_leaves_its_feet(tmp_path):
-    """The same transitions, the benchmark's seeds 5 and 22: the jump lands the walk, but
+    """The same transitions, the benchmark's seeds 32 and 110: the jump lands the walk, but
     the body keeps the walk's speed through the standing stance after it. With the signed
     stride rule as it is, the stance lasts long enough for the feet to be left behind the
     COM, and a later take-off throws the body down (2.5 s or more after the switch);
     with the stance hurried by the gain its policy file names, the episodes stand."""
     plain_stance = _jump_steer_with_clock(tmp_path, stance_ahead_gain=1.0)
-    for seed, walk_s in ((5, 3.082), (22, 3.001)):
+    for seed, walk_s in ((32, 3.878), (110, 3.488)):
         for jump, falls in ((plain_stance, True), ("jump_steer", False)):
             fell, rollout = _walk_jump_walk(jump, walk_s, seed)
             assert (fell is not None) == falls, (seed, jump)
