@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +33,17 @@ def clip(request):
 @pytest.fixture(scope="session")
 def walk():
     return load_deepmimic_motion("walk")
+
+
+def copy_shipped_policy(name: str, folder: Path) -> Path:
+    """A copy of the shipped policy ``name``'s file pair in ``folder`` (made here); its
+    ``policy.json``."""
+    from srb_env.locations import policies_dir
+
+    folder.mkdir(exist_ok=True)
+    for part in ("policy.json", "policy.npz"):
+        shutil.copy(policies_dir() / name / part, folder / part)
+    return folder / "policy.json"
 
 
 def seeded_rollout(env, seed: int, steps: int) -> list[np.ndarray]:

@@ -17,6 +17,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 import srb_env  # noqa: F401  (registers the envs)
 from srb_env.task.observation import OBS_NAMES
+from tests.conftest import copy_shipped_policy
 from trainers.cli import (
     eval_main,
     policy_settings_main,
@@ -187,15 +188,8 @@ def test_policy_file_round_trip_and_its_errors_are_named(tmp_path):
         read_policy_file(path)
 
 
-def _copy_policy(name: str, folder: Path) -> Path:
-    folder.mkdir()
-    for part in ("policy.json", "policy.npz"):
-        shutil.copy(POLICY_DIR / name / part, folder / part)
-    return folder / "policy.json"
-
-
 def test_run_kwargs_play_over_the_training_keywords_and_leave_them_as_trained(tmp_path):
-    path = _copy_policy("walk_steer", tmp_path / "p")
+    path = copy_shipped_policy("walk_steer", tmp_path / "p")
     trained = json.loads((POLICY_DIR / "walk_steer" / "config.json").read_text())["env_kwargs"]
     policy = Policy.load(path)
     assert policy.trained_on == ("SRBTrack-Walk-v0", trained)  # pushes and all, as trained
@@ -224,7 +218,7 @@ def test_run_kwargs_play_over_the_training_keywords_and_leave_them_as_trained(tm
 
 
 def test_srb_policy_settings_shows_and_sets_the_run_kwargs_checking_them_first(tmp_path, capsys):
-    path = _copy_policy("jump_steer", tmp_path / "p")
+    path = copy_shipped_policy("jump_steer", tmp_path / "p")
     assert policy_settings_main([str(path)]) == 0
     shown = json.loads(capsys.readouterr().out)
     assert shown["run_kwargs"]["phase_params"]["stance_ahead_gain"] == 2.5
@@ -271,9 +265,7 @@ def test_an_sb3_model_without_its_normaliser_is_refused(tmp_path):
 
 def test_shipped_names_are_never_shadowed_by_the_working_directory(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    (tmp_path / "walk").mkdir()
-    shutil.copy(POLICY_DIR / "run" / "policy.json", tmp_path / "walk")
-    shutil.copy(POLICY_DIR / "run" / "policy.npz", tmp_path / "walk")
+    copy_shipped_policy("run", tmp_path / "walk")
     assert resolve_policy("walk") == POLICY_DIR / "walk" / "policy.json"
     assert Policy.load("./walk").trained_on[0] == "SRBTrack-Run-v0"  # a path: the folder
 

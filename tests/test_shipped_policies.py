@@ -209,20 +209,16 @@ def test_shipped_steer_run_walk_plan_runs_to_its_heading_under_run_steers_own_ru
 def _jump_steer_with_clock(tmp_path: Path, **clock: object) -> str:
     """A copy of the shipped jump_steer whose run-time ``phase_params`` change by
     ``clock``, after checking that the shipped file sets each of them otherwise."""
-    import shutil
-
+    from tests.conftest import copy_shipped_policy
     from trainers.policy_file import read_policy_file, write_run_kwargs
 
-    copy = tmp_path / "jump_steer_other_clock"
-    copy.mkdir()
-    for part in ("policy.json", "policy.npz"):
-        shutil.copy(policies_dir() / "jump_steer" / part, copy)
-    run_kwargs = read_policy_file(copy / "policy.json").run_kwargs
+    path = copy_shipped_policy("jump_steer", tmp_path / "jump_steer_other_clock")
+    run_kwargs = read_policy_file(path).run_kwargs
     for name, value in clock.items():
         assert run_kwargs["phase_params"][name] != value, name
         run_kwargs["phase_params"][name] = value
-    write_run_kwargs(copy / "policy.json", run_kwargs)
-    return str(copy)
+    write_run_kwargs(path, run_kwargs)
+    return str(path.parent)
 
 
 def _walk_jump_walk(jump: str, walk_s: float, seed: int):

@@ -342,15 +342,17 @@ def policy_settings_main(argv: list[str] | None = None) -> int:
             raise ValueError(f"{path}: not a policy file (convert it with srb-export-policy)")
         contents = policy_file.read_policy_file(path)
         if args.run_kwargs is not None:
-            make_env(contents.env_id, {**contents.env_kwargs, **args.run_kwargs}).close()
+            contents = dataclasses.replace(contents, run_kwargs=args.run_kwargs)
+        env_id, plays_with = Policy.of_file(args.policy, contents).env_for(None, {})
+        if args.run_kwargs is not None:  # the env made with them first, as they will play
+            make_env(env_id, plays_with).close()
             policy_file.write_run_kwargs(path, args.run_kwargs)
-            contents = policy_file.read_policy_file(path)
         settings = {
             "policy": str(path),
-            "env_id": contents.env_id,
+            "env_id": env_id,
             "env_kwargs": contents.env_kwargs,
             "run_kwargs": contents.run_kwargs,
-            "plays_with": {**contents.env_kwargs, **contents.run_kwargs},
+            "plays_with": plays_with,
         }
         print(json.dumps(settings, indent=2))
         return 0
